@@ -1,0 +1,1 @@
+"""himpc: BNN-based hierarchical MPC pipeline for a tendon-driven surgical robot."""

@@ -1,0 +1,30 @@
+"""Typed schemas of the backend (Hydra group ``backend``) and the measurement noise
+(group ``noise``). SI units throughout."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class NoiseConfig:
+    """Zero-mean Gaussian noise added to the measurements (paper IV-A-1)."""
+
+    tip_position_std: float = 1.0e-4
+    """Standard deviation of the noise on each tip coordinate [m] (0.1 mm)."""
+    motor_torque_std: float = 3.0e-2
+    """Standard deviation of the noise on each motor torque [N·m]."""
+
+
+@dataclass
+class DartBackendConfig:
+    """The simulated robot: a dartpy Skeleton of the true geometry, servoed per joint."""
+
+    kind: str = "dart"
+    """Backend selector; ``dart`` is the DART simulation."""
+    time_step: float = 1.0e-3
+    """Internal forward-dynamics step [s]; at most 1 ms."""
+    servo_stiffness: list[float] = field(default_factory=lambda: [2.0e4] + [1.0e4] * 6)
+    """Proportional gain of each joint servo [N·m/rad]."""
+    servo_damping: list[float] = field(default_factory=lambda: [4.0e2] + [2.0e2] * 6)
+    """Derivative gain of each joint servo [N·m·s/rad] (acts on q̇_ref − q̇)."""

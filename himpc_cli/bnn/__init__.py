@@ -1,0 +1,39 @@
+"""Bayesian neural networks (mean-field Flipout VI) with exact linearised variance and CasADi
+export, as in Section II-C of the paper.
+
+Public API:
+    BNNSpec, TrainConfig, TrainingCurves          -- configuration / history (spec.py)
+    train_bnn_group(X, Y, spec, train_cfg, seed)  -- ELBO training of E networks (train.py)
+    TrainedBNN (.predict, .predict_mc, .to_casadi, .to_state, .from_state)  (model.py)
+    predict_linearised, predict_mc, Prediction    -- predictive distribution (predictive.py)
+    export_casadi, CasadiBNN                      -- SX mean/variance functions (casadi_export.py)
+    check_finite, check_xy                        -- input validation (validate.py)
+"""
+
+from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
+from .model import TrainedBNN
+from .predictive import Prediction, predict_linearised, predict_linearised_torch, predict_mc
+from .serialize import from_state, to_state
+from .spec import BNNSpec, TrainConfig, TrainingCurves
+from .train import make_progress, train_bnn_group
+from .validate import check_finite, check_xy
+
+__all__ = [
+    "BNNSpec",
+    "CasadiBNN",
+    "Prediction",
+    "TrainConfig",
+    "TrainedBNN",
+    "TrainingCurves",
+    "check_finite",
+    "check_xy",
+    "evaluate_casadi",
+    "export_casadi",
+    "from_state",
+    "make_progress",
+    "predict_linearised",
+    "predict_linearised_torch",
+    "predict_mc",
+    "to_state",
+    "train_bnn_group",
+]
