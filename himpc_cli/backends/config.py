@@ -24,7 +24,8 @@ class DartBackendConfig:
     """Backend selector; ``dart`` is the DART simulation."""
     time_step: float = 1.0e-3
     """Internal forward-dynamics step [s]; at most 1 ms."""
-    servo_stiffness: list[float] = field(default_factory=lambda: [2.0e4] + [1.0e4] * 6)
-    """Proportional gain of each joint servo [N·m/rad]."""
-    servo_damping: list[float] = field(default_factory=lambda: [4.0e2] + [2.0e2] * 6)
+    servo_stiffness: list[float] = field(default_factory=lambda: [5.0e4] * 7)
+    """Proportional gain of each joint servo [N·m/rad] (integrated implicitly by DART:
+    stable at any value; sets the tracking error ~ (gravity + friction torque) / gain)."""
+    servo_damping: list[float] = field(default_factory=lambda: [3.0e2] * 7)
     """Derivative gain of each joint servo [N·m·s/rad] (acts on q̇_ref − q̇)."""

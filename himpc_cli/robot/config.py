@@ -92,8 +92,12 @@ class RobotConfig:
     """Mass of each link [kg]: scaled up, as the paper's simulation did, for stability."""
     link_radius: float = 2.0e-3
     """Radius of the solid cylinders whose inertia each link is given [m]."""
-    joint_damping: list[float] = field(default_factory=lambda: [20.0] + [60.0] * 6)
-    """Viscous friction at each joint [N·m·s/rad] (tendon sheath and pivot friction)."""
+    joint_damping: list[float] = field(
+        default_factory=lambda: [100.0, 120.0, 120.0, 120.0, 120.0, 250.0, 250.0]
+    )
+    """Viscous friction at each joint [N·m·s/rad] (tendon sheath and pivot friction).
+    Scaled with the masses: at 5 rad/s motor speed it gives ~1 N·m motor torques, at
+    ~50-100 rad/s it pushes the motors beyond the ±10 N·m bounds."""
     gravity: list[float] = field(default_factory=lambda: [0.0, 0.0, 9.81])
     """Gravity in the base frame [m/s²]: the shaft (+z) hangs downwards by default."""
     transmission: TransmissionConfig = field(default_factory=TransmissionConfig)

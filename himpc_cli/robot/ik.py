@@ -5,21 +5,24 @@ solved as
 
     min_θ  h(θ) = ½ Σ_i w_i (θ_i / θ_M,i)²    s.t.  P(θ) = p,
 
-first as the penalised least-squares problem min w_p²‖p − P(θ)‖² + 2h(θ) by
-Levenberg-Marquardt (robust from any start, the singular straight posture included), then
-closed exactly by Newton projections onto P(θ) = p along the h-weighted minimum-norm
-direction. Each point is warm-started from the previous one, so a path is followed by one
-continuous branch of solutions. The small roll weight lets the roll turn the bending plane.
-Hand-written rather than an NLP solver call: a 5x5 solve per iteration is ~50x faster than
-an IPOPT call per point, for the 11,500 points of a collection.
+by Newton's method on its KKT conditions ∇h + Jᵀλ = 0, P(θ) = p, with the exact Hessian of
+the Lagrangian from CasADi (one SX Function call per iteration), warm-started from the
+previous point of a path so that the path is followed by one continuous branch of local
+minimisers. Where Newton does not converge (the first point, started at the singular
+straight posture), a Levenberg-Marquardt phase on  w_p²‖p − P(θ)‖² + 2h(θ)  brings θ close
+first. The small roll weight lets the roll turn the bending plane.
+Hand-written rather than an NLP solver call: two or three 8x8 solves per point are ~50x
+faster than an IPOPT call per point, for the 11,500 points of a collection.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
+from himpc_cli.robot.mathops import CASADI
 from himpc_cli.robot.model import MotorKinematics
 
 
@@ -31,16 +34,18 @@ class UnreachableTargetError(ValueError):
 class IKSettings:
     """Solver settings of the posture-optimal inverse kinematics."""
 
-    posture_weights: list[float] = field(default_factory=lambda: [0.01, 1.0, 1.0, 1.0, 1.0])
+    posture_weights: list[float] = field(default_factory=lambda: [0.1, 1.0, 1.0, 1.0, 1.0])
     """w_i of the posture cost, per motor of the full robot (inactive ones are ignored) [-]."""
     tolerance: float = 1e-9
     """Tip position residual accepted as solved [m]."""
     position_weight: float = 1e5
     """Weight of the tip residual against the posture cost in the LM phase [1/m]."""
-    posture_tolerance: float = 1e-7
+    posture_tolerance: float = 1e-9
     """Largest relative motor change of an accepted iteration that counts as converged."""
-    max_iterations: int = 50
-    """Levenberg-Marquardt iterations per target."""
+    max_iterations: int = 30
+    """Newton iterations on the KKT conditions per target."""
+    lm_iterations: int = 3000
+    """Levenberg-Marquardt iterations of the fallback phase (slow along the cheap roll)."""
     max_step: float = 0.2
     """Largest step per iteration, as a fraction of each motor's bound [-]."""
 
@@ -60,10 +65,83 @@ class PostureIK:
         weights = np.asarray([self.settings.posture_weights[i] for i in active], dtype=float)
         self.hessian = np.diag(weights / self.bounds**2)
         fk, jac = kinematics.casadi_functions
+        self._kkt = self._kkt_function(kinematics, n)
+        self._last_multiplier: np.ndarray | None = None
         self._fk = fk
         self._jac = jac
 
+    def _kkt_function(self, kinematics: MotorKinematics, n: int) -> ca.Function:
+        """z = [θ; λ; p] -> [KKT residual (n+3); its Jacobian w.r.t. (θ, λ), column-major]."""
+        z = ca.SX.sym("z", n + 6)
+        theta, lam, target = z[:n], z[n:n + 3], z[n + 3:]
+        constraint = kinematics.tip_position(theta, CASADI) - target
+        lagrangian = 0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + ca.dot(lam, constraint)
+        residual = ca.vertcat(ca.gradient(lagrangian, theta), constraint)
+        kkt = ca.jacobian(residual, z[:n + 3])
+        return ca.Function("ik_kkt", [z], [ca.vertcat(residual, ca.vec(kkt))])
+
+    def _newton(self, target: np.ndarray, theta: np.ndarray) -> np.ndarray | None:
+        """Newton on the KKT system from θ; None if it does not converge."""
+        s = self.settings
+        n = theta.size
+        m = n + 3
+        lam = self._last_multiplier
+        if lam is None:
+            jac = np.asarray(self._jac(theta))
+            lam = -np.linalg.lstsq(jac.T, self.hessian @ theta, rcond=None)[0]
+        for _ in range(s.max_iterations):
+            out = np.asarray(self._kkt(np.concatenate([theta, lam, target]))).ravel()
+            residual, kkt = out[:m], out[m:].reshape(m, m, order="F")
+            try:
+                step = np.linalg.solve(kkt, -residual)
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(step)):
+                return None
+            scale = max(1.0, float(np.max(np.abs(step[:n]) / (s.max_step * self.bounds))))
+            theta = theta + step[:n] / scale
+            lam = lam + step[n:] / scale
+            if (scale == 1.0 and np.linalg.norm(residual[n:]) < s.tolerance
+                    and np.max(np.abs(step[:n]) / self.bounds) < s.posture_tolerance):
+                if not self._is_local_minimum(kkt, n):
+                    break
+                self._last_multiplier = lam
+                return theta
+        self._last_multiplier = None
+        return None
+
+    @staticmethod
+    def _is_local_minimum(kkt: np.ndarray, n: int) -> bool:
+        """Second-order check: the Hessian of the Lagrangian is positive definite on the
+        null space of the constraint Jacobian (Newton on KKT also finds saddles)."""
+        null = np.linalg.svd(kkt[n:, :n])[2][3:].T
+        return bool(np.all(np.linalg.eigvalsh(null.T @ kkt[:n, :n] @ null) > 0.0))
+
     def solve(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
+        """θ [rad] (n,) reaching ``target`` [m] (3,), and the residual norm [m].
+
+        Raises ``UnreachableTargetError`` if no solution within the motor bounds is found.
+        """
+        target = np.asarray(target, dtype=float).reshape(3)
+        start = np.asarray(start, dtype=float)
+        theta = self._newton(target, start)
+        if theta is None:
+            self._last_multiplier = None
+            theta = self._newton(target, self._solve_lm(target, start)[0])
+        if theta is None:
+            raise UnreachableTargetError("no IK solution (Newton on the KKT conditions "
+                                         "did not converge)")
+        residual = float(np.linalg.norm(target - self._tip(theta)))
+        if residual > self.settings.tolerance or not np.all(np.isfinite(theta)):
+            raise UnreachableTargetError(f"no IK solution (residual {residual * 1e3:.3g} mm)")
+        if np.any(np.abs(theta) > self.bounds):
+            i = int(np.argmax(np.abs(theta) / self.bounds))
+            raise UnreachableTargetError(
+                f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond ±{self.bounds[i]:.0f} rad"
+            )
+        return theta, residual
+
+    def _solve_lm(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
         """θ [rad] (n,) reaching ``target`` [m] (3,), and the residual norm [m].
 
         Levenberg-Marquardt on the stacked residual [w_p (p − P(θ)); H^½ θ] (robust from
@@ -83,7 +161,7 @@ class PostureIK:
         error = target - self._tip(theta)
         current = cost(theta, error)
         damping = 1e-4
-        for _ in range(s.max_iterations):
+        for _ in range(s.lm_iterations):
             jac = np.asarray(self._jac(theta))
             stacked = np.vstack([w_p * jac, np.diag(root_h)])
             resid = np.concatenate([w_p * error, -root_h * theta])
@@ -107,19 +185,16 @@ class PostureIK:
                 break
         h_inv = np.diag(1.0 / np.diag(self.hessian))
         for _ in range(5):
+            if np.linalg.norm(error) < 1e-3 * s.tolerance:
+                break
             jac = np.asarray(self._jac(theta))
-            step = h_inv @ jac.T @ np.linalg.solve(jac @ h_inv @ jac.T, error)
+            try:
+                step = h_inv @ jac.T @ np.linalg.solve(jac @ h_inv @ jac.T, error)
+            except np.linalg.LinAlgError:
+                break
             theta = theta + step
             error = target - self._tip(theta)
-        residual = float(np.linalg.norm(error))
-        if residual > s.tolerance or not np.all(np.isfinite(theta)):
-            raise UnreachableTargetError(f"no IK solution (residual {residual * 1e3:.3g} mm)")
-        if np.any(np.abs(theta) > self.bounds):
-            i = int(np.argmax(np.abs(theta) / self.bounds))
-            raise UnreachableTargetError(
-                f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond ±{self.bounds[i]:.0f} rad"
-            )
-        return theta, residual
+        return theta, float(np.linalg.norm(error))
 
     def _tip(self, theta: np.ndarray) -> np.ndarray:
         return np.asarray(self._fk(theta)).ravel()
@@ -133,6 +208,7 @@ class PostureIK:
     def solve_path(self, targets: np.ndarray, start: np.ndarray) -> np.ndarray:
         """θ along a path: targets (N, 3) [m] -> motor positions (N, n) [rad]."""
         out = np.empty((len(targets), np.asarray(start).size))
+        self._last_multiplier = None
         theta = np.asarray(start, dtype=float)
         for i, target in enumerate(targets):
             try:

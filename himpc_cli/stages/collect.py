@@ -1,0 +1,174 @@
+"""The ``collect`` stage: drive the backend along the training circles and store a dataset.
+
+The approximate model's inverse kinematics turns every tip target into motor commands
+(paper IV-A-1: "the approximated initial model provides the motor commands"); the backend
+executes them one command period at a time and its observations become the samples. All
+targets are solved before the backend moves, so an unreachable target stops the stage
+before anything is simulated or written.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata as metadata
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from himpc_cli.backends.base import Backend, Observation
+from himpc_cli.backends.factory import make_backend
+from himpc_cli.collection.circles import Segment, collection_segments, quintic
+from himpc_cli.errors import UserError
+from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.store import ArtifactStore
+
+AXES = ("x", "y", "z")
+SETTLE_TIME = 0.5
+"""Hold at the first target before recording starts [s]."""
+
+
+def _as_object(node: Any) -> Any:
+    return OmegaConf.to_object(node) if isinstance(node, DictConfig) else node
+
+
+def plan_commands(robot: RobotModel, segments: list[Segment],
+                  ik_settings: IKSettings) -> list[np.ndarray]:
+    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK."""
+    ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
+    theta = np.zeros(robot.n_motors)
+    plans = []
+    for segment in segments:
+        try:
+            plan = ik.solve_path(segment.targets, theta)
+        except UnreachableTargetError as exc:
+            raise UserError(f"collection {segment.name}: target unreachable by the approximate "
+                            f"model within the motor bounds: {exc}") from None
+        plans.append(plan)
+        theta = plan[-1]
+    return plans
+
+
+def _approach(theta_goal: np.ndarray, period: float, duration: float) -> np.ndarray:
+    n = max(1, int(round(duration / period)))
+    s = quintic(np.arange(1, n + 1) / n)[:, None]
+    hold = int(round(SETTLE_TIME / period))
+    return np.vstack([s * theta_goal[None, :], np.repeat(theta_goal[None, :], hold, axis=0)])
+
+
+def _row(obs: Observation, command: np.ndarray, p_app: np.ndarray) -> list[float]:
+    return [obs.time, *command, *obs.theta, *obs.theta_dot, *obs.tau, *obs.tau_true,
+            *p_app, *obs.tip, *obs.tip_true]
+
+
+def column_names(n_motors: int) -> list[str]:
+    """Float columns of a simulated dataset, in row order."""
+    motors = range(n_motors)
+    return (["t"] + [f"theta_cmd_{i}" for i in motors] + [f"theta_{i}" for i in motors]
+            + [f"theta_dot_{i}" for i in motors] + [f"tau_{i}" for i in motors]
+            + [f"tau_true_{i}" for i in motors] + [f"p_app_{a}" for a in AXES]
+            + [f"p_{a}" for a in AXES] + [f"p_true_{a}" for a in AXES])
+
+
+def simulate(robot: RobotModel, backend: Backend, segments: list[Segment],
+             plans: list[np.ndarray], period: float, approach_duration: float) -> pd.DataFrame:
+    """Run the planned commands on the backend and return the recorded samples."""
+    rows: list[list[float]] = []
+    trajectories: list[int] = []
+    n_recorded = sum(len(p) for s, p in zip(segments, plans) if s.recorded)
+    fk = robot.approx.casadi_functions[0]
+    with Progress(TextColumn("[bold]collect[/] {task.description}"), BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), transient=False) as progress:
+        task = progress.add_task("approach", total=n_recorded)
+        backend.reset()
+        for command in _approach(plans[0][0], period, approach_duration):
+            backend.step(command, period)
+        for segment, plan in zip(segments, plans):
+            progress.update(task, description=segment.name)
+            for command in plan:
+                obs = backend.step(command, period)
+                if segment.recorded:
+                    p_app = np.asarray(fk(obs.theta)).ravel()
+                    rows.append(_row(obs, command, p_app))
+                    trajectories.append(segment.trajectory)
+                    progress.advance(task)
+    frame = pd.DataFrame(np.asarray(rows), columns=column_names(robot.n_motors))
+    frame.insert(1, "trajectory", np.asarray(trajectories, dtype=np.int64))
+    return frame
+
+
+def assign_split(n: int, test_fraction: float, seed: int) -> np.ndarray:
+    """Point-wise random train/test labels, shape (n,), reproducible from the seed."""
+    rng = np.random.default_rng([seed, 0x5EED])
+    n_test = int(round(test_fraction * n))
+    if n_test < 1 or n - n_test < 2:
+        raise UserError(f"collection.n_samples={n} is too few for a test_fraction of "
+                        f"{test_fraction}")
+    labels = np.full(n, "train", dtype=object)
+    labels[rng.permutation(n)[:n_test]] = "test"
+    return labels
+
+
+def model_error_summary(frame: pd.DataFrame) -> dict[str, float]:
+    """Mean and max distance between the approximate-model tip and the true tip [mm]."""
+    app = frame[[f"p_app_{a}" for a in AXES]].to_numpy()
+    true = frame[[f"p_true_{a}" for a in AXES]].to_numpy()
+    dist = np.linalg.norm(true - app, axis=1) * 1e3
+    per_axis = np.abs(true - app) * 1e3
+    return {"mean_mm": float(dist.mean()), "max_mm": float(dist.max()),
+            **{f"mean_abs_{a}_mm": float(per_axis[:, i].mean()) for i, a in enumerate(AXES)}}
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that shape a dataset."""
+    names = ["himpc", "numpy", "casadi", "dartpy", "pandas", "mcap", "hydra-core"]
+    versions = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
+    """Collect a dataset for the composed ``collect`` config; returns its id."""
+    store = store or ArtifactStore(cfg.paths.root)
+    config_dict = OmegaConf.to_container(cfg, resolve=True)
+    dataset_id = store.dataset_id_for(config_dict)
+    if store.exists("datasets", dataset_id):
+        store.load_dataset(dataset_id)  # verifies checksums before it is reused
+        print(f"dataset {dataset_id} already exists for this config; reusing it")
+        return dataset_id
+    robot = RobotModel(_as_object(cfg.robot))
+    collection = _as_object(cfg.collection)
+    segments = collection_segments(collection)
+    plans = plan_commands(robot, segments, _as_object(cfg.ik))
+    backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise), int(cfg.seed))
+    try:
+        frame = simulate(robot, backend, segments, plans, collection.sample_period,
+                         collection.approach_duration)
+    finally:
+        backend.close()
+    frame.insert(2, "split", assign_split(len(frame), collection.test_fraction, int(cfg.seed)))
+    summary = model_error_summary(frame)
+    manifest = {
+        "source": "simulation",
+        "backend": cfg.backend.kind,
+        "seed": int(cfg.seed),
+        "robot": robot.describe(),
+        "noise": OmegaConf.to_container(cfg.noise, resolve=True),
+        "n_samples": len(frame),
+        "split": {"train": int((frame["split"] == "train").sum()),
+                  "test": int((frame["split"] == "test").sum())},
+        "approx_model_error": summary,
+        "package_versions": package_versions(),
+        "config": config_dict,
+    }
+    store.write_dataset(dataset_id, frame, manifest)
+    print(f"approximate-model tip error along the circles: mean {summary['mean_mm']:.2f} mm, "
+          f"max {summary['max_mm']:.2f} mm")
+    print(dataset_id)
+    return dataset_id
