@@ -88,7 +88,10 @@ class PostureIK:
         lam = self._last_multiplier
         if lam is None:
             jac = np.asarray(self._jac(theta))
-            lam = -np.linalg.lstsq(jac.T, self.hessian @ theta, rcond=None)[0]
+            try:
+                lam = -np.linalg.lstsq(jac.T, self.hessian @ theta, rcond=None)[0]
+            except np.linalg.LinAlgError:
+                return None
         for _ in range(s.max_iterations):
             out = np.asarray(self._kkt(np.concatenate([theta, lam, target]))).ravel()
             residual, kkt = out[:m], out[m:].reshape(m, m, order="F")
@@ -127,7 +130,8 @@ class PostureIK:
         theta = self._newton(target, start)
         if theta is None:
             self._last_multiplier = None
-            theta = self._newton(target, self._solve_lm(target, start)[0])
+            closer = self._solve_lm(target, start)[0]
+            theta = self._newton(target, closer) if np.all(np.isfinite(closer)) else None
         if theta is None:
             raise UnreachableTargetError("no IK solution (Newton on the KKT conditions "
                                          "did not converge)")
