@@ -42,8 +42,7 @@ PATHS = {
 @pytest.mark.parametrize("name", list(PATHS))
 def test_paper_paths_are_reachable_within_bounds(robot: RobotModel, name: str) -> None:
     ik = PostureIK(robot.approx, robot.position_bounds)
-    start = ik.solve(PATHS[name][0], np.zeros(robot.n_motors))[0]
-    thetas = ik.solve_path(PATHS[name], start)
+    thetas = ik.solve_path(PATHS[name], np.zeros(robot.n_motors), far_start=True)
     tips = robot.approx.tip_positions(thetas)
     np.testing.assert_allclose(tips, PATHS[name], atol=1e-9)
     assert np.all(np.abs(thetas) < robot.position_bounds)
@@ -55,12 +54,12 @@ def test_unreachable_target_names_the_point(robot: RobotModel) -> None:
     ik = PostureIK(robot.approx, robot.position_bounds)
     far = np.array([[0.015, 0.0, 0.045], [0.2, 0.0, 0.045]])
     with pytest.raises(UnreachableTargetError, match=r"point 1 at \[200.0, 0.0, 45.0\] mm"):
-        ik.solve_path(far, np.zeros(robot.n_motors))
+        ik.solve_path(far, np.zeros(robot.n_motors), far_start=True)
 
 
 def test_approximate_model_error_is_millimetre_scale(robot: RobotModel) -> None:
     ik = PostureIK(robot.approx, robot.position_bounds)
-    thetas = ik.solve_path(PATHS["training circle 15 mm"], np.zeros(robot.n_motors))
+    thetas = ik.solve_path(PATHS["training circle 15 mm"], np.zeros(robot.n_motors), far_start=True)
     err = np.linalg.norm(robot.true.tip_positions(thetas) - robot.approx.tip_positions(thetas),
                          axis=1)
     assert 0.5e-3 < err.mean() < 10e-3

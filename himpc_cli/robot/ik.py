@@ -120,14 +120,17 @@ class PostureIK:
         null = np.linalg.svd(kkt[n:, :n])[2][3:].T
         return bool(np.all(np.linalg.eigvalsh(null.T @ kkt[:n, :n] @ null) > 0.0))
 
-    def solve(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
+    def solve(self, target: np.ndarray, start: np.ndarray,
+              from_far: bool = False) -> tuple[np.ndarray, float]:
         """θ [rad] (n,) reaching ``target`` [m] (3,), and the residual norm [m].
 
+        ``from_far``: the start is not a neighbouring solution (e.g. the straight home
+        posture), so the Levenberg-Marquardt phase runs first instead of as a fallback.
         Raises ``UnreachableTargetError`` if no solution within the motor bounds is found.
         """
         target = np.asarray(target, dtype=float).reshape(3)
         start = np.asarray(start, dtype=float)
-        theta = self._newton(target, start)
+        theta = None if from_far else self._newton(target, start)
         if theta is None:
             self._last_multiplier = None
             closer = self._solve_lm(target, start)[0]
@@ -209,14 +212,16 @@ class PostureIK:
         candidate = theta + step / scale
         return candidate, target - self._tip(candidate)
 
-    def solve_path(self, targets: np.ndarray, start: np.ndarray) -> np.ndarray:
-        """θ along a path: targets (N, 3) [m] -> motor positions (N, n) [rad]."""
+    def solve_path(self, targets: np.ndarray, start: np.ndarray,
+                   far_start: bool = False) -> np.ndarray:
+        """θ along a path: targets (N, 3) [m] -> motor positions (N, n) [rad]; ``far_start``
+        when ``start`` is not a solution next to the first target (see ``solve``)."""
         out = np.empty((len(targets), np.asarray(start).size))
         self._last_multiplier = None
         theta = np.asarray(start, dtype=float)
         for i, target in enumerate(targets):
             try:
-                theta, _ = self.solve(target, theta)
+                theta, _ = self.solve(target, theta, from_far=(i == 0 and far_start))
             except UnreachableTargetError as exc:
                 point = np.round(np.asarray(target) * 1e3, 3).tolist()
                 raise UnreachableTargetError(f"point {i} at {point} mm: {exc}") from None

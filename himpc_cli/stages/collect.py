@@ -34,18 +34,26 @@ def _as_object(node: Any) -> Any:
     return OmegaConf.to_object(node) if isinstance(node, DictConfig) else node
 
 
-def plan_commands(robot: RobotModel, segments: list[Segment],
-                  ik_settings: IKSettings) -> list[np.ndarray]:
-    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK."""
+def plan_commands(robot: RobotModel, segments: list[Segment], ik_settings: IKSettings,
+                  period: float) -> list[np.ndarray]:
+    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK,
+    checked against the velocity bounds at the command ``period`` [s]."""
     ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
     theta = np.zeros(robot.n_motors)
     plans = []
     for segment in segments:
         try:
-            plan = ik.solve_path(segment.targets, theta)
+            plan = ik.solve_path(segment.targets, theta, far_start=not plans)
         except UnreachableTargetError as exc:
             raise UserError(f"collection {segment.name}: target unreachable by the approximate "
                             f"model within the motor bounds: {exc}") from None
+        previous = theta if plans else plan[0]  # the first point is reached by the approach
+        speeds = np.abs(np.diff(np.vstack([previous, plan]), axis=0)) / period
+        if np.any(speeds > robot.velocity_bounds):
+            k, i = np.unravel_index(np.argmax(speeds / robot.velocity_bounds), speeds.shape)
+            raise UserError(f"collection {segment.name}: point {k} needs motor {i} at "
+                            f"{speeds[k, i]:.1f} rad/s, beyond ±{robot.velocity_bounds[i]:g} "
+                            "rad/s; lengthen collection.sample_period or add samples")
         plans.append(plan)
         theta = plan[-1]
     return plans
@@ -145,7 +153,7 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     robot = RobotModel(_as_object(cfg.robot))
     collection = _as_object(cfg.collection)
     segments = collection_segments(collection)
-    plans = plan_commands(robot, segments, _as_object(cfg.ik))
+    plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period)
     backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise), int(cfg.seed))
     try:
         frame = simulate(robot, backend, segments, plans, collection.sample_period,
