@@ -12,7 +12,12 @@ Public API:
 
 from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
 from .model import TrainedBNN
-from .predictive import Prediction, predict_linearised, predict_linearised_torch, predict_mc
+from .predictive import (
+    Prediction,
+    predict_linearised,
+    predict_linearised_torch,
+    predict_mc,
+)
 from .serialize import from_state, to_state
 from .spec import BNNSpec, TrainConfig, TrainingCurves
 from .train import make_progress, train_bnn_group

@@ -38,9 +38,7 @@ class CasadiBNN:
     mean_var: casadi.Function
 
 
-def network_sx(
-    trained: TrainedBNN, e: int, xn: casadi.SX
-) -> tuple[casadi.SX, casadi.SX]:
+def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, casadi.SX]:
     """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only."""
     sizes = trained.spec.layer_sizes
     w_star, s2 = trained.flat_params(e)

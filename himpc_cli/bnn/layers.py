@@ -12,6 +12,9 @@ dW = sigma * eps is drawn per minibatch and decorrelated per example with random
 with db = sigma_b * eps_b also shared per batch and flipped by s_out (Flipout on the bias,
 seen as a weight row fed by a constant input). For one example the perturbation is exactly
 N(0, sigma^2) whatever the signs are (dW is symmetric); the signs decorrelate examples.
+The sign vectors are shared by the E networks (they are independent models, so this changes
+no network's estimator) and, in training, drawn for a whole epoch in one call: random-number
+generation dominated the step time on this CPU.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import math
 
 import torch
 from torch import nn
-from torch.nn import functional as F  # noqa: N812
+from torch.nn import functional as F
 
 from .functional import TORCH_OPS
 from .spec import BNNSpec
@@ -166,7 +169,11 @@ class BatchedBNN(nn.Module):
         return x.unsqueeze(0).expand(self.spec.n_networks, -1, -1) if x.dim() == 2 else x
 
     def forward(
-        self, x: torch.Tensor, *, sample: bool = True, generator: torch.Generator | None = None
+        self,
+        x: torch.Tensor,
+        *,
+        sample: bool = True,
+        generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Network outputs (E, B); ``sample`` selects a Flipout sample vs the posterior mean."""
         if sample:

@@ -59,15 +59,16 @@ class TrainedBNN:
         """beta^-1 in normalised output units, (E,)."""
         return self.noise_var / self.y_std**2
 
-    def torch_layers(
-        self, dtype: torch.dtype = torch.float64
-    ) -> tuple[TorchLayers, TorchLayers]:
+    def torch_layers(self, dtype: torch.dtype = torch.float64) -> tuple[TorchLayers, TorchLayers]:
         """([(W_mu, b_mu)], [(W_sigma^2, b_sigma^2)]) as tensors, W (E, fi, fo), b (E, 1, fo)."""
         mu: TorchLayers = []
         s2: TorchLayers = []
         for wm, ws, bm, bs in zip(self.w_mu, self.w_sigma, self.b_mu, self.b_sigma, strict=True):
             mu.append(
-                (torch.as_tensor(wm, dtype=dtype), torch.as_tensor(bm, dtype=dtype)[:, None, :])
+                (
+                    torch.as_tensor(wm, dtype=dtype),
+                    torch.as_tensor(bm, dtype=dtype)[:, None, :],
+                )
             )
             s2.append(
                 (
@@ -80,9 +81,7 @@ class TrainedBNN:
     def flat_params(self, e: int) -> tuple[np.ndarray, np.ndarray]:
         """(w* (P,), diag of A^-1 = sigma^2 (P,)) of network e, in functional.py's order."""
         mu = flatten_numpy([(w[e], b[e]) for w, b in zip(self.w_mu, self.b_mu, strict=True)])
-        sg = flatten_numpy(
-            [(w[e], b[e]) for w, b in zip(self.w_sigma, self.b_sigma, strict=True)]
-        )
+        sg = flatten_numpy([(w[e], b[e]) for w, b in zip(self.w_sigma, self.b_sigma, strict=True)])
         return mu, sg**2
 
     # ----------------------------------------------------------- prediction

@@ -89,7 +89,8 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
             non-numeric, NaN/inf, non-positive std, bad metadata).
     """
     if not isinstance(meta, dict):
-        raise ValueError("BNN artifact metadata: expected a JSON object")
+        # ValueError (not TypeError): every bad-artifact case raises ValueError for the CLI
+        raise ValueError("BNN artifact metadata: expected a JSON object")  # noqa: TRY004
     fmt = _meta_field(meta, "format")
     if fmt != FORMAT:
         raise ValueError(f"BNN artifact metadata: format is {fmt!r}, expected {FORMAT!r}")

@@ -225,7 +225,12 @@ class TrainingCurves:
     train_kl: np.ndarray
     val_rmse: np.ndarray
 
-    NAMES: ClassVar[tuple[str, ...]] = ("train_elbo", "train_nll", "train_kl", "val_rmse")
+    NAMES: ClassVar[tuple[str, ...]] = (
+        "train_elbo",
+        "train_nll",
+        "train_kl",
+        "val_rmse",
+    )
 
     @property
     def n_epochs(self) -> int:

@@ -15,6 +15,7 @@ import contextlib
 import math
 import time
 from collections.abc import Iterator
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -25,13 +26,24 @@ from rich.progress import (
     TextColumn,
     TimeElapsedColumn,
 )
+from rich.table import Column
 from torch import nn
-from torch.nn import functional as F  # noqa: N812
+from torch.nn import functional as F
 
 from .layers import BatchedBNN, inverse_softplus, random_signs
 from .model import TrainedBNN
 from .spec import BNNSpec, TrainConfig, TrainingCurves
 from .validate import check_xy, split_sizes
+
+
+class ProgressLike(Protocol):
+    """The part of ``rich.progress.Progress`` used here (a queue proxy can stand in)."""
+
+    def add_task(self, description: str, *, total: float | None, **fields: Any) -> Any:
+        """Register a task; returns its id."""
+
+    def update(self, task_id: Any, *, completed: float, **fields: Any) -> None:
+        """Update a task."""
 
 
 @contextlib.contextmanager
@@ -54,10 +66,10 @@ def make_progress() -> Progress:
     """A rich progress bar layout suited to one task per model group."""
     return Progress(
         TextColumn("[bold]{task.description}"),
-        BarColumn(),
+        BarColumn(bar_width=20),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        TextColumn("{task.fields[metrics]}"),
+        TextColumn("{task.fields[metrics]}", table_column=Column(overflow="fold")),
     )
 
 
@@ -84,7 +96,7 @@ def train_bnn_group(
     train_cfg: TrainConfig | None = None,
     seed: int = 0,
     *,
-    progress: Progress | None = None,
+    progress: ProgressLike | None = None,
     name: str = "bnn",
 ) -> TrainedBNN:
     """Train E = spec.n_networks BNNs at once; network e learns column e of ``y``.
@@ -96,7 +108,8 @@ def train_bnn_group(
         train_cfg: optimisation settings (default ``TrainConfig()``).
         seed: seeds ``torch.manual_seed`` and the ``torch.Generator`` used for the split,
             initialisation, minibatch order and Flipout noise -> reproducible training.
-        progress: a running rich ``Progress`` to add this group's task to; if None and
+        progress: a running rich ``Progress`` (or :class:`ProgressLike`) to add this group's
+            task to; if None and
             ``train_cfg.progress``, a bar is shown for the duration of the call.
         name: task label in the progress bar.
 
@@ -121,7 +134,7 @@ def _train(
     spec: BNNSpec,
     cfg: TrainConfig,
     seed: int,
-    progress: Progress | None,
+    progress: ProgressLike | None,
     name: str,
     n_train: int,
     n_val: int,
@@ -143,9 +156,7 @@ def _train(
 
         model = BatchedBNN(spec, generator=gen, dtype=dt)
         nv0 = spec.noise_var_tuple()
-        nv_norm0 = (
-            np.asarray(nv0) / y_std**2 if nv0 is not None else np.full(n_net, 1e-2)
-        )
+        nv_norm0 = np.asarray(nv0) / y_std**2 if nv0 is not None else np.full(n_net, 1e-2)
         nv_norm0_t = torch.as_tensor(nv_norm0, dtype=dt)
         params = list(model.parameters())
         noise_rho: nn.Parameter | None = None
@@ -215,13 +226,21 @@ def _train(
                         bs[mask] = p.detach()[mask]
             hist["val_rmse"].append(rmse)
             if task is not None and progress is not None:
-                progress.update(task, completed=epoch + 1, metrics=_metrics_text(names, rmse
-                                if np.isfinite(rmse).all() else best_rmse, floor))
+                progress.update(
+                    task,
+                    completed=epoch + 1,
+                    metrics=_metrics_text(
+                        names, rmse if np.isfinite(rmse).all() else best_rmse, floor
+                    ),
+                )
             if (since_best >= cfg.patience).all():
                 break
         if task is not None and progress is not None:
-            progress.update(task, completed=cfg.max_epochs,
-                            metrics=_metrics_text(names, best_rmse, floor) + f" ({epoch + 1} ep)")
+            progress.update(
+                task,
+                completed=cfg.max_epochs,
+                metrics=_metrics_text(names, best_rmse, floor) + f" ({epoch + 1} ep)",
+            )
 
         with torch.no_grad():
             for bs, p in zip(best_state, params, strict=True):

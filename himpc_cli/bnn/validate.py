@@ -54,18 +54,14 @@ def check_finite(a: np.ndarray, what: str, names: Sequence[str] | None = None) -
     )
 
 
-def check_xy(
-    x: object, y: object, spec: BNNSpec
-) -> tuple[np.ndarray, np.ndarray]:
+def check_xy(x: object, y: object, spec: BNNSpec) -> tuple[np.ndarray, np.ndarray]:
     """Validate training inputs/targets against the spec; returns float64 (N, n_in), (N, E)."""
     xa = as_matrix(x, "X")
     ya = as_matrix(y, "Y")
     if xa.shape[1] != spec.n_inputs:
         raise ValueError(f"X has {xa.shape[1]} columns, spec expects n_inputs={spec.n_inputs}")
     if ya.shape[1] != spec.n_networks:
-        raise ValueError(
-            f"Y has {ya.shape[1]} columns, spec expects n_networks={spec.n_networks}"
-        )
+        raise ValueError(f"Y has {ya.shape[1]} columns, spec expects n_networks={spec.n_networks}")
     if xa.shape[0] != ya.shape[0]:
         raise ValueError(f"X has {xa.shape[0]} rows but Y has {ya.shape[0]}")
     check_finite(xa, "X", spec.input_names)
@@ -75,7 +71,7 @@ def check_xy(
 
 def split_sizes(n: int, cfg: TrainConfig) -> tuple[int, int]:
     """(n_train, n_val) for the early-stopping split; ``ValueError`` if too few samples."""
-    n_val = int(round(n * cfg.val_fraction))
+    n_val = round(n * cfg.val_fraction)
     n_train = n - n_val
     if n_val < cfg.min_val_samples or n_train < cfg.min_train_samples:
         need = max(
