@@ -94,7 +94,7 @@ def predict_linearised(trained: TrainedBNN, x: np.ndarray) -> Prediction:
     """Numpy wrapper of :func:`predict_linearised_torch` in float64; x (N, n_in) physical."""
     xa = check_inputs(x, trained.n_inputs, trained.spec.input_names)
     with torch.no_grad():
-        mean, var, epi = predict_linearised_torch(trained, torch.as_tensor(xa))
+        mean, var, epi = predict_linearised_torch(trained, torch.from_numpy(np.array(xa)))
     return Prediction(mean.numpy(), var.numpy(), epi.numpy())
 
 

@@ -85,7 +85,7 @@ def simulate(robot: RobotModel, backend: Backend, segments: list[Segment],
     """Run the planned commands on the backend and return the recorded samples."""
     rows: list[list[float]] = []
     trajectories: list[int] = []
-    n_recorded = sum(len(p) for s, p in zip(segments, plans) if s.recorded)
+    n_recorded = sum(len(p) for s, p in zip(segments, plans, strict=True) if s.recorded)
     fk = robot.approx.casadi_functions[0]
     with Progress(TextColumn("[bold]collect[/] {task.description}"), BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), transient=False) as progress:
@@ -93,7 +93,7 @@ def simulate(robot: RobotModel, backend: Backend, segments: list[Segment],
         backend.reset()
         for command in _approach(plans[0][0], period, approach_duration):
             backend.step(command, period)
-        for segment, plan in zip(segments, plans):
+        for segment, plan in zip(segments, plans, strict=True):
             progress.update(task, description=segment.name)
             for command in plan:
                 obs = backend.step(command, period)

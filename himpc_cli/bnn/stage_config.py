@@ -1,0 +1,73 @@
+"""Typed schema of the ``bnn`` config group: which dataset columns each network group
+learns, its architecture and its training settings (paper II-C, IV-A-1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class NetworkGroupConfig:
+    """One group of independent scalar-output BNNs sharing an input vector."""
+
+    inputs: list[str] = field(default_factory=lambda: [r"theta_\d+"])
+    """Regular expressions (full match) selecting the input columns, in this order; the
+    input dimension comes from the data."""
+    targets: list[str] = field(default_factory=lambda: [r"p_[xyz]"])
+    """Regular expressions selecting the measured output columns; one network each."""
+    baseline: list[str] = field(default_factory=list)
+    """Columns of an approximate model subtracted from the targets (the networks learn the
+    residual, e.g. P_err = P − P_app). If the data has none, the targets are learnt
+    directly (a user's robot without an approximate model)."""
+    hidden: list[int] = field(default_factory=lambda: [20])
+    """Hidden layer widths of each network [-]."""
+    noise_key: str = "tip_position_std"
+    """Key of the dataset manifest's ``noise`` table whose square is β⁻¹ (the paper sets
+    the likelihood variance to the injected noise variance)."""
+    noise_std: float | None = None
+    """Override of the likelihood noise std in target units (m or N·m); None: from the
+    dataset manifest."""
+    learn_noise: bool = False
+    """Learn β⁻¹ instead of fixing it (initialised from the value above)."""
+    prior_precision: float = 1.0
+    """α of the Gaussian prior N(0, α⁻¹ I) on the normalised weights [-]."""
+    rho_init: float = -6.0
+    """Initial ρ of every posterior std σ = softplus(ρ) [-]."""
+    required: bool = True
+    """Fail if the data has no target columns; otherwise the group is skipped."""
+
+
+@dataclass
+class TrainSettings:
+    """Optimisation settings shared by the groups (see ``himpc_cli.bnn.spec.TrainConfig``)."""
+
+    max_epochs: int = 300
+    """Upper bound on training epochs [-]."""
+    batch_size: int = 512
+    """Minibatch size [samples]."""
+    lr: float = 2e-2
+    """Initial Adam learning rate [-]."""
+    lr_final: float = 3e-4
+    """Learning rate reached by exponential decay at ``max_epochs`` [-]."""
+    val_fraction: float = 0.15
+    """Part of the training split held out for early stopping [-]."""
+    patience: int = 40
+    """Epochs without validation improvement before a network stops [-]."""
+    min_delta: float = 1e-3
+    """Relative validation improvement that counts as progress [-]."""
+
+
+@dataclass
+class BNNConfig:
+    """The kinematic error model and the dynamic model of the robot."""
+
+    kinematic: NetworkGroupConfig = field(default_factory=lambda: NetworkGroupConfig(
+        inputs=[r"theta_\d+"], targets=[r"p_[xyz]"], baseline=[r"p_app_[xyz]"],
+        hidden=[20], noise_key="tip_position_std"))
+    """θ → P_err: one 1×20 network per Cartesian axis (paper IV-A-1)."""
+    dynamic: NetworkGroupConfig = field(default_factory=lambda: NetworkGroupConfig(
+        inputs=[r"theta_\d+", r"theta_dot_\d+"], targets=[r"tau_\d+"], baseline=[],
+        hidden=[20, 10], noise_key="motor_torque_std", required=False))
+    """[θ, θ̇] → τ: one 20-10 network per motor torque (paper IV-A-1)."""
+    train: TrainSettings = field(default_factory=TrainSettings)
+    """Training settings."""

@@ -1,0 +1,1 @@
+"""Accuracy and calibration of trained models on their data."""

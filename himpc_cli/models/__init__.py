@@ -1,0 +1,1 @@
+"""Trained model artifacts: the BNN groups with the dataset columns they were fitted on."""
