@@ -1,0 +1,152 @@
+"""The ``himpc`` command line: one small function per stage, no logic.
+
+Stage commands take Hydra overrides as trailing arguments (see ``hydra_bridge``); the
+store commands (``datasets``, ``show``) read the artifact store under ``paths.root``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from himpc_cli.errors import EXIT_USER_ERROR, UserError
+from himpc_cli.hydra_bridge import register_stage
+
+app = typer.Typer(
+    name="himpc",
+    help="BNN models + hierarchical MPC for a tendon-driven surgical robot: the "
+         "experiment pipeline (collect data; later train, evaluate, track, compare).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+register_stage(app, "collect", "collect", "himpc_cli.stages.collect:run_collect",
+               help="Drive the simulated robot along the training circles and store the "
+                    "samples as a versioned dataset; prints the dataset id.")
+
+RootOption = Annotated[Path | None, typer.Option(
+    "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
+                   "i.e. data/ at the repository root).", show_default=False)]
+
+
+def default_root() -> Path:
+    """``paths.root`` of the default paths config, resolved."""
+    from omegaconf import OmegaConf
+
+    from himpc_cli.config.schema import CONF_DIR, PathsConfig
+
+    raw = OmegaConf.load(CONF_DIR / "paths" / "default.yaml")
+    raw.pop("defaults", None)
+    cfg = OmegaConf.merge(OmegaConf.structured(PathsConfig), raw)
+    return Path(str(OmegaConf.to_container(cfg, resolve=True)["root"]))
+
+
+def _store(root: Path | None) -> Any:
+    from himpc_cli.store import ArtifactStore
+
+    return ArtifactStore(root if root is not None else default_root())
+
+
+def _fail(exc: UserError) -> None:
+    print(f"error: {exc}", file=sys.stderr)
+    raise typer.Exit(EXIT_USER_ERROR)
+
+
+@app.command("datasets")
+def datasets(root: RootOption = None) -> None:
+    """List the stored datasets, oldest first."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from himpc_cli.store.datasets import KIND, summarize
+
+    store = _store(root)
+    try:
+        manifests = store.list(KIND)
+    except UserError as exc:
+        _fail(exc)
+    console = Console()
+    if not manifests:
+        console.print(f"no datasets in {store.kind_dir(KIND)}")
+        return
+    table = Table(title=f"datasets in {store.kind_dir(KIND)}")
+    for column in ("id", "created", "n_samples", "robot", "source", "config"):
+        table.add_column(column, justify="right" if column == "n_samples" else "left",
+                         no_wrap=column in ("id", "created"))
+    for manifest in manifests:
+        table.add_row(*summarize(manifest).values())
+    console.print(table)
+
+
+def _column_groups(columns: list[str]) -> str:
+    from himpc_cli.store.mcap_io import layout_for
+
+    layout = layout_for(columns)
+    parts = [f"{b}_{{0..{len(c) - 1}}}" for b, c in layout.vectors.items()]
+    parts += [f"{b}_{{x,y,z}}" for b in layout.points]
+    return ", ".join(layout.scalars + parts)
+
+
+@app.command("show")
+def show(
+    ref: Annotated[str, typer.Argument(help="Dataset id, unique id prefix, or 'latest'.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the manifest as JSON.")] = False,
+    root: RootOption = None,
+) -> None:
+    """Show a stored dataset's manifest (files are verified against their checksums)."""
+    from himpc_cli.store.datasets import KIND
+
+    store = _store(root)
+    try:
+        manifest = store.verify(KIND, store.resolve(KIND, ref))
+    except UserError as exc:
+        _fail(exc)
+    if as_json:
+        print(json.dumps(manifest, indent=2))
+        return
+    from rich.console import Console
+
+    console = Console()
+    robot = manifest.get("robot") or {}
+    noise = manifest.get("noise") or {}
+    config = manifest.get("config") or {}
+    lines = [
+        ("id", manifest.get("id")),
+        ("created", manifest.get("created")),
+        ("path", store.path(KIND, manifest["id"])),
+        ("source", manifest.get("source")),
+        ("robot", f"{robot.get('name', '?')} ({robot.get('n_motors', '?')} motors: "
+                  f"{', '.join(robot.get('motor_names', []))})"),
+        ("noise", ", ".join(f"{k}={v:g}" for k, v in noise.items()
+                            if isinstance(v, int | float)) or "-"),
+        ("seed", manifest.get("seed", config.get("seed"))),
+        ("samples", manifest.get("n_samples")),
+        ("split", ", ".join(f"{k} {v}" for k, v in (manifest.get("split") or {}).items())),
+        ("columns", _column_groups(manifest.get("columns") or [])),
+        ("lineage", json.dumps(manifest.get("lineage", {}))),
+    ]
+    if "approx_model_error" in manifest:
+        err = manifest["approx_model_error"]
+        lines.append(("model error", f"mean {err.get('mean_mm', float('nan')):.3f} mm, "
+                                     f"max {err.get('max_mm', float('nan')):.3f} mm"))
+    for key, value in lines:
+        console.print(f"[bold]{key:>12}[/]  {value}", highlight=False)
+    console.print(f"[bold]{'files':>12}[/]  (verified)", highlight=False)
+    for name, entry in manifest["files"].items():
+        console.print(f"{'':>14}{name}  {entry['bytes']:>10,d} B  sha256 {entry['sha256'][:16]}…",
+                      highlight=False)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,94 @@
+"""Typed schemas of every stage's config, registered in Hydra's ConfigStore.
+
+Pattern (Hydra docs, "Structured Configs as schemas"): each group yaml under ``conf/``
+starts with ``defaults: [<group>_schema, _self_]`` so Hydra validates its values against
+the dataclass stored here as ``<group>/<group>_schema``; each stage's primary config
+starts with ``<stage>_schema`` (the stage dataclass) so unknown keys and wrong types
+anywhere are rejected at composition time.
+
+``paths.root`` defaults to ``${himpc_repo_root:}/data``; ``himpc_repo_root`` is an
+OmegaConf resolver returning the repository root (the directory holding ``conf/``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
+
+from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
+from himpc_cli.config.collection import CollectionConfig
+from himpc_cli.robot.config import RobotConfig
+from himpc_cli.robot.ik import IKSettings
+
+REPO_ROOT: Path = Path(__file__).resolve().parents[2]
+"""Repository root: the parent of the ``himpc_cli`` package (editable install)."""
+CONF_DIR: Path = REPO_ROOT / "conf"
+"""Directory of the Hydra config tree."""
+
+
+def _repo_root() -> str:
+    return str(REPO_ROOT)
+
+
+if not OmegaConf.has_resolver("himpc_repo_root"):
+    OmegaConf.register_new_resolver("himpc_repo_root", _repo_root)
+
+
+@dataclass
+class PathsConfig:
+    """Where artifacts and Hydra run records go (group ``paths``)."""
+
+    root: str = "${himpc_repo_root:}/data"
+    """Root of the artifact store: ``<root>/datasets/<id>/``, later ``models/`` and
+    ``runs/``; Hydra run records under ``<root>/hydra/``, multirun sweeps under
+    ``<root>/sweeps/``. Relative paths are relative to the working directory.
+    Default: ``data/`` at the repository root."""
+
+
+@dataclass
+class CollectStageConfig:
+    """Config of ``himpc collect``: drive the simulated robot along the training circles
+    and store the samples as a dataset (paper IV-A-1)."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    """The robot (group ``robot``): geometry, transmission, motor bounds."""
+    backend: DartBackendConfig = field(default_factory=DartBackendConfig)
+    """The backend that executes the commands (group ``backend``)."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    """Measurement noise added to the recorded tip positions and torques (group ``noise``)."""
+    collection: CollectionConfig = field(default_factory=CollectionConfig)
+    """The commanded trajectories and sampling (group ``collection``)."""
+    ik: IKSettings = field(default_factory=IKSettings)
+    """Inverse-kinematics settings used to compute the motor commands."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Where the dataset is written (group ``paths``); not part of the dataset id."""
+    seed: int = 0
+    """Seed of the measurement noise and of the train/test split [-]."""
+
+
+GROUP_SCHEMAS: dict[str, type] = {
+    "robot": RobotConfig,
+    "backend": DartBackendConfig,
+    "noise": NoiseConfig,
+    "collection": CollectionConfig,
+    "paths": PathsConfig,
+}
+"""Config group -> dataclass validating each of its options."""
+
+STAGE_SCHEMAS: dict[str, type] = {"collect": CollectStageConfig}
+"""Primary config name -> dataclass of the whole stage config."""
+
+
+def register_configs() -> None:
+    """Store every schema in Hydra's ConfigStore (idempotent: re-storing replaces)."""
+    cs = ConfigStore.instance()
+    for group, node in GROUP_SCHEMAS.items():
+        cs.store(group=group, name=f"{group}_schema", node=node)
+    for name, node in STAGE_SCHEMAS.items():
+        cs.store(name=f"{name}_schema", node=node)
+
+
+register_configs()

@@ -1,0 +1,245 @@
+"""Semantic checks of a composed stage config, beyond what the typed schemas enforce.
+
+Hydra and the dataclass schemas already reject unknown keys and wrong types; this module
+rejects values that are well-typed but meaningless (a negative sample count, negative
+noise, list lengths that do not match the robot, ...). Every failure raises ``UserError``
+naming the dotted field, e.g. ``collection.n_samples: must be a positive integer, got -5``.
+
+``validate_config`` checks whichever sections a stage config has (``robot``,
+``backend``, ``noise``, ``collection``, ``ik``, ``paths``, ``seed``), so later stages reuse
+it as long as they keep these section names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from himpc_cli.errors import UserError
+
+MAX_TIME_STEP = 1e-3
+"""Largest internal simulation step accepted [s] (paper: at most 1 ms)."""
+KNOWN_SOURCES = ("simulation",)
+"""Values of ``collection.source`` the collect stage implements."""
+
+
+def _fail(field: str, message: str) -> None:
+    raise UserError(f"{field}: {message}")
+
+
+def _finite(field: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        _fail(field, f"must be a finite number, got {value!r}")
+    return float(value)
+
+
+def positive(field: str, value: Any) -> None:
+    """``value`` > 0 and finite."""
+    if _finite(field, value) <= 0.0:
+        _fail(field, f"must be > 0, got {value!r}")
+
+
+def non_negative(field: str, value: Any) -> None:
+    """``value`` >= 0 and finite."""
+    if _finite(field, value) < 0.0:
+        _fail(field, f"must be >= 0, got {value!r}")
+
+
+def positive_int(field: str, value: Any) -> None:
+    """``value`` an integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        _fail(field, f"must be a positive integer, got {value!r}")
+
+
+def length(field: str, values: Sequence[Any], expected: int, what: str) -> None:
+    """``len(values) == expected``; ``what`` says where ``expected`` comes from."""
+    if len(values) != expected:
+        _fail(field, f"needs {expected} entries ({what}), got {len(values)}")
+
+
+def each(check: Any, field: str, values: Sequence[Any]) -> None:
+    """Apply ``check(field[i], value)`` to every entry."""
+    for i, value in enumerate(values):
+        check(f"{field}[{i}]", value)
+
+
+def check_robot(robot: Any) -> None:
+    """Robot description: list lengths consistent with the motor and joint counts,
+    positive geometry and bounds, valid active motors, a well-formed transmission."""
+    n_motors = len(robot.motor_names)
+    n_joints = len(robot.joint_names)
+    if n_motors < 1:
+        _fail("robot.motor_names", "needs at least one motor")
+    for name in ("motor_position_bounds", "motor_velocity_bounds", "motor_torque_bounds"):
+        values = getattr(robot, name)
+        length(f"robot.{name}", values, n_motors, "one per motor in robot.motor_names")
+        each(positive, f"robot.{name}", values)
+    for name in ("dh_alpha", "dh_theta_offset", "link_lengths", "link_length_errors",
+                 "link_masses", "joint_damping"):
+        length(f"robot.{name}", getattr(robot, name), n_joints,
+               "one per joint in robot.joint_names")
+    each(_finite, "robot.dh_alpha", robot.dh_alpha)
+    each(_finite, "robot.dh_theta_offset", robot.dh_theta_offset)
+    each(positive, "robot.link_lengths", robot.link_lengths)
+    each(_finite, "robot.link_length_errors", robot.link_length_errors)
+    for i, (true, err) in enumerate(zip(robot.link_lengths, robot.link_length_errors,
+                                        strict=True)):
+        if true + err <= 0.0:
+            _fail(f"robot.link_length_errors[{i}]",
+                  f"makes the approximate link length {true + err!r} m <= 0")
+    each(positive, "robot.link_masses", robot.link_masses)
+    each(non_negative, "robot.joint_damping", robot.joint_damping)
+    positive("robot.link_radius", robot.link_radius)
+    length("robot.gravity", robot.gravity, 3, "a 3-D vector [m/s²]")
+    each(_finite, "robot.gravity", robot.gravity)
+    active = list(robot.active_motors)
+    if not active:
+        _fail("robot.active_motors", "needs at least one motor")
+    if len(set(active)) != len(active):
+        _fail("robot.active_motors", f"has repeated motors: {active}")
+    for i, m in enumerate(active):
+        if not 0 <= m < n_motors:
+            _fail(f"robot.active_motors[{i}]", f"motor {m} does not exist (0..{n_motors - 1})")
+    if active != sorted(active):
+        _fail("robot.active_motors", f"must be in increasing order, got {active}")
+    _check_transmission(robot.transmission, n_motors, n_joints)
+
+
+def _check_transmission(tr: Any, n_motors: int, n_joints: int) -> None:
+    positive("robot.transmission.roll_gear_ratio", tr.roll_gear_ratio)
+    length("robot.transmission.capstan_radius", tr.capstan_radius, n_motors, "one per motor")
+    length("robot.transmission.gear_ratio", tr.gear_ratio, n_motors, "one per motor")
+    each(positive, "robot.transmission.gear_ratio", tr.gear_ratio)
+    n_tendons = n_joints - 1
+    length("robot.transmission.tendon_motor", tr.tendon_motor, n_tendons,
+           "one per joint after the roll")
+    length("robot.transmission.capstan_coupling", tr.capstan_coupling, n_tendons,
+           "one per joint after the roll")
+    each(positive, "robot.transmission.capstan_coupling", tr.capstan_coupling)
+    for i, m in enumerate(tr.tendon_motor):
+        if not 1 <= m < n_motors:
+            _fail(f"robot.transmission.tendon_motor[{i}]",
+                  f"motor {m} is not a tendon motor (1..{n_motors - 1})")
+        positive(f"robot.transmission.capstan_radius[{m}]", tr.capstan_radius[m])
+    length("robot.transmission.tendon_offsets", tr.tendon_offsets, n_tendons,
+           "a square matrix, one row per joint after the roll")
+    for k, row in enumerate(tr.tendon_offsets):
+        length(f"robot.transmission.tendon_offsets[{k}]", row, n_tendons, "one per tendon joint")
+        each(non_negative, f"robot.transmission.tendon_offsets[{k}]", row)
+        if row[k] <= 0.0:
+            _fail(f"robot.transmission.tendon_offsets[{k}][{k}]",
+                  "the diagonal (a tendon's own joint) must be > 0")
+        if any(v != 0.0 for v in row[k + 1:]):
+            _fail(f"robot.transmission.tendon_offsets[{k}]",
+                  "must be lower-triangular (a tendon does not cross distal joints)")
+
+
+def check_backend(backend: Any, n_joints: int | None) -> None:
+    """Backend: time step in (0, 1 ms], one servo gain per joint, gains >= 0."""
+    if not isinstance(backend.kind, str) or not backend.kind:
+        _fail("backend.kind", "must name a backend")
+    if hasattr(backend, "time_step"):
+        positive("backend.time_step", backend.time_step)
+        if backend.time_step > MAX_TIME_STEP:
+            _fail("backend.time_step", f"must be at most {MAX_TIME_STEP:g} s, "
+                                       f"got {backend.time_step!r}")
+    for name in ("servo_stiffness", "servo_damping"):
+        if hasattr(backend, name):
+            values = getattr(backend, name)
+            if n_joints is not None:
+                length(f"backend.{name}", values, n_joints, "one per joint in robot.joint_names")
+            each(non_negative, f"backend.{name}", values)
+
+
+def check_noise(noise: Any) -> None:
+    """Noise: every standard deviation finite and >= 0."""
+    for name, value in vars(noise).items():
+        if name.endswith("_std"):
+            non_negative(f"noise.{name}", value)
+
+
+def check_collection(collection: Any, time_step: float | None) -> None:
+    """Collection: positive counts, periods and radii; test fraction in (0, 1)."""
+    if collection.source not in KNOWN_SOURCES:
+        _fail("collection.source", f"unknown source {collection.source!r} "
+                                   f"(known: {', '.join(KNOWN_SOURCES)})")
+    positive_int("collection.n_samples", collection.n_samples)
+    positive("collection.sample_period", collection.sample_period)
+    if time_step is not None and collection.sample_period < time_step:
+        _fail("collection.sample_period", f"must be >= backend.time_step ({time_step:g} s), "
+                                          f"got {collection.sample_period!r}")
+    if not collection.radii:
+        _fail("collection.radii", "needs at least one circle")
+    each(positive, "collection.radii", collection.radii)
+    if collection.n_samples < len(collection.radii):
+        _fail("collection.n_samples", f"must be at least one per circle "
+                                      f"({len(collection.radii)}), got {collection.n_samples}")
+    length("collection.center", collection.center, 3, "a 3-D point [m]")
+    each(_finite, "collection.center", collection.center)
+    non_negative("collection.z_amplitude", collection.z_amplitude)
+    non_negative("collection.z_periods_per_circle", collection.z_periods_per_circle)
+    non_negative("collection.approach_duration", collection.approach_duration)
+    fraction = _finite("collection.test_fraction", collection.test_fraction)
+    if not 0.0 < fraction < 1.0:
+        _fail("collection.test_fraction", f"must be in (0, 1), got {collection.test_fraction!r}")
+
+
+def check_ik(ik: Any, n_active: int | None) -> None:
+    """IK settings: one positive posture weight per active motor, positive tolerances."""
+    if n_active is not None and len(ik.posture_weights) < n_active:
+        _fail("ik.posture_weights", f"needs at least {n_active} entries "
+                                    f"(one per active motor), got {len(ik.posture_weights)}")
+    each(positive, "ik.posture_weights", ik.posture_weights)
+    positive("ik.tolerance", ik.tolerance)
+    positive("ik.position_weight", ik.position_weight)
+    positive("ik.posture_tolerance", ik.posture_tolerance)
+    positive_int("ik.max_iterations", ik.max_iterations)
+    positive("ik.max_step", ik.max_step)
+
+
+def validate_config(cfg: Any) -> None:
+    """Check every known section of a stage config (a DictConfig or the schema object).
+
+    Raises ``UserError`` naming the first offending field.
+    """
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_object(cfg)
+    robot = getattr(cfg, "robot", None)
+    n_joints = n_active = None
+    if robot is not None:
+        check_robot(robot)
+        n_joints = len(robot.joint_names)
+        n_active = len(robot.active_motors)
+        _check_transmission_map(robot)
+    backend = getattr(cfg, "backend", None)
+    if backend is not None:
+        check_backend(backend, n_joints)
+    if getattr(cfg, "noise", None) is not None:
+        check_noise(cfg.noise)
+    if getattr(cfg, "collection", None) is not None:
+        check_collection(cfg.collection, getattr(backend, "time_step", None))
+    if getattr(cfg, "ik", None) is not None:
+        check_ik(cfg.ik, n_active)
+    if getattr(cfg, "paths", None) is not None and not str(cfg.paths.root).strip():
+        _fail("paths.root", "must be a directory path")
+    seed = getattr(cfg, "seed", None)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        _fail("seed", f"must be an integer >= 0, got {seed!r}")
+
+
+def _check_transmission_map(robot: Any) -> None:
+    """The tendon map must be defined over the whole motor bound box (|Mθ| < 1)."""
+    from himpc_cli.robot.transmission import Transmission
+
+    try:
+        transmission = Transmission(robot)
+        worst = transmission.max_sine_over_bounds(
+            [robot.motor_position_bounds[i] for i in robot.active_motors])
+    except (ValueError, IndexError, ZeroDivisionError) as exc:
+        raise UserError(f"robot.transmission: {exc}") from None
+    if not worst < 1.0:
+        _fail("robot.motor_position_bounds",
+              f"exceed the range of the tendon transmission (max |Mθ| = {worst:.3g} >= 1)")

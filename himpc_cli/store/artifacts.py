@@ -1,0 +1,376 @@
+"""Immutable, atomically written, content-addressed artifacts.
+
+Layout: ``<root>/<kind>/<id>/`` holding the artifact's files and ``manifest.json``
+(kinds: ``datasets``; later ``models`` and ``runs``).
+
+Write protocol (``write_artifact``):
+
+1. create ``<root>/<kind>/.tmp-<id>-<host>-<pid>-<random>/`` and write every file there,
+   fsynced, read-only;
+2. write ``manifest.json`` LAST, holding the sha256 and size of every file;
+3. rename the temp dir to ``<root>/<kind>/<id>/`` (one atomic ``rename``; it fails if
+   the id exists, so two concurrent writers cannot mix files).
+
+A crash at any point leaves at most a ``.tmp-*`` dir, which listing ignores and a later
+write removes once stale (its writer process is gone, or it is older than a day). An
+artifact that exists is never rewritten: writing an existing id verifies it and reuses it.
+
+Loading never modifies anything; it verifies every file against the manifest and raises
+``UserError`` naming the id, file or manifest that is missing, unparsable or corrupt.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import errno
+import hashlib
+import importlib.metadata as metadata
+import json
+import math
+import os
+import platform
+import secrets
+import shutil
+import socket
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from himpc_cli.errors import UserError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+MANIFEST = "manifest.json"
+"""Name of the manifest inside every artifact dir."""
+TMP_PREFIX = ".tmp-"
+"""Prefix of in-progress (or crashed) artifact dirs; never listed."""
+STALE_TMP_AGE_S = 24 * 3600.0
+"""Age after which a temp dir of another host counts as stale [s]."""
+ID_PREFIX: dict[str, str] = {"datasets": "ds", "models": "md", "runs": "run"}
+"""Id prefix per artifact kind."""
+SCHEMA_VERSION = 1
+"""Version of the manifest layout written here."""
+VERSIONED_PACKAGES = ("himpc", "numpy", "pandas", "torch", "casadi", "dartpy", "mcap",
+                      "hydra-core", "omegaconf")
+"""Packages whose versions every manifest records."""
+
+FileSource = bytes | Callable[[Path], None]
+"""Content of one artifact file: the bytes, or a writer called with the target path."""
+
+
+def to_plain(obj: Any) -> Any:
+    """JSON-able plain data from dataclasses, OmegaConf containers, tuples, paths."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+
+        if isinstance(obj, DictConfig | ListConfig):
+            return to_plain(OmegaConf.to_container(obj, resolve=True))
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return to_plain(asdict(obj))
+    if isinstance(obj, Mapping):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "item") and callable(obj.item):  # numpy scalars
+        return obj.item()
+    return obj
+
+
+def canonical_json(obj: Any) -> bytes:
+    """Canonical UTF-8 JSON of ``obj``: sorted keys, no whitespace, floats as ``repr``
+    (exact), tuples as lists. Non-finite floats are rejected (no canonical form)."""
+    plain = to_plain(obj)
+
+    def check(value: Any) -> None:
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"non-finite float {value!r} has no canonical JSON form")
+        if isinstance(value, dict):
+            for v in value.values():
+                check(v)
+        elif isinstance(value, list):
+            for v in value:
+                check(v)
+
+    check(plain)
+    return json.dumps(plain, sort_keys=True, separators=(",", ":"),
+                      ensure_ascii=True).encode()
+
+
+def content_id(kind: str, content: Any) -> str:
+    """``<prefix>-<12 hex>``: the first 48 bits of sha256(canonical_json(content))."""
+    prefix = ID_PREFIX.get(kind, kind.rstrip("s"))
+    return f"{prefix}-{hashlib.sha256(canonical_json(content)).hexdigest()[:12]}"
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def package_versions(names: tuple[str, ...] = VERSIONED_PACKAGES) -> dict[str, str]:
+    """Installed versions of ``names`` (``"not installed"`` if absent) and of Python."""
+    versions = {"python": platform.python_version()}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def utc_now() -> str:
+    """ISO-8601 UTC timestamp with microseconds, e.g. ``2025-01-31T12:00:00.123456Z``."""
+    return dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _host() -> str:
+    """Host name without '-' (the temp-dir name separator)."""
+    return socket.gethostname().replace("-", "_") or "host"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class ArtifactStore:
+    """Artifacts of every kind under one root directory (``paths.root``)."""
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root).expanduser().absolute()
+
+    def __repr__(self) -> str:
+        return f"ArtifactStore({str(self.root)!r})"
+
+    # ----------------------------------------------------------------- locations
+    def kind_dir(self, kind: str) -> Path:
+        """``<root>/<kind>``."""
+        if not kind or "/" in kind or kind.startswith("."):
+            raise ValueError(f"bad artifact kind {kind!r}")
+        return self.root / kind
+
+    def path(self, kind: str, artifact_id: str) -> Path:
+        """``<root>/<kind>/<id>`` (whether or not it exists)."""
+        if not artifact_id or "/" in artifact_id or artifact_id.startswith("."):
+            raise UserError(f"bad {kind} id {artifact_id!r}")
+        return self.kind_dir(kind) / artifact_id
+
+    def exists(self, kind: str, artifact_id: str) -> bool:
+        """Whether a complete artifact (its dir with a manifest) exists."""
+        return (self.path(kind, artifact_id) / MANIFEST).is_file()
+
+    # ----------------------------------------------------------------- writing
+    def write_artifact(self, kind: str, artifact_id: str, files: Mapping[str, FileSource],
+                       manifest: Mapping[str, Any]) -> Path:
+        """Write an artifact atomically (see module docstring); returns its dir.
+
+        ``files`` maps file names (no directories) to bytes or to a writer
+        ``f(path) -> None``. ``manifest`` is extended with ``id``, ``kind``,
+        ``created``, ``schema_version``, ``software`` (unless given) and ``files``
+        ({name: {sha256, bytes}}). If the id already exists the existing artifact is
+        verified and reused (nothing is written).
+        """
+        final = self.path(kind, artifact_id)
+        if self.exists(kind, artifact_id):
+            self.verify(kind, artifact_id)
+            return final
+        for name in files:
+            if name == MANIFEST or not name or "/" in name or name.startswith("."):
+                raise ValueError(f"bad artifact file name {name!r}")
+        kind_dir = self.kind_dir(kind)
+        kind_dir.mkdir(parents=True, exist_ok=True)
+        self.clean_stale_tmp(kind)
+        tmp = kind_dir / (f"{TMP_PREFIX}{artifact_id}-{_host()}-{os.getpid()}"
+                          f"-{secrets.token_hex(4)}")
+        tmp.mkdir()
+        try:
+            entries = {}
+            for name, source in files.items():
+                target = tmp / name
+                if callable(source):
+                    source(target)
+                else:
+                    target.write_bytes(bytes(source))
+                with open(target, "rb+") as f:
+                    os.fsync(f.fileno())
+                entries[name] = {"sha256": sha256_file(target), "bytes": target.stat().st_size}
+                target.chmod(0o444)
+            full = dict(manifest)
+            full.update({"id": artifact_id, "kind": kind, "schema_version": SCHEMA_VERSION,
+                         "created": utc_now(), "files": entries})
+            full.setdefault("software", package_versions())
+            text = json.dumps(to_plain(full), indent=2, sort_keys=False) + "\n"
+            manifest_path = tmp / MANIFEST
+            with open(manifest_path, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            manifest_path.chmod(0o444)
+            _fsync_dir(tmp)
+            try:
+                os.rename(tmp, final)
+            except OSError as exc:
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY) or not self.exists(
+                        kind, artifact_id):
+                    raise
+                # a concurrent writer of the same content finished first: reuse its result
+                shutil.rmtree(tmp, ignore_errors=True)
+                self.verify(kind, artifact_id)
+                return final
+            _fsync_dir(kind_dir)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return final
+
+    def clean_stale_tmp(self, kind: str) -> list[Path]:
+        """Remove temp dirs left by crashed writers (their process on this host is gone,
+        or they are older than ``STALE_TMP_AGE_S``); returns the removed dirs."""
+        kind_dir = self.kind_dir(kind)
+        if not kind_dir.is_dir():
+            return []
+        host = _host()
+        removed = []
+        for tmp in kind_dir.glob(f"{TMP_PREFIX}*"):
+            parts = tmp.name.rsplit("-", 3)
+            stale = False
+            try:
+                age = time.time() - tmp.stat().st_mtime
+            except OSError:
+                continue
+            if len(parts) == 4 and parts[1] == host and parts[2].isdigit():
+                stale = not _pid_alive(int(parts[2]))
+            if age > STALE_TMP_AGE_S:
+                stale = True
+            if stale:
+                shutil.rmtree(tmp, ignore_errors=True)
+                removed.append(tmp)
+        return removed
+
+    # ----------------------------------------------------------------- reading
+    def read_manifest(self, kind: str, artifact_id: str) -> dict[str, Any]:
+        """The parsed manifest of an artifact (files are not checked)."""
+        folder = self.path(kind, artifact_id)
+        if not folder.is_dir():
+            raise UserError(f"no {kind[:-1] if kind.endswith('s') else kind} "
+                            f"'{artifact_id}' in {self.kind_dir(kind)}")
+        path = folder / MANIFEST
+        if not path.is_file():
+            raise UserError(f"{path}: manifest missing (incomplete or damaged artifact)")
+        try:
+            manifest = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise UserError(f"{path}: manifest unreadable: {exc}") from None
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
+            raise UserError(f"{path}: manifest malformed (no 'files' table)")
+        if manifest.get("id") != artifact_id:
+            raise UserError(f"{path}: manifest id {manifest.get('id')!r} does not match "
+                            f"the directory name '{artifact_id}'")
+        return manifest
+
+    def verify(self, kind: str, artifact_id: str) -> dict[str, Any]:
+        """Check every file against the manifest's sha256 and size; returns the manifest."""
+        manifest = self.read_manifest(kind, artifact_id)
+        folder = self.path(kind, artifact_id)
+        for name, entry in manifest["files"].items():
+            path = folder / name
+            if not path.is_file():
+                raise UserError(f"{path}: file missing from {kind} '{artifact_id}'")
+            expected = entry.get("sha256") if isinstance(entry, dict) else None
+            try:
+                actual = sha256_file(path)
+            except OSError as exc:
+                raise UserError(f"{path}: unreadable: {exc}") from None
+            if actual != expected:
+                raise UserError(f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
+                                f"manifest's {str(expected)[:12]}…)")
+        return manifest
+
+    def list(self, kind: str) -> list[dict[str, Any]]:
+        """Manifests of every complete artifact of ``kind``, oldest first by ``created``.
+
+        Temp dirs are skipped; an artifact whose manifest cannot be read is listed as
+        ``{"id": <dir name>, "error": <message>}`` (sorted first) so it stays visible.
+        """
+        kind_dir = self.kind_dir(kind)
+        if not kind_dir.is_dir():
+            return []
+        out = []
+        for folder in sorted(kind_dir.iterdir()):
+            if folder.name.startswith(".") or not folder.is_dir():
+                continue
+            try:
+                out.append(self.read_manifest(kind, folder.name))
+            except UserError as exc:
+                out.append({"id": folder.name, "error": str(exc)})
+        return sorted(out, key=lambda m: (str(m.get("created", "")), m["id"]))
+
+    def resolve(self, kind: str, ref: str) -> str:
+        """The id meant by ``ref``: ``latest`` (newest ``created``), an exact id, or a
+        unique prefix of one."""
+        ref = ref.strip()
+        if ref == "latest":
+            valid = [m for m in self.list(kind) if "error" not in m]
+            if not valid:
+                raise UserError(f"no {kind} in {self.kind_dir(kind)} ('latest' resolves to "
+                                "nothing)")
+            return str(valid[-1]["id"])
+        if self.path(kind, ref).is_dir():
+            return ref
+        kind_dir = self.kind_dir(kind)
+        matches = sorted(p.name for p in kind_dir.glob(f"{ref}*")
+                         if p.is_dir() and not p.name.startswith(".")) if kind_dir.is_dir() else []
+        if len(matches) == 1 and len(ref) >= 4:
+            return matches[0]
+        if len(matches) > 1:
+            raise UserError(f"{kind} id '{ref}' is ambiguous in {kind_dir}: "
+                            f"{', '.join(matches[:5])}")
+        raise UserError(f"no {kind[:-1] if kind.endswith('s') else kind} '{ref}' in {kind_dir}")
+
+    # ----------------------------------------------------------------- datasets
+    def dataset_id_for(self, config: Any) -> str:
+        """Content-derived dataset id of a resolved stage config (``paths`` and
+        ``hydra`` excluded): same config and seed -> same id."""
+        from himpc_cli.store.datasets import dataset_id_for
+
+        return dataset_id_for(config)
+
+    def write_dataset(self, dataset_id: str, frame: pd.DataFrame,
+                      manifest_extra: Mapping[str, Any]) -> Path:
+        """Write ``frame`` as dataset ``dataset_id`` (MCAP + exact columnar copy +
+        manifest); reuses an existing one. Returns the dataset dir."""
+        from himpc_cli.store.datasets import write_dataset
+
+        return write_dataset(self, dataset_id, frame, manifest_extra)
+
+    def load_dataset(self, ref: str) -> tuple[pd.DataFrame, dict[str, Any]]:
+        """The verified samples and manifest of dataset ``ref`` (id, prefix or ``latest``)."""
+        from himpc_cli.store.datasets import load_dataset
+
+        return load_dataset(self, ref)

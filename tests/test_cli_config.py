@@ -1,0 +1,54 @@
+"""The config tree: group yamls equal their schema defaults, the real-robot variant."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from omegaconf import OmegaConf
+
+from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
+from himpc_cli.config.collection import CollectionConfig
+from himpc_cli.config.schema import CONF_DIR, REPO_ROOT, CollectStageConfig
+from himpc_cli.hydra_bridge import compose_config, split_hydra
+from himpc_cli.robot.config import RobotConfig
+
+
+def composed(*overrides: str) -> CollectStageConfig:
+    job, _ = split_hydra(compose_config("collect", list(overrides)))
+    return OmegaConf.to_object(job)
+
+
+def test_default_groups_equal_schema_defaults():
+    cfg = composed()
+    assert isinstance(cfg, CollectStageConfig)
+    assert cfg.robot == RobotConfig()
+    assert cfg.backend == DartBackendConfig()
+    assert cfg.noise == NoiseConfig()
+    assert cfg.collection == CollectionConfig()
+    assert cfg.paths.root == str(REPO_ROOT / "data")
+    assert cfg.seed == 0
+
+
+def test_smoke_collection():
+    assert composed("collection=smoke").collection == dataclasses.replace(
+        CollectionConfig(), n_samples=300, sample_period=0.2)
+
+
+def test_real_robot_changes_only_its_fields():
+    real = composed("robot=micro_iges_real").robot
+    expected = dataclasses.replace(RobotConfig(), name="micro_iges_real",
+                                   active_motors=[1, 2, 3, 4],
+                                   motor_torque_bounds=[4.3e-3] * 5)
+    assert real == expected
+
+
+def test_paths_root_override(tmp_path):
+    assert composed(f"paths.root={tmp_path}").paths.root == str(tmp_path)
+
+
+@pytest.mark.parametrize("group", ["robot", "backend", "collection", "noise", "paths"])
+def test_every_group_file_starts_from_a_schema(group):
+    for path in (CONF_DIR / group).glob("*.yaml"):
+        defaults = OmegaConf.load(path).get("defaults")
+        assert defaults and defaults[-1] == "_self_", path
