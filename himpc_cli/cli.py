@@ -30,6 +30,18 @@ register_stage(app, "collect", "collect", "himpc_cli.stages.collect:run_collect"
                help="Drive the simulated robot along the training circles and store the "
                     "samples as a versioned dataset; prints the dataset id.")
 
+register_stage(app, "train-bnn", "train_bnn", "himpc_cli.stages.train_bnn:run_train_bnn",
+               help="Train the kinematic error and dynamic BNNs (mean-field Flipout VI) on a "
+                    "dataset's train split; prints the model id.")
+register_stage(app, "evaluate-model", "evaluate_model",
+               "himpc_cli.stages.evaluate_model:run_evaluate_model",
+               help="Table I (RMSE per axis and per motor, train and test) plus NLL, "
+                    "±1/2/3σ coverage and calibration plots of a trained model.")
+
+register_stage(app, "import-data", "import_data", "himpc_cli.stages.import_data:run_import_data",
+               help="Import your own robot's logged samples (CSV or Parquet, named columns) "
+                    "as a versioned dataset for train-bnn and evaluate-model.")
+
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
                    "i.e. data/ at the repository root).", show_default=False)]

@@ -53,7 +53,8 @@ def test_transmission_jacobian_matches_finite_differences(robot: RobotModel) -> 
         for j in range(robot.n_motors):
             d = np.zeros_like(col)
             d[j] = eps
-            fd[:, j] = ((tr.joint_positions(col + d) - tr.joint_positions(col - d)) / (2 * eps)).ravel()
+            diff = tr.joint_positions(col + d) - tr.joint_positions(col - d)
+            fd[:, j] = (diff / (2 * eps)).ravel()
         np.testing.assert_allclose(lmat, fd, rtol=1e-6, atol=1e-12)
 
 
@@ -64,7 +65,8 @@ def test_motor_torques_are_l_transpose_joint_torques(robot: RobotModel) -> None:
     np.testing.assert_allclose(tau_m, robot.transmission.jacobian(theta).T @ tau_j)
     # Virtual work: τ_motᵀ δθ = τ_jᵀ δq for a small motion.
     dtheta = 1e-6 * np.ones_like(theta)
-    dq = robot.transmission.joint_positions(theta + dtheta) - robot.transmission.joint_positions(theta)
+    tr = robot.transmission
+    dq = tr.joint_positions(theta + dtheta) - tr.joint_positions(theta)
     assert (tau_m.T @ dtheta).item() == pytest.approx((tau_j.T @ dq).item(), rel=1e-4)
 
 

@@ -19,7 +19,9 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
+from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig
+from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
 
@@ -69,16 +71,77 @@ class CollectStageConfig:
     """Seed of the measurement noise and of the train/test split [-]."""
 
 
+@dataclass
+class TrainBNNStageConfig:
+    """Config of ``himpc train-bnn``: fit the kinematic error and dynamic BNNs to a
+    dataset's train split (paper II-C, IV-A-1)."""
+
+    bnn: BNNConfig = field(default_factory=BNNConfig)
+    """Network groups, architectures and training settings (group ``bnn``)."""
+    dataset: str = "latest"
+    """Dataset to train on: an id, a unique id prefix, or ``latest``."""
+    drop_nonfinite: bool = False
+    """Drop rows with NaN/inf in the used columns instead of failing."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``); not part of the model id."""
+    seed: int = 0
+    """Seed of initialisation, minibatch order, validation split and Flipout noise [-]."""
+
+
+@dataclass
+class EvaluateModelStageConfig:
+    """Config of ``himpc evaluate-model``: Table I and calibration of a trained model."""
+
+    model: str = "latest"
+    """Model to evaluate: an id, a unique id prefix, or ``latest``."""
+    dataset: str | None = None
+    """Dataset to evaluate on; ``null`` takes the model's training dataset (lineage)."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``)."""
+
+
+@dataclass
+class ImportStageConfig:
+    """Config of ``himpc import-data``: read a CSV or Parquet file of logged samples into a
+    versioned dataset that ``train-bnn`` and ``evaluate-model`` use unchanged."""
+
+    path: str = "???"
+    """The CSV (``.csv``) or Parquet (``.parquet``/``.pq``) file to import."""
+    robot_name: str = "user_robot"
+    """Name recorded in the dataset; models refuse data of another robot."""
+    motor_names: list[str] = field(default_factory=list)
+    """Optional names of the actuators (tables use them); default the column names."""
+    columns: ImportColumns = field(default_factory=ImportColumns)
+    """Which file column holds what."""
+    units: ImportUnits = field(default_factory=ImportUnits)
+    """Unit conversion of the file's values to SI."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    """Measurement noise std of the logged tip [m] and torques [N·m]: the BNN likelihood
+    variance β⁻¹ (train with ``bnn.kinematic.learn_noise=true`` if unknown)."""
+    test_fraction: float = 0.3
+    """Point-wise share of samples in the test split [-]."""
+    seed: int = 0
+    """Seed of the train/test split [-]."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``)."""
+
+
 GROUP_SCHEMAS: dict[str, type] = {
     "robot": RobotConfig,
     "backend": DartBackendConfig,
     "noise": NoiseConfig,
     "collection": CollectionConfig,
     "paths": PathsConfig,
+    "bnn": BNNConfig,
 }
 """Config group -> dataclass validating each of its options."""
 
-STAGE_SCHEMAS: dict[str, type] = {"collect": CollectStageConfig}
+STAGE_SCHEMAS: dict[str, type] = {
+    "collect": CollectStageConfig,
+    "train_bnn": TrainBNNStageConfig,
+    "evaluate_model": EvaluateModelStageConfig,
+    "import_data": ImportStageConfig,
+}
 """Primary config name -> dataclass of the whole stage config."""
 
 

@@ -144,8 +144,8 @@ class PostureIK:
         if np.any(np.abs(theta) > self.bounds):
             i = int(np.argmax(np.abs(theta) / self.bounds))
             raise UnreachableTargetError(
-                f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond ±{self.bounds[i]:.0f} rad"
-            )
+                f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond "
+                f"±{self.bounds[i]:.0f} rad")
         return theta, residual
 
     def _solve_lm(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:

@@ -76,5 +76,5 @@ class SerialKinematics:
     def joint_jacobian(self, q: Any, ops: MathOps = NUMPY) -> Any:
         """Geometric position Jacobian ∂P/∂q [m/rad], shape (3, 7): column i = z_i × (P − o_i)."""
         rotations, origins, tip = self.joint_frames(q, ops)
-        columns = [ops.cross(r[:, 2:3], tip - o) for r, o in zip(rotations, origins)]
+        columns = [ops.cross(r[:, 2:3], tip - o) for r, o in zip(rotations, origins, strict=True)]
         return ops.hstack(columns)

@@ -60,7 +60,7 @@ class RobotModel:
         self.cfg = cfg
         self.transmission = Transmission(cfg)
         true_lengths = list(cfg.link_lengths)
-        approx_lengths = [t + e for t, e in zip(true_lengths, cfg.link_length_errors)]
+        approx_lengths = [t + e for t, e in zip(true_lengths, cfg.link_length_errors, strict=True)]
         if min(approx_lengths) <= 0.0:
             raise ValueError("robot.link_length_errors make an approximate link length <= 0")
         self.true_lengths = np.asarray(true_lengths)

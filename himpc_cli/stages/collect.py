@@ -9,7 +9,6 @@ before anything is simulated or written.
 
 from __future__ import annotations
 
-import importlib.metadata as metadata
 from typing import Any
 
 import numpy as np
@@ -20,6 +19,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from himpc_cli.backends.base import Backend, Observation
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
+from himpc_cli.collection.split import assign_split
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
@@ -107,18 +107,6 @@ def simulate(robot: RobotModel, backend: Backend, segments: list[Segment],
     return frame
 
 
-def assign_split(n: int, test_fraction: float, seed: int) -> np.ndarray:
-    """Point-wise random train/test labels, shape (n,), reproducible from the seed."""
-    rng = np.random.default_rng([seed, 0x5EED])
-    n_test = int(round(test_fraction * n))
-    if n_test < 1 or n - n_test < 2:
-        raise UserError(f"collection.n_samples={n} is too few for a test_fraction of "
-                        f"{test_fraction}")
-    labels = np.full(n, "train", dtype=object)
-    labels[rng.permutation(n)[:n_test]] = "test"
-    return labels
-
-
 def model_error_summary(frame: pd.DataFrame) -> dict[str, float]:
     """Mean and max distance between the approximate-model tip and the true tip [mm]."""
     app = frame[[f"p_app_{a}" for a in AXES]].to_numpy()
@@ -127,18 +115,6 @@ def model_error_summary(frame: pd.DataFrame) -> dict[str, float]:
     per_axis = np.abs(true - app) * 1e3
     return {"mean_mm": float(dist.mean()), "max_mm": float(dist.max()),
             **{f"mean_abs_{a}_mm": float(per_axis[:, i].mean()) for i, a in enumerate(AXES)}}
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that shape a dataset."""
-    names = ["himpc", "numpy", "casadi", "dartpy", "pandas", "mcap", "hydra-core"]
-    versions = {}
-    for name in names:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
 def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
@@ -172,7 +148,6 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "split": {"train": int((frame["split"] == "train").sum()),
                   "test": int((frame["split"] == "test").sum())},
         "approx_model_error": summary,
-        "package_versions": package_versions(),
         "config": config_dict,
     }
     store.write_dataset(dataset_id, frame, manifest)

@@ -50,7 +50,8 @@ TMP_PREFIX = ".tmp-"
 """Prefix of in-progress (or crashed) artifact dirs; never listed."""
 STALE_TMP_AGE_S = 24 * 3600.0
 """Age after which a temp dir of another host counts as stale [s]."""
-ID_PREFIX: dict[str, str] = {"datasets": "ds", "models": "md", "runs": "run"}
+ID_PREFIX: dict[str, str] = {"datasets": "ds", "models": "md", "evaluations": "ev",
+                             "runs": "run"}
 """Id prefix per artifact kind."""
 SCHEMA_VERSION = 1
 """Version of the manifest layout written here."""

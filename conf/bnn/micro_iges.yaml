@@ -1,0 +1,37 @@
+# BNN models of the simulated Micro-IGES (paper IV-A-1). Validated against BNNConfig
+# (himpc_cli/bnn/stage_config.py, where every field is documented). Column patterns are
+# regular expressions over the dataset's columns: input and output sizes come from the data.
+defaults:
+  - bnn_schema
+  - _self_
+
+kinematic:                       # θ -> P_err = P - P_app, one network per axis
+  inputs: ['theta_\d+']
+  targets: ['p_[xyz]']
+  baseline: ['p_app_[xyz]']      # no such columns in the data: learn P directly
+  hidden: [20]
+  noise_key: tip_position_std    # β⁻¹ = (dataset noise std)² [m²]
+  noise_std: null
+  learn_noise: false
+  prior_precision: 1.0
+  rho_init: -6.0
+  required: true
+dynamic:                         # [θ, θ̇] -> τ, one network per motor torque
+  inputs: ['theta_\d+', 'theta_dot_\d+']
+  targets: ['tau_\d+']
+  baseline: []
+  hidden: [20, 10]
+  noise_key: motor_torque_std    # β⁻¹ = (dataset noise std)² [(N·m)²]
+  noise_std: null
+  learn_noise: false
+  prior_precision: 1.0
+  rho_init: -6.0
+  required: false                # data without torques: the group is skipped
+train:
+  max_epochs: 300
+  batch_size: 512
+  lr: 0.02
+  lr_final: 0.0003
+  val_fraction: 0.15
+  patience: 40
+  min_delta: 0.001
