@@ -61,7 +61,8 @@ class Transmission:
             raise ValueError("robot.transmission.tendon_offsets must be lower-triangular "
                              "with a positive diagonal")
         full_b = np.zeros((N_JOINTS - 1, N_MOTORS))
-        for k, (motor, coupling) in enumerate(zip(tcfg.tendon_motor, tcfg.capstan_coupling, strict=True)):
+        pairs = zip(tcfg.tendon_motor, tcfg.capstan_coupling, strict=True)
+        for k, (motor, coupling) in enumerate(pairs):
             full_b[k, motor] = coupling * tcfg.capstan_radius[motor] / tcfg.gear_ratio[motor]
         self.offsets = offsets
         self.tendon_gain_full = full_b
