@@ -6,13 +6,14 @@ noise, list lengths that do not match the robot, ...). Every failure raises ``Us
 naming the dotted field, e.g. ``collection.n_samples: must be a positive integer, got -5``.
 
 ``validate_config`` checks whichever sections a stage config has (``robot``,
-``backend``, ``noise``, ``collection``, ``ik``, ``paths``, ``seed``), so later stages reuse
-it as long as they keep these section names.
+``backend``, ``noise``, ``collection``, ``ik``, ``bnn``, ``paths``, ``seed``), so later
+stages reuse it as long as they keep these section names.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -200,6 +201,49 @@ def check_ik(ik: Any, n_active: int | None) -> None:
     positive("ik.max_step", ik.max_step)
 
 
+def regex(field: str, value: Any) -> None:
+    """``value`` a valid regular expression (column patterns are matched with
+    ``re.fullmatch``)."""
+    if not isinstance(value, str) or not value:
+        _fail(field, f"must be a non-empty regular expression, got {value!r}")
+    try:
+        re.compile(value)
+    except re.error as exc:
+        _fail(field, f"invalid regular expression {value!r}: {exc}")
+
+
+def _check_network_group(name: str, group: Any) -> None:
+    """One network group: column patterns compile, widths and precisions positive.
+    (An empty ``targets`` list stays allowed: it disables an optional group.)"""
+    prefix = f"bnn.{name}"
+    for key in ("inputs", "targets", "baseline"):
+        each(regex, f"{prefix}.{key}", list(getattr(group, key) or []))
+    each(positive_int, f"{prefix}.hidden", list(group.hidden or []))
+    positive(f"{prefix}.prior_precision", group.prior_precision)
+    if group.noise_std is not None:
+        positive(f"{prefix}.noise_std", group.noise_std)
+    _finite(f"{prefix}.rho_init", group.rho_init)
+
+
+def check_bnn(bnn: Any) -> None:
+    """BNN models: valid column patterns, positive hidden widths, prior precision and
+    noise, finite ρ init; positive epoch/batch/patience counts and learning rates,
+    validation fraction in (0, 1)."""
+    for name in ("kinematic", "dynamic"):
+        group = getattr(bnn, name, None)
+        if group is not None:
+            _check_network_group(name, group)
+    train = bnn.train
+    for key in ("max_epochs", "batch_size", "patience"):
+        positive_int(f"bnn.train.{key}", getattr(train, key))
+    positive("bnn.train.lr", train.lr)
+    positive("bnn.train.lr_final", train.lr_final)
+    fraction = _finite("bnn.train.val_fraction", train.val_fraction)
+    if not 0.0 < fraction < 1.0:
+        _fail("bnn.train.val_fraction", f"must be in (0, 1), got {train.val_fraction!r}")
+    non_negative("bnn.train.min_delta", train.min_delta)
+
+
 def validate_config(cfg: Any) -> None:
     """Check every known section of a stage config (a DictConfig or the schema object).
 
@@ -223,6 +267,8 @@ def validate_config(cfg: Any) -> None:
         check_collection(cfg.collection, getattr(backend, "time_step", None))
     if getattr(cfg, "ik", None) is not None:
         check_ik(cfg.ik, n_active)
+    if getattr(cfg, "bnn", None) is not None:
+        check_bnn(cfg.bnn)
     if getattr(cfg, "paths", None) is not None and not str(cfg.paths.root).strip():
         _fail("paths.root", "must be a directory path")
     seed = getattr(cfg, "seed", None)

@@ -69,7 +69,7 @@ def finite_rows(frame: pd.DataFrame, columns: list[str], what: str,
     good = np.all(np.isfinite(values), axis=1)
     if not drop and not good.all():
         bad_col = columns[int(np.argmax(~np.all(np.isfinite(values), axis=0)))]
-        rows = np.flatnonzero(~np.isfinite(frame[bad_col].to_numpy(dtype=float)))[:5]
+        rows = frame.index[~np.isfinite(frame[bad_col].to_numpy(dtype=float))][:5]
         raise UserError(f"{what}: column '{bad_col}' has NaN/inf values (first rows "
                         f"{rows.tolist()}); clean the data or set drop_nonfinite=true")
     return good
