@@ -11,8 +11,8 @@ previous point of a path so that the path is followed by one continuous branch o
 minimisers. Where Newton does not converge (the first point, started at the singular
 straight posture), a Levenberg-Marquardt phase on  w_p²‖p − P(θ)‖² + 2h(θ)  brings θ close
 first. The small roll weight lets the roll turn the bending plane.
-Hand-written rather than an NLP solver call: two or three 8x8 solves per point are ~50x
-faster than an IPOPT call per point, for the 11,500 points of a collection.
+Hand-written rather than an NLP solver call per point: it is about 3x faster than
+warm-started IPOPT on the 11,800 points of a collection (``scripts/bench_collect.py``).
 """
 
 from __future__ import annotations
