@@ -35,8 +35,9 @@ def ipopt_ik_seconds(robot: RobotModel, targets: np.ndarray, weights: np.ndarray
     h = 0.5 * ca.sumsqr(ca.sqrt(ca.DM(weights)) * theta / ca.DM(robot.position_bounds))
     nlp = {"x": theta, "p": target, "f": h,
            "g": robot.approx.tip_position(theta, CASADI) - target}
-    solver = ca.nlpsol("ik", "ipopt", nlp, {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-                                             "ipopt.tol": 1e-12})
+    options = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+               "ipopt.tol": 1e-12}
+    solver = ca.nlpsol("ik", "ipopt", nlp, options)
     start = np.full(robot.n_motors, 1.0)
     t0 = time.perf_counter()
     for p in targets:
