@@ -125,6 +125,7 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     if store.exists("datasets", dataset_id):
         store.load_dataset(dataset_id)  # verifies checksums before it is reused
         print(f"dataset {dataset_id} already exists for this config; reusing it")
+        print(dataset_id)
         return dataset_id
     robot = RobotModel(_as_object(cfg.robot))
     collection = _as_object(cfg.collection)
