@@ -10,7 +10,6 @@ and immutable, like every artifact of the store.
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -84,7 +83,7 @@ def load_model(store: ArtifactStore, ref: str) -> LearnedModel:
                 arrays = {key: data[key] for key in data.files}
             bnn = TrainedBNN.from_state(arrays, meta["bnn"])
             columns = GroupColumns(**meta["columns"])
-        except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        except Exception as exc:  # noqa: BLE001 - any unreadable stored file is bad input
             raise UserError(f"{path}: unreadable model weights: {exc}") from None
         groups[name] = LearnedGroup(bnn, columns)
     if "kinematic" not in groups:

@@ -133,7 +133,7 @@ def load_dataset(store: ArtifactStore, ref: str,
     path = folder / name
     try:
         frame = read_npz_frame(path) if name == SAMPLES_NPZ else read_frame_mcap(path)
-    except (OSError, ValueError, KeyError) as exc:
+    except Exception as exc:  # noqa: BLE001 - any unreadable stored file is bad input
         raise UserError(f"{path}: unreadable samples: {exc}") from None
     if manifest.get("columns") not in (None, [str(c) for c in frame.columns]):
         raise UserError(f"{path}: columns do not match the manifest")
