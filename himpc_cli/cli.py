@@ -96,6 +96,42 @@ def datasets(root: RootOption = None) -> None:
     console.print(table)
 
 
+@app.command("models")
+def models(root: RootOption = None) -> None:
+    """List the stored models (trained BNN groups), oldest first."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from himpc_cli.models.artifact import KIND
+
+    store = _store(root)
+    try:
+        manifests = store.list(KIND)
+    except UserError as exc:
+        _fail(exc)
+    console = Console()
+    if not manifests:
+        console.print(f"no models in {store.kind_dir(KIND)}")
+        return
+    table = Table(title=f"models in {store.kind_dir(KIND)}")
+    for column in ("id", "created", "dataset", "robot", "groups", "training"):
+        table.add_column(column, no_wrap=column in ("id", "created"))
+    for manifest in manifests:
+        if "error" in manifest:
+            table.add_row(manifest["id"], "", "", "", "", manifest["error"])
+            continue
+        groups = manifest.get("groups", {})
+        shapes = [f"{name} {g['bnn']['spec']['n_networks']}x{g['bnn']['spec']['n_inputs']}"
+                  f"→{'-'.join(map(str, g['bnn']['spec']['hidden']))}→1"
+                  for name, g in groups.items()]
+        seconds = manifest.get("training_seconds", {})
+        table.add_row(manifest["id"], manifest.get("created", ""),
+                      manifest.get("lineage", {}).get("dataset", ""),
+                      manifest.get("robot", {}).get("name", ""), ", ".join(shapes),
+                      f"{sum(seconds.values()):.1f} s")
+    console.print(table)
+
+
 def _column_groups(columns: list[str]) -> str:
     from himpc_cli.store.mcap_io import layout_for
 
