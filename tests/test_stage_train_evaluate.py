@@ -169,7 +169,8 @@ def test_evaluate_writes_table_I_layout(trained):
                                 ("approx_model_rmse_kinematic", AXES, "kinematic")):
         table = pd.read_csv(trained.eval_dir / f"{stem}.csv", index_col=0)
         assert list(table.columns) == labels, stem
-        assert list(table.index) == ["Train set", "Test set"], stem
+        paper_rows = ["Train set (paper)", "Test set (paper)"] if "table_I" in stem else []
+        assert list(table.index) == ["Train set", "Test set", *paper_rows], stem
         assert np.isfinite(table.to_numpy()).all()
         key = "rmse_approx" if stem.startswith("approx") else "rmse"
         # the CSV holds the metrics' floats exactly (repr)

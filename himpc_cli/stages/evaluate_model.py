@@ -30,6 +30,7 @@ from himpc_cli.evaluation.metrics import (
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
 from himpc_cli.models.columns import check_columns_present, finite_rows
 from himpc_cli.report.figures_model import calibration_png, predicted_vs_measured_png
+from himpc_cli.report.paper_reference import TABLE_I
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore, content_id
 
@@ -95,6 +96,12 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
         if key in ("test", "all"):
             test_pred = pred
     assert test_pred is not None
+    paper = TABLE_I.get(name, {})
+    if paper and all(label in paper["Test set"] for label in labels):
+        main.note += (" Rows '(paper)': the published values of the authors' V-REP "
+                      "simulation, for comparison of trends, not identical numbers.")
+        for split, values in paper.items():
+            main.rows.append([f"{split} (paper)", *[values[label] for label in labels]])
     noise_std = np.sqrt(group.bnn.noise_var) * scale
     metrics["noise_std"] = noise_std.tolist()
     metrics["rmse_test_over_noise"] = (np.asarray(metrics.get("rmse_test",
