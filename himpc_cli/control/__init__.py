@@ -1,0 +1,57 @@
+"""Controllers of the tip path: Hi-MPC (paper Section III), the primary MPC alone, and
+the pseudo-inverse baseline; plus the reference paths with MPC time dilation.
+
+Public API:
+    PathConfig, PATH_PRESETS, make_path, ReferencePath, PathProgress   (paths.py)
+    ControlModels, Bounds                  -- P̃, σ_P², Γ̃, σ_τ as SX Functions (models.py)
+    MPCConfig, MPCWeights, SolverConfig, HiMPCConfig, PinvConfig           (config.py)
+    PrimaryMPC (eq. 5), SecondaryMPC (eq. 6), MPCSolution        (primary.py, secondary.py)
+    HiMPC, ControlState, ControlDecision, filter_command                   (himpc.py)
+    PinvController                                                         (pinv.py)
+    LsqProblem, GaussNewtonSQP, NlpsolSolver                               (sqp.py)
+"""
+
+from himpc_cli.control.config import (
+    PATH_PRESETS,
+    HiMPCConfig,
+    MPCConfig,
+    MPCWeights,
+    PathConfig,
+    PinvConfig,
+    SolverConfig,
+)
+from himpc_cli.control.himpc import ControlDecision, ControlState, HiMPC, filter_command
+from himpc_cli.control.models import Bounds, ControlModels
+from himpc_cli.control.paths import PathProgress, ReferencePath, approach_commands, make_path
+from himpc_cli.control.pinv import PinvController
+from himpc_cli.control.primary import MPCSolution, PrimaryMPC
+from himpc_cli.control.secondary import SecondaryMPC
+from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver, SQPResult
+
+__all__ = [
+    "PATH_PRESETS",
+    "Bounds",
+    "ControlDecision",
+    "ControlModels",
+    "ControlState",
+    "GaussNewtonSQP",
+    "HiMPC",
+    "HiMPCConfig",
+    "LsqProblem",
+    "MPCConfig",
+    "MPCSolution",
+    "MPCWeights",
+    "NlpsolSolver",
+    "PathConfig",
+    "PathProgress",
+    "PinvConfig",
+    "PinvController",
+    "PrimaryMPC",
+    "ReferencePath",
+    "SQPResult",
+    "SecondaryMPC",
+    "SolverConfig",
+    "approach_commands",
+    "filter_command",
+    "make_path",
+]

@@ -1,0 +1,158 @@
+"""Typed schemas of the controllers (Hydra group ``controller``) and the reference paths
+(group ``path``). SI units throughout: m, rad, s, N·m.
+
+Weights follow the paper's circle test (IV-A-2); every weight is the diagonal of a weight
+matrix, given either as one scalar (times the identity) or one value per component.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def diag_weight(value: float | list[float], n: int, name: str) -> np.ndarray:
+    """Broadcast a scalar or length-n list weight to an (n,) array; ``ValueError`` if the
+    length is wrong or any entry is negative or not finite."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
+    if arr.size == 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.size != n:
+        raise ValueError(f"controller weight {name} needs 1 or {n} entries, got {arr.size}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+        raise ValueError(f"controller weight {name} must be finite and >= 0, got {arr.tolist()}")
+    return arr
+
+
+@dataclass
+class MPCWeights:
+    """Diagonal weights of the primary (eq. 5a) and secondary (eq. 6a) costs."""
+
+    position: float | list[float] = 1.0e7
+    """W_P on the tip tracking error [1/m²] (3 entries or a scalar): 1 mm costs 10."""
+    scaling: float = 1.0e1
+    """W_s on (1 − s)² [-]."""
+    torque: float | list[float] = 1.0e1
+    """W_t on the predicted motor torques Γ̃ [1/(N·m)²] (5 entries or a scalar)."""
+    velocity: float | list[float] = 1.0e-1
+    """W_v on the motor velocities θ̇ [s²/rad²] (5 entries or a scalar)."""
+    slack: float | list[float] = 1.0e8
+    """W_ρ on the torque-bound slacks ρ [1/(N·m)²] (5 entries or a scalar)."""
+    variance: float | list[float] = 1.0e10
+    """W_σP on the kinematic variance σ_P² [1/m⁴] (3 entries or a scalar), secondary only."""
+
+
+@dataclass
+class SolverConfig:
+    """Settings of the Gauss-Newton SQP that solves each MPC (``sqp.py``).
+
+    Each SQP iteration solves one convex QP (Gauss-Newton Hessian JᵀJ of the least-squares
+    residual, linearised constraints) and takes a step backtracked on an ℓ1 merit function.
+    ``max_iterations = 1`` is a real-time iteration; more iterations stop early once the
+    step and the constraint violation are below the tolerances.
+    """
+
+    method: str = "gn_sqp"
+    """``gn_sqp`` (this project's Gauss-Newton SQP), or a CasADi ``nlpsol`` plugin on the
+    same SX problem: ``sqpmethod`` (exact Hessian, qrqp) or ``ipopt``."""
+    qp_solver: str = "daqp"
+    """CasADi conic plugin for the QPs of ``gn_sqp``: ``daqp`` (dense dual active set),
+    ``qrqp`` or ``osqp``."""
+    max_iterations: int = 3
+    """SQP iterations per control step [-] (1 = real-time iteration)."""
+    step_tolerance: float = 1e-4
+    """Converged when the largest step of a (scaled) decision variable is below this [-]."""
+    constraint_tolerance: float = 1e-6
+    """Largest (scaled) constraint violation of an accepted solution [-]: scaled rows are
+    motor positions / θ_M, torques / τ_M and tip positions in mm."""
+    accept_tolerance: float = 1e-3
+    """A solution that did not converge is still used if its scaled constraint violation
+    is below this [-] (status ``max_iter``); above it the solve counts as failed."""
+    line_search: bool = True
+    """Backtrack the step on the ℓ1 merit function (else full steps)."""
+    cse: bool = False
+    """Common-subexpression elimination when building the evaluation Functions: it can
+    save evaluation time but took ~20 s to build with the full dynamic BNN inside."""
+    print_level: int = 0
+    """0 silent; for nlpsol methods, the plugin's own print level."""
+
+
+@dataclass
+class MPCConfig:
+    """One MPC problem (primary eq. 5 or secondary eq. 6)."""
+
+    horizon: int = 10
+    """Prediction steps N [-]."""
+    dt: float = 0.2
+    """Sampling time Δt of the integrator model θ_{k+1} = θ_k + θ̇_k Δt, also the control
+    period [s]."""
+    weights: MPCWeights = field(default_factory=MPCWeights)
+    """Cost weights."""
+    dynamic_model: str = "linearised"
+    """``full``: the BNN Γ̃, σ_τ inside the problem; ``linearised``: their first-order
+    expansion about the current state (θ_0, θ̇_0) (paper III-A-1), linear constraints."""
+    sigma_factor: float = 3.0
+    """Torque bounds are tightened by this many σ_τ (eqs. 5e-5f) [-]."""
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    """Numerical solver."""
+
+
+@dataclass
+class HiMPCConfig:
+    """The hierarchical controller: primary MPC (tracking) then secondary (uncertainty)."""
+
+    primary: MPCConfig = field(default_factory=MPCConfig)
+    """Primary (tracking) MPC, eq. 5."""
+    secondary: MPCConfig = field(default_factory=MPCConfig)
+    """Secondary (uncertainty) MPC, eq. 6; its horizon and dt must equal the primary's."""
+    use_secondary: bool = True
+    """False runs the primary MPC alone (the paper's "MPC 1")."""
+    command_margin: float = 1e-6
+    """Relative margin kept inside the position and velocity bounds by the command filter
+    [-] (the backend rejects commands outside them)."""
+
+
+@dataclass
+class PinvConfig:
+    """Pseudo-inverse kinematic controller θ̇ = J⁺ (Ṗ_d + K (P_d − P̃)) (paper IV-B-3)."""
+
+    gain: float | list[float] = 2.0
+    """K, diagonal feedback gain on the tip error [1/s] (3 entries or a scalar)."""
+    dt: float = 0.2
+    """Control period [s]."""
+    damping: float = 0.0
+    """Damped least squares λ [m/rad] (0 = the plain Moore-Penrose pseudo-inverse)."""
+
+
+@dataclass
+class PathConfig:
+    """A reference tip path in the x-y plane at constant height (paper IV-A-2)."""
+
+    shape: str = "circle"
+    """``circle`` (quintic time law on the angle) or ``square`` (quintic time law on each
+    side, starting at the first corner)."""
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Centre of the shape in x-y [m]."""
+    size: float = 0.015
+    """Radius of the circle or side of the square [m]."""
+    z: float = 0.045
+    """Height of the path plane [m]."""
+    duration: float = 60.0
+    """Desired execution time T [s]."""
+    start: str = "on_path"
+    """``on_path``: the robot starts at the first reference point (approximate-model IK);
+    ``home``: it starts at the straight home configuration θ = 0."""
+    start_angle: float = 0.0
+    """Circle: angle of the first point about the centre [rad], from +x towards +y."""
+    direction: int = 1
+    """+1 counter-clockwise about +z, −1 clockwise."""
+
+
+PATH_PRESETS: dict[str, PathConfig] = {
+    "circle": PathConfig("circle", [0.0, 0.0], 0.015, 0.045, 60.0, "on_path"),
+    "square": PathConfig("square", [0.0, 0.0], 0.020, 0.050, 75.0, "home"),
+    "circle10": PathConfig("circle", [0.0, 0.0], 0.010, 0.045, 60.0, "home"),
+}
+"""The paper's paths: 15 mm circle (T = 60 s), 20 mm square from home (T = 75 s), and the
+10 mm circle from home of Fig. 4 (T not given in the paper; 60 s here)."""

@@ -1,0 +1,171 @@
+"""The learned models the controllers use, as CasADi SX Functions (paper eq. 4a-4b).
+
+Kinematic model (eq. 4a), θ (n,1) [rad]:
+    P̃(θ) = P_app(θ) + P_err(θ) [m] (3,1),   σ_P²(θ) [m²] (3,1)
+    with P_app the approximate DH model and P_err, σ_P² the kinematic BNN group's mean and
+    linearised variance (β⁻¹ + gᵀA⁻¹g, eq. 3).
+Dynamic model (eq. 4b), x = [θ; θ̇] (2n,1) [rad, rad/s]:
+    Γ̃(x) [N·m] (n,1),   σ_τ²(x) [(N·m)²] (n,1),   σ_τ = √σ_τ² [N·m].
+Linearised dynamic model about x₀ (the paper's choice for code generation):
+    Γ̃(x) ≈ Γ̃(x₀) + ∂Γ̃/∂x(x₀) (x − x₀),   σ_τ(x) ≈ σ_τ(x₀) + ∂σ_τ/∂x(x₀) (x − x₀).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from himpc_cli.bnn import CasadiBNN, TrainedBNN
+from himpc_cli.robot.mathops import CASADI
+from himpc_cli.robot.model import RobotModel
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Symmetric bounds of the active motors, each (n,)."""
+
+    position: np.ndarray
+    """±θ_M [rad]."""
+    velocity: np.ndarray
+    """±θ̇_M [rad/s]."""
+    torque: np.ndarray
+    """±τ_M [N·m]."""
+
+    @classmethod
+    def from_robot(cls, robot: RobotModel) -> Bounds:
+        return cls(robot.position_bounds, robot.velocity_bounds, robot.torque_bounds)
+
+
+class ControlModels:
+    """P̃, σ_P², Γ̃, σ_τ as SX Functions built from the robot and the two BNN groups.
+
+    ``kinematic``/``dynamic``: a ``TrainedBNN`` or its ``CasadiBNN`` export; the kinematic
+    group has n inputs and 3 outputs (P_err x, y, z), the dynamic group 2n inputs and n
+    outputs (motor torques).
+    """
+
+    def __init__(self, robot: RobotModel, kinematic: TrainedBNN | CasadiBNN,
+                 dynamic: TrainedBNN | CasadiBNN, bounds: Bounds | None = None) -> None:
+        self.robot = robot
+        self.n = robot.n_motors
+        self.bounds = bounds or Bounds.from_robot(robot)
+        self.kin = kinematic.to_casadi() if isinstance(kinematic, TrainedBNN) else kinematic
+        self.dyn = dynamic.to_casadi() if isinstance(dynamic, TrainedBNN) else dynamic
+        if self.kin.mean.size1_in(0) != self.n or self.kin.mean.size1_out(0) != 3:
+            raise ValueError(f"kinematic model must map {self.n} motor positions to 3 tip "
+                             f"errors, got {self.kin.mean.size1_in(0)} -> "
+                             f"{self.kin.mean.size1_out(0)}")
+        if self.dyn.mean.size1_in(0) != 2 * self.n or self.dyn.mean.size1_out(0) != self.n:
+            raise ValueError(f"dynamic model must map {2 * self.n} inputs [θ, θ̇] to {self.n} "
+                             f"torques, got {self.dyn.mean.size1_in(0)} -> "
+                             f"{self.dyn.mean.size1_out(0)}")
+
+    # ----------------------------------------------------------- symbolic pieces (SX)
+    def tip_sx(self, theta: ca.SX) -> ca.SX:
+        """P̃(θ) [m] (3,1) as an SX expression of θ (n,1)."""
+        return self.robot.approx.tip_position(theta, CASADI) + self.kin.mean(theta)
+
+    def tip_var_sx(self, theta: ca.SX) -> ca.SX:
+        """σ_P²(θ) [m²] (3,1)."""
+        return self.kin.var(theta)
+
+    def torque_sx(self, theta: ca.SX, theta_dot: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(Γ̃, σ_τ) [N·m] (n,1) each at (θ, θ̇)."""
+        mean, var = self.dyn.mean_var(ca.vertcat(theta, theta_dot))
+        return mean, ca.sqrt(var)
+
+    # ----------------------------------------------------------- numeric Functions
+    @cached_property
+    def tip(self) -> ca.Function:
+        """θ (n,1) -> (P̃ (3,1) [m], σ_P² (3,1) [m²], ∂P̃/∂θ (3,n) [m/rad])."""
+        th = ca.SX.sym("theta", self.n)
+        p = self.tip_sx(th)
+        return ca.Function("tip_model", [th], [p, self.tip_var_sx(th), ca.jacobian(p, th)],
+                           ["theta"], ["p", "var", "J"], {"cse": True})
+
+    @cached_property
+    def torque(self) -> ca.Function:
+        """x = [θ; θ̇] (2n,1) -> (Γ̃ (n,1), σ_τ (n,1)) [N·m]."""
+        x = ca.SX.sym("x", 2 * self.n)
+        mean, std = self.torque_sx(x[: self.n], x[self.n:])
+        return ca.Function("torque_model", [x], [mean, std], ["x"], ["tau", "std"],
+                           {"cse": True})
+
+    @cached_property
+    def torque_linearisation(self) -> ca.Function:
+        """x₀ (2n,1) -> (Γ̃(x₀) (n,1), ∂Γ̃/∂x (n,2n), σ_τ(x₀) (n,1), ∂σ_τ/∂x (n,2n))."""
+        x = ca.SX.sym("x", 2 * self.n)
+        mean, std = self.torque_sx(x[: self.n], x[self.n:])
+        return ca.Function("torque_lin", [x],
+                           [mean, ca.jacobian(mean, x), std, ca.jacobian(std, x)],
+                           ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
+
+    def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P̃ (3,), σ_P² (3,)) at θ (n,)."""
+        p, var, _ = self.tip(np.asarray(theta, float))
+        return np.asarray(p).ravel(), np.asarray(var).ravel()
+
+    def torque_numeric(self, theta: np.ndarray, theta_dot: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """(Γ̃ (n,), σ_τ (n,)) [N·m] at (θ, θ̇)."""
+        tau, std = self.torque(np.concatenate([theta, theta_dot]))
+        return np.asarray(tau).ravel(), np.asarray(std).ravel()
+
+    @cached_property
+    def stage_eval(self) -> ca.Function:
+        """(θ_k, θ̇_k, θ_{k+1}) -> (P̃(θ_{k+1}), σ_P²(θ_{k+1}), Γ̃(θ_k, θ̇_k), σ_τ(θ_k, θ̇_k))."""
+        th = ca.SX.sym("theta", self.n)
+        thd = ca.SX.sym("theta_dot", self.n)
+        nxt = ca.SX.sym("theta_next", self.n)
+        tau, std = self.torque_sx(th, thd)
+        return ca.Function("stage_eval", [th, thd, nxt],
+                           [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], {"cse": True})
+
+    def _stage_map(self, n_stages: int) -> ca.Function:
+        cache = self.__dict__.setdefault("_stage_maps", {})
+        if n_stages not in cache:
+            cache[n_stages] = self.stage_eval.map(n_stages)
+        return cache[n_stages]
+
+    def evaluate_plan(self, theta: np.ndarray, theta_dot: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Full-BNN outputs along a plan θ_0..θ_N (N+1, n), θ̇_0..θ̇_{N−1} (N, n) ->
+        P̃(θ_1..θ_N) (N,3), σ_P² (N,3), Γ̃(θ_k, θ̇_k) (N,n), σ_τ (N,n)."""
+        theta = np.atleast_2d(theta)
+        theta_dot = np.atleast_2d(theta_dot)
+        out = self._stage_map(theta_dot.shape[0])(theta[:-1].T, theta_dot.T, theta[1:].T)
+        return tuple(np.asarray(o).T for o in out)  # type: ignore[return-value]
+
+
+def analytic_bnn(n_in: int, mean: ca.SX, var: ca.SX, x: ca.SX, prefix: str) -> CasadiBNN:
+    """A ``CasadiBNN`` from closed-form SX expressions of x (n_in,1) (tests, benchmarks)."""
+    if x.numel() != n_in:
+        raise ValueError(f"analytic model needs {n_in} inputs")
+    return CasadiBNN(mean=ca.Function(f"{prefix}_mean", [x], [mean]),
+                     var=ca.Function(f"{prefix}_var", [x], [var]),
+                     mean_var=ca.Function(f"{prefix}_mean_var", [x], [mean, var]))
+
+
+def analytic_models(robot: RobotModel, *, tip_noise_std: float = 1e-4,
+                    tip_var_center: np.ndarray | None = None, tip_var_gain: float = 0.0,
+                    tip_var_scale: np.ndarray | None = None, torque_damping: float = 0.05,
+                    torque_std: float = 0.03, bounds: Bounds | None = None) -> ControlModels:
+    """Closed-form stand-ins for the two BNN groups (for tests and benchmarks):
+
+    P_err = 0 (P̃ = P_app) with σ_P² = σ₀² (1 + gain ‖(θ − c) / scale‖²) per axis [m²];
+    Γ̃ = damping · θ̇ [N·m] and σ_τ = ``torque_std`` constant [N·m].
+    """
+    n = robot.n_motors
+    th = ca.SX.sym("theta", n)
+    c = np.zeros(n) if tip_var_center is None else np.asarray(tip_var_center, float)
+    scale = robot.position_bounds if tip_var_scale is None else np.asarray(tip_var_scale, float)
+    dist2 = ca.sumsqr((th - c) / scale)
+    kin = analytic_bnn(n, ca.SX.zeros(3), tip_noise_std**2 * (1 + tip_var_gain * dist2)
+                       * ca.DM.ones(3), th, "kin")
+    x = ca.SX.sym("x", 2 * n)
+    dyn = analytic_bnn(2 * n, torque_damping * x[n:], torque_std**2 * ca.DM.ones(n) +
+                       0 * x[:n], x, "dyn")
+    return ControlModels(robot, kin, dyn, bounds)

@@ -1,0 +1,323 @@
+"""Primary MPC for path tracking (paper eq. 5a-5h), and the horizon machinery shared with
+the secondary MPC.
+
+Indexing (N = horizon, n motors). Controls θ̇_k, k = 0..N−1; states by the integrator
+model θ_{k+1} = θ_k + θ̇_k Δt from the measured θ_0 (eliminated: single shooting, so the
+states are LINEAR in the controls and the motor position bounds are linear constraints).
+Stage k = 0..N−1 of the cost holds the tip error of θ_{k+1} with s_{k+1}, the torque
+Γ̃(θ_k, θ̇_k) needed to execute control k, the velocity θ̇_k and the slack ρ_k:
+
+    J = ½ Σ_k ‖P̃(θ_{k+1}) − P_d,k+1 − s_{k+1} ΔP_d,k+1‖²_{W_P} + W_s (1 − s_{k+1})²
+            + ‖Γ̃(θ_k, θ̇_k)‖²_{W_t} + ‖θ̇_k‖²_{W_v} + ‖ρ_k‖²_{W_ρ}
+
+(the ½ read as applying to the whole sum), s.t. −θ_M ≤ θ_{k+1} ≤ θ_M, −θ̇_M ≤ θ̇_k ≤ θ̇_M,
+−τ_M − ρ_k ≤ Γ̃_k − 3σ_τ,k,  Γ̃_k + 3σ_τ,k ≤ τ_M + ρ_k,  0 ≤ s ≤ 1,  ρ ≥ 0.
+P_d,k, ΔP_d,k come from ``paths.ReferencePath.horizon`` (time dilation, see there).
+
+Internal scaling (an exact change of variables and row scaling, so the optimum is the same):
+θ̇ = θ̇_M ⊙ v (v ∈ [−1, 1]), ρ = ρ_unit ρ̄ (ρ_unit = 1e-3 τ_M), position rows divided by θ_M,
+torque rows by τ_M, secondary tip rows in mm. The cost is ½‖r‖² with r the stacked
+weighted residuals (√W ⊙ e), which is what the Gauss-Newton Hessian uses.
+
+Decision vector x = [v (N·n, stage-major) | s (N) | ρ̄ (N·n)]; constraints stage-major,
+g_k = [θ_{k+1}/θ_M (n) | lower torque rows (n) | upper torque rows (n)]; parameters
+p = [θ_0 (n) | P_d (3N) | ΔP_d (3N) | lin], lin = [x₀ (2n), Γ̃₀ (n), vec ∂Γ̃/∂x (2n²),
+σ₀ (n), vec ∂σ/∂x (2n²)] (column-major) only with ``dynamic_model = linearised``.
+
+Derivatives: each stage's residual and constraint rows are differentiated symbolically
+w.r.t. its own (θ_k, v_k, s_k, ρ̄_k) only, and the horizon Jacobian is assembled with the
+chain rule ∂θ_k/∂v_j = Δt diag(θ̇_M) (j < k) (``HorizonMPC._assemble``); this is the same
+SX matrix ``casadi.jacobian`` gives (tested) but far cheaper to build and evaluate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from himpc_cli.control.config import MPCConfig, diag_weight
+from himpc_cli.control.models import ControlModels
+from himpc_cli.control.sqp import LsqProblem, SQPResult, make_solver
+
+RHO_UNIT = 1e-3
+"""Slack unit as a fraction of the torque bound [-] (internal scaling)."""
+
+
+@dataclass
+class MPCSolution:
+    """A solved horizon in physical units (N stages, n motors)."""
+
+    status: str
+    """Solver status (``converged``, ``max_iter``, ``failed: ...``)."""
+    success: bool
+    """Whether the plan may be applied."""
+    iterations: int
+    """Solver iterations."""
+    solve_time: float
+    """Solver wall time [s] (excluding the logging evaluation of the models)."""
+    theta: np.ndarray
+    """Planned motor positions θ_0..θ_N [rad], (N+1, n)."""
+    theta_dot: np.ndarray
+    """Planned motor velocities θ̇_0..θ̇_{N−1} [rad/s], (N, n)."""
+    s: np.ndarray
+    """Scaling factors s_1..s_N [-], (N,) (ones for the secondary)."""
+    rho: np.ndarray
+    """Torque slacks ρ_0..ρ_{N−1} [N·m], (N, n)."""
+    tip: np.ndarray
+    """Predicted tip P̃(θ_1..θ_N) [m], (N, 3) (full BNN)."""
+    tip_var: np.ndarray
+    """σ_P²(θ_1..θ_N) [m²], (N, 3)."""
+    torque: np.ndarray
+    """Γ̃(θ_k, θ̇_k) [N·m], (N, n) (full BNN)."""
+    torque_std: np.ndarray
+    """σ_τ(θ_k, θ̇_k) [N·m], (N, n)."""
+    cost: float
+    """Optimal cost (scaled internal units, comparable between steps)."""
+    extra: dict = field(default_factory=dict)
+
+
+def shift_blocks(vec: np.ndarray, blocks: list[tuple[int, int]]) -> np.ndarray:
+    """Shift a stage-major vector made of blocks (N_stages, width) by one stage, repeating
+    the last stage (warm start of the next step)."""
+    out, pos = [], 0
+    for stages, width in blocks:
+        part = vec[pos:pos + stages * width].reshape(stages, width)
+        out.append(np.vstack([part[1:], part[-1:]]).ravel() if stages > 1 else part.ravel())
+        pos += stages * width
+    return np.concatenate(out) if out else vec.copy()
+
+
+class HorizonMPC:
+    """Shared construction of the single-shooting horizon (subclassed by both MPCs)."""
+
+    def __init__(self, models: ControlModels, cfg: MPCConfig) -> None:
+        if cfg.horizon < 1 or not cfg.dt > 0.0:
+            raise ValueError("controller horizon must be >= 1 and dt > 0")
+        if cfg.dynamic_model not in ("full", "linearised"):
+            raise ValueError(f"controller dynamic_model must be 'full' or 'linearised', got "
+                             f"{cfg.dynamic_model!r}")
+        self.models = models
+        self.cfg = cfg
+        self.n = models.n
+        self.N = cfg.horizon
+        self.dt = float(cfg.dt)
+        b = models.bounds
+        self.theta_max, self.vel_max, self.tau_max = b.position, b.velocity, b.torque
+        w = cfg.weights
+        self.w_p = diag_weight(w.position, 3, "position")
+        self.w_s = float(diag_weight(w.scaling, 1, "scaling")[0])
+        self.w_t = diag_weight(w.torque, self.n, "torque")
+        self.w_v = diag_weight(w.velocity, self.n, "velocity")
+        self.w_rho = diag_weight(w.slack, self.n, "slack")
+        self.w_var = diag_weight(w.variance, 3, "variance")
+        self.linearised = cfg.dynamic_model == "linearised"
+        self._warm: SQPResult | None = None
+        self.last_lin = np.zeros(0)
+        # build the lazily created model Functions now, not inside the first control step
+        _ = models.stage_eval, models._stage_map(self.N)
+        if self.linearised:
+            _ = models.torque_linearisation
+
+    # ------------------------------------------------------------ symbolic helpers
+    def _lin_symbols(self) -> tuple[ca.SX, tuple[ca.SX, ...]]:
+        p = ca.SX.sym("lin", 4 * self.n + 4 * self.n**2)
+        return p, self._lin_split(p)
+
+    def _lin_split(self, p: ca.SX) -> tuple[ca.SX, ...]:
+        n = self.n
+        sizes = [2 * n, n, 2 * n * n, n, 2 * n * n]
+        parts, pos = [], 0
+        for size in sizes:
+            parts.append(p[pos:pos + size])
+            pos += size
+        x0, t0, dt0, s0, ds0 = parts
+        return x0, t0, ca.reshape(dt0, n, 2 * n), s0, ca.reshape(ds0, n, 2 * n)
+
+    def _torque(self, theta: ca.SX, theta_dot: ca.SX, lin: tuple | None
+                ) -> tuple[ca.SX, ca.SX]:
+        if lin is None:
+            return self.models.torque_sx(theta, theta_dot)
+        x0, t0, dtau, s0, dstd = lin
+        dx = ca.vertcat(theta, theta_dot) - x0
+        return t0 + ca.mtimes(dtau, dx), s0 + ca.mtimes(dstd, dx)
+
+    def _stage_residuals(self, tau: ca.SX, u: ca.SX, rho: ca.SX) -> list[ca.SX]:
+        """√W_t Γ̃, √W_v θ̇, √W_ρ ρ (the terms both costs share)."""
+        return [np.sqrt(self.w_t) * tau, np.sqrt(self.w_v) * u, np.sqrt(self.w_rho) * rho]
+
+    def _torque_rows(self, tau: ca.SX, std: ca.SX, rho: ca.SX) -> list[ca.SX]:
+        """Scaled eq. 5e/5f rows: (Γ̃ − cσ + ρ)/τ_M ≥ −1 and (Γ̃ + cσ − ρ)/τ_M ≤ 1."""
+        c = self.cfg.sigma_factor
+        return [(tau - c * std + rho) / self.tau_max, (tau + c * std - rho) / self.tau_max]
+
+    def _stage_function(self, build, n_w: int, n_q: int, n_shared: int) -> ca.Function:
+        """Wrap ``build(θ_k, u_k, w_k, q_k, shared) -> (r_k, g_k)`` (SX) as a Function that
+        also returns the stage Jacobians w.r.t. θ_k, the scaled control v_k and w_k."""
+        n = self.n
+        th, v = ca.SX.sym("theta", n), ca.SX.sym("v", n)
+        w, q, sh = ca.SX.sym("w", n_w), ca.SX.sym("q", n_q), ca.SX.sym("shared", n_shared)
+        r, g = build(th, self.vel_max * v, w, q, sh)
+        outs = [r, g]
+        for e in (r, g):
+            outs += [ca.jacobian(e, th), ca.jacobian(e, v), ca.jacobian(e, w)]
+        return ca.Function("stage", [th, v, w, q, sh], outs, {"cse": True})
+
+    def _assemble(self, stage: ca.Function, theta0: ca.SX, v: ca.SX, w: list[ca.SX],
+                  w_index: list[list[int]], q: list[ca.SX], shared: ca.SX, nx: int
+                  ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """Stack the stages along the single-shooting horizon: (r, g, ∂r/∂x, ∂g/∂x), the
+        Jacobians by the chain rule ∂θ_k/∂v_j = Δt diag(θ̇_M) (j < k), which keeps the
+        symbolic differentiation per stage instead of over the whole horizon."""
+        n = self.n
+        dtheta_dv = ca.DM(np.diag(self.dt * self.vel_max))
+        theta = theta0
+        rs, gs, jrs, jgs = [], [], [], []
+        for k in range(self.N):
+            vk = v[k * n:(k + 1) * n]
+            r, g, jr_t, jr_v, jr_w, jg_t, jg_v, jg_w = stage(theta, vk, w[k], q[k], shared)
+            for val, jt, jv, jw, vals, jacs in ((r, jr_t, jr_v, jr_w, rs, jrs),
+                                               (g, jg_t, jg_v, jg_w, gs, jgs)):
+                jac = ca.SX(val.numel(), nx)
+                if k > 0:
+                    block = ca.mtimes(jt, dtheta_dv)
+                    jac[:, : k * n] = ca.repmat(block, 1, k)
+                jac[:, k * n:(k + 1) * n] = jv
+                if w_index[k]:
+                    jac[:, w_index[k]] = jw
+                vals.append(val)
+                jacs.append(jac)
+            theta = theta + self.dt * self.vel_max * vk
+        return ca.vertcat(*rs), ca.vertcat(*gs), ca.vertcat(*jrs), ca.vertcat(*jgs)
+
+    # ------------------------------------------------------------ numeric helpers
+    def linearisation_params(self, theta0: np.ndarray, theta_dot0: np.ndarray) -> np.ndarray:
+        """lin parameters at x₀ = (θ_0, θ̇_0) (empty for the full model)."""
+        if not self.linearised:
+            return np.zeros(0)
+        x0 = np.concatenate([theta0, theta_dot0])
+        t0, dtau, s0, dstd = self.models.torque_linearisation(x0)
+        return np.concatenate([x0, np.asarray(t0).ravel(), np.asarray(dtau).ravel("F"),
+                               np.asarray(s0).ravel(), np.asarray(dstd).ravel("F")])
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._warm = None
+
+    def _plan_from_x(self, theta0: np.ndarray, x: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(θ (N+1, n), θ̇ (N, n), ρ (N, n)) from the decision vector."""
+        N, n = self.N, self.n
+        u = x[: N * n].reshape(N, n) * self.vel_max
+        theta = theta0 + self.dt * np.vstack([np.zeros(n), np.cumsum(u, axis=0)])
+        rho = self._rho_part(x).reshape(N, n) * RHO_UNIT * self.tau_max
+        return theta, u, rho
+
+    def _rho_part(self, x: np.ndarray) -> np.ndarray:
+        return x[-self.N * self.n:]
+
+    def _solution(self, res: SQPResult, theta0: np.ndarray, s: np.ndarray) -> MPCSolution:
+        theta, u, rho = self._plan_from_x(theta0, res.x)
+        tip, var, tau, std = self.models.evaluate_plan(theta, u)
+        return MPCSolution(res.status, res.success, res.iterations, res.solve_time, theta, u,
+                           s, rho, tip, var, tau, std, res.cost)
+
+
+class PrimaryMPC(HorizonMPC):
+    """Eq. 5 on pure SX; ``solve`` returns an ``MPCSolution`` and keeps the warm start."""
+
+    def __init__(self, models: ControlModels, cfg: MPCConfig | None = None) -> None:
+        super().__init__(models, cfg or MPCConfig())
+        self.problem = self._build()
+        self.solver = make_solver(self.problem, self.cfg.solver)
+
+    def _build(self) -> LsqProblem:
+        N, n = self.N, self.n
+        v = ca.SX.sym("v", N * n)
+        s = ca.SX.sym("s", N)
+        rho_bar = ca.SX.sym("rho", N * n)
+        theta0 = ca.SX.sym("theta0", n)
+        pd = ca.SX.sym("pd", 3 * N)
+        dpd = ca.SX.sym("dpd", 3 * N)
+        p_parts = [theta0, pd, dpd]
+        p_lin = ca.SX.sym("lin", 0)
+        if self.linearised:
+            p_lin, _ = self._lin_symbols()
+            p_parts.append(p_lin)
+
+        def build(th: ca.SX, u: ca.SX, w: ca.SX, q: ca.SX, sh: ca.SX) -> tuple[ca.SX, ca.SX]:
+            lin = self._lin_split(sh) if self.linearised else None
+            sk, rho = w[0], RHO_UNIT * self.tau_max * w[1:]
+            nxt = th + u * self.dt
+            err = self.models.tip_sx(nxt) - q[:3] - sk * q[3:]
+            tau, std = self._torque(th, u, lin)
+            r = ca.vertcat(np.sqrt(self.w_p) * err, np.sqrt(self.w_s) * (1 - sk),
+                           *self._stage_residuals(tau, u, rho))
+            g = ca.vertcat(nxt / self.theta_max, *self._torque_rows(tau, std, rho))
+            return r, g
+
+        stage = self._stage_function(build, n + 1, 6, p_lin.numel())
+        w = [ca.vertcat(s[k], rho_bar[k * n:(k + 1) * n]) for k in range(N)]
+        w_index = [[N * n + k, *range(N * n + N + k * n, N * n + N + (k + 1) * n)]
+                   for k in range(N)]
+        q = [ca.vertcat(pd[3 * k:3 * k + 3], dpd[3 * k:3 * k + 3]) for k in range(N)]
+        nx = 2 * N * n + N
+        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, p_lin, nx)
+        inf = np.inf
+        lbx = np.concatenate([-np.ones(N * n), np.zeros(N), np.zeros(N * n)])
+        ubx = np.concatenate([np.ones(N * n), np.ones(N), np.full(N * n, inf)])
+        lbg = np.tile(np.concatenate([-np.ones(n), -np.ones(n), np.full(n, -inf)]), N)
+        ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n)]), N)
+        return LsqProblem(ca.vertcat(v, s, rho_bar), ca.vertcat(*p_parts), r, g,
+                          lbx, ubx, lbg, ubg, jr, jg)
+
+    def parameters(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
+                   theta_dot0: np.ndarray | None = None) -> np.ndarray:
+        """p from θ_0 (n,), P_d (N,3), ΔP_d (N,3) [m] and θ̇_0 (n,) (linearisation point)."""
+        pd, dpd = np.asarray(pd, float), np.asarray(dpd, float)
+        if pd.shape != (self.N, 3) or dpd.shape != (self.N, 3):
+            raise ValueError(f"primary MPC reference must be ({self.N}, 3), got {pd.shape}")
+        td = np.zeros(self.n) if theta_dot0 is None else np.asarray(theta_dot0, float)
+        return np.concatenate([theta0, pd.ravel(), dpd.ravel(),
+                               self.linearisation_params(np.asarray(theta0, float), td)])
+
+    def initial_guess(self, u_init: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(x0, lam_x0, lam_g0): the shifted previous solution (primal and dual), or
+        zeros / s = 1 / ρ = 0 on the first call; ``u_init`` (N, n) [rad/s] overrides the
+        velocities (e.g. the applied plan of the secondary)."""
+        N, n = self.N, self.n
+        blocks_x = [(N, n), (N, 1), (N, n)]
+        if self._warm is None:
+            x0 = np.concatenate([np.zeros(N * n), np.ones(N), np.zeros(N * n)])
+            lam_x = lam_g = None
+        else:
+            x0 = shift_blocks(self._warm.x, blocks_x)
+            lam_x = shift_blocks(self._warm.lam_x, blocks_x)
+            lam_g = shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)])
+        if u_init is not None:
+            x0[: N * n] = np.clip(np.asarray(u_init, float) / self.vel_max, -1, 1).ravel()
+        return x0, lam_x, lam_g
+
+    def predicted_scaling(self) -> np.ndarray | None:
+        """ŝ (N−1,) for the next reference: the shifted s of the last solution."""
+        if self._warm is None:
+            return None
+        s = self._warm.x[self.N * self.n: self.N * self.n + self.N]
+        return np.concatenate([s[1:], s[-1:]])[: self.N - 1]
+
+    def solve(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
+              theta_dot0: np.ndarray | None = None, u_init: np.ndarray | None = None
+              ) -> MPCSolution:
+        """Solve eq. 5 from the measured θ_0 (n,) [rad] for the reference (N,3) [m]."""
+        theta0 = np.asarray(theta0, float)
+        p = self.parameters(theta0, pd, dpd, theta_dot0)
+        self.last_lin = p[self.n + 6 * self.N:]
+        x0, lam_x, lam_g = self.initial_guess(u_init)
+        res = self.solver.solve(x0, p, lam_x, lam_g)
+        if res.success:
+            self._warm = res
+        N, n = self.N, self.n
+        s = res.x[N * n: N * n + N].copy()
+        return self._solution(res, theta0, s)

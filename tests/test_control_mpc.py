@@ -1,0 +1,229 @@
+"""Primary / secondary MPC, the Hi-MPC fallback chain and the pseudo-inverse baseline, on
+closed-form stand-in models (fast) and one tiny trained BNN."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from himpc_cli.control import (
+    Bounds,
+    ControlState,
+    HiMPC,
+    HiMPCConfig,
+    MPCConfig,
+    PathConfig,
+    PathProgress,
+    PinvConfig,
+    PinvController,
+    PrimaryMPC,
+    SecondaryMPC,
+    SolverConfig,
+    filter_command,
+    make_path,
+)
+from himpc_cli.control.models import analytic_models
+from himpc_cli.control.sqp import SQPResult
+from himpc_cli.robot.config import RobotConfig
+from himpc_cli.robot.model import RobotModel
+
+THETA_NOM = np.array([43.27, -3.09, -12.69, 35.36, -6.46])
+"""A posture on the 15 mm circle (approximate-model IK of its first point) [rad]."""
+N = 6
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel(RobotConfig())
+
+
+@pytest.fixture(scope="module")
+def models(robot: RobotModel):
+    return analytic_models(robot, tip_var_center=THETA_NOM, tip_var_gain=50.0,
+                           tip_var_scale=np.array([50.0, 5.0, 5.0, 10.0, 10.0]))
+
+
+def cfg(**kw) -> MPCConfig:
+    solver = kw.pop("solver", SolverConfig(max_iterations=10))
+    return MPCConfig(horizon=N, solver=solver, **kw)
+
+
+def static_target(robot: RobotModel, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p = robot.approx.tip_positions((THETA_NOM + delta)[None])[0]
+    return np.tile(p, (N, 1)), np.zeros((N, 3))
+
+
+def test_problem_is_pure_sx_and_parametric(models) -> None:
+    mpc = PrimaryMPC(models, cfg())
+    pr = mpc.problem
+    for expr in (pr.x, pr.p, pr.r, pr.g, pr.jr, pr.jg):
+        assert isinstance(expr, ca.SX)
+    f = ca.Function("f", [pr.x, pr.p], [pr.r, pr.g])
+    assert f.is_a("SXFunction")
+    n = models.n
+    assert pr.n_params == n + 6 * N + 4 * n + 4 * n * n  # θ0, P_d, ΔP_d, linearisation
+    # the residual depends on the state and the reference parameters
+    jac = ca.jacobian(pr.r, pr.p)
+    dep = np.asarray(ca.DM(jac.sparsity(), 1)).any(axis=0)
+    assert dep[:n].all() and dep[n:n + 6 * N].all()
+    # the stage-wise chain-rule Jacobians equal CasADi's
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-0.05, 0.05, pr.nx)
+    p = mpc.parameters(THETA_NOM, *static_target(models.robot, np.ones(5)), np.ones(n))
+    f1 = ca.Function("a", [pr.x, pr.p], [pr.jr, pr.jg])
+    f2 = ca.Function("b", [pr.x, pr.p], [ca.jacobian(pr.r, pr.x), ca.jacobian(pr.g, pr.x)])
+    for a, b in zip(f1(x, p), f2(x, p), strict=True):
+        assert float(ca.mmax(ca.fabs(a - b))) < 1e-9 * (1 + float(ca.mmax(ca.fabs(b))))
+
+
+@pytest.mark.parametrize("dynamic_model", ["linearised", "full"])
+def test_primary_tracks_reachable_reference(robot, models, dynamic_model: str) -> None:
+    mpc = PrimaryMPC(models, cfg(dynamic_model=dynamic_model))
+    pd, dpd = static_target(robot, np.array([3.0, 0.5, -0.5, 1.0, 1.0]))
+    theta, theta_dot = THETA_NOM.copy(), np.zeros(5)
+    for _ in range(15):
+        sol = mpc.solve(theta, pd, dpd, theta_dot)
+        assert sol.success, sol.status
+        assert np.all(np.abs(sol.theta_dot) <= models.bounds.velocity + 1e-9)
+        assert np.all(np.abs(sol.theta) <= models.bounds.position + 1e-9)
+        assert np.all((0 <= sol.s) & (sol.s <= 1)) and np.all(sol.rho >= -1e-12)
+        theta, theta_dot = sol.theta[1], sol.theta_dot[0]
+    err = robot.approx.tip_positions(theta[None])[0] - pd[0]
+    assert np.linalg.norm(err) < 2e-5  # 20 µm (W_P balances W_v, W_t: not exactly zero)
+
+
+def test_torque_tightening_is_active(robot) -> None:
+    # Γ̃ = c θ̇ and σ_τ = σ: the 3σ-tightened bound allows |θ̇| ≤ (τ_M − 3σ)/c only.
+    c, sigma, tau_max = 0.5, 0.1, 1.0
+    bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
+    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
+    mpc = PrimaryMPC(models, cfg(dynamic_model="full"))
+    pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))  # far: wants speed
+    sol = mpc.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    assert sol.success
+    limit = (tau_max - 3 * sigma) / c
+    u = np.abs(sol.theta_dot[0])
+    assert u.max() <= limit * (1 + 1e-4)
+    assert u.max() >= 0.99 * limit  # the tightened bound is the active one
+    assert np.max(np.abs(sol.torque[0]) + 3 * sigma) <= tau_max + 1e-4
+    assert np.max(sol.rho) < 1e-5
+
+
+def test_secondary_keeps_task_and_reduces_variance(robot, models) -> None:
+    # σ_P² ~ 1e-7 m² here: the paper's W_σP = 1e10 makes its cost ~1e-4, negligible next
+    # to W_v; a larger weight makes the self-motion that lowers σ_P² visible.
+    from himpc_cli.control import MPCWeights
+
+    prim = PrimaryMPC(models, cfg())
+    sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=30),
+                                   weights=MPCWeights(variance=1e13)))
+    theta0 = THETA_NOM + np.array([0.0, 1.5, -1.0, 2.0, -2.0])  # away from low variance
+    pd, dpd = static_target(robot, np.array([2.0, 1.5, -1.0, 2.0, -2.0]))
+    p_sol = prim.solve(theta0, pd, dpd, np.zeros(5))
+    s_sol = sec.solve(theta0, p_sol, np.zeros(5), prim.last_lin)
+    assert s_sol.success, s_sol.status
+    np.testing.assert_allclose(s_sol.tip, p_sol.tip, atol=1e-8)  # 10 nm
+    assert s_sol.tip_var.sum() < 0.97 * p_sol.tip_var.sum()
+    assert np.all(np.abs(s_sol.theta_dot) <= models.bounds.velocity + 1e-9)
+
+
+def test_nlpsol_solver_reaches_same_optimum(robot, models) -> None:
+    pd, dpd = static_target(robot, np.array([3.0, 0.5, -0.5, 1.0, 1.0]))
+    gn = PrimaryMPC(models, cfg(solver=SolverConfig(max_iterations=30, step_tolerance=1e-9)))
+    ip = PrimaryMPC(models, cfg(solver=SolverConfig(method="ipopt")))
+    a = gn.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    b = ip.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-5)
+    np.testing.assert_allclose(a.theta_dot, b.theta_dot, atol=1e-3)
+
+
+def failed(mpc) -> SQPResult:
+    n = mpc.problem.nx
+    return SQPResult(np.zeros(n), np.zeros(n), np.zeros(mpc.problem.ng), "failed: forced", 1,
+                     np.nan, np.inf, 0.0)
+
+
+def test_fallback_chain(robot, models, monkeypatch) -> None:
+    ctl = HiMPC(models, HiMPCConfig(primary=cfg(), secondary=cfg()))
+    path = make_path(PathConfig(center=[0.0, 0.0], size=0.015, z=0.045, duration=20.0))
+    prog = PathProgress(path)
+    state = ControlState(THETA_NOM.copy(), np.zeros(5), THETA_NOM.copy())
+    b = models.bounds
+
+    def apply(decision) -> None:
+        assert np.all(np.abs(decision.theta_cmd) <= b.position)
+        assert np.all(np.abs(decision.theta_cmd - state.theta_cmd) <= b.velocity * 0.2)
+        state.theta = decision.theta_cmd.copy()
+        state.theta_cmd = decision.theta_cmd.copy()
+        prog.advance(decision.s, 0.2)
+
+    d = ctl.step(state, prog)
+    assert d.source == "secondary" and d.primary_status and d.secondary_status
+    apply(d)
+    monkeypatch.setattr(ctl.secondary.solver, "solve", lambda *a, **k: failed(ctl.secondary))
+    d = ctl.step(state, prog)
+    assert d.source == "primary" and d.secondary_status.startswith("failed")
+    apply(d)
+    monkeypatch.setattr(ctl.primary.solver, "solve", lambda *a, **k: failed(ctl.primary))
+    sources = []
+    for _ in range(N + 1):
+        d = ctl.step(state, prog)
+        sources.append(d.source)
+        prev = state.theta_cmd.copy()
+        apply(d)
+    assert sources[: N - 1] == ["shifted_plan"] * (N - 1)
+    assert sources[N - 1:] == ["hold", "hold"]
+    np.testing.assert_array_equal(state.theta_cmd, prev)  # hold = previous command
+    assert d.s == 0.0
+
+
+def test_command_filter_projects_onto_bounds() -> None:
+    pos, vel = np.array([1.0, 1.0]), np.array([2.0, 2.0])
+    cmd, clamped = filter_command(np.array([0.9, 0.0]), np.array([5.0, -50.0]), 0.1,
+                                  np.array([0.9, 0.0]), pos, vel, 0.0)
+    np.testing.assert_allclose(cmd, [1.0, -0.2])
+    assert clamped
+    cmd, clamped = filter_command(np.zeros(2), np.array([1.0, -1.0]), 0.1, np.zeros(2),
+                                  pos, vel, 0.0)
+    np.testing.assert_allclose(cmd, [0.1, -0.1])
+    assert not clamped
+
+
+def test_pinv_converges_to_static_target(robot, models) -> None:
+    ctl = PinvController(models, PinvConfig(gain=2.5, dt=0.2))
+    target = robot.approx.tip_positions((THETA_NOM + np.array([5, 1, -1, 2, 2.0]))[None])[0]
+    theta = THETA_NOM.copy()
+    for _ in range(40):
+        theta = theta + 0.2 * ctl.velocity(theta, target, np.zeros(3))
+    assert np.linalg.norm(robot.approx.tip_positions(theta[None])[0] - target) < 1e-8
+    prog = PathProgress(make_path("circle"))
+    d = ctl.step(ControlState(THETA_NOM, np.zeros(5)), prog)
+    assert d.source == "pinv" and d.s == 1.0 and d.theta_cmd.shape == (5,)
+
+
+def test_himpc_with_trained_bnn(robot) -> None:
+    """Integration: tiny BNN groups trained for a few epochs drive Hi-MPC steps."""
+    from himpc_cli.bnn import BNNSpec, TrainConfig, train_bnn_group
+    from himpc_cli.control import ControlModels
+
+    rng = np.random.default_rng(0)
+    theta = THETA_NOM + rng.normal(size=(200, 5)) * np.array([20, 1, 1, 2, 2])
+    theta_dot = rng.normal(size=(200, 5))
+    p_err = robot.true.tip_positions(theta) - robot.approx.tip_positions(theta)
+    tau = 0.2 * theta_dot + 0.01 * rng.normal(size=(200, 5))
+    tc = TrainConfig(max_epochs=5, batch_size=64, progress=False, min_train_samples=20)
+    kin = train_bnn_group(theta, p_err, BNNSpec(5, (8,), 3, noise_var=1e-8), tc, seed=0)
+    dyn = train_bnn_group(np.hstack([theta, theta_dot]), tau,
+                          BNNSpec(10, (8, 4), 5, noise_var=1e-4), tc, seed=0)
+    models = ControlModels(robot, kin, dyn)
+    ctl = HiMPC(models, HiMPCConfig(primary=cfg(), secondary=cfg()))
+    prog = PathProgress(make_path("circle"))
+    state = ControlState(THETA_NOM.copy(), np.zeros(5), THETA_NOM.copy())
+    for _ in range(3):
+        d = ctl.step(state, prog)
+        assert d.source in ("secondary", "primary")
+        assert np.all(np.isfinite(d.theta_cmd)) and np.isfinite(d.torque_std).all()
+        state = ControlState(d.theta_cmd, d.theta_dot_cmd, d.theta_cmd)
+        prog.advance(d.s, 0.2)
