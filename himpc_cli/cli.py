@@ -42,6 +42,11 @@ register_stage(app, "import-data", "import_data", "himpc_cli.stages.import_data:
                help="Import your own robot's logged samples (CSV or Parquet, named columns) "
                     "as a versioned dataset for train-bnn and evaluate-model.")
 
+register_stage(app, "track", "track", "himpc_cli.stages.track:run_track",
+               help="Run a controller (himpc, primary, pinv) along a reference path on the "
+                    "backend in closed loop; Table II metrics, MCAP log and figures; prints "
+                    "the run id.")
+
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
                    "i.e. data/ at the repository root).", show_default=False)]

@@ -22,8 +22,10 @@ from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
+from himpc_cli.control.config import PathConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
+from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 
 REPO_ROOT: Path = Path(__file__).resolve().parents[2]
 """Repository root: the parent of the ``himpc_cli`` package (editable install)."""
@@ -126,6 +128,30 @@ class ImportStageConfig:
     """Artifact store location (group ``paths``)."""
 
 
+@dataclass
+class TrackStageConfig:
+    """Config of ``himpc track``: run a controller along a reference path on the backend in
+    closed loop and store the run (paper IV-A-2: Table II, Figs. 3-4).
+
+    The robot and the measurement noise of the simulation are NOT configured here: they
+    are the ones the model's training data was collected with (model lineage)."""
+
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    """The controller (group ``controller``: himpc, primary, pinv)."""
+    path: PathConfig = field(default_factory=PathConfig)
+    """The reference path (group ``path``: circle, square, circle10)."""
+    backend: DartBackendConfig = field(default_factory=DartBackendConfig)
+    """The backend that executes the commands (group ``backend``)."""
+    model: str = "latest"
+    """Trained model (kinematic + dynamic BNN): an id, a unique id prefix, or ``latest``."""
+    run: TrackSettings = field(default_factory=TrackSettings)
+    """Approach, safety cap and the metrics window."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``); not part of the run id."""
+    seed: int = 0
+    """Seed of the backend's measurement noise [-]."""
+
+
 GROUP_SCHEMAS: dict[str, type] = {
     "robot": RobotConfig,
     "backend": DartBackendConfig,
@@ -133,6 +159,8 @@ GROUP_SCHEMAS: dict[str, type] = {
     "collection": CollectionConfig,
     "paths": PathsConfig,
     "bnn": BNNConfig,
+    "controller": ControllerConfig,
+    "path": PathConfig,
 }
 """Config group -> dataclass validating each of its options."""
 
@@ -141,6 +169,7 @@ STAGE_SCHEMAS: dict[str, type] = {
     "train_bnn": TrainBNNStageConfig,
     "evaluate_model": EvaluateModelStageConfig,
     "import_data": ImportStageConfig,
+    "track": TrackStageConfig,
 }
 """Primary config name -> dataclass of the whole stage config."""
 

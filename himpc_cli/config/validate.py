@@ -6,7 +6,8 @@ noise, list lengths that do not match the robot, ...). Every failure raises ``Us
 naming the dotted field, e.g. ``collection.n_samples: must be a positive integer, got -5``.
 
 ``validate_config`` checks whichever sections a stage config has (``robot``,
-``backend``, ``noise``, ``collection``, ``ik``, ``bnn``, ``paths``, ``seed``), so later
+``backend``, ``noise``, ``collection``, ``ik``, ``bnn``, ``controller`` with ``path``
+and ``run``, ``paths``, ``seed``), so later
 stages reuse it as long as they keep these section names.
 """
 
@@ -244,6 +245,106 @@ def check_bnn(bnn: Any) -> None:
     non_negative("bnn.train.min_delta", train.min_delta)
 
 
+KNOWN_SOLVERS = ("gn_sqp", "sqpmethod", "ipopt")
+"""Values of ``solver.method`` the MPCs implement."""
+KNOWN_QP_SOLVERS = ("daqp", "qrqp", "osqp", "proxqp")
+"""CasADi conic plugins accepted for the QPs of ``gn_sqp``."""
+
+
+def _weight(field: str, values: Any, allowed: tuple[int, ...], what: str) -> None:
+    values = list(values)
+    if len(values) not in allowed:
+        counts = " or ".join(str(n) for n in allowed)
+        _fail(field, f"needs {counts} entries ({what}), got {len(values)}")
+    each(non_negative, field, values)
+
+
+def check_mpc(prefix: str, mpc: Any) -> None:
+    """One MPC: positive horizon and Δt, weight list lengths (3 per tip axis or 1; the
+    motor weights 1 or one per motor, checked against the robot when the run starts),
+    known dynamic model and solver, non-negative σ factor, positive tolerances."""
+    positive_int(f"{prefix}.horizon", mpc.horizon)
+    positive(f"{prefix}.dt", mpc.dt)
+    w = mpc.weights
+    for name in ("position", "variance"):
+        _weight(f"{prefix}.weights.{name}", getattr(w, name), (1, 3), "x, y, z, or 1 for all")
+    non_negative(f"{prefix}.weights.scaling", w.scaling)
+    for name in ("torque", "velocity", "slack"):
+        values = list(getattr(w, name))
+        if not values:
+            _fail(f"{prefix}.weights.{name}", "needs 1 entry or one per motor, got 0")
+        each(non_negative, f"{prefix}.weights.{name}", values)
+    if mpc.dynamic_model not in ("full", "linearised"):
+        _fail(f"{prefix}.dynamic_model",
+              f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}")
+    non_negative(f"{prefix}.sigma_factor", mpc.sigma_factor)
+    solver = mpc.solver
+    if solver.method not in KNOWN_SOLVERS:
+        _fail(f"{prefix}.solver.method", f"unknown method {solver.method!r} "
+                                         f"(known: {', '.join(KNOWN_SOLVERS)})")
+    if solver.qp_solver not in KNOWN_QP_SOLVERS:
+        _fail(f"{prefix}.solver.qp_solver", f"unknown QP solver {solver.qp_solver!r} "
+                                            f"(known: {', '.join(KNOWN_QP_SOLVERS)})")
+    positive_int(f"{prefix}.solver.max_iterations", solver.max_iterations)
+    for name in ("step_tolerance", "constraint_tolerance", "accept_tolerance"):
+        positive(f"{prefix}.solver.{name}", getattr(solver, name))
+
+
+def check_controller(controller: Any) -> None:
+    """Controller: a known kind; its MPC(s) or its pseudo-inverse settings."""
+    from himpc_cli.tracking.config import CONTROLLER_KINDS
+
+    if controller.kind not in CONTROLLER_KINDS:
+        _fail("controller.kind", f"unknown controller {controller.kind!r} "
+                                 f"(known: {', '.join(CONTROLLER_KINDS)})")
+    if controller.kind in ("himpc", "primary"):
+        check_mpc("controller.primary", controller.primary)
+        non_negative("controller.command_margin", controller.command_margin)
+        if controller.command_margin >= 1.0:
+            _fail("controller.command_margin", f"must be < 1, got {controller.command_margin!r}")
+    if controller.kind == "himpc":
+        check_mpc("controller.secondary", controller.secondary)
+        for key in ("horizon", "dt"):
+            if getattr(controller.secondary, key) != getattr(controller.primary, key):
+                _fail(f"controller.secondary.{key}", "must equal controller.primary."
+                      f"{key} ({getattr(controller.primary, key)!r}), got "
+                      f"{getattr(controller.secondary, key)!r}")
+    if controller.kind == "pinv":
+        _weight("controller.pinv.gain", controller.pinv.gain, (1, 3), "x, y, z, or 1 for all")
+        positive("controller.pinv.dt", controller.pinv.dt)
+        non_negative("controller.pinv.damping", controller.pinv.damping)
+
+
+def check_path(path: Any) -> None:
+    """Reference path: known shape and start, positive size and duration, 2-D centre."""
+    if path.shape not in ("circle", "square"):
+        _fail("path.shape", f"must be 'circle' or 'square', got {path.shape!r}")
+    length("path.center", path.center, 2, "x, y [m]")
+    each(_finite, "path.center", path.center)
+    positive("path.size", path.size)
+    _finite("path.z", path.z)
+    positive("path.duration", path.duration)
+    if path.start not in ("on_path", "home"):
+        _fail("path.start", f"must be 'on_path' or 'home', got {path.start!r}")
+    _finite("path.start_angle", path.start_angle)
+    if path.direction not in (1, -1):
+        _fail("path.direction", f"must be 1 or -1, got {path.direction!r}")
+
+
+def check_track(cfg: Any) -> None:
+    """``himpc track``: controller, path and run settings."""
+    check_controller(cfg.controller)
+    check_path(cfg.path)
+    run = cfg.run
+    if not 0.0 < _finite("run.approach_speed", run.approach_speed) <= 1.0:
+        _fail("run.approach_speed", f"must be in (0, 1], got {run.approach_speed!r}")
+    if _finite("run.max_time_factor", run.max_time_factor) < 1.0:
+        _fail("run.max_time_factor", f"must be >= 1, got {run.max_time_factor!r}")
+    positive("run.settle_tolerance", run.settle_tolerance)
+    non_negative("run.settle_time", run.settle_time)
+    non_negative("run.workspace_check_step", run.workspace_check_step)
+
+
 def validate_config(cfg: Any) -> None:
     """Check every known section of a stage config (a DictConfig or the schema object).
 
@@ -269,6 +370,8 @@ def validate_config(cfg: Any) -> None:
         check_ik(cfg.ik, n_active)
     if getattr(cfg, "bnn", None) is not None:
         check_bnn(cfg.bnn)
+    if getattr(cfg, "controller", None) is not None:
+        check_track(cfg)
     if getattr(cfg, "paths", None) is not None and not str(cfg.paths.root).strip():
         _fail("paths.root", "must be a directory path")
     seed = getattr(cfg, "seed", None)

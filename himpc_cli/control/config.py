@@ -2,17 +2,21 @@
 (group ``path``). SI units throughout: m, rad, s, N·m.
 
 Weights follow the paper's circle test (IV-A-2); every weight is the diagonal of a weight
-matrix, given either as one scalar (times the identity) or one value per component.
+matrix, given as a list of one value per component, or of ONE value meaning that value
+times the identity (the motor weights default to one value so they fit any motor count).
+The fields are typed ``list[float]`` because OmegaConf structured configs cannot type a
+``float | list[float]`` union; ``diag_weight`` still accepts a plain scalar from Python.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 
-def diag_weight(value: float | list[float], n: int, name: str) -> np.ndarray:
+def diag_weight(value: float | Sequence[float], n: int, name: str) -> np.ndarray:
     """Broadcast a scalar or length-n list weight to an (n,) array; ``ValueError`` if the
     length is wrong or any entry is negative or not finite."""
     arr = np.atleast_1d(np.asarray(value, dtype=float)).reshape(-1)
@@ -29,18 +33,19 @@ def diag_weight(value: float | list[float], n: int, name: str) -> np.ndarray:
 class MPCWeights:
     """Diagonal weights of the primary (eq. 5a) and secondary (eq. 6a) costs."""
 
-    position: float | list[float] = 1.0e7
-    """W_P on the tip tracking error [1/m²] (3 entries or a scalar): 1 mm costs 10."""
+    position: list[float] = field(default_factory=lambda: [1.0e7, 1.0e7, 1.0e7])
+    """W_P on the tip tracking error [1/m²] (3 entries, or 1 for all): 1 mm costs 10."""
     scaling: float = 1.0e1
     """W_s on (1 − s)² [-]."""
-    torque: float | list[float] = 1.0e1
-    """W_t on the predicted motor torques Γ̃ [1/(N·m)²] (5 entries or a scalar)."""
-    velocity: float | list[float] = 1.0e-1
-    """W_v on the motor velocities θ̇ [s²/rad²] (5 entries or a scalar)."""
-    slack: float | list[float] = 1.0e8
-    """W_ρ on the torque-bound slacks ρ [1/(N·m)²] (5 entries or a scalar)."""
-    variance: float | list[float] = 1.0e10
-    """W_σP on the kinematic variance σ_P² [1/m⁴] (3 entries or a scalar), secondary only."""
+    torque: list[float] = field(default_factory=lambda: [1.0e1])
+    """W_t on the predicted motor torques Γ̃ [1/(N·m)²] (one per motor, or 1 for all)."""
+    velocity: list[float] = field(default_factory=lambda: [1.0e-1])
+    """W_v on the motor velocities θ̇ [s²/rad²] (one per motor, or 1 for all)."""
+    slack: list[float] = field(default_factory=lambda: [1.0e8])
+    """W_ρ on the torque-bound slacks ρ [1/(N·m)²] (one per motor, or 1 for all)."""
+    variance: list[float] = field(default_factory=lambda: [1.0e10, 1.0e10, 1.0e10])
+    """W_σP on the kinematic variance σ_P² [1/m⁴] (3 entries, or 1 for all), secondary
+    only."""
 
 
 @dataclass
@@ -117,8 +122,8 @@ class HiMPCConfig:
 class PinvConfig:
     """Pseudo-inverse kinematic controller θ̇ = J⁺ (Ṗ_d + K (P_d − P̃)) (paper IV-B-3)."""
 
-    gain: float | list[float] = 2.0
-    """K, diagonal feedback gain on the tip error [1/s] (3 entries or a scalar)."""
+    gain: list[float] = field(default_factory=lambda: [2.0, 2.0, 2.0])
+    """K, diagonal feedback gain on the tip error [1/s] (3 entries, or 1 for all)."""
     dt: float = 0.2
     """Control period [s]."""
     damping: float = 0.0

@@ -1,0 +1,57 @@
+# Hi-MPC: primary MPC (eq. 5, tracking) then secondary MPC (eq. 6, kinematic uncertainty).
+# Paper IV-A-2 circle weights; weights are diagonals: one value per component, or one
+# value for all (motor weights: one value for every motor).
+defaults:
+  - controller_schema
+  - _self_
+
+kind: himpc
+primary:
+  horizon: 10                  # N [-]
+  dt: 0.2                      # Δt, also the control period [s]
+  weights:
+    position: [1.0e7, 1.0e7, 1.0e7]   # W_P [1/m²]
+    scaling: 10.0                     # W_s [-]
+    torque: [10.0]                    # W_t [1/(N·m)²]
+    velocity: [0.1]                   # W_v [s²/rad²]
+    slack: [1.0e8]                    # W_ρ [1/(N·m)²]
+    variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/m⁴] (secondary only)
+  dynamic_model: linearised    # linearised (about the current state) or full BNN
+  sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
+  solver:
+    method: gn_sqp
+    qp_solver: daqp
+    max_iterations: 3
+    step_tolerance: 1.0e-4
+    constraint_tolerance: 1.0e-6
+    accept_tolerance: 1.0e-3
+    line_search: true
+    cse: false
+    print_level: 0
+secondary:
+  horizon: 10
+  dt: 0.2
+  weights:
+    position: [1.0e7, 1.0e7, 1.0e7]
+    scaling: 10.0
+    torque: [10.0]
+    velocity: [0.1]
+    slack: [1.0e8]
+    variance: [1.0e10, 1.0e10, 1.0e10]
+  dynamic_model: linearised
+  sigma_factor: 3.0
+  solver:
+    method: gn_sqp
+    qp_solver: daqp
+    max_iterations: 3
+    step_tolerance: 1.0e-4
+    constraint_tolerance: 1.0e-6
+    accept_tolerance: 1.0e-3
+    line_search: true
+    cse: false
+    print_level: 0
+command_margin: 1.0e-6         # relative margin inside the position/velocity bounds [-]
+pinv:                          # unused by this kind
+  gain: [2.0, 2.0, 2.0]
+  dt: 0.2
+  damping: 0.0

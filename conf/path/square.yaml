@@ -1,0 +1,14 @@
+# 20 mm square in x-y at z = 50 mm, T = 75 s (T/4 per side, quintic law per side),
+# started from the straight home configuration. Paper IV-A-2.
+defaults:
+  - path_schema
+  - _self_
+
+shape: square
+center: [0.0, 0.0]
+size: 0.020
+z: 0.050
+duration: 75.0
+start: home
+start_angle: 0.0
+direction: 1

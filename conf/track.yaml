@@ -1,0 +1,20 @@
+# Primary config of `himpc track` (schema: TrackStageConfig in himpc_cli/config/schema.py).
+# The robot and the measurement noise come from the model's lineage (the config its
+# training data was collected with), not from this file.
+defaults:
+  - track_schema
+  - controller: himpc
+  - path: circle
+  - backend: dart
+  - paths: default
+  - _himpc_hydra
+  - _self_
+
+model: latest     # model id, unique id prefix, or latest
+seed: 0           # backend measurement noise
+run:
+  approach_speed: 0.2         # approach home -> first point: peak speed / velocity bound [-]
+  max_time_factor: 3.0        # safety cap: stop after 3 T of control time [-]
+  settle_tolerance: 0.001     # home-start paths: metrics start once |e| <= 1 mm [m] ...
+  settle_time: 5.0            # ... or after 5 s, whichever comes first [s]
+  workspace_check_step: 0.5   # IK reachability check of the path every 0.5 s [s] (0: off)

@@ -1,0 +1,163 @@
+"""The ``track`` stage: run a controller along a reference path on the backend in closed
+loop and store the run (paper IV-A-2: Table II, Figs. 3-4).
+
+The robot and the measurement noise of the simulation come from the model's lineage (the
+config its training data was collected with); the backend from the ``backend`` group.
+Writes the immutable artifact ``<paths.root>/runs/run-<id>/`` (id from the model id and
+the resolved controller — only the settings its kind uses —, path, backend, run settings
+and seed; an existing run is verified and reused):
+
+* ``log.mcap``: one message per control step per channel (``tracking/runlog.py``);
+* ``config.yaml``: the resolved stage config;
+* ``metrics.json``: every metric (``tracking/metrics.py`` defines them);
+* ``table_II.csv`` (one wide row: this run, plus the paper's row when the path is the
+  paper's), ``table_II.md``/``.tex`` (parts (a) and (b)), ``summary.md``;
+* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style).
+
+A path with a point the approximate model cannot reach within the motor bounds stops the
+stage before anything runs (``run.workspace_check_step``); a run the scaling factor holds
+back until the safety cap (``run.max_time_factor`` · T) is stored with
+``completed: false`` and its ``stop_reason``, and the stage says so. The stage prints the
+Table II rows and the run id last, and returns the mean tip error norm [mm] over the error
+window (the value a Hydra sweeper minimises).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+
+from himpc_cli.backends.factory import make_backend
+from himpc_cli.control import make_path
+from himpc_cli.control.config import PathConfig
+from himpc_cli.errors import UserError
+from himpc_cli.models.artifact import load_model
+from himpc_cli.store import ArtifactStore, content_id
+from himpc_cli.tracking.config import ControllerConfig, TrackSettings
+from himpc_cli.tracking.figures import path_png, uncertainty_png
+from himpc_cli.tracking.loop import run_track_loop
+from himpc_cli.tracking.metrics import (
+    CONTROL_LABELS,
+    compute_metrics,
+    paper_row,
+    summary_table,
+    table_ii,
+)
+from himpc_cli.tracking.runlog import run_log_mcap
+from himpc_cli.tracking.setup import (
+    check_workspace,
+    control_models,
+    lineage_of,
+    make_controller,
+)
+
+KIND = "runs"
+
+
+def primary_metric(metrics: dict[str, Any]) -> float:
+    """Mean tip error norm over the error window [mm] (over every tracking step if the
+    window is empty)."""
+    value = metrics.get("err_norm_mean_mm")
+    if value is None:
+        value = metrics.get("err_norm_mean_all_mm")
+    return float(value) if value is not None else math.inf
+
+
+def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> None:
+    a, b, _ = table_ii(metrics, path_cfg.shape, paper_row(path_cfg.shape, path_cfg.size,
+                                                          path_cfg.duration,
+                                                          metrics["controller"]))
+    for table in (a, b, summary_table(metrics)):
+        console.print(table.to_rich())
+    if not metrics["completed"]:
+        console.print(f"[bold yellow]run incomplete:[/] {metrics['stop_reason']}")
+
+
+def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: DictConfig,
+           metadata: dict[str, str]) -> dict[str, bytes]:
+    paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"])
+    a, b, wide = table_ii(metrics, path_cfg.shape, paper)
+    kind = metrics["controller"]
+    title = (f"{CONTROL_LABELS[kind]}, {path_cfg.shape} {path_cfg.size * 1e3:g} mm, "
+             f"T = {path_cfg.duration:g} s")
+    return {
+        "log.mcap": run_log_mcap(record, metadata),
+        "config.yaml": OmegaConf.to_yaml(OmegaConf.create(
+            OmegaConf.to_container(cfg, resolve=True))).encode(),
+        "metrics.json": (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode(),
+        "table_II.csv": wide.to_csv().encode(),
+        "table_II.md": (a.to_markdown() + "\n" + b.to_markdown()).encode(),
+        "table_II.tex": (a.to_latex() + "\n" + b.to_latex()).encode(),
+        "summary.md": summary_table(metrics).to_markdown().encode(),
+        "path.png": path_png(record, kind, title),
+        "uncertainty.png": uncertainty_png(record, kind, title),
+    }
+
+
+def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
+    """Track ``cfg.path`` with ``cfg.controller`` using ``cfg.model``; returns the mean tip
+    error norm [mm] (prints the run id last)."""
+    store = store or ArtifactStore(cfg.paths.root)
+    console = Console()
+    if not console.is_terminal:  # piped or captured: wide enough for Table II(b)
+        console = Console(width=150)
+    model = load_model(store, str(cfg.model))
+    controller_cfg: ControllerConfig = OmegaConf.to_object(cfg.controller)
+    path_cfg: PathConfig = OmegaConf.to_object(cfg.path)
+    settings: TrackSettings = OmegaConf.to_object(cfg.run)
+    lineage = lineage_of(model)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    identity = {"model": model.model_id, "controller": controller_cfg.effective(
+        plain["controller"]), "path": plain["path"], "backend": plain["backend"],
+        "run": plain["run"], "seed": int(cfg.seed)}
+    run_id = content_id(KIND, identity)
+    if store.exists(KIND, run_id):
+        store.verify(KIND, run_id)
+        metrics = json.loads((store.path(KIND, run_id) / "metrics.json").read_text())
+        _report(console, metrics, path_cfg)
+        print(f"run {run_id} already exists for this config and model; reusing it")
+        print(run_id)
+        return primary_metric(metrics)
+
+    robot = lineage.robot
+    models = control_models(model, robot)
+    controller = make_controller(controller_cfg, models)
+    try:
+        path = make_path(path_cfg)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    theta_start = check_workspace(path, robot, settings.workspace_check_step)
+    try:
+        backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
+                               int(cfg.seed))
+    except ValueError as exc:
+        raise UserError(f"backend: {exc}") from None
+    try:
+        record = run_track_loop(backend, controller, models, path, theta_start, settings,
+                                console)
+    finally:
+        backend.close()
+    metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
+                              settings, robot.motor_names)
+    metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
+                "controller": controller_cfg.kind, "path": path_cfg.shape,
+                "completed": str(record.completed).lower(), "stop_reason": record.stop_reason}
+    manifest = {
+        "lineage": {"model": model.model_id, "dataset": model.dataset_id},
+        "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
+        "controller": controller_cfg.kind, "path": plain["path"],
+        "completed": record.completed, "stop_reason": record.stop_reason,
+        "primary_metric": {"err_norm_mean_mm": primary_metric(metrics)},
+        "config": identity,
+    }
+    folder = store.write_artifact(KIND, run_id, _files(record, metrics, path_cfg, cfg, metadata),
+                                  manifest)
+    _report(console, metrics, path_cfg)
+    console.print(f"run written to {folder} (wall time {record.wall_time:.1f} s for "
+                  f"{metrics['n_steps']} steps)")
+    print(run_id)
+    return primary_metric(metrics)

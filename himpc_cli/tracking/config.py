@@ -1,0 +1,76 @@
+"""Typed schemas of the ``controller`` config group and of the tracking-run settings.
+
+SI units throughout: m, rad, s, N·m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from himpc_cli.control.config import HiMPCConfig, MPCConfig, PinvConfig
+
+CONTROLLER_KINDS = ("himpc", "primary", "pinv")
+"""``himpc``: primary + secondary MPC (paper eq. 5 + 6); ``primary``: the primary MPC alone
+(the paper's "MPC 1"); ``pinv``: the pseudo-inverse kinematic baseline (IV-B-3)."""
+
+
+@dataclass
+class ControllerConfig:
+    """One controller (group ``controller``): its kind and the settings of every kind.
+
+    Only the settings of the chosen kind are used (and enter the run id): ``primary``,
+    ``secondary`` and ``command_margin`` for ``himpc``; ``primary`` and
+    ``command_margin`` for ``primary``; ``pinv`` for ``pinv``.
+    """
+
+    kind: str = "himpc"
+    """``himpc``, ``primary`` or ``pinv``."""
+    primary: MPCConfig = field(default_factory=MPCConfig)
+    """Primary (tracking) MPC, eq. 5 (N, Δt, weights, dynamic model, solver)."""
+    secondary: MPCConfig = field(default_factory=MPCConfig)
+    """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
+    command_margin: float = 1e-6
+    """Relative margin kept inside the position and velocity bounds by the MPC command
+    filter [-]."""
+    pinv: PinvConfig = field(default_factory=PinvConfig)
+    """Pseudo-inverse controller: gain K [1/s], period [s], damping λ."""
+
+    @property
+    def dt(self) -> float:
+        """Control period Δt of the chosen kind [s]."""
+        return float(self.pinv.dt if self.kind == "pinv" else self.primary.dt)
+
+    def himpc_config(self) -> HiMPCConfig:
+        """The ``HiMPCConfig`` of an MPC kind (``use_secondary`` for ``himpc``)."""
+        return HiMPCConfig(primary=self.primary, secondary=self.secondary,
+                           use_secondary=self.kind == "himpc",
+                           command_margin=self.command_margin)
+
+    def effective(self, as_dict: dict) -> dict:
+        """The part of ``as_dict`` (this config as a plain dict) the chosen kind uses."""
+        keys = {"himpc": ("kind", "primary", "secondary", "command_margin"),
+                "primary": ("kind", "primary", "command_margin"),
+                "pinv": ("kind", "pinv")}[self.kind]
+        return {k: as_dict[k] for k in keys}
+
+
+@dataclass
+class TrackSettings:
+    """How a tracking run starts, stops and which steps the error metrics count."""
+
+    approach_speed: float = 0.2
+    """Peak motor speed of the approach from home to the first point of an ``on_path``
+    path, as a fraction of the velocity bounds [-] (the approach is not in the metrics)."""
+    max_time_factor: float = 3.0
+    """Safety cap: the run stops after this many times T of control time [-] if the path
+    time has not reached T by then (the scaling factor held the robot back)."""
+    settle_tolerance: float = 1e-3
+    """Paths started from home: the error metrics start at the first step where the true
+    tip is within this distance of the reference [m] ..."""
+    settle_time: float = 5.0
+    """... or after this much control time [s], whichever comes first (the initial
+    positioning from home is excluded, as in the paper's Tables II and V)."""
+    workspace_check_step: float = 0.5
+    """Before running, the reference is checked every this many seconds of path time
+    for reachability by the approximate model's IK within the motor bounds [s]; an
+    unreachable point stops the stage with a message (0 disables the check)."""

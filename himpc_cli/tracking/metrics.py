@@ -1,0 +1,213 @@
+"""Table II metrics of a tracking run, and the tables written and printed from them.
+
+Definitions (SI in the record, mm / ms in the metrics where named):
+
+* **Steps**: only the tracking phase counts; the approach of ``on_path`` paths never does.
+* **Error window**: tip errors e = P_true − P_d(τ) (noiseless tip, reference at the
+  step's advanced path time). For paths started on the path, every tracking step. For
+  paths started from home, the initial positioning is excluded (as the paper does for
+  Tables II and V): the window starts at the first step where ‖e‖ ≤ ``settle_tolerance``
+  or where the control time t ≥ ``settle_time``, whichever comes first.
+* **T_act**: control time at which the path time reached T (None if the safety cap
+  stopped the run); **s̄**: mean applied scaling over every tracking step.
+* **Bounds**: max |θ̇| (measured) and max |τ| (noiseless motor torque) per motor over
+  every tracking step, INCLUDING the initial positioning; a violation is a value beyond
+  the bound (``violations``); max |θ| is checked against the position bounds likewise.
+* **Uncertainty** (the Fig. 4 comparison), over every tracking step: mean σ_P per axis
+  and mean ‖σ_P‖ [mm] of the kinematic BNN at the measured θ, mean ‖σ_τ‖ [N·m] of the
+  dynamic BNN at the measured (θ, θ̇).
+* **Solver**: solve time median / p95 / max per MPC and of the whole control step [ms];
+  failures (status ``failed: ...``) per MPC; the applied plan's source counts; fallbacks =
+  steps not driven by the controller's first choice (Hi-MPC: anything but the secondary;
+  primary MPC: anything but the primary); commands rejected by the backend.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from himpc_cli.control.models import Bounds
+from himpc_cli.report.paper_reference import TABLE_II
+from himpc_cli.report.tables import Table
+from himpc_cli.tracking.config import TrackSettings
+from himpc_cli.tracking.loop import RunRecord
+
+MM = 1e3
+AXES = ("x", "y", "z")
+FIRST_CHOICE = {"himpc": "secondary", "primary": "primary", "pinv": "pinv"}
+CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
+MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
+                "yaw": "Yaw"}
+
+
+def error_window(t: np.ndarray, err_norm: np.ndarray, start: str,
+                 settings: TrackSettings) -> int:
+    """Index of the first tracking step the error metrics count (see module docstring)."""
+    if start != "home" or len(t) == 0:
+        return 0
+    hits = np.flatnonzero((err_norm <= settings.settle_tolerance)
+                          | (t >= settings.settle_time - 1e-9))
+    return int(hits[0]) if hits.size else len(t)
+
+
+def _time_stats(values: np.ndarray) -> dict[str, float | None]:
+    v = values[np.isfinite(values)] * 1e3
+    if v.size == 0:
+        return {"median_ms": None, "p95_ms": None, "max_ms": None, "n": 0}
+    return {"median_ms": float(np.median(v)), "p95_ms": float(np.percentile(v, 95)),
+            "max_ms": float(v.max()), "n": int(v.size)}
+
+
+def _per_axis(values: np.ndarray) -> dict[str, float | None]:
+    if values.size == 0:
+        return dict.fromkeys(AXES)
+    return {a: float(x) for a, x in zip(AXES, values, strict=True)}
+
+
+def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
+                    settings: TrackSettings, motor_names: list[str]) -> dict[str, Any]:
+    """Every number of the run (JSON-able; see module docstring)."""
+    t = record.column("t")
+    err = record.column("tip_true") - record.column("reference")
+    norm = np.linalg.norm(err, axis=1) if err.size else np.zeros(0)
+    first = error_window(t, norm, start, settings)
+    window = np.abs(err[first:]) * MM
+    in_window = window.size > 0
+    theta_dot = np.abs(record.column("theta_dot"))
+    tau = np.abs(record.column("tau_true"))
+    theta = np.abs(record.column("theta"))
+    vel_max, tau_max, pos_max = theta_dot.max(0), tau.max(0), theta.max(0)
+    sources = Counter(str(s) for s in record.column("source"))
+    prim, sec = record.column("primary_status"), record.column("secondary_status")
+    sigma_p = record.column("pred_sigma") * MM
+    model_err = np.abs(record.column("tip_true") - record.column("pred_tip")) * MM
+    return {
+        "controller": kind, "completed": record.completed, "stop_reason": record.stop_reason,
+        "T": record.duration, "T_act": record.t_act, "dt": record.dt,
+        "n_steps": len(t), "n_approach_steps": len(record.column("t", "approach")),
+        "error_window": {"first_step": first, "start_time": float(t[first]) if first < len(t)
+                         else None, "n_steps": len(t) - first,
+                         "rule": "all tracking steps" if start != "home" else
+                         f"from |e| <= {settings.settle_tolerance * MM:g} mm or t >= "
+                         f"{settings.settle_time:g} s"},
+        "s_mean": float(record.column("s").mean()) if len(t) else None,
+        "err_mean_mm": _per_axis(window.mean(0) if in_window else np.zeros(0)),
+        "err_max_mm": _per_axis(window.max(0) if in_window else np.zeros(0)),
+        "err_norm_mean_mm": float(norm[first:].mean() * MM) if in_window else None,
+        "err_norm_max_mm": float(norm[first:].max() * MM) if in_window else None,
+        "err_norm_mean_all_mm": float(norm.mean() * MM) if len(norm) else None,
+        "model_err_mean_mm": _per_axis(model_err.mean(0) if len(t) else np.zeros(0)),
+        "motors": motor_names,
+        "velocity_bound": bounds.velocity.tolist(), "torque_bound": bounds.torque.tolist(),
+        "position_bound": bounds.position.tolist(),
+        "vel_max": vel_max.tolist(), "tau_max": tau_max.tolist(), "theta_max": pos_max.tolist(),
+        "cmd_vel_max": np.abs(record.column("theta_dot_cmd")).max(0).tolist(),
+        "violations": {"velocity": (vel_max > bounds.velocity).tolist(),
+                       "torque": (tau_max > bounds.torque).tolist(),
+                       "position": (pos_max > bounds.position).tolist()},
+        "any_violation": bool(np.any(vel_max > bounds.velocity) or np.any(tau_max > bounds.torque)
+                              or np.any(pos_max > bounds.position)),
+        "sigma_p_mean_mm": _per_axis(sigma_p.mean(0)),
+        "sigma_p_norm_mean_mm": float(np.linalg.norm(sigma_p, axis=1).mean()),
+        "sigma_tau_norm_mean": float(np.linalg.norm(record.column("sigma_tau"), axis=1).mean()),
+        "solve_time": {"primary": _time_stats(record.column("primary_time")),
+                       "secondary": _time_stats(record.column("secondary_time")),
+                       "step": _time_stats(record.column("step_time"))},
+        "failures": {"primary": int(sum(str(s).startswith("failed") for s in prim)),
+                     "secondary": int(sum(str(s).startswith("failed") for s in sec))},
+        "sources": dict(sorted(sources.items())),
+        "fallbacks": int(sum(n for s, n in sources.items() if s != FIRST_CHOICE[kind])),
+        "clamped": int(record.column("clamped").sum()),
+        "rejected_commands": int(record.column("rejected", None).sum()),
+        "wall_time_s": record.wall_time,
+    }
+
+
+def _mark(value: float, bound: float) -> str:
+    return f"{value:.2f}*" if value > bound else f"{value:.2f}"
+
+
+PAPER_PATHS = {"circle": (0.015, 60.0), "square": (0.020, 75.0)}
+"""Size [m] and T [s] of the paper's Table II paths, by shape."""
+
+
+def paper_row(shape: str, size: float, duration: float, kind: str) -> dict[str, Any] | None:
+    """The paper's Table II row for this path and controller, if the path is the paper's."""
+    ref = PAPER_PATHS.get(shape)
+    if ref is None or abs(size - ref[0]) > 1e-9 or abs(duration - ref[1]) > 1e-9:
+        return None
+    return TABLE_II.get((shape, kind))
+
+
+def table_ii(m: dict[str, Any], shape: str, paper: dict[str, Any] | None = None
+             ) -> tuple[Table, Table, Table]:
+    """(Table II(a), Table II(b), the single wide CSV table) for the run, with the
+    paper's row (``paper_row``) for comparison when given."""
+    label = CONTROL_LABELS[m["controller"]]
+    motors = [MOTOR_LABELS.get(n, n) for n in m["motors"]]
+    a = Table("Table II(a): execution time, scaling and tip errors (true tip, mm)",
+              ["Shape", "Control", "T (s)", "T_act (s)", "s̄", "|ε̄_P| x", "y", "z",
+               "|ε_P|max x", "y", "z"], digits=2,
+              note=f"Errors over {m['error_window']['rule']}; T_act '–': stopped at the "
+                   "safety cap.")
+    b = Table("Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond the bound",
+              ["Shape", "Control", "θ̇ bound", *motors, "τ bound", *motors], digits=2,
+              note="Measured velocities and noiseless motor torques over every tracking step.")
+    a.rows.append([shape.capitalize(), label, m["T"], m["T_act"], m["s_mean"],
+                   *m["err_mean_mm"].values(), *m["err_max_mm"].values()])
+    vb, tb = m["velocity_bound"], m["torque_bound"]
+    b.rows.append([shape.capitalize(), label, f"±{max(vb):g}",
+                   *[_mark(v, bound) for v, bound in zip(m["vel_max"], vb, strict=True)],
+                   f"±{max(tb):g}",
+                   *[_mark(v, bound) for v, bound in zip(m["tau_max"], tb, strict=True)]])
+    wide = Table("Table II (one row per run)",
+                 ["shape", "control", "T_s", "T_act_s", "s_mean",
+                  *[f"err_mean_{x}_mm" for x in AXES], *[f"err_max_{x}_mm" for x in AXES],
+                  "vel_bound", *[f"vel_max_{n}" for n in m["motors"]], "tau_bound",
+                  *[f"tau_max_{n}" for n in m["motors"]], "any_violation"], digits=4)
+    wide.rows.append([shape, m["controller"], m["T"], m["T_act"], m["s_mean"],
+                      *m["err_mean_mm"].values(), *m["err_max_mm"].values(), max(vb),
+                      *m["vel_max"], max(tb), *m["tau_max"], str(m["any_violation"])])
+    if paper is not None:
+        a.rows.append([f"{shape.capitalize()} (paper)", label, paper["T"], paper["T_act"],
+                       paper["s_mean"], *paper["err_mean"].values(), *paper["err_max"].values()])
+        b.rows.append([f"{shape.capitalize()} (paper)", label, "±100",
+                       *[_mark(v, 100.0) for v in paper["vel_max"].values()], "±10",
+                       *[_mark(v, 10.0) for v in paper["tau_max"].values()]])
+    return a, b, wide
+
+
+def summary_table(m: dict[str, Any]) -> Table:
+    """Uncertainty, solver timing and safety counts of the run."""
+    table = Table("Run summary", ["quantity", "value"], digits=3)
+    st = m["solve_time"]
+
+    def ms(which: str) -> str:
+        s = st[which]
+        if s["median_ms"] is None:
+            return "–"
+        return f"{s['median_ms']:.2f} / {s['p95_ms']:.2f} / {s['max_ms']:.2f}"
+
+    table.rows += [
+        ["outcome", "completed" if m["completed"] else "STOPPED: " + m["stop_reason"]],
+        ["mean ‖e‖ (mm, error window)", m["err_norm_mean_mm"]],
+        ["mean σ_P x, y, z (mm)", ", ".join(f"{v:.4f}" for v in m["sigma_p_mean_mm"].values())],
+        ["mean ‖σ_P‖ (mm)", m["sigma_p_norm_mean_mm"]],
+        ["mean ‖σ_τ‖ (N·m)", m["sigma_tau_norm_mean"]],
+        ["mean |P_true − P̃| x, y, z (mm)",
+         ", ".join(f"{v:.3f}" for v in m["model_err_mean_mm"].values())],
+        ["primary solve median / p95 / max (ms)", ms("primary")],
+        ["secondary solve median / p95 / max (ms)", ms("secondary")],
+        ["control step median / p95 / max (ms)", ms("step")],
+        ["solver failures primary / secondary",
+         f"{m['failures']['primary']} / {m['failures']['secondary']}"],
+        ["plan sources", ", ".join(f"{k} {v}" for k, v in m["sources"].items())],
+        ["fallback steps", str(m["fallbacks"])],
+        ["clamped commands", str(m["clamped"])],
+        ["commands rejected by the backend", str(m["rejected_commands"])],
+        ["bound violations", "yes" if m["any_violation"] else "none"],
+    ]
+    return table

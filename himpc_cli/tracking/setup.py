@@ -1,0 +1,134 @@
+"""Everything a tracking run is built from: the model's lineage (robot, noise), the
+learned models as CasADi Functions, the controller, and the workspace check of the path.
+
+The robot and the measurement noise of the simulation are the ones the model's training
+data was collected with (``model.manifest['dataset_config']``, written by ``train-bnn``
+from the dataset's saved config): a later stage rebuilds them from that record instead of
+restating them as flags, so a run always simulates the robot the model was trained for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from himpc_cli.backends.config import NoiseConfig
+from himpc_cli.control import ControlModels, HiMPC, PinvController, ReferencePath
+from himpc_cli.errors import UserError
+from himpc_cli.models.artifact import LearnedModel
+from himpc_cli.robot.config import RobotConfig
+from himpc_cli.robot.ik import PostureIK, UnreachableTargetError
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.tracking.config import ControllerConfig
+
+Controller = HiMPC | PinvController
+
+
+@dataclass
+class Lineage:
+    """The simulated world of a model: its robot and the measurement noise."""
+
+    robot: RobotModel
+    noise: NoiseConfig
+
+
+def _structured(schema: type, values: Any, what: str) -> Any:
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), values)
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as exc:
+        raise UserError(f"{what}: does not match the current schema: {exc}") from None
+
+
+def lineage_of(model: LearnedModel) -> Lineage:
+    """Robot and noise of the data ``model`` was trained on; ``UserError`` if the model
+    records none (e.g. imported data without a robot description) or the record
+    disagrees with the model."""
+    where = f"model {model.model_id}"
+    data_cfg = model.manifest.get("dataset_config") or {}
+    robot_values, noise_values = data_cfg.get("robot"), data_cfg.get("noise")
+    if not isinstance(robot_values, dict) or not isinstance(noise_values, dict):
+        raise UserError(f"{where} (dataset {model.manifest.get('lineage', {}).get('dataset')}) "
+                        "records no robot and noise config of its training data (imported "
+                        "data?); track needs a simulated robot description")
+    robot_cfg: RobotConfig = _structured(RobotConfig, robot_values, f"{where}: robot config")
+    noise: NoiseConfig = _structured(NoiseConfig, noise_values, f"{where}: noise config")
+    recorded = model.robot_name
+    if recorded not in ("unknown", robot_cfg.name):
+        raise UserError(f"{where} was trained on robot '{recorded}' but its dataset config "
+                        f"describes robot '{robot_cfg.name}'")
+    try:
+        robot = RobotModel(robot_cfg)
+    except ValueError as exc:
+        raise UserError(f"{where}: robot config: {exc}") from None
+    return Lineage(robot, noise)
+
+
+def control_models(model: LearnedModel, robot: RobotModel) -> ControlModels:
+    """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot``; ``UserError`` if a group is missing
+    or its dimensions do not fit the robot's active motors."""
+    missing = [g for g in ("kinematic", "dynamic") if g not in model.groups]
+    if missing:
+        raise UserError(f"model {model.model_id} has no {' and no '.join(missing)} group; "
+                        "track needs both the kinematic and the dynamic BNN (train on data "
+                        "with motor torques)")
+    try:
+        return ControlModels(robot, model.groups["kinematic"].bnn, model.groups["dynamic"].bnn)
+    except ValueError as exc:
+        raise UserError(f"model {model.model_id} does not fit robot '{robot.cfg.name}' "
+                        f"({robot.n_motors} active motors): {exc}") from None
+
+
+def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
+    """Every weight list has a length the robot accepts (``UserError`` naming the field)."""
+    sizes = {"position": 3, "variance": 3, "torque": n_motors, "velocity": n_motors,
+             "slack": n_motors}
+    mpcs = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": ()}[cfg.kind]
+    for which in mpcs:
+        weights = getattr(cfg, which).weights
+        for name, n in sizes.items():
+            values = list(getattr(weights, name))
+            if len(values) not in (1, n):
+                per = "tip axis" if name in ("position", "variance") else "motor"
+                raise UserError(f"controller.{which}.weights.{name}: needs 1 or {n} entries "
+                                f"(one per {per}), got {len(values)}")
+
+
+def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
+    """Hi-MPC, the primary MPC alone, or the pseudo-inverse controller."""
+    check_motor_weights(cfg, models.n)
+    try:
+        if cfg.kind == "pinv":
+            return PinvController(models, cfg.pinv)
+        return HiMPC(models, cfg.himpc_config())
+    except ValueError as exc:
+        raise UserError(f"controller: {exc}") from None
+
+
+def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.ndarray:
+    """Approximate-model IK of P_d(τ) every ``step`` s of path time (and at τ = T), from
+    home; returns θ at τ = 0 (n,) [rad]. ``UserError`` naming the first unreachable
+    point: the run would only hold the robot back (s → 0) or leave the workspace.
+
+    ``step = 0`` checks only the first point (needed for the approach)."""
+    times = [0.0] if step <= 0.0 else [*np.arange(0.0, path.duration, step), path.duration]
+    targets = path.position(np.asarray(times))
+    ik = PostureIK(robot.approx, robot.position_bounds, active_motors=robot.cfg.active_motors)
+    theta = np.zeros(robot.n_motors)
+    first = None
+    for i, (tau, target) in enumerate(zip(times, targets, strict=True)):
+        try:
+            theta, _ = ik.solve(target, theta, from_far=i == 0)
+        except UnreachableTargetError as exc:
+            mm = ", ".join(f"{v * 1e3:.1f}" for v in target)
+            raise UserError(f"path: the point at τ = {tau:.2f} s, ({mm}) mm, is outside the "
+                            f"workspace of the approximate model within the motor bounds "
+                            f"({exc}); nothing was run") from None
+        first = theta if first is None else first
+    assert first is not None
+    return first
+

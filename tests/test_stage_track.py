@@ -1,0 +1,286 @@
+"""``himpc track`` through the real CLI: run artifacts of the three controllers, their
+log, metrics, tables and figures; determinism; bounds; the safety cap; bad input.
+
+One smoke dataset and model per module (``collect collection=smoke``, ``train-bnn
+bnn=smoke``); the runs use a 6 s circle (plus the approach from home) so each takes a few
+seconds. Every stage call goes through ``himpc_cli.cli.app`` in process (Hydra proper).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import shutil
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from omegaconf import OmegaConf
+from typer.testing import CliRunner, Result
+
+from himpc_cli.cli import app
+from himpc_cli.config.schema import TrackStageConfig
+from himpc_cli.control.config import PATH_PRESETS, PathConfig
+from himpc_cli.hydra_bridge import StageSpec, compose_config, run_hydra, split_hydra
+from himpc_cli.store import ArtifactStore
+from himpc_cli.tracking.config import ControllerConfig
+from himpc_cli.tracking.runlog import CHANNELS, EVENTS
+
+RUNNER = CliRunner()
+SHORT = ["path.duration=6"]
+"""A 6 s circle: 30 to 70 tracking steps after the approach (the smoke model is rough, so
+the scaling factor slows the run down; 3 s circles hit the 3 T safety cap)."""
+FILES = {"log.mcap", "config.yaml", "metrics.json", "table_II.csv", "table_II.md",
+         "table_II.tex", "summary.md", "path.png", "uncertainty.png"}
+POSITION_BOUNDS = np.array([280.0, 55.0, 47.0, 74.0, 74.0])
+
+
+def himpc(*args: str) -> Result:
+    return RUNNER.invoke(app, [str(a) for a in args])
+
+
+def last_line(result: Result) -> str:
+    return result.stdout.strip().splitlines()[-1]
+
+
+def assert_user_error(result: Result, *parts: str) -> str:
+    """Exit 2, one ``error:`` line on stderr naming every part, no traceback."""
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: "), lines
+    for part in parts:
+        assert part in lines[0], (part, lines[0])
+    assert "Traceback" not in result.stdout + result.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A store with one smoke dataset and one smoke model."""
+    path = tmp_path_factory.mktemp("track") / "store"
+    for args in (["collect", "collection=smoke"], ["train-bnn", "bnn=smoke"]):
+        result = himpc(*args, f"paths.root={path}")
+        assert result.exit_code == 0, result.stdout + result.stderr
+    return path
+
+
+def track(root: Path, *overrides: str) -> Result:
+    return himpc("track", *SHORT, f"paths.root={root}", *overrides)
+
+
+def run_dir(root: Path, result: Result) -> Path:
+    assert result.exit_code == 0, result.stdout + result.stderr
+    folder = root / "runs" / last_line(result)
+    assert folder.is_dir()
+    return folder
+
+
+def read_log(folder: Path) -> dict[str, list[dict[str, Any]]]:
+    messages: dict[str, list[dict[str, Any]]] = {}
+    with open(folder / "log.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            messages.setdefault(channel.topic, []).append(json.loads(message.data))
+    return messages
+
+
+def metrics_of(folder: Path) -> dict[str, Any]:
+    return json.loads((folder / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def himpc_run(root: Path) -> tuple[Path, Result]:
+    result = track(root)
+    return run_dir(root, result), result
+
+
+# ----------------------------------------------------------------------- config tree
+def _job(*overrides: str) -> TrackStageConfig:
+    job, _ = split_hydra(compose_config("track", list(overrides)))
+    return OmegaConf.to_object(job)
+
+
+def test_default_groups_equal_schema_defaults() -> None:
+    cfg = _job()
+    assert cfg.controller == ControllerConfig()
+    assert cfg.path == PathConfig() == PATH_PRESETS["circle"]
+    assert _job("controller=primary").controller == ControllerConfig(kind="primary")
+    assert _job("controller=pinv").controller == ControllerConfig(kind="pinv")
+    for name in ("square", "circle10"):
+        assert _job(f"path={name}").path == PATH_PRESETS[name]
+
+
+# ----------------------------------------------------------------------- the artifact
+def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
+    folder, result = himpc_run
+    assert {p.name for p in folder.iterdir()} == FILES | {"manifest.json"}
+    assert "Table II(a)" in result.stdout and "Table II(b)" in result.stdout
+    manifest = json.loads((folder / "manifest.json").read_text())
+    model_id = manifest["lineage"]["model"]
+    assert model_id.startswith("md-") and manifest["lineage"]["dataset"].startswith("ds-")
+    assert manifest["completed"] is True
+
+    m = metrics_of(folder)
+    assert m["controller"] == "himpc" and m["completed"] and m["T"] == 6.0
+    assert m["T_act"] >= 6.0 - 1e-9 and 0.0 < m["s_mean"] <= 1.0
+    for key in ("err_mean_mm", "err_max_mm", "sigma_p_mean_mm"):
+        assert all(math.isfinite(v) and v >= 0 for v in m[key].values()), key
+    for key in ("err_norm_mean_mm", "sigma_p_norm_mean_mm", "sigma_tau_norm_mean"):
+        assert math.isfinite(m[key]) and m[key] > 0, key
+    assert m["solve_time"]["primary"]["median_ms"] > 0
+    assert m["solve_time"]["secondary"]["n"] > 0
+    assert m["n_approach_steps"] > 0 and m["n_steps"] >= 30
+
+    log = read_log(folder)
+    assert set(log) == set(CHANNELS) | {EVENTS}
+    n = m["n_steps"] + m["n_approach_steps"]
+    for channel in CHANNELS:
+        assert len(log[channel]) == n, channel
+    phases = Counter(msg["phase"] for msg in log["/tip"])
+    assert phases == {"approach": m["n_approach_steps"], "track": m["n_steps"]}
+    kinds = [e["kind"] for e in log[EVENTS]]
+    assert kinds[0] == "phase" and kinds[-1] == "finished"
+    last = log["/reference"][-1]
+    assert last["tau"] == pytest.approx(6.0) and last["phase"] == "track"
+    assert set(log["/tip"][0]["true"]) == {"x", "y", "z"}
+    assert len(log["/motors"][0]["theta"]) == 5
+    assert {m["source"] for m in log["/mpc"] if m["phase"] == "track"} <= {
+        "secondary", "primary", "shifted_plan", "hold"}
+    with open(folder / "log.mcap", "rb") as f:
+        meta = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
+    assert meta["himpc.run"]["run"] == folder.name
+
+    header = next(csv.reader(io.StringIO((folder / "table_II.csv").read_text())))
+    assert header[:5] == ["shape", "control", "T_s", "T_act_s", "s_mean"]
+    assert "tau_max_yaw" in header and header[-1] == "any_violation"
+    assert "Table II(a)" in (folder / "table_II.md").read_text()
+    assert r"\begin{tabular}" in (folder / "table_II.tex").read_text()
+    for png in ("path.png", "uncertainty.png"):
+        image = mpimg.imread(folder / png)
+        assert image.ndim == 3 and image.shape[0] > 200
+    config = OmegaConf.load(folder / "config.yaml")
+    assert config.controller.kind == "himpc" and config.path.duration == 6.0
+
+
+def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
+    folder, _ = himpc_run
+    before = (folder / "log.mcap").stat().st_mtime_ns
+    again = track(root)
+    assert again.exit_code == 0, again.stderr
+    assert last_line(again) == folder.name
+    assert "reusing it" in again.stdout and "Table II(a)" in again.stdout
+    assert (folder / "log.mcap").stat().st_mtime_ns == before
+    # a setting the chosen kind does not use does not change the id
+    assert last_line(track(root, "controller.pinv.damping=0.1")) == folder.name
+
+
+def test_stage_returns_mean_error_to_hydra(root: Path, himpc_run: tuple[Path, Result]) -> None:
+    folder, _ = himpc_run
+    spec = StageSpec("track", "track", "himpc_cli.stages.track:run_track")
+    reports = run_hydra(spec, [*SHORT, f"paths.root={root}"], multirun=False)
+    assert reports[0]["status"] == "ok"
+    assert float(reports[0]["result"]) == pytest.approx(metrics_of(folder)["err_norm_mean_mm"])
+
+
+def test_mpc_runs_keep_bounds(himpc_run: tuple[Path, Result], root: Path) -> None:
+    primary = run_dir(root, track(root, "controller=primary"))
+    for folder in (himpc_run[0], primary):
+        m = metrics_of(folder)
+        assert max(m["vel_max"]) <= 100.0 and max(m["cmd_vel_max"]) <= 100.0
+        assert not m["violations"]["velocity"].count(True)
+        assert m["rejected_commands"] == 0
+        cmd = np.array([msg["theta_cmd"] for msg in read_log(folder)["/motors"]])
+        assert np.all(np.abs(cmd) <= POSITION_BOUNDS)
+    assert metrics_of(primary)["controller"] == "primary"
+    assert metrics_of(primary)["solve_time"]["secondary"]["n"] == 0
+
+
+def test_pinv_runs(root: Path) -> None:
+    folder = run_dir(root, track(root, "controller=pinv"))
+    m = metrics_of(folder)
+    assert m["controller"] == "pinv" and m["completed"] and m["s_mean"] == 1.0
+    assert m["T_act"] == pytest.approx(6.0)
+    assert set(m["sources"]) == {"pinv"}
+
+
+def test_safety_cap_stops_with_message(root: Path) -> None:
+    # with max_time_factor = 1 any s < 1 leaves the path unfinished at the cap
+    result = track(root, "run.max_time_factor=1", "controller=primary")
+    folder = run_dir(root, result)
+    m = metrics_of(folder)
+    assert not m["completed"] and m["T_act"] is None
+    assert "safety cap" in m["stop_reason"] and "run incomplete" in result.stdout
+    assert [e["kind"] for e in read_log(folder)[EVENTS]][-1] == "safety_cap"
+    assert json.loads((folder / "manifest.json").read_text())["completed"] is False
+
+
+# ----------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(("overrides", "parts"), [
+    (["controller=nope"], ["controller: unknown option 'nope'", "himpc"]),
+    (["path=oval"], ["path: unknown option 'oval'", "circle10"]),
+    (["controller.primary.weights.position=[1,2]"],
+     ["controller.primary.weights.position", "needs 1 or 3 entries"]),
+    (["controller.secondary.weights.torque=[1,2]"],
+     ["controller.secondary.weights.torque", "needs 1 or 5 entries"]),
+    (["controller.pinv.gain=[1,2]", "controller=pinv"], ["controller.pinv.gain"]),
+    (["controller.secondary.horizon=5"], ["controller.secondary.horizon", "must equal"]),
+    (["path.size=0.05"], ["path:", "outside the workspace", "nothing was run"]),
+    (["model=md-000000000000"], ["no model 'md-000000000000'"]),
+])
+def test_bad_input_is_one_line_error(root: Path, overrides: list[str],
+                                     parts: list[str]) -> None:
+    runs = sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []
+    assert_user_error(track(root, *overrides), *parts)
+    assert (sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []) == runs
+
+
+def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) -> Path:
+    """A copy of the store whose only model has an edited manifest (and maybe a group
+    dropped), written as a new valid artifact."""
+    copy = tmp_path / "store"
+    shutil.copytree(root / "datasets", copy / "datasets")
+    store = ArtifactStore(root)
+    model_id = store.resolve("models", "latest")
+    folder = store.path("models", model_id)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    files = {name: (folder / name).read_bytes() for name in manifest["files"]
+             if name != f"{drop}.npz"}
+    if drop:
+        manifest["groups"].pop(drop)
+    edit(manifest)
+    for key in ("id", "kind", "schema_version", "created", "files"):
+        manifest.pop(key)
+    ArtifactStore(copy).write_artifact("models", "md-fake00000000", files, manifest)
+    return copy
+
+
+def test_model_without_dynamic_group(root: Path, tmp_path: Path) -> None:
+    copy = _fake_model(root, tmp_path, lambda m: None, drop="dynamic")
+    assert_user_error(track(copy), "md-fake00000000", "no dynamic group")
+
+
+def test_model_of_another_robot(root: Path, tmp_path: Path) -> None:
+    def rename(manifest: dict[str, Any]) -> None:
+        manifest["robot"]["name"] = "other_robot"
+
+    copy = _fake_model(root, tmp_path, rename)
+    assert_user_error(track(copy), "trained on robot 'other_robot'", "micro_iges")
+
+
+def test_model_that_does_not_fit_its_robot(root: Path, tmp_path: Path) -> None:
+    def four_motors(manifest: dict[str, Any]) -> None:
+        manifest["dataset_config"]["robot"]["active_motors"] = [1, 2, 3, 4]
+
+    copy = _fake_model(root, tmp_path, four_motors)
+    assert_user_error(track(copy), "does not fit robot", "4 active motors")
+
+
+def test_model_without_robot_lineage(root: Path, tmp_path: Path) -> None:
+    copy = _fake_model(root, tmp_path, lambda m: m.pop("dataset_config"))
+    assert_user_error(track(copy), "records no robot and noise config")
