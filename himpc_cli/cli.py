@@ -47,6 +47,15 @@ register_stage(app, "track", "track", "himpc_cli.stages.track:run_track",
                     "backend in closed loop; Table II metrics, MCAP log and figures; prints "
                     "the run id.")
 
+register_stage(app, "compare", "compare", "himpc_cli.stages.compare:run_compare",
+               help="Tables I, II, V and the Fig. 4 comparison (ours beside the paper's) and "
+                    "Figs. 3, 4, 7 from stored runs (runs=[...], sweep_dir=..., or the latest "
+                    "per controller × path); prints the comparison id.")
+register_stage(app, "reproduce", "reproduce", "himpc_cli.stages.reproduce:run_reproduce",
+               help="The whole study in one command: collect → train-bnn → evaluate-model → "
+                    "track (circle, square, 10 mm circle × MPC 1, Hi-MPC, pinv) → compare; "
+                    "prints the report's path (experiment=paper|smoke).")
+
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
                    "i.e. data/ at the repository root).", show_default=False)]

@@ -197,8 +197,8 @@ def test_help_lists_only_working_commands(runner):
     result = runner.invoke(app, ["--help"])
     assert result.exit_code == 0
     names = {c.name for c in app.registered_commands}
-    assert names == {"collect", "import-data", "train-bnn", "evaluate-model", "track", "datasets",
-                     "models", "show"}
+    assert names == {"collect", "import-data", "train-bnn", "evaluate-model", "track", "compare",
+                     "reproduce", "datasets", "models", "show"}
     for name in names:
         assert f"│ {name} " in result.stdout
 

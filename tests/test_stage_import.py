@@ -52,7 +52,7 @@ def user_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_import_train_evaluate_user_csv(user_csv: Path, tmp_path: Path) -> None:
     root = f"paths.root={tmp_path}"
-    result = runner.invoke(app, ["import-data", f"path={user_csv}", root, *IMPORT_ARGS])
+    result = runner.invoke(app, ["import-data", f"file={user_csv}", root, *IMPORT_ARGS])
     assert result.exit_code == 0, result.output
     dataset_id = result.output.strip().splitlines()[-1]
     assert dataset_id.startswith("ds-")
@@ -80,7 +80,7 @@ def test_import_train_evaluate_user_csv(user_csv: Path, tmp_path: Path) -> None:
 
 
 def test_reimport_reuses_the_dataset(user_csv: Path, tmp_path: Path) -> None:
-    args = ["import-data", f"path={user_csv}", f"paths.root={tmp_path}", *IMPORT_ARGS]
+    args = ["import-data", f"file={user_csv}", f"paths.root={tmp_path}", *IMPORT_ARGS]
     first = runner.invoke(app, args)
     second = runner.invoke(app, args)
     assert first.exit_code == second.exit_code == 0
@@ -94,7 +94,7 @@ def test_reimport_reuses_the_dataset(user_csv: Path, tmp_path: Path) -> None:
     ("columns.tip=[tip_x_mm,tip_y_mm]", "columns.tip: needs the 3 tip position columns"),
 ])
 def test_bad_column_mapping(user_csv: Path, tmp_path: Path, override: str, message: str) -> None:
-    args = ["import-data", f"path={user_csv}", f"paths.root={tmp_path}", *IMPORT_ARGS, override]
+    args = ["import-data", f"file={user_csv}", f"paths.root={tmp_path}", *IMPORT_ARGS, override]
     result = runner.invoke(app, args)
     assert result.exit_code == 2
     assert message in result.output
@@ -103,14 +103,14 @@ def test_bad_column_mapping(user_csv: Path, tmp_path: Path, override: str, messa
 
 
 def test_missing_file_and_nan(tmp_path: Path, user_csv: Path) -> None:
-    missing = runner.invoke(app, ["import-data", f"path={tmp_path / 'none.csv'}",
+    missing = runner.invoke(app, ["import-data", f"file={tmp_path / 'none.csv'}",
                                   f"paths.root={tmp_path}", *IMPORT_ARGS])
     assert missing.exit_code == 2 and "no such file" in missing.output
     frame = pd.read_csv(user_csv)
     frame.loc[[3, 7], "tip_y_mm"] = np.nan
     bad = tmp_path / "bad.csv"
     frame.to_csv(bad, index=False)
-    result = runner.invoke(app, ["import-data", f"path={bad}", f"paths.root={tmp_path}",
+    result = runner.invoke(app, ["import-data", f"file={bad}", f"paths.root={tmp_path}",
                                  *IMPORT_ARGS])
     assert result.exit_code == 2
     assert "column 'tip_y_mm' of bad.csv has NaN/inf values (first rows [3, 7])" in result.output

@@ -107,8 +107,9 @@ class ImportStageConfig:
     """Config of ``himpc import-data``: read a CSV or Parquet file of logged samples into a
     versioned dataset that ``train-bnn`` and ``evaluate-model`` use unchanged."""
 
-    path: str = "???"
-    """The CSV (``.csv``) or Parquet (``.parquet``/``.pq``) file to import."""
+    file: str = "???"
+    """The CSV (``.csv``) or Parquet (``.parquet``/``.pq``) file to import (named ``file``,
+    not ``path``: ``path`` is the reference-path config group of ``track``)."""
     robot_name: str = "user_robot"
     """Name recorded in the dataset; models refuse data of another robot."""
     motor_names: list[str] = field(default_factory=list)
@@ -152,6 +153,62 @@ class TrackStageConfig:
     """Seed of the backend's measurement noise [-]."""
 
 
+@dataclass
+class CompareStageConfig:
+    """Config of ``himpc compare``: the paper's tables and figures from stored track runs
+    (``runs``, or ``sweep_dir``, or by default the latest run per controller × path ×
+    backend of one model)."""
+
+    runs: list[str] = field(default_factory=list)
+    """Run ids or unique id prefixes; empty: see ``sweep_dir`` and the default."""
+    sweep_dir: str | None = None
+    """Output folder of a ``himpc track -m ...`` sweep: compare the runs of its jobs."""
+    model: str | None = None
+    """Default selection only: the model whose runs to take (null: the newest run's)."""
+    evaluate_missing: bool = True
+    """Run ``evaluate-model`` for a model without an evaluation artifact (Table I)."""
+    strict: bool = False
+    """Fail on any bad run or job instead of warning and comparing the rest."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``)."""
+
+
+@dataclass
+class ExperimentConfig:
+    """One study for ``himpc reproduce`` (group ``experiment``): the overrides each stage
+    is composed with, and which controllers and paths are tracked."""
+
+    name: str = "paper"
+    """Name of the study: the results folder is ``<paths.root>/results/<name>``."""
+    collect: list[str] = field(default_factory=list)
+    """Overrides of ``himpc collect`` (e.g. ``collection=smoke``)."""
+    train_bnn: list[str] = field(default_factory=list)
+    """Overrides of ``himpc train-bnn`` (``dataset`` is set to the collected one)."""
+    evaluate_model: list[str] = field(default_factory=list)
+    """Overrides of ``himpc evaluate-model`` (``model`` is set to the trained one)."""
+    track: list[str] = field(default_factory=list)
+    """Overrides of every ``himpc track`` run (``model``, ``controller``, ``path`` set)."""
+    controllers: list[str] = field(default_factory=lambda: ["primary", "himpc", "pinv"])
+    """Options of the ``controller`` group to run on every path."""
+    tracks: list[str] = field(default_factory=lambda: ["circle", "square", "circle10"])
+    """Options of the ``path`` group to track."""
+    path_overrides: dict[str, list[str]] = field(default_factory=dict)
+    """Extra ``track`` overrides per path option, e.g. ``{circle: [path.duration=6]}``."""
+
+
+@dataclass
+class ReproduceStageConfig:
+    """Config of ``himpc reproduce``: collect → train-bnn → evaluate-model → track (every
+    controller × path) → compare, one report."""
+
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    """The study (group ``experiment``: paper, smoke)."""
+    results_dir: str | None = None
+    """Where the report goes; null: ``<paths.root>/results/<experiment.name>``."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``), passed on to every stage."""
+
+
 GROUP_SCHEMAS: dict[str, type] = {
     "robot": RobotConfig,
     "backend": DartBackendConfig,
@@ -161,6 +218,7 @@ GROUP_SCHEMAS: dict[str, type] = {
     "bnn": BNNConfig,
     "controller": ControllerConfig,
     "path": PathConfig,
+    "experiment": ExperimentConfig,
 }
 """Config group -> dataclass validating each of its options."""
 
@@ -170,6 +228,8 @@ STAGE_SCHEMAS: dict[str, type] = {
     "evaluate_model": EvaluateModelStageConfig,
     "import_data": ImportStageConfig,
     "track": TrackStageConfig,
+    "compare": CompareStageConfig,
+    "reproduce": ReproduceStageConfig,
 }
 """Primary config name -> dataclass of the whole stage config."""
 

@@ -27,7 +27,7 @@ AXES = ("x", "y", "z")
 def read_table(path: Path) -> pd.DataFrame:
     """The file as a DataFrame; UserError naming it if it is missing or unreadable."""
     if not path.is_file():
-        raise UserError(f"path: no such file {path}")
+        raise UserError(f"file: no such file {path}")
     suffix = path.suffix.lower()
     try:
         if suffix == ".csv":
@@ -36,7 +36,7 @@ def read_table(path: Path) -> pd.DataFrame:
             return pd.read_parquet(path)
     except (OSError, ValueError, pd.errors.ParserError) as exc:
         raise UserError(f"{path}: unreadable {suffix[1:]} file: {exc}") from None
-    raise UserError(f"path: {path} is neither .csv nor .parquet")
+    raise UserError(f"file: {path} is neither .csv nor .parquet")
 
 
 def _take(table: pd.DataFrame, names: list[str], field: str, path: Path) -> np.ndarray:
@@ -96,16 +96,16 @@ def build_frame(table: pd.DataFrame, cfg: Any, path: Path) -> pd.DataFrame:
 
 
 def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
-    """Import ``cfg.path`` as a dataset; returns its id."""
+    """Import ``cfg.file`` as a dataset; returns its id."""
     store = store or ArtifactStore(cfg.paths.root)
-    path = Path(str(cfg.path)).expanduser().resolve()
+    path = Path(str(cfg.file)).expanduser().resolve()
     table = read_table(path)
     frame = build_frame(table, cfg, path)
     frame.insert(1, "split", assign_split(len(frame), float(cfg.test_fraction), int(cfg.seed),
                                           "test_fraction"))
     config = OmegaConf.to_container(cfg, resolve=True)
     file_sha = sha256_file(path)
-    identity = {k: v for k, v in config.items() if k not in ("paths", "path")}
+    identity = {k: v for k, v in config.items() if k not in ("paths", "file")}
     dataset_id = store.dataset_id_for({**identity, "file_sha256": file_sha})
     if store.exists("datasets", dataset_id):
         store.verify("datasets", dataset_id)

@@ -1,0 +1,53 @@
+"""The Markdown report of a comparison: provenance, every table (ours beside the paper's)
+and the figures, linked relatively (the report sits beside its files)."""
+
+from __future__ import annotations
+
+from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo
+from himpc_cli.comparison.tables import CONTROL_LABELS, TREND_NOTE, PairedTable
+from himpc_cli.report.tables import Table
+
+FIGURE_CAPTIONS = {
+    "fig3_paths.png": "Fig. 3 style: desired path (black) and actual tip, MPC 1 (blue) vs "
+                      "Hi-MPC (green).",
+    "fig4_uncertainty.png": "Fig. 4 style: 10 mm circle from home; actual tip (full), BNN "
+                            "prediction (dashed), ±1σ_P band; MPC 1 (blue) vs Hi-MPC (green).",
+}
+
+
+def runs_table(runs: list[RunInfo]) -> Table:
+    """Provenance: one row per run."""
+    table = Table("Runs compared", ["run", "path", "control", "model", "dataset", "outcome"])
+    for run in runs:
+        outcome = "completed" if run.metrics.get("completed", True) else "stopped at the cap"
+        table.rows.append([run.run_id, f"{ROLE_LABELS[run.role]} ({run.path_label()})",
+                           CONTROL_LABELS.get(run.controller, run.controller), run.model,
+                           run.dataset, outcome])
+    return table
+
+
+def report_markdown(title: str, runs: list[RunInfo],
+                    tables: list[tuple[str, PairedTable]], figures: list[str],
+                    preamble: str = "") -> str:
+    """The report; ``tables`` are (file stem, table), ``figures`` file names."""
+    lines = [f"# {title}", ""]
+    if preamble:
+        lines += [preamble.rstrip(), ""]
+    lines += ["> " + TREND_NOTE, "",
+              "Every number is read from the run and evaluation artifacts listed below; each "
+              "table is also stored as CSV (ours and the paper's value in separate columns) "
+              "and LaTeX beside this file.", "", "## Provenance", "",
+              runs_table(runs).to_markdown(), "## Tables", ""]
+    for stem, table in tables:
+        lines += [table.display().to_markdown(),
+                  f"Files: [{stem}.csv]({stem}.csv), [{stem}.md]({stem}.md), "
+                  f"[{stem}.tex]({stem}.tex)", ""]
+    lines += ["## Figures", ""]
+    for name in figures:
+        caption = FIGURE_CAPTIONS.get(name)
+        if caption is None and name.startswith("fig7_"):
+            role = name.removeprefix("fig7_errors_").removesuffix(".png")
+            caption = (f"Fig. 7 style: absolute tip errors per axis and path, Hi-MPC (green) "
+                       f"vs pseudo-inverse (red), {ROLE_LABELS.get(role, role)}.")
+        lines += [f"![{caption or name}]({name})", "", f"*{caption or name}*", ""]
+    return "\n".join(lines).rstrip() + "\n"

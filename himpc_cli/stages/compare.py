@@ -1,0 +1,181 @@
+"""The ``compare`` stage: the paper's tables and figures from stored track runs.
+
+Gathers runs (``runs=[id,...]``; ``sweep_dir=<a track sweep's folder>``; default: the
+latest run per controller × path × backend of the newest run's model, see
+``comparison/gather.py``), checks they are of one robot, finds each model's evaluation
+artifact (running ``evaluate-model`` when it is missing and ``evaluate_missing``), and
+writes the immutable artifact ``<paths.root>/comparisons/cmp-<id>/`` (id from the run and
+evaluation ids) with:
+
+* ``table_I_kinematic``, ``table_I_dynamic``, ``table_II_a``, ``table_II_b``,
+  ``fig4_uncertainty``, ``table_V``, ``trends`` — each ``.csv`` (ours and ``*_paper``
+  columns), ``.md`` and ``.tex`` (cells ``ours (paper)``), and printed;
+* ``fig3_paths.png``, ``fig4_uncertainty.png``, ``fig7_errors_<path>.png``;
+* ``report.md`` (tables and figures embedded with relative links) and
+  ``comparison.json`` (the runs and their roles).
+
+Every file is a function of the artifacts only: running ``compare`` again on the same
+runs gives byte-identical tables. Bad input: no runs, runs of mixed robots → error; one
+unreadable or corrupted run among several → a warning naming it, tables from the rest.
+Prints the comparison id last and returns it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+
+from himpc_cli.comparison.figures import fig3_png, fig4_png, fig7_png
+from himpc_cli.comparison.gather import (
+    RunInfo,
+    check_runs,
+    gather_ids,
+    gather_latest,
+    gather_sweep,
+)
+from himpc_cli.comparison.report import report_markdown
+from himpc_cli.comparison.tables import (
+    PairedTable,
+    fig4_table,
+    table_i,
+    table_ii,
+    table_v,
+    trends_table,
+)
+from himpc_cli.errors import UserError
+from himpc_cli.store import ArtifactStore, content_id
+
+KIND = "comparisons"
+ROLE_ORDER = {"circle": 0, "square": 1, "circle10": 2}
+CONTROLLER_ORDER = {"primary": 0, "himpc": 1, "pinv": 2}
+FORMAT_VERSION = 1
+"""Part of the comparison id: bump when the tables' layout changes."""
+
+
+def comparison_id(content: Any) -> str:
+    """``cmp-<12 hex>`` of the comparison's inputs."""
+    return "cmp-" + content_id(KIND, content).split("-", 1)[1]
+
+
+def _evaluation(store: ArtifactStore, model: str, dataset: str,
+                evaluate_missing: bool) -> tuple[str, dict[str, Any]] | None:
+    """(id, metrics) of the newest evaluation of ``model`` on its training ``dataset``."""
+    found = [m for m in store.list("evaluations") if "error" not in m
+             and (m.get("lineage") or {}).get("model") == model
+             and (m.get("lineage") or {}).get("dataset") == dataset]
+    if not found and evaluate_missing and store.exists("models", model):
+        from himpc_cli.stages.evaluate_model import run_evaluate_model
+
+        cfg = OmegaConf.create({"model": model, "dataset": None,
+                                "paths": {"root": str(store.root)}})
+        run_evaluate_model(cfg, store)
+        return _evaluation(store, model, dataset, evaluate_missing=False)
+    if not found:
+        return None
+    eval_id = str(found[-1]["id"])
+    store.verify("evaluations", eval_id)
+    try:
+        metrics = json.loads((store.path("evaluations", eval_id) / "metrics.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"evaluation {eval_id}: unreadable metrics.json: {exc}") from None
+    return eval_id, metrics
+
+
+def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+          title: str = "Comparison with the paper") -> tuple[dict[str, bytes],
+                                                            list[PairedTable]]:
+    """Every file of the comparison and the tables (in print order)."""
+    tables: list[tuple[str, PairedTable]] = []
+    for model, evaluation in sorted(evaluations.items()):
+        if evaluation is not None:
+            stems = table_i(evaluation[1], model)
+            if len(evaluations) > 1:
+                stems = [(f"{stem}_{model}", t) for stem, t in stems]
+            tables += stems
+    ii = table_ii(runs)
+    if ii is not None:
+        tables += [("table_II_a", ii[0]), ("table_II_b", ii[1])]
+    for stem, table in (("fig4_uncertainty", fig4_table(runs)), ("table_V", table_v(runs)),
+                        ("trends", trends_table(runs))):
+        if table is not None:
+            tables.append((stem, table))
+    files: dict[str, bytes] = {}
+    for stem, table in tables:
+        files.update(table.files(stem))
+    figures: dict[str, bytes | None] = {"fig3_paths.png": fig3_png(runs),
+                                        "fig4_uncertainty.png": fig4_png(runs)}
+    for role in ("circle", "square", "circle10"):
+        figures[f"fig7_errors_{role}.png"] = fig7_png(runs, role)
+    names = [name for name, data in figures.items() if data is not None]
+    files.update({name: data for name, data in figures.items() if data is not None})
+    files["report.md"] = report_markdown(title, runs, tables, names).encode()
+    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "role": r.role,
+                         "path": r.path, "model": r.model, "dataset": r.dataset,
+                         "robot": r.robot} for r in runs],
+               "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
+               "tables": [stem for stem, _ in tables], "figures": names}
+    files["comparison.json"] = (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode()
+    return files, [t for _, t in tables]
+
+
+def gather(cfg: DictConfig, store: ArtifactStore, warnings: list[str]
+           ) -> tuple[list[RunInfo], ArtifactStore]:
+    """The runs ``cfg`` selects (and the store they are in)."""
+    refs = [str(r) for r in (cfg.runs or [])]
+    if refs and cfg.sweep_dir:
+        raise UserError("give runs=[...] or sweep_dir=..., not both")
+    if cfg.sweep_dir:
+        runs, store = gather_sweep(Path(str(cfg.sweep_dir)), warnings)
+    elif refs:
+        runs = gather_ids(store, refs, warnings, strict=bool(cfg.strict))
+    else:
+        runs = gather_latest(store, warnings, str(cfg.model) if cfg.model else None)
+    if cfg.strict and warnings:
+        raise UserError(warnings[0])
+    check_runs(runs)
+    runs.sort(key=lambda r: (ROLE_ORDER.get(r.role, 9), CONTROLLER_ORDER.get(r.controller, 9),
+                             r.path_key, r.created, r.run_id))
+    return runs, store
+
+
+def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
+    """Compare the selected runs with the paper; returns the comparison id."""
+    store = store or ArtifactStore(cfg.paths.root)
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=160)
+    warnings: list[str] = []
+    runs, store = gather(cfg, store, warnings)
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
+    evaluations = {}
+    for run in runs:
+        if run.model not in evaluations:
+            evaluations[run.model] = _evaluation(store, run.model, run.dataset,
+                                                 bool(cfg.evaluate_missing))
+            if evaluations[run.model] is None:
+                print(f"warning: no evaluation of model {run.model} on {run.dataset}: "
+                      "Table I left out (run `himpc evaluate-model`)", file=sys.stderr)
+    cmp_id = comparison_id({"format": FORMAT_VERSION, "runs": [r.run_id for r in runs],
+                            "evaluations": {m: (e[0] if e else None)
+                                            for m, e in sorted(evaluations.items())}})
+    files, tables = build(runs, evaluations)
+    manifest = {"lineage": {"runs": [r.run_id for r in runs],
+                            "models": sorted(evaluations),
+                            "evaluations": sorted(e[0] for e in evaluations.values() if e)},
+                "robot": runs[0].manifest.get("robot", {})}
+    existed = store.exists(KIND, cmp_id)
+    folder = store.write_artifact(KIND, cmp_id, files, manifest)
+    for table in tables:
+        console.print(table.display().to_rich())
+    if existed:
+        console.print(f"comparison {cmp_id} already exists for these runs; reusing it")
+    console.print(f"comparison of {len(runs)} runs written to {folder}")
+    console.print(f"report: {folder / 'report.md'}")
+    print(cmp_id)
+    return cmp_id

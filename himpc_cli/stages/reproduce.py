@@ -1,0 +1,192 @@
+"""The ``reproduce`` stage: the whole study in one command.
+
+collect → train-bnn → evaluate-model → track (every ``experiment.controllers`` ×
+``experiment.tracks``) → compare. Every stage's config is composed from the same
+``conf/`` tree with Hydra's compose API (inside the running Hydra app the global Hydra
+instance is reused, never cleared; outside one a temporary one is initialised) from the
+experiment's overrides plus the ids the previous stages produced (``dataset=``,
+``model=``) and ``paths.root``; each composed config goes through the same schema and
+semantic checks as on the command line. The stage functions are then called in this
+process. Each stage reuses its artifact when one exists for the same config (content
+ids), so a second ``reproduce`` recomputes nothing (evaluate-model re-derives its tables
+but writes nothing new).
+
+The terminal shows one progress bar for the whole study; each stage's own output goes to
+``<results>/logs/NN-<stage>.log``. The results folder (``results_dir``, default
+``<paths.root>/results/<experiment.name>``) receives a copy of the comparison artifact's
+files and ``report.md``: the study's provenance and timings, then the comparison report
+(tables and figures linked relatively). Its path is printed last; the comparison id is
+returned.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from himpc_cli.comparison.gather import find_run_for_config
+from himpc_cli.config.schema import CONF_DIR
+from himpc_cli.errors import UserError
+from himpc_cli.report.tables import Table
+from himpc_cli.store import ArtifactStore
+
+REUSE_MARKERS = ("already exists", "reusing it")
+
+
+def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
+    """The job config of ``conf/<config_name>.yaml`` with ``overrides``, checked like a
+    command-line call (UserError naming the stage and field otherwise)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from himpc_cli.hydra_bridge import check_job_config, describe_config_error
+
+    try:
+        if GlobalHydra.instance().is_initialized():
+            cfg = compose(config_name=config_name, overrides=list(overrides))
+        else:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                cfg = compose(config_name=config_name, overrides=list(overrides))
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise UserError(f"{config_name} {' '.join(overrides)}: "
+                        f"{describe_config_error(exc)}") from None
+    try:
+        check_job_config(cfg)
+    except UserError as exc:
+        raise UserError(f"{config_name}: {exc}") from None
+    return cfg
+
+
+@dataclass
+class Step:
+    """One stage call of the study."""
+
+    label: str
+    stage: str
+    overrides: list[str]
+    result: str = ""
+    seconds: float = 0.0
+    reused: bool = False
+
+
+def _call(stage: str, cfg: DictConfig, store: ArtifactStore) -> Any:
+    from himpc_cli.hydra_bridge import load_target
+
+    targets = {"collect": "himpc_cli.stages.collect:run_collect",
+               "train_bnn": "himpc_cli.stages.train_bnn:run_train_bnn",
+               "evaluate_model": "himpc_cli.stages.evaluate_model:run_evaluate_model",
+               "track": "himpc_cli.stages.track:run_track",
+               "compare": "himpc_cli.stages.compare:run_compare"}
+    return load_target(targets[stage])(cfg, store)
+
+
+def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
+    cfg = compose_stage(step.stage, step.overrides)
+    start = time.perf_counter()
+    with open(log_path, "w", encoding="utf-8") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        print(f"# himpc {step.stage.replace('_', '-')} {' '.join(step.overrides)}", flush=True)
+        try:
+            result = _call(step.stage, cfg, store)
+        except UserError as exc:
+            print(f"error: {exc}", flush=True)
+            raise UserError(f"{step.label}: {exc} (log: {log_path})") from None
+    step.seconds = time.perf_counter() - start
+    text = log_path.read_text(encoding="utf-8", errors="replace")
+    step.reused = any(marker in text for marker in REUSE_MARKERS)
+    if step.stage == "track":
+        run_id = find_run_for_config(store, OmegaConf.to_container(cfg, resolve=True))
+        if run_id is None:
+            raise UserError(f"{step.label}: finished but no run artifact matches its config "
+                            f"(log: {log_path})")
+        step.result = run_id
+    else:
+        step.result = str(result)
+    return result
+
+
+def _study_table(steps: list[Step]) -> Table:
+    table = Table("Study steps", ["step", "artifact", "wall time (s)", "reused"], digits=1)
+    for step in steps:
+        table.rows.append([step.label, step.result, step.seconds,
+                           "yes" if step.reused else "no"])
+    return table
+
+
+def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
+    """Run the study of ``cfg.experiment``; returns the comparison id (prints the results
+    folder last)."""
+    store = store or ArtifactStore(cfg.paths.root)
+    exp = cfg.experiment
+    root = [f"paths.root={store.root}"]
+    results = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
+        exp.name)
+    logs = results / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    console = Console(file=sys.stdout)
+    tracks = [(path, controller) for path in exp.tracks for controller in exp.controllers]
+    n_steps = 4 + len(tracks)
+    steps: list[Step] = []
+    started = time.perf_counter()
+    progress = Progress(TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
+                        MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                        redirect_stdout=False, redirect_stderr=False,
+                        disable=not console.is_terminal)
+    with progress:
+        task = progress.add_task(f"experiment {exp.name}", total=n_steps)
+
+        def run(label: str, stage: str, overrides: list[str]) -> Any:
+            step = Step(label, stage, [*overrides, *root])
+            progress.update(task, description=label)
+            number = len(steps) + 1
+            result = _run_step(step, store, logs / f"{number:02d}-{label.replace(' ', '_')}.log")
+            steps.append(step)
+            progress.advance(task)
+            console.print(f"[{number}/{n_steps}] {label}: {step.result} "
+                          f"({step.seconds:.1f} s{', reused' if step.reused else ''})",
+                          highlight=False)
+            return result
+
+        dataset = run("collect", "collect", list(exp.collect))
+        model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}"])
+        run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
+        run_ids = []
+        for path, controller in tracks:
+            extra = list((exp.path_overrides or {}).get(path, []))
+            run(f"track {controller} {path}", "track",
+                [*exp.track, f"controller={controller}", f"path={path}", *extra,
+                 f"model={model}"])
+            run_ids.append(steps[-1].result)
+        cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
+    total = time.perf_counter() - started
+    folder = store.path("comparisons", str(cmp_id))
+    for item in sorted(folder.iterdir()):
+        if item.name != "manifest.json" and item.is_file():
+            target = results / item.name
+            if target.exists():
+                target.chmod(0o644)
+            shutil.copyfile(item, target)
+            target.chmod(0o644)
+    body = (folder / "report.md").read_text(encoding="utf-8")
+    title, _, rest = body.partition("\n")
+    preamble = "\n".join([
+        f"Study `{exp.name}` reproduced with `himpc reproduce experiment={exp.name}` in "
+        f"{total:.1f} s (artifact store `{store.root}`; comparison artifact `{cmp_id}`). "
+        "Stage logs: [logs/](logs/).", "", _study_table(steps).to_markdown()])
+    (results / "report.md").write_text(f"{title}\n\n{preamble}\n{rest}", encoding="utf-8")
+    console.print(f"study {exp.name}: {len(steps)} steps in {total:.1f} s; "
+                  f"comparison {cmp_id}")
+    console.print("report:", highlight=False)
+    print(results / "report.md")
+    return str(cmp_id)

@@ -1,0 +1,187 @@
+"""``himpc compare``: gathering (sweep folder, ids, latest), the tables beside the paper's,
+byte-identical re-runs, and bad input (empty folder, mixed robots, corrupted runs)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+import stat
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner, Result
+
+from himpc_cli.cli import app
+
+RUNNER = CliRunner()
+TABLES = ("table_I_kinematic", "table_I_dynamic", "table_II_a", "table_II_b", "table_V",
+          "trends")
+
+
+def himpc(*args: str) -> Result:
+    return RUNNER.invoke(app, [str(a) for a in args])
+
+
+def ok(result: Result) -> str:
+    assert result.exit_code == 0, result.stdout + result.stderr
+    return result.stdout.strip().splitlines()[-1]
+
+
+def one_line_error(result: Result, *parts: str) -> str:
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    lines = [line for line in result.stderr.strip().splitlines()
+             if not line.startswith("warning:")]
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    for part in parts:
+        assert part in lines[0], (part, lines[0])
+    assert "Traceback" not in result.stdout + result.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(store root, sweep folder) of a 3-job track sweep on a 4 s circle."""
+    root = tmp_path_factory.mktemp("compare") / "store"
+    for args in (["collect", "collection=smoke"], ["train-bnn", "bnn=smoke"],
+                 ["evaluate-model"]):
+        ok(himpc(*args, f"paths.root={root}"))
+    result = himpc("track", "-m", "controller=primary,himpc,pinv", "path=circle",
+                   "path.duration=4", f"paths.root={root}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "3 of 3 jobs succeeded" in result.stdout
+    (folder,) = (root / "sweeps").iterdir()
+    return root, folder
+
+
+def run_ids(root: Path) -> list[str]:
+    return sorted(p.name for p in (root / "runs").iterdir() if not p.name.startswith("."))
+
+
+def test_sweep_folder(sweep: tuple[Path, Path]) -> None:
+    root, folder = sweep
+    cmp_id = ok(himpc("compare", f"sweep_dir={folder}", f"paths.root={root}"))
+    out = root / "comparisons" / cmp_id
+    summary = json.loads((out / "comparison.json").read_text())
+    assert sorted(r["id"] for r in summary["runs"]) == run_ids(root)
+    assert {r["controller"] for r in summary["runs"]} == {"primary", "himpc", "pinv"}
+    for stem in TABLES:
+        for ext in ("csv", "md", "tex"):
+            assert (out / f"{stem}.{ext}").stat().st_size > 0, (stem, ext)
+        rows = list(csv.reader(io.StringIO((out / f"{stem}.csv").read_text())))
+        assert len(rows) >= 2 and len({len(r) for r in rows}) == 1, stem
+    for png in ("fig3_paths.png", "fig7_errors_circle.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # ours beside the paper's: Table II(a) CSV has a paper column, markdown "ours (paper)"
+    header = (out / "table_II_a.csv").read_text().splitlines()[0].split(",")
+    assert "err_mean_x_mm" in header and "err_mean_x_mm_paper" in header
+    md = (out / "table_II_a.md").read_text()
+    assert "(0.29)" in md and "(60.00)" in md  # MPC 1 circle: paper mean |e_x|, T
+    assert "trends" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    for link in ("fig3_paths.png", "table_V.csv"):
+        assert f"]({link})" in report
+    printed = himpc("compare", f"sweep_dir={folder}", f"paths.root={root}").stdout
+    assert "Table II(a)" in printed and "Table V" in printed
+
+
+def test_tables_are_byte_identical(sweep: tuple[Path, Path], tmp_path: Path) -> None:
+    root, _ = sweep
+    ids = run_ids(root)
+    args = ("compare", f"runs=[{','.join(ids)}]", f"paths.root={root}")
+    cmp_id = ok(himpc(*args))
+    out = root / "comparisons" / cmp_id
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "manifest.json"}
+    out.chmod(0o755)
+    for p in out.iterdir():
+        p.chmod(stat.S_IWUSR | stat.S_IRUSR)
+    shutil.rmtree(out)
+    assert ok(himpc(*args)) == cmp_id
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "manifest.json"}
+    assert before.keys() == after.keys()
+    for name in before:
+        if not name.endswith(".png"):
+            assert before[name] == after[name], name
+
+
+def test_latest_per_controller_and_path(sweep: tuple[Path, Path]) -> None:
+    root, _ = sweep
+    cmp_id = ok(himpc("compare", f"paths.root={root}"))
+    summary = json.loads((root / "comparisons" / cmp_id / "comparison.json").read_text())
+    assert sorted(r["id"] for r in summary["runs"]) == run_ids(root)
+
+
+def test_empty_folder_and_no_runs(tmp_path: Path) -> None:
+    (tmp_path / "empty").mkdir()
+    one_line_error(himpc("compare", f"sweep_dir={tmp_path / 'empty'}",
+                         f"paths.root={tmp_path}"), "no Hydra job folders")
+    one_line_error(himpc("compare", f"paths.root={tmp_path}"), "no runs")
+    one_line_error(himpc("compare", f"sweep_dir={tmp_path / 'nope'}",
+                         f"paths.root={tmp_path}"), "no such folder")
+
+
+def _copy_run(root: Path, source: str, new_id: str) -> Path:
+    target = root / "runs" / new_id
+    shutil.copytree(root / "runs" / source, target)
+    target.chmod(0o755)
+    for p in target.iterdir():
+        p.chmod(0o644)
+    manifest = json.loads((target / "manifest.json").read_text())
+    manifest["id"] = new_id
+    (target / "manifest.json").write_text(json.dumps(manifest))
+    return target
+
+
+def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Path) -> None:
+    src_root, _ = sweep
+    root = tmp_path / "store"
+    shutil.copytree(src_root, root, ignore=shutil.ignore_patterns("sweeps", "comparisons"))
+    ids = run_ids(root)
+    other = _copy_run(root, ids[0], "run-0000000other")
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["robot"]["name"] = "micro_iges_real"
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    one_line_error(himpc("compare", f"runs=[{ids[0]},{other.name}]", f"paths.root={root}"),
+                   "different robots", "micro_iges_real")
+    bad = _copy_run(root, ids[1], "run-00000000corrupt")
+    (bad / "metrics.json").write_text("{}")
+    result = himpc("compare", f"runs=[{ids[0]},{ids[1]},{bad.name}]", f"paths.root={root}")
+    ok(result)
+    assert "warning: skipped" in result.stderr and bad.name in result.stderr
+    one_line_error(himpc("compare", f"runs=[{bad.name}]", f"paths.root={root}"), bad.name)
+    one_line_error(himpc("compare", f"runs=[{ids[0]},{bad.name}]", "strict=true",
+                         f"paths.root={root}"), bad.name)
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_parallel_launchers_and_compare(sweep: tuple[Path, Path], launcher: str) -> None:
+    root, _ = sweep
+    before = set((root / "sweeps").iterdir())
+    result = himpc("track", "-m", f"hydra/launcher={launcher}", "controller=primary,pinv",
+                   "path=circle", "path.duration=3", f"paths.root={root}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "2 of 2 jobs succeeded" in result.stdout
+    (folder,) = set((root / "sweeps").iterdir()) - before
+    cmp_id = ok(himpc("compare", f"sweep_dir={folder}", f"paths.root={root}"))
+    summary = json.loads((root / "comparisons" / cmp_id / "comparison.json").read_text())
+    assert sorted(r["controller"] for r in summary["runs"]) == ["pinv", "primary"]
+    assert {r["path"]["duration"] for r in summary["runs"]} == {3.0}
+
+
+def test_optuna_sweeper_receives_the_mean_error(sweep: tuple[Path, Path]) -> None:
+    import yaml
+
+    root, _ = sweep
+    before = set((root / "sweeps").iterdir())
+    result = himpc("track", "-m", "+sweep=optuna_weights", "hydra.sweeper.n_trials=2",
+                   "path.duration=3", f"paths.root={root}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    (folder,) = set((root / "sweeps").iterdir()) - before
+    best = yaml.safe_load((folder / "optimization_results.yaml").read_text())
+    values = [float(line.rsplit(": ", 1)[1]) for line in result.stdout.splitlines()
+              if line.startswith("job ")]
+    assert len(values) == 2 and best["best_value"] == pytest.approx(min(values))
+    assert set(best["best_params"]) == {"controller.primary.weights.scaling",
+                                        "controller.primary.weights.velocity",
+                                        "controller.primary.weights.torque"}
