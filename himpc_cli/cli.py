@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -84,66 +85,60 @@ def _fail(exc: UserError) -> None:
     raise typer.Exit(EXIT_USER_ERROR)
 
 
-@app.command("datasets")
-def datasets(root: RootOption = None) -> None:
-    """List the stored datasets, oldest first."""
+def _print_listing(kind: str, root: Path | None, columns: tuple[str, ...],
+                   row: Callable[[dict[str, Any]], list[str]]) -> None:
+    """A rich table of every stored artifact of ``kind``, one ``row(manifest)`` each."""
     from rich.console import Console
     from rich.table import Table
 
-    from himpc_cli.store.datasets import KIND, summarize
-
     store = _store(root)
     try:
-        manifests = store.list(KIND)
+        manifests = store.list(kind)
     except UserError as exc:
         _fail(exc)
     console = Console()
     if not manifests:
-        console.print(f"no datasets in {store.kind_dir(KIND)}")
+        console.print(f"no {kind} in {store.kind_dir(kind)}")
         return
-    table = Table(title=f"datasets in {store.kind_dir(KIND)}")
-    for column in ("id", "created", "n_samples", "robot", "source", "config"):
+    table = Table(title=f"{kind} in {store.kind_dir(kind)}")
+    for column in columns:
         table.add_column(column, justify="right" if column == "n_samples" else "left",
                          no_wrap=column in ("id", "created"))
     for manifest in manifests:
-        table.add_row(*summarize(manifest).values())
+        if "error" in manifest:
+            table.add_row(manifest["id"], *[""] * (len(columns) - 2), manifest["error"])
+        else:
+            table.add_row(*row(manifest))
     console.print(table)
+
+
+@app.command("datasets")
+def datasets(root: RootOption = None) -> None:
+    """List the stored datasets, oldest first."""
+    from himpc_cli.store.datasets import KIND, summarize
+
+    _print_listing(KIND, root, ("id", "created", "n_samples", "robot", "source", "config"),
+                   lambda manifest: list(summarize(manifest).values()))
+
+
+def _model_row(manifest: dict[str, Any]) -> list[str]:
+    shapes = [f"{name} {g['bnn']['spec']['n_networks']}x{g['bnn']['spec']['n_inputs']}"
+              f"→{'-'.join(map(str, g['bnn']['spec']['hidden']))}→1"
+              for name, g in manifest.get("groups", {}).items()]
+    seconds = manifest.get("training_seconds", {})
+    return [manifest["id"], manifest.get("created", ""),
+            manifest.get("lineage", {}).get("dataset", ""),
+            manifest.get("robot", {}).get("name", ""), ", ".join(shapes),
+            f"{sum(seconds.values()):.1f} s"]
 
 
 @app.command("models")
 def models(root: RootOption = None) -> None:
     """List the stored models (trained BNN groups), oldest first."""
-    from rich.console import Console
-    from rich.table import Table
-
     from himpc_cli.models.artifact import KIND
 
-    store = _store(root)
-    try:
-        manifests = store.list(KIND)
-    except UserError as exc:
-        _fail(exc)
-    console = Console()
-    if not manifests:
-        console.print(f"no models in {store.kind_dir(KIND)}")
-        return
-    table = Table(title=f"models in {store.kind_dir(KIND)}")
-    for column in ("id", "created", "dataset", "robot", "groups", "training"):
-        table.add_column(column, no_wrap=column in ("id", "created"))
-    for manifest in manifests:
-        if "error" in manifest:
-            table.add_row(manifest["id"], "", "", "", "", manifest["error"])
-            continue
-        groups = manifest.get("groups", {})
-        shapes = [f"{name} {g['bnn']['spec']['n_networks']}x{g['bnn']['spec']['n_inputs']}"
-                  f"→{'-'.join(map(str, g['bnn']['spec']['hidden']))}→1"
-                  for name, g in groups.items()]
-        seconds = manifest.get("training_seconds", {})
-        table.add_row(manifest["id"], manifest.get("created", ""),
-                      manifest.get("lineage", {}).get("dataset", ""),
-                      manifest.get("robot", {}).get("name", ""), ", ".join(shapes),
-                      f"{sum(seconds.values()):.1f} s")
-    console.print(table)
+    _print_listing(KIND, root, ("id", "created", "dataset", "robot", "groups", "training"),
+                   _model_row)
 
 
 def _column_groups(columns: list[str]) -> str:

@@ -20,11 +20,11 @@ from typing import Any
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from cli_helpers import assert_user_error, himpc, last_line
 from mcap.reader import make_reader
 from omegaconf import OmegaConf
-from typer.testing import CliRunner, Result
+from typer.testing import Result
 
-from himpc_cli.cli import app
 from himpc_cli.config.schema import TrackStageConfig
 from himpc_cli.control.config import PATH_PRESETS, PathConfig
 from himpc_cli.hydra_bridge import StageSpec, compose_config, run_hydra, split_hydra
@@ -32,7 +32,6 @@ from himpc_cli.store import ArtifactStore
 from himpc_cli.tracking.config import ControllerConfig
 from himpc_cli.tracking.runlog import CHANNELS, EVENTS
 
-RUNNER = CliRunner()
 SHORT = ["path.duration=6"]
 """A 6 s circle: 30 to 70 tracking steps after the approach (the smoke model is rough, so
 the scaling factor slows the run down; 3 s circles hit the 3 T safety cap)."""
@@ -41,24 +40,10 @@ FILES = {"log.mcap", "config.yaml", "metrics.json", "table_II.csv", "table_II.md
 POSITION_BOUNDS = np.array([280.0, 55.0, 47.0, 74.0, 74.0])
 
 
-def himpc(*args: str) -> Result:
-    return RUNNER.invoke(app, [str(a) for a in args])
 
 
-def last_line(result: Result) -> str:
-    return result.stdout.strip().splitlines()[-1]
 
 
-def assert_user_error(result: Result, *parts: str) -> str:
-    """Exit 2, one ``error:`` line on stderr naming every part, no traceback."""
-    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: "), lines
-    for part in parts:
-        assert part in lines[0], (part, lines[0])
-    assert "Traceback" not in result.stdout + result.stderr
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

@@ -20,12 +20,11 @@ import matplotlib.image as mpimg
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner, Result
+from cli_helpers import assert_user_error, himpc, last_line
+from typer.testing import Result
 
-from himpc_cli.cli import app
 from himpc_cli.store import ArtifactStore
 
-RUNNER = CliRunner()
 TRAIN = ["bnn=smoke", "bnn.train.max_epochs=60", "bnn.train.patience=20"]
 """A small budget (about 2 s for the 8 networks) on which the correction clearly pays:
 on the smoke budget alone (15 epochs) the corrected x/y RMSE is only ~10 % below the
@@ -40,24 +39,10 @@ COMPUTED_MANIFEST_KEYS = ("id", "kind", "schema_version", "created", "files", "s
 """Manifest keys the store computes; everything else is copied into derived datasets."""
 
 
-def himpc(*args: str) -> Result:
-    return RUNNER.invoke(app, [str(a) for a in args])
 
 
-def last_line(result: Result) -> str:
-    return result.stdout.strip().splitlines()[-1]
 
 
-def assert_user_error(result: Result, *parts: str) -> str:
-    """Exit 2, one ``error:`` line on stderr naming every part, no traceback."""
-    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: "), lines
-    for part in parts:
-        assert part in lines[0], (part, lines[0])
-    assert "Traceback" not in result.stdout + result.stderr
-    return lines[0]
 
 
 def snapshot(root: Path) -> dict[str, tuple[str, int, int]]:

@@ -12,8 +12,6 @@ Tracking steps only; positions in mm, times in s. PNGs carry no timestamp metada
 
 from __future__ import annotations
 
-import io
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -22,6 +20,7 @@ import numpy as np  # noqa: E402
 
 from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo  # noqa: E402
 from himpc_cli.comparison.runlog import TrackSeries, read_track_series  # noqa: E402
+from himpc_cli.report.png import figure_png  # noqa: E402
 
 MM = 1e3
 AXES = ("x", "y", "z")
@@ -30,10 +29,7 @@ LABEL = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 
 
 def _png(fig: plt.Figure) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
-    return buffer.getvalue()
+    return figure_png(fig, dpi=100)
 
 
 def _series(run: RunInfo) -> TrackSeries:

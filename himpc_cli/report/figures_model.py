@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import io
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -11,13 +9,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from himpc_cli.evaluation.metrics import GroupPrediction  # noqa: E402
+from himpc_cli.report.png import figure_png  # noqa: E402
 
 
 def _png(fig: plt.Figure) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return buffer.getvalue()
+    return figure_png(fig, dpi=110)
 
 
 def calibration_png(curves: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:

@@ -11,8 +11,6 @@ Only tracking steps are drawn (the approach is not); positions in mm, times in s
 
 from __future__ import annotations
 
-import io
-
 import matplotlib
 
 matplotlib.use("Agg")
@@ -21,6 +19,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PatchCollection  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from himpc_cli.report.png import figure_png  # noqa: E402
 from himpc_cli.tracking.loop import RunRecord  # noqa: E402
 
 MM = 1e3
@@ -29,10 +28,7 @@ COLOR = {"himpc": "tab:green", "primary": "tab:blue", "pinv": "tab:orange"}
 
 
 def _png(fig: plt.Figure) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return buffer.getvalue()
+    return figure_png(fig, dpi=110)
 
 
 def path_png(record: RunRecord, kind: str, title: str) -> bytes:

@@ -1,0 +1,31 @@
+"""Helpers shared by the stage tests: run the CLI in-process and check user errors."""
+
+from __future__ import annotations
+
+from typer.testing import CliRunner, Result
+
+from himpc_cli.cli import app
+
+RUNNER = CliRunner()
+
+
+def himpc(*args: object) -> Result:
+    """``himpc ARGS...`` in-process."""
+    return RUNNER.invoke(app, [str(a) for a in args])
+
+
+def last_line(result: Result) -> str:
+    """The last stdout line (where every stage prints its artifact id)."""
+    return result.stdout.strip().splitlines()[-1]
+
+
+def assert_user_error(result: Result, *parts: str) -> str:
+    """Exit 2, one ``error:`` line on stderr naming every part, no traceback."""
+    assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: "), lines
+    for part in parts:
+        assert part in lines[0], (part, lines[0])
+    assert "Traceback" not in result.stdout + result.stderr
+    return lines[0]
