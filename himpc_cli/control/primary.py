@@ -119,6 +119,12 @@ class HorizonMPC:
         _ = models.stage_eval, models._stage_map(self.N)
         if self.linearised:
             _ = models.torque_linearisation
+        self.problem = self._build()
+        self.solver = make_solver(self.problem, self.cfg.solver)
+
+    def _build(self) -> LsqProblem:
+        """The subclass's least-squares NLP over the horizon."""
+        raise NotImplementedError
 
     # ------------------------------------------------------------ symbolic helpers
     def _lin_symbols(self) -> tuple[ca.SX, tuple[ca.SX, ...]]:
@@ -229,8 +235,6 @@ class PrimaryMPC(HorizonMPC):
 
     def __init__(self, models: ControlModels, cfg: MPCConfig | None = None) -> None:
         super().__init__(models, cfg or MPCConfig())
-        self.problem = self._build()
-        self.solver = make_solver(self.problem, self.cfg.solver)
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n

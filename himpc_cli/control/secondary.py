@@ -21,7 +21,7 @@ import numpy as np
 from himpc_cli.control.config import MPCConfig
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
-from himpc_cli.control.sqp import LsqProblem, make_solver
+from himpc_cli.control.sqp import LsqProblem
 
 TIP_UNIT = 1e-3
 """Row scale of the task equality [m] (rows in mm)."""
@@ -32,8 +32,6 @@ class SecondaryMPC(HorizonMPC):
 
     def __init__(self, models: ControlModels, cfg: MPCConfig | None = None) -> None:
         super().__init__(models, cfg or MPCConfig())
-        self.problem = self._build()
-        self.solver = make_solver(self.problem, self.cfg.solver)
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n
