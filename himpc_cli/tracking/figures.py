@@ -31,6 +31,19 @@ def _png(fig: plt.Figure) -> bytes:
     return figure_png(fig, dpi=110)
 
 
+def _axis_panels(fig: plt.Figure) -> list[plt.Axes]:
+    """The right-hand column of x, y, z over time panels, labelled and gridded."""
+    panels = []
+    for i, axis in enumerate(AXES):
+        sub = fig.add_subplot(3, 2, 2 * i + 2)
+        sub.set_ylabel(f"{axis} (mm)")
+        sub.grid(alpha=0.3)
+        if i == len(AXES) - 1:
+            sub.set_xlabel("t (s)")
+        panels.append(sub)
+    return panels
+
+
 def path_png(record: RunRecord, kind: str, title: str) -> bytes:
     """Desired vs actual path: x-y plane and x, y, z over time."""
     t = record.column("t")
@@ -44,14 +57,9 @@ def path_png(record: RunRecord, kind: str, title: str) -> bytes:
     ax.set(xlabel="x (mm)", ylabel="y (mm)", title=title, aspect="equal")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    for i, axis in enumerate(AXES):
-        sub = fig.add_subplot(3, 2, 2 * i + 2)
+    for i, sub in enumerate(_axis_panels(fig)):
         sub.plot(t, ref[:, i], "k-", lw=1.2)
         sub.plot(t, tip[:, i], color=color, lw=1.0)
-        sub.set_ylabel(f"{axis} (mm)")
-        sub.grid(alpha=0.3)
-        if i == 2:
-            sub.set_xlabel("t (s)")
     fig.tight_layout()
     return _png(fig)
 
@@ -75,16 +83,11 @@ def uncertainty_png(record: RunRecord, kind: str, title: str) -> bytes:
     ax.autoscale_view()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    for i, axis in enumerate(AXES):
-        sub = fig.add_subplot(3, 2, 2 * i + 2)
+    for i, sub in enumerate(_axis_panels(fig)):
         sub.fill_between(t, pred[:, i] - sigma[:, i], pred[:, i] + sigma[:, i], color=color,
                          alpha=0.25, lw=0, label="±1σ_P")
         sub.plot(t, ref[:, i], "k-", lw=1.0)
         sub.plot(t, tip[:, i], color=color, lw=1.0)
         sub.plot(t, pred[:, i], "--", color=color, lw=0.9)
-        sub.set_ylabel(f"{axis} (mm)")
-        sub.grid(alpha=0.3)
-        if i == 2:
-            sub.set_xlabel("t (s)")
     fig.tight_layout()
     return _png(fig)
