@@ -45,8 +45,12 @@ def models(robot: RobotModel):
 
 
 def cfg(**kw) -> MPCConfig:
+    """MPC settings of these tests: weights read in SI (their numbers were chosen so)."""
+    from himpc_cli.control import MPCWeights
+
     solver = kw.pop("solver", SolverConfig(max_iterations=10))
-    return MPCConfig(horizon=N, solver=solver, **kw)
+    weights = kw.pop("weights", MPCWeights(length_unit="m"))
+    return MPCConfig(horizon=N, solver=solver, weights=weights, **kw)
 
 
 def static_target(robot: RobotModel, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +121,7 @@ def test_secondary_keeps_task_and_reduces_variance(robot, models) -> None:
 
     prim = PrimaryMPC(models, cfg())
     sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=30),
-                                   weights=MPCWeights(variance=1e13)))
+                                   weights=MPCWeights(length_unit="m", variance=1e13)))
     theta0 = THETA_NOM + np.array([0.0, 1.5, -1.0, 2.0, -2.0])  # away from low variance
     pd, dpd = static_target(robot, np.array([2.0, 1.5, -1.0, 2.0, -2.0]))
     p_sol = prim.solve(theta0, pd, dpd, np.zeros(5))

@@ -10,28 +10,33 @@ primary:
   horizon: 10                  # N [-]
   dt: 0.2                      # Δt, also the control period [s]
   weights:
-    position: [1.0e7, 1.0e7, 1.0e7]   # W_P [1/m²]
+    length_unit: mm                   # position/variance weights read per mm (the paper's)
+    position: [1.0e7, 1.0e7, 1.0e7]   # W_P [1/mm²]
     scaling: 10.0                     # W_s [-]
     torque: [10.0]                    # W_t [1/(N·m)²]
     velocity: [0.1]                   # W_v [s²/rad²]
     slack: [1.0e8]                    # W_ρ [1/(N·m)²]
-    variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/m⁴] (secondary only)
+    variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/mm⁴] (secondary only)
   dynamic_model: linearised    # linearised (about the current state) or full BNN
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 3
-    step_tolerance: 1.0e-4
+    max_iterations: 10
+    step_tolerance: 1.0e-8
+    kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6
-    accept_tolerance: 1.0e-3
+    apply_unconverged: true       # use a feasible plan at the iteration limit (counted)
+    damping: 1.0e-6
     line_search: true
+    line_search_steps: 8
     cse: false
     print_level: 0
 secondary:
   horizon: 10
   dt: 0.2
   weights:
+    length_unit: mm
     position: [1.0e7, 1.0e7, 1.0e7]
     scaling: 10.0
     torque: [10.0]
@@ -43,11 +48,14 @@ secondary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 3
-    step_tolerance: 1.0e-4
+    max_iterations: 10
+    step_tolerance: 1.0e-8
+    kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6
-    accept_tolerance: 1.0e-3
+    apply_unconverged: false      # the secondary must converge, else fall back
+    damping: 1.0e-6
     line_search: true
+    line_search_steps: 8
     cse: false
     print_level: 0
 command_margin: 1.0e-6         # relative margin inside the position/velocity bounds [-]

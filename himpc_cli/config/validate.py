@@ -286,7 +286,7 @@ def check_mpc(prefix: str, mpc: Any) -> None:
         _fail(f"{prefix}.solver.qp_solver", f"unknown QP solver {solver.qp_solver!r} "
                                             f"(known: {', '.join(KNOWN_QP_SOLVERS)})")
     positive_int(f"{prefix}.solver.max_iterations", solver.max_iterations)
-    for name in ("step_tolerance", "constraint_tolerance", "accept_tolerance"):
+    for name in ("step_tolerance", "kkt_tolerance", "constraint_tolerance"):
         positive(f"{prefix}.solver.{name}", getattr(solver, name))
 
 

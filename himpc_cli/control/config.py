@@ -31,10 +31,18 @@ def diag_weight(value: float | Sequence[float], n: int, name: str) -> np.ndarray
 
 @dataclass
 class MPCWeights:
-    """Diagonal weights of the primary (eq. 5a) and secondary (eq. 6a) costs."""
+    """Diagonal weights of the primary (eq. 5a) and secondary (eq. 6a) costs.
 
+    The defaults are the paper's circle weights (IV-A-2), read as the paper's tables read
+    positions: in millimetres (``length_unit``). ``control/units.py`` converts them to SI.
+    """
+
+    length_unit: str = "mm"
+    """Length unit the position and variance weights are read in: ``mm`` (the paper's
+    reading, default) or ``m`` (SI)."""
     position: list[float] = field(default_factory=lambda: [1.0e7, 1.0e7, 1.0e7])
-    """W_P on the tip tracking error [1/m²] (3 entries, or 1 for all): 1 mm costs 10."""
+    """W_P on the tip tracking error [1/length_unit²] (3 entries, or 1 for all): with mm,
+    1 mm of error costs 1e7."""
     scaling: float = 1.0e1
     """W_s on (1 − s)² [-]."""
     torque: list[float] = field(default_factory=lambda: [1.0e1])
@@ -44,8 +52,8 @@ class MPCWeights:
     slack: list[float] = field(default_factory=lambda: [1.0e8])
     """W_ρ on the torque-bound slacks ρ [1/(N·m)²] (one per motor, or 1 for all)."""
     variance: list[float] = field(default_factory=lambda: [1.0e10, 1.0e10, 1.0e10])
-    """W_σP on the kinematic variance σ_P² [1/m⁴] (3 entries, or 1 for all), secondary
-    only."""
+    """W_σP on the kinematic variance σ_P² [1/length_unit⁴] (3 entries, or 1 for all),
+    secondary only: with mm, σ_P = 1 mm costs 1e10."""
 
 
 @dataclass
@@ -64,18 +72,34 @@ class SolverConfig:
     qp_solver: str = "daqp"
     """CasADi conic plugin for the QPs of ``gn_sqp``: ``daqp`` (dense dual active set),
     ``qrqp`` or ``osqp``."""
-    max_iterations: int = 3
-    """SQP iterations per control step [-] (1 = real-time iteration)."""
-    step_tolerance: float = 1e-4
-    """Converged when the largest step of a (scaled) decision variable is below this [-]."""
+    max_iterations: int = 10
+    """Most SQP iterations per control step [-] (1 = real-time iteration)."""
+    step_tolerance: float = 1e-8
+    """Also converged when the largest QP step of a (scaled) decision variable is below
+    this [-] (and the constraints hold)."""
+    kkt_tolerance: float = 1e-6
+    """Converged when the scaled KKT residual (the QP model's predicted cost decrease,
+    i.e. the Newton decrement, relative to max(1, f)) is below this [-]
+    (and the constraints hold). Only a converged solve is applied; any other outcome is a
+    logged failure and the controller falls back."""
     constraint_tolerance: float = 1e-6
-    """Largest (scaled) constraint violation of an accepted solution [-]: scaled rows are
+    """Largest (scaled) constraint violation of a converged solution [-]: scaled rows are
     motor positions / θ_M, torques / τ_M and tip positions in mm."""
-    accept_tolerance: float = 1e-3
-    """A solution that did not converge is still used if its scaled constraint violation
-    is below this [-] (status ``max_iter``); above it the solve counts as failed."""
+    apply_unconverged: bool = False
+    """Also apply a plan that reached ``max_iterations`` with every constraint within
+    ``constraint_tolerance`` (status ``max_iter``, counted in the run's metrics). Off for
+    the secondary (it must converge, else Hi-MPC falls back to the primary's plan); on for
+    the primary, whose tip-space part converges fast while the redundant self-motion part
+    creeps (Gauss-Newton's linear rate along the curved self-motion valley)."""
+    damping: float = 1e-6
+    """Least eigenvalue of the QP Hessian relative to its largest [-] when second-order
+    terms are added (the secondary): the Hessian is shifted up to it, and the shift grows
+    ×10 after a step the line search had to shorten (down again after full steps)."""
     line_search: bool = True
     """Backtrack the step on the ℓ1 merit function (else full steps)."""
+    line_search_steps: int = 8
+    """Halvings of the step tried after the full and the second-order-corrected step [-];
+    if none decreases the merit, the solve ends with ``line_search_failed``."""
     cse: bool = False
     """Common-subexpression elimination when building the evaluation Functions: it can
     save evaluation time but took ~20 s to build with the full dynamic BNN inside."""
@@ -103,11 +127,16 @@ class MPCConfig:
     """Numerical solver."""
 
 
+def primary_defaults() -> MPCConfig:
+    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` (see there)."""
+    return MPCConfig(solver=SolverConfig(apply_unconverged=True))
+
+
 @dataclass
 class HiMPCConfig:
     """The hierarchical controller: primary MPC (tracking) then secondary (uncertainty)."""
 
-    primary: MPCConfig = field(default_factory=MPCConfig)
+    primary: MPCConfig = field(default_factory=lambda: primary_defaults())
     """Primary (tracking) MPC, eq. 5."""
     secondary: MPCConfig = field(default_factory=MPCConfig)
     """Secondary (uncertainty) MPC, eq. 6; its horizon and dt must equal the primary's."""

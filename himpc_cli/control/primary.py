@@ -37,9 +37,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from himpc_cli.control.config import MPCConfig, diag_weight
+from himpc_cli.control.config import MPCConfig
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.sqp import LsqProblem, SQPResult, make_solver
+from himpc_cli.control.units import si_weights
 
 RHO_UNIT = 1e-3
 """Slack unit as a fraction of the torque bound [-] (internal scaling)."""
@@ -105,13 +106,10 @@ class HorizonMPC:
         self.dt = float(cfg.dt)
         b = models.bounds
         self.theta_max, self.vel_max, self.tau_max = b.position, b.velocity, b.torque
-        w = cfg.weights
-        self.w_p = diag_weight(w.position, 3, "position")
-        self.w_s = float(diag_weight(w.scaling, 1, "scaling")[0])
-        self.w_t = diag_weight(w.torque, self.n, "torque")
-        self.w_v = diag_weight(w.velocity, self.n, "velocity")
-        self.w_rho = diag_weight(w.slack, self.n, "slack")
-        self.w_var = diag_weight(w.variance, 3, "variance")
+        w = si_weights(cfg.weights, self.n)
+        self.w_p, self.w_var = w["position"], w["variance"]
+        self.w_s = float(w["scaling"][0])
+        self.w_t, self.w_v, self.w_rho = w["torque"], w["velocity"], w["slack"]
         self.linearised = cfg.dynamic_model == "linearised"
         self._warm: SQPResult | None = None
         self.last_lin = np.zeros(0)
@@ -223,10 +221,17 @@ class HorizonMPC:
     def _rho_part(self, x: np.ndarray) -> np.ndarray:
         return x[-self.N * self.n:]
 
+    def _usable(self, res: SQPResult) -> bool:
+        """Whether a solve's plan may be applied: converged, or (``apply_unconverged``) at
+        the iteration limit with every constraint within its tolerance."""
+        sc = self.cfg.solver
+        return res.converged or (sc.apply_unconverged and res.status == "max_iter"
+                                 and res.violation <= sc.constraint_tolerance)
+
     def _solution(self, res: SQPResult, theta0: np.ndarray, s: np.ndarray) -> MPCSolution:
         theta, u, rho = self._plan_from_x(theta0, res.x)
         tip, var, tau, std = self.models.evaluate_plan(theta, u)
-        return MPCSolution(res.status, res.success, res.iterations, res.solve_time, theta, u,
+        return MPCSolution(res.status, self._usable(res), res.iterations, res.solve_time, theta, u,
                            s, rho, tip, var, tau, std, res.cost)
 
 
@@ -320,7 +325,7 @@ class PrimaryMPC(HorizonMPC):
         self.last_lin = p[self.n + 6 * self.N:]
         x0, lam_x, lam_g = self.initial_guess(u_init)
         res = self.solver.solve(x0, p, lam_x, lam_g)
-        if res.success:
+        if not res.status.startswith("failed"):  # warm start even unconverged iterates
             self._warm = res
         N, n = self.N, self.n
         s = res.x[N * n: N * n + N].copy()

@@ -35,6 +35,7 @@ class SecondaryMPC(HorizonMPC):
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n
+        self._stage_curvature = self._second_order()
         v = ca.SX.sym("v", N * n)
         rho_bar = ca.SX.sym("rho", N * n)
         theta0 = ca.SX.sym("theta0", n)
@@ -68,7 +69,47 @@ class SecondaryMPC(HorizonMPC):
                                       np.zeros(3)]), N)
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n), np.zeros(3)]), N)
         return LsqProblem(ca.vertcat(v, rho_bar), ca.vertcat(*p_parts), r, g,
-                          lbx, ubx, lbg, ubg, jr, jg)
+                          lbx, ubx, lbg, ubg, jr, jg, self._curvature)
+
+    def _second_order(self) -> ca.Function:
+        """(θ_{k+1} (n,1), λ_k (3,1)) -> C_k (n, n): the second-order terms of stage k that
+        Gauss-Newton drops, ∇²_θ [λ_kᵀ P̃(θ) + Σ_a W_a σ²_a(θ_{k+1}) σ²_a(θ)] (the σ² weights
+        held at the stage's value).
+
+        Task equality: its multipliers λ_k (per m) times the tip model's curvature, the
+        curvature of the self-motion manifold the iterates move on (without it every
+        step leaves the equality: the Maratos effect, and slow convergence).
+        Variance: the residual σ_P² never comes near zero (it is at least β⁻¹), so
+        JᵣᵀJᵣ = W ∇σ²∇σ²ᵀ alone models ½ W (σ²)² as if σ² could be driven linearly to zero
+        and the QP step runs off along the self-motions; the exact Hessian adds
+        W σ² ∇²σ². The sum can be indefinite away from a minimum; the solver convexifies.
+        """
+        th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
+        weight = ca.SX.sym("w", 3)
+        var = self.models.tip_var_sx(th)
+        lagrangian = ca.dot(lam, self.models.tip_sx(th)) + ca.dot(weight, var)
+        hess, _ = ca.hessian(lagrangian, th)
+        hess_fn = ca.Function("second_order_terms", [th, lam, weight], [hess], {"cse": True})
+        w_stage = ca.DM(self.w_var) * var
+        block = hess_fn(th, lam, w_stage)
+        return ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N)
+
+    def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
+        """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
+        blocks D = Δt diag(θ̇_M)): H_vv[i, j] = D (Σ_{k ≥ max(i, j)} C_k) D."""
+        N, n = self.N, self.n
+        theta, _, _ = self._plan_from_x(p[:n], x)
+        lam_task = lam_g.reshape(N, 3 * n + 3)[:, 3 * n:] / TIP_UNIT
+        blocks = np.asarray(self._stage_curvature(theta[1:].T, lam_task.T)).reshape(n, N, n)
+        blocks = blocks.transpose(1, 0, 2)  # (N, n, n): C_k
+        suffix = np.cumsum(blocks[::-1], axis=0)[::-1]  # Σ_{k ≥ j} C_k
+        d = self.dt * self.vel_max
+        out = np.zeros((x.size, x.size))
+        for i in range(N):
+            for j in range(N):
+                out[i * n:(i + 1) * n, j * n:(j + 1) * n] = \
+                    d[:, None] * suffix[max(i, j)] * d[None, :]
+        return out
 
     def parameters(self, theta0: np.ndarray, tip_target: np.ndarray, lin: np.ndarray
                    ) -> np.ndarray:
@@ -90,10 +131,13 @@ class SecondaryMPC(HorizonMPC):
                              (primary.rho / (RHO_UNIT * self.tau_max)).ravel()])
         lam_x = lam_g = None
         if self._warm is not None:
+            # the shifted previous secondary plan is on the self-motions this problem
+            # wants; the primary's plan only gives the tip targets
+            x0 = shift_blocks(self._warm.x, [(N, n), (N, n)])
             lam_x = shift_blocks(self._warm.lam_x, [(N, n), (N, n)])
             lam_g = shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)])
         res = self.solver.solve(x0, p, lam_x, lam_g)
-        if res.success:
+        if not res.status.startswith("failed"):  # warm start even unconverged iterates
             self._warm = res
         sol = self._solution(res, theta0, np.ones(N))
         sol.extra["tip_deviation"] = float(np.max(np.abs(sol.tip - primary.tip)))

@@ -21,6 +21,7 @@ Both accept a primal and dual warm start and return an ``SQPResult``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -46,6 +47,10 @@ class LsqProblem:
     than ``casadi.jacobian`` of the whole horizon); must equal it."""
     jg: ca.SX | None = None
     """Optional ∂g/∂x (ng, nx) SX."""
+    curvature: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
+    """Optional (x, p, λ_g) -> (nx, nx) array added to the Gauss-Newton Hessian JᵣᵀJᵣ:
+    second-order terms Gauss-Newton drops that matter (see ``secondary.py``), assembled
+    numerically from per-stage blocks. Ignored by the nlpsol solvers (exact Hessians)."""
 
     def __post_init__(self) -> None:
         for name in ("x", "p", "r", "g"):
@@ -94,7 +99,10 @@ class SQPResult:
     lam_g: np.ndarray
     """Multipliers of the constraints (ng,)."""
     status: str
-    """``converged``, ``max_iter`` (acceptable, not converged) or ``failed: <reason>``."""
+    """``converged`` (KKT and constraint tolerances met), ``max_iter`` (iteration limit
+    reached first), ``line_search_failed`` (no step decreased the merit function) or
+    ``failed: <reason>`` (the solver's own return status, a QP failure, non-finite model
+    output)."""
     iterations: int
     """SQP iterations run."""
     cost: float
@@ -103,11 +111,12 @@ class SQPResult:
     """Largest scaled constraint violation at x."""
     solve_time: float
     """Wall time of the solve [s]."""
+    kkt: float = float("nan")
+    """Scaled KKT (stationarity) residual of the last iteration [-]."""
 
     @property
-    def success(self) -> bool:
-        """Whether x may be used (converged or acceptable)."""
-        return not self.status.startswith("failed")
+    def converged(self) -> bool:
+        return self.status == "converged"
 
 
 class GaussNewtonSQP:
@@ -150,18 +159,55 @@ class GaussNewtonSQP:
             qp_opts["warm_start_dual"] = True
         self.qp = ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp}, qp_opts)
 
-    def _merit(self, x: np.ndarray, p: np.ndarray, mu: float) -> tuple[float, float, float]:
+    def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """(½‖r‖², g) at x."""
         r, g = self.eval_values(x, p)
-        r, g = np.asarray(r).ravel(), np.asarray(g).ravel()
-        cost = 0.5 * float(r @ r)
+        r = np.asarray(r).ravel()
+        return 0.5 * float(r @ r), np.asarray(g).ravel()
+
+    @staticmethod
+    def _convexified(h: np.ndarray, damping: float) -> np.ndarray:
+        """H + δ I with δ ≥ 0 the smallest shift that makes its smallest eigenvalue at
+        least ``damping`` · λ_max: the curvature terms can make the Hessian indefinite or
+        nearly singular (a flat self-motion valley), and the QP must be convex and well
+        conditioned. Leaves a well-conditioned H unchanged."""
+        h = 0.5 * (h + h.T)
+        eig = np.linalg.eigvalsh(h)
+        floor = max(float(eig[-1]), 1.0) * damping
+        if eig[0] >= floor:
+            return h
+        return h + (floor - float(eig[0])) * np.eye(h.shape[0])
+
+    def _l1_violation(self, g: np.ndarray) -> float:
         pr = self.problem
-        viol = float(np.sum(np.maximum(pr.lbg - g, 0) + np.maximum(g - pr.ubg, 0)))
-        return cost + mu * viol, cost, pr.violation(x, g)
+        return float(np.sum(np.maximum(pr.lbg - g, 0) + np.maximum(g - pr.ubg, 0)))
+
+    def _correction(self, x: np.ndarray, g_trial: np.ndarray, jg: np.ndarray) -> np.ndarray:
+        """Second-order correction: the least-norm step that removes, to first order, the
+        violation of the rows violated at the trial point (Jacobian of the current x)."""
+        pr = self.problem
+        target = np.clip(g_trial, pr.lbg, pr.ubg)
+        rows = np.flatnonzero(np.abs(g_trial - target) > 0.0)
+        if rows.size == 0:
+            return np.zeros_like(x)
+        a = jg[rows]
+        return -a.T @ np.linalg.lstsq(a @ a.T, g_trial[rows] - target[rows], rcond=None)[0]
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
-              lam_g0: np.ndarray | None = None, max_iterations: int | None = None
-              ) -> SQPResult:
-        """Solve from the initial guess ``x0`` (nx,) with parameters ``p`` (np,)."""
+              lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
+              trace: list | None = None) -> SQPResult:
+        """Solve from the initial guess ``x0`` (nx,) with parameters ``p`` (np,).
+
+        Each iteration: QP for the step d; converged when the scaled KKT residual, the QP
+        model's predicted cost decrease −(∇fᵀd + ½ dᵀHd) relative to max(1, f) (the Newton
+        decrement: ½ ‖∇L‖² in the H⁻¹ norm, invariant to the scaling of the variables), and
+        the constraint violation are below the tolerances; otherwise a backtracking line
+        search on the ℓ1 merit f + μ ‖viol‖₁ (μ non-decreasing, ≥ 1.1 max |λ|), with a
+        second-order correction of the full step first (the task equality is curved: a
+        plain step leaves it, the Maratos effect). If no trial point decreases the merit
+        sufficiently, the iterate is kept and the status is ``line_search_failed``.
+        ``trace`` (a list) receives one dict per iteration.
+        """
         start = time.perf_counter()
         pr, cfg = self.problem, self.cfg
         x = np.clip(np.asarray(x0, dtype=float).copy(), pr.lbx, pr.ubx)
@@ -169,52 +215,91 @@ class GaussNewtonSQP:
         lam_x = np.zeros(pr.nx) if lam_x0 is None else np.asarray(lam_x0, float).copy()
         lam_g = np.zeros(pr.ng) if lam_g0 is None else np.asarray(lam_g0, float).copy()
         n_iter = cfg.max_iterations if max_iterations is None else max_iterations
-        status, cost, viol, it = "max_iter", float("nan"), float("inf"), 0
+        status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
+        damping = cfg.damping
+        cost, g = self._values(x, p)
+        viol = pr.violation(x, g)
         for count in range(1, n_iter + 1):
             it = count
-            h, grad_dm, g, jg, f0 = self.qp_data(x, p)
-            g = np.asarray(g).ravel()
+            h_dm, grad_dm, g_dm, jg_dm, f0 = self.qp_data(x, p)
+            h = np.asarray(h_dm)
+            if pr.curvature is not None:
+                h = self._convexified(h + pr.curvature(x, p, lam_g), damping)
+            g = np.asarray(g_dm).ravel()
             grad = np.asarray(grad_dm).ravel()
             f0 = float(f0)
             if not (np.isfinite(f0) and np.all(np.isfinite(g)) and np.all(np.isfinite(grad))):
                 status = "failed: non-finite model output"
                 break
-            sol = self.qp(h=h, g=grad_dm, a=jg, lba=pr.lbg - g, uba=pr.ubg - g,
+            sol = self.qp(h=ca.DM(h), g=grad_dm, a=jg_dm, lba=pr.lbg - g, uba=pr.ubg - g,
                           lbx=pr.lbx - x, ubx=pr.ubx - x, lam_x0=lam_x, lam_a0=lam_g)
             d = np.asarray(sol["x"]).ravel()
             if not self.qp.stats().get("success", False) or not np.all(np.isfinite(d)):
                 status = f"failed: QP {self.qp.stats().get('return_status', 'failed')}"
                 break
-            lam_x_qp, lam_g_qp = np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_a"]).ravel()
-            alpha = 1.0
-            if cfg.line_search:
-                mu = 1.1 * float(np.max(np.abs(lam_g_qp), initial=0.0)) + 1e-8
-                viol1 = float(np.sum(np.maximum(pr.lbg - g, 0) + np.maximum(g - pr.ubg, 0)))
-                phi0 = f0 + mu * viol1
-                slope = float(grad @ d) - mu * viol1
-                for _ in range(6):
-                    phi, cost, viol = self._merit(x + alpha * d, p, mu)
-                    if phi <= phi0 + 1e-4 * alpha * min(slope, 0.0) or phi <= phi0 * (1 - 1e-12):
-                        break
-                    alpha *= 0.5
-            x = np.clip(x + alpha * d, pr.lbx, pr.ubx)
-            lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
-            lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
-            if not cfg.line_search:
-                _, cost, viol = self._merit(x, p, 0.0)
-            if alpha * float(np.max(np.abs(d), initial=0.0)) < cfg.step_tolerance and \
-                    viol < cfg.constraint_tolerance:
+            lam_x_qp = np.asarray(sol["lam_x"]).ravel()
+            lam_g_qp = np.asarray(sol["lam_a"]).ravel()
+            jg = np.asarray(jg_dm)
+            # Newton decrement of the QP model (the predicted decrease of the cost, the
+            # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
+            # H⁻¹ norm), relative to the cost: the KKT measure of this solver
+            kkt = max(0.0, -float(grad @ d) - 0.5 * float(d @ (h @ d))) / max(1.0, f0)
+            viol = pr.violation(x, g)
+            step = float(np.max(np.abs(d), initial=0.0))
+            entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt,
+                     "step": step}
+            if trace is not None:
+                trace.append(entry)
+            if viol <= cfg.constraint_tolerance and (kkt <= cfg.kkt_tolerance
+                                                     or step <= cfg.step_tolerance):
+                lam_x, lam_g, cost = lam_x_qp, lam_g_qp, f0
                 status = "converged"
                 break
+            if not cfg.line_search:
+                x = np.clip(x + d, pr.lbx, pr.ubx)
+                lam_x, lam_g = lam_x_qp, lam_g_qp
+                continue
+            mu = max(mu, 1.1 * float(np.max(np.abs(lam_g_qp), initial=0.0)) + 1e-8)
+            viol1 = self._l1_violation(g)
+            phi0 = f0 + mu * viol1
+            slope = min(float(grad @ d) - mu * viol1, 0.0)
+            accepted = None
+            f_full, g_full = self._values(np.clip(x + d, pr.lbx, pr.ubx), p)
+            if f_full + mu * self._l1_violation(g_full) <= phi0 + 1e-4 * slope:
+                accepted = (x + d, 1.0)
+            else:
+                x_soc = np.clip(x + d + self._correction(x, g_full, jg), pr.lbx, pr.ubx)
+                f_soc, g_soc = self._values(x_soc, p)
+                if f_soc + mu * self._l1_violation(g_soc) <= phi0 + 1e-4 * slope:
+                    accepted = (x_soc, 1.0)
+                else:
+                    alpha = 0.5
+                    for _ in range(cfg.line_search_steps):
+                        f_a, g_a = self._values(np.clip(x + alpha * d, pr.lbx, pr.ubx), p)
+                        if f_a + mu * self._l1_violation(g_a) <= phi0 + 1e-4 * alpha * slope:
+                            accepted = (x + alpha * d, alpha)
+                            break
+                        alpha *= 0.5
+            if accepted is None:
+                status = "line_search_failed"
+                entry["alpha"] = 0.0
+                break
+            x_new, alpha = accepted
+            entry["alpha"] = alpha
+            # Levenberg-Marquardt-style trust: a step that had to be cut means the model
+            # was too flat; damp the next one more, relax again after full steps
+            damping = min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping,
+                                                                        damping / 10.0)
+            x = np.clip(x_new, pr.lbx, pr.ubx)
+            lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
+            lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
         else:
             status = "max_iter"
         if not status.startswith("failed"):
-            if not np.isfinite(cost):
-                _, cost, viol = self._merit(x, p, 0.0)
-            if status == "max_iter" and not viol < cfg.accept_tolerance:
-                status = f"failed: constraint violation {viol:.3g} after {it} iterations"
+            cost, g = self._values(x, p)
+            viol = pr.violation(x, g)
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
-                         time.perf_counter() - start)
+                         time.perf_counter() - start, kkt)
 
 
 class NlpsolSolver:
@@ -254,8 +339,7 @@ class NlpsolSolver:
         g = np.asarray(sol["g"]).ravel()
         viol = pr.violation(x, g)
         ok = bool(stats.get("success", False))
-        status = "converged" if ok else ("max_iter" if viol < self.cfg.accept_tolerance
-                                         else f"failed: {stats.get('return_status', '?')}")
+        status = "converged" if ok else f"failed: {stats.get('return_status', '?')}"
         return SQPResult(x, np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
                          status, int(stats.get("iter_count", 0)), float(sol["f"]), viol,
                          time.perf_counter() - start)

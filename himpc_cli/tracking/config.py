@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from himpc_cli.control.config import HiMPCConfig, MPCConfig, PinvConfig
+from himpc_cli.control.config import HiMPCConfig, MPCConfig, PinvConfig, primary_defaults
 
 CONTROLLER_KINDS = ("himpc", "primary", "pinv")
 """``himpc``: primary + secondary MPC (paper eq. 5 + 6); ``primary``: the primary MPC alone
@@ -25,7 +25,7 @@ class ControllerConfig:
 
     kind: str = "himpc"
     """``himpc``, ``primary`` or ``pinv``."""
-    primary: MPCConfig = field(default_factory=MPCConfig)
+    primary: MPCConfig = field(default_factory=primary_defaults)
     """Primary (tracking) MPC, eq. 5 (N, Δt, weights, dynamic model, solver)."""
     secondary: MPCConfig = field(default_factory=MPCConfig)
     """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
