@@ -16,9 +16,11 @@ primary:
     torque: [10.0]                    # W_t [1/(N·m)²]
     velocity: [0.1]                   # W_v [s²/rad²]
     slack: [1.0e8]                    # W_ρ [1/(N·m)²]
+    slack_linear: [1.0e9]             # W_ρ1 [1/(N·m)], exact ℓ1 slack penalty (not in the paper)
     variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/mm⁴] (secondary only)
   dynamic_model: linearised    # linearised (about the current state) or full BNN
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
+  linearisation_passes: 2      # re-linearise along the plan if the full BNN breaks a bound
   solver:
     method: gn_sqp
     qp_solver: daqp
@@ -42,9 +44,11 @@ secondary:
     torque: [10.0]
     velocity: [0.1]
     slack: [1.0e8]
+    slack_linear: [1.0e9]
     variance: [1.0e10, 1.0e10, 1.0e10]
   dynamic_model: linearised
   sigma_factor: 3.0
+  linearisation_passes: 2
   solver:
     method: gn_sqp
     qp_solver: daqp

@@ -269,7 +269,7 @@ def check_mpc(prefix: str, mpc: Any) -> None:
     for name in ("position", "variance"):
         _weight(f"{prefix}.weights.{name}", getattr(w, name), (1, 3), "x, y, z, or 1 for all")
     non_negative(f"{prefix}.weights.scaling", w.scaling)
-    for name in ("torque", "velocity", "slack"):
+    for name in ("torque", "velocity", "slack", "slack_linear"):
         values = list(getattr(w, name))
         if not values:
             _fail(f"{prefix}.weights.{name}", "needs 1 entry or one per motor, got 0")

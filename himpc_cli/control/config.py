@@ -51,6 +51,12 @@ class MPCWeights:
     """W_v on the motor velocities θ̇ [s²/rad²] (one per motor, or 1 for all)."""
     slack: list[float] = field(default_factory=lambda: [1.0e8])
     """W_ρ on the torque-bound slacks ρ [1/(N·m)²] (one per motor, or 1 for all)."""
+    slack_linear: list[float] = field(default_factory=lambda: [1.0e9])
+    """W_ρ1 of an added linear (exact ℓ1) penalty W_ρ1 ρ on the slacks [1/(N·m)] (one per
+    motor, or 1 for all; beyond the paper): read in mm, the paper's quadratic W_ρ makes a
+    0.1 N·m excess as cheap as 0.3 mm of tracking error, so the soft bounds would give
+    way; with W_ρ1 above the bounds' multipliers the slack stays 0 whenever the bounds can
+    be met. 0 restores the paper's cost."""
     variance: list[float] = field(default_factory=lambda: [1.0e10, 1.0e10, 1.0e10])
     """W_σP on the kinematic variance σ_P² [1/length_unit⁴] (3 entries, or 1 for all),
     secondary only: with mm, σ_P = 1 mm costs 1e10."""
@@ -123,6 +129,10 @@ class MPCConfig:
     expansion about the current state (θ_0, θ̇_0) (paper III-A-1), linear constraints."""
     sigma_factor: float = 3.0
     """Torque bounds are tightened by this many σ_τ (eqs. 5e-5f) [-]."""
+    linearisation_passes: int = 2
+    """``linearised``: stage k is linearised along the shifted previous plan; if the full
+    BNN's torques along the solution still break the tightened bounds, re-linearise along
+    the solution and solve again, at most this many times per step [-] (0: never)."""
     solver: SolverConfig = field(default_factory=SolverConfig)
     """Numerical solver."""
 

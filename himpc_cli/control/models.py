@@ -109,6 +109,12 @@ class ControlModels:
                            [mean, ca.jacobian(mean, x), std, ca.jacobian(std, x)],
                            ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
 
+    def _linearisation_map(self, n_stages: int) -> ca.Function:
+        cache = self.__dict__.setdefault("_linearisation_maps", {})
+        if n_stages not in cache:
+            cache[n_stages] = self.torque_linearisation.map(n_stages)
+        return cache[n_stages]
+
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P̃ (3,), σ_P² (3,)) at θ (n,)."""
         p, var, _ = self.tip(np.asarray(theta, float))

@@ -110,6 +110,7 @@ class HorizonMPC:
         self.w_p, self.w_var = w["position"], w["variance"]
         self.w_s = float(w["scaling"][0])
         self.w_t, self.w_v, self.w_rho = w["torque"], w["velocity"], w["slack"]
+        self.w_rho1 = w["slack_linear"]
         self.linearised = cfg.dynamic_model == "linearised"
         self._warm: SQPResult | None = None
         self.last_lin = np.zeros(0)
@@ -125,9 +126,19 @@ class HorizonMPC:
         raise NotImplementedError
 
     # ------------------------------------------------------------ symbolic helpers
-    def _lin_symbols(self) -> tuple[ca.SX, tuple[ca.SX, ...]]:
-        p = ca.SX.sym("lin", 4 * self.n + 4 * self.n**2)
-        return p, self._lin_split(p)
+    @property
+    def lin_size(self) -> int:
+        """Linearisation parameters of one stage [-]."""
+        return 4 * self.n + 4 * self.n**2
+
+    def _lin_symbols(self) -> ca.SX:
+        """lin parameters of all N stages (N · lin_size,) SX."""
+        return ca.SX.sym("lin", self.N * self.lin_size)
+
+    def _stage_lin(self, p_lin: ca.SX) -> list[ca.SX]:
+        """The per-stage slices of the lin parameters (empty SX for the full model)."""
+        size = self.lin_size if self.linearised else 0
+        return [p_lin[k * size:(k + 1) * size] for k in range(self.N)]
 
     def _lin_split(self, p: ca.SX) -> tuple[ca.SX, ...]:
         n = self.n
@@ -146,6 +157,12 @@ class HorizonMPC:
         x0, t0, dtau, s0, dstd = lin
         dx = ca.vertcat(theta, theta_dot) - x0
         return t0 + ca.mtimes(dtau, dx), s0 + ca.mtimes(dstd, dx)
+
+    def _slack_penalty(self, offset: int) -> np.ndarray:
+        """Linear cost l (nx,) of the exact ℓ1 slack penalty W_ρ1 ρ (the slacks ρ̄ are the
+        last N·n decision variables, after ``offset`` others)."""
+        unit = RHO_UNIT * np.tile(self.tau_max, self.N)
+        return np.concatenate([np.zeros(offset), np.tile(self.w_rho1, self.N) * unit])
 
     def _stage_residuals(self, tau: ca.SX, u: ca.SX, rho: ca.SX) -> list[ca.SX]:
         """√W_t Γ̃, √W_v θ̇, √W_ρ ρ (the terms both costs share)."""
@@ -169,7 +186,7 @@ class HorizonMPC:
         return ca.Function("stage", [th, v, w, q, sh], outs, {"cse": True})
 
     def _assemble(self, stage: ca.Function, theta0: ca.SX, v: ca.SX, w: list[ca.SX],
-                  w_index: list[list[int]], q: list[ca.SX], shared: ca.SX, nx: int
+                  w_index: list[list[int]], q: list[ca.SX], shared: list[ca.SX], nx: int
                   ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
         """Stack the stages along the single-shooting horizon: (r, g, ∂r/∂x, ∂g/∂x), the
         Jacobians by the chain rule ∂θ_k/∂v_j = Δt diag(θ̇_M) (j < k), which keeps the
@@ -180,7 +197,7 @@ class HorizonMPC:
         rs, gs, jrs, jgs = [], [], [], []
         for k in range(self.N):
             vk = v[k * n:(k + 1) * n]
-            r, g, jr_t, jr_v, jr_w, jg_t, jg_v, jg_w = stage(theta, vk, w[k], q[k], shared)
+            r, g, jr_t, jr_v, jr_w, jg_t, jg_v, jg_w = stage(theta, vk, w[k], q[k], shared[k])
             for val, jt, jv, jw, vals, jacs in ((r, jr_t, jr_v, jr_w, rs, jrs),
                                                (g, jg_t, jg_v, jg_w, gs, jgs)):
                 jac = ca.SX(val.numel(), nx)
@@ -197,13 +214,38 @@ class HorizonMPC:
 
     # ------------------------------------------------------------ numeric helpers
     def linearisation_params(self, theta0: np.ndarray, theta_dot0: np.ndarray) -> np.ndarray:
-        """lin parameters at x₀ = (θ_0, θ̇_0) (empty for the full model)."""
+        """lin parameters with every stage linearised at x₀ = (θ_0, θ̇_0) (the paper's
+        choice; empty for the full model)."""
+        theta = np.tile(np.asarray(theta0, float), (self.N, 1))
+        return self.linearisation_along(theta, np.tile(np.asarray(theta_dot0, float),
+                                                       (self.N, 1)))
+
+    def linearisation_along(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+        """lin parameters with stage k linearised at (θ_k, θ̇_k) of a plan, θ (N, n) [rad],
+        θ̇ (N, n) [rad/s] (empty for the full model)."""
         if not self.linearised:
             return np.zeros(0)
-        x0 = np.concatenate([theta0, theta_dot0])
-        t0, dtau, s0, dstd = self.models.torque_linearisation(x0)
-        return np.concatenate([x0, np.asarray(t0).ravel(), np.asarray(dtau).ravel("F"),
-                               np.asarray(s0).ravel(), np.asarray(dstd).ravel("F")])
+        x = np.hstack([theta, theta_dot]).T  # (2n, N)
+        t0, dtau, s0, dstd = self.models._linearisation_map(self.N)(x)
+        n, parts = self.n, []
+        t0, dtau, s0, dstd = (np.asarray(a) for a in (t0, dtau, s0, dstd))
+        for k in range(self.N):
+            parts += [x[:, k], t0[:, k], dtau[:, 2 * n * k:2 * n * (k + 1)].ravel("F"),
+                      s0[:, k], dstd[:, 2 * n * k:2 * n * (k + 1)].ravel("F")]
+        return np.concatenate(parts)
+
+    def _plan_points(self, theta0: np.ndarray, theta_dot: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """(θ_0..θ_{N−1}, θ̇_0..θ̇_{N−1}) of the velocity plan θ̇ (N, n) from θ_0."""
+        theta = theta0 + self.dt * np.vstack([np.zeros(self.n), np.cumsum(theta_dot, 0)])
+        return theta[:-1], np.asarray(theta_dot, float)
+
+    def torque_bound_excess(self, sol: MPCSolution) -> float:
+        """Largest excess of the full BNN's |Γ̃| + cσ_τ over τ_M + ρ along a plan [N·m]
+        (≤ 0: the tightened bounds hold for the model the linearisation stands for)."""
+        c = self.cfg.sigma_factor
+        excess = np.abs(sol.torque) + c * sol.torque_std - self.tau_max - sol.rho
+        return float(np.max(excess))
 
     def reset(self) -> None:
         """Forget the warm start."""
@@ -252,7 +294,7 @@ class PrimaryMPC(HorizonMPC):
         p_parts = [theta0, pd, dpd]
         p_lin = ca.SX.sym("lin", 0)
         if self.linearised:
-            p_lin, _ = self._lin_symbols()
+            p_lin = self._lin_symbols()
             p_parts.append(p_lin)
 
         def build(th: ca.SX, u: ca.SX, w: ca.SX, q: ca.SX, sh: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -266,30 +308,34 @@ class PrimaryMPC(HorizonMPC):
             g = ca.vertcat(nxt / self.theta_max, *self._torque_rows(tau, std, rho))
             return r, g
 
-        stage = self._stage_function(build, n + 1, 6, p_lin.numel())
+        stage = self._stage_function(build, n + 1, 6, p_lin.numel() // N)
         w = [ca.vertcat(s[k], rho_bar[k * n:(k + 1) * n]) for k in range(N)]
         w_index = [[N * n + k, *range(N * n + N + k * n, N * n + N + (k + 1) * n)]
                    for k in range(N)]
         q = [ca.vertcat(pd[3 * k:3 * k + 3], dpd[3 * k:3 * k + 3]) for k in range(N)]
         nx = 2 * N * n + N
-        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, p_lin, nx)
+        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, self._stage_lin(p_lin),
+                                      nx)
         inf = np.inf
         lbx = np.concatenate([-np.ones(N * n), np.zeros(N), np.zeros(N * n)])
         ubx = np.concatenate([np.ones(N * n), np.ones(N), np.full(N * n, inf)])
         lbg = np.tile(np.concatenate([-np.ones(n), -np.ones(n), np.full(n, -inf)]), N)
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n)]), N)
         return LsqProblem(ca.vertcat(v, s, rho_bar), ca.vertcat(*p_parts), r, g,
-                          lbx, ubx, lbg, ubg, jr, jg)
+                          lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n + N))
 
     def parameters(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
-                   theta_dot0: np.ndarray | None = None) -> np.ndarray:
-        """p from θ_0 (n,), P_d (N,3), ΔP_d (N,3) [m] and θ̇_0 (n,) (linearisation point)."""
+                   theta_dot0: np.ndarray | None = None, lin: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """p from θ_0 (n,), P_d (N,3), ΔP_d (N,3) [m] and the lin parameters (default: every
+        stage linearised at (θ_0, θ̇_0), θ̇_0 (n,) [rad/s])."""
         pd, dpd = np.asarray(pd, float), np.asarray(dpd, float)
         if pd.shape != (self.N, 3) or dpd.shape != (self.N, 3):
             raise ValueError(f"primary MPC reference must be ({self.N}, 3), got {pd.shape}")
-        td = np.zeros(self.n) if theta_dot0 is None else np.asarray(theta_dot0, float)
-        return np.concatenate([theta0, pd.ravel(), dpd.ravel(),
-                               self.linearisation_params(np.asarray(theta0, float), td)])
+        if lin is None:
+            td = np.zeros(self.n) if theta_dot0 is None else np.asarray(theta_dot0, float)
+            lin = self.linearisation_params(np.asarray(theta0, float), td)
+        return np.concatenate([theta0, pd.ravel(), dpd.ravel(), lin])
 
     def initial_guess(self, u_init: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -319,14 +365,37 @@ class PrimaryMPC(HorizonMPC):
     def solve(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
               theta_dot0: np.ndarray | None = None, u_init: np.ndarray | None = None
               ) -> MPCSolution:
-        """Solve eq. 5 from the measured θ_0 (n,) [rad] for the reference (N,3) [m]."""
+        """Solve eq. 5 from the measured θ_0 (n,) [rad] for the reference (N,3) [m].
+
+        With the linearised dynamic model, stage k is linearised along the initial guess
+        (the shifted applied plan ``u_init`` (N, n) [rad/s], else the current state);
+        if the full BNN's torques along the solution then break the tightened bounds, the
+        dynamics are re-linearised along the solution and the problem solved again
+        (``linearisation_passes``)."""
         theta0 = np.asarray(theta0, float)
-        p = self.parameters(theta0, pd, dpd, theta_dot0)
-        self.last_lin = p[self.n + 6 * self.N:]
         x0, lam_x, lam_g = self.initial_guess(u_init)
-        res = self.solver.solve(x0, p, lam_x, lam_g)
-        if not res.status.startswith("failed"):  # warm start even unconverged iterates
-            self._warm = res
+        if u_init is None:
+            td = np.zeros(self.n) if theta_dot0 is None else np.asarray(theta_dot0, float)
+            lin = self.linearisation_params(theta0, td)
+        else:
+            lin = self.linearisation_along(*self._plan_points(theta0, np.asarray(u_init, float)))
         N, n = self.N, self.n
-        s = res.x[N * n: N * n + N].copy()
-        return self._solution(res, theta0, s)
+        passes, total_time, total_iterations = 0, 0.0, 0
+        while True:
+            p = self.parameters(theta0, pd, dpd, lin=lin)
+            res = self.solver.solve(x0, p, lam_x, lam_g)
+            total_time += res.solve_time
+            total_iterations += res.iterations
+            if not res.status.startswith("failed"):  # warm start even unconverged iterates
+                self._warm = res
+            sol = self._solution(res, theta0, res.x[N * n: N * n + N].copy())
+            if not self.linearised or passes >= self.cfg.linearisation_passes or \
+                    res.status.startswith("failed") or self.torque_bound_excess(sol) <= 0.0:
+                break
+            passes += 1
+            lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
+            x0, lam_x, lam_g = res.x, res.lam_x, res.lam_g
+        self.last_lin = lin
+        sol.solve_time, sol.iterations = total_time, total_iterations
+        sol.extra.update(linearisation_passes=passes)
+        return sol

@@ -43,7 +43,7 @@ class SecondaryMPC(HorizonMPC):
         p_parts = [theta0, target]
         p_lin = ca.SX.sym("lin", 0)
         if self.linearised:
-            p_lin, _ = self._lin_symbols()
+            p_lin = self._lin_symbols()
             p_parts.append(p_lin)
 
         def build(th: ca.SX, u: ca.SX, w: ca.SX, q: ca.SX, sh: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -57,11 +57,12 @@ class SecondaryMPC(HorizonMPC):
                            (self.models.tip_sx(nxt) - q) / TIP_UNIT)
             return r, g
 
-        stage = self._stage_function(build, n, 3, p_lin.numel())
+        stage = self._stage_function(build, n, 3, p_lin.numel() // N)
         w = [rho_bar[k * n:(k + 1) * n] for k in range(N)]
         w_index = [list(range(N * n + k * n, N * n + (k + 1) * n)) for k in range(N)]
         q = [target[3 * k:3 * k + 3] for k in range(N)]
-        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, p_lin, 2 * N * n)
+        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, self._stage_lin(p_lin),
+                                      2 * N * n)
         inf = np.inf
         lbx = np.concatenate([-np.ones(N * n), np.zeros(N * n)])
         ubx = np.concatenate([np.ones(N * n), np.full(N * n, inf)])
@@ -69,7 +70,8 @@ class SecondaryMPC(HorizonMPC):
                                       np.zeros(3)]), N)
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n), np.zeros(3)]), N)
         return LsqProblem(ca.vertcat(v, rho_bar), ca.vertcat(*p_parts), r, g,
-                          lbx, ubx, lbg, ubg, jr, jg, self._curvature)
+                          lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n),
+                          self._curvature)
 
     def _second_order(self) -> ca.Function:
         """(θ_{k+1} (n,1), λ_k (3,1)) -> C_k (n, n): the second-order terms of stage k that
@@ -119,26 +121,43 @@ class SecondaryMPC(HorizonMPC):
     def solve(self, theta0: np.ndarray, primary: MPCSolution,
               theta_dot0: np.ndarray | None = None, lin: np.ndarray | None = None
               ) -> MPCSolution:
-        """Solve eq. 6 from θ_0 (n,) keeping the tip plan of ``primary``; ``lin`` lets the
-        caller reuse the primary's linearisation parameters (same state)."""
+        """Solve eq. 6 from θ_0 (n,) keeping the tip plan of ``primary``.
+
+        Starts from the shifted previous secondary plan (it is on the self-motions this
+        problem prefers; the primary's plan only fixes the tip targets), else from the
+        primary's plan. The dynamics are linearised along the starting plan (``lin``, e.g.
+        the primary's, when starting from the primary's plan) and, if the full BNN's
+        torques along the solution break the tightened bounds, re-linearised along it
+        (``linearisation_passes``)."""
         N, n = self.N, self.n
         theta0 = np.asarray(theta0, float)
-        if lin is None:
-            td = np.zeros(n) if theta_dot0 is None else np.asarray(theta_dot0, float)
-            lin = self.linearisation_params(theta0, td)
-        p = self.parameters(theta0, primary.tip, lin)
         x0 = np.concatenate([(primary.theta_dot / self.vel_max).ravel(),
                              (primary.rho / (RHO_UNIT * self.tau_max)).ravel()])
         lam_x = lam_g = None
         if self._warm is not None:
-            # the shifted previous secondary plan is on the self-motions this problem
-            # wants; the primary's plan only gives the tip targets
             x0 = shift_blocks(self._warm.x, [(N, n), (N, n)])
             lam_x = shift_blocks(self._warm.lam_x, [(N, n), (N, n)])
             lam_g = shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)])
-        res = self.solver.solve(x0, p, lam_x, lam_g)
-        if not res.status.startswith("failed"):  # warm start even unconverged iterates
-            self._warm = res
-        sol = self._solution(res, theta0, np.ones(N))
-        sol.extra["tip_deviation"] = float(np.max(np.abs(sol.tip - primary.tip)))
+            lin = None
+        if lin is None:
+            u0 = x0[:N * n].reshape(N, n) * self.vel_max
+            lin = self.linearisation_along(*self._plan_points(theta0, u0))
+        passes, total_time, total_iterations = 0, 0.0, 0
+        while True:
+            p = self.parameters(theta0, primary.tip, lin)
+            res = self.solver.solve(x0, p, lam_x, lam_g)
+            total_time += res.solve_time
+            total_iterations += res.iterations
+            if not res.status.startswith("failed"):  # warm start even unconverged iterates
+                self._warm = res
+            sol = self._solution(res, theta0, np.ones(N))
+            if not self.linearised or passes >= self.cfg.linearisation_passes or \
+                    res.status.startswith("failed") or self.torque_bound_excess(sol) <= 0.0:
+                break
+            passes += 1
+            lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
+            x0, lam_x, lam_g = res.x, res.lam_x, res.lam_g
+        sol.solve_time, sol.iterations = total_time, total_iterations
+        sol.extra.update(tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))),
+                         linearisation_passes=passes)
         return sol

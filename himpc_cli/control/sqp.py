@@ -47,6 +47,9 @@ class LsqProblem:
     than ``casadi.jacobian`` of the whole horizon); must equal it."""
     jg: ca.SX | None = None
     """Optional ∂g/∂x (ng, nx) SX."""
+    linear: np.ndarray | None = None
+    """Optional constant (nx,) l of a linear cost term: f = ½‖r‖² + lᵀx (e.g. an exact ℓ1
+    penalty on non-negative slacks)."""
     curvature: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
     """Optional (x, p, λ_g) -> (nx, nx) array added to the Gauss-Newton Hessian JᵣᵀJᵣ:
     second-order terms Gauss-Newton drops that matter (see ``secondary.py``), assembled
@@ -77,7 +80,10 @@ class LsqProblem:
 
     def nlp(self) -> dict[str, ca.SX]:
         """The problem as an ``nlpsol`` dict {x, p, f = ½ rᵀr, g}."""
-        return {"x": self.x, "p": self.p, "f": 0.5 * ca.dot(self.r, self.r), "g": self.g}
+        f = 0.5 * ca.dot(self.r, self.r)
+        if self.linear is not None:
+            f = f + ca.dot(ca.DM(self.linear), self.x)
+        return {"x": self.x, "p": self.p, "f": f, "g": self.g}
 
     def violation(self, x: np.ndarray, g: np.ndarray) -> float:
         """Largest bound or constraint violation at (x, g(x)) [scaled units]."""
@@ -140,9 +146,11 @@ class GaussNewtonSQP:
         # Function forms H = JᵣᵀJᵣ and ∇f = Jᵣᵀr in C (sparse products).
         xm, pm = ca.MX.sym("x", nx), ca.MX.sym("p", problem.n_params)
         rm, jrm, gm, jgm = self.eval_full(xm, pm)
+        lin = ca.DM.zeros(nx) if problem.linear is None else ca.DM(problem.linear)
+        self.linear = np.asarray(lin).ravel()
         self.qp_data = ca.Function("gn_qp_data", [xm, pm],
-                                   [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm), gm, jgm,
-                                    0.5 * ca.dot(rm, rm)],
+                                   [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm) + lin, gm, jgm,
+                                    0.5 * ca.dot(rm, rm) + ca.dot(lin, xm)],
                                    ["x", "p"], ["H", "grad", "g", "Jg", "f"])
         h_sp = self.qp_data.sparsity_out(0)
         a_sp = self.qp_data.sparsity_out(3)
@@ -160,10 +168,10 @@ class GaussNewtonSQP:
         self.qp = ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp}, qp_opts)
 
     def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
-        """(½‖r‖², g) at x."""
+        """(f = ½‖r‖² + lᵀx, g) at x."""
         r, g = self.eval_values(x, p)
         r = np.asarray(r).ravel()
-        return 0.5 * float(r @ r), np.asarray(g).ravel()
+        return 0.5 * float(r @ r) + float(self.linear @ x), np.asarray(g).ravel()
 
     @staticmethod
     def _convexified(h: np.ndarray, damping: float) -> np.ndarray:

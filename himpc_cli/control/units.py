@@ -27,8 +27,8 @@ def length_unit_size(unit: str) -> float:
 
 def si_weights(weights: MPCWeights, n_motors: int) -> dict[str, np.ndarray]:
     """The diagonal weights of one MPC in SI: ``position`` [1/m²] (3,), ``variance``
-    [1/m⁴] (3,), ``scaling`` [-] (1,), ``torque`` [1/(N·m)²], ``velocity`` [s²/rad²] and
-    ``slack`` [1/(N·m)²] (n_motors,)."""
+    [1/m⁴] (3,), ``scaling`` [-] (1,), ``torque`` [1/(N·m)²], ``velocity`` [s²/rad²],
+    ``slack`` [1/(N·m)²] and ``slack_linear`` [1/(N·m)] (n_motors,)."""
     ell = length_unit_size(weights.length_unit)
     return {
         "position": diag_weight(weights.position, 3, "position") / ell**2,
@@ -37,4 +37,5 @@ def si_weights(weights: MPCWeights, n_motors: int) -> dict[str, np.ndarray]:
         "torque": diag_weight(weights.torque, n_motors, "torque"),
         "velocity": diag_weight(weights.velocity, n_motors, "velocity"),
         "slack": diag_weight(weights.slack, n_motors, "slack"),
+        "slack_linear": diag_weight(weights.slack_linear, n_motors, "slack_linear"),
     }

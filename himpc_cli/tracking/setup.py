@@ -86,7 +86,7 @@ def control_models(model: LearnedModel, robot: RobotModel) -> ControlModels:
 def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
     """Every weight list has a length the robot accepts (``UserError`` naming the field)."""
     sizes = {"position": 3, "variance": 3, "torque": n_motors, "velocity": n_motors,
-             "slack": n_motors}
+             "slack": n_motors, "slack_linear": n_motors}
     mpcs = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": ()}[cfg.kind]
     for which in mpcs:
         weights = getattr(cfg, which).weights
