@@ -175,16 +175,23 @@ class GaussNewtonSQP:
 
     @staticmethod
     def _convexified(h: np.ndarray, damping: float) -> np.ndarray:
-        """H + δ I with δ ≥ 0 the smallest shift that makes its smallest eigenvalue at
-        least ``damping`` · λ_max: the curvature terms can make the Hessian indefinite or
-        nearly singular (a flat self-motion valley), and the QP must be convex and well
-        conditioned. Leaves a well-conditioned H unchanged."""
+        """H + δ I with the smallest δ ≥ 0 of the sequence 0, f, 10 f, 100 f, ... (f =
+        ``damping`` · max diag H) for which H + δ I − f I is positive definite: the
+        curvature terms can make the Hessian indefinite or nearly singular (a flat
+        self-motion valley), and the QP must be convex and well conditioned. Cholesky
+        tests, not an eigendecomposition: a 100×100 ``eigvalsh`` costs 10-40× more."""
         h = 0.5 * (h + h.T)
-        eig = np.linalg.eigvalsh(h)
-        floor = max(float(eig[-1]), 1.0) * damping
-        if eig[0] >= floor:
-            return h
-        return h + (floor - float(eig[0])) * np.eye(h.shape[0])
+        if not np.all(np.isfinite(h)):
+            return h  # the QP fails and the solve reports it
+        floor = max(float(np.max(np.diag(h), initial=0.0)), 1.0) * damping
+        eye = np.eye(h.shape[0])
+        delta = 0.0
+        while True:
+            try:
+                np.linalg.cholesky(h + (delta - floor) * eye)
+                return h + delta * eye
+            except np.linalg.LinAlgError:
+                delta = floor if delta == 0.0 else 10.0 * delta
 
     def _l1_violation(self, g: np.ndarray) -> float:
         pr = self.problem
