@@ -14,3 +14,4 @@ path_overrides:
   circle: [path.duration=6]
   square: [path.duration=6]
   circle10: [path.duration=5]
+controller_overrides: {}

@@ -18,14 +18,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo  # noqa: E402
+from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo, controller_label  # noqa: E402
 from himpc_cli.comparison.runlog import TrackSeries, read_track_series  # noqa: E402
 from himpc_cli.report.png import figure_png  # noqa: E402
 
 MM = 1e3
 AXES = ("x", "y", "z")
-COLOR = {"himpc": "tab:green", "primary": "tab:blue", "pinv": "tab:red"}
-LABEL = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
+COLOR = {"himpc": "tab:green", "primary": "tab:blue", "pinv": "tab:red",
+         "himpc+tip": "tab:olive", "primary+tip": "tab:cyan"}
+"""Line colour per controller key (a feedback variant has its own; others: grey)."""
+
+
+def _color(key: str) -> str:
+    return COLOR.get(key, "tab:gray")
+
+
+def _keys(runs: list[RunInfo], kinds: tuple[str, ...]) -> list[str]:
+    """The controller keys of ``kinds`` among ``runs``: plain kinds first, then variants."""
+    present = {r.key for r in runs}
+    return ([k for k in kinds if k in present]
+            + sorted(k for k in present if k.partition("+")[0] in kinds and "+" in k))
 
 
 def _png(fig: plt.Figure) -> bytes:
@@ -36,21 +48,21 @@ def _series(run: RunInfo) -> TrackSeries:
     return read_track_series(run.folder / "log.mcap")
 
 
-def _last(runs: list[RunInfo], role: str, controller: str) -> RunInfo | None:
-    picked = [r for r in runs if r.role == role and r.controller == controller]
+def _last(runs: list[RunInfo], role: str, key: str) -> RunInfo | None:
+    picked = [r for r in runs if r.role == role and r.key == key]
     return picked[-1] if picked else None
 
 
 def fig3_png(runs: list[RunInfo]) -> bytes | None:
     """Desired vs actual paths, MPC 1 vs Hi-MPC (circle and square)."""
-    roles = [role for role in ("circle", "square")
-             if _last(runs, role, "primary") or _last(runs, role, "himpc")]
+    keys = _keys(runs, ("primary", "himpc"))
+    roles = [role for role in ("circle", "square") if any(_last(runs, role, k) for k in keys)]
     if not roles:
         return None
     fig, axes = plt.subplots(1, len(roles), figsize=(5.5 * len(roles), 5), squeeze=False)
     for ax, role in zip(axes[0], roles, strict=True):
         drawn_ref = False
-        for controller in ("primary", "himpc"):
+        for controller in keys:
             run = _last(runs, role, controller)
             if run is None:
                 continue
@@ -59,8 +71,8 @@ def fig3_png(runs: list[RunInfo]) -> bytes | None:
                 ax.plot(s.reference[:, 0] * MM, s.reference[:, 1] * MM, "k-", lw=1.6,
                         label="desired")
                 drawn_ref = True
-            ax.plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=COLOR[controller], lw=1.2,
-                    label=LABEL[controller])
+            ax.plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=_color(controller), lw=1.2,
+                    label=controller_label(controller))
         ax.set(xlabel="x (mm)", ylabel="y (mm)", title=ROLE_LABELS[role], aspect="equal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -71,7 +83,7 @@ def fig3_png(runs: list[RunInfo]) -> bytes | None:
 
 def fig4_png(runs: list[RunInfo]) -> bytes | None:
     """The 10 mm circle: actual, BNN-predicted and ±1σ_P, MPC 1 vs Hi-MPC."""
-    chosen = [(c, _last(runs, "circle10", c)) for c in ("primary", "himpc")]
+    chosen = [(c, _last(runs, "circle10", c)) for c in _keys(runs, ("primary", "himpc"))]
     chosen = [(c, r) for c, r in chosen if r is not None]
     if not chosen:
         return None
@@ -80,13 +92,14 @@ def fig4_png(runs: list[RunInfo]) -> bytes | None:
     subs = [fig.add_subplot(3, 2, 2 * i + 2) for i in range(3)]
     for n, (controller, run) in enumerate(chosen):
         s = _series(run)
-        color = COLOR[controller]
+        color = _color(controller)
+        label = controller_label(controller)
         tip, pred, sig, ref = s.tip * MM, s.pred_tip * MM, s.pred_sigma * MM, s.reference * MM
         if n == 0:
             ax.plot(ref[:, 0], ref[:, 1], "k-", lw=1.4, label="desired")
-        ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label=f"{LABEL[controller]} actual")
+        ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label=f"{label} actual")
         ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0,
-                label=f"{LABEL[controller]} BNN P̃(θ)")
+                label=f"{label} BNN P̃(θ)")
         for i, sub in enumerate(subs):
             if n == 0:
                 sub.plot(s.t, ref[:, i], "k-", lw=1.0)
@@ -108,7 +121,7 @@ def fig4_png(runs: list[RunInfo]) -> bytes | None:
 
 def fig7_png(runs: list[RunInfo], role: str) -> bytes | None:
     """|e| per axis over time and the x-y path, Hi-MPC vs pseudo-inverse on ``role``."""
-    chosen = [(c, _last(runs, role, c)) for c in ("himpc", "pinv")]
+    chosen = [(c, _last(runs, role, c)) for c in _keys(runs, ("himpc", "pinv"))]
     chosen = [(c, r) for c, r in chosen if r is not None]
     if not chosen:
         return None
@@ -116,15 +129,15 @@ def fig7_png(runs: list[RunInfo], role: str) -> bytes | None:
     subs = [fig.add_subplot(1, 4, i + 1) for i in range(4)]
     for n, (controller, run) in enumerate(chosen):
         s = _series(run)
-        color = COLOR[controller]
+        color = _color(controller)
         err = np.abs(s.error) * MM
         for i in range(3):
-            subs[i].plot(s.t, err[:, i], color=color, lw=1.0, label=LABEL[controller])
+            subs[i].plot(s.t, err[:, i], color=color, lw=1.0, label=controller_label(controller))
         if n == 0:
             subs[3].plot(s.reference[:, 0] * MM, s.reference[:, 1] * MM, "k-", lw=1.4,
                          label="desired")
         subs[3].plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=color, lw=1.1,
-                     label=LABEL[controller])
+                     label=controller_label(controller))
     for i in range(3):
         subs[i].set(xlabel="t (s)", ylabel=f"|e_{AXES[i]}| (mm)")
         subs[i].grid(alpha=0.3)

@@ -13,6 +13,14 @@ the one created first after the job started is taken, else the newest one before
 reused run). A job without a matching run (it failed, or is still running) gives a
 warning naming it.
 
+**Controller variants.** A run's controller key is its kind (``primary``, ``himpc``,
+``pinv``) plus ``+<feedback>`` when its resolved config sets ``controller.feedback`` to
+anything but ``none`` (a missing key is ``none``), e.g. ``himpc+tip``: a variant is its
+own controller in every table, figure and selection, never mixed with the plain kind.
+
+**Backend rejections.** A run whose tracking commands were more than half rejected by the
+backend (``MOSTLY_REJECTED``) is flagged in every table and excluded from the trends.
+
 **Bad runs.** A run that fails to load (missing or corrupted file, unparsable JSON) is
 an error when it is the only one (or named explicitly with ``runs=[...]`` and
 ``strict=true``); among several runs it is skipped with a warning naming it and the
@@ -37,6 +45,23 @@ from himpc_cli.store import ArtifactStore, canonical_json
 
 KIND = "runs"
 ROLE_LABELS = {"circle": "Circle", "square": "Square", "circle10": "10 mm circle"}
+CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
+FEEDBACK_LABELS = {"tip": "tip feedback"}
+MOSTLY_REJECTED = 0.5
+"""A run with more than this fraction of its tracking commands rejected is not a result."""
+
+
+def controller_key(kind: str, feedback: Any) -> str:
+    """``kind`` or ``kind+feedback`` (``feedback`` None or ``none``: the plain kind)."""
+    fb = "none" if feedback is None else str(feedback)
+    return kind if fb == "none" else f"{kind}+{fb}"
+
+
+def controller_label(key: str) -> str:
+    """Display name of a controller key, e.g. ``himpc+tip`` → ``Hi-MPC + tip feedback``."""
+    kind, _, fb = key.partition("+")
+    label = CONTROL_LABELS.get(kind, kind)
+    return f"{label} + {FEEDBACK_LABELS.get(fb, fb + ' feedback')}" if fb else label
 
 
 @dataclass
@@ -53,6 +78,71 @@ class RunInfo:
     @property
     def controller(self) -> str:
         return str(self.metrics.get("controller", self.manifest.get("controller", "?")))
+
+    @property
+    def feedback(self) -> str:
+        """``controller.feedback`` of the resolved config (else the manifest's; ``none``)."""
+        value = (self.config.get("controller") or {}).get("feedback")
+        if value is None:
+            value = (((self.manifest.get("config") or {}).get("controller")) or {}).get(
+                "feedback")
+        return "none" if value is None else str(value)
+
+    @property
+    def key(self) -> str:
+        """Controller key: the kind, plus ``+<feedback>`` for a feedback variant."""
+        return controller_key(self.controller, self.feedback)
+
+    @property
+    def label(self) -> str:
+        """Display name of the controller key."""
+        return controller_label(self.key)
+
+    @property
+    def n_commands(self) -> int:
+        """Tracking commands sent (one per tracking step)."""
+        return int(self.metrics.get("n_steps") or 0)
+
+    @property
+    def n_rejected(self) -> int | None:
+        """Tracking commands the backend rejected (None: not recorded)."""
+        value = self.metrics.get("rejected_track_commands")
+        if value is None and self.metrics.get("n_approach_steps") == 0:
+            value = self.metrics.get("rejected_commands")
+        return None if value is None else int(value)
+
+    @property
+    def mostly_rejected(self) -> bool:
+        """More than ``MOSTLY_REJECTED`` of the tracking commands rejected (an old run
+        recording only the count over approach and tracking is judged by that)."""
+        n = self.n_rejected
+        total = self.n_commands
+        if n is None:
+            n = int(self.metrics.get("rejected_commands") or 0)
+            total += int(self.metrics.get("n_approach_steps") or 0)
+        return total == 0 or n > MOSTLY_REJECTED * total
+
+    def flags(self) -> list[str]:
+        """What a reader of a table must know about the run (empty: nothing)."""
+        out = []
+        n = self.n_rejected
+        if n is None:
+            n_all = int(self.metrics.get("rejected_commands") or 0)
+            if n_all:
+                total = self.n_commands + int(self.metrics.get("n_approach_steps") or 0)
+                out.append(f"rejected {n_all} of {total} commands")
+        elif n:
+            out.append(f"rejected {n} of {self.n_commands} commands")
+        if self.n_commands == 0:
+            out.append("no tracking step")
+        if not self.metrics.get("completed", True):
+            out.append("stopped at the cap")
+        fallbacks = self.metrics.get("fallbacks")
+        if fallbacks:
+            out.append(f"{fallbacks} fallback steps")
+        if "any_violation" not in self.metrics:
+            out.append("bounds unknown")
+        return out
 
     @property
     def path(self) -> dict[str, Any]:
@@ -148,8 +238,8 @@ def gather_ids(store: ArtifactStore, refs: list[str], warnings: list[str],
 
 def gather_latest(store: ArtifactStore, warnings: list[str],
                   model: str | None = None) -> list[RunInfo]:
-    """The newest run per controller × path × backend, of one model: ``model`` if given,
-    else the model of the newest run in the store."""
+    """The newest run per controller key (kind and feedback variant) × path × backend, of
+    one model: ``model`` if given, else the model of the newest run in the store."""
     manifests = store.list(KIND)
     broken = [m for m in manifests if "error" in m]
     warnings += [f"skipped: run {m['id']}: {m['error']}" for m in broken]
@@ -167,7 +257,9 @@ def gather_latest(store: ArtifactStore, warnings: list[str],
     latest: dict[tuple[str, str, str], str] = {}
     for m in mine:  # oldest first: later ones win
         cfg = m.get("config") or {}
-        key = (str(m.get("controller")), canonical_json(m.get("path") or {}).decode(),
+        feedback = (cfg.get("controller") or {}).get("feedback")
+        key = (controller_key(str(m.get("controller")), feedback),
+               canonical_json(m.get("path") or {}).decode(),
                canonical_json(cfg.get("backend") or {}).decode())
         latest[key] = str(m["id"])
     return _load_many(store, latest.values(), warnings, strict=False)

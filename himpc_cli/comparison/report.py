@@ -4,7 +4,7 @@ and the figures, linked relatively (the report sits beside its files)."""
 from __future__ import annotations
 
 from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo
-from himpc_cli.comparison.tables import CONTROL_LABELS, TREND_NOTE, PairedTable
+from himpc_cli.comparison.tables import TREND_NOTE, PairedTable, weights_notes
 from himpc_cli.report.tables import Table
 
 FIGURE_CAPTIONS = {
@@ -20,9 +20,10 @@ def runs_table(runs: list[RunInfo]) -> Table:
     table = Table("Runs compared", ["run", "path", "control", "model", "dataset", "outcome"])
     for run in runs:
         outcome = "completed" if run.metrics.get("completed", True) else "stopped at the cap"
+        flags = [f for f in run.flags() if f != "stopped at the cap"]
         table.rows.append([run.run_id, f"{ROLE_LABELS[run.role]} ({run.path_label()})",
-                           CONTROL_LABELS.get(run.controller, run.controller), run.model,
-                           run.dataset, outcome])
+                           run.label, run.model, run.dataset,
+                           "; ".join([outcome, *flags])])
     return table
 
 
@@ -37,7 +38,11 @@ def report_markdown(title: str, runs: list[RunInfo],
               "Every number is read from the run and evaluation artifacts listed below; each "
               "table is also stored as CSV (ours and the paper's value in separate columns) "
               "and LaTeX beside this file.", "", "## Provenance", "",
-              runs_table(runs).to_markdown(), "## Tables", ""]
+              runs_table(runs).to_markdown()]
+    weights = weights_notes(runs)
+    if weights:
+        lines += ["## Controller weights", "", *[f"- {w}" for w in weights], ""]
+    lines += ["## Tables", ""]
     for stem, table in tables:
         lines += [table.display().to_markdown(),
                   f"Files: [{stem}.csv]({stem}.csv), [{stem}.md]({stem}.md), "

@@ -6,27 +6,38 @@ the CSV has one column for ours and one (``*_paper``) for the paper's value. A `
 marks a value beyond its bound. The paper's values come from
 ``himpc_cli/report/paper_reference.py``; the paper's simulation is the authors' V-REP
 model, so the comparison is of trends (who wins, which bounds hold, ratios).
+
+Rows are per run and controller key (``RunInfo.key``: a feedback variant such as
+``himpc+tip`` is its own row, with no paper value); the ``Flags`` column names what a
+reader must know (rejected commands, stopped at the cap, fallbacks, bounds unknown).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo
+from himpc_cli.comparison.gather import CONTROL_LABELS, ROLE_LABELS, RunInfo
 from himpc_cli.report.paper_reference import (
+    CIRCLE_WEIGHTS,
+    FIG4_SIGMA_P_LOWER_WITH_HIMPC,
     FIG4_SIGMA_TAU_MEAN_NORM,
     TABLE_I,
     TABLE_II,
+    TABLE_II_BOUNDS,
     TABLE_V,
+    TABLE_V_NA,
 )
 from himpc_cli.report.tables import Table
 
+__all__ = ["CONTROL_LABELS", "PairedTable", "Value", "fig4_table", "solver_table", "table_i",
+           "table_ii", "table_v", "trends_table", "weights_notes"]
+
 AXES = ("x", "y", "z")
-CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
                 "yaw": "Yaw"}
-PAPER_BOUNDS = {"velocity": 100.0, "torque": 10.0}
+PAPER_BOUNDS = TABLE_II_BOUNDS
 PAPER_PATHS = {"circle": (0.015, 60.0), "square": (0.020, 75.0), "circle10": (0.010, None)}
 TREND_NOTE = ("Each cell: ours (paper). The paper's numbers are from the authors' V-REP "
               "simulation (Table V: their real robot), not this DART model: compare trends "
@@ -148,36 +159,54 @@ def table_i(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, Paired
     return out
 
 
-# ----------------------------------------------------------------- Table II
-def _pick(runs: list[RunInfo], role: str, controller: str) -> list[RunInfo]:
-    return [r for r in runs if r.role == role and r.controller == controller]
+# ----------------------------------------------------------------- selection
+def _pick(runs: list[RunInfo], role: str, key: str) -> list[RunInfo]:
+    return [r for r in runs if r.role == role and r.key == key]
+
+
+def _keys(runs: list[RunInfo], kinds: tuple[str, ...]) -> list[str]:
+    """Controller keys among ``runs`` of the given kinds: each plain kind, then its
+    variants (sorted)."""
+    present = {r.key for r in runs}
+    out = []
+    for kind in kinds:
+        out += [kind] if kind in present else []
+        out += sorted(k for k in present if k.startswith(kind + "+"))
+    return out
+
+
+def _flags(run: RunInfo) -> str:
+    return "; ".join(run.flags())
 
 
 def _motor_labels(run: RunInfo) -> list[str]:
     return [MOTOR_LABELS.get(m, m) for m in run.metrics.get("motors", [])]
 
 
+# ----------------------------------------------------------------- Table II
 def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
-    """Table II(a) and II(b): MPC 1 vs Hi-MPC on the circle and the square."""
-    chosen = [(role, r) for role in ("circle", "square") for c in ("primary", "himpc")
-              for r in _pick(runs, role, c)]
+    """Table II(a) and II(b): MPC 1 vs Hi-MPC (and their feedback variants, no paper
+    value) on the circle and the square."""
+    keys = _keys(runs, ("primary", "himpc"))
+    chosen = [(role, r) for role in ("circle", "square") for k in keys
+              for r in _pick(runs, role, k)]
     if not chosen:
         return None
     a = PairedTable("Table II(a): execution time, scaling and tip errors (mm)",
-                    ["Shape", "Control", "Run"],
+                    ["Shape", "Control", "Run", "Flags"],
                     ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
                     csv_names=["T_s", "T_act_s", "s_mean", *[f"err_mean_{a}_mm" for a in AXES],
                                *[f"err_max_{a}_mm" for a in AXES]])
     motors = _motor_labels(chosen[0][1])
     b = PairedTable("Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond "
-                    "the bound", ["Shape", "Control", "Run"],
+                    "the bound", ["Shape", "Control", "Run", "Flags"],
                     ["θ̇ bound", *motors, "τ bound", *motors],
                     csv_names=["vel_bound", *[f"vel_max_{m}" for m in motors], "tau_bound",
                                *[f"tau_max_{m}" for m in motors]])
     for role, run in chosen:
         m = run.metrics
-        paper = TABLE_II.get((role, run.controller), {})
-        labels = [ROLE_LABELS[role], CONTROL_LABELS[run.controller], run.run_id]
+        paper = TABLE_II.get((role, run.key), {})
+        labels = [ROLE_LABELS[role], run.label, run.run_id, _flags(run)]
         pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
         a.rows.append((labels, [
             Value(_f(m.get("T")), _f(paper.get("T"))),
@@ -202,18 +231,80 @@ def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
     note = _path_note([r for _, r in chosen])
     a.note += " Errors over the error window (initial positioning excluded)." + note
     b.note += (" Measured velocities and noiseless motor torques over every tracking step "
-               "(initial positioning included)." + note)
+               "(initial positioning included); solver failures and fallbacks: the solver "
+               "status table." + note)
     return a, b
+
+
+# ----------------------------------------------------------------- solver status
+STATUS_COLUMNS = ("converged", "max_iter", "line_search", "failed", "skipped", "other")
+
+
+def solver_table(runs: list[RunInfo]) -> PairedTable | None:
+    """Per run: tracking steps by solver status class per MPC, fallbacks, clamped and
+    rejected commands (no paper values: the paper reports none)."""
+    if not runs:
+        return None
+    values, names = ["steps"], ["steps"]
+    for mpc in ("primary", "secondary"):
+        values += [f"{mpc}: {c.replace('_', ' ')}" for c in STATUS_COLUMNS]
+        names += [f"{mpc}_{c}" for c in STATUS_COLUMNS]
+    values += ["fallbacks", "clamped", "rejected"]
+    names += ["fallbacks", "clamped", "rejected"]
+    table = PairedTable("Solver status: tracking steps by MPC status class, fallbacks, "
+                        "clamped and backend-rejected commands",
+                        ["Path", "Control", "Run", "Flags"], values, digits=0,
+                        csv_names=names)
+    details = []
+    for run in runs:
+        m = run.metrics
+        status = m.get("solver_status")
+        cells = [Value(run.n_commands)]
+        for mpc in ("primary", "secondary"):
+            c = (status or {}).get(mpc)
+            if status is None:
+                cells += [Value("?") for _ in STATUS_COLUMNS]
+            elif c is None:
+                cells += [Value(None) for _ in STATUS_COLUMNS]
+            else:
+                cells += [Value(int(c.get(k, 0))) for k in STATUS_COLUMNS]
+                for what, key in (("failed", "failure_messages"), ("other", "other_statuses")):
+                    texts = c.get(key) or {}
+                    if texts:
+                        details.append(f"{run.run_id} {mpc} {what}: " + "; ".join(
+                            f"{n}× '{t}'" for t, n in texts.items()))
+                viol = c.get("max_iter_violation")
+                if viol and viol.get("n"):
+                    details.append(f"{run.run_id} {mpc} max_iter steps: constraint violation "
+                                   f"max {viol['max']:.3g}, median {viol['median']:.3g}")
+        rejected = run.n_rejected
+        cells += [Value(_int(m.get("fallbacks"))), Value(_int(m.get("clamped"))),
+                  Value("?" if rejected is None else int(rejected))]
+        table.rows.append(([ROLE_LABELS[run.role], run.label, run.run_id, _flags(run)],
+                           cells))
+    table.note = ("Counts over the tracking steps. Status classes: converged; max_iter "
+                  "(iteration limit, not converged); line search (exhausted); failed "
+                  "(solver text below); skipped (secondary skipped after a failed primary); "
+                  "other (any unknown status, text below). Fallbacks: steps not driven by "
+                  "the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: the "
+                  "primary's). '–': the controller has no such MPC; '?': not recorded by "
+                  "this run." + (" " + " ".join(d + "." for d in details) if details else ""))
+    return table
+
+
+def _int(value: Any) -> int | str:
+    return "?" if value is None else int(value)
 
 
 # ----------------------------------------------------------------- Fig. 4
 def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
-    """Mean σ_P and mean ‖σ_τ‖, MPC 1 vs Hi-MPC on the 10 mm circle from home."""
-    chosen = [r for c in ("primary", "himpc") for r in _pick(runs, "circle10", c)]
+    """Mean σ_P and mean ‖σ_τ‖, MPC 1 vs Hi-MPC (and variants) on the 10 mm circle."""
+    keys = _keys(runs, ("primary", "himpc"))
+    chosen = [r for k in keys for r in _pick(runs, "circle10", k)]
     if not chosen:
         return None
     table = PairedTable("Fig. 4 comparison: BNN uncertainty along the 10 mm circle",
-                        ["Control", "Run"],
+                        ["Control", "Run", "Flags"],
                         ["mean σ_P x (mm)", "y", "z", "mean ‖σ_P‖ (mm)", "mean ‖σ_τ‖ (N·m)",
                          "mean ‖e‖ (mm)"], digits=3,
                         csv_names=["sigma_p_mean_x_mm", "sigma_p_mean_y_mm",
@@ -222,10 +313,10 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
     for run in chosen:
         m = run.metrics
         sp = m.get("sigma_p_mean_mm", {})
-        table.rows.append(([CONTROL_LABELS[run.controller], run.run_id], [
+        table.rows.append(([run.label, run.run_id, _flags(run)], [
             *[Value(_f(sp.get(x))) for x in AXES], Value(_f(m.get("sigma_p_norm_mean_mm"))),
             Value(_f(m.get("sigma_tau_norm_mean")),
-                  _f(FIG4_SIGMA_TAU_MEAN_NORM.get(run.controller))),
+                  _f(FIG4_SIGMA_TAU_MEAN_NORM.get(run.key))),
             Value(_f(m.get("err_norm_mean_mm")))]))
     prim, him = _pick(chosen, "circle10", "primary"), _pick(chosen, "circle10", "himpc")
     if prim and him:
@@ -234,7 +325,7 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
             return None if a is None or not b else float(a) / float(b)
 
         paper_ratio = FIG4_SIGMA_TAU_MEAN_NORM["primary"] / FIG4_SIGMA_TAU_MEAN_NORM["himpc"]
-        table.rows.append((["ratio MPC 1 / Hi-MPC", ""], [
+        table.rows.append((["ratio MPC 1 / Hi-MPC", "", ""], [
             Value(None), Value(None), Value(None), Value(ratio("sigma_p_norm_mean_mm")),
             Value(ratio("sigma_tau_norm_mean"), paper_ratio), Value(ratio("err_norm_mean_mm"))]))
     table.note += (" Paper: only the mean ‖σ_τ‖ is published (Sec. IV-A-2 text). Means over "
@@ -244,77 +335,216 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
 
 # ----------------------------------------------------------------- Table V
 def table_v(runs: list[RunInfo]) -> PairedTable | None:
-    """Hi-MPC vs the pseudo-inverse controller: mean and max |e| per axis."""
+    """Hi-MPC (and variants) vs the pseudo-inverse controller: mean and max |e| per axis."""
+    keys = _keys(runs, ("pinv", "himpc"))
     chosen = [(role, r) for role in ("circle", "square", "circle10")
-              for c in ("pinv", "himpc") for r in _pick(runs, role, c)]
+              for k in keys for r in _pick(runs, role, k)]
     if not chosen:
         return None
     table = PairedTable("Table V: tip errors (mm), Hi-MPC vs the classical pseudo-inverse "
-                        "controller, initial positioning excluded", ["Path", "Control", "Run"],
+                        "controller, initial positioning excluded",
+                        ["Path", "Control", "Run", "Flags"],
                         ["∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
                         csv_names=[*[f"err_mean_{a}_mm" for a in AXES],
                                    *[f"err_max_{a}_mm" for a in AXES]])
     for role, run in chosen:
         m = run.metrics
-        paper = TABLE_V.get(run.controller, {})
-        label = "Classical" if run.controller == "pinv" else CONTROL_LABELS[run.controller]
-        table.rows.append(([ROLE_LABELS[role], label, run.run_id], [
+        paper = TABLE_V.get(run.key, {})
+        label = "Classical" if run.key == "pinv" else run.label
+        table.rows.append(([ROLE_LABELS[role], label, run.run_id, _flags(run)], [
             *[Value(_f(m["err_mean_mm"].get(x)), _f(paper.get("err_mean", {}).get(x)))
               for x in AXES],
             *[Value(_f(m["err_max_mm"].get(x)), _f(paper.get("err_max", {}).get(x)))
               for x in AXES]]))
-    table.note += (" The paper's Table V is from the real robot (path not named per row); its "
-                   "values stand beside every path here. Errors over each run's error window.")
+    table.note += (" The paper's Table V is from the REAL robot (the paper never ran the "
+                   "pseudo-inverse in simulation; its path is not named); its values stand "
+                   "beside every path here for scale only. Errors over each run's error "
+                   "window; a run flagged 'rejected N of M commands' held its previous "
+                   "command for those steps.")
     return table
 
 
 # ----------------------------------------------------------------- trends
+Verdict = bool | str
+"""A claim's outcome on our runs: True / False, or the reason it is unknown."""
+
+
+def _rejection(run: RunInfo) -> str:
+    return next((f for f in run.flags() if f.startswith("rejected")), "no tracking step")
+
+
+def _judge(runs: list[RunInfo | None], test: Callable[[], Verdict]) -> str:
+    """The ours-cell of one claim: ``–`` (a run missing), ``excluded: ...`` (a run mostly
+    rejected by the backend: never a win), ``unknown (...)``, else ``yes``/``no`` with the
+    incomplete runs named."""
+    if any(r is None for r in runs):
+        return "–"
+    present = [r for r in runs if r is not None]
+    bad = [r for r in present if r.mostly_rejected]
+    if bad:
+        return "excluded: " + "; ".join(f"{r.run_id} {_rejection(r)}" for r in bad)
+    verdict = test()
+    if isinstance(verdict, str):
+        return f"unknown ({verdict})"
+    caveats = [f"{r.run_id} stopped at the cap" for r in present
+               if not r.metrics.get("completed", True)]
+    return ("yes" if verdict else "no") + (f" ({'; '.join(caveats)})" if caveats else "")
+
+
+def _keeps_bounds(run: RunInfo) -> Verdict:
+    if "any_violation" not in run.metrics:
+        return f"no any_violation in {run.run_id} metrics"
+    return not bool(run.metrics["any_violation"])
+
+
+def _violates(run: RunInfo) -> Verdict:
+    keeps = _keeps_bounds(run)
+    return keeps if isinstance(keeps, str) else not keeps
+
+
+def _max_err(run: RunInfo) -> float | None:
+    values = [v for v in (run.metrics.get("err_max_mm") or {}).values() if v is not None]
+    return max(values) if values else None
+
+
+def _less(a: RunInfo, b: RunInfo, value: Callable[[RunInfo], float | None], what: str
+          ) -> Verdict:
+    """value(a) < value(b), or why it is unknown."""
+    va, vb = value(a), value(b)
+    missing = [r.run_id for r, v in ((a, va), (b, vb)) if v is None]
+    if missing:
+        return f"no {what} in {', '.join(missing)}"
+    return float(va) < float(vb)
+
+
+def _metric(key: str) -> Callable[[RunInfo], float | None]:
+    return lambda run: run.metrics.get(key)
+
+
+def _axes_less(a: RunInfo, b: RunInfo) -> Verdict:
+    """Mean |e| of ``a`` below ``b``'s on every axis."""
+    ea, eb = a.metrics.get("err_mean_mm") or {}, b.metrics.get("err_mean_mm") or {}
+    if any(ea.get(x) is None or eb.get(x) is None for x in AXES):
+        return f"no per-axis mean error in {a.run_id} or {b.run_id}"
+    return all(float(ea[x]) < float(eb[x]) for x in AXES)
+
+
+def _paper_violates(role: str, controller: str) -> bool:
+    row = TABLE_II[(role, controller)]
+    return (any(v > PAPER_BOUNDS["velocity"] for v in row["vel_max"].values())
+            or any(v > PAPER_BOUNDS["torque"] for v in row["tau_max"].values()))
+
+
 def trends_table(runs: list[RunInfo]) -> PairedTable | None:
-    """The paper's qualitative claims, checked on our runs (yes / no / – when missing)."""
-    def get(role: str, controller: str) -> RunInfo | None:
-        picked = _pick(runs, role, controller)
+    """The paper's qualitative claims checked on our runs (plain controllers only: a
+    feedback variant never stands in for Hi-MPC). Paper cells are derived from the
+    published values where there are numbers, and are ``n/a`` where the paper has no such
+    experiment."""
+    def get(role: str, key: str) -> RunInfo | None:
+        picked = _pick(runs, role, key)
         return picked[-1] if picked else None
 
-    def yn(value: bool | None) -> str:
-        return "–" if value is None else ("yes" if value else "no")
+    def yn(value: bool) -> str:
+        return "yes" if value else "no"
 
-    def mean_err(run: RunInfo | None) -> float | None:
-        return None if run is None else run.metrics.get("err_norm_mean_mm")
-
-    def max_err(run: RunInfo | None) -> float | None:
-        if run is None:
-            return None
-        values = [v for v in run.metrics["err_max_mm"].values() if v is not None]
-        return max(values) if values else None
-
-    rows: list[tuple[str, bool | None, bool]] = []
+    rows: list[tuple[str, str, str, str]] = []
     for role in ("circle", "square"):
         p, h = get(role, "primary"), get(role, "himpc")
-        rows.append((f"{ROLE_LABELS[role]}: Hi-MPC keeps every bound",
-                     None if h is None else not h.metrics.get("any_violation", False), True))
-        rows.append((f"{ROLE_LABELS[role]}: MPC 1 violates a bound",
-                     None if p is None else bool(p.metrics.get("any_violation", False)), True))
-        mp, mh = max_err(p), max_err(h)
+        name = ROLE_LABELS[role]
+        rows.append((f"{name}: Hi-MPC keeps every bound", "Table II(b)",
+                     _judge([h], lambda h=h: _keeps_bounds(h)),
+                     yn(not _paper_violates(role, "himpc"))))
+        rows.append((f"{name}: MPC 1 violates a bound", "Table II(b)",
+                     _judge([p], lambda p=p: _violates(p)),
+                     yn(_paper_violates(role, "primary"))))
         paper_max = (max(TABLE_II[(role, "himpc")]["err_max"].values())
                      < max(TABLE_II[(role, "primary")]["err_max"].values()))
-        rows.append((f"{ROLE_LABELS[role]}: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣",
-                     None if mp is None or mh is None else mh < mp, paper_max))
+        rows.append((f"{name}: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)",
+                     _judge([h, p], lambda h=h, p=p: _less(h, p, _max_err, "max error")),
+                     yn(paper_max)))
+    p, h = get("circle", "primary"), get("circle", "himpc")
+    paper_mean = all(TABLE_II[("circle", "primary")]["err_mean"][x]
+                     < TABLE_II[("circle", "himpc")]["err_mean"][x] for x in AXES)
+    rows.append(("Circle: MPC 1 mean ∣e∣ < Hi-MPC on every axis",
+                 "Table II(a), Sec. IV-A-2 text",
+                 _judge([p, h], lambda p=p, h=h: _axes_less(p, h)), yn(paper_mean)))
     p10, h10 = get("circle10", "primary"), get("circle10", "himpc")
-    rows.append(("10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1",
-                 None if p10 is None or h10 is None else
-                 h10.metrics["sigma_tau_norm_mean"] < p10.metrics["sigma_tau_norm_mean"], True))
-    rows.append(("10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1",
-                 None if p10 is None or h10 is None else
-                 h10.metrics["sigma_p_norm_mean_mm"] < p10.metrics["sigma_p_norm_mean_mm"], True))
+    rows.append(("10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1", "Sec. IV-A-2 text",
+                 _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_tau_norm_mean"),
+                                                  "mean ‖σ_τ‖")),
+                 yn(FIG4_SIGMA_TAU_MEAN_NORM["himpc"] < FIG4_SIGMA_TAU_MEAN_NORM["primary"])))
+    rows.append(("10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1", "Sec. IV-A-2 text, Fig. 4 "
+                 "(qualitative)",
+                 _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_p_norm_mean_mm"),
+                                                  "mean ‖σ_P‖")),
+                 yn(FIG4_SIGMA_P_LOWER_WITH_HIMPC)))
     for role in ("circle", "square", "circle10"):
         pi, h = get(role, "pinv"), get(role, "himpc")
         if pi is None and h is None:
             continue
-        ep, eh = mean_err(pi), mean_err(h)
         rows.append((f"{ROLE_LABELS[role]}: Hi-MPC mean ‖e‖ < pseudo-inverse",
-                     None if ep is None or eh is None else eh < ep, True))
-    table = PairedTable("Trends: the paper's claims on our runs", ["Claim"], ["holds"])
-    table.rows = [([claim], [Value(yn(ours), yn(paper))]) for claim, ours, paper in rows]
-    table.note = ("Each cell: ours (paper). The paper's column is read from its tables and "
-                  "text (Tables II, V; Sec. IV-A-2).")
+                     "Table V (real robot only)",
+                     _judge([h, pi], lambda h=h, pi=pi: _less(h, pi, _metric(
+                         "err_norm_mean_mm"), "mean error")), TABLE_V_NA))
+    table = PairedTable("Trends: the paper's claims on our runs", ["Claim", "Paper source"],
+                        ["holds"])
+    table.rows = [([claim, source], [Value(ours, paper)])
+                  for claim, source, ours, paper in rows]
+    table.note = ("Each cell: ours (paper). The paper's column is derived from its tables "
+                  "and text (Tables II, V; Sec. IV-A-2); 'n/a (real robot, Table V)': the "
+                  "paper compared Hi-MPC with the pseudo-inverse only on its real robot, "
+                  "never in simulation. Ours: '–' a run is missing; 'unknown (...)' the runs "
+                  "lack the metric; 'excluded: ...' a run had more than half of its "
+                  "tracking commands rejected by the backend, so it is no result (never "
+                  "counted as a win); runs stopped at the safety cap are named. Plain "
+                  "controllers only (feedback variants are in Tables II and V).")
     return table
+
+
+# ----------------------------------------------------------------- weights
+def _weight_diff(weights: dict[str, Any]) -> list[str]:
+    """The weight names whose values are not the paper's circle values (each entry)."""
+    differ = []
+    for name, paper in CIRCLE_WEIGHTS.items():
+        value = weights.get(name)
+        values = value if isinstance(value, list | tuple) else [value]
+        if value is None or any(v is None or abs(float(v) - paper) > 1e-9 * abs(paper)
+                                for v in values):
+            differ.append(name)
+    return differ
+
+
+def weights_notes(runs: list[RunInfo]) -> list[str]:
+    """Report lines on the MPC weights each MPC run used, against the paper's: the paper
+    tuned them per test and published only the circle's."""
+    same, own, unknown = [], [], []
+    for run in runs:
+        if run.controller not in ("primary", "himpc"):
+            continue
+        ctrl = run.config.get("controller") or {}
+        mpcs = ("primary", "secondary") if run.controller == "himpc" else ("primary",)
+        if any(not isinstance((ctrl.get(m) or {}).get("weights"), dict) for m in mpcs):
+            unknown.append(run)
+            continue
+        diff = sorted({d for m in mpcs for d in _weight_diff(ctrl[m]["weights"])})
+        (own if diff else same).append((run, diff))
+    paper = ", ".join(f"W_{k} = {v:g}" for k, v in CIRCLE_WEIGHTS.items())
+    lines = [f"The paper tuned the MPC weights by hand for each test, the same for MPC 1 and "
+             f"Hi-MPC, and published only the circle's ({paper}; each a multiple of the "
+             "identity); for the square and the 10 mm circle it says only that they are "
+             "\"in the same order of magnitude\"."]
+    borrowed = [r for r, _ in same if r.role in ("square", "circle10")]
+    if borrowed:
+        lines.append("These square and 10 mm circle runs use the circle's published weights, "
+                     "not the paper's (unpublished) per-test ones: " + ", ".join(
+                         f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label})" for r in borrowed)
+                     + ". Per-path weights: the experiment's `path_overrides` / "
+                     "`controller_overrides` (conf/experiment/paper.yaml).")
+    if own:
+        lines.append("Runs with their own weights (differing from the circle's in): " + ", ".join(
+            f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label}: {', '.join(d)})"
+            for r, d in own) + ".")
+    if unknown:
+        lines.append("Runs whose config records no MPC weights: " + ", ".join(
+            r.run_id for r in unknown) + ".")
+    return lines if len(lines) > 1 else []

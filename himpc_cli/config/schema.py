@@ -193,7 +193,14 @@ class ExperimentConfig:
     tracks: list[str] = field(default_factory=lambda: ["circle", "square", "circle10"])
     """Options of the ``path`` group to track."""
     path_overrides: dict[str, list[str]] = field(default_factory=dict)
-    """Extra ``track`` overrides per path option, e.g. ``{circle: [path.duration=6]}``."""
+    """Extra ``track`` overrides per path option, for every controller on that path, e.g.
+    ``{circle: [path.duration=6]}`` or per-path MPC weights
+    ``{square: [controller.primary.weights.scaling=5.0, ...]}`` (the paper tuned its
+    weights per test, the same for MPC 1 and Hi-MPC)."""
+    controller_overrides: dict[str, dict[str, list[str]]] = field(default_factory=dict)
+    """Extra ``track`` overrides per path option and controller option, applied after
+    ``path_overrides``, e.g. ``{square: {himpc: [controller.secondary.weights.variance=
+    [1e12]]}}``."""
 
 
 @dataclass

@@ -61,6 +61,22 @@ FIG4_SIGMA_TAU_MEAN_NORM = {"primary": 18.76, "himpc": 0.61}
 """Section IV-A-2, Fig. 4 text: mean norm of the torque standard deviation σ_τ [N·m] on
 the 10 mm circle started from home."""
 
+FIG4_SIGMA_P_LOWER_WITH_HIMPC = True
+"""Section IV-A-2 on Fig. 4 (qualitative, no number published): with the primary MPC
+alone "the BNN prediction becomes inaccurate, due to the controller driving the robot to
+highly uncertain state-space regions"; "With Hi-MPC, instead, the variance is kept low"."""
+
+TABLE_II_BOUNDS = {"velocity": 100.0, "torque": 10.0}
+"""Table II's bounds, equal for every motor: ±100 rad/s and ±10 N·m."""
+
+CIRCLE_WEIGHTS = {"position": 1e7, "scaling": 1e1, "torque": 1e1, "velocity": 1e-1,
+                  "slack": 1e8, "variance": 1e10}
+"""Section IV-A-2: the MPC weights of the circle (every one a multiple of the identity),
+the only test whose weights are published ("the weights in the cost function of the MPCs
+have been heuristically tuned for each test and they are kept the same in both
+controllers ... For the other tests, the weights have not been reported for conciseness
+since they are in the same order of magnitude")."""
+
 TABLE_V = {
     # real robot: mean and max absolute tip error (mm), initial positioning excluded
     "pinv": {"err_mean": dict(zip(AXES, (1.91, 1.21, 0.77), strict=True)),
@@ -68,4 +84,8 @@ TABLE_V = {
     "himpc": {"err_mean": dict(zip(AXES, (0.82, 0.55, 1.21), strict=True)),
               "err_max": dict(zip(AXES, (3.13, 1.67, 3.57), strict=True))},
 }
-"""Table V: Hi-MPC vs the classical pseudo-inverse controller (real robot)."""
+"""Table V: Hi-MPC vs the classical pseudo-inverse controller on the REAL robot (Sec.
+IV-B-3; the path is not named, the paper never ran the pseudo-inverse in simulation)."""
+
+TABLE_V_NA = "n/a (real robot, Table V)"
+"""The paper cell of a simulated pseudo-inverse comparison: the paper has none."""

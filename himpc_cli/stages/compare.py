@@ -8,8 +8,8 @@ writes the immutable artifact ``<paths.root>/comparisons/cmp-<id>/`` (id from th
 evaluation ids) with:
 
 * ``table_I_kinematic``, ``table_I_dynamic``, ``table_II_a``, ``table_II_b``,
-  ``fig4_uncertainty``, ``table_V``, ``trends`` — each ``.csv`` (ours and ``*_paper``
-  columns), ``.md`` and ``.tex`` (cells ``ours (paper)``), and printed;
+  ``solver_status``, ``fig4_uncertainty``, ``table_V``, ``trends`` — each ``.csv`` (ours
+  and ``*_paper`` columns), ``.md`` and ``.tex`` (cells ``ours (paper)``), and printed;
 * ``fig3_paths.png``, ``fig4_uncertainty.png``, ``fig7_errors_<path>.png``;
 * ``report.md`` (tables and figures embedded with relative links) and
   ``comparison.json`` (the runs and their roles).
@@ -42,6 +42,7 @@ from himpc_cli.comparison.report import report_markdown
 from himpc_cli.comparison.tables import (
     PairedTable,
     fig4_table,
+    solver_table,
     table_i,
     table_ii,
     table_v,
@@ -53,7 +54,7 @@ from himpc_cli.store import ArtifactStore, content_id
 KIND = "comparisons"
 ROLE_ORDER = {"circle": 0, "square": 1, "circle10": 2}
 CONTROLLER_ORDER = {"primary": 0, "himpc": 1, "pinv": 2}
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Part of the comparison id: bump when the tables' layout changes."""
 
 
@@ -100,7 +101,8 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     ii = table_ii(runs)
     if ii is not None:
         tables += [("table_II_a", ii[0]), ("table_II_b", ii[1])]
-    for stem, table in (("fig4_uncertainty", fig4_table(runs)), ("table_V", table_v(runs)),
+    for stem, table in (("solver_status", solver_table(runs)),
+                        ("fig4_uncertainty", fig4_table(runs)), ("table_V", table_v(runs)),
                         ("trends", trends_table(runs))):
         if table is not None:
             tables.append((stem, table))
@@ -114,7 +116,8 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     names = [name for name, data in figures.items() if data is not None]
     files.update({name: data for name, data in figures.items() if data is not None})
     files["report.md"] = report_markdown(title, runs, tables, names).encode()
-    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "role": r.role,
+    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "controller_key": r.key,
+                         "flags": r.flags(), "role": r.role,
                          "path": r.path, "model": r.model, "dataset": r.dataset,
                          "robot": r.robot} for r in runs],
                "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
@@ -139,7 +142,7 @@ def gather(cfg: DictConfig, store: ArtifactStore, warnings: list[str]
         raise UserError(warnings[0])
     check_runs(runs)
     runs.sort(key=lambda r: (ROLE_ORDER.get(r.role, 9), CONTROLLER_ORDER.get(r.controller, 9),
-                             r.path_key, r.created, r.run_id))
+                             r.key, r.path_key, r.created, r.run_id))
     return runs, store
 
 

@@ -5,7 +5,9 @@ collect → train-bnn → evaluate-model → track (every ``experiment.controlle
 ``conf/`` tree with Hydra's compose API (inside the running Hydra app the global Hydra
 instance is reused, never cleared; outside one a temporary one is initialised) from the
 experiment's overrides plus the ids the previous stages produced (``dataset=``,
-``model=``) and ``paths.root``; each composed config goes through the same schema and
+``model=``) and ``paths.root``; a track run gets ``experiment.track``, then
+``controller=`` and ``path=``, then the path's ``path_overrides`` and the (path,
+controller) pair's ``controller_overrides`` (e.g. per-path MPC weights), then ``model=``; each composed config goes through the same schema and
 semantic checks as on the command line. The stage functions are then called in this
 process. Each stage reuses its artifact when one exists for the same config (content
 ids), so a second ``reproduce`` recomputes nothing (evaluate-model re-derives its tables
@@ -163,7 +165,8 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
         run_ids = []
         for path, controller in tracks:
-            extra = list((exp.path_overrides or {}).get(path, []))
+            extra = [*((exp.path_overrides or {}).get(path, [])),
+                     *(((exp.controller_overrides or {}).get(path) or {}).get(controller, []))]
             run(f"track {controller} {path}", "track",
                 [*exp.track, f"controller={controller}", f"path={path}", *extra,
                  f"model={model}"])

@@ -18,8 +18,24 @@ A path with a point the approximate model cannot reach within the motor bounds s
 stage before anything runs (``run.workspace_check_step``); a run the scaling factor holds
 back until the safety cap (``run.max_time_factor`` · T) is stored with
 ``completed: false`` and its ``stop_reason``, and the stage says so. The stage prints the
-Table II rows and the run id last, and returns the mean tip error norm [mm] over the error
-window (the value a Hydra sweeper minimises).
+Table II rows and the run id last, and returns the sweep objective J [mm] (``objective``),
+the value a Hydra sweeper (e.g. Optuna) minimises:
+
+    J = e + P_inc · [not completed] · (2 − τ_end / T) + P_viol · n_viol
+          + P_fb · n_fallback + P_rej · n_rejected
+
+with e the mean tip error norm over the error window [mm] (over every tracking step if
+the window is empty; ``NO_ERROR_MM`` if the run has no tracking step), τ_end the path
+time reached [s], n_viol the number of (bound kind, motor) pairs whose true position,
+velocity or torque exceeded its bound, n_fallback the tracking steps not driven by the
+controller's nominal plan, n_rejected the tracking commands the backend rejected, and the
+constants ``INCOMPLETE_PENALTY_MM`` = 1000, ``VIOLATION_PENALTY_MM`` = 100,
+``FALLBACK_PENALTY_MM`` = 0.1, ``REJECTED_PENALTY_MM`` = 1 [mm]. A clean run (completed,
+no violation, fallback or rejection) returns e itself; J is always finite, so an
+incomplete or unsafe trial ranks behind every clean one instead of failing the sweep. A
+stage that raises a ``UserError`` (bad config, unreachable path) returns None: the Optuna
+sweeper marks that trial FAIL and goes on with the next (its ``best_trial`` then needs at
+least one completed trial).
 """
 
 from __future__ import annotations
@@ -58,13 +74,47 @@ from himpc_cli.tracking.setup import (
 KIND = "runs"
 
 
+INCOMPLETE_PENALTY_MM = 1000.0
+"""Objective penalty of a run stopped at the safety cap, plus as much again times the
+fraction of the path not tracked [mm]."""
+VIOLATION_PENALTY_MM = 100.0
+"""Objective penalty per (bound kind, motor) whose true value exceeded its bound [mm]."""
+FALLBACK_PENALTY_MM = 0.1
+"""Objective penalty per tracking step not driven by the nominal plan [mm]."""
+REJECTED_PENALTY_MM = 1.0
+"""Objective penalty per tracking command the backend rejected [mm]."""
+NO_ERROR_MM = 1.0e6
+"""The error term of a run without any tracking step [mm]."""
+
+
 def primary_metric(metrics: dict[str, Any]) -> float:
     """Mean tip error norm over the error window [mm] (over every tracking step if the
-    window is empty)."""
+    window is empty; ``NO_ERROR_MM`` without any)."""
     value = metrics.get("err_norm_mean_mm")
     if value is None:
         value = metrics.get("err_norm_mean_all_mm")
-    return float(value) if value is not None else math.inf
+    if value is None or not math.isfinite(float(value)):
+        return NO_ERROR_MM
+    return float(value)
+
+
+def objective(metrics: dict[str, Any]) -> float:
+    """The sweep objective J [mm] of a run's metrics (module docstring); finite."""
+    value = primary_metric(metrics)
+    if not metrics.get("completed", False):
+        duration = float(metrics.get("T") or 0.0)
+        reached = float(metrics.get("path_time_end") or 0.0)
+        untracked = 1.0 - min(max(reached / duration, 0.0), 1.0) if duration > 0 else 1.0
+        value += INCOMPLETE_PENALTY_MM * (1.0 + untracked)
+    violations = metrics.get("n_violations")
+    if violations is None:  # metrics written before n_violations existed
+        violations = sum(bool(v) for vs in (metrics.get("violations") or {}).values()
+                         for v in vs)
+    value += VIOLATION_PENALTY_MM * int(violations)
+    value += FALLBACK_PENALTY_MM * int(metrics.get("fallbacks") or 0)
+    rejected = metrics.get("rejected_track_commands", metrics.get("rejected_commands"))
+    value += REJECTED_PENALTY_MM * int(rejected or 0)
+    return float(value)
 
 
 def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> None:
@@ -99,8 +149,8 @@ def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: Dict
 
 
 def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
-    """Track ``cfg.path`` with ``cfg.controller`` using ``cfg.model``; returns the mean tip
-    error norm [mm] (prints the run id last)."""
+    """Track ``cfg.path`` with ``cfg.controller`` using ``cfg.model``; returns the sweep
+    objective J [mm] (``objective``; prints the run id last)."""
     store = store or ArtifactStore(cfg.paths.root)
     console = Console()
     if not console.is_terminal:  # piped or captured: wide enough for Table II(b)
@@ -121,7 +171,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         _report(console, metrics, path_cfg)
         print(f"run {run_id} already exists for this config and model; reusing it")
         print(run_id)
-        return primary_metric(metrics)
+        return objective(metrics)
 
     robot = lineage.robot
     models = control_models(model, robot)
@@ -151,7 +201,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
         "controller": controller_cfg.kind, "path": plain["path"],
         "completed": record.completed, "stop_reason": record.stop_reason,
-        "primary_metric": {"err_norm_mean_mm": primary_metric(metrics)},
+        "primary_metric": {"err_norm_mean_mm": primary_metric(metrics),
+                           "objective": objective(metrics)},
         "config": identity,
     }
     folder = store.write_artifact(KIND, run_id, _files(record, metrics, path_cfg, cfg, metadata),
@@ -160,4 +211,4 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     console.print(f"run written to {folder} (wall time {record.wall_time:.1f} s for "
                   f"{metrics['n_steps']} steps)")
     print(run_id)
-    return primary_metric(metrics)
+    return objective(metrics)

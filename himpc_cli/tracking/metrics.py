@@ -16,10 +16,22 @@ Definitions (SI in the record, mm / ms in the metrics where named):
 * **Uncertainty** (the Fig. 4 comparison), over every tracking step: mean σ_P per axis
   and mean ‖σ_P‖ [mm] of the kinematic BNN at the measured θ, mean ‖σ_τ‖ [N·m] of the
   dynamic BNN at the measured (θ, θ̇).
-* **Solver**: solve time median / p95 / max per MPC and of the whole control step [ms];
-  failures (status ``failed: ...``) per MPC; the applied plan's source counts; fallbacks =
-  steps not driven by the controller's first choice (Hi-MPC: anything but the secondary;
-  primary MPC: anything but the primary); commands rejected by the backend.
+* **Solver status** (``solver_status``), per MPC the controller runs (Hi-MPC: primary and
+  secondary; MPC 1: primary; the pseudo-inverse runs none), the tracking steps by the
+  class of the step record's status string (``status_class``): ``converged``,
+  ``max_iter`` (iteration limit, not converged; the max and median constraint violation
+  of those steps when the record has ``<mpc>_violation``), ``line_search`` (line search
+  exhausted, ``line_search_failed...``), ``failed`` (``failed...``: the solver's own texts
+  are kept, ``failure_messages`` with counts), ``skipped`` (``skipped...``) and ``other``
+  (any other text, listed in ``other_statuses``: never silently dropped).
+* **Plan sources**: the applied plan's ``source`` counts (``secondary``, ``primary``,
+  ``shifted_plan``, ``hold``, ``pinv``; an unknown source is counted under its own name
+  and listed in ``unknown_sources``); fallbacks = tracking steps not driven by the
+  controller's nominal source (Hi-MPC: the secondary; MPC 1: the primary;
+  pseudo-inverse: pinv); ``clamped`` commands (changed by the command filter); commands
+  rejected by the backend (``rejected_commands``: approach and tracking;
+  ``rejected_track_commands``: tracking steps only, out of ``n_steps``).
+* **Solve times**: median / p95 / max per MPC and of the whole control step [ms].
 """
 
 from __future__ import annotations
@@ -38,6 +50,11 @@ from himpc_cli.tracking.loop import RunRecord
 MM = 1e3
 AXES = ("x", "y", "z")
 FIRST_CHOICE = {"himpc": "secondary", "primary": "primary", "pinv": "pinv"}
+"""The nominal plan source of each controller kind (any other source is a fallback)."""
+KNOWN_SOURCES = ("secondary", "primary", "shifted_plan", "hold", "pinv")
+MPCS_OF = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": ()}
+"""The MPCs whose solver status each controller kind records."""
+STATUS_CLASSES = ("converged", "max_iter", "line_search", "failed", "skipped", "other")
 CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
                 "yaw": "Yaw"}
@@ -67,6 +84,83 @@ def _per_axis(values: np.ndarray) -> dict[str, float | None]:
     return {a: float(x) for a, x in zip(AXES, values, strict=True)}
 
 
+def status_class(status: str) -> str:
+    """The class of one solver status string (see module docstring)."""
+    text = str(status).strip()
+    if text == "converged":
+        return "converged"
+    if text == "max_iter":
+        return "max_iter"
+    if text.startswith("line_search"):
+        return "line_search"
+    if text.startswith("failed"):
+        return "failed"
+    if text.startswith("skipped"):
+        return "skipped"
+    return "other"
+
+
+def _finite_stats(values: list[float]) -> dict[str, float | int | None]:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return {"max": None, "median": None, "n": 0}
+    return {"max": float(v.max()), "median": float(np.median(v)), "n": int(v.size)}
+
+
+def count_statuses(statuses: list[str], violations: list[float] | None = None
+                   ) -> dict[str, Any]:
+    """Counts of ``statuses`` (one per step) by ``status_class``, the distinct failure
+    and unknown texts with their counts, and the max / median of ``violations`` (one per
+    step, NaN where unknown; None: no violation field) over the ``max_iter`` steps."""
+    classes = [status_class(s) for s in statuses]
+    out: dict[str, Any] = {"steps": len(statuses)}
+    out.update({c: classes.count(c) for c in STATUS_CLASSES})
+    out["failure_messages"] = dict(sorted(Counter(
+        str(s) for s, c in zip(statuses, classes, strict=True) if c == "failed").items()))
+    out["other_statuses"] = dict(sorted(Counter(
+        str(s) for s, c in zip(statuses, classes, strict=True) if c == "other").items()))
+    if violations is None:
+        out["max_iter_violation"] = None
+    else:
+        out["max_iter_violation"] = _finite_stats(
+            [float(v) for v, c in zip(violations, classes, strict=True) if c == "max_iter"])
+    return out
+
+
+def _field(record: RunRecord, key: str, default: Any) -> list[Any]:
+    """``key`` of every tracking step, ``default`` where a step record lacks it."""
+    return [s.get(key, default) for s in record.steps if s["phase"] == "track"]
+
+
+def solver_accounting(record: RunRecord, kind: str) -> dict[str, Any]:
+    """Solver status classes per MPC, plan sources, fallbacks, clamped and rejected
+    commands of the tracking steps (see module docstring)."""
+    status: dict[str, Any] = {}
+    for mpc in MPCS_OF.get(kind, ("primary", "secondary")):
+        has_violation = any(f"{mpc}_violation" in s for s in record.steps
+                            if s["phase"] == "track")
+        violations = ([float("nan") if v is None else float(v)
+                       for v in _field(record, f"{mpc}_violation", None)]
+                      if has_violation else None)
+        status[mpc] = count_statuses([str(s) for s in _field(record, f"{mpc}_status", "")],
+                                     violations)
+    sources = Counter(str(s) for s in _field(record, "source", "?"))
+    nominal = FIRST_CHOICE.get(kind)
+    rejected_all = [bool(s.get("rejected", False)) for s in record.steps]
+    return {
+        "solver_status": status,
+        "failures": {mpc: int(status[mpc]["failed"]) if mpc in status else 0
+                     for mpc in ("primary", "secondary")},
+        "sources": dict(sorted(sources.items())),
+        "unknown_sources": sorted(s for s in sources if s not in KNOWN_SOURCES),
+        "nominal_source": nominal,
+        "fallbacks": int(sum(n for s, n in sources.items() if s != nominal)),
+        "clamped": int(sum(bool(c) for c in _field(record, "clamped", False))),
+        "rejected_commands": int(sum(rejected_all)),
+        "rejected_track_commands": int(sum(bool(r) for r in _field(record, "rejected", False))),
+    }
+
+
 def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
                     settings: TrackSettings, motor_names: list[str]) -> dict[str, Any]:
     """Every number of the run (JSON-able; see module docstring)."""
@@ -80,13 +174,18 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
     tau = np.abs(record.column("tau_true"))
     theta = np.abs(record.column("theta"))
     vel_max, tau_max, pos_max = theta_dot.max(0), tau.max(0), theta.max(0)
-    sources = Counter(str(s) for s in record.column("source"))
-    prim, sec = record.column("primary_status"), record.column("secondary_status")
     sigma_p = record.column("pred_sigma") * MM
     model_err = np.abs(record.column("tip_true") - record.column("pred_tip")) * MM
+    path_time = record.column("path_time")
+    violated = {"velocity": vel_max > bounds.velocity, "torque": tau_max > bounds.torque,
+                "position": pos_max > bounds.position}
+    beyond = {"velocity": theta_dot > bounds.velocity, "torque": tau > bounds.torque,
+              "position": theta > bounds.position}
     return {
+        **solver_accounting(record, kind),
         "controller": kind, "completed": record.completed, "stop_reason": record.stop_reason,
         "T": record.duration, "T_act": record.t_act, "dt": record.dt,
+        "path_time_end": float(path_time[-1]) if len(path_time) else 0.0,
         "n_steps": len(t), "n_approach_steps": len(record.column("t", "approach")),
         "error_window": {"first_step": first, "start_time": float(t[first]) if first < len(t)
                          else None, "n_steps": len(t) - first,
@@ -105,23 +204,17 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
         "position_bound": bounds.position.tolist(),
         "vel_max": vel_max.tolist(), "tau_max": tau_max.tolist(), "theta_max": pos_max.tolist(),
         "cmd_vel_max": np.abs(record.column("theta_dot_cmd")).max(0).tolist(),
-        "violations": {"velocity": (vel_max > bounds.velocity).tolist(),
-                       "torque": (tau_max > bounds.torque).tolist(),
-                       "position": (pos_max > bounds.position).tolist()},
-        "any_violation": bool(np.any(vel_max > bounds.velocity) or np.any(tau_max > bounds.torque)
-                              or np.any(pos_max > bounds.position)),
+        "violations": {k: v.tolist() for k, v in violated.items()},
+        "n_violations": int(sum(int(v.sum()) for v in violated.values())),
+        "violation_steps": {k: int(np.any(v, axis=1).sum()) if v.size else 0
+                            for k, v in beyond.items()},
+        "any_violation": bool(any(np.any(v) for v in violated.values())),
         "sigma_p_mean_mm": _per_axis(sigma_p.mean(0)),
         "sigma_p_norm_mean_mm": float(np.linalg.norm(sigma_p, axis=1).mean()),
         "sigma_tau_norm_mean": float(np.linalg.norm(record.column("sigma_tau"), axis=1).mean()),
         "solve_time": {"primary": _time_stats(record.column("primary_time")),
                        "secondary": _time_stats(record.column("secondary_time")),
                        "step": _time_stats(record.column("step_time"))},
-        "failures": {"primary": int(sum(str(s).startswith("failed") for s in prim)),
-                     "secondary": int(sum(str(s).startswith("failed") for s in sec))},
-        "sources": dict(sorted(sources.items())),
-        "fallbacks": int(sum(n for s, n in sources.items() if s != FIRST_CHOICE[kind])),
-        "clamped": int(record.column("clamped").sum()),
-        "rejected_commands": int(record.column("rejected", None).sum()),
         "wall_time_s": record.wall_time,
     }
 
@@ -180,6 +273,32 @@ def table_ii(m: dict[str, Any], shape: str, paper: dict[str, Any] | None = None
     return a, b, wide
 
 
+def _vs_bound(values: list[float], bounds: list[float]) -> str:
+    return ", ".join(f"{_mark(v, b)}/{b:g}" for v, b in zip(values, bounds, strict=True))
+
+
+def _short(counts: dict[str, int]) -> str:
+    return "; ".join(f"{n}× {text}" for text, n in counts.items())
+
+
+def status_rows(m: dict[str, Any]) -> list[list[str]]:
+    """Summary rows of the solver-status accounting (one per MPC, plus the failure and
+    unknown-status texts)."""
+    rows = []
+    for mpc, c in (m.get("solver_status") or {}).items():
+        text = ", ".join(f"{k} {c[k]}" for k in STATUS_CLASSES)
+        viol = c.get("max_iter_violation")
+        if viol and viol.get("n"):
+            text += (f" (max_iter violation max {viol['max']:.3g}, median "
+                     f"{viol['median']:.3g})")
+        rows.append([f"{mpc} MPC steps by status", text])
+        if c["failure_messages"]:
+            rows.append([f"{mpc} MPC failure messages", _short(c["failure_messages"])])
+        if c["other_statuses"]:
+            rows.append([f"{mpc} MPC other statuses", _short(c["other_statuses"])])
+    return rows
+
+
 def summary_table(m: dict[str, Any]) -> Table:
     """Uncertainty, solver timing and safety counts of the run."""
     table = Table("Run summary", ["quantity", "value"], digits=3)
@@ -202,12 +321,16 @@ def summary_table(m: dict[str, Any]) -> Table:
         ["primary solve median / p95 / max (ms)", ms("primary")],
         ["secondary solve median / p95 / max (ms)", ms("secondary")],
         ["control step median / p95 / max (ms)", ms("step")],
-        ["solver failures primary / secondary",
-         f"{m['failures']['primary']} / {m['failures']['secondary']}"],
+        *status_rows(m),
         ["plan sources", ", ".join(f"{k} {v}" for k, v in m["sources"].items())],
-        ["fallback steps", str(m["fallbacks"])],
+        ["fallback steps (not " + str(m.get("nominal_source")) + ")", str(m["fallbacks"])],
         ["clamped commands", str(m["clamped"])],
-        ["commands rejected by the backend", str(m["rejected_commands"])],
+        ["commands rejected by the backend (tracking / all)",
+         f"{m.get('rejected_track_commands', '?')} of {m['n_steps']} / "
+         f"{m['rejected_commands']}"],
+        ["max |θ| / bound per motor", _vs_bound(m["theta_max"], m["position_bound"])],
+        ["max |θ̇| / bound per motor (rad/s)", _vs_bound(m["vel_max"], m["velocity_bound"])],
+        ["max |τ| (true) / bound per motor (N·m)", _vs_bound(m["tau_max"], m["torque_bound"])],
         ["bound violations", "yes" if m["any_violation"] else "none"],
     ]
     return table
