@@ -28,6 +28,7 @@ from typer.testing import Result
 from himpc_cli.config.schema import TrackStageConfig
 from himpc_cli.control.config import PATH_PRESETS, PathConfig
 from himpc_cli.hydra_bridge import StageSpec, compose_config, run_hydra, split_hydra
+from himpc_cli.stages.track import objective
 from himpc_cli.store import ArtifactStore
 from himpc_cli.tracking.config import ControllerConfig
 from himpc_cli.tracking.runlog import CHANNELS, EVENTS
@@ -121,6 +122,15 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     assert m["solve_time"]["primary"]["median_ms"] > 0
     assert m["solve_time"]["secondary"]["n"] > 0
     assert m["n_approach_steps"] > 0 and m["n_steps"] >= 30
+    # every tracking step is counted once per MPC, in some status class
+    for mpc in ("primary", "secondary"):
+        c = m["solver_status"][mpc]
+        assert c["steps"] == m["n_steps"] == sum(
+            c[k] for k in ("converged", "max_iter", "line_search", "failed", "skipped",
+                           "other"))
+    assert sum(m["sources"].values()) == m["n_steps"]
+    assert m["fallbacks"] == m["n_steps"] - m["sources"].get("secondary", 0)
+    assert isinstance(m["any_violation"], bool) and m["rejected_track_commands"] == 0
 
     log = read_log(folder)
     assert set(log) == set(CHANNELS) | {EVENTS}
@@ -170,7 +180,12 @@ def test_stage_returns_mean_error_to_hydra(root: Path, himpc_run: tuple[Path, Re
     spec = StageSpec("track", "track", "himpc_cli.stages.track:run_track")
     reports = run_hydra(spec, [*SHORT, f"paths.root={root}"], multirun=False)
     assert reports[0]["status"] == "ok"
-    assert float(reports[0]["result"]) == pytest.approx(metrics_of(folder)["err_norm_mean_mm"])
+    m = metrics_of(folder)
+    # the sweep objective: the mean error plus the penalties (tests/test_tracking_accounting)
+    assert float(reports[0]["result"]) == pytest.approx(objective(m))
+    assert float(reports[0]["result"]) >= m["err_norm_mean_mm"]
+    if m["fallbacks"] == 0 and m["n_violations"] == 0 and m["rejected_track_commands"] == 0:
+        assert float(reports[0]["result"]) == pytest.approx(m["err_norm_mean_mm"])
 
 
 def test_mpc_runs_keep_bounds(himpc_run: tuple[Path, Result], root: Path) -> None:

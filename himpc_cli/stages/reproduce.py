@@ -7,8 +7,9 @@ instance is reused, never cleared; outside one a temporary one is initialised) f
 experiment's overrides plus the ids the previous stages produced (``dataset=``,
 ``model=``) and ``paths.root``; a track run gets ``experiment.track``, then
 ``controller=`` and ``path=``, then the path's ``path_overrides`` and the (path,
-controller) pair's ``controller_overrides`` (e.g. per-path MPC weights), then ``model=``; each composed config goes through the same schema and
-semantic checks as on the command line. The stage functions are then called in this
+controller) pair's ``controller_overrides`` (e.g. per-path MPC weights), then
+``model=``. Each composed config goes through the same schema and semantic checks as on
+the command line. The stage functions are then called in this
 process. Each stage reuses its artifact when one exists for the same config (content
 ids), so a second ``reproduce`` recomputes nothing (evaluate-model re-derives its tables
 but writes nothing new).
