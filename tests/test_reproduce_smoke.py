@@ -66,3 +66,26 @@ def test_experiment_group_defaults_and_bad_option() -> None:
     assert "collection=smoke" in smoke.experiment.collect
     result = CliRunner().invoke(app, ["reproduce", "experiment=nope"])
     assert result.exit_code == 2 and "experiment: unknown option 'nope'" in result.stderr
+
+
+def test_track_overrides_per_path_and_controller() -> None:
+    from omegaconf import OmegaConf
+
+    from himpc_cli.config.schema import ExperimentConfig
+    from himpc_cli.stages.reproduce import compose_stage, track_overrides
+
+    exp = OmegaConf.structured(ExperimentConfig(
+        track=["run.settle_time=1.0"],
+        path_overrides={"square": ["controller.primary.weights.scaling=5.0"]},
+        controller_overrides={"square": {"himpc": ["controller.primary.weights.scaling=7.0"]}}))
+    assert track_overrides(exp, "square", "himpc", "md-1") == [
+        "run.settle_time=1.0", "controller=himpc", "path=square",
+        "controller.primary.weights.scaling=5.0", "controller.primary.weights.scaling=7.0",
+        "model=md-1"]
+    assert track_overrides(exp, "square", "primary", "md-1")[3:] == [
+        "controller.primary.weights.scaling=5.0", "model=md-1"]
+    assert track_overrides(exp, "circle", "himpc", "md-1") == [
+        "run.settle_time=1.0", "controller=himpc", "path=circle", "model=md-1"]
+    # the later override wins in the composed config
+    cfg = compose_stage("track", track_overrides(exp, "square", "himpc", "latest"))
+    assert cfg.controller.primary.weights.scaling == 7.0 and cfg.path.shape == "square"

@@ -119,6 +119,16 @@ def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     return result
 
 
+def track_overrides(exp: Any, path: str, controller: str, model: str) -> list[str]:
+    """The overrides of one study track run (``exp``: the experiment config), in order:
+    ``experiment.track``, ``controller=``, ``path=``, the path's ``path_overrides``, the
+    (path, controller) pair's ``controller_overrides``, ``model=`` (later ones win)."""
+    per_path = list((exp.path_overrides or {}).get(path) or [])
+    per_pair = list(((exp.controller_overrides or {}).get(path) or {}).get(controller) or [])
+    return [*exp.track, f"controller={controller}", f"path={path}", *per_path, *per_pair,
+            f"model={model}"]
+
+
 def _study_table(steps: list[Step]) -> Table:
     table = Table("Study steps", ["step", "artifact", "wall time (s)", "reused"], digits=1)
     for step in steps:
@@ -166,11 +176,8 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
         run_ids = []
         for path, controller in tracks:
-            extra = [*((exp.path_overrides or {}).get(path, [])),
-                     *(((exp.controller_overrides or {}).get(path) or {}).get(controller, []))]
             run(f"track {controller} {path}", "track",
-                [*exp.track, f"controller={controller}", f"path={path}", *extra,
-                 f"model={model}"])
+                track_overrides(exp, str(path), str(controller), str(model)))
             run_ids.append(steps[-1].result)
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
