@@ -1,7 +1,9 @@
 # @package _global_
 # Weight tuning as a study (the paper tuned its MPC weights by hand): Hydra's Optuna
-# sweeper minimises the value `himpc track` returns, the mean tip error norm [mm] over
-# the error window, on a short circle. Run:
+# sweeper minimises the value `himpc track` returns, the objective J [mm]: the mean tip
+# error norm over the error window plus penalties for an incomplete run, bound
+# violations, fallbacks and rejected commands (himpc_cli/stages/track.py), on a short
+# circle. Run:
 #   himpc track -m +sweep=optuna_weights paths.root=...            (6 trials, TPE, seed 0)
 #   himpc track -m +sweep=optuna_weights hydra.sweeper.n_trials=20 controller=primary
 # Weight lists are swept as quoted list literals (Optuna's categorical values must be
