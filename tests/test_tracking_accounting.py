@@ -218,3 +218,18 @@ def test_objective_from_hand_made_run_metrics() -> None:
     m = metrics(steps)
     assert m["err_norm_mean_mm"] == pytest.approx(2.0)
     assert objective(m) == pytest.approx(2.0 + VIOLATION_PENALTY_MM + FALLBACK_PENALTY_MM)
+
+
+def test_failure_texts_grouped_for_display_only() -> None:
+    steps = [step(1, sec="failed: constraint violation 0.00395 after 3 iterations",
+                  source="primary"),
+             step(2, sec="failed: constraint violation 1.5e-05 after 3 iterations",
+                  source="primary"),
+             step(3, sec="failed: QP 2", source="primary")]
+    m = metrics(steps)
+    assert m["solver_status"]["secondary"]["failure_messages"] == {
+        "failed: QP 2": 1, "failed: constraint violation 0.00395 after 3 iterations": 1,
+        "failed: constraint violation 1.5e-05 after 3 iterations": 1}
+    rows = {r[0]: r[1] for r in summary_table(m).rows}
+    assert rows["secondary MPC failure messages"] == (
+        "1× failed: QP 2; 2× failed: constraint violation … after 3 iterations")

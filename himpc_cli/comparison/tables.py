@@ -30,6 +30,7 @@ from himpc_cli.report.paper_reference import (
     TABLE_V_NA,
 )
 from himpc_cli.report.tables import Table
+from himpc_cli.tracking.metrics import group_messages
 
 __all__ = ["CONTROL_LABELS", "PairedTable", "Value", "fig4_table", "solver_table", "table_i",
            "table_ii", "table_v", "trends_table", "weights_notes"]
@@ -269,7 +270,7 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
             else:
                 cells += [Value(int(c.get(k, 0))) for k in STATUS_COLUMNS]
                 for what, key in (("failed", "failure_messages"), ("other", "other_statuses")):
-                    texts = c.get(key) or {}
+                    texts = group_messages(c.get(key) or {})
                     if texts:
                         details.append(f"{run.run_id} {mpc} {what}: " + "; ".join(
                             f"{n}× '{t}'" for t, n in texts.items()))
@@ -284,7 +285,8 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
                            cells))
     table.note = ("Counts over the tracking steps. Status classes: converged; max_iter "
                   "(iteration limit, not converged); line search (exhausted); failed "
-                  "(solver text below); skipped (secondary skipped after a failed primary); "
+                  "(solver text below, decimals shown as …; metrics.json keeps each text); "
+                  "skipped (secondary skipped after a failed primary); "
                   "other (any unknown status, text below). Fallbacks: steps not driven by "
                   "the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: the "
                   "primary's). '–': the controller has no such MPC; '?': not recorded by "

@@ -36,6 +36,7 @@ Definitions (SI in the record, mm / ms in the metrics where named):
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from typing import Any
 
@@ -277,8 +278,21 @@ def _vs_bound(values: list[float], bounds: list[float]) -> str:
     return ", ".join(f"{_mark(v, b)}/{b:g}" for v, b in zip(values, bounds, strict=True))
 
 
+_DECIMAL = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)|[-+]?\d+\.\d*|\.\d+")
+
+
+def group_messages(counts: dict[str, int]) -> dict[str, int]:
+    """``counts`` of status texts with their decimal numbers (e.g. a violation 0.0123)
+    shown as ``…``, summed per resulting text (for display; the metrics keep every text
+    as the solver wrote it). Integers (e.g. iteration counts) are kept."""
+    out: Counter[str] = Counter()
+    for text, n in counts.items():
+        out[_DECIMAL.sub("…", text)] += int(n)
+    return dict(sorted(out.items()))
+
+
 def _short(counts: dict[str, int]) -> str:
-    return "; ".join(f"{n}× {text}" for text, n in counts.items())
+    return "; ".join(f"{n}× {text}" for text, n in group_messages(counts).items())
 
 
 def status_rows(m: dict[str, Any]) -> list[list[str]]:
