@@ -279,3 +279,27 @@ def test_missing_any_violation_is_unknown_not_kept(drop: str) -> None:
     del run.metrics[drop]
     rows = {r[0]: r[2] for r in cells(trends_table([run]))}
     assert rows["Circle: Hi-MPC keeps every bound"].startswith("unknown")
+
+
+def test_latest_selection_keeps_feedback_variants_apart(tmp_path: Path) -> None:
+    import json
+
+    import yaml
+
+    from himpc_cli.comparison.gather import gather_latest
+    from himpc_cli.store import ArtifactStore
+
+    store = ArtifactStore(tmp_path)
+    for run_id, feedback in (("run-000000000001", None), ("run-000000000002", "tip"),
+                             ("run-000000000003", "none")):
+        run = make_run(run_id, "himpc", "circle", feedback=feedback)
+        ctrl = {"kind": "himpc"} if feedback is None else {"kind": "himpc",
+                                                           "feedback": feedback}
+        manifest = {**run.manifest, "config": {"controller": ctrl, "backend": {"name": "dart"}}}
+        store.write_artifact("runs", run_id, {
+            "metrics.json": json.dumps(run.metrics).encode(),
+            "config.yaml": yaml.safe_dump(run.config).encode(), "log.mcap": b""}, manifest)
+    runs = gather_latest(store, [])
+    # run 1 (no key) and run 3 (none) are the same plain Hi-MPC: the newer one wins
+    assert sorted((r.run_id, r.key) for r in runs) == [("run-000000000002", "himpc+tip"),
+                                                       ("run-000000000003", "himpc")]
