@@ -1,6 +1,7 @@
 """Comparison figures from run logs, in the style of the paper's Figs. 3, 4 and 7.
 
-* ``fig3_png``: desired path (black) and actual tip, MPC 1 (blue) vs Hi-MPC (green), one
+* ``fig3_png``: desired path (black) and actual tip, MPC 1 (blue) vs Hi-MPC (green; a
+  feedback variant such as ``himpc+tip``: olive, never drawn as Hi-MPC), one
   x-y panel per path (circle, square);
 * ``fig4_png``: the 10 mm circle from home: actual tip (full), BNN-predicted tip
   (dashed) and the ±1σ_P band, MPC 1 vs Hi-MPC, per axis over time and in x-y;
