@@ -23,7 +23,10 @@ The task wrapper imports the stage function lazily (``"module:function"``), call
 ``paths.root``, and reports every job's outcome as a small JSON file in a temp dir the
 bridge owns (it works across launcher processes). A ``UserError`` inside a job is printed
 as one line (prefixed by the job number and its overrides in a multirun) and the other
-jobs continue; the command exits 2 if any job failed. Ctrl-C exits 130.
+jobs continue; the command exits 2 if any job failed. A failed multirun job returns its
+stage module's ``FAILED_RESULT`` (None if it has none) to the sweeper: ``track`` returns a
+large finite objective, so an optimising sweeper (Optuna) ranks the trial last instead of
+aborting when no trial completed. Ctrl-C exits 130.
 
 Hydra's own output is kept out of the working directory: the run dir is
 ``${paths.root}/hydra/runs/<time>``, sweeps go to ``${paths.root}/sweeps/<time>/<job>``
@@ -273,6 +276,13 @@ def load_target(target: str) -> Callable[..., Any]:
     return getattr(importlib.import_module(module_name), attr)
 
 
+def failed_result(spec: StageSpec) -> Any:
+    """The value a failed multirun job of ``spec`` returns to the sweeper: the stage
+    module's ``FAILED_RESULT`` (None without one)."""
+    module_name = spec.target.partition(":")[0]
+    return getattr(importlib.import_module(module_name), "FAILED_RESULT", None)
+
+
 def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[DictConfig], Any]:
     def task(cfg: DictConfig) -> Any:
         from hydra.core.hydra_config import HydraConfig
@@ -293,7 +303,7 @@ def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[D
             where = f"job {num} ({label or 'defaults'}): " if multirun else ""
             print(f"error: {where}{exc}", file=sys.stderr, flush=True)
             report.update(status="error", message=str(exc))
-            return None
+            return failed_result(spec) if multirun else None
         finally:
             if "status" in report:
                 (report_dir / f"{num}.json").write_text(json.dumps(report))

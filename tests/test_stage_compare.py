@@ -185,3 +185,30 @@ def test_optuna_sweeper_receives_the_mean_error(sweep: tuple[Path, Path]) -> Non
     assert set(best["best_params"]) == {"controller.primary.weights.scaling",
                                         "controller.primary.weights.velocity",
                                         "controller.primary.weights.torque"}
+
+
+def test_optuna_sweep_of_failing_jobs_ends_cleanly(sweep: tuple[Path, Path]) -> None:
+    import yaml
+
+    from himpc_cli.stages.track import FAILED_RESULT
+
+    root, _ = sweep
+    before = set((root / "sweeps").iterdir())
+    # every trial fails before running (unreachable path): each returns FAILED_RESULT, so
+    # the sweeper finishes (no "No trials are completed yet" traceback), the CLI exits 2
+    result = himpc("track", "-m", "+sweep=optuna_weights", "hydra.sweeper.n_trials=2",
+                   "path.size=0.05", f"paths.root={root}")
+    assert result.exit_code == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stdout + result.stderr
+    assert "0 of 2 jobs succeeded" in result.stdout
+    (folder,) = set((root / "sweeps").iterdir()) - before
+    best = yaml.safe_load((folder / "optimization_results.yaml").read_text())
+    assert best["best_value"] == FAILED_RESULT
+
+
+def test_failed_result_of_each_stage() -> None:
+    from himpc_cli.hydra_bridge import StageSpec, failed_result
+
+    assert failed_result(StageSpec("track", "track", "himpc_cli.stages.track:run_track")) == 1e9
+    assert failed_result(StageSpec("compare", "compare",
+                                   "himpc_cli.stages.compare:run_compare")) is None

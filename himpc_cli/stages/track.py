@@ -33,9 +33,11 @@ constants ``INCOMPLETE_PENALTY_MM`` = 1000, ``VIOLATION_PENALTY_MM`` = 100,
 ``FALLBACK_PENALTY_MM`` = 0.1, ``REJECTED_PENALTY_MM`` = 1 [mm]. A clean run (completed,
 no violation, fallback or rejection) returns e itself; J is always finite, so an
 incomplete or unsafe trial ranks behind every clean one instead of failing the sweep. A
-stage that raises a ``UserError`` (bad config, unreachable path) returns None: the Optuna
-sweeper marks that trial FAIL and goes on with the next (its ``best_trial`` then needs at
-least one completed trial).
+multirun job whose stage raises a ``UserError`` (bad config, unreachable path: nothing
+run) returns ``FAILED_RESULT`` = 1e9 to the sweeper (``hydra_bridge``), above any run's
+J: with None the Optuna sweeper marks the trial FAIL and, when no trial completed, aborts
+with a traceback (``best_trial``); the job is still reported FAILED and the command exits
+2.
 """
 
 from __future__ import annotations
@@ -85,6 +87,8 @@ REJECTED_PENALTY_MM = 1.0
 """Objective penalty per tracking command the backend rejected [mm]."""
 NO_ERROR_MM = 1.0e6
 """The error term of a run without any tracking step [mm]."""
+FAILED_RESULT = 1.0e9
+"""The objective a failed multirun job returns to the sweeper [mm] (nothing was run)."""
 
 
 def primary_metric(metrics: dict[str, Any]) -> float:
