@@ -5,8 +5,11 @@ collect → train-bnn → evaluate-model → track (every ``experiment.controlle
 ``conf/`` tree with Hydra's compose API (inside the running Hydra app the global Hydra
 instance is reused, never cleared; outside one a temporary one is initialised) from the
 experiment's overrides plus the ids the previous stages produced (``dataset=``,
-``model=``) and ``paths.root``; each composed config goes through the same schema and
-semantic checks as on the command line. The stage functions are then called in this
+``model=``) and ``paths.root``; a track run gets ``experiment.track``, then
+``controller=`` and ``path=``, then the path's ``path_overrides`` and the (path,
+controller) pair's ``controller_overrides`` (e.g. per-path MPC weights), then
+``model=``. Each composed config goes through the same schema and semantic checks as on
+the command line. The stage functions are then called in this
 process. Each stage reuses its artifact when one exists for the same config (content
 ids), so a second ``reproduce`` recomputes nothing (evaluate-model re-derives its tables
 but writes nothing new).
@@ -116,6 +119,16 @@ def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     return result
 
 
+def track_overrides(exp: Any, path: str, controller: str, model: str) -> list[str]:
+    """The overrides of one study track run (``exp``: the experiment config), in order:
+    ``experiment.track``, ``controller=``, ``path=``, the path's ``path_overrides``, the
+    (path, controller) pair's ``controller_overrides``, ``model=`` (later ones win)."""
+    per_path = list((exp.path_overrides or {}).get(path) or [])
+    per_pair = list(((exp.controller_overrides or {}).get(path) or {}).get(controller) or [])
+    return [*exp.track, f"controller={controller}", f"path={path}", *per_path, *per_pair,
+            f"model={model}"]
+
+
 def _study_table(steps: list[Step]) -> Table:
     table = Table("Study steps", ["step", "artifact", "wall time (s)", "reused"], digits=1)
     for step in steps:
@@ -163,10 +176,8 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
         run_ids = []
         for path, controller in tracks:
-            extra = list((exp.path_overrides or {}).get(path, []))
             run(f"track {controller} {path}", "track",
-                [*exp.track, f"controller={controller}", f"path={path}", *extra,
-                 f"model={model}"])
+                track_overrides(exp, str(path), str(controller), str(model)))
             run_ids.append(steps[-1].result)
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
