@@ -17,4 +17,6 @@ run:
   max_time_factor: 3.0        # safety cap: stop after 3 T of control time [-]
   settle_tolerance: 0.001     # home-start paths: metrics start once |e| <= 1 mm [m] ...
   settle_time: 5.0            # ... or after 5 s, whichever comes first [s]
+  start_tolerance: 1.0e-6     # on_path start: corrected-model tip within 1 µm of P_d(0) [m] ...
+  start_iterations: 20        # ... in at most 20 corrected-target IK solves [-]
   workspace_check_step: 0.5   # IK reachability check of the path every 0.5 s [s] (0: off)

@@ -54,4 +54,9 @@ command_margin: 1.0e-6         # relative margin inside the position/velocity bo
 pinv:                          # unused by this kind
   gain: [2.0, 2.0, 2.0]
   dt: 0.2
-  damping: 0.0
+  damping: 5.0e-5
+  clip: true
+feedback: none                 # none (the paper) or tip: observer on the measured tip
+observer:                      # used with feedback: tip only
+  gain: 0.3                    # L [-]: d̂ += L (P_meas − P̃(θ_meas) − d̂) per measurement
+  period: 0.2                  # time between tip measurements [s] (multiple of Δt)

@@ -297,11 +297,26 @@ def check_controller(controller: Any) -> None:
     if controller.kind not in CONTROLLER_KINDS:
         _fail("controller.kind", f"unknown controller {controller.kind!r} "
                                  f"(known: {', '.join(CONTROLLER_KINDS)})")
+    from himpc_cli.control.config import FEEDBACK_KINDS
+
+    non_negative("controller.command_margin", controller.command_margin)
+    if controller.command_margin >= 1.0:
+        _fail("controller.command_margin", f"must be < 1, got {controller.command_margin!r}")
+    if controller.feedback not in FEEDBACK_KINDS:
+        _fail("controller.feedback", f"must be one of {', '.join(FEEDBACK_KINDS)}, got "
+                                     f"{controller.feedback!r}")
+    if controller.feedback != "none":
+        gain = _finite("controller.observer.gain", controller.observer.gain)
+        if not 0.0 < gain <= 1.0:
+            _fail("controller.observer.gain", f"must be in (0, 1], got {gain!r}")
+        positive("controller.observer.period", controller.observer.period)
+        dt = controller.pinv.dt if controller.kind == "pinv" else controller.primary.dt
+        ratio = controller.observer.period / dt if dt > 0 else math.nan
+        if not (round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio)):
+            _fail("controller.observer.period", f"must be a positive multiple of the control "
+                  f"period {dt!r} s, got {controller.observer.period!r}")
     if controller.kind in ("himpc", "primary"):
         check_mpc("controller.primary", controller.primary)
-        non_negative("controller.command_margin", controller.command_margin)
-        if controller.command_margin >= 1.0:
-            _fail("controller.command_margin", f"must be < 1, got {controller.command_margin!r}")
     if controller.kind == "himpc":
         check_mpc("controller.secondary", controller.secondary)
         for key in ("horizon", "dt"):
@@ -342,6 +357,8 @@ def check_track(cfg: Any) -> None:
         _fail("run.max_time_factor", f"must be >= 1, got {run.max_time_factor!r}")
     positive("run.settle_tolerance", run.settle_tolerance)
     non_negative("run.settle_time", run.settle_time)
+    positive("run.start_tolerance", run.start_tolerance)
+    positive_int("run.start_iterations", run.start_iterations)
     non_negative("run.workspace_check_step", run.workspace_check_step)
 
 

@@ -4,22 +4,27 @@ the pseudo-inverse baseline; plus the reference paths with MPC time dilation.
 Public API:
     PathConfig, PATH_PRESETS, make_path, ReferencePath, PathProgress   (paths.py)
     ControlModels, Bounds                  -- P̃, σ_P², Γ̃, σ_τ as SX Functions (models.py)
-    MPCConfig, MPCWeights, SolverConfig, HiMPCConfig, PinvConfig           (config.py)
+    MPCConfig, MPCWeights, SolverConfig, HiMPCConfig, PinvConfig,
+    ObserverConfig, FEEDBACK_KINDS                                         (config.py)
     PrimaryMPC (eq. 5), SecondaryMPC (eq. 6), MPCSolution        (primary.py, secondary.py)
     HiMPC, ControlState, ControlDecision, filter_command                   (himpc.py)
     PinvController                                                         (pinv.py)
+    TipDisturbanceObserver, make_observer          -- tip feedback        (feedback.py)
     LsqProblem, GaussNewtonSQP, NlpsolSolver                               (sqp.py)
 """
 
 from himpc_cli.control.config import (
+    FEEDBACK_KINDS,
     PATH_PRESETS,
     HiMPCConfig,
     MPCConfig,
     MPCWeights,
+    ObserverConfig,
     PathConfig,
     PinvConfig,
     SolverConfig,
 )
+from himpc_cli.control.feedback import TipDisturbanceObserver, make_observer
 from himpc_cli.control.himpc import ControlDecision, ControlState, HiMPC, filter_command
 from himpc_cli.control.models import Bounds, ControlModels
 from himpc_cli.control.paths import PathProgress, ReferencePath, approach_commands, make_path
@@ -29,6 +34,7 @@ from himpc_cli.control.secondary import SecondaryMPC
 from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver, SQPResult
 
 __all__ = [
+    "FEEDBACK_KINDS",
     "PATH_PRESETS",
     "Bounds",
     "ControlDecision",
@@ -42,6 +48,7 @@ __all__ = [
     "MPCSolution",
     "MPCWeights",
     "NlpsolSolver",
+    "ObserverConfig",
     "PathConfig",
     "PathProgress",
     "PinvConfig",
@@ -51,7 +58,9 @@ __all__ = [
     "SQPResult",
     "SecondaryMPC",
     "SolverConfig",
+    "TipDisturbanceObserver",
     "approach_commands",
     "filter_command",
+    "make_observer",
     "make_path",
 ]

@@ -126,8 +126,37 @@ class PinvConfig:
     """K, diagonal feedback gain on the tip error [1/s] (3 entries, or 1 for all)."""
     dt: float = 0.2
     """Control period [s]."""
-    damping: float = 0.0
-    """Damped least squares λ [m/rad] (0 = the plain Moore-Penrose pseudo-inverse)."""
+    damping: float = 5.0e-5
+    """Damped least squares λ [m/rad]: θ̇ = Jᵀ(JJᵀ + λ²I)⁻¹ (...) (0 = the plain
+    Moore-Penrose pseudo-inverse). 5e-5 m/rad (0.05 mm/rad) is below the smallest singular
+    value of J on the paper's circles (≥ 0.39 mm/rad: the step changes by < 2 %) but
+    comparable to the one of the straight home posture (≈ 0.07 mm/rad, the second-order
+    z direction), where the undamped pseudo-inverse asks for speeds beyond the bounds."""
+    clip: bool = True
+    """Project every command onto the position and velocity bounds with the MPCs' command
+    filter (``filter_command``, margin ``controller.command_margin``), as a classical
+    controller saturates its outputs; False sends the raw command (the paper's unbounded
+    baseline: the backend's check is then the only safety layer and rejects it)."""
+
+
+FEEDBACK_KINDS = ("none", "tip")
+"""``none``: the paper's controllers (model only); ``tip``: the output-disturbance
+observer on the measured tip corrects the model's prediction (``feedback.py``)."""
+
+
+@dataclass
+class ObserverConfig:
+    """Output-disturbance observer on the measured tip (``controller.feedback: tip``):
+    d̂ ← d̂ + L (P_meas − P̃(θ_meas) − d̂) once per tip measurement (``feedback.py``)."""
+
+    gain: float = 0.3
+    """L ∈ (0, 1] [-]: the share of the new residual taken per measurement. The estimate
+    error of a constant disturbance decays as (1 − L)^k after k measurements (time constant
+    −period / ln(1 − L), ≈ 0.56 s at 0.2 s), while measurement noise of std σ leaves a
+    std of σ √(L / (2 − L)) on d̂ (0.42 σ at L = 0.3)."""
+    period: float = 0.2
+    """Time between two tip measurements [s], a positive multiple of the control period
+    (0.2 s = one measurement per control step)."""
 
 
 @dataclass

@@ -1,11 +1,21 @@
 """Pseudo-inverse kinematic controller, the classical baseline (paper IV-B-3).
 
-    θ̇ = J⁺(θ) (Ṗ_d(τ) + K (P_d(τ) − P̃(θ))),   θ_cmd = θ + θ̇ Δt,   s = 1,
+    θ̇ = J⁺(θ) (Ṗ_d(τ) + K (P_d(τ) − d̂ − P̃(θ))),   θ_cmd = θ + θ̇ Δt,   s = 1,
 
 with J = ∂P̃/∂θ the Jacobian of the BNN-corrected kinematic model (CasADi derivative),
-J⁺ the Moore-Penrose pseudo-inverse (minimum-norm motor velocity; damped least squares
-Jᵀ(JJᵀ + λ²I)⁻¹ when ``damping`` λ > 0) and K a diagonal gain [1/s]. No bounds are
-imposed: the backend's own checks are the only safety layer.
+J⁺ the damped least-squares inverse Jᵀ(JJᵀ + λ²I)⁻¹ (``damping`` λ [m/rad]; λ = 0 is the
+Moore-Penrose pseudo-inverse, the minimum-norm motor velocity), K a diagonal gain [1/s]
+and d̂ the tip disturbance estimate of the observer (``feedback.py``; 0 without tip
+feedback). Near a singular posture (the straight home posture) the plain pseudo-inverse
+asks for speeds far beyond the bounds; the damping trades a small tracking bias in the
+weakly controllable directions for bounded steps.
+
+With ``clip`` (the default) the command is saturated like any classical controller's
+output, with the MPCs' command filter (``filter_command``: the position bounds and the
+velocity bounds relative to the previous command, shrunk by ``command_margin``), and
+``clamped`` says when it changed the command; without it the raw command is sent and the
+backend's check is the only safety layer. A non-finite velocity holds the previous
+command (source ``hold``, with the reason).
 """
 
 from __future__ import annotations
@@ -15,24 +25,33 @@ import time
 import numpy as np
 
 from himpc_cli.control.config import PinvConfig, diag_weight
-from himpc_cli.control.himpc import ControlDecision, ControlState
+from himpc_cli.control.feedback import TipDisturbanceObserver
+from himpc_cli.control.himpc import ControlDecision, ControlState, filter_command
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.paths import PathProgress
 
 
 class PinvController:
-    """θ̇ = J⁺(Ṗ_d + K (P_d − P̃)) at the measured θ (see module docstring)."""
+    """θ̇ = J⁺(Ṗ_d + K (P_d − d̂ − P̃)) at the measured θ (see module docstring)."""
 
-    def __init__(self, models: ControlModels, cfg: PinvConfig | None = None) -> None:
+    def __init__(self, models: ControlModels, cfg: PinvConfig | None = None,
+                 observer: TipDisturbanceObserver | None = None,
+                 command_margin: float = 1e-6) -> None:
         self.models = models
         self.cfg = cfg or PinvConfig()
         if not self.cfg.dt > 0.0 or self.cfg.damping < 0.0:
             raise ValueError("pinv dt must be > 0 and damping >= 0")
+        if not 0.0 <= command_margin < 1.0:
+            raise ValueError(f"command_margin must be in [0, 1), got {command_margin}")
         self.gain = diag_weight(self.cfg.gain, 3, "gain")
         self.dt = float(self.cfg.dt)
+        self.observer = observer
+        self.command_margin = float(command_margin)
 
     def reset(self) -> None:
-        """Stateless; present for interface symmetry."""
+        """Forget the disturbance estimate (the law itself is stateless)."""
+        if self.observer is not None:
+            self.observer.reset()
 
     def velocity(self, theta: np.ndarray, target: np.ndarray, target_velocity: np.ndarray
                  ) -> np.ndarray:
@@ -51,13 +70,32 @@ class PinvController:
         theta = np.asarray(state.theta, float)
         theta_prev = theta if state.theta_cmd is None else np.asarray(state.theta_cmd, float)
         target = progress.path.position(progress.tau)
-        theta_dot = self.velocity(theta, target, progress.path.velocity(progress.tau))
-        theta_cmd = theta + theta_dot * self.dt
+        extra: dict = {}
+        aim = target
+        if self.observer is not None:
+            d_hat = self.observer.update(state.tip, self.models.tip_numeric(theta)[0])
+            aim = target - d_hat
+            extra["disturbance"] = d_hat
+        theta_dot = self.velocity(theta, aim, progress.path.velocity(progress.tau))
+        b = self.models.bounds
+        if not np.all(np.isfinite(theta_dot)):
+            return ControlDecision(theta_cmd=theta_prev.copy(),
+                                   theta_dot_cmd=np.zeros_like(theta), s=1.0, source="hold",
+                                   reason="non-finite command from the pseudo-inverse",
+                                   reference=target, primary_status="pinv",
+                                   step_time=time.perf_counter() - start, **extra)
+        if self.cfg.clip:
+            theta_cmd, clamped = filter_command(theta, theta_dot, self.dt, theta_prev,
+                                                b.position, b.velocity, self.command_margin)
+        else:
+            theta_cmd, clamped = theta + theta_dot * self.dt, False
+        applied = (theta_cmd - theta) / self.dt if clamped else theta_dot
         tip, var = self.models.tip_numeric(theta_cmd)
-        tau, std = self.models.torque_numeric(theta, theta_dot)
+        tau, std = self.models.torque_numeric(theta, applied)
         elapsed = time.perf_counter() - start
         velocity_cmd = (theta_cmd - theta_prev) / self.dt
         return ControlDecision(theta_cmd=theta_cmd, theta_dot_cmd=velocity_cmd, s=1.0,
-                               source="pinv", reference=target, tip_pred=tip,
+                               source="pinv", clamped=clamped, reference=target, tip_pred=tip,
                                tip_std=np.sqrt(var), torque_pred=tau, torque_std=std,
-                               primary_status="pinv", primary_time=elapsed, step_time=elapsed)
+                               primary_status="pinv", primary_time=elapsed, step_time=elapsed,
+                               **extra)

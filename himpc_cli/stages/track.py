@@ -53,6 +53,7 @@ from himpc_cli.tracking.setup import (
     control_models,
     lineage_of,
     make_controller,
+    start_posture,
 )
 
 KIND = "runs"
@@ -131,6 +132,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     theta_start = check_workspace(path, robot, settings.workspace_check_step)
+    if path.cfg.start == "on_path":
+        theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     try:
         backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
                                int(cfg.seed))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from himpc_cli.control.config import HiMPCConfig, MPCConfig, PinvConfig
+from himpc_cli.control.config import HiMPCConfig, MPCConfig, ObserverConfig, PinvConfig
 
 CONTROLLER_KINDS = ("himpc", "primary", "pinv")
 """``himpc``: primary + secondary MPC (paper eq. 5 + 6); ``primary``: the primary MPC alone
@@ -20,7 +20,9 @@ class ControllerConfig:
 
     Only the settings of the chosen kind are used (and enter the run id): ``primary``,
     ``secondary`` and ``command_margin`` for ``himpc``; ``primary`` and
-    ``command_margin`` for ``primary``; ``pinv`` for ``pinv``.
+    ``command_margin`` for ``primary``; ``pinv`` and ``command_margin`` for ``pinv``;
+    ``feedback`` and ``observer`` for every kind, only when ``feedback`` is not ``none``
+    (so the paper's runs keep their ids).
     """
 
     kind: str = "himpc"
@@ -30,10 +32,17 @@ class ControllerConfig:
     secondary: MPCConfig = field(default_factory=MPCConfig)
     """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
     command_margin: float = 1e-6
-    """Relative margin kept inside the position and velocity bounds by the MPC command
-    filter [-]."""
+    """Relative margin kept inside the position and velocity bounds by the command filter
+    of the MPCs and of the clipping pseudo-inverse [-]."""
     pinv: PinvConfig = field(default_factory=PinvConfig)
-    """Pseudo-inverse controller: gain K [1/s], period [s], damping λ."""
+    """Pseudo-inverse controller: gain K [1/s], period [s], damping λ [m/rad], clipping."""
+    feedback: str = "none"
+    """``none`` (the paper: the controller sees the learned model only) or ``tip`` (beyond
+    the paper: an output-disturbance observer on the measured, noisy tip corrects the
+    model's prediction, P̃ + d̂ tracks P_d; ``control/feedback.py``)."""
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    """Tip disturbance observer of ``feedback: tip``: gain L [-] and measurement period
+    [s]."""
 
     @property
     def dt(self) -> float:
@@ -50,7 +59,9 @@ class ControllerConfig:
         """The part of ``as_dict`` (this config as a plain dict) the chosen kind uses."""
         keys = {"himpc": ("kind", "primary", "secondary", "command_margin"),
                 "primary": ("kind", "primary", "command_margin"),
-                "pinv": ("kind", "pinv")}[self.kind]
+                "pinv": ("kind", "pinv", "command_margin")}[self.kind]
+        if self.feedback != "none":
+            keys = (*keys, "feedback", "observer")
         return {k: as_dict[k] for k in keys}
 
 
@@ -70,6 +81,11 @@ class TrackSettings:
     settle_time: float = 5.0
     """... or after this much control time [s], whichever comes first (the initial
     positioning from home is excluded, as in the paper's Tables II and V)."""
+    start_tolerance: float = 1.0e-6
+    """``on_path`` paths: the start posture is iterated until the BNN-corrected tip
+    P̃(θ_start) is within this distance of P_d(0) [m] (see ``tracking/setup.py``)."""
+    start_iterations: int = 20
+    """... in at most this many corrected-target IK solves [-]; not converged is an error."""
     workspace_check_step: float = 0.5
     """Before running, the reference is checked every this many seconds of path time
     for reachability by the approximate model's IK within the motor bounds [s]; an

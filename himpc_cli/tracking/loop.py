@@ -1,12 +1,15 @@
 """The closed loop of a tracking run at the controller's period Δt.
 
 1. ``backend.reset()``: the robot at rest in the straight home configuration θ = 0.
-2. Approach (paths with ``start: on_path`` only): motor commands from home to the
-   approximate-model IK solution of P_d(0) with a quintic law at a fraction of the
-   velocity bounds (``approach_commands``); logged with phase ``approach``, excluded from
-   every metric. Paths with ``start: home`` skip it: the initial positioning is part of
-   the run (the metrics window excludes it, see ``metrics.py``).
-3. Tracking: every Δt the controller gets the measured state and the previous accepted
+2. Approach (paths with ``start: on_path`` only): motor commands from home to the start
+   posture ``theta_start`` (``setup.start_posture``: the BNN-corrected tip on P_d(0), in
+   the posture family of the data; its residual |P̃(θ_start) − P_d(0)| is logged as the
+   ``start`` event and ``RunRecord.start_residual``) with a quintic law at a fraction of
+   the velocity bounds (``approach_commands``); logged with phase ``approach``, excluded
+   from every metric. Paths with ``start: home`` skip it: the initial positioning is part
+   of the run (the metrics window excludes it, see ``metrics.py``).
+3. Tracking: every Δt the controller gets the measured state (motor positions and
+   velocities, and the measured tip for tip feedback) and the previous accepted
    command, returns ``theta_cmd`` and s; the backend runs one period towards
    ``theta_cmd``; then the path time advances, τ ← min(T, τ + s Δt) (``PathProgress``).
    The run ends when τ reaches T (T_act = the control time then) or at the safety cap of
@@ -46,7 +49,8 @@ from himpc_cli.tracking.setup import Controller
 
 VECTOR_KEYS = ("reference", "target", "tip_true", "tip", "pred_tip", "pred_sigma", "plan_tip",
                "plan_sigma", "theta", "theta_dot", "theta_cmd", "theta_dot_cmd", "tau_true",
-               "tau", "tau_pred", "sigma_tau", "plan_tau", "plan_sigma_tau", "slack")
+               "tau", "tau_pred", "sigma_tau", "plan_tau", "plan_sigma_tau", "slack",
+               "disturbance")
 """Per-step vectors of a ``RunRecord`` (3 for tip quantities, n for motor quantities)."""
 
 
@@ -70,6 +74,8 @@ class RunRecord:
     """Why the run ended, in words."""
     wall_time: float = float("nan")
     """Wall-clock duration of the loop [s]."""
+    start_residual: float | None = None
+    """``on_path`` paths: |P̃(θ_start) − P_d(0)| of the start posture [m] (None from home)."""
 
     def column(self, key: str, phase: str | None = "track") -> np.ndarray:
         """One field over the steps of ``phase`` (None: all): (M,) or (M, k)."""
@@ -96,7 +102,8 @@ def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str,
     nan3, nan_n = np.full(3, np.nan), np.full(n, np.nan)
     if d is None:
         return {"target": nan3, "plan_tip": nan3, "plan_sigma": nan3, "plan_tau": nan_n,
-                "plan_sigma_tau": nan_n, "slack": nan_n, "source": phase, "clamped": False,
+                "plan_sigma_tau": nan_n, "slack": nan_n, "disturbance": nan3,
+                "source": phase, "clamped": False, "reason": "",
                 "primary_status": "", "primary_time": math.nan, "primary_iterations": 0,
                 "secondary_status": "", "secondary_time": math.nan, "secondary_iterations": 0,
                 "tip_deviation": math.nan, "step_time": math.nan}
@@ -107,7 +114,8 @@ def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str,
     return {"target": vec(d.reference, nan3), "plan_tip": vec(d.tip_pred, nan3),
             "plan_sigma": vec(d.tip_std, nan3), "plan_tau": vec(d.torque_pred, nan_n),
             "plan_sigma_tau": vec(d.torque_std, nan_n), "slack": vec(d.slack, nan_n),
-            "source": d.source, "clamped": bool(d.clamped),
+            "disturbance": vec(d.disturbance, nan3),
+            "source": d.source, "clamped": bool(d.clamped), "reason": d.reason,
             "primary_status": d.primary_status, "primary_time": d.primary_time,
             "primary_iterations": d.primary_iterations,
             "secondary_status": d.secondary_status, "secondary_time": d.secondary_time,
@@ -155,6 +163,10 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
     if path.cfg.start == "on_path":
         record.event("phase", step, obs.time, "approach: home to the first point of the path")
         first = path.position(0.0)
+        record.start_residual = float(np.linalg.norm(
+            models.tip_numeric(np.asarray(theta_start, float))[0] - first))
+        record.event("start", step, obs.time, "start posture: BNN-corrected tip "
+                     f"{record.start_residual * 1e3:.4g} mm from the first point of the path")
         plan = approach_commands(obs.theta, theta_start, dt, models.bounds.velocity,
                                  settings.approach_speed)
         t_end = len(plan) * dt

@@ -88,6 +88,8 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
         "controller": kind, "completed": record.completed, "stop_reason": record.stop_reason,
         "T": record.duration, "T_act": record.t_act, "dt": record.dt,
         "n_steps": len(t), "n_approach_steps": len(record.column("t", "approach")),
+        "start_residual_mm": None if record.start_residual is None
+        else record.start_residual * MM,
         "error_window": {"first_step": first, "start_time": float(t[first]) if first < len(t)
                          else None, "n_steps": len(t) - first,
                          "rule": "all tracking steps" if start != "home" else

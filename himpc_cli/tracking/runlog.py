@@ -9,15 +9,18 @@ time since tracking started [s], negative during the approach):
 * ``/tip``: ``true`` (noiseless) and ``measured`` (noisy) tip [m], ``error`` = true −
   reference [m];
 * ``/prediction``: BNN tip P̃(θ) and ``sigma`` σ_P(θ) at the measured θ [m]; the plan's
-  prediction at the commanded θ (``plan_tip``, ``plan_sigma``) [m];
+  prediction at the commanded θ (``plan_tip``, ``plan_sigma``) [m]; the tip disturbance
+  estimate d̂ of tip feedback (``disturbance``, null without it) [m];
 * ``/motors``: measured ``theta`` [rad], ``theta_dot`` [rad/s], accepted command
   ``theta_cmd`` [rad] and its velocity ``theta_dot_cmd`` [rad/s], ``rejected`` flag;
 * ``/torques``: ``actual`` (noiseless) and ``measured`` torques, BNN ``predicted`` Γ̃ and
   ``sigma`` σ_τ at the measured (θ, θ̇), the plan's values and the slack ρ [N·m];
 * ``/mpc``: ``source`` of the applied plan (secondary, primary, shifted_plan, hold, pinv),
-  ``clamped``, and per MPC ``status``, ``solve_time`` [s], ``iterations``; the task
-  deviation of the secondary [m] and the whole step's time [s];
-* ``/events``: ``kind`` (phase, command_rejected, safety_cap, finished) and ``message``.
+  ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status``,
+  ``solve_time`` [s], ``iterations``; the task deviation of the secondary [m] and the
+  whole step's time [s];
+* ``/events``: ``kind`` (phase, start, command_rejected, safety_cap, finished) and
+  ``message``.
 
 Vectors of 3 are ``{"x", "y", "z"}`` objects, motor vectors arrays in motor order. NaN
 (no value, e.g. no plan during the approach) is written as ``null`` so strict JSON
@@ -45,13 +48,15 @@ COMMON = {"step": {"type": "integer"}, "phase": {"type": "string"}, "t": NUM}
 CHANNELS: dict[str, dict[str, Any]] = {
     "/reference": {"tau": NUM, "s": NUM, "reference": POINT, "target": POINT},
     "/tip": {"true": POINT, "measured": POINT, "error": POINT},
-    "/prediction": {"tip": POINT, "sigma": POINT, "plan_tip": POINT, "plan_sigma": POINT},
+    "/prediction": {"tip": POINT, "sigma": POINT, "plan_tip": POINT, "plan_sigma": POINT,
+                    "disturbance": POINT},
     "/motors": {"theta": ARRAY, "theta_dot": ARRAY, "theta_cmd": ARRAY, "theta_dot_cmd": ARRAY,
                 "rejected": {"type": "boolean"}},
     "/torques": {"actual": ARRAY, "measured": ARRAY, "predicted": ARRAY, "sigma": ARRAY,
                  "plan_predicted": ARRAY, "plan_sigma": ARRAY, "slack": ARRAY},
     "/mpc": {"source": {"type": "string"}, "clamped": {"type": "boolean"},
-             "primary": {"type": "object"}, "secondary": {"type": "object"},
+             "reason": {"type": "string"}, "primary": {"type": "object"},
+             "secondary": {"type": "object"},
              "tip_deviation": NUM, "step_time": NUM},
 }
 """Per-step channels and the fields of their messages (besides ``COMMON``)."""
@@ -83,7 +88,8 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
                  "error": _point(row["tip_true"] - row["reference"])},
         "/prediction": {"tip": _point(row["pred_tip"]), "sigma": _point(row["pred_sigma"]),
                         "plan_tip": _point(row["plan_tip"]),
-                        "plan_sigma": _point(row["plan_sigma"])},
+                        "plan_sigma": _point(row["plan_sigma"]),
+                        "disturbance": _point(row["disturbance"])},
         "/motors": {"theta": _array(row["theta"]), "theta_dot": _array(row["theta_dot"]),
                     "theta_cmd": _array(row["theta_cmd"]),
                     "theta_dot_cmd": _array(row["theta_dot_cmd"]),
@@ -93,6 +99,7 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
                      "plan_predicted": _array(row["plan_tau"]),
                      "plan_sigma": _array(row["plan_sigma_tau"]), "slack": _array(row["slack"])},
         "/mpc": {"source": str(row["source"]), "clamped": bool(row["clamped"]),
+                 "reason": str(row["reason"]),
                  "primary": {"status": str(row["primary_status"]),
                              "solve_time": _num(row["primary_time"]),
                              "iterations": int(row["primary_iterations"])},

@@ -1,5 +1,6 @@
 """Everything a tracking run is built from: the model's lineage (robot, noise), the
-learned models as CasADi Functions, the controller, and the workspace check of the path.
+learned models as CasADi Functions, the controller, the workspace check of the path and
+the start posture of ``on_path`` paths.
 
 The robot and the measurement noise of the simulation are the ones the model's training
 data was collected with (``model.manifest['dataset_config']``, written by ``train-bnn``
@@ -17,13 +18,13 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli.backends.config import NoiseConfig
-from himpc_cli.control import ControlModels, HiMPC, PinvController, ReferencePath
+from himpc_cli.control import ControlModels, HiMPC, PinvController, ReferencePath, make_observer
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import LearnedModel
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
-from himpc_cli.tracking.config import ControllerConfig
+from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 
 Controller = HiMPC | PinvController
 
@@ -99,12 +100,14 @@ def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
 
 
 def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
-    """Hi-MPC, the primary MPC alone, or the pseudo-inverse controller."""
+    """Hi-MPC, the primary MPC alone, or the pseudo-inverse controller, with the tip
+    disturbance observer when ``cfg.feedback`` is ``tip``."""
     check_motor_weights(cfg, models.n)
     try:
+        observer = make_observer(cfg.feedback, cfg.observer, cfg.dt)
         if cfg.kind == "pinv":
-            return PinvController(models, cfg.pinv)
-        return HiMPC(models, cfg.himpc_config())
+            return PinvController(models, cfg.pinv, observer, cfg.command_margin)
+        return HiMPC(models, cfg.himpc_config(), observer)
     except ValueError as exc:
         raise UserError(f"controller: {exc}") from None
 
@@ -132,3 +135,39 @@ def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.n
     assert first is not None
     return first
 
+
+
+def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
+                  theta_guess: np.ndarray, settings: TrackSettings) -> tuple[np.ndarray, float]:
+    """The posture θ_start (n,) [rad] an ``on_path`` run starts tracking from, and its
+    residual |P̃(θ_start) − P_d(0)| [m].
+
+    The BNN-corrected tip P̃ = P_app + P_err is put on P_d(0) with a posture of the family
+    the training data was collected in (posture-optimal IK of the approximate model,
+    ``PostureIK``): the IK target is corrected until the corrected tip is on the path,
+
+        θ ← IK_app(target),   target ← target + (P_d(0) − P̃(θ)),   from target = P_d(0),
+
+    warm-started from ``theta_guess`` (the approximate IK of P_d(0)), until the residual
+    is below ``settings.start_tolerance``. ``UserError`` if a corrected target is out of
+    reach or the iteration does not converge in ``settings.start_iterations`` solves."""
+    goal = path.position(0.0)
+    ik = PostureIK(robot.approx, robot.position_bounds, active_motors=robot.cfg.active_motors)
+    theta = np.asarray(theta_guess, float)
+    target = goal.copy()
+    residual = np.inf
+    for _ in range(settings.start_iterations):
+        try:
+            theta, _ = ik.solve(target, theta)
+        except UnreachableTargetError as exc:
+            mm = ", ".join(f"{v * 1e3:.2f}" for v in target)
+            raise UserError(f"path: start posture: the corrected IK target ({mm}) mm is out of "
+                            f"reach of the approximate model ({exc}); nothing was run") from None
+        error = goal - models.tip_numeric(theta)[0]
+        residual = float(np.linalg.norm(error))
+        if residual <= settings.start_tolerance:
+            return theta, residual
+        target = target + error
+    raise UserError(f"path: start posture: the BNN-corrected tip is still {residual * 1e3:.3g} "
+                    f"mm from the first point after {settings.start_iterations} corrected IK "
+                    f"solves (run.start_iterations, run.start_tolerance); nothing was run")

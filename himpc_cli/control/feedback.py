@@ -1,0 +1,75 @@
+"""Tip feedback beyond the paper: an output-disturbance observer on the measured tip.
+
+The controllers of the paper act on the learned model alone: the true tip is
+P(θ) = P̃(θ) + d with d the model's error there, which they never see. With a tip sensor
+(noisy measurement P_meas [m] of the true tip) the model's error at the measured θ is
+estimated as a slowly varying output disturbance,
+
+    d̂ ← d̂ + L (P_meas − P̃(θ_meas) − d̂)        once per tip measurement,
+
+a first-order low-pass (exponential moving average) of the residual with gain L ∈ (0, 1];
+d̂ = 0 before the first measurement. The controllers then track with the corrected
+prediction P̃(θ) + d̂, i.e. the primary MPC's reference becomes P_d − d̂ (the secondary's
+task equality is relative to the primary's plan, so it carries over) and the
+pseudo-inverse's tip error P_d − d̂ − P̃(θ).
+
+Measurements arrive every ``period`` s, a multiple m of the control period Δt: the
+observer updates at control steps 0, m, 2m, ... and holds d̂ in between.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from himpc_cli.control.config import FEEDBACK_KINDS, ObserverConfig
+
+
+class TipDisturbanceObserver:
+    """d̂ [m] (3,) from measured tips, updated every ``period / dt`` control steps."""
+
+    def __init__(self, cfg: ObserverConfig, dt: float) -> None:
+        if not 0.0 < cfg.gain <= 1.0:
+            raise ValueError(f"observer gain must be in (0, 1], got {cfg.gain}")
+        if not (dt > 0.0 and cfg.period > 0.0):
+            raise ValueError("observer period and control period must be > 0")
+        ratio = cfg.period / dt
+        every = int(round(ratio))
+        if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
+            raise ValueError(f"observer period {cfg.period:g} s must be a positive multiple "
+                             f"of the control period {dt:g} s")
+        self.gain = float(cfg.gain)
+        self.every = every
+        """Control steps per tip measurement [-]."""
+        self.reset()
+
+    def reset(self) -> None:
+        """d̂ = 0, next control step takes a measurement."""
+        self.estimate = np.zeros(3)
+        """d̂ [m] (3,)."""
+        self._step = 0
+
+    def update(self, tip_measured: np.ndarray | None, tip_model: np.ndarray) -> np.ndarray:
+        """One control step: if a measurement is due, fold in the residual
+        P_meas − P̃(θ_meas) [m] (3,) with gain L; return d̂ [m] (3,) (a copy).
+
+        ``ValueError`` when a measurement is due but ``tip_measured`` is missing or not
+        finite (the loop must pass the measured tip in ``ControlState.tip``)."""
+        if self._step % self.every == 0:
+            if tip_measured is None:
+                raise ValueError("tip feedback needs the measured tip (ControlState.tip)")
+            residual = np.asarray(tip_measured, float) - np.asarray(tip_model, float)
+            if residual.shape != (3,) or not np.all(np.isfinite(residual)):
+                raise ValueError(f"measured tip must be 3 finite values [m], got "
+                                 f"{np.asarray(tip_measured).tolist()}")
+            self.estimate = self.estimate + self.gain * (residual - self.estimate)
+        self._step += 1
+        return self.estimate.copy()
+
+
+def make_observer(feedback: str, cfg: ObserverConfig, dt: float
+                  ) -> TipDisturbanceObserver | None:
+    """The observer of ``feedback = tip``, None for ``none``; ``ValueError`` otherwise."""
+    if feedback not in FEEDBACK_KINDS:
+        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK_KINDS)}, got "
+                         f"{feedback!r}")
+    return TipDisturbanceObserver(cfg, dt) if feedback == "tip" else None
