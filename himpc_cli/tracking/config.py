@@ -85,7 +85,8 @@ class TrackSettings:
     """``on_path`` paths: the start posture is iterated until the BNN-corrected tip
     P̃(θ_start) is within this distance of P_d(0) [m] (see ``tracking/setup.py``)."""
     start_iterations: int = 20
-    """... in at most this many corrected-target IK solves [-]; not converged is an error."""
+    """... in at most this many Newton steps on the IK target [-]; not converged is an
+    error."""
     workspace_check_step: float = 0.5
     """Before running, the reference is checked every this many seconds of path time
     for reachability by the approximate model's IK within the motor bounds [s]; an

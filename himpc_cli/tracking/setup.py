@@ -144,30 +144,40 @@ def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
 
     The BNN-corrected tip P̃ = P_app + P_err is put on P_d(0) with a posture of the family
     the training data was collected in (posture-optimal IK of the approximate model,
-    ``PostureIK``): the IK target is corrected until the corrected tip is on the path,
-
-        θ ← IK_app(target),   target ← target + (P_d(0) − P̃(θ)),   from target = P_d(0),
-
-    warm-started from ``theta_guess`` (the approximate IK of P_d(0)), until the residual
-    is below ``settings.start_tolerance``. ``UserError`` if a corrected target is out of
-    reach or the iteration does not converge in ``settings.start_iterations`` solves."""
+    ``PostureIK``), by correcting the IK target t: solve F(t) = P̃(IK_app(t)) − P_d(0) = 0
+    from t = P_d(0), warm-started from ``theta_guess`` (the approximate IK of P_d(0)).
+    Newton steps t ← t − J_F⁻¹ F with J_F by forward differences (3 more IK solves; the
+    plain fixed point t ← t − F converges too, but only linearly, at a rate of 0.2-0.7 on
+    the paper's circle), until |F| ≤ ``settings.start_tolerance``. ``UserError`` if a
+    corrected target is out of reach or it does not converge in
+    ``settings.start_iterations`` Newton steps."""
     goal = path.position(0.0)
     ik = PostureIK(robot.approx, robot.position_bounds, active_motors=robot.cfg.active_motors)
-    theta = np.asarray(theta_guess, float)
-    target = goal.copy()
-    residual = np.inf
-    for _ in range(settings.start_iterations):
+    step = 1e-6  # forward-difference step of the target [m], 1000x the IK tolerance
+
+    def residual_at(target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         try:
-            theta, _ = ik.solve(target, theta)
+            theta, _ = ik.solve(target, start)
         except UnreachableTargetError as exc:
             mm = ", ".join(f"{v * 1e3:.2f}" for v in target)
             raise UserError(f"path: start posture: the corrected IK target ({mm}) mm is out of "
                             f"reach of the approximate model ({exc}); nothing was run") from None
-        error = goal - models.tip_numeric(theta)[0]
-        residual = float(np.linalg.norm(error))
-        if residual <= settings.start_tolerance:
-            return theta, residual
-        target = target + error
-    raise UserError(f"path: start posture: the BNN-corrected tip is still {residual * 1e3:.3g} "
-                    f"mm from the first point after {settings.start_iterations} corrected IK "
-                    f"solves (run.start_iterations, run.start_tolerance); nothing was run")
+        return theta, models.tip_numeric(theta)[0] - goal
+
+    target = goal.copy()
+    theta = np.asarray(theta_guess, float)
+    error = np.full(3, np.inf)
+    for _ in range(settings.start_iterations):
+        theta, error = residual_at(target, theta)
+        if np.linalg.norm(error) <= settings.start_tolerance:
+            return theta, float(np.linalg.norm(error))
+        jac = np.column_stack([(residual_at(target + step * e, theta)[1] - error) / step
+                               for e in np.eye(3)])
+        try:
+            target = target - np.linalg.solve(jac, error)
+        except np.linalg.LinAlgError:
+            target = target - error
+    raise UserError(f"path: start posture: the BNN-corrected tip is still "
+                    f"{np.linalg.norm(error) * 1e3:.3g} mm from the first point after "
+                    f"{settings.start_iterations} corrected IK solves (run.start_iterations, "
+                    f"run.start_tolerance); nothing was run")
