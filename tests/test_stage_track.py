@@ -29,7 +29,7 @@ from himpc_cli.config.schema import TrackStageConfig
 from himpc_cli.control.config import PATH_PRESETS, PathConfig
 from himpc_cli.hydra_bridge import StageSpec, compose_config, run_hydra, split_hydra
 from himpc_cli.store import ArtifactStore
-from himpc_cli.tracking.config import ControllerConfig
+from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 from himpc_cli.tracking.runlog import CHANNELS, EVENTS
 
 SHORT = ["path.duration=6"]
@@ -94,6 +94,7 @@ def _job(*overrides: str) -> TrackStageConfig:
 def test_default_groups_equal_schema_defaults() -> None:
     cfg = _job()
     assert cfg.controller == ControllerConfig()
+    assert cfg.run == TrackSettings()
     assert cfg.path == PathConfig() == PATH_PRESETS["circle"]
     assert _job("controller=primary").controller == ControllerConfig(kind="primary")
     assert _job("controller=pinv").controller == ControllerConfig(kind="pinv")
@@ -151,6 +152,12 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
         assert image.ndim == 3 and image.shape[0] > 200
     config = OmegaConf.load(folder / "config.yaml")
     assert config.controller.kind == "himpc" and config.path.duration == 6.0
+    # the start posture puts the BNN-corrected tip on the first point of the path
+    assert m["start_residual_mm"] < 0.05
+    assert "start" in kinds
+    # no tip feedback by default: no disturbance estimate
+    assert all(all(v is None for v in msg["disturbance"].values())
+               for msg in log["/prediction"])
 
 
 def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
@@ -163,6 +170,7 @@ def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> N
     assert (folder / "log.mcap").stat().st_mtime_ns == before
     # a setting the chosen kind does not use does not change the id
     assert last_line(track(root, "controller.pinv.damping=0.1")) == folder.name
+    assert last_line(track(root, "controller.observer.gain=0.9")) == folder.name
 
 
 def test_stage_returns_mean_error_to_hydra(root: Path, himpc_run: tuple[Path, Result]) -> None:
@@ -192,6 +200,39 @@ def test_pinv_runs(root: Path) -> None:
     assert m["controller"] == "pinv" and m["completed"] and m["s_mean"] == 1.0
     assert m["T_act"] == pytest.approx(6.0)
     assert set(m["sources"]) == {"pinv"}
+    assert m["rejected_commands"] == 0  # damped and clipped into the bounds
+    clamped = [msg["clamped"] for msg in read_log(folder)["/mpc"] if msg["phase"] == "track"]
+    assert sum(clamped) == m["clamped"]
+
+
+def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
+    folder = run_dir(root, track(root, "controller.feedback=tip"))
+    assert folder.name != himpc_run[0].name
+    m = metrics_of(folder)
+    assert m["completed"] and m["rejected_commands"] == 0
+    log = read_log(folder)
+    est = np.array([[msg["disturbance"][a] for a in "xyz"] for msg in log["/prediction"]
+                    if msg["phase"] == "track"], dtype=float)
+    assert np.all(np.isfinite(est)) and np.abs(est).max() > 0.0
+    assert all(v is None for msg in log["/prediction"] if msg["phase"] == "approach"
+               for v in msg["disturbance"].values())
+
+
+def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path) -> None:
+    """The same run from scratch in two stores: identical metrics (but the wall-clock
+    timings) and identical logged trajectories."""
+    results = []
+    for name in ("a", "b"):
+        copy = tmp_path / name
+        for kind in ("datasets", "models"):
+            shutil.copytree(root / kind, copy / kind)
+        folder = run_dir(copy, himpc("track", "path.duration=4", f"paths.root={copy}"))
+        m = metrics_of(folder)
+        for key in ("wall_time_s", "solve_time"):
+            m.pop(key)
+        motors = [msg["theta_cmd"] for msg in read_log(folder)["/motors"]]
+        results.append((folder.name, m, motors))
+    assert results[0] == results[1]
 
 
 def test_safety_cap_stops_with_message(root: Path) -> None:
@@ -215,6 +256,10 @@ def test_safety_cap_stops_with_message(root: Path) -> None:
      ["controller.secondary.weights.torque", "needs 1 or 5 entries"]),
     (["controller.pinv.gain=[1,2]", "controller=pinv"], ["controller.pinv.gain"]),
     (["controller.secondary.horizon=5"], ["controller.secondary.horizon", "must equal"]),
+    (["controller.feedback=camera"], ["controller.feedback", "none, tip"]),
+    (["controller.feedback=tip", "controller.observer.period=0.3"],
+     ["controller.observer.period", "multiple of the control period"]),
+    (["controller.feedback=tip", "controller.observer.gain=0"], ["controller.observer.gain"]),
     (["path.size=0.05"], ["path:", "outside the workspace", "nothing was run"]),
     (["model=md-000000000000"], ["no model 'md-000000000000'"]),
 ])
