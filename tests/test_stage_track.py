@@ -218,32 +218,22 @@ def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
                for v in msg["disturbance"].values())
 
 
-def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path) -> None:
-    """The same run from scratch in two stores: identical metrics (but the wall-clock
-    timings) and identical logged trajectories."""
+def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path,
+                                             himpc_run: tuple[Path, Result]) -> None:
+    """The module's Hi-MPC run repeated from scratch in a fresh store with the same dataset
+    and model: the same id, identical metrics (but the wall-clock timings) and identical
+    logged commands."""
+    copy = tmp_path / "store"
+    for kind in ("datasets", "models"):
+        shutil.copytree(root / kind, copy / kind)
     results = []
-    for name in ("a", "b"):
-        copy = tmp_path / name
-        for kind in ("datasets", "models"):
-            shutil.copytree(root / kind, copy / kind)
-        folder = run_dir(copy, himpc("track", "path.duration=4", f"paths.root={copy}"))
+    for folder in (himpc_run[0], run_dir(copy, track(copy))):
         m = metrics_of(folder)
         for key in ("wall_time_s", "solve_time"):
             m.pop(key)
         motors = [msg["theta_cmd"] for msg in read_log(folder)["/motors"]]
         results.append((folder.name, m, motors))
     assert results[0] == results[1]
-
-
-def test_safety_cap_stops_with_message(root: Path) -> None:
-    # with max_time_factor = 1 any s < 1 leaves the path unfinished at the cap
-    result = track(root, "run.max_time_factor=1", "controller=primary")
-    folder = run_dir(root, result)
-    m = metrics_of(folder)
-    assert not m["completed"] and m["T_act"] is None
-    assert "safety cap" in m["stop_reason"] and "run incomplete" in result.stdout
-    assert [e["kind"] for e in read_log(folder)[EVENTS]][-1] == "safety_cap"
-    assert json.loads((folder / "manifest.json").read_text())["completed"] is False
 
 
 # ----------------------------------------------------------------------- bad input

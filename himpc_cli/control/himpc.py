@@ -258,7 +258,7 @@ class HiMPC:
             theta_cmd, clamped = filter_command(theta0, plan.theta_dot[age], self.dt,
                                                 theta_prev, b.position, b.velocity,
                                                 self.cfg.command_margin)
-            self._plan, self._plan_s, self._plan_age = plan, np.asarray(plan_s, float), age
+            self._plan, self._plan_s, self._plan_age = plan, np.array(plan_s, float), age
             decision_kw.update(tip_pred=plan.tip[age], tip_std=np.sqrt(plan.tip_var[age]),
                                torque_pred=plan.torque[age], torque_std=plan.torque_std[age],
                                slack=plan.rho[age])
