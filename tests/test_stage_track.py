@@ -210,6 +210,8 @@ def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     assert folder.name != himpc_run[0].name
     m = metrics_of(folder)
     assert m["completed"] and m["rejected_commands"] == 0
+    assert m["feedback"] == "tip" and metrics_of(himpc_run[0])["feedback"] == "none"
+    assert json.loads((folder / "manifest.json").read_text())["feedback"] == "tip"
     log = read_log(folder)
     est = np.array([[msg["disturbance"][a] for a in "xyz"] for msg in log["/prediction"]
                     if msg["phase"] == "track"], dtype=float)

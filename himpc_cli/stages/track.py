@@ -146,14 +146,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         backend.close()
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
+    metrics["feedback"] = controller_cfg.feedback
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,
                 "completed": str(record.completed).lower(), "stop_reason": record.stop_reason}
     manifest = {
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
-        "controller": controller_cfg.kind, "path": plain["path"],
-        "completed": record.completed, "stop_reason": record.stop_reason,
+        "controller": controller_cfg.kind, "feedback": controller_cfg.feedback,
+        "path": plain["path"], "completed": record.completed, "stop_reason": record.stop_reason,
         "primary_metric": {"err_norm_mean_mm": primary_metric(metrics)},
         "config": identity,
     }

@@ -3,6 +3,7 @@
 Definitions (SI in the record, mm / ms in the metrics where named):
 
 * **Steps**: only the tracking phase counts; the approach of ``on_path`` paths never does.
+* **Start residual** (``on_path`` paths): |P̃(θ_start) − P_d(0)| of the start posture [mm].
 * **Error window**: tip errors e = P_true − P_d(τ) (noiseless tip, reference at the
   step's advanced path time). For paths started on the path, every tracking step. For
   paths started from home, the initial positioning is excluded (as the paper does for
@@ -196,6 +197,9 @@ def summary_table(m: dict[str, Any]) -> Table:
     table.rows += [
         ["outcome", "completed" if m["completed"] else "STOPPED: " + m["stop_reason"]],
         ["mean ‖e‖ (mm, error window)", m["err_norm_mean_mm"]],
+        ["tip feedback", str(m.get("feedback", "none"))],
+        ["start posture |P̃ − P_d(0)| (mm)", "–" if m.get("start_residual_mm") is None
+         else f"{m['start_residual_mm']:.2g}"],
         ["mean σ_P x, y, z (mm)", ", ".join(f"{v:.4f}" for v in m["sigma_p_mean_mm"].values())],
         ["mean ‖σ_P‖ (mm)", m["sigma_p_norm_mean_mm"]],
         ["mean ‖σ_τ‖ (N·m)", m["sigma_tau_norm_mean"]],
