@@ -71,6 +71,7 @@ from himpc_cli.tracking.setup import (
     control_models,
     lineage_of,
     make_controller,
+    start_posture,
 )
 
 KIND = "runs"
@@ -185,6 +186,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     theta_start = check_workspace(path, robot, settings.workspace_check_step)
+    if path.cfg.start == "on_path":
+        theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     try:
         backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
                                int(cfg.seed))
@@ -197,14 +200,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         backend.close()
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
+    metrics["feedback"] = controller_cfg.feedback
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,
                 "completed": str(record.completed).lower(), "stop_reason": record.stop_reason}
     manifest = {
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
-        "controller": controller_cfg.kind, "path": plain["path"],
-        "completed": record.completed, "stop_reason": record.stop_reason,
+        "controller": controller_cfg.kind, "feedback": controller_cfg.feedback,
+        "path": plain["path"], "completed": record.completed, "stop_reason": record.stop_reason,
         "primary_metric": {"err_norm_mean_mm": primary_metric(metrics),
                            "objective": objective(metrics)},
         "config": identity,

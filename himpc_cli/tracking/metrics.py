@@ -3,6 +3,7 @@
 Definitions (SI in the record, mm / ms in the metrics where named):
 
 * **Steps**: only the tracking phase counts; the approach of ``on_path`` paths never does.
+* **Start residual** (``on_path`` paths): |P̃(θ_start) − P_d(0)| of the start posture [mm].
 * **Error window**: tip errors e = P_true − P_d(τ) (noiseless tip, reference at the
   step's advanced path time). For paths started on the path, every tracking step. For
   paths started from home, the initial positioning is excluded (as the paper does for
@@ -188,6 +189,8 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
         "T": record.duration, "T_act": record.t_act, "dt": record.dt,
         "path_time_end": float(path_time[-1]) if len(path_time) else 0.0,
         "n_steps": len(t), "n_approach_steps": len(record.column("t", "approach")),
+        "start_residual_mm": None if record.start_residual is None
+        else record.start_residual * MM,
         "error_window": {"first_step": first, "start_time": float(t[first]) if first < len(t)
                          else None, "n_steps": len(t) - first,
                          "rule": "all tracking steps" if start != "home" else
@@ -327,6 +330,9 @@ def summary_table(m: dict[str, Any]) -> Table:
     table.rows += [
         ["outcome", "completed" if m["completed"] else "STOPPED: " + m["stop_reason"]],
         ["mean ‖e‖ (mm, error window)", m["err_norm_mean_mm"]],
+        ["tip feedback", str(m.get("feedback", "none"))],
+        ["start posture |P̃ − P_d(0)| (mm)", "–" if m.get("start_residual_mm") is None
+         else f"{m['start_residual_mm']:.2g}"],
         ["mean σ_P x, y, z (mm)", ", ".join(f"{v:.4f}" for v in m["sigma_p_mean_mm"].values())],
         ["mean ‖σ_P‖ (mm)", m["sigma_p_norm_mean_mm"]],
         ["mean ‖σ_τ‖ (N·m)", m["sigma_tau_norm_mean"]],
