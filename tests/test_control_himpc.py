@@ -55,8 +55,10 @@ def models(robot: RobotModel) -> ControlModels:
 
 
 def controller(models: ControlModels, observer: TipDisturbanceObserver | None = None) -> HiMPC:
-    mpc = MPCConfig(horizon=N, dt=DT, solver=SolverConfig(max_iterations=10))
-    return HiMPC(models, HiMPCConfig(primary=mpc, secondary=mpc), observer)
+    primary = MPCConfig(horizon=N, dt=DT,
+                        solver=SolverConfig(max_iterations=10, apply_unconverged=True))
+    secondary = MPCConfig(horizon=N, dt=DT, solver=SolverConfig(max_iterations=30))
+    return HiMPC(models, HiMPCConfig(primary=primary, secondary=secondary), observer)
 
 
 class Loop:
@@ -264,7 +266,7 @@ def test_feedback_shifts_the_primary_reference(models, monkeypatch) -> None:
         est = (1 - (1 - gain) ** (k + 1)) * d_true
         np.testing.assert_allclose(d.disturbance, est, rtol=1e-9)
         np.testing.assert_allclose(calls[-1][0], pd - est, atol=1e-15)
-        assert d.source == "secondary"
+        assert d.source == "secondary", d.secondary_status
     # the model tip of the plan tracks P_d − d̂, so the "true" tip P̃ + d tracks P_d
     np.testing.assert_allclose(d.tip_pred + d.disturbance, d.reference, atol=1e-4)
 

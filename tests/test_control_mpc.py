@@ -45,11 +45,12 @@ def models(robot: RobotModel):
 
 
 def cfg(**kw) -> MPCConfig:
-    """MPC settings of these tests: weights read in SI (their numbers were chosen so)."""
+    """MPC settings of these tests: the paper's cost (no ℓ1 slack term) with the weights
+    read in SI (their numbers were chosen so)."""
     from himpc_cli.control import MPCWeights
 
     solver = kw.pop("solver", SolverConfig(max_iterations=10))
-    weights = kw.pop("weights", MPCWeights(length_unit="m"))
+    weights = kw.pop("weights", MPCWeights(length_unit="m", slack_linear=[0.0]))
     return MPCConfig(horizon=N, solver=solver, weights=weights, **kw)
 
 
@@ -66,7 +67,7 @@ def test_problem_is_pure_sx_and_parametric(models) -> None:
     f = ca.Function("f", [pr.x, pr.p], [pr.r, pr.g])
     assert f.is_a("SXFunction")
     n = models.n
-    assert pr.n_params == n + 6 * N + 4 * n + 4 * n * n  # θ0, P_d, ΔP_d, linearisation
+    assert pr.n_params == n + 6 * N + N * (4 * n + 4 * n * n)  # θ0, P_d, ΔP_d, per-stage lin
     # the residual depends on the state and the reference parameters
     jac = ca.jacobian(pr.r, pr.p)
     dep = np.asarray(ca.DM(jac.sparsity(), 1)).any(axis=0)
@@ -75,6 +76,7 @@ def test_problem_is_pure_sx_and_parametric(models) -> None:
     rng = np.random.default_rng(0)
     x = rng.uniform(-0.05, 0.05, pr.nx)
     p = mpc.parameters(THETA_NOM, *static_target(models.robot, np.ones(5)), np.ones(n))
+    assert p.size == pr.n_params
     f1 = ca.Function("a", [pr.x, pr.p], [pr.jr, pr.jg])
     f2 = ca.Function("b", [pr.x, pr.p], [ca.jacobian(pr.r, pr.x), ca.jacobian(pr.g, pr.x)])
     for a, b in zip(f1(x, p), f2(x, p), strict=True):
@@ -114,6 +116,29 @@ def test_torque_tightening_is_active(robot) -> None:
     assert np.max(sol.rho) < 1e-5
 
 
+@pytest.mark.parametrize("slack_linear", [0.0, 1e9])
+def test_exact_slack_penalty_keeps_bounds_at_mm_weights(robot, slack_linear: float) -> None:
+    # At the paper's weights read in mm, tracking error is so expensive that the quadratic
+    # slack cost alone lets the soft torque bound give way; the ℓ1 term keeps it hard.
+    from himpc_cli.control import MPCWeights
+
+    c, sigma, tau_max = 0.5, 0.1, 1.0
+    bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
+    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
+    weights = MPCWeights(slack_linear=[slack_linear])  # length_unit mm (the default)
+    mpc = PrimaryMPC(models, cfg(dynamic_model="full", weights=weights,
+                                 solver=SolverConfig(max_iterations=30,
+                                                     apply_unconverged=True)))
+    pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))
+    sol = mpc.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    assert sol.success, sol.status
+    excess = np.max(np.abs(sol.torque) + 3 * sigma) - tau_max
+    if slack_linear == 0.0:
+        assert np.max(sol.rho) > 1e-3 and excess > 1e-3  # the soft bound gives way
+    else:
+        assert np.max(sol.rho) < 1e-9 and excess < 1e-6
+
+
 def test_secondary_keeps_task_and_reduces_variance(robot, models) -> None:
     # σ_P² ~ 1e-7 m² here: the paper's W_σP = 1e10 makes its cost ~1e-4, negligible next
     # to W_v; a larger weight makes the self-motion that lowers σ_P² visible.
@@ -121,7 +146,8 @@ def test_secondary_keeps_task_and_reduces_variance(robot, models) -> None:
 
     prim = PrimaryMPC(models, cfg())
     sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=30),
-                                   weights=MPCWeights(length_unit="m", variance=1e13)))
+                                   weights=MPCWeights(length_unit="m", variance=1e13,
+                                                      slack_linear=[0.0])))
     theta0 = THETA_NOM + np.array([0.0, 1.5, -1.0, 2.0, -2.0])  # away from low variance
     pd, dpd = static_target(robot, np.array([2.0, 1.5, -1.0, 2.0, -2.0]))
     p_sol = prim.solve(theta0, pd, dpd, np.zeros(5))

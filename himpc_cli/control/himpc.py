@@ -103,11 +103,20 @@ class ControlDecision:
     primary_time: float = float("nan")
     """Primary solve time [s]."""
     primary_iterations: int = 0
+    primary_violation: float = float("nan")
+    """Largest scaled constraint violation of the primary's solution [-]."""
+    primary_kkt: float = float("nan")
+    """Scaled KKT residual of the primary's last iteration [-]."""
     secondary_status: str = ""
     """Secondary solve status (as the primary's, or ``skipped: ...``)."""
     secondary_time: float = float("nan")
     """Secondary solve time [s]."""
     secondary_iterations: int = 0
+    secondary_violation: float = float("nan")
+    """Largest scaled constraint violation of the secondary's solution [-] (the task
+    equality rows in mm)."""
+    secondary_kkt: float = float("nan")
+    """Scaled KKT residual of the secondary's last iteration [-]."""
     tip_deviation: float = float("nan")
     """max |P̃(θ_sec) − P̃(θ*_prim)| over the horizon [m] (task preservation)."""
     step_time: float = float("nan")
@@ -214,7 +223,8 @@ class HiMPC:
             prim = None
         else:
             decision_kw.update(primary_status=prim.status, primary_time=prim.solve_time,
-                               primary_iterations=prim.iterations)
+                               primary_iterations=prim.iterations,
+                               primary_violation=prim.violation, primary_kkt=prim.kkt)
         sec = None
         if self.secondary is not None:
             if prim is not None and prim.success:
@@ -227,6 +237,8 @@ class HiMPC:
                     decision_kw.update(secondary_status=sec.status,
                                        secondary_time=sec.solve_time,
                                        secondary_iterations=sec.iterations,
+                                       secondary_violation=sec.violation,
+                                       secondary_kkt=sec.kkt,
                                        tip_deviation=sec.extra.get("tip_deviation", np.nan))
             else:
                 decision_kw.update(secondary_status="skipped: primary failed")

@@ -76,6 +76,10 @@ class MPCSolution:
     """σ_τ(θ_k, θ̇_k) [N·m], (N, n)."""
     cost: float
     """Optimal cost (scaled internal units, comparable between steps)."""
+    violation: float = float("nan")
+    """Largest scaled constraint violation of the returned iterate [-]."""
+    kkt: float = float("nan")
+    """Scaled KKT residual of the last iteration [-] (``sqp.py``)."""
     extra: dict = field(default_factory=dict)
 
 
@@ -274,7 +278,7 @@ class HorizonMPC:
         theta, u, rho = self._plan_from_x(theta0, res.x)
         tip, var, tau, std = self.models.evaluate_plan(theta, u)
         return MPCSolution(res.status, self._usable(res), res.iterations, res.solve_time, theta, u,
-                           s, rho, tip, var, tau, std, res.cost)
+                           s, rho, tip, var, tau, std, res.cost, res.violation, res.kkt)
 
 
 class PrimaryMPC(HorizonMPC):

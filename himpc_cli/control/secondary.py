@@ -84,7 +84,7 @@ class SecondaryMPC(HorizonMPC):
         Variance: the residual σ_P² never comes near zero (it is at least β⁻¹), so
         JᵣᵀJᵣ = W ∇σ²∇σ²ᵀ alone models ½ W (σ²)² as if σ² could be driven linearly to zero
         and the QP step runs off along the self-motions; the exact Hessian adds
-        W σ² ∇²σ². The sum can be indefinite away from a minimum; the solver convexifies.
+        W σ² ∇²σ². The sum can be indefinite: ``_curvature`` keeps its positive part.
         """
         th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
         weight = ca.SX.sym("w", 3)
@@ -104,6 +104,10 @@ class SecondaryMPC(HorizonMPC):
         lam_task = lam_g.reshape(N, 3 * n + 3)[:, 3 * n:] / TIP_UNIT
         blocks = np.asarray(self._stage_curvature(theta[1:].T, lam_task.T)).reshape(n, N, n)
         blocks = blocks.transpose(1, 0, 2)  # (N, n, n): C_k
+        # positive part of each 5×5 block (batched eigh): the QP must stay convex, and a
+        # uniform shift of the whole Hessian instead would over-damp every direction
+        w, v = np.linalg.eigh(0.5 * (blocks + blocks.transpose(0, 2, 1)))
+        blocks = np.einsum("kij,kj,klj->kil", v, np.maximum(w, 0.0), v)
         suffix = np.cumsum(blocks[::-1], axis=0)[::-1]  # Σ_{k ≥ j} C_k
         d = self.dt * self.vel_max
         out = np.zeros((x.size, x.size))

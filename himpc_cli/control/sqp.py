@@ -327,7 +327,10 @@ class NlpsolSolver:
         if cfg.method == "ipopt":
             opts.update({"print_time": False, "ipopt": {
                 "print_level": cfg.print_level, "sb": "yes", "max_iter": 200,
-                "tol": 1e-8, "warm_start_init_point": "yes"}})
+                "tol": 1e-8, "warm_start_init_point": "yes",
+                # bounds held exactly: a large linear slack penalty would turn IPOPT's
+                # default bound relaxation (1e-8) into a visible cost difference
+                "bound_relax_factor": 0.0}})
         elif cfg.method == "sqpmethod":
             opts.update({"print_time": False, "print_header": False, "print_iteration": False,
                          "print_status": False, "max_iter": cfg.max_iterations,

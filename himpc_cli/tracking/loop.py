@@ -105,7 +105,9 @@ def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str,
                 "plan_sigma_tau": nan_n, "slack": nan_n, "disturbance": nan3,
                 "source": phase, "clamped": False, "reason": "",
                 "primary_status": "", "primary_time": math.nan, "primary_iterations": 0,
+                "primary_violation": math.nan, "primary_kkt": math.nan,
                 "secondary_status": "", "secondary_time": math.nan, "secondary_iterations": 0,
+                "secondary_violation": math.nan, "secondary_kkt": math.nan,
                 "tip_deviation": math.nan, "step_time": math.nan}
 
     def vec(value: np.ndarray | None, empty: np.ndarray) -> np.ndarray:
@@ -118,8 +120,10 @@ def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str,
             "source": d.source, "clamped": bool(d.clamped), "reason": d.reason,
             "primary_status": d.primary_status, "primary_time": d.primary_time,
             "primary_iterations": d.primary_iterations,
+            "primary_violation": d.primary_violation, "primary_kkt": d.primary_kkt,
             "secondary_status": d.secondary_status, "secondary_time": d.secondary_time,
             "secondary_iterations": d.secondary_iterations,
+            "secondary_violation": d.secondary_violation, "secondary_kkt": d.secondary_kkt,
             "tip_deviation": d.tip_deviation, "step_time": d.step_time}
 
 

@@ -17,8 +17,8 @@ time since tracking started [s], negative during the approach):
   ``sigma`` σ_τ at the measured (θ, θ̇), the plan's values and the slack ρ [N·m];
 * ``/mpc``: ``source`` of the applied plan (secondary, primary, shifted_plan, hold, pinv),
   ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status``,
-  ``solve_time`` [s], ``iterations``; the task deviation of the secondary [m] and the
-  whole step's time [s];
+  ``solve_time`` [s], ``iterations``, ``violation`` and ``kkt`` [-]; the task deviation
+  of the secondary [m] and the whole step's time [s];
 * ``/events``: ``kind`` (phase, start, command_rejected, safety_cap, finished) and
   ``message``.
 
@@ -102,10 +102,14 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
                  "reason": str(row["reason"]),
                  "primary": {"status": str(row["primary_status"]),
                              "solve_time": _num(row["primary_time"]),
-                             "iterations": int(row["primary_iterations"])},
+                             "iterations": int(row["primary_iterations"]),
+                             "violation": _num(row["primary_violation"]),
+                             "kkt": _num(row["primary_kkt"])},
                  "secondary": {"status": str(row["secondary_status"]),
                                "solve_time": _num(row["secondary_time"]),
-                               "iterations": int(row["secondary_iterations"])},
+                               "iterations": int(row["secondary_iterations"]),
+                               "violation": _num(row["secondary_violation"]),
+                               "kkt": _num(row["secondary_kkt"])},
                  "tip_deviation": _num(row["tip_deviation"]), "step_time": _num(row["step_time"])},
     }
     return {channel: {**common, **msg} for channel, msg in msgs.items()}
