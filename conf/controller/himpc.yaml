@@ -24,7 +24,7 @@ primary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 10
+    max_iterations: 3
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6

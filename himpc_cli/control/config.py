@@ -138,8 +138,10 @@ class MPCConfig:
 
 
 def primary_defaults() -> MPCConfig:
-    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` (see there)."""
-    return MPCConfig(solver=SolverConfig(apply_unconverged=True))
+    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` and 3 SQP
+    iterations (its tip-space part converges in 2-3 Gauss-Newton steps; more iterations
+    only creep along the self-motions the secondary optimises anyway)."""
+    return MPCConfig(solver=SolverConfig(max_iterations=3, apply_unconverged=True))
 
 
 @dataclass

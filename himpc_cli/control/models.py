@@ -109,10 +109,21 @@ class ControlModels:
                            [mean, ca.jacobian(mean, x), std, ca.jacobian(std, x)],
                            ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
 
+    @cached_property
+    def torque_linearisation_along(self) -> ca.Function:
+        """As ``torque_linearisation`` but with ∂σ_τ/∂x = 0: for the per-stage
+        linearisation along a plan, where σ_τ is taken at each stage's own point (its slope
+        is a second-order correction there and costs ~4× the rest to evaluate)."""
+        x = ca.SX.sym("x", 2 * self.n)
+        mean, std = self.torque_sx(x[: self.n], x[self.n:])
+        return ca.Function("torque_lin_along", [x],
+                           [mean, ca.jacobian(mean, x), std, ca.SX(self.n, 2 * self.n)],
+                           ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
+
     def _linearisation_map(self, n_stages: int) -> ca.Function:
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
-            cache[n_stages] = self.torque_linearisation.map(n_stages)
+            cache[n_stages] = self.torque_linearisation_along.map(n_stages)
         return cache[n_stages]
 
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -218,15 +218,20 @@ class HorizonMPC:
 
     # ------------------------------------------------------------ numeric helpers
     def linearisation_params(self, theta0: np.ndarray, theta_dot0: np.ndarray) -> np.ndarray:
-        """lin parameters with every stage linearised at x₀ = (θ_0, θ̇_0) (the paper's
-        choice; empty for the full model)."""
-        theta = np.tile(np.asarray(theta0, float), (self.N, 1))
-        return self.linearisation_along(theta, np.tile(np.asarray(theta_dot0, float),
-                                                       (self.N, 1)))
+        """lin parameters with every stage linearised (Γ̃ and σ_τ) at x₀ = (θ_0, θ̇_0) (the
+        paper's choice; empty for the full model)."""
+        if not self.linearised:
+            return np.zeros(0)
+        x0 = np.concatenate([theta0, theta_dot0])
+        t0, dtau, s0, dstd = self.models.torque_linearisation(x0)
+        one = np.concatenate([x0, np.asarray(t0).ravel(), np.asarray(dtau).ravel("F"),
+                              np.asarray(s0).ravel(), np.asarray(dstd).ravel("F")])
+        return np.tile(one, self.N)
 
     def linearisation_along(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
         """lin parameters with stage k linearised at (θ_k, θ̇_k) of a plan, θ (N, n) [rad],
-        θ̇ (N, n) [rad/s] (empty for the full model)."""
+        θ̇ (N, n) [rad/s]: Γ̃ to first order, σ_τ at the stage's point (empty for the full
+        model)."""
         if not self.linearised:
             return np.zeros(0)
         x = np.hstack([theta, theta_dot]).T  # (2n, N)
