@@ -31,31 +31,24 @@ class CasadiBNN:
     """CasADi functions of a group; x is (n_inputs, 1), outputs (n_networks, 1).
 
     ``mean``: x -> mean; ``var``: x -> variance; ``mean_var``: x -> (mean, var). Physical units.
-    ``factor`` (optional): x -> F (K, n_networks) with var_e = noise_var_e + ‖F[:, e]‖²
-    (physical output units), i.e. the epistemic variance as a sum of squares; the secondary
-    MPC uses it for the curvature of σ² (``control/secondary.py``).
     """
 
     mean: casadi.Function
     var: casadi.Function
     mean_var: casadi.Function
-    factor: casadi.Function | None = None
 
 
-def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX
-               ) -> tuple[casadi.SX, casadi.SX, casadi.SX]:
-    """(y, epistemic g^T A^-1 g, factor u) of network e in normalised units, SX of xn
-    (1, n_in) only; u (P, 1) = σ_w ⊙ g, so that g^T A^-1 g = ‖u‖² (diagonal A^-1)."""
+def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, casadi.SX]:
+    """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only."""
     sizes = trained.spec.layer_sizes
     w_star, s2 = trained.flat_params(e)
     w = casadi.SX.sym("w", w_star.size)
     y = mlp_forward(xn, unflatten_casadi(w, sizes), CASADI_OPS)  # (1, 1)
     g = casadi.jacobian(y, w)  # (1, P)
-    u = casadi.DM(np.sqrt(s2)) * g.T  # (P, 1)
-    epi = casadi.sumsqr(u)  # (1, 1)
+    epi = casadi.mtimes(casadi.power(g, 2), casadi.DM(s2))  # (1, 1)
     w_num = casadi.DM(w_star)
-    y_x, epi_x, u_x = casadi.substitute([y, epi, u], [w], [w_num])
-    return y_x, epi_x, u_x
+    y_x, epi_x = casadi.substitute([y, epi], [w], [w_num])
+    return y_x, epi_x
 
 
 def export_casadi(trained: TrainedBNN, prefix: str = "bnn") -> CasadiBNN:
@@ -63,13 +56,12 @@ def export_casadi(trained: TrainedBNN, prefix: str = "bnn") -> CasadiBNN:
     n_in = trained.n_inputs
     x = casadi.SX.sym("x", n_in)
     xn = ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
-    means, variances, factors = [], [], []
+    means, variances = [], []
     for e in range(trained.n_networks):
-        y_n, epi_n, u_n = network_sx(trained, e, xn)
+        y_n, epi_n = network_sx(trained, e, xn)
         ys = float(trained.y_std[e])
         means.append(float(trained.y_mean[e]) + ys * y_n)
         variances.append(float(trained.noise_var[e]) + ys**2 * epi_n)
-        factors.append(ys * u_n)
     mean = casadi.vertcat(*means)
     var = casadi.vertcat(*variances)
     opts = {"cse": True}
@@ -79,8 +71,6 @@ def export_casadi(trained: TrainedBNN, prefix: str = "bnn") -> CasadiBNN:
         mean_var=casadi.Function(
             f"{prefix}_mean_var", [x], [mean, var], ["x"], ["mean", "var"], opts
         ),
-        factor=casadi.Function(f"{prefix}_factor", [x], [casadi.horzcat(*factors)], ["x"],
-                               ["factor"], opts),
     )
 
 

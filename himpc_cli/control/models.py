@@ -72,12 +72,6 @@ class ControlModels:
         """σ_P²(θ) [m²] (3,1)."""
         return self.kin.var(theta)
 
-    def tip_var_factor_sx(self, theta: ca.SX) -> ca.SX | None:
-        """F(θ) [m] (K, 3) with σ_P²,a = β⁻¹_a + ‖F[:, a]‖² (the epistemic variance as a
-        sum of squares), or None if the kinematic model has no factor (closed-form
-        stand-ins)."""
-        return None if self.kin.factor is None else self.kin.factor(theta)
-
     def torque_sx(self, theta: ca.SX, theta_dot: ca.SX) -> tuple[ca.SX, ca.SX]:
         """(Γ̃, σ_τ) [N·m] (n,1) each at (θ, θ̇)."""
         mean, var = self.dyn.mean_var(ca.vertcat(theta, theta_dot))
