@@ -35,3 +35,11 @@ train:
   val_fraction: 0.15
   patience: 40
   min_delta: 0.001
+posterior: meanfield             # default posterior of the model: meanfield | laplace
+laplace:                         # Laplace / GGN posterior, always fitted after VI
+  prior_precision_init: 1.0      # α start of MacKay's evidence fixed point [-]
+  max_iterations: 500
+  tolerance: 1.0e-08             # relative change of α [-]
+  eig_rtol: 1.0e-10              # |GGN eigenvalue| below this · max: round-off, set to 0
+  rank: null                     # truncated CasADi form for the MPC (null: automatic)
+  rank_tolerance: 0.02           # automatic rank: max relative error of σ²_epistemic [-]

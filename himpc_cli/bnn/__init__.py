@@ -1,16 +1,19 @@
-"""Bayesian neural networks (mean-field Flipout VI) with exact linearised variance and CasADi
-export, as in Section II-C of the paper.
+"""Bayesian neural networks (mean-field Flipout VI, plus a linearised Laplace / GGN posterior
+at the VI mean) with exact linearised variance and CasADi export, as in Section II-C of the
+paper.
 
 Public API:
     BNNSpec, TrainConfig, TrainingCurves          -- configuration / history (spec.py)
     train_bnn_group(X, Y, spec, train_cfg, seed)  -- ELBO training of E networks (train.py)
     TrainedBNN (.predict, .predict_mc, .to_casadi, .to_state, .from_state)  (model.py)
+    fit_laplace(trained, x, y, cfg), LaplacePosterior  -- Laplace / GGN posterior (laplace.py)
     predict_linearised, predict_mc, Prediction    -- predictive distribution (predictive.py)
     export_casadi, CasadiBNN                      -- SX mean/variance functions (casadi_export.py)
     check_finite, check_xy                        -- input validation (validate.py)
 """
 
 from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
+from .laplace import LaplacePosterior, fit_laplace
 from .model import TrainedBNN
 from .predictive import (
     Prediction,
@@ -20,12 +23,16 @@ from .predictive import (
 )
 from .serialize import from_state, to_state
 from .spec import BNNSpec, TrainConfig, TrainingCurves
+from .stage_config import POSTERIORS, LaplaceSettings
 from .train import make_progress, train_bnn_group
 from .validate import check_finite, check_xy
 
 __all__ = [
     "BNNSpec",
+    "POSTERIORS",
     "CasadiBNN",
+    "LaplacePosterior",
+    "LaplaceSettings",
     "Prediction",
     "TrainConfig",
     "TrainedBNN",
@@ -34,6 +41,7 @@ __all__ = [
     "check_xy",
     "evaluate_casadi",
     "export_casadi",
+    "fit_laplace",
     "from_state",
     "make_progress",
     "predict_linearised",

@@ -1,12 +1,19 @@
-"""Exact CasADi export of a trained BNN group (SX graphs of the physical input).
+"""CasADi export of a trained BNN group (SX graphs of the physical input).
 
-For each network e the MLP is written once (``functional.mlp_forward`` with CasADi ops) as a
-function of the normalised input row and an SX weight vector w (P,). The linearised variance
-uses g = casadi.jacobian(y, w); then w* (posterior mean) is substituted numerically and the
-diagonal posterior covariance enters as constants:
+For each network e the MLP is written once (``functional.mlp_output_and_gradient`` with
+CasADi ops and the trained mean w* as constants): it gives y(x_n) and, in closed form,
+g(x_n) = dy/dw at w* (P, 1). The variance's epistemic part per posterior (normalised units):
 
-    mean_e(x) = y_mean_e + y_std_e * y_e(x_n, w*),
-    var_e(x)  = noise_var_e + y_std_e^2 * sum_p g_p(x_n, w*)^2 sigma_p^2,   x_n = (x - m) / s.
+* ``meanfield``: g^T diag(sigma_w^2) g (exact);
+* ``laplace``, exact (rank >= P): ||F^T g||^2 with Sigma = F F^T, F = V diag(sqrt(s));
+* ``laplace``, truncated (rank r < P): alpha^-1 ||g||^2 - ||M_r^T g||^2, the r leading GGN
+  directions (``LaplacePosterior.data_factor``): never below the exact value, error
+  reported by ``fit_laplace`` (``info['laplace']['truncation']``).
+
+Then, with x_n = (x - m) / s,
+
+    mean_e(x) = y_mean_e + y_std_e * y_e(x_n),
+    var_e(x)  = noise_var_e + y_std_e^2 * epistemic_e(x_n).
 
 The resulting SX Functions depend on x only, are differentiable w.r.t. x and can be
 code-generated (``Function.generate``).
@@ -20,7 +27,7 @@ from typing import TYPE_CHECKING
 import casadi
 import numpy as np
 
-from .functional import CASADI_OPS, mlp_forward, unflatten_casadi
+from .functional import CASADI_OPS, mlp_output_and_gradient
 
 if TYPE_CHECKING:
     from .model import TrainedBNN
@@ -38,27 +45,55 @@ class CasadiBNN:
     mean_var: casadi.Function
 
 
-def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, casadi.SX]:
-    """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only."""
-    sizes = trained.spec.layer_sizes
-    w_star, s2 = trained.flat_params(e)
-    w = casadi.SX.sym("w", w_star.size)
-    y = mlp_forward(xn, unflatten_casadi(w, sizes), CASADI_OPS)  # (1, 1)
-    g = casadi.jacobian(y, w)  # (1, P)
-    epi = casadi.mtimes(casadi.power(g, 2), casadi.DM(s2))  # (1, 1)
-    w_num = casadi.DM(w_star)
-    y_x, epi_x = casadi.substitute([y, epi], [w], [w_num])
-    return y_x, epi_x
+def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
+    return [(casadi.DM(w[e]), casadi.DM(b[e][None, :]))
+            for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
 
 
-def export_casadi(trained: TrainedBNN, prefix: str = "bnn") -> CasadiBNN:
+def _sumsq_proj(factor: np.ndarray, g: casadi.SX) -> casadi.SX:
+    """||factor^T g||^2 for a constant (P, k) factor."""
+    if factor.shape[1] == 0:
+        return casadi.SX(0)
+    return casadi.sumsqr(casadi.mtimes(casadi.DM(factor.T), g))
+
+
+def network_sx(
+    trained: TrainedBNN, e: int, xn: casadi.SX, posterior: str = "meanfield",
+    rank: int | None = None,
+) -> tuple[casadi.SX, casadi.SX]:
+    """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only.
+
+    ``rank`` (laplace only): None = the stored rank of network e; >= P = exact form.
+    """
+    y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)  # (1,1), (P,1)
+    if posterior == "meanfield":
+        _, s2 = trained.flat_params(e)
+        return y, casadi.mtimes(casadi.DM(s2).T, casadi.power(g, 2))
+    lap = trained.laplace
+    if posterior != "laplace" or lap is None:
+        raise ValueError(f"posterior {posterior!r} cannot be exported (available: "
+                         f"{', '.join(trained.posteriors)})")
+    n_par = lap.n_params
+    r = int(lap.rank[e]) if rank is None else int(rank)
+    if r < 0:
+        raise ValueError(f"rank must be >= 0, got {r}")
+    if r >= n_par:
+        return y, _sumsq_proj(lap.cov_factor(e), g)
+    alpha = float(lap.alpha[e])
+    return y, casadi.sumsqr(g) / alpha - _sumsq_proj(lap.data_factor(e, r), g)
+
+
+def export_casadi(
+    trained: TrainedBNN, prefix: str = "bnn", posterior: str = "meanfield",
+    rank: int | None = None,
+) -> CasadiBNN:
     """Build the mean/variance SX Functions (normalisation folded in) for a group."""
     n_in = trained.n_inputs
     x = casadi.SX.sym("x", n_in)
     xn = ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
     means, variances = [], []
     for e in range(trained.n_networks):
-        y_n, epi_n = network_sx(trained, e, xn)
+        y_n, epi_n = network_sx(trained, e, xn, posterior, rank)
         ys = float(trained.y_std[e])
         means.append(float(trained.y_mean[e]) + ys * y_n)
         variances.append(float(trained.noise_var[e]) + ys**2 * epi_n)

@@ -13,6 +13,11 @@ with W_l of shape (fan_in, fan_out) and b_l of shape (1, fan_out) (row-vector co
 
 The flat parameter vector w of one network (used for g = dy/dw) stacks, layer by layer,
 W_l in row-major order followed by b_l; :func:`unflatten` is the inverse for both backends.
+
+:func:`mlp_output_and_gradient` returns y together with g = dy/dw in closed form from one
+backward sweep (dy/dW_l[i, j] = h_{l-1,i} delta_{l,j}, dy/db_l = delta_l, delta_L = 1,
+delta_{l-1} = (delta_l W_l^T) * swish'(z_{l-1})): a few matrix products instead of a
+Jacobian of a symbolic weight vector, which keeps the CasADi graphs small.
 """
 
 from __future__ import annotations
@@ -39,6 +44,21 @@ class Ops(Protocol):
     def act_grad(self, z: Any) -> Any:
         """Derivative of the activation, elementwise."""
 
+    def matmul_t(self, a: Any, b: Any) -> Any:
+        """a @ b^T (b a weight matrix)."""
+
+    def ones_like(self, z: Any) -> Any:
+        """Ones of the shape of z."""
+
+    def outer_flat(self, h: Any, d: Any) -> Any:
+        """Row-major flattened outer product h_i d_j: torch (..., fi*fo), CasADi (fi*fo, 1)."""
+
+    def bias_part(self, d: Any) -> Any:
+        """delta as the bias block of g: torch unchanged (..., fo), CasADi a column (fo, 1)."""
+
+    def concat(self, parts: Sequence[Any]) -> Any:
+        """Join the blocks of g: torch along the last axis, CasADi vertically."""
+
 
 class TorchOps:
     """torch backend: swish(z) = z * sigmoid(z)."""
@@ -56,6 +76,26 @@ class TorchOps:
         s = torch.sigmoid(z)
         return s * (1.0 + z * (1.0 - s))
 
+    @staticmethod
+    def matmul_t(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return a @ b.transpose(-1, -2)
+
+    @staticmethod
+    def ones_like(z: torch.Tensor) -> torch.Tensor:
+        return torch.ones_like(z)
+
+    @staticmethod
+    def outer_flat(h: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        return (h.unsqueeze(-1) * d.unsqueeze(-2)).flatten(-2)
+
+    @staticmethod
+    def bias_part(d: torch.Tensor) -> torch.Tensor:
+        return d
+
+    @staticmethod
+    def concat(parts: Sequence[torch.Tensor]) -> torch.Tensor:
+        return torch.cat(list(parts), dim=-1)
+
 
 class CasadiOps:
     """CasADi backend (SX or MX): swish(z) = z / (1 + exp(-z))."""
@@ -72,6 +112,28 @@ class CasadiOps:
     def act_grad(z: Any) -> Any:
         s = 1.0 / (1.0 + casadi.exp(-z))
         return s * (1.0 + z * (1.0 - s))
+
+    @staticmethod
+    def matmul_t(a: Any, b: Any) -> Any:
+        return casadi.mtimes(a, b.T)
+
+    @staticmethod
+    def ones_like(z: Any) -> Any:
+        return casadi.DM.ones(z.shape[0], z.shape[1])
+
+    @staticmethod
+    def outer_flat(h: Any, d: Any) -> Any:
+        # h (1, fi), d (1, fo): (h^T d)^T reshaped column-major = row-major vec of h^T d
+        fi, fo = h.shape[1], d.shape[1]
+        return casadi.reshape(casadi.mtimes(h.T, d).T, fi * fo, 1)
+
+    @staticmethod
+    def bias_part(d: Any) -> Any:
+        return d.T
+
+    @staticmethod
+    def concat(parts: Sequence[Any]) -> Any:
+        return casadi.vertcat(*parts)
 
 
 TORCH_OPS = TorchOps()
@@ -92,6 +154,33 @@ def mlp_forward(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops) -> Any:
         z = ops.matmul(h, w) + b
         h = ops.act(z) if i < n - 1 else z
     return h
+
+
+def mlp_output_and_gradient(
+    x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
+) -> tuple[Any, Any]:
+    """(y, g = dy/dw at the given weights) in closed form, g in the flat order of w.
+
+    Shapes: torch x (..., B, n_in) -> y (..., B, 1), g (..., B, P); CasADi x (1, n_in) ->
+    y (1, 1), g (P, 1).
+    """
+    h = x
+    hs = [x]
+    zs = []
+    n = len(layers)
+    for i, (w, b) in enumerate(layers):
+        z = ops.matmul(h, w) + b
+        zs.append(z)
+        if i < n - 1:
+            h = ops.act(z)
+            hs.append(h)
+    delta = ops.ones_like(zs[-1])
+    blocks: list[Any] = []
+    for i in range(n - 1, -1, -1):
+        blocks = [ops.outer_flat(hs[i], delta), ops.bias_part(delta), *blocks]
+        if i > 0:
+            delta = ops.matmul_t(delta, layers[i][0]) * ops.act_grad(zs[i - 1])
+    return zs[-1], ops.concat(blocks)
 
 
 def layer_shapes(sizes: Sequence[int]) -> list[tuple[int, int]]:

@@ -5,6 +5,10 @@ Shapes (E = n_networks, layer l with fan_in fi and fan_out fo):
 ``x_mean``/``x_std`` (n_inputs,) physical input units; ``y_mean``/``y_std`` (E,) physical output
 units; ``noise_var`` (E,) beta^-1 in physical output units^2.
 Network e maps x_n = (x - x_mean) / x_std to y_n, and y = y_mean[e] + y_std[e] * y_n.
+
+Posteriors: ``meanfield`` (the VI sigmas above, always present) and ``laplace`` (the
+:class:`~.laplace.LaplacePosterior` in ``laplace``, set by :func:`~.laplace.fit_laplace`).
+``default_posterior`` is the one ``predict``/``to_casadi`` use when called without one.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from .spec import BNNSpec, TrainConfig, TrainingCurves
 
 if TYPE_CHECKING:
     from .casadi_export import CasadiBNN
+    from .laplace import LaplacePosterior
     from .predictive import Prediction
 
 TorchLayers = list[tuple[torch.Tensor, torch.Tensor]]
@@ -44,6 +49,11 @@ class TrainedBNN:
     best_epoch: np.ndarray
     seed: int
     info: dict[str, Any] = field(default_factory=dict)
+    laplace: LaplacePosterior | None = None
+    default_posterior: str = "meanfield"
+
+    def __post_init__(self) -> None:
+        self.resolve_posterior(None)
 
     # ----------------------------------------------------------------- views
     @property
@@ -84,12 +94,29 @@ class TrainedBNN:
         sg = flatten_numpy([(w[e], b[e]) for w, b in zip(self.w_sigma, self.b_sigma, strict=True)])
         return mu, sg**2
 
+    @property
+    def posteriors(self) -> tuple[str, ...]:
+        """Posteriors this group holds: ``("meanfield",)`` or ``("meanfield", "laplace")``."""
+        return ("meanfield", "laplace") if self.laplace is not None else ("meanfield",)
+
+    def resolve_posterior(self, posterior: str | None) -> str:
+        """``posterior`` or the default; ``ValueError`` naming an unknown or missing one."""
+        name = self.default_posterior if posterior is None else posterior
+        if name not in ("meanfield", "laplace"):
+            raise ValueError(f"unknown posterior {name!r} (known: meanfield, laplace)")
+        if name not in self.posteriors:
+            raise ValueError(f"posterior {name!r} is not stored in this model (it has "
+                             f"{', '.join(self.posteriors)}; retrain with train-bnn)")
+        return name
+
     # ----------------------------------------------------------- prediction
-    def predict(self, x: np.ndarray) -> Prediction:
-        """Linearised predictive (paper eq. 3) for x (N, n_inputs), physical units; (N, E)."""
+    def predict(self, x: np.ndarray, posterior: str | None = None) -> Prediction:
+        """Linearised predictive (paper eq. 3) for x (N, n_inputs), physical units; (N, E).
+
+        ``posterior``: ``meanfield``, ``laplace`` or None (the group's default)."""
         from .predictive import predict_linearised
 
-        return predict_linearised(self, x)
+        return predict_linearised(self, x, self.resolve_posterior(posterior))
 
     def predict_mc(self, x: np.ndarray, n_samples: int = 1000, seed: int = 0) -> Prediction:
         """Monte-Carlo predictive with ``n_samples`` weight draws from q; (N, E) arrays."""
@@ -97,11 +124,15 @@ class TrainedBNN:
 
         return predict_mc(self, x, n_samples=n_samples, seed=seed)
 
-    def to_casadi(self) -> CasadiBNN:
-        """Exact CasADi SX export (mean and variance functions of the physical input)."""
+    def to_casadi(self, posterior: str | None = None, rank: int | None = None) -> CasadiBNN:
+        """CasADi SX export (mean and variance functions of the physical input).
+
+        ``posterior`` None: the default. For ``laplace``, ``rank`` None uses the stored rank
+        per network (truncated form), r >= n_params the exact form; ignored for meanfield.
+        """
         from .casadi_export import export_casadi
 
-        return export_casadi(self)
+        return export_casadi(self, posterior=self.resolve_posterior(posterior), rank=rank)
 
     # -------------------------------------------------------- serialisation
     def to_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

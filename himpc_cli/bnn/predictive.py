@@ -2,7 +2,11 @@
 
 Linearised (paper eq. 3): mean y(x, w*) at the posterior mean w* = mu, variance
 
-    sigma^2(x) = beta^-1 + g(x)^T A^-1 g(x),   g = dy/dw at w*,  A^-1 = diag(sigma_w^2).
+    sigma^2(x) = beta^-1 + g(x)^T A^-1 g(x),   g = dy/dw at w*,
+
+with A^-1 = diag(sigma_w^2) for the ``meanfield`` posterior and, for ``laplace``, the full
+covariance V diag(1 / (lambda + alpha)) V^T of :mod:`.laplace` (g from the closed-form
+backward sweep of ``functional.mlp_output_and_gradient``, projected on the eigenvectors).
 
 For an MLP, dy/dW_l[i, j] = h_{l-1,i} * delta_{l,j} and dy/db_l[j] = delta_{l,j} with
 delta_l = dy/dz_l from one backward sweep, so with a diagonal A^-1 the quadratic form is exactly
@@ -21,10 +25,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import torch
 
-from .functional import TORCH_OPS, mlp_forward, unflatten_torch
+from .functional import TORCH_OPS, mlp_forward, mlp_output_and_gradient, unflatten_torch
 from .validate import check_inputs
 
 if TYPE_CHECKING:
+    from .laplace import LaplacePosterior
     from .model import TorchLayers, TrainedBNN
 
 
@@ -70,12 +75,38 @@ def linearised_moments(
     return mean, epi
 
 
+def mean_and_gradient(xn: torch.Tensor, mu: TorchLayers) -> tuple[torch.Tensor, torch.Tensor]:
+    """(y(x, w*) (E, B), g = dy/dw at w* (E, B, P)) in normalised units, xn (B, n_in)."""
+    n_net = mu[0][0].shape[0]
+    y, g = mlp_output_and_gradient(xn.unsqueeze(0).expand(n_net, -1, -1), mu, TORCH_OPS)
+    return y.squeeze(-1), g
+
+
+def laplace_moments(
+    xn: torch.Tensor, mu: TorchLayers, lap: LaplacePosterior, chunk: int = 2048
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean y(x, w*) and epistemic g^T Sigma g with the Laplace covariance, (E, B) each,
+    normalised units; Sigma = V diag(s) V^T, so g^T Sigma g = sum_i (g . v_i)^2 s_i."""
+    dt = xn.dtype
+    vecs = torch.as_tensor(lap.eigvecs, dtype=dt)  # (E, P, P), columns v_i
+    s = torch.as_tensor(lap.cov_eigvals, dtype=dt)  # (E, P)
+    means, epis = [], []
+    for start in range(0, max(xn.shape[0], 1), chunk):  # bounds the (E, B, P) intermediates
+        mean, g = mean_and_gradient(xn[start : start + chunk], mu)
+        proj = torch.bmm(g, vecs)  # (E, B, P)
+        means.append(mean)
+        epis.append((proj.square() * s[:, None, :]).sum(-1))
+    return torch.cat(means, -1), torch.cat(epis, -1)
+
+
 def predict_linearised_torch(
-    trained: TrainedBNN, x: torch.Tensor
+    trained: TrainedBNN, x: torch.Tensor, posterior: str = "meanfield"
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Linearised predictive for physical x (B, n_in): (mean, var, epistemic_var), each (B, E).
 
-    Computed in ``x.dtype``; differentiable w.r.t. ``x`` (used for the CasADi gradient parity).
+    ``posterior``: ``meanfield`` (diagonal A^-1 from VI) or ``laplace`` (needs
+    ``trained.laplace``). Computed in ``x.dtype``; differentiable w.r.t. ``x`` (used for the
+    CasADi gradient parity).
     """
     dt = x.dtype
     mu, s2 = trained.torch_layers(dt)
@@ -83,18 +114,29 @@ def predict_linearised_torch(
     xs = torch.as_tensor(trained.x_std, dtype=dt)
     ym = torch.as_tensor(trained.y_mean, dtype=dt)
     ys = torch.as_tensor(trained.y_std, dtype=dt)
-    mean_n, epi_n = linearised_moments((x - xm) / xs, mu, s2)
+    if posterior == "laplace":
+        if trained.laplace is None:
+            raise ValueError("posterior 'laplace' requested but this model has no Laplace fit")
+        mean_n, epi_n = laplace_moments((x - xm) / xs, mu, trained.laplace)
+    elif posterior == "meanfield":
+        mean_n, epi_n = linearised_moments((x - xm) / xs, mu, s2)
+    else:
+        raise ValueError(f"unknown posterior {posterior!r} (known: meanfield, laplace)")
     mean = mean_n.T * ys + ym
     epi = epi_n.T * ys.square()
     var = epi + torch.as_tensor(trained.noise_var, dtype=dt)
     return mean, var, epi
 
 
-def predict_linearised(trained: TrainedBNN, x: np.ndarray) -> Prediction:
+def predict_linearised(
+    trained: TrainedBNN, x: np.ndarray, posterior: str = "meanfield"
+) -> Prediction:
     """Numpy wrapper of :func:`predict_linearised_torch` in float64; x (N, n_in) physical."""
     xa = check_inputs(x, trained.n_inputs, trained.spec.input_names)
     with torch.no_grad():
-        mean, var, epi = predict_linearised_torch(trained, torch.from_numpy(np.array(xa)))
+        mean, var, epi = predict_linearised_torch(
+            trained, torch.from_numpy(np.array(xa)), posterior
+        )
     return Prediction(mean.numpy(), var.numpy(), epi.numpy())
 
 

@@ -6,8 +6,14 @@ Array names (E = n_networks, l = layer index from 0):
     ``norm.x_mean``, ``norm.x_std`` (n_inputs,); ``norm.y_mean``, ``norm.y_std`` (E,)
     ``noise_var`` (E,) beta^-1 physical units^2; ``best_epoch`` (E,)
     ``curves.<name>`` (n_epochs, E) for name in TrainingCurves.NAMES
+    Laplace posterior (format 2, when fitted; P = n_params, normalised units):
+    ``laplace.alpha``, ``laplace.gamma``, ``laplace.log_evidence``, ``laplace.iterations``,
+    ``laplace.rank`` (E,); ``laplace.ggn_eigvals`` (E, P) descending >= 0;
+    ``laplace.eigvecs`` (E, P, P) orthonormal columns
 Suited to ``numpy.savez`` (load with ``allow_pickle=False``). ``meta`` holds the format
-version, the spec, the training config, the seed and the training info.
+version, the spec, the training config, the seed, the training info, the default posterior
+and (if fitted) ``laplace`` (n_data and the truncation report). Format 1 (before the
+Laplace posterior) still loads, as a meanfield-only group.
 """
 
 from __future__ import annotations
@@ -16,11 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from .laplace import LaplacePosterior
 from .model import TrainedBNN
 from .spec import BNNSpec, TrainConfig, TrainingCurves
 
 FORMAT = "himpc.bnn"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+LAPLACE_VECTORS = ("alpha", "gamma", "log_evidence", "iterations", "rank")
+ORTHONORMAL_TOL = 1e-8
 
 
 def to_state(tb: TrainedBNN) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -39,6 +49,12 @@ def to_state(tb: TrainedBNN) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     arrays["best_epoch"] = tb.best_epoch
     for name in TrainingCurves.NAMES:
         arrays[f"curves.{name}"] = getattr(tb.curves, name)
+    lap = tb.laplace
+    if lap is not None:
+        for name in LAPLACE_VECTORS:
+            arrays[f"laplace.{name}"] = getattr(lap, name)
+        arrays["laplace.ggn_eigvals"] = lap.ggn_eigvals
+        arrays["laplace.eigvecs"] = lap.eigvecs
     arrays = {k: np.array(v, dtype=np.float64, copy=True) for k, v in arrays.items()}
     meta = {
         "format": FORMAT,
@@ -48,11 +64,15 @@ def to_state(tb: TrainedBNN) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         "seed": int(tb.seed),
         "n_epochs": int(tb.curves.n_epochs),
         "info": tb.info,
+        "default_posterior": tb.default_posterior,
+        "laplace": None if lap is None else {"n_data": int(lap.n_data), "report": lap.report},
     }
     return arrays, meta
 
 
-def expected_shapes(spec: BNNSpec, n_epochs: int) -> dict[str, tuple[int, ...]]:
+def expected_shapes(
+    spec: BNNSpec, n_epochs: int, laplace: bool = False
+) -> dict[str, tuple[int, ...]]:
     """Name -> shape of every array the state of ``spec`` must contain."""
     e = spec.n_networks
     shapes: dict[str, tuple[int, ...]] = {}
@@ -69,10 +89,19 @@ def expected_shapes(spec: BNNSpec, n_epochs: int) -> dict[str, tuple[int, ...]]:
     shapes["best_epoch"] = (e,)
     for name in TrainingCurves.NAMES:
         shapes[f"curves.{name}"] = (n_epochs, e)
+    if laplace:
+        p = spec.n_params
+        for name in LAPLACE_VECTORS:
+            shapes[f"laplace.{name}"] = (e,)
+        shapes["laplace.ggn_eigvals"] = (e, p)
+        shapes["laplace.eigvecs"] = (e, p, p)
     return shapes
 
 
-_POSITIVE = ("w_sigma", "b_sigma", "norm.x_std", "norm.y_std", "noise_var")
+_POSITIVE = ("w_sigma", "b_sigma", "norm.x_std", "norm.y_std", "noise_var", "laplace.alpha",
+             "laplace.iterations")
+_NON_NEGATIVE = ("laplace.gamma", "laplace.rank", "laplace.ggn_eigvals")
+_INTEGER = ("laplace.iterations", "laplace.rank")
 
 
 def _meta_field(meta: dict[str, Any], key: str) -> Any:
@@ -95,8 +124,17 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
     if fmt != FORMAT:
         raise ValueError(f"BNN artifact metadata: format is {fmt!r}, expected {FORMAT!r}")
     ver = _meta_field(meta, "format_version")
-    if ver != FORMAT_VERSION:
+    if ver not in READABLE_VERSIONS:
         raise ValueError(f"BNN artifact metadata: unsupported format_version {ver!r}")
+    default_posterior = "meanfield"
+    lap_meta = None
+    if ver >= 2:
+        default_posterior = _meta_field(meta, "default_posterior")
+        lap_meta = _meta_field(meta, "laplace")
+        if lap_meta is not None and not (isinstance(lap_meta, dict)
+                                         and isinstance(lap_meta.get("n_data"), int)
+                                         and isinstance(lap_meta.get("report", {}), dict)):
+            raise ValueError("BNN artifact metadata: bad 'laplace' entry")
     try:
         spec = BNNSpec.from_dict(_meta_field(meta, "spec"))
         cfg = TrainConfig.from_dict(_meta_field(meta, "train_cfg"))
@@ -106,7 +144,7 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
     if not isinstance(n_epochs, int) or n_epochs < 0:
         raise ValueError(f"BNN artifact metadata: bad n_epochs {n_epochs!r}")
 
-    shapes = expected_shapes(spec, n_epochs)
+    shapes = expected_shapes(spec, n_epochs, laplace=lap_meta is not None)
     unexpected = sorted(set(arrays) - set(shapes))
     if unexpected:
         raise ValueError(f"BNN artifact: unexpected array {unexpected[0]!r}")
@@ -127,7 +165,12 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
             raise ValueError(f"BNN artifact: array {key!r} contains NaN or inf")
         if key.endswith(_POSITIVE) and not (a > 0).all():
             raise ValueError(f"BNN artifact: array {key!r} must be strictly positive")
+        if key in _NON_NEGATIVE and not (a >= 0).all():
+            raise ValueError(f"BNN artifact: array {key!r} must be non-negative")
+        if key in _INTEGER and not (a == np.round(a)).all():
+            raise ValueError(f"BNN artifact: array {key!r} must hold integers")
         checked[key] = a
+    laplace = None if lap_meta is None else _laplace(checked, lap_meta)
 
     n_layers = len(spec.layer_shapes)
     return TrainedBNN(
@@ -146,4 +189,33 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
         best_epoch=checked["best_epoch"].astype(np.int64),
         seed=int(_meta_field(meta, "seed")),
         info=dict(meta.get("info", {})),
+        laplace=laplace,
+        default_posterior=_posterior_name(default_posterior, laplace),
+    )
+
+
+def _posterior_name(name: Any, laplace: LaplacePosterior | None) -> str:
+    if name not in ("meanfield", "laplace") or (name == "laplace" and laplace is None):
+        raise ValueError(f"BNN artifact metadata: bad default_posterior {name!r}")
+    return str(name)
+
+
+def _laplace(checked: dict[str, np.ndarray], lap_meta: dict[str, Any]) -> LaplacePosterior:
+    """The Laplace posterior from validated arrays; eigenvectors must be orthonormal."""
+    vecs = checked["laplace.eigvecs"]
+    eye = np.eye(vecs.shape[1])
+    for e in range(vecs.shape[0]):
+        if np.max(np.abs(vecs[e].T @ vecs[e] - eye)) > ORTHONORMAL_TOL:
+            raise ValueError(f"BNN artifact: array 'laplace.eigvecs' of network {e} is not "
+                             "orthonormal")
+    return LaplacePosterior(
+        alpha=checked["laplace.alpha"],
+        gamma=checked["laplace.gamma"],
+        log_evidence=checked["laplace.log_evidence"],
+        iterations=checked["laplace.iterations"].astype(np.int64),
+        rank=checked["laplace.rank"].astype(np.int64),
+        ggn_eigvals=checked["laplace.ggn_eigvals"],
+        eigvecs=vecs,
+        n_data=int(lap_meta["n_data"]),
+        report=dict(lap_meta.get("report", {})),
     )

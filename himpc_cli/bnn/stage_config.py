@@ -57,6 +57,39 @@ class TrainSettings:
     """Relative validation improvement that counts as progress [-]."""
 
 
+POSTERIORS = ("meanfield", "laplace")
+"""Posteriors a model artifact holds: ``meanfield`` (the paper's Flipout VI, diagonal A⁻¹)
+and ``laplace`` (linearised Laplace / GGN at the VI mean, full A, evidence-optimal α)."""
+
+
+@dataclass
+class LaplaceSettings:
+    """Linearised Laplace / GGN posterior fitted after VI training (``bnn/laplace.py``).
+
+    A = β JᵀJ + α I at the trained mean w* in normalised units (β = 1/β⁻¹ of the network in
+    normalised output units, J = ∂y/∂w per training row); α maximises the evidence by
+    MacKay's fixed point α ← γ/‖w*‖², γ = Σ λᵢ/(λᵢ+α) over the eigenvalues λᵢ of βJᵀJ."""
+
+    prior_precision_init: float = 1.0
+    """α the fixed point starts from [-] (normalised weights)."""
+    max_iterations: int = 500
+    """Fixed-point iterations before the fit fails as not converged [-]."""
+    tolerance: float = 1e-8
+    """Convergence: relative change of α between two iterations [-]."""
+    eig_rtol: float = 1e-10
+    """GGN eigenvalues within ±eig_rtol·max λ of zero are round-off and set to 0 (they keep
+    the prior variance 1/α); a more negative one fails the fit as not positive
+    semi-definite [-]."""
+    rank: int | None = None
+    """Rank r of the truncated CasADi form used by the MPC, A⁻¹ ≈ α⁻¹I − U_r D_r U_rᵀ over
+    the r leading GGN directions (never below the exact variance); r ≥ P is the exact
+    form. null: per network the smallest r whose relative error of the epistemic variance
+    is at most ``rank_tolerance`` at the check points (training inputs and inputs offset
+    by 1 and 3 data stds) [-]."""
+    rank_tolerance: float = 0.02
+    """Largest relative error of the epistemic variance the automatic rank accepts [-]."""
+
+
 @dataclass
 class BNNConfig:
     """The kinematic error model and the dynamic model of the robot."""
@@ -71,3 +104,8 @@ class BNNConfig:
     """[θ, θ̇] → τ: one 20-10 network per motor torque (paper IV-A-1)."""
     train: TrainSettings = field(default_factory=TrainSettings)
     """Training settings."""
+    posterior: str = "meanfield"
+    """Posterior the model uses by default (evaluation, control): ``meanfield`` or
+    ``laplace``. Both are always fitted and stored; this only records the default."""
+    laplace: LaplaceSettings = field(default_factory=LaplaceSettings)
+    """Settings of the Laplace fit and of its truncated CasADi form."""

@@ -229,7 +229,7 @@ def _check_network_group(name: str, group: Any) -> None:
 def check_bnn(bnn: Any) -> None:
     """BNN models: valid column patterns, positive hidden widths, prior precision and
     noise, finite ρ init; positive epoch/batch/patience counts and learning rates,
-    validation fraction in (0, 1)."""
+    validation fraction in (0, 1); a known posterior and sane Laplace settings."""
     for name in ("kinematic", "dynamic"):
         group = getattr(bnn, name, None)
         if group is not None:
@@ -243,6 +243,21 @@ def check_bnn(bnn: Any) -> None:
     if not 0.0 < fraction < 1.0:
         _fail("bnn.train.val_fraction", f"must be in (0, 1), got {train.val_fraction!r}")
     non_negative("bnn.train.min_delta", train.min_delta)
+    from himpc_cli.bnn.stage_config import POSTERIORS
+
+    if bnn.posterior not in POSTERIORS:
+        _fail("bnn.posterior", f"unknown posterior {bnn.posterior!r} "
+                               f"(known: {', '.join(POSTERIORS)})")
+    lap = bnn.laplace
+    positive("bnn.laplace.prior_precision_init", lap.prior_precision_init)
+    positive_int("bnn.laplace.max_iterations", lap.max_iterations)
+    positive("bnn.laplace.tolerance", lap.tolerance)
+    if not 0.0 <= _finite("bnn.laplace.eig_rtol", lap.eig_rtol) < 1.0:
+        _fail("bnn.laplace.eig_rtol", f"must be in [0, 1), got {lap.eig_rtol!r}")
+    if lap.rank is not None and (isinstance(lap.rank, bool) or not isinstance(lap.rank, int)
+                                 or lap.rank < 0):
+        _fail("bnn.laplace.rank", f"must be an integer >= 0 or null, got {lap.rank!r}")
+    positive("bnn.laplace.rank_tolerance", lap.rank_tolerance)
 
 
 KNOWN_SOLVERS = ("gn_sqp", "sqpmethod", "ipopt")

@@ -3,17 +3,21 @@
 Trains on the dataset's train split (its validation part for early stopping is carved out
 of it); the test split is left for ``evaluate-model``. β⁻¹ is the injected noise variance
 recorded in the dataset manifest unless the config fixes or learns it (paper IV-A-1).
+After VI training every network also gets its linearised Laplace / GGN posterior at the VI
+mean (``bnn/laplace.py``, fitted on the same rows), so the artifact holds both posteriors;
+``bnn.posterior`` records which one the model uses by default.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
-from himpc_cli.bnn import BNNSpec, TrainConfig, make_progress, train_bnn_group
+from himpc_cli.bnn import BNNSpec, TrainConfig, fit_laplace, make_progress, train_bnn_group
 from himpc_cli.bnn.stage_config import BNNConfig, NetworkGroupConfig
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import KIND, LearnedGroup, write_model
@@ -29,6 +33,13 @@ def _noise_std(name: str, group: NetworkGroupConfig, manifest: dict[str, Any]) -
         raise UserError(f"bnn.{name}.noise_std: the dataset records no positive noise "
                         f"'{group.noise_key}'; set bnn.{name}.noise_std or learn_noise=true")
     return float(value)
+
+
+def _laplace_line(name: str, info: dict[str, Any]) -> str:
+    """One console line: α, γ / P and rank per network of a group."""
+    parts = [f"α {a:.3g} γ {g:.1f}/{info['n_params']} r {r}"
+             for a, g, r in zip(info["alpha"], info["gamma"], info["rank"], strict=True)]
+    return f"{name} Laplace: " + "; ".join(parts)
 
 
 def train_split(frame: pd.DataFrame) -> pd.DataFrame:
@@ -60,6 +71,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                             min_delta=settings.min_delta)
     groups: dict[str, LearnedGroup] = {}
     timings: dict[str, float] = {}
+    laplace_timings: dict[str, float] = {}
     with make_progress() as progress:
         for name in ("kinematic", "dynamic"):
             group: NetworkGroupConfig = getattr(bnn_cfg, name)
@@ -83,8 +95,13 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
                                       progress=progress, name=name)
                 timings[name] = time.perf_counter() - start
+                start = time.perf_counter()
+                bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
+                bnn = dataclasses.replace(bnn, default_posterior=bnn_cfg.posterior)
+                laplace_timings[name] = time.perf_counter() - start
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
+            progress.console.print(_laplace_line(name, bnn.info["laplace"]))
             groups[name] = LearnedGroup(bnn, columns)
     manifest = {
         "lineage": {"dataset": dataset_id},
@@ -93,11 +110,17 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                            for k in ("robot", "noise")},
         "seed": int(cfg.seed),
         "training_seconds": timings,
+        "laplace_seconds": laplace_timings,
+        "default_posterior": bnn_cfg.posterior,
+        "laplace": {name: {k: v for k, v in g.bnn.info["laplace"].items()
+                           if k != "truncation"} for name, g in groups.items()},
         "config": identity,
     }
     write_model(store, model_id, groups, manifest)
     total = sum(timings.values())
     print(f"trained {sum(g.bnn.n_networks for g in groups.values())} networks in "
-          f"{total:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in timings.items())})")
+          f"{total:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in timings.items())}), "
+          f"Laplace fits {sum(laplace_timings.values()):.1f} s; default posterior "
+          f"{bnn_cfg.posterior}")
     print(model_id)
     return model_id
