@@ -11,6 +11,7 @@ defaults:
   - _self_
 
 model: latest     # model id, unique id prefix, or latest
+posterior: null   # meanfield | laplace for both BNN groups; null: the model's default
 seed: 0           # backend measurement noise
 run:
   approach_speed: 0.2         # approach home -> first point: peak speed / velocity bound [-]

@@ -15,8 +15,14 @@ Then, with x_n = (x - m) / s,
     mean_e(x) = y_mean_e + y_std_e * y_e(x_n),
     var_e(x)  = noise_var_e + y_std_e^2 * epistemic_e(x_n).
 
-The resulting SX Functions depend on x only, are differentiable w.r.t. x and can be
-code-generated (``Function.generate``).
+Graph form: ``meanfield`` and every ``mean`` are SX Functions (a few hundred nodes per
+network). The ``laplace`` ``var``/``mean_var`` are MX Functions: an SX Function x -> (y, g)
+per network followed by one dense MX product with the constant factor, so evaluating them
+(and their x-derivatives, by MX's matrix-level AD) costs O(rP) flops instead of an SX graph
+of ~(2 + 4 n_in) r P nodes. Called with SX arguments (an SX problem) they expand to SX,
+where the dense product costs 2 r P nodes per network: that is what the rank keeps small.
+All Functions depend on x only, are differentiable w.r.t. x and can be code-generated
+(``Function.generate``).
 """
 
 from __future__ import annotations
@@ -50,63 +56,94 @@ def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]
             for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
 
 
-def _sumsq_proj(factor: np.ndarray, g: casadi.SX) -> casadi.SX:
+def _sumsq_proj(factor: np.ndarray, g: casadi.MX) -> casadi.MX:
     """||factor^T g||^2 for a constant (P, k) factor."""
     if factor.shape[1] == 0:
-        return casadi.SX(0)
+        return casadi.MX(0)
     return casadi.sumsqr(casadi.mtimes(casadi.DM(factor.T), g))
 
 
-def network_sx(
-    trained: TrainedBNN, e: int, xn: casadi.SX, posterior: str = "meanfield",
-    rank: int | None = None,
-) -> tuple[casadi.SX, casadi.SX]:
-    """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only.
+def _normalised(trained: TrainedBNN, x: casadi.SX | casadi.MX) -> casadi.SX | casadi.MX:
+    return ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
 
-    ``rank`` (laplace only): None = the stored rank of network e; >= P = exact form.
-    """
+
+def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, casadi.SX]:
+    """(y, mean-field epistemic g^T diag(sigma^2) g) of network e, normalised units, SX of
+    xn (1, n_in) only."""
     y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)  # (1,1), (P,1)
-    if posterior == "meanfield":
-        _, s2 = trained.flat_params(e)
-        return y, casadi.mtimes(casadi.DM(s2).T, casadi.power(g, 2))
+    _, s2 = trained.flat_params(e)
+    return y, casadi.mtimes(casadi.DM(s2).T, casadi.power(g, 2))
+
+
+def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
+    """SX Function xn (1, n_in) -> (y (1, 1), g (P, 1)) of network e at w*, normalised."""
+    xn = casadi.SX.sym("xn", 1, trained.n_inputs)
+    y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)
+    return casadi.Function(f"net{e}_features", [xn], [y, g], {"cse": True})
+
+
+def laplace_epistemic(trained: TrainedBNN, e: int, g: casadi.MX, rank: int | None) -> casadi.MX:
+    """g^T Sigma g (exact, rank >= P) or its rank-r upper bound, network e, normalised."""
     lap = trained.laplace
-    if posterior != "laplace" or lap is None:
-        raise ValueError(f"posterior {posterior!r} cannot be exported (available: "
-                         f"{', '.join(trained.posteriors)})")
-    n_par = lap.n_params
+    if lap is None:
+        raise ValueError("posterior 'laplace' cannot be exported: this model has no Laplace fit")
     r = int(lap.rank[e]) if rank is None else int(rank)
     if r < 0:
         raise ValueError(f"rank must be >= 0, got {r}")
-    if r >= n_par:
-        return y, _sumsq_proj(lap.cov_factor(e), g)
-    alpha = float(lap.alpha[e])
-    return y, casadi.sumsqr(g) / alpha - _sumsq_proj(lap.data_factor(e, r), g)
+    if r >= lap.n_params:
+        return _sumsq_proj(lap.cov_factor(e), g)
+    return casadi.sumsqr(g) / float(lap.alpha[e]) - _sumsq_proj(lap.data_factor(e, r), g)
+
+
+def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> CasadiBNN:
+    m, v = casadi.vertcat(*mean), casadi.vertcat(*var)
+    opts = {"cse": True} if isinstance(x, casadi.SX) else {}
+    return CasadiBNN(
+        mean=casadi.Function(f"{prefix}_mean", [x], [m], ["x"], ["mean"], opts),
+        var=casadi.Function(f"{prefix}_var", [x], [v], ["x"], ["var"], opts),
+        mean_var=casadi.Function(f"{prefix}_mean_var", [x], [m, v], ["x"], ["mean", "var"],
+                                 opts),
+    )
 
 
 def export_casadi(
     trained: TrainedBNN, prefix: str = "bnn", posterior: str = "meanfield",
     rank: int | None = None,
 ) -> CasadiBNN:
-    """Build the mean/variance SX Functions (normalisation folded in) for a group."""
+    """Build the mean/variance Functions (normalisation folded in) for a group.
+
+    ``rank`` (laplace only): None = each network's stored rank; >= P = the exact form.
+    """
+    if posterior not in ("meanfield", "laplace"):
+        raise ValueError(f"unknown posterior {posterior!r} (known: meanfield, laplace)")
     n_in = trained.n_inputs
+    ys = [float(v) for v in trained.y_std]
+    ym = [float(v) for v in trained.y_mean]
+    nv = [float(v) for v in trained.noise_var]
     x = casadi.SX.sym("x", n_in)
-    xn = ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
+    xn = _normalised(trained, x)
     means, variances = [], []
     for e in range(trained.n_networks):
-        y_n, epi_n = network_sx(trained, e, xn, posterior, rank)
-        ys = float(trained.y_std[e])
-        means.append(float(trained.y_mean[e]) + ys * y_n)
-        variances.append(float(trained.noise_var[e]) + ys**2 * epi_n)
-    mean = casadi.vertcat(*means)
-    var = casadi.vertcat(*variances)
-    opts = {"cse": True}
-    return CasadiBNN(
-        mean=casadi.Function(f"{prefix}_mean", [x], [mean], ["x"], ["mean"], opts),
-        var=casadi.Function(f"{prefix}_var", [x], [var], ["x"], ["var"], opts),
-        mean_var=casadi.Function(
-            f"{prefix}_mean_var", [x], [mean, var], ["x"], ["mean", "var"], opts
-        ),
-    )
+        y_n, epi_n = network_sx(trained, e, xn)
+        means.append(ym[e] + ys[e] * y_n)
+        variances.append(nv[e] + ys[e] ** 2 * epi_n)
+    sx = _functions(prefix, x, means, variances)
+    if posterior == "meanfield":
+        return sx
+    # one MX Function per network, called from the group's: the x-Jacobian of the group
+    # then differentiates each call separately (about 4x cheaper than one flat graph)
+    xm = casadi.MX.sym("x", n_in)
+    xnm = _normalised(trained, xm)
+    means_m, variances_m = [], []
+    for e in range(trained.n_networks):
+        y_n, g = feature_function(trained, e)(xnm)
+        var_e = nv[e] + ys[e] ** 2 * laplace_epistemic(trained, e, g, rank)
+        net = casadi.Function(f"{prefix}_net{e}", [xm], [ym[e] + ys[e] * y_n, var_e])
+        m_e, v_e = net(xm)
+        means_m.append(m_e)
+        variances_m.append(v_e)
+    mx = _functions(prefix, xm, means_m, variances_m)
+    return CasadiBNN(mean=sx.mean, var=mx.var, mean_var=mx.mean_var)
 
 
 def evaluate_casadi(fn: casadi.Function, x: np.ndarray) -> np.ndarray:

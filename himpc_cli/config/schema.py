@@ -145,6 +145,10 @@ class TrackStageConfig:
     """The backend that executes the commands (group ``backend``)."""
     model: str = "latest"
     """Trained model (kinematic + dynamic BNN): an id, a unique id prefix, or ``latest``."""
+    posterior: str | None = None
+    """Posterior of both BNN groups the controller uses: ``meanfield``, ``laplace``, or
+    ``null`` for the model's default (``bnn.posterior`` at training). Enters the run id
+    only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)

@@ -358,6 +358,11 @@ def check_track(cfg: Any) -> None:
     positive("run.settle_tolerance", run.settle_tolerance)
     non_negative("run.settle_time", run.settle_time)
     non_negative("run.workspace_check_step", run.workspace_check_step)
+    from himpc_cli.bnn.stage_config import POSTERIORS
+
+    posterior = getattr(cfg, "posterior", None)
+    if posterior is not None and posterior not in POSTERIORS:
+        _fail("posterior", f"unknown posterior {posterior!r} (known: {', '.join(POSTERIORS)})")
 
 
 def validate_config(cfg: Any) -> None:

@@ -44,16 +44,21 @@ class ControlModels:
 
     ``kinematic``/``dynamic``: a ``TrainedBNN`` or its ``CasadiBNN`` export; the kinematic
     group has n inputs and 3 outputs (P_err x, y, z), the dynamic group 2n inputs and n
-    outputs (motor torques).
+    outputs (motor torques). ``posterior`` (``meanfield``, ``laplace``, None = each group's
+    default) selects the posterior of both ``TrainedBNN`` groups, so σ_P² and σ_τ (the 3σ
+    torque tightening) come from the same one; ``laplace`` uses each group's stored
+    truncation rank. ``ValueError`` if a group lacks it.
     """
 
     def __init__(self, robot: RobotModel, kinematic: TrainedBNN | CasadiBNN,
-                 dynamic: TrainedBNN | CasadiBNN, bounds: Bounds | None = None) -> None:
+                 dynamic: TrainedBNN | CasadiBNN, bounds: Bounds | None = None,
+                 posterior: str | None = None) -> None:
         self.robot = robot
         self.n = robot.n_motors
         self.bounds = bounds or Bounds.from_robot(robot)
-        self.kin = kinematic.to_casadi() if isinstance(kinematic, TrainedBNN) else kinematic
-        self.dyn = dynamic.to_casadi() if isinstance(dynamic, TrainedBNN) else dynamic
+        self.kin = (kinematic.to_casadi(posterior) if isinstance(kinematic, TrainedBNN)
+                    else kinematic)
+        self.dyn = dynamic.to_casadi(posterior) if isinstance(dynamic, TrainedBNN) else dynamic
         if self.kin.mean.size1_in(0) != self.n or self.kin.mean.size1_out(0) != 3:
             raise ValueError(f"kinematic model must map {self.n} motor positions to 3 tip "
                              f"errors, got {self.kin.mean.size1_in(0)} -> "
@@ -62,8 +67,15 @@ class ControlModels:
             raise ValueError(f"dynamic model must map {2 * self.n} inputs [θ, θ̇] to {self.n} "
                              f"torques, got {self.dyn.mean.size1_in(0)} -> "
                              f"{self.dyn.mean.size1_out(0)}")
+        # numeric Functions: SX for SX-only models (meanfield, analytic); MX when a group's
+        # variance is an MX Function (laplace: dense factor products stay matrix nodes
+        # instead of expanding to ~10^5-10^6 SX nodes)
+        sx_only = all(f.is_a("SXFunction") for f in (self.kin.mean, self.kin.var,
+                                                      self.dyn.mean, self.dyn.var))
+        self._sym = ca.SX.sym if sx_only else ca.MX.sym
+        self._opts = {"cse": True} if sx_only else {}
 
-    # ----------------------------------------------------------- symbolic pieces (SX)
+    # ------------------------------------------- symbolic pieces (SX, or MX symbols)
     def tip_sx(self, theta: ca.SX) -> ca.SX:
         """P̃(θ) [m] (3,1) as an SX expression of θ (n,1)."""
         return self.robot.approx.tip_position(theta, CASADI) + self.kin.mean(theta)
@@ -81,27 +93,27 @@ class ControlModels:
     @cached_property
     def tip(self) -> ca.Function:
         """θ (n,1) -> (P̃ (3,1) [m], σ_P² (3,1) [m²], ∂P̃/∂θ (3,n) [m/rad])."""
-        th = ca.SX.sym("theta", self.n)
+        th = self._sym("theta", self.n)
         p = self.tip_sx(th)
         return ca.Function("tip_model", [th], [p, self.tip_var_sx(th), ca.jacobian(p, th)],
-                           ["theta"], ["p", "var", "J"], {"cse": True})
+                           ["theta"], ["p", "var", "J"], self._opts)
 
     @cached_property
     def torque(self) -> ca.Function:
         """x = [θ; θ̇] (2n,1) -> (Γ̃ (n,1), σ_τ (n,1)) [N·m]."""
-        x = ca.SX.sym("x", 2 * self.n)
+        x = self._sym("x", 2 * self.n)
         mean, std = self.torque_sx(x[: self.n], x[self.n:])
         return ca.Function("torque_model", [x], [mean, std], ["x"], ["tau", "std"],
-                           {"cse": True})
+                           self._opts)
 
     @cached_property
     def torque_linearisation(self) -> ca.Function:
         """x₀ (2n,1) -> (Γ̃(x₀) (n,1), ∂Γ̃/∂x (n,2n), σ_τ(x₀) (n,1), ∂σ_τ/∂x (n,2n))."""
-        x = ca.SX.sym("x", 2 * self.n)
+        x = self._sym("x", 2 * self.n)
         mean, std = self.torque_sx(x[: self.n], x[self.n:])
         return ca.Function("torque_lin", [x],
                            [mean, ca.jacobian(mean, x), std, ca.jacobian(std, x)],
-                           ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
+                           ["x"], ["tau", "dtau", "std", "dstd"], self._opts)
 
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P̃ (3,), σ_P² (3,)) at θ (n,)."""
@@ -117,12 +129,12 @@ class ControlModels:
     @cached_property
     def stage_eval(self) -> ca.Function:
         """(θ_k, θ̇_k, θ_{k+1}) -> (P̃(θ_{k+1}), σ_P²(θ_{k+1}), Γ̃(θ_k, θ̇_k), σ_τ(θ_k, θ̇_k))."""
-        th = ca.SX.sym("theta", self.n)
-        thd = ca.SX.sym("theta_dot", self.n)
-        nxt = ca.SX.sym("theta_next", self.n)
+        th = self._sym("theta", self.n)
+        thd = self._sym("theta_dot", self.n)
+        nxt = self._sym("theta_next", self.n)
         tau, std = self.torque_sx(th, thd)
         return ca.Function("stage_eval", [th, thd, nxt],
-                           [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], {"cse": True})
+                           [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], self._opts)
 
     def _stage_map(self, n_stages: int) -> ca.Function:
         cache = self.__dict__.setdefault("_stage_maps", {})

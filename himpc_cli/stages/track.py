@@ -114,6 +114,9 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     identity = {"model": model.model_id, "controller": controller_cfg.effective(
         plain["controller"]), "path": plain["path"], "backend": plain["backend"],
         "run": plain["run"], "seed": int(cfg.seed)}
+    posterior = cfg.get("posterior")
+    if posterior is not None:  # only when set, so runs of the default keep their ids
+        identity["posterior"] = str(posterior)
     run_id = content_id(KIND, identity)
     if store.exists(KIND, run_id):
         store.verify(KIND, run_id)
@@ -124,7 +127,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         return primary_metric(metrics)
 
     robot = lineage.robot
-    models = control_models(model, robot)
+    models = control_models(model, robot, posterior)
     controller = make_controller(controller_cfg, models)
     try:
         path = make_path(path_cfg)
@@ -150,6 +153,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
         "controller": controller_cfg.kind, "path": plain["path"],
+        "posterior": model.groups["kinematic"].bnn.resolve_posterior(posterior),
         "completed": record.completed, "stop_reason": record.stop_reason,
         "primary_metric": {"err_norm_mean_mm": primary_metric(metrics)},
         "config": identity,

@@ -68,16 +68,25 @@ def lineage_of(model: LearnedModel) -> Lineage:
     return Lineage(robot, noise)
 
 
-def control_models(model: LearnedModel, robot: RobotModel) -> ControlModels:
-    """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot``; ``UserError`` if a group is missing
-    or its dimensions do not fit the robot's active motors."""
+def control_models(model: LearnedModel, robot: RobotModel,
+                   posterior: str | None = None) -> ControlModels:
+    """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot`` with ``posterior`` (``meanfield``,
+    ``laplace``; None: the model's default) for both groups; ``UserError`` if a group is
+    missing, lacks that posterior (an artifact from before the Laplace fit) or its
+    dimensions do not fit the robot's active motors."""
     missing = [g for g in ("kinematic", "dynamic") if g not in model.groups]
     if missing:
         raise UserError(f"model {model.model_id} has no {' and no '.join(missing)} group; "
                         "track needs both the kinematic and the dynamic BNN (train on data "
                         "with motor torques)")
+    for name in ("kinematic", "dynamic"):
+        try:
+            model.groups[name].bnn.resolve_posterior(posterior)
+        except ValueError as exc:
+            raise UserError(f"model {model.model_id}, {name} group: {exc}") from None
     try:
-        return ControlModels(robot, model.groups["kinematic"].bnn, model.groups["dynamic"].bnn)
+        return ControlModels(robot, model.groups["kinematic"].bnn, model.groups["dynamic"].bnn,
+                             posterior=posterior)
     except ValueError as exc:
         raise UserError(f"model {model.model_id} does not fit robot '{robot.cfg.name}' "
                         f"({robot.n_motors} active motors): {exc}") from None
