@@ -8,27 +8,28 @@
    reference formulation of the same primary problem (CasADi Opti, MX, IPOPT solved to
    convergence, warm-started from its previous solution).
 3. Prints median and p95 per step and the ratios.
+4. With ``--posteriors meanfield,laplace``: replays the same recorded steps with the
+   primary MPC and the Hi-MPC built on each posterior of the model (both BNN groups) and
+   prints their medians and the ratio to the first one.
 
-Models: ``--models-dir DIR`` with ``kin.npz/kin.json`` and ``dyn.npz/dyn.json`` (the
-``to_state`` arrays + meta of the two trained BNN groups); without it, closed-form
-stand-in models (``analytic_models``) are used and the numbers are not representative.
+Models: ``--model ID`` (id, unique prefix or ``latest``) from the artifact store at
+``--root``; ``--model none`` uses closed-form stand-in models (``analytic_models``), whose
+numbers are not representative.
 
-    PYTHONPATH=. python scripts/bench_mpc.py --models-dir /tmp/himpc_ctrl --steps 50
+    PYTHONPATH=. python scripts/bench_mpc.py --root data --model latest --steps 50 \
+        --posteriors meanfield,laplace
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.backends.dart import DartBackend
-from himpc_cli.bnn import from_state
 from himpc_cli.control import (
     ControlModels,
     ControlState,
@@ -43,20 +44,20 @@ from himpc_cli.control import (
 )
 from himpc_cli.control.models import analytic_models
 from himpc_cli.control.primary import RHO_UNIT
+from himpc_cli.models.artifact import LearnedModel, load_model
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import PostureIK
 from himpc_cli.robot.model import RobotModel
+from himpc_cli.store import ArtifactStore
+from himpc_cli.tracking.setup import control_models
 
 
-def load_models(robot: RobotModel, models_dir: str | None) -> ControlModels:
-    if not models_dir:
+def load_models(robot: RobotModel, model: LearnedModel | None, posterior: str | None
+                ) -> ControlModels:
+    """The model's two groups with ``posterior`` (None: its default), or the stand-ins."""
+    if model is None:
         return analytic_models(robot)
-    groups = []
-    for name in ("kin", "dyn"):
-        base = Path(models_dir) / name
-        arrays = dict(np.load(f"{base}.npz", allow_pickle=False))
-        groups.append(from_state(arrays, json.loads(Path(f"{base}.json").read_text())))
-    return ControlModels(robot, groups[0], groups[1])
+    return control_models(model, robot, posterior)
 
 
 class OptiReference:
@@ -161,7 +162,10 @@ def stats(name: str, t: np.ndarray) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--models-dir", default=None)
+    ap.add_argument("--root", default="data", help="artifact store (paths.root)")
+    ap.add_argument("--model", default="latest", help="model id/prefix/latest, or none")
+    ap.add_argument("--posteriors", default="",
+                    help="comma-separated posteriors to compare (e.g. meanfield,laplace)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--dynamic-model", default="linearised", choices=["linearised", "full"])
     ap.add_argument("--qp-solver", default="daqp", choices=["daqp", "qrqp", "osqp", "proxqp"])
@@ -169,7 +173,10 @@ def main() -> None:
     ap.add_argument("--skip-opti", action="store_true")
     args = ap.parse_args()
     robot = RobotModel(RobotConfig(joint_damping=[100, 120, 120, 120, 120, 250, 250]))
-    models = load_models(robot, args.models_dir)
+    model = (None if args.model == "none"
+             else load_model(ArtifactStore(args.root), args.model))
+    posteriors = [p for p in args.posteriors.split(",") if p] or [None]
+    models = load_models(robot, model, posteriors[0])
     def mpc_config() -> MPCConfig:
         return MPCConfig(dynamic_model=args.dynamic_model,
                          solver=SolverConfig(qp_solver=args.qp_solver,
@@ -210,6 +217,37 @@ def main() -> None:
             g = np.asarray(gaps)
             print(f"cost gap GN-SQP - IPOPT (same problem): median {np.median(g):.3g}, "
                   f"max {g.max():.3g} (ρ unit {RHO_UNIT:g} τ_M)")
+    if len(posteriors) > 1:
+        compare_posteriors(robot, model, posteriors, recorded, mpc_cfg, cfg)
+
+
+def compare_posteriors(robot: RobotModel, model: LearnedModel | None, posteriors: list,
+                       recorded: list, mpc_cfg: MPCConfig, cfg: HiMPCConfig) -> None:
+    """Primary and Hi-MPC step times on the recorded steps for each posterior."""
+    path = make_path("circle")
+    N, dt = mpc_cfg.horizon, mpc_cfg.dt
+    base: tuple[float, float] | None = None
+    for post in posteriors:
+        start = time.perf_counter()
+        models = load_models(robot, model, post)
+        primary, himpc = PrimaryMPC(models, mpc_cfg), HiMPC(models, cfg)
+        build = time.perf_counter() - start
+        t_prim, t_him = [], []
+        for state, tau in recorded:
+            progress = PathProgress(path, tau=tau)
+            pd, dpd = progress.reference(N, dt, primary.predicted_scaling())
+            start = time.perf_counter()
+            primary.solve(state.theta, pd, dpd, state.theta_dot)
+            t_prim.append(time.perf_counter() - start)
+            t_him.append(himpc.step(state, PathProgress(path, tau=tau)).step_time)
+        print(f"posterior {post}: models + MPC build {build:.1f} s")
+        pm, _ = stats(f"  primary MPC ({post})", np.asarray(t_prim))
+        hm, _ = stats(f"  Hi-MPC step ({post})", np.asarray(t_him))
+        if base is None:
+            base = (pm, hm)
+        else:
+            print(f"  ratio {post}/{posteriors[0]}: primary {pm / base[0]:.2f}x, "
+                  f"Hi-MPC {hm / base[1]:.2f}x")
 
 
 if __name__ == "__main__":

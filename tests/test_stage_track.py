@@ -245,6 +245,19 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
     return copy
 
 
+@pytest.mark.slow
+def test_laplace_posterior_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
+    """``posterior=laplace`` controls with the Laplace export of both groups; the run id
+    changes only when the posterior is set."""
+    folder = run_dir(root, track(root, "posterior=laplace"))
+    assert folder != himpc_run[0]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["posterior"] == "laplace" and manifest["config"]["posterior"] == "laplace"
+    default = json.loads((himpc_run[0] / "manifest.json").read_text())
+    assert default["posterior"] == "meanfield" and "posterior" not in default["config"]
+    assert metrics_of(folder)["n_steps"] > 0
+
+
 def test_model_without_dynamic_group(root: Path, tmp_path: Path) -> None:
     copy = _fake_model(root, tmp_path, lambda m: None, drop="dynamic")
     assert_user_error(track(copy), "md-fake00000000", "no dynamic group")

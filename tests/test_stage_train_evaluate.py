@@ -134,6 +134,14 @@ def test_train_prints_model_id_and_writes_artifact(trained):
     assert manifest["lineage"] == {"dataset": trained.dataset_id}
     assert sorted(manifest["files"]) == ["dynamic.npz", "kinematic.npz"]
     assert manifest["robot"]["name"] == "micro_iges"
+    # both posteriors stored; the Laplace fit's evidence summary per network
+    assert manifest["default_posterior"] == "meanfield"
+    for name, n_net in (("kinematic", 3), ("dynamic", 5)):
+        lap = manifest["laplace"][name]
+        assert len(lap["alpha"]) == n_net and all(a > 0 for a in lap["alpha"])
+        assert all(0 < g < lap["n_params"] for g in lap["gamma"])
+        assert manifest["groups"][name]["bnn"]["info"]["laplace"]["truncation"]
+    assert "Laplace fits" in trained.train.stdout
 
 
 def test_evaluate_writes_table_I_layout(trained):

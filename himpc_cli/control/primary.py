@@ -166,8 +166,12 @@ class HorizonMPC:
         w, q, sh = ca.SX.sym("w", n_w), ca.SX.sym("q", n_q), ca.SX.sym("shared", n_shared)
         r, g = build(th, self.vel_max * v, w, q, sh)
         outs = [r, g]
+        # reverse mode: a row's adjoint sweep only visits that row's own graph, so the
+        # expensive rows (a network's variance, O(rP) nodes for the Laplace posterior)
+        # cost ~1x their value once instead of once per input direction (~4x fewer nodes)
+        rev = {"allow_forward": False}
         for e in (r, g):
-            outs += [ca.jacobian(e, th), ca.jacobian(e, v), ca.jacobian(e, w)]
+            outs += [ca.jacobian(e, th, rev), ca.jacobian(e, v, rev), ca.jacobian(e, w, rev)]
         return ca.Function("stage", [th, v, w, q, sh], outs, {"cse": True})
 
     def _assemble(self, stage: ca.Function, theta0: ca.SX, v: ca.SX, w: list[ca.SX],
