@@ -266,6 +266,17 @@ def test_too_few_samples_for_the_split(collected, tmp_path):
     assert not (root / "models").exists()
 
 
+def test_failed_laplace_fit_is_one_line_and_stores_nothing(collected, tmp_path):
+    base, _ = collected
+    root = copy_store(base, tmp_path / "store")
+    before = snapshot(root)
+    result = himpc("train-bnn", "bnn=smoke", "bnn.laplace.max_iterations=1",
+                   "bnn.laplace.tolerance=1e-15", f"paths.root={root}")
+    assert_user_error(result, "bnn.kinematic", "laplace fit of network", "did not converge")
+    assert snapshot(root) == before
+    assert not (root / "models").exists()
+
+
 @pytest.mark.parametrize("damage", ["missing", "flipped"])
 def test_damaged_weight_file_is_named(trained_copy, damage):
     root, model_id = trained_copy.root, trained_copy.model_id

@@ -74,6 +74,8 @@ class ControlModels:
                                                       self.dyn.mean, self.dyn.var))
         self._sym = ca.SX.sym if sx_only else ca.MX.sym
         self._opts = {"cse": True} if sx_only else {}
+        # MX: reverse mode differentiates each network's call once (not once per input)
+        self._jac = {} if sx_only else {"allow_forward": False}
 
     # ------------------------------------------- symbolic pieces (SX, or MX symbols)
     def tip_sx(self, theta: ca.SX) -> ca.SX:
@@ -82,11 +84,11 @@ class ControlModels:
 
     def tip_var_sx(self, theta: ca.SX) -> ca.SX:
         """σ_P²(θ) [m²] (3,1)."""
-        return self.kin.var(theta)
+        return _inline(self.kin.var, theta)[0]
 
     def torque_sx(self, theta: ca.SX, theta_dot: ca.SX) -> tuple[ca.SX, ca.SX]:
         """(Γ̃, σ_τ) [N·m] (n,1) each at (θ, θ̇)."""
-        mean, var = self.dyn.mean_var(ca.vertcat(theta, theta_dot))
+        mean, var = _inline(self.dyn.mean_var, ca.vertcat(theta, theta_dot))
         return mean, ca.sqrt(var)
 
     # ----------------------------------------------------------- numeric Functions
@@ -112,7 +114,8 @@ class ControlModels:
         x = self._sym("x", 2 * self.n)
         mean, std = self.torque_sx(x[: self.n], x[self.n:])
         return ca.Function("torque_lin", [x],
-                           [mean, ca.jacobian(mean, x), std, ca.jacobian(std, x)],
+                           [mean, ca.jacobian(mean, x, self._jac), std,
+                            ca.jacobian(std, x, self._jac)],
                            ["x"], ["tau", "dtau", "std", "dstd"], self._opts)
 
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +153,14 @@ class ControlModels:
         theta_dot = np.atleast_2d(theta_dot)
         out = self._stage_map(theta_dot.shape[0])(theta[:-1].T, theta_dot.T, theta[1:].T)
         return tuple(np.asarray(o).T for o in out)  # type: ignore[return-value]
+
+
+def _inline(fn: ca.Function, x: ca.SX | ca.MX) -> list:
+    """``fn(x)`` with an MX Function's body inlined into an MX graph, so derivatives see
+    its per-network calls separately (SX arguments expand it anyway)."""
+    if isinstance(x, ca.MX) and fn.is_a("MXFunction"):
+        return fn.call([x], True, False)
+    return fn.call([x])
 
 
 def analytic_bnn(n_in: int, mean: ca.SX, var: ca.SX, x: ca.SX, prefix: str) -> CasadiBNN:
