@@ -245,7 +245,6 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
     return copy
 
 
-@pytest.mark.slow
 def test_laplace_posterior_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     """``posterior=laplace`` controls with the Laplace export of both groups; the run id
     changes only when the posterior is set."""
