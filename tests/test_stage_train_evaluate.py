@@ -134,6 +134,14 @@ def test_train_prints_model_id_and_writes_artifact(trained):
     assert manifest["lineage"] == {"dataset": trained.dataset_id}
     assert sorted(manifest["files"]) == ["dynamic.npz", "kinematic.npz"]
     assert manifest["robot"]["name"] == "micro_iges"
+    # both posteriors stored; the Laplace fit's evidence summary per network
+    assert manifest["default_posterior"] == "meanfield"
+    for name, n_net in (("kinematic", 3), ("dynamic", 5)):
+        lap = manifest["laplace"][name]
+        assert len(lap["alpha"]) == n_net and all(a > 0 for a in lap["alpha"])
+        assert all(0 < g < lap["n_params"] for g in lap["gamma"])
+        assert manifest["groups"][name]["bnn"]["info"]["laplace"]["truncation"]
+    assert "Laplace fits" in trained.train.stdout
 
 
 def test_evaluate_writes_table_I_layout(trained):
@@ -254,6 +262,17 @@ def test_too_few_samples_for_the_split(collected, tmp_path):
     before = snapshot(root)
     result = himpc("train-bnn", "bnn=smoke", f"dataset={tiny}", f"paths.root={root}")
     assert_user_error(result, "bnn.kinematic", "too few samples", "need at least")
+    assert snapshot(root) == before
+    assert not (root / "models").exists()
+
+
+def test_failed_laplace_fit_is_one_line_and_stores_nothing(collected, tmp_path):
+    base, _ = collected
+    root = copy_store(base, tmp_path / "store")
+    before = snapshot(root)
+    result = himpc("train-bnn", "bnn=smoke", "bnn.laplace.max_iterations=1",
+                   "bnn.laplace.tolerance=1e-15", f"paths.root={root}")
+    assert_user_error(result, "bnn.kinematic", "laplace fit of network", "did not converge")
     assert snapshot(root) == before
     assert not (root / "models").exists()
 

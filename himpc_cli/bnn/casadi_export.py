@@ -1,15 +1,28 @@
-"""Exact CasADi export of a trained BNN group (SX graphs of the physical input).
+"""CasADi export of a trained BNN group (SX graphs of the physical input).
 
-For each network e the MLP is written once (``functional.mlp_forward`` with CasADi ops) as a
-function of the normalised input row and an SX weight vector w (P,). The linearised variance
-uses g = casadi.jacobian(y, w); then w* (posterior mean) is substituted numerically and the
-diagonal posterior covariance enters as constants:
+For each network e the MLP is written once (``functional.mlp_output_and_gradient`` with
+CasADi ops and the trained mean w* as constants): it gives y(x_n) and, in closed form,
+g(x_n) = dy/dw at w* (P, 1). The variance's epistemic part per posterior (normalised units):
 
-    mean_e(x) = y_mean_e + y_std_e * y_e(x_n, w*),
-    var_e(x)  = noise_var_e + y_std_e^2 * sum_p g_p(x_n, w*)^2 sigma_p^2,   x_n = (x - m) / s.
+* ``meanfield``: g^T diag(sigma_w^2) g (exact);
+* ``laplace``, exact (rank >= P): ||F^T g||^2 with Sigma = F F^T, F = V diag(sqrt(s));
+* ``laplace``, truncated (rank r < P): alpha^-1 ||g||^2 - ||M_r^T g||^2, the r leading GGN
+  directions (``LaplacePosterior.data_factor``): never below the exact value, error
+  reported by ``fit_laplace`` (``info['laplace']['truncation']``).
 
-The resulting SX Functions depend on x only, are differentiable w.r.t. x and can be
-code-generated (``Function.generate``).
+Then, with x_n = (x - m) / s,
+
+    mean_e(x) = y_mean_e + y_std_e * y_e(x_n),
+    var_e(x)  = noise_var_e + y_std_e^2 * epistemic_e(x_n).
+
+Graph form: ``meanfield`` and every ``mean`` are SX Functions (a few hundred nodes per
+network). The ``laplace`` ``var``/``mean_var`` are MX Functions: an SX Function x -> (y, g)
+per network followed by one dense MX product with the constant factor, so evaluating them
+(and their x-derivatives, by MX's matrix-level AD) costs O(rP) flops instead of an SX graph
+of ~(2 + 4 n_in) r P nodes. Called with SX arguments (an SX problem) they expand to SX,
+where the dense product costs 2 r P nodes per network: that is what the rank keeps small.
+All Functions depend on x only, are differentiable w.r.t. x and can be code-generated
+(``Function.generate``).
 """
 
 from __future__ import annotations
@@ -20,7 +33,7 @@ from typing import TYPE_CHECKING
 import casadi
 import numpy as np
 
-from .functional import CASADI_OPS, mlp_forward, unflatten_casadi
+from .functional import CASADI_OPS, mlp_output_and_gradient
 
 if TYPE_CHECKING:
     from .model import TrainedBNN
@@ -38,40 +51,99 @@ class CasadiBNN:
     mean_var: casadi.Function
 
 
+def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
+    return [(casadi.DM(w[e]), casadi.DM(b[e][None, :]))
+            for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
+
+
+def _sumsq_proj(factor: np.ndarray, g: casadi.MX) -> casadi.MX:
+    """||factor^T g||^2 for a constant (P, k) factor."""
+    if factor.shape[1] == 0:
+        return casadi.MX(0)
+    return casadi.sumsqr(casadi.mtimes(casadi.DM(factor.T), g))
+
+
+def _normalised(trained: TrainedBNN, x: casadi.SX | casadi.MX) -> casadi.SX | casadi.MX:
+    return ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
+
+
 def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, casadi.SX]:
-    """(y, epistemic g^T A^-1 g) of network e in normalised units, SX of xn (1, n_in) only."""
-    sizes = trained.spec.layer_sizes
-    w_star, s2 = trained.flat_params(e)
-    w = casadi.SX.sym("w", w_star.size)
-    y = mlp_forward(xn, unflatten_casadi(w, sizes), CASADI_OPS)  # (1, 1)
-    g = casadi.jacobian(y, w)  # (1, P)
-    epi = casadi.mtimes(casadi.power(g, 2), casadi.DM(s2))  # (1, 1)
-    w_num = casadi.DM(w_star)
-    y_x, epi_x = casadi.substitute([y, epi], [w], [w_num])
-    return y_x, epi_x
+    """(y, mean-field epistemic g^T diag(sigma^2) g) of network e, normalised units, SX of
+    xn (1, n_in) only."""
+    y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)  # (1,1), (P,1)
+    _, s2 = trained.flat_params(e)
+    return y, casadi.mtimes(casadi.DM(s2).T, casadi.power(g, 2))
 
 
-def export_casadi(trained: TrainedBNN, prefix: str = "bnn") -> CasadiBNN:
-    """Build the mean/variance SX Functions (normalisation folded in) for a group."""
+def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
+    """SX Function xn (1, n_in) -> (y (1, 1), g (P, 1)) of network e at w*, normalised."""
+    xn = casadi.SX.sym("xn", 1, trained.n_inputs)
+    y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)
+    return casadi.Function(f"net{e}_features", [xn], [y, g], {"cse": True})
+
+
+def laplace_epistemic(trained: TrainedBNN, e: int, g: casadi.MX, rank: int | None) -> casadi.MX:
+    """g^T Sigma g (exact, rank >= P) or its rank-r upper bound, network e, normalised."""
+    lap = trained.laplace
+    if lap is None:
+        raise ValueError("posterior 'laplace' cannot be exported: this model has no Laplace fit")
+    r = int(lap.rank[e]) if rank is None else int(rank)
+    if r < 0:
+        raise ValueError(f"rank must be >= 0, got {r}")
+    if r >= lap.n_params:
+        return _sumsq_proj(lap.cov_factor(e), g)
+    return casadi.sumsqr(g) / float(lap.alpha[e]) - _sumsq_proj(lap.data_factor(e, r), g)
+
+
+def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> CasadiBNN:
+    m, v = casadi.vertcat(*mean), casadi.vertcat(*var)
+    opts = {"cse": True} if isinstance(x, casadi.SX) else {}
+    return CasadiBNN(
+        mean=casadi.Function(f"{prefix}_mean", [x], [m], ["x"], ["mean"], opts),
+        var=casadi.Function(f"{prefix}_var", [x], [v], ["x"], ["var"], opts),
+        mean_var=casadi.Function(f"{prefix}_mean_var", [x], [m, v], ["x"], ["mean", "var"],
+                                 opts),
+    )
+
+
+def export_casadi(
+    trained: TrainedBNN, prefix: str = "bnn", posterior: str = "meanfield",
+    rank: int | None = None,
+) -> CasadiBNN:
+    """Build the mean/variance Functions (normalisation folded in) for a group.
+
+    ``rank`` (laplace only): None = each network's stored rank; >= P = the exact form.
+    """
+    if posterior not in ("meanfield", "laplace"):
+        raise ValueError(f"unknown posterior {posterior!r} (known: meanfield, laplace)")
     n_in = trained.n_inputs
+    ys = [float(v) for v in trained.y_std]
+    ym = [float(v) for v in trained.y_mean]
+    nv = [float(v) for v in trained.noise_var]
     x = casadi.SX.sym("x", n_in)
-    xn = ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
+    xn = _normalised(trained, x)
     means, variances = [], []
     for e in range(trained.n_networks):
         y_n, epi_n = network_sx(trained, e, xn)
-        ys = float(trained.y_std[e])
-        means.append(float(trained.y_mean[e]) + ys * y_n)
-        variances.append(float(trained.noise_var[e]) + ys**2 * epi_n)
-    mean = casadi.vertcat(*means)
-    var = casadi.vertcat(*variances)
-    opts = {"cse": True}
-    return CasadiBNN(
-        mean=casadi.Function(f"{prefix}_mean", [x], [mean], ["x"], ["mean"], opts),
-        var=casadi.Function(f"{prefix}_var", [x], [var], ["x"], ["var"], opts),
-        mean_var=casadi.Function(
-            f"{prefix}_mean_var", [x], [mean, var], ["x"], ["mean", "var"], opts
-        ),
-    )
+        means.append(ym[e] + ys[e] * y_n)
+        variances.append(nv[e] + ys[e] ** 2 * epi_n)
+    sx = _functions(prefix, x, means, variances)
+    if posterior == "meanfield":
+        return sx
+    # one MX Function per network, called from the group's: the x-Jacobian of the group
+    # then differentiates each call separately (about 4x cheaper than one flat graph)
+    xm = casadi.MX.sym("x", n_in)
+    xnm = _normalised(trained, xm)
+    means_m, variances_m = [], []
+    for e in range(trained.n_networks):
+        y_n, g = feature_function(trained, e)(xnm)
+        var_e = nv[e] + ys[e] ** 2 * laplace_epistemic(trained, e, g, rank)
+        net = casadi.Function(f"{prefix}_net{e}", [xm], [ym[e] + ys[e] * y_n, var_e])
+        m_e, v_e = net(xm)
+        means_m.append(m_e)
+        variances_m.append(v_e)
+    mx = _functions(prefix, xm, means_m, variances_m)
+    return CasadiBNN(mean=sx.mean, var=mx.var, mean_var=mx.mean_var)
 
 
 def evaluate_casadi(fn: casadi.Function, x: np.ndarray) -> np.ndarray:
