@@ -1,5 +1,5 @@
 # Primary config of `himpc evaluate-model` (schema: EvaluateModelStageConfig in
-# himpc_cli/config/schema.py).
+# himpc_cli/config/schema.py; the test options: himpc_cli/evaluation/config.py).
 defaults:
   - evaluate_model_schema
   - paths: default
@@ -8,3 +8,15 @@ defaults:
 
 model: latest     # model id, unique id prefix, or latest
 dataset: null     # null: the model's training dataset (lineage)
+heldout:
+  trajectory: 2   # collection circle held out (dataset column `trajectory`); null: no test
+selfmotion:
+  enabled: true   # null-space scans of the true kinematics away from the data
+  n_postures: 20  # start postures, a seeded sample of the train split
+  length: 10.0    # arc length per direction [data stds of θ]
+  step: 0.25      # arc length per step [data stds of θ]
+  seed: 0         # seed of the start postures and scan directions
+  bin_edges: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0]  # distance bins [data stds]
+runs: []          # stored track runs (ids, prefixes, latest) for the closed-loop test
+targets:
+  off_data_distance: 3.0  # distance above which a posture is off the data [data stds]

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from himpc_cli.errors import UserError
 
 AXES = ("x", "y", "z")
-TOPICS = ("/reference", "/tip", "/prediction")
+TOPICS = ("/reference", "/tip", "/prediction", "/motors")
 
 
 @dataclass
@@ -31,6 +31,8 @@ class TrackSeries:
     """BNN-predicted tip P̃(θ) at the measured θ."""
     pred_sigma: np.ndarray
     """BNN σ_P(θ) at the measured θ."""
+    theta: np.ndarray
+    """Measured motor positions [rad] (rows: steps, columns: active motors)."""
 
 
 def _point(value: dict | None) -> list[float]:
@@ -58,4 +60,10 @@ def read_track_series(path: Path) -> TrackSeries:
     t = np.array([float(r["/tip"]["t"]) for r in rows], float)
     return TrackSeries(t=t, reference=col("/reference", "reference"), tip=col("/tip", "true"),
                        error=col("/tip", "error"), pred_tip=col("/prediction", "tip"),
-                       pred_sigma=col("/prediction", "sigma"))
+                       pred_sigma=col("/prediction", "sigma"), theta=_motors(rows))
+
+
+def _motors(rows: list[dict[str, dict]]) -> np.ndarray:
+    values = [[np.nan if v is None else float(v) for v in r["/motors"]["theta"]] for r in rows]
+    width = len(values[0]) if values else 0
+    return np.array(values, float).reshape(-1, width)

@@ -23,6 +23,7 @@ from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.control.config import PathConfig
+from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
@@ -98,6 +99,15 @@ class EvaluateModelStageConfig:
     """Model to evaluate: an id, a unique id prefix, or ``latest``."""
     dataset: str | None = None
     """Dataset to evaluate on; ``null`` takes the model's training dataset (lineage)."""
+    heldout: HeldoutConfig = field(default_factory=HeldoutConfig)
+    """Held-out-curve test: retrain the kinematic group without one collection circle."""
+    selfmotion: SelfMotionConfig = field(default_factory=SelfMotionConfig)
+    """Self-motion test: null-space scans of the true kinematics away from the data."""
+    runs: list[str] = field(default_factory=list)
+    """Closed-loop test: stored track runs (ids, unique prefixes, ``latest``) whose θ and
+    true tip the model's σ_P is checked against; empty: no closed-loop test."""
+    targets: TargetsConfig = field(default_factory=TargetsConfig)
+    """Settings of the calibration targets."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``)."""
 

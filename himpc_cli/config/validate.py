@@ -345,6 +345,30 @@ def check_track(cfg: Any) -> None:
     non_negative("run.workspace_check_step", run.workspace_check_step)
 
 
+def check_evaluation(cfg: Any) -> None:
+    """Options of the out-of-distribution tests of ``evaluate-model``."""
+    trajectory = cfg.heldout.trajectory
+    if trajectory is not None and (isinstance(trajectory, bool) or trajectory < 0):
+        _fail("heldout.trajectory", f"must be a curve index >= 0 or null, got {trajectory!r}")
+    sm = cfg.selfmotion
+    positive_int("selfmotion.n_postures", sm.n_postures)
+    positive("selfmotion.length", sm.length)
+    positive("selfmotion.step", sm.step)
+    if _finite("selfmotion.step", sm.step) > _finite("selfmotion.length", sm.length):
+        _fail("selfmotion.step", f"must be <= selfmotion.length, got {sm.step!r}")
+    if isinstance(sm.seed, bool) or sm.seed < 0:
+        _fail("selfmotion.seed", f"must be an integer >= 0, got {sm.seed!r}")
+    each(non_negative, "selfmotion.bin_edges", sm.bin_edges)
+    if not sm.bin_edges or any(b <= a for a, b in zip(sm.bin_edges, sm.bin_edges[1:],
+                                                      strict=False)):
+        _fail("selfmotion.bin_edges", f"must be a non-empty increasing list, got "
+                                      f"{list(sm.bin_edges)}")
+    non_negative("targets.off_data_distance", cfg.targets.off_data_distance)
+    for i, ref in enumerate(cfg.runs):
+        if not str(ref).strip():
+            _fail(f"runs[{i}]", "must be a run id, prefix or latest")
+
+
 def validate_config(cfg: Any) -> None:
     """Check every known section of a stage config (a DictConfig or the schema object).
 
@@ -372,6 +396,8 @@ def validate_config(cfg: Any) -> None:
         check_bnn(cfg.bnn)
     if getattr(cfg, "controller", None) is not None:
         check_track(cfg)
+    if getattr(cfg, "selfmotion", None) is not None:
+        check_evaluation(cfg)
     if getattr(cfg, "paths", None) is not None and not str(cfg.paths.root).strip():
         _fail("paths.root", "must be a directory path")
     seed = getattr(cfg, "seed", None)

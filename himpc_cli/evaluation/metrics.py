@@ -11,6 +11,7 @@ from statistics import NormalDist
 import numpy as np
 import pandas as pd
 
+from himpc_cli.evaluation.posteriors import predict_with
 from himpc_cli.models.artifact import LearnedGroup
 from himpc_cli.models.columns import group_arrays
 
@@ -39,10 +40,13 @@ class GroupPrediction:
     truth: np.ndarray | None
 
 
-def predict_group(group: LearnedGroup, rows: pd.DataFrame) -> GroupPrediction:
-    """Run the group on ``rows`` (which hold its columns)."""
+def predict_group(group: LearnedGroup, rows: pd.DataFrame,
+                  posterior: str | None = None) -> GroupPrediction:
+    """Run the group on ``rows`` (which hold its columns) with ``posterior`` (None: the
+    group's default posterior)."""
     x, _ = group_arrays(rows, group.columns)
-    prediction = group.bnn.predict(x)
+    prediction = (group.bnn.predict(x) if posterior is None
+                  else predict_with(group.bnn, x, posterior))
     measured = rows[group.columns.targets].to_numpy(dtype=float)
     baseline = (rows[group.columns.baseline].to_numpy(dtype=float)
                 if group.columns.baseline else None)

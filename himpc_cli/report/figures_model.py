@@ -16,20 +16,27 @@ def _png(fig: plt.Figure) -> bytes:
     return figure_png(fig, dpi=110)
 
 
-def calibration_png(curves: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:
-    """One panel per group: observed vs nominal central-interval coverage per output.
-    ``curves[group] = (levels (L,), observed (L, E), output labels)``."""
-    fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 4), squeeze=False)
-    for ax, (name, (levels, observed, labels)) in zip(axes[0], curves.items(), strict=True):
+def coverage_curves_png(panels: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:
+    """One panel per title: observed vs nominal central-interval coverage per output.
+    ``panels[title] = (levels (L,), observed (L, E), output labels)``."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4), squeeze=False)
+    for ax, (title, (levels, observed, labels)) in zip(axes[0], panels.items(), strict=True):
         ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
         for e, label in enumerate(labels):
             ax.plot(levels, observed[:, e], marker=".", lw=1, label=label)
-        ax.set(title=f"{name} model (test set)", xlabel="nominal coverage",
-               ylabel="observed coverage", xlim=(0, 1), ylim=(0, 1))
+        ax.set(title=title, xlabel="nominal coverage", ylabel="observed coverage",
+               xlim=(0, 1), ylim=(0, 1))
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return _png(fig)
+
+
+def calibration_png(curves: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:
+    """One panel per group: observed vs nominal central-interval coverage per output.
+    ``curves[group] = (levels (L,), observed (L, E), output labels)``."""
+    return coverage_curves_png({f"{name} model (test set)": curve
+                                for name, curve in curves.items()})
 
 
 def predicted_vs_measured_png(preds: dict[str, tuple[GroupPrediction, list[str], float, str]]

@@ -11,6 +11,7 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rich.markup import escape
 from rich.table import Table as RichTable
 
 
@@ -70,11 +71,13 @@ class Table:
         return "\n".join(lines) + "\n"
 
     def to_rich(self) -> RichTable:
-        table = RichTable(title=self.title, caption=self.note or None)
+        """The table for a rich console; text is escaped, so "[mm]" is not read as markup."""
+        table = RichTable(title=escape(self.title),
+                          caption=escape(self.note) if self.note else None)
         for i, name in enumerate(self.header):
-            table.add_column(name, justify="left" if i == 0 else "right")
+            table.add_column(escape(name), justify="left" if i == 0 else "right")
         for row in self.text_rows():
-            table.add_row(*row)
+            table.add_row(*(escape(c) for c in row))
         return table
 
     def files(self, stem: str) -> dict[str, bytes]:

@@ -5,19 +5,33 @@ Writes an evaluation artifact under ``<paths.root>/evaluations/<id>/`` with Tabl
 splits as CSV, Markdown and LaTeX; the same tables against the noiseless truth and for the
 uncorrected approximate model; the test-set NLL and ±1/2/3σ coverage; a calibration plot
 and a predicted-vs-measured plot; and ``metrics.json`` with every number.
+
+Beside Table I, for every posterior of the kinematic model (mean-field, Laplace where the
+model has it), three tests of σ_P off the data (issue 8 §2): the held-out curve
+(``heldout``, ``evaluation/heldout.py``), self-motion scans (``selfmotion``,
+``evaluation/selfmotion.py``) and stored closed-loop runs (``runs``,
+``evaluation/closedloop.py``), each with a table and a figure, and the calibration targets
+(``targets.csv``/``.md``/``.tex``, printed). Rows with NaN/inf in a group's columns are
+dropped with a warning and counted in ``metrics.json``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
+import time
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
+from himpc_cli.config.schema import EvaluateModelStageConfig
 from himpc_cli.errors import UserError
+from himpc_cli.evaluation.closedloop import StoredRun, evaluate_runs, load_stored_run, resolve_runs
+from himpc_cli.evaluation.heldout import check_heldout, run_heldout
 from himpc_cli.evaluation.metrics import (
     CALIBRATION_LEVELS,
     GroupPrediction,
@@ -27,12 +41,24 @@ from himpc_cli.evaluation.metrics import (
     rmse,
     sigma_coverage,
 )
+from himpc_cli.evaluation.posteriors import MEANFIELD, posterior_names
+from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
+from himpc_cli.evaluation.stats import PostureDistance
+from himpc_cli.evaluation.targets import evaluate_targets, targets_table
+from himpc_cli.evaluation.tip import tip_predictor
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
 from himpc_cli.models.columns import check_columns_present, finite_rows
-from himpc_cli.report.figures_model import calibration_png, predicted_vs_measured_png
+from himpc_cli.report.figures_model import (
+    calibration_png,
+    coverage_curves_png,
+    predicted_vs_measured_png,
+)
+from himpc_cli.report.figures_ood import closedloop_png, selfmotion_png
 from himpc_cli.report.paper_reference import TABLE_I
 from himpc_cli.report.tables import Table
+from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore, content_id
+from himpc_cli.tracking.setup import lineage_of
 
 KIND = "evaluations"
 MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
@@ -62,12 +88,19 @@ def _splits(frame: pd.DataFrame) -> dict[str, pd.DataFrame]:
             "Test set": frame[frame["split"] == "test"]}
 
 
+def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame
+                 ) -> tuple[pd.DataFrame, int]:
+    """The rows whose used columns are all finite, and how many were dropped."""
+    used = group.columns.inputs + group.columns.targets + group.columns.baseline
+    good = finite_rows(frame, used, f"{name} model", drop=True)
+    return frame[good], int((~good).sum())
+
+
 def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
                    labels: list[str]) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
     """Tables (by file stem) and metrics of one group on the dataset's splits."""
     scale, unit = _unit(name)
-    used = group.columns.inputs + group.columns.targets + group.columns.baseline
-    frame = frame[finite_rows(frame, used, f"{name} model", drop=True)]
+    frame, dropped = finite_frame(name, group, frame)
     letter = "a" if name == "kinematic" else "b"
     what = "kinematic model" if name == "kinematic" else "dynamic model"
     main = Table(f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
@@ -77,7 +110,8 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
                      ["", *labels])
     approx = Table(f"RMSE ({unit}) of the uncorrected approximate model vs the measurements",
                    ["", *labels])
-    metrics: dict[str, Any] = {"labels": labels, "unit": unit}
+    metrics: dict[str, Any] = {"labels": labels, "unit": unit,
+                               "nonfinite_rows_dropped": dropped}
     test_pred: GroupPrediction | None = None
     for split, rows in _splits(frame).items():
         pred = predict_group(group, rows)
@@ -121,11 +155,53 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     return {stem: t for stem, t in tables.items() if t.rows}, metrics, test_pred
 
 
+def _options(cfg: DictConfig) -> EvaluateModelStageConfig:
+    """The typed stage config; options a caller left out (e.g. ``compare`` passing only
+    the model) take their schema defaults."""
+    merged = OmegaConf.merge(OmegaConf.structured(EvaluateModelStageConfig), cfg)
+    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+
+
+def _robot_for(model: LearnedModel, what: str) -> RobotModel:
+    try:
+        return lineage_of(model).robot
+    except UserError as exc:
+        raise UserError(f"{what}: {exc}") from None
+
+
+def _indistribution(group: LearnedGroup, frame: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Test-split RMSE [mm], NLL and ±kσ coverage of every posterior of ``group``."""
+    rows = _splits(frame).get("Test set", frame)
+    out = {}
+    for name in posterior_names(group.bnn):
+        pred = predict_group(group, rows, name)
+        out[name] = {"rmse_test": (rmse(pred.mean, pred.measured) * 1e3).tolist(),
+                     "nll_test": gaussian_nll(pred).tolist(),
+                     "coverage_test": sigma_coverage(pred)}
+    return out
+
+
+def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Table:
+    table = Table("Kinematic model on the test set, per posterior", ["", *labels],
+                  note="RMSE in mm vs the measurements; NLL in nats (SI units).")
+    for name, m in indist.items():
+        table.rows.append([f"RMSE [mm] ({name})", *m["rmse_test"]])
+        table.rows.append([f"mean NLL ({name})", *m["nll_test"]])
+        for k in (1, 2, 3):
+            table.rows.append([f"±{k}σ coverage ({name})", *m["coverage_test"][f"{k}sigma"]])
+    return table
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Evaluate ``cfg.model`` on its dataset (or ``cfg.dataset``); returns the evaluation id."""
-    store = store or ArtifactStore(cfg.paths.root)
-    model: LearnedModel = load_model(store, str(cfg.model))
-    dataset_ref = str(cfg.dataset) if cfg.dataset else model.dataset_id
+    opts = _options(cfg)
+    store = store or ArtifactStore(opts.paths.root)
+    model: LearnedModel = load_model(store, str(opts.model))
+    dataset_ref = str(opts.dataset) if opts.dataset else model.dataset_id
     frame, data_manifest = store.load_dataset(dataset_ref)
     data_robot = data_manifest.get("robot", {}).get("name", "unknown")
     if data_robot != model.robot_name:
@@ -133,14 +209,38 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
                         f"{model.model_id} was trained on robot '{model.robot_name}'")
     for name, group in model.groups.items():
         check_columns_present(frame, group.columns, f"model {model.model_id} ({name})")
-    eval_id = content_id(KIND, {"model": model.model_id, "dataset": data_manifest["id"]})
+    kin = model.groups["kinematic"]
+    # every request is checked before the (slow) work starts
+    held = check_heldout(opts.heldout, frame, data_manifest["id"])
+    robot = None
+    if opts.selfmotion.enabled:
+        robot = _robot_for(model, "selfmotion.enabled=true (set it false for models "
+                                  "without a robot description)")
+        tip_predictor(kin, robot, "selfmotion")
+    run_ids = resolve_runs(store, list(opts.runs))
+    stored_runs: list[StoredRun] = []
+    if run_ids:
+        robot = robot or _robot_for(model, "runs")
+        tip_predictor(kin, robot, "runs")
+        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
+                       for r in run_ids]
+    identity = {"model": model.model_id, "dataset": data_manifest["id"], "heldout": held,
+                "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
+                               else None),
+                "runs": run_ids, "targets": dataclasses.asdict(opts.targets)}
+    eval_id = content_id(KIND, identity)
     console = Console()
+    if not console.is_terminal:  # piped or captured: wide enough for the wide tables
+        console = Console(width=150)
     files: dict[str, bytes] = {}
     metrics: dict[str, Any] = {}
     curves, scatter, printed = {}, {}, []
     for name, group in model.groups.items():
         labels = output_labels(name, group, data_manifest)
         tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
+        if group_metrics["nonfinite_rows_dropped"]:
+            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} rows with "
+                  f"NaN/inf in its columns of dataset {data_manifest['id']}")
         metrics[name] = group_metrics
         for stem, table in tables.items():
             files.update(table.files(f"{stem}_{name}"))
@@ -151,15 +251,85 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         scatter[name] = (test_pred, labels, scale, unit)
     files["calibration.png"] = calibration_png(curves)
     files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
+    metrics["nonfinite_rows_dropped"] = {n: metrics[n]["nonfinite_rows_dropped"]
+                                         for n in model.groups}
+
+    kin_labels = output_labels("kinematic", kin, data_manifest)
+    kin_frame, _ = finite_frame("kinematic", kin, frame)
+    indist = _indistribution(kin, kin_frame)
+    metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
+                             "default": str(getattr(kin.bnn, "default_posterior", MEANFIELD)),
+                             "in_distribution": indist}
+    table = _posterior_table(indist, kin_labels)
+    files.update(table.files("posteriors_kinematic"))
+    printed.append(table)
+    timings: dict[str, float] = {}
+
+    heldout = None
+    if held is not None:
+        result = run_heldout(kin, kin_frame, held, kin_labels)
+        heldout = result.metrics
+        timings["heldout_s"] = result.metrics["wall_seconds"]
+        files.update(result.table.files("heldout_kinematic"))
+        printed.append(result.table)
+        files["heldout_calibration.png"] = coverage_curves_png(
+            {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, kin_labels)
+             for name, observed in result.curves.items()})
+    metrics["heldout"] = heldout
+
+    train_postures = kin_frame[kin.columns.inputs].to_numpy(dtype=float)
+    if "split" in kin_frame.columns:
+        train_postures = train_postures[(kin_frame["split"] == "train").to_numpy()]
+    distance = PostureDistance(train_postures)
+    off_data = float(opts.targets.off_data_distance)
+    selfmotion = None
+    if opts.selfmotion.enabled:
+        assert robot is not None
+        start = time.perf_counter()
+        tip = tip_predictor(kin, robot, "selfmotion")
+        starts = sample_starts(train_postures, opts.selfmotion.n_postures, opts.selfmotion.seed)
+        scans = self_motion_scans(robot.true, starts, distance.std, robot.position_bounds,
+                                  opts.selfmotion)
+        result_sm = evaluate_scans(scans, tip, distance, opts.selfmotion, off_data)
+        selfmotion = result_sm.metrics
+        for name, table in result_sm.tables.items():
+            files.update(table.files(f"selfmotion_{name}"))
+            printed.append(table)
+        files["selfmotion.png"] = selfmotion_png(result_sm.points, selfmotion["bin_edges"])
+        timings["selfmotion_s"] = time.perf_counter() - start
+    metrics["selfmotion"] = selfmotion
+
+    closed = None
+    if stored_runs:
+        assert robot is not None
+        start = time.perf_counter()
+        result_cl = evaluate_runs(stored_runs, tip_predictor(kin, robot, "runs"), distance,
+                                  off_data, model.model_id)
+        closed = result_cl.metrics
+        files.update(result_cl.table.files("closedloop"))
+        printed.append(result_cl.table)
+        files["closedloop.png"] = closedloop_png(result_cl.points)
+        timings["closed_loop_s"] = time.perf_counter() - start
+    metrics["closed_loop"] = closed
+
+    rows = evaluate_targets(list(posterior_names(kin.bnn)), indist, heldout, selfmotion, closed)
+    metrics["targets"] = rows
+    metrics["timings"] = timings
+    targets = targets_table(rows)
+    files.update(targets.files("targets"))
     files["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
-    manifest = {"lineage": {"model": model.model_id, "dataset": data_manifest["id"]},
-                "robot": model.manifest.get("robot", {})}
+    manifest = {"lineage": {"model": model.model_id, "dataset": data_manifest["id"],
+                            "runs": run_ids},
+                "robot": model.manifest.get("robot", {}), "config": identity}
     folder = store.write_artifact(KIND, eval_id, files, manifest)
     for table in printed:
         console.print(table.to_rich())
-    kin = metrics["kinematic"]
-    ratio = ", ".join(f"{r:.2f}" for r in kin["rmse_test_over_noise"])
+    console.print(targets.to_rich())
+    ratio = ", ".join(f"{r:.2f}" for r in metrics["kinematic"]["rmse_test_over_noise"])
     console.print(f"kinematic test RMSE / noise std: {ratio}")
+    if timings:
+        console.print("wall time: " + ", ".join(f"{k[:-2]} {v:.1f} s"
+                                                for k, v in timings.items()))
     console.print(f"evaluation written to {folder}")
     print(eval_id)
     return eval_id

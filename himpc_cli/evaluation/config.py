@@ -1,0 +1,46 @@
+"""Typed options of the out-of-distribution tests of ``evaluate-model`` (issue 8 §2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class HeldoutConfig:
+    """Held-out-curve test: retrain the kinematic group on the train-split rows of the
+    other collection circles and test on every row of one circle."""
+
+    trajectory: int | None = 2
+    """Index (dataset column ``trajectory``) of the circle held out; ``null`` disables the
+    test. The circles of ``collection=circles`` are 0, 1, 2 (radii 13, 15, 17 mm)."""
+
+
+@dataclass
+class SelfMotionConfig:
+    """Self-motion test: from data postures, move along the null space of the robot's TRUE
+    tip Jacobian (true tip fixed) and watch the BNN's true error and σ_P grow with the
+    distance from the data."""
+
+    enabled: bool = True
+    """Run the test (needs the robot description of the model's lineage)."""
+    n_postures: int = 20
+    """Start postures, a seeded sample of the train split [-]."""
+    length: float = 10.0
+    """Arc length of each scan direction (both are scanned), in data-std units of θ
+    (θ_i / std_i of the training postures) [-]; a scan stops early at a motor bound."""
+    step: float = 0.25
+    """Arc length of one scan step, same units [-]."""
+    seed: int = 0
+    """Seed of the start postures and of each scan's direction in the null space [-]."""
+    bin_edges: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0,
+                                                            8.0, 12.0])
+    """Edges of the distance bins of the table [data stds]; the last bin is open-ended."""
+
+
+@dataclass
+class TargetsConfig:
+    """Where a posture counts as off the data for the σ/error target."""
+
+    off_data_distance: float = 3.0
+    """Nearest-neighbour distance to the training postures above which a posture is off
+    the data [data stds of θ]."""
