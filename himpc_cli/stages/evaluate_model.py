@@ -192,6 +192,16 @@ def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Ta
     return table
 
 
+def evaluation_identity(model_id: str, dataset_id: str, held: int | None,
+                        opts: EvaluateModelStageConfig, run_ids: list[str]) -> dict[str, Any]:
+    """What the evaluation id is derived from: the model, the dataset and every option
+    that changes a result (a disabled test's settings do not count)."""
+    return {"model": model_id, "dataset": dataset_id, "heldout": held,
+            "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
+                           else None),
+            "runs": list(run_ids), "targets": dataclasses.asdict(opts.targets)}
+
+
 def _warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
@@ -224,10 +234,7 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         tip_predictor(kin, robot, "runs")
         stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
                        for r in run_ids]
-    identity = {"model": model.model_id, "dataset": data_manifest["id"], "heldout": held,
-                "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
-                               else None),
-                "runs": run_ids, "targets": dataclasses.asdict(opts.targets)}
+    identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
     console = Console()
     if not console.is_terminal:  # piped or captured: wide enough for the wide tables
@@ -239,8 +246,9 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         labels = output_labels(name, group, data_manifest)
         tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
         if group_metrics["nonfinite_rows_dropped"]:
-            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} rows with "
-                  f"NaN/inf in its columns of dataset {data_manifest['id']}")
+            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
+                  f"{len(frame)} rows with NaN/inf in its columns of dataset "
+                  f"{data_manifest['id']} (counted in metrics.json)")
         metrics[name] = group_metrics
         for stem, table in tables.items():
             files.update(table.files(f"{stem}_{name}"))
