@@ -182,7 +182,8 @@ def test_evaluate_writes_table_I_layout(trained):
 
 def test_metrics_finite_calibrated_range_and_correction_pays(trained):
     metrics = json.loads((trained.eval_dir / "metrics.json").read_text())
-    assert set(metrics) == {"kinematic", "dynamic"}
+    assert {"kinematic", "dynamic", "heldout", "selfmotion", "closed_loop", "targets",
+            "posteriors", "nonfinite_rows_dropped"} <= set(metrics)
     for group, n in (("kinematic", 3), ("dynamic", 5)):
         m = metrics[group]
         for key in ("rmse_train", "rmse_test", "nll_test", "noise_std"):
