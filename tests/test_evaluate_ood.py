@@ -96,7 +96,12 @@ def test_every_test_writes_tables_figures_and_metrics(evaluated):
     for png in ("heldout_calibration.png", "selfmotion.png", "closedloop.png"):
         assert (evaluated.folder / png).read_bytes().startswith(PNG), png
     m = evaluated.metrics()
-    assert m["posteriors"]["available"][0] == "meanfield"
+    # train-bnn fits both posteriors; every test reports each of them
+    assert m["posteriors"]["available"] == ["meanfield", "laplace"]
+    for part in (m["heldout"], m["selfmotion"], m["closed_loop"][evaluated.run_id]):
+        assert set(part["posteriors"]) == {"meanfield", "laplace"}
+    assert {r["posterior"] for r in m["targets"]} == {"meanfield", "laplace"}
+    assert (evaluated.folder / "selfmotion_laplace.csv").is_file()
     held = m["heldout"]
     assert held["trajectory"] == 2 and held["train_trajectories"] == [0, 1]
     assert held["n_test"] > 0 and held["n_train"] > 0

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from himpc_cli.bnn import make_progress, train_bnn_group
+from himpc_cli.bnn.stage_config import LaplaceSettings
 from himpc_cli.errors import UserError
 from himpc_cli.evaluation.config import HeldoutConfig
 from himpc_cli.evaluation.metrics import (
@@ -62,12 +63,13 @@ def check_heldout(cfg: HeldoutConfig, frame: pd.DataFrame, dataset_id: str) -> i
     return int(cfg.trajectory)
 
 
-def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int,
-                labels: list[str]) -> HeldoutResult:
+def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int, labels: list[str],
+                laplace: LaplaceSettings) -> HeldoutResult:
     """Retrain ``group`` without circle ``held`` and evaluate every posterior on it.
 
     ``frame`` holds only finite rows of the group's columns; rows of the ``train`` split
-    (all rows without a ``split`` column) of the other circles are trained on."""
+    (all rows without a ``split`` column) of the other circles are trained on; ``laplace``
+    the settings of the Laplace refit (used if the group has a Laplace posterior)."""
     start = time.perf_counter()
     traj = frame[COLUMN].to_numpy()
     in_train = (frame["split"] == "train").to_numpy() if "split" in frame.columns else True
@@ -79,9 +81,9 @@ def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int,
         with make_progress() as progress:
             retrained = train_bnn_group(x, y, source.spec, source.train_cfg, seed=source.seed,
                                         progress=progress, name=f"kinematic without {held}")
+        retrained = refit_posteriors(source, retrained, x, y, laplace)
     except ValueError as exc:
         raise UserError(f"heldout.trajectory={held}: retraining failed: {exc}") from None
-    retrained = refit_posteriors(source, retrained, x, y)
     train_seconds = time.perf_counter() - start
     refit = LearnedGroup(retrained, group.columns)
     others = sorted(int(c) for c in pd.unique(train_rows[COLUMN]))

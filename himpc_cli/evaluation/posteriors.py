@@ -1,50 +1,54 @@
-"""The posteriors a trained group offers, and prediction and refitting with each of them.
+"""The posteriors a trained group offers, and refitting them on other rows.
 
-A :class:`~himpc_cli.bnn.TrainedBNN` may carry several approximate posteriors over its
-weights (the mean-field one it was trained with, and e.g. a Laplace/GGN one fitted after
-training): ``TrainedBNN.posteriors`` names them and ``predict(x, posterior=name)`` uses one.
-Groups of older model artifacts only have the mean-field posterior; this module hides the
-difference so the evaluation treats every model alike.
+A :class:`~himpc_cli.bnn.TrainedBNN` holds the mean-field posterior it was trained with
+and, for models trained since the Laplace fit exists, a Laplace/GGN one
+(``TrainedBNN.posteriors``); ``predict(x, posterior=name)`` uses one of them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from himpc_cli.bnn import Prediction, TrainedBNN
+from himpc_cli.bnn import Prediction, TrainedBNN, fit_laplace
+from himpc_cli.bnn.stage_config import LaplaceSettings
+from himpc_cli.errors import UserError
 
 MEANFIELD = "meanfield"
 LAPLACE = "laplace"
 
 
 def posterior_names(bnn: TrainedBNN) -> tuple[str, ...]:
-    """Names of the posteriors ``bnn`` can predict with (at least ``meanfield``)."""
-    names = getattr(bnn, "posteriors", None)
-    return tuple(str(n) for n in names) if names else (MEANFIELD,)
+    """Names of the posteriors ``bnn`` can predict with (``meanfield`` first)."""
+    return tuple(bnn.posteriors)
 
 
 def predict_with(bnn: TrainedBNN, x: np.ndarray, posterior: str) -> Prediction:
     """Predictive (N, E) of ``bnn`` at physical inputs x (N, n_in) under ``posterior``."""
-    if posterior not in posterior_names(bnn):
-        raise ValueError(f"posterior {posterior!r} not available (have "
-                         f"{', '.join(posterior_names(bnn))})")
-    if hasattr(bnn, "posteriors"):
-        return bnn.predict(x, posterior=posterior)
-    return bnn.predict(x)
+    return bnn.predict(x, posterior=posterior)
+
+
+def laplace_settings(model_manifest: dict[str, Any]) -> LaplaceSettings:
+    """The Laplace settings a model was trained with (``config.bnn.laplace`` of its
+    manifest; the defaults where it records none)."""
+    values = ((model_manifest.get("config") or {}).get("bnn") or {}).get("laplace") or {}
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(LaplaceSettings),
+                                                   values))  # type: ignore[return-value]
+    except OmegaConfBaseException as exc:
+        raise UserError(f"model manifest: bnn.laplace does not match the schema: "
+                        f"{str(exc).splitlines()[0]}") from None
 
 
 def refit_posteriors(source: TrainedBNN, retrained: TrainedBNN, x: np.ndarray,
-                     y: np.ndarray) -> TrainedBNN:
-    """Give ``retrained`` the posteriors ``source`` has beyond mean-field, fitted on the
-    rows it was trained on: x physical inputs (N, n_in), y targets minus baseline (N, E).
-
-    Only Laplace is known; its settings are those recorded with ``source``'s Laplace fit
-    (``source.laplace_config`` when the model stores one)."""
-    if LAPLACE not in posterior_names(source):
-        return retrained
-    from himpc_cli.bnn.laplace import fit_laplace  # only present once Laplace is available
-
-    cfg: Any = getattr(source, "laplace_config", None)
-    return fit_laplace(retrained, x, y, cfg)
+                     y: np.ndarray, settings: LaplaceSettings) -> TrainedBNN:
+    """``retrained`` with the posteriors and default of ``source``: the Laplace posterior,
+    if ``source`` has one, is fitted on the rows ``retrained`` was trained on (x physical
+    inputs (N, n_in), y targets minus baseline (N, E)) with ``settings``."""
+    if LAPLACE in posterior_names(source):
+        retrained = fit_laplace(retrained, x, y, settings)
+    return dataclasses.replace(retrained, default_posterior=source.default_posterior)

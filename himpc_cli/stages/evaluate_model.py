@@ -41,7 +41,7 @@ from himpc_cli.evaluation.metrics import (
     rmse,
     sigma_coverage,
 )
-from himpc_cli.evaluation.posteriors import MEANFIELD, posterior_names
+from himpc_cli.evaluation.posteriors import laplace_settings, posterior_names
 from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
 from himpc_cli.evaluation.stats import PostureDistance
 from himpc_cli.evaluation.targets import evaluate_targets, targets_table
@@ -266,7 +266,7 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     kin_frame, _ = finite_frame("kinematic", kin, frame)
     indist = _indistribution(kin, kin_frame)
     metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
-                             "default": str(getattr(kin.bnn, "default_posterior", MEANFIELD)),
+                             "default": kin.bnn.default_posterior,
                              "in_distribution": indist}
     table = _posterior_table(indist, kin_labels)
     files.update(table.files("posteriors_kinematic"))
@@ -275,7 +275,8 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
 
     heldout = None
     if held is not None:
-        result = run_heldout(kin, kin_frame, held, kin_labels)
+        result = run_heldout(kin, kin_frame, held, kin_labels,
+                             laplace_settings(model.manifest))
         heldout = result.metrics
         timings["heldout_s"] = result.metrics["wall_seconds"]
         files.update(result.table.files("heldout_kinematic"))
