@@ -194,6 +194,12 @@ def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistan
                                       if off.any() else None),
             "coverage_all": sigma_coverage(GroupPrediction(truth, mean, var, None, None)),
         }
+        entry = metrics["posteriors"][name]
+        rho = entry["spearman_sigma_error_median"]
+        table.note += (f" Median over scans of Spearman(σ_P, |error|): "
+                       f"{'–' if rho is None else f'{rho:.3f}'}; binned σ_P rises "
+                       "monotonically with the distance: "
+                       f"{'yes' if entry['sigma_rises_monotonically'] else 'no'}.")
         tables[name] = table
         points[name] = {"distance": dist, "error_norm": e_norm, "sigma_norm": s_norm}
     return SelfMotionResult(metrics, tables, points)
