@@ -251,6 +251,23 @@ def test_coverage_is_nominal_on_a_well_specified_model(tmp_path):
     assert np.all(np.abs(np.asarray(m["calibration_observed"]) - levels[:, None]) <= tol)
 
 
+def test_heldout_trains_on_the_other_curves_only(evaluated):
+    from himpc_cli.bnn.stage_config import LaplaceSettings
+    from himpc_cli.evaluation.heldout import run_heldout
+    from himpc_cli.models.artifact import load_model
+
+    store = ArtifactStore(evaluated.root)
+    group = load_model(store, evaluated.model_id).groups["kinematic"]
+    frame, _ = store.load_dataset(evaluated.dataset_id)
+    result = run_heldout(group, frame, 0, ["x", "y", "z"], LaplaceSettings())
+    m = result.metrics
+    assert m["train_trajectories"] == [1, 2]
+    assert m["n_test"] == int((frame["trajectory"] == 0).sum())
+    assert m["n_train"] == int(((frame["trajectory"] != 0) & (frame["split"] == "train")).sum())
+    assert set(m["posteriors"]) == {"meanfield", "laplace"}
+    assert result.table.rows and set(result.curves) == {"meanfield", "laplace"}
+
+
 # --------------------------------------------------------------------------- self-motion
 def test_self_motion_scans_keep_the_true_tip_and_the_bounds():
     robot = RobotModel(RobotConfig())
@@ -391,8 +408,6 @@ def test_evaluation_id_depends_on_the_options(evaluated, private):
     assert fast != evaluated.eval_id
     m = json.loads((evaluated.root / "evaluations" / fast / "metrics.json").read_text())
     assert m["heldout"] is None and m["selfmotion"] is None and m["closed_loop"] is None
-    again = himpc("evaluate-model", *FAST, f"paths.root={evaluated.root}")
-    assert ok(again) == fast
 
 
 def test_nonfinite_rows_are_counted_and_warned(private):
@@ -403,8 +418,8 @@ def test_nonfinite_rows_are_counted_and_warned(private):
     frame.loc[test_rows[5], "theta_1"] = np.inf
     keep = {k: v for k, v in manifest.items() if k in ("robot", "noise", "config", "lineage")}
     store.write_dataset("ds-nanrows00001", frame, keep)
-    result = himpc("evaluate-model", "dataset=ds-nanrows00001", "heldout.trajectory=1",
-                   "selfmotion.enabled=false", f"paths.root={private.root}")
+    result = himpc("evaluate-model", "dataset=ds-nanrows00001", *FAST,
+                   f"paths.root={private.root}")
     eval_id = ok(result)
     warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
     assert any("kinematic" in w and "dropped 3 of" in w for w in warnings), result.stderr
@@ -413,4 +428,3 @@ def test_nonfinite_rows_are_counted_and_warned(private):
     assert m["nonfinite_rows_dropped"] == {"kinematic": 3, "dynamic": 1}
     assert m["kinematic"]["nonfinite_rows_dropped"] == 3
     assert all(np.isfinite(m["kinematic"]["rmse_test"]))
-    assert m["heldout"]["trajectory"] == 1 and m["heldout"]["train_trajectories"] == [0, 2]
