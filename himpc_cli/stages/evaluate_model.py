@@ -21,6 +21,7 @@ import dataclasses
 import json
 import sys
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,9 +29,11 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
+from himpc_cli.bnn.stage_config import LaplaceSettings
 from himpc_cli.config.schema import EvaluateModelStageConfig
 from himpc_cli.errors import UserError
 from himpc_cli.evaluation.closedloop import StoredRun, evaluate_runs, load_stored_run, resolve_runs
+from himpc_cli.evaluation.config import SelfMotionConfig
 from himpc_cli.evaluation.heldout import check_heldout, run_heldout
 from himpc_cli.evaluation.metrics import (
     CALIBRATION_LEVELS,
@@ -45,7 +48,7 @@ from himpc_cli.evaluation.posteriors import laplace_settings, posterior_names
 from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
 from himpc_cli.evaluation.stats import PostureDistance
 from himpc_cli.evaluation.targets import evaluate_targets, targets_table
-from himpc_cli.evaluation.tip import tip_predictor
+from himpc_cli.evaluation.tip import TipPredictor, tip_predictor
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
 from himpc_cli.models.columns import check_columns_present, finite_rows
 from himpc_cli.report.figures_model import (
@@ -206,6 +209,102 @@ def _warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
+@dataclass
+class _Outputs:
+    """What the evaluation collects: artifact files, metrics, tables to print, timings."""
+
+    files: dict[str, bytes] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    printed: list[Table] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def add_table(self, table: Table, stem: str) -> None:
+        self.files.update(table.files(stem))
+        self.printed.append(table)
+
+
+def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, Any],
+             out: _Outputs) -> None:
+    """Table I, the calibration tables and their figures of every group (default
+    posterior); warns about and counts dropped non-finite rows."""
+    curves, scatter = {}, {}
+    for name, group in model.groups.items():
+        labels = output_labels(name, group, data_manifest)
+        tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
+        if group_metrics["nonfinite_rows_dropped"]:
+            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
+                  f"{len(frame)} rows with NaN/inf in its columns of dataset "
+                  f"{data_manifest['id']} (counted in metrics.json)")
+        out.metrics[name] = group_metrics
+        for stem, table in tables.items():
+            out.add_table(table, f"{stem}_{name}")
+        curves[name] = (CALIBRATION_LEVELS, np.asarray(group_metrics["calibration_observed"]),
+                        labels)
+        scale, unit = _unit(name)
+        scatter[name] = (test_pred, labels, scale, unit)
+    out.files["calibration.png"] = calibration_png(curves)
+    out.files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
+    out.metrics["nonfinite_rows_dropped"] = {n: out.metrics[n]["nonfinite_rows_dropped"]
+                                             for n in model.groups}
+
+
+def _heldout_test(kin: LearnedGroup, kin_frame: pd.DataFrame, held: int, labels: list[str],
+                  laplace: LaplaceSettings, out: _Outputs) -> dict[str, Any]:
+    result = run_heldout(kin, kin_frame, held, labels, laplace)
+    out.timings["heldout_s"] = result.metrics["wall_seconds"]
+    out.add_table(result.table, "heldout_kinematic")
+    out.files["heldout_calibration.png"] = coverage_curves_png(
+        {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, labels)
+         for name, observed in result.curves.items()})
+    return result.metrics
+
+
+def _selfmotion_test(tip: TipPredictor, train_postures: np.ndarray, distance: PostureDistance,
+                     cfg: SelfMotionConfig, off_data: float, out: _Outputs) -> dict[str, Any]:
+    start = time.perf_counter()
+    starts = sample_starts(train_postures, cfg.n_postures, cfg.seed)
+    scans = self_motion_scans(tip.robot.true, starts, distance.std, tip.robot.position_bounds,
+                              cfg)
+    result = evaluate_scans(scans, tip, distance, cfg, off_data)
+    for name, table in result.tables.items():
+        out.add_table(table, f"selfmotion_{name}")
+    out.files["selfmotion.png"] = selfmotion_png(result.points, result.metrics["bin_edges"])
+    out.timings["selfmotion_s"] = time.perf_counter() - start
+    return result.metrics
+
+
+def _closed_loop_test(runs: list[StoredRun], tip: TipPredictor, distance: PostureDistance,
+                      off_data: float, model_id: str, out: _Outputs) -> dict[str, Any]:
+    start = time.perf_counter()
+    result = evaluate_runs(runs, tip, distance, off_data, model_id)
+    out.add_table(result.table, "closedloop")
+    out.files["closedloop.png"] = closedloop_png(result.points)
+    out.timings["closed_loop_s"] = time.perf_counter() - start
+    return result.metrics
+
+
+def _check_requests(opts: EvaluateModelStageConfig, model: LearnedModel, frame: pd.DataFrame,
+                    dataset_id: str, store: ArtifactStore
+                    ) -> tuple[int | None, RobotModel | None, list[StoredRun]]:
+    """The held-out curve, the robot (if a test needs it) and the runs of the requested
+    tests; UserError for an impossible request, before any slow work starts."""
+    kin = model.groups["kinematic"]
+    held = check_heldout(opts.heldout, frame, dataset_id)
+    robot = None
+    if opts.selfmotion.enabled:
+        robot = _robot_for(model, "selfmotion.enabled=true (set it false for models "
+                                  "without a robot description)")
+        tip_predictor(kin, robot, "selfmotion")
+    run_ids = resolve_runs(store, list(opts.runs))
+    stored_runs: list[StoredRun] = []
+    if run_ids:
+        robot = robot or _robot_for(model, "runs")
+        tip_predictor(kin, robot, "runs")
+        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
+                       for r in run_ids]
+    return held, robot, stored_runs
+
+
 def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Evaluate ``cfg.model`` on its dataset (or ``cfg.dataset``); returns the evaluation id."""
     opts = _options(cfg)
@@ -220,106 +319,38 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     for name, group in model.groups.items():
         check_columns_present(frame, group.columns, f"model {model.model_id} ({name})")
     kin = model.groups["kinematic"]
-    # every request is checked before the (slow) work starts
-    held = check_heldout(opts.heldout, frame, data_manifest["id"])
-    robot = None
-    if opts.selfmotion.enabled:
-        robot = _robot_for(model, "selfmotion.enabled=true (set it false for models "
-                                  "without a robot description)")
-        tip_predictor(kin, robot, "selfmotion")
-    run_ids = resolve_runs(store, list(opts.runs))
-    stored_runs: list[StoredRun] = []
-    if run_ids:
-        robot = robot or _robot_for(model, "runs")
-        tip_predictor(kin, robot, "runs")
-        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
-                       for r in run_ids]
+    held, robot, stored_runs = _check_requests(opts, model, frame, data_manifest["id"], store)
+    run_ids = [r.run_id for r in stored_runs]
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
-    console = Console()
-    if not console.is_terminal:  # piped or captured: wide enough for the wide tables
-        console = Console(width=150)
-    files: dict[str, bytes] = {}
-    metrics: dict[str, Any] = {}
-    curves, scatter, printed = {}, {}, []
-    for name, group in model.groups.items():
-        labels = output_labels(name, group, data_manifest)
-        tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
-        if group_metrics["nonfinite_rows_dropped"]:
-            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
-                  f"{len(frame)} rows with NaN/inf in its columns of dataset "
-                  f"{data_manifest['id']} (counted in metrics.json)")
-        metrics[name] = group_metrics
-        for stem, table in tables.items():
-            files.update(table.files(f"{stem}_{name}"))
-        printed += list(tables.values())
-        curves[name] = (CALIBRATION_LEVELS, np.asarray(group_metrics["calibration_observed"]),
-                        labels)
-        scale, unit = _unit(name)
-        scatter[name] = (test_pred, labels, scale, unit)
-    files["calibration.png"] = calibration_png(curves)
-    files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
-    metrics["nonfinite_rows_dropped"] = {n: metrics[n]["nonfinite_rows_dropped"]
-                                         for n in model.groups}
-
+    out = _Outputs()
+    _table_i(model, frame, data_manifest, out)
     kin_labels = output_labels("kinematic", kin, data_manifest)
     kin_frame, _ = finite_frame("kinematic", kin, frame)
     indist = _indistribution(kin, kin_frame)
-    metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
-                             "default": kin.bnn.default_posterior,
-                             "in_distribution": indist}
-    table = _posterior_table(indist, kin_labels)
-    files.update(table.files("posteriors_kinematic"))
-    printed.append(table)
-    timings: dict[str, float] = {}
-
-    heldout = None
-    if held is not None:
-        result = run_heldout(kin, kin_frame, held, kin_labels,
-                             laplace_settings(model.manifest))
-        heldout = result.metrics
-        timings["heldout_s"] = result.metrics["wall_seconds"]
-        files.update(result.table.files("heldout_kinematic"))
-        printed.append(result.table)
-        files["heldout_calibration.png"] = coverage_curves_png(
-            {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, kin_labels)
-             for name, observed in result.curves.items()})
-    metrics["heldout"] = heldout
-
+    out.metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
+                                 "default": kin.bnn.default_posterior,
+                                 "in_distribution": indist}
+    out.add_table(_posterior_table(indist, kin_labels), "posteriors_kinematic")
     train_postures = kin_frame[kin.columns.inputs].to_numpy(dtype=float)
     if "split" in kin_frame.columns:
         train_postures = train_postures[(kin_frame["split"] == "train").to_numpy()]
     distance = PostureDistance(train_postures)
     off_data = float(opts.targets.off_data_distance)
-    selfmotion = None
+    heldout = selfmotion = closed = None
+    if held is not None:
+        heldout = _heldout_test(kin, kin_frame, held, kin_labels,
+                                laplace_settings(model.manifest), out)
     if opts.selfmotion.enabled:
         assert robot is not None
-        start = time.perf_counter()
-        tip = tip_predictor(kin, robot, "selfmotion")
-        starts = sample_starts(train_postures, opts.selfmotion.n_postures, opts.selfmotion.seed)
-        scans = self_motion_scans(robot.true, starts, distance.std, robot.position_bounds,
-                                  opts.selfmotion)
-        result_sm = evaluate_scans(scans, tip, distance, opts.selfmotion, off_data)
-        selfmotion = result_sm.metrics
-        for name, table in result_sm.tables.items():
-            files.update(table.files(f"selfmotion_{name}"))
-            printed.append(table)
-        files["selfmotion.png"] = selfmotion_png(result_sm.points, selfmotion["bin_edges"])
-        timings["selfmotion_s"] = time.perf_counter() - start
-    metrics["selfmotion"] = selfmotion
-
-    closed = None
+        selfmotion = _selfmotion_test(tip_predictor(kin, robot, "selfmotion"), train_postures,
+                                      distance, opts.selfmotion, off_data, out)
     if stored_runs:
         assert robot is not None
-        start = time.perf_counter()
-        result_cl = evaluate_runs(stored_runs, tip_predictor(kin, robot, "runs"), distance,
-                                  off_data, model.model_id)
-        closed = result_cl.metrics
-        files.update(result_cl.table.files("closedloop"))
-        printed.append(result_cl.table)
-        files["closedloop.png"] = closedloop_png(result_cl.points)
-        timings["closed_loop_s"] = time.perf_counter() - start
-    metrics["closed_loop"] = closed
+        closed = _closed_loop_test(stored_runs, tip_predictor(kin, robot, "runs"), distance,
+                                   off_data, model.model_id, out)
+    out.metrics.update({"heldout": heldout, "selfmotion": selfmotion, "closed_loop": closed})
+    metrics, files, timings = out.metrics, out.files, out.timings
 
     rows = evaluate_targets(list(posterior_names(kin.bnn)), indist, heldout, selfmotion, closed)
     metrics["targets"] = rows
@@ -331,7 +362,10 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
                             "runs": run_ids},
                 "robot": model.manifest.get("robot", {}), "config": identity}
     folder = store.write_artifact(KIND, eval_id, files, manifest)
-    for table in printed:
+    console = Console()
+    if not console.is_terminal:  # piped or captured: wide enough for the wide tables
+        console = Console(width=150)
+    for table in out.printed:
         console.print(table.to_rich())
     console.print(targets.to_rich())
     ratio = ", ".join(f"{r:.2f}" for r in metrics["kinematic"]["rmse_test_over_noise"])
