@@ -116,3 +116,15 @@ def test_output_is_byte_stable(tmp_path):
     for name, data in first.items():
         assert (tmp_path / name).read_bytes() == data
     assert first["table_I_kinematic.md"].decode("utf-8").count("–") == 1
+
+
+def test_pipes_and_brackets_in_cells_survive_every_format():
+    table = Table("σ/|e| [mm]", ["", "median |error| [mm]"], [["|e| > 2σ", 1.5]])
+    md = table.to_markdown()
+    assert "| median \\|error\\| [mm] |" in md and "| \\|e\\| > 2σ | 1.500 |" in md
+    assert all(line.count("|") - line.count("\\|") == 3 for line in md.splitlines()[2:])
+    assert "$|$e$|$ > 2$\\sigma$" in table.to_latex()
+    console = Console(width=80, record=True)
+    console.print(table.to_rich())
+    text = console.export_text()
+    assert "[mm]" in text and "|error|" in text  # not eaten as rich markup

@@ -47,9 +47,12 @@ class Table:
         return buffer.getvalue()
 
     def to_markdown(self) -> str:
-        lines = [f"**{self.title}**", "", "| " + " | ".join(self.header) + " |",
+        def esc(text: str) -> str:  # a "|" inside a cell (|error|) would split it
+            return text.replace("|", "\\|")
+
+        lines = [f"**{self.title}**", "", "| " + " | ".join(map(esc, self.header)) + " |",
                  "|" + "|".join(["---"] + ["---:"] * (len(self.header) - 1)) + "|"]
-        lines += ["| " + " | ".join(row) + " |" for row in self.text_rows()]
+        lines += ["| " + " | ".join(map(esc, row)) + " |" for row in self.text_rows()]
         if self.note:
             lines += ["", self.note]
         return "\n".join(lines) + "\n"
@@ -58,7 +61,7 @@ class Table:
         def esc(text: str) -> str:
             for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"),
                          ("_", r"\_"), ("#", r"\#"), ("σ", r"$\sigma$"), ("±", r"$\pm$"),
-                         ("–", "--")):
+                         ("–", "--"), ("|", r"$|$")):
                 text = text.replace(a, b)
             return text
 
