@@ -5,19 +5,36 @@ Writes an evaluation artifact under ``<paths.root>/evaluations/<id>/`` with Tabl
 splits as CSV, Markdown and LaTeX; the same tables against the noiseless truth and for the
 uncorrected approximate model; the test-set NLL and ±1/2/3σ coverage; a calibration plot
 and a predicted-vs-measured plot; and ``metrics.json`` with every number.
+
+Beside Table I, for every posterior of the kinematic model (mean-field, Laplace where the
+model has it), three tests of σ_P off the data (issue 8 §2): the held-out curve
+(``heldout``, ``evaluation/heldout.py``), self-motion scans (``selfmotion``,
+``evaluation/selfmotion.py``) and stored closed-loop runs (``runs``,
+``evaluation/closedloop.py``), each with a table and a figure, and the calibration targets
+(``targets.csv``/``.md``/``.tex``, printed). Rows with NaN/inf in a group's columns are
+dropped with a warning and counted in ``metrics.json``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
+import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
+from himpc_cli.bnn.stage_config import LaplaceSettings
+from himpc_cli.config.schema import EvaluateModelStageConfig
 from himpc_cli.errors import UserError
+from himpc_cli.evaluation.closedloop import StoredRun, evaluate_runs, load_stored_run, resolve_runs
+from himpc_cli.evaluation.config import SelfMotionConfig
+from himpc_cli.evaluation.heldout import check_heldout, run_heldout
 from himpc_cli.evaluation.metrics import (
     CALIBRATION_LEVELS,
     GroupPrediction,
@@ -27,12 +44,24 @@ from himpc_cli.evaluation.metrics import (
     rmse,
     sigma_coverage,
 )
+from himpc_cli.evaluation.posteriors import laplace_settings, posterior_names
+from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
+from himpc_cli.evaluation.stats import PostureDistance
+from himpc_cli.evaluation.targets import evaluate_targets, targets_table
+from himpc_cli.evaluation.tip import TipPredictor, tip_predictor
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
 from himpc_cli.models.columns import check_columns_present, finite_rows
-from himpc_cli.report.figures_model import calibration_png, predicted_vs_measured_png
+from himpc_cli.report.figures_model import (
+    calibration_png,
+    coverage_curves_png,
+    predicted_vs_measured_png,
+)
+from himpc_cli.report.figures_ood import closedloop_png, selfmotion_png
 from himpc_cli.report.paper_reference import TABLE_I
 from himpc_cli.report.tables import Table
+from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore, content_id
+from himpc_cli.tracking.setup import lineage_of
 
 KIND = "evaluations"
 MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
@@ -62,12 +91,19 @@ def _splits(frame: pd.DataFrame) -> dict[str, pd.DataFrame]:
             "Test set": frame[frame["split"] == "test"]}
 
 
+def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame
+                 ) -> tuple[pd.DataFrame, int]:
+    """The rows whose used columns are all finite, and how many were dropped."""
+    used = group.columns.inputs + group.columns.targets + group.columns.baseline
+    good = finite_rows(frame, used, f"{name} model", drop=True)
+    return frame[good], int((~good).sum())
+
+
 def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
                    labels: list[str]) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
     """Tables (by file stem) and metrics of one group on the dataset's splits."""
     scale, unit = _unit(name)
-    used = group.columns.inputs + group.columns.targets + group.columns.baseline
-    frame = frame[finite_rows(frame, used, f"{name} model", drop=True)]
+    frame, dropped = finite_frame(name, group, frame)
     letter = "a" if name == "kinematic" else "b"
     what = "kinematic model" if name == "kinematic" else "dynamic model"
     main = Table(f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
@@ -77,7 +113,8 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
                      ["", *labels])
     approx = Table(f"RMSE ({unit}) of the uncorrected approximate model vs the measurements",
                    ["", *labels])
-    metrics: dict[str, Any] = {"labels": labels, "unit": unit}
+    metrics: dict[str, Any] = {"labels": labels, "unit": unit,
+                               "nonfinite_rows_dropped": dropped}
     test_pred: GroupPrediction | None = None
     for split, rows in _splits(frame).items():
         pred = predict_group(group, rows)
@@ -121,11 +158,159 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     return {stem: t for stem, t in tables.items() if t.rows}, metrics, test_pred
 
 
+def _options(cfg: DictConfig) -> EvaluateModelStageConfig:
+    """The typed stage config; options a caller left out (e.g. ``compare`` passing only
+    the model) take their schema defaults."""
+    merged = OmegaConf.merge(OmegaConf.structured(EvaluateModelStageConfig), cfg)
+    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+
+
+def _robot_for(model: LearnedModel, what: str) -> RobotModel:
+    try:
+        return lineage_of(model).robot
+    except UserError as exc:
+        raise UserError(f"{what}: {exc}") from None
+
+
+def _indistribution(group: LearnedGroup, frame: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Test-split RMSE [mm], NLL and ±kσ coverage of every posterior of ``group``."""
+    rows = _splits(frame).get("Test set", frame)
+    out = {}
+    for name in posterior_names(group.bnn):
+        pred = predict_group(group, rows, name)
+        out[name] = {"rmse_test": (rmse(pred.mean, pred.measured) * 1e3).tolist(),
+                     "nll_test": gaussian_nll(pred).tolist(),
+                     "coverage_test": sigma_coverage(pred)}
+    return out
+
+
+def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Table:
+    table = Table("Kinematic model on the test set, per posterior", ["", *labels],
+                  note="RMSE in mm vs the measurements; NLL in nats (SI units).")
+    for name, m in indist.items():
+        table.rows.append([f"RMSE [mm] ({name})", *m["rmse_test"]])
+        table.rows.append([f"mean NLL ({name})", *m["nll_test"]])
+        for k in (1, 2, 3):
+            table.rows.append([f"±{k}σ coverage ({name})", *m["coverage_test"][f"{k}sigma"]])
+    return table
+
+
+def evaluation_identity(model_id: str, dataset_id: str, held: int | None,
+                        opts: EvaluateModelStageConfig, run_ids: list[str]) -> dict[str, Any]:
+    """What the evaluation id is derived from: the model, the dataset and every option
+    that changes a result (a disabled test's settings do not count)."""
+    return {"model": model_id, "dataset": dataset_id, "heldout": held,
+            "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
+                           else None),
+            "runs": list(run_ids), "targets": dataclasses.asdict(opts.targets)}
+
+
+def _warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
+@dataclass
+class _Outputs:
+    """What the evaluation collects: artifact files, metrics, tables to print, timings."""
+
+    files: dict[str, bytes] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    printed: list[Table] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def add_table(self, table: Table, stem: str) -> None:
+        self.files.update(table.files(stem))
+        self.printed.append(table)
+
+
+def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, Any],
+             out: _Outputs) -> None:
+    """Table I, the calibration tables and their figures of every group (default
+    posterior); warns about and counts dropped non-finite rows."""
+    curves, scatter = {}, {}
+    for name, group in model.groups.items():
+        labels = output_labels(name, group, data_manifest)
+        tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
+        if group_metrics["nonfinite_rows_dropped"]:
+            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
+                  f"{len(frame)} rows with NaN/inf in its columns of dataset "
+                  f"{data_manifest['id']} (counted in metrics.json)")
+        out.metrics[name] = group_metrics
+        for stem, table in tables.items():
+            out.add_table(table, f"{stem}_{name}")
+        curves[name] = (CALIBRATION_LEVELS, np.asarray(group_metrics["calibration_observed"]),
+                        labels)
+        scale, unit = _unit(name)
+        scatter[name] = (test_pred, labels, scale, unit)
+    out.files["calibration.png"] = calibration_png(curves)
+    out.files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
+    out.metrics["nonfinite_rows_dropped"] = {n: out.metrics[n]["nonfinite_rows_dropped"]
+                                             for n in model.groups}
+
+
+def _heldout_test(kin: LearnedGroup, kin_frame: pd.DataFrame, held: int, labels: list[str],
+                  laplace: LaplaceSettings, out: _Outputs) -> dict[str, Any]:
+    result = run_heldout(kin, kin_frame, held, labels, laplace)
+    out.timings["heldout_s"] = result.metrics["wall_seconds"]
+    out.add_table(result.table, "heldout_kinematic")
+    out.files["heldout_calibration.png"] = coverage_curves_png(
+        {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, labels)
+         for name, observed in result.curves.items()})
+    return result.metrics
+
+
+def _selfmotion_test(tip: TipPredictor, train_postures: np.ndarray, distance: PostureDistance,
+                     cfg: SelfMotionConfig, off_data: float, out: _Outputs) -> dict[str, Any]:
+    start = time.perf_counter()
+    starts = sample_starts(train_postures, cfg.n_postures, cfg.seed)
+    scans = self_motion_scans(tip.robot.true, starts, distance.std, tip.robot.position_bounds,
+                              cfg)
+    result = evaluate_scans(scans, tip, distance, cfg, off_data)
+    for name, table in result.tables.items():
+        out.add_table(table, f"selfmotion_{name}")
+    out.files["selfmotion.png"] = selfmotion_png(result.points, result.metrics["bin_edges"])
+    out.timings["selfmotion_s"] = time.perf_counter() - start
+    return result.metrics
+
+
+def _closed_loop_test(runs: list[StoredRun], tip: TipPredictor, distance: PostureDistance,
+                      off_data: float, model_id: str, out: _Outputs) -> dict[str, Any]:
+    start = time.perf_counter()
+    result = evaluate_runs(runs, tip, distance, off_data, model_id)
+    out.add_table(result.table, "closedloop")
+    out.files["closedloop.png"] = closedloop_png(result.points)
+    out.timings["closed_loop_s"] = time.perf_counter() - start
+    return result.metrics
+
+
+def _check_requests(opts: EvaluateModelStageConfig, model: LearnedModel, frame: pd.DataFrame,
+                    dataset_id: str, store: ArtifactStore
+                    ) -> tuple[int | None, RobotModel | None, list[StoredRun]]:
+    """The held-out curve, the robot (if a test needs it) and the runs of the requested
+    tests; UserError for an impossible request, before any slow work starts."""
+    kin = model.groups["kinematic"]
+    held = check_heldout(opts.heldout, frame, dataset_id)
+    robot = None
+    if opts.selfmotion.enabled:
+        robot = _robot_for(model, "selfmotion.enabled=true (set it false for models "
+                                  "without a robot description)")
+        tip_predictor(kin, robot, "selfmotion")
+    run_ids = resolve_runs(store, list(opts.runs))
+    stored_runs: list[StoredRun] = []
+    if run_ids:
+        robot = robot or _robot_for(model, "runs")
+        tip_predictor(kin, robot, "runs")
+        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
+                       for r in run_ids]
+    return held, robot, stored_runs
+
+
 def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Evaluate ``cfg.model`` on its dataset (or ``cfg.dataset``); returns the evaluation id."""
-    store = store or ArtifactStore(cfg.paths.root)
-    model: LearnedModel = load_model(store, str(cfg.model))
-    dataset_ref = str(cfg.dataset) if cfg.dataset else model.dataset_id
+    opts = _options(cfg)
+    store = store or ArtifactStore(opts.paths.root)
+    model: LearnedModel = load_model(store, str(opts.model))
+    dataset_ref = str(opts.dataset) if opts.dataset else model.dataset_id
     frame, data_manifest = store.load_dataset(dataset_ref)
     data_robot = data_manifest.get("robot", {}).get("name", "unknown")
     if data_robot != model.robot_name:
@@ -133,33 +318,61 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
                         f"{model.model_id} was trained on robot '{model.robot_name}'")
     for name, group in model.groups.items():
         check_columns_present(frame, group.columns, f"model {model.model_id} ({name})")
-    eval_id = content_id(KIND, {"model": model.model_id, "dataset": data_manifest["id"]})
-    console = Console()
-    files: dict[str, bytes] = {}
-    metrics: dict[str, Any] = {}
-    curves, scatter, printed = {}, {}, []
-    for name, group in model.groups.items():
-        labels = output_labels(name, group, data_manifest)
-        tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
-        metrics[name] = group_metrics
-        for stem, table in tables.items():
-            files.update(table.files(f"{stem}_{name}"))
-        printed += list(tables.values())
-        curves[name] = (CALIBRATION_LEVELS, np.asarray(group_metrics["calibration_observed"]),
-                        labels)
-        scale, unit = _unit(name)
-        scatter[name] = (test_pred, labels, scale, unit)
-    files["calibration.png"] = calibration_png(curves)
-    files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
+    kin = model.groups["kinematic"]
+    held, robot, stored_runs = _check_requests(opts, model, frame, data_manifest["id"], store)
+    run_ids = [r.run_id for r in stored_runs]
+    identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
+    eval_id = content_id(KIND, identity)
+    out = _Outputs()
+    _table_i(model, frame, data_manifest, out)
+    kin_labels = output_labels("kinematic", kin, data_manifest)
+    kin_frame, _ = finite_frame("kinematic", kin, frame)
+    indist = _indistribution(kin, kin_frame)
+    out.metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
+                                 "default": kin.bnn.default_posterior,
+                                 "in_distribution": indist}
+    out.add_table(_posterior_table(indist, kin_labels), "posteriors_kinematic")
+    train_postures = kin_frame[kin.columns.inputs].to_numpy(dtype=float)
+    if "split" in kin_frame.columns:
+        train_postures = train_postures[(kin_frame["split"] == "train").to_numpy()]
+    distance = PostureDistance(train_postures)
+    off_data = float(opts.targets.off_data_distance)
+    heldout = selfmotion = closed = None
+    if held is not None:
+        heldout = _heldout_test(kin, kin_frame, held, kin_labels,
+                                laplace_settings(model.manifest), out)
+    if opts.selfmotion.enabled:
+        assert robot is not None
+        selfmotion = _selfmotion_test(tip_predictor(kin, robot, "selfmotion"), train_postures,
+                                      distance, opts.selfmotion, off_data, out)
+    if stored_runs:
+        assert robot is not None
+        closed = _closed_loop_test(stored_runs, tip_predictor(kin, robot, "runs"), distance,
+                                   off_data, model.model_id, out)
+    out.metrics.update({"heldout": heldout, "selfmotion": selfmotion, "closed_loop": closed})
+    metrics, files, timings = out.metrics, out.files, out.timings
+
+    rows = evaluate_targets(list(posterior_names(kin.bnn)), indist, heldout, selfmotion, closed)
+    metrics["targets"] = rows
+    metrics["timings"] = timings
+    targets = targets_table(rows)
+    files.update(targets.files("targets"))
     files["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
-    manifest = {"lineage": {"model": model.model_id, "dataset": data_manifest["id"]},
-                "robot": model.manifest.get("robot", {})}
+    manifest = {"lineage": {"model": model.model_id, "dataset": data_manifest["id"],
+                            "runs": run_ids},
+                "robot": model.manifest.get("robot", {}), "config": identity}
     folder = store.write_artifact(KIND, eval_id, files, manifest)
-    for table in printed:
+    console = Console()
+    if not console.is_terminal:  # piped or captured: wide enough for the wide tables
+        console = Console(width=150)
+    for table in out.printed:
         console.print(table.to_rich())
-    kin = metrics["kinematic"]
-    ratio = ", ".join(f"{r:.2f}" for r in kin["rmse_test_over_noise"])
+    console.print(targets.to_rich())
+    ratio = ", ".join(f"{r:.2f}" for r in metrics["kinematic"]["rmse_test_over_noise"])
     console.print(f"kinematic test RMSE / noise std: {ratio}")
+    if timings:
+        console.print("wall time: " + ", ".join(f"{k[:-2]} {v:.1f} s"
+                                                for k, v in timings.items()))
     console.print(f"evaluation written to {folder}")
     print(eval_id)
     return eval_id
