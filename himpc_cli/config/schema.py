@@ -159,6 +159,11 @@ class TrackStageConfig:
     """Posterior of both BNN groups the controller uses: ``meanfield``, ``laplace``, or
     ``null`` for the model's default (``bnn.posterior`` at training). Enters the run id
     only when set."""
+    dynamic_posterior: str | None = None
+    """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
+    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). The Laplace
+    σ_τ is large wherever (θ, θ̇) leaves the training trajectories, a robot at rest
+    included, which can leave no torque margin at all. Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)

@@ -377,9 +377,10 @@ def check_track(cfg: Any) -> None:
     non_negative("run.workspace_check_step", run.workspace_check_step)
     from himpc_cli.bnn.stage_config import POSTERIORS
 
-    posterior = getattr(cfg, "posterior", None)
-    if posterior is not None and posterior not in POSTERIORS:
-        _fail("posterior", f"unknown posterior {posterior!r} (known: {', '.join(POSTERIORS)})")
+    for key in ("posterior", "dynamic_posterior"):
+        posterior = getattr(cfg, key, None)
+        if posterior is not None and posterior not in POSTERIORS:
+            _fail(key, f"unknown posterior {posterior!r} (known: {', '.join(POSTERIORS)})")
 
 
 def check_evaluation(cfg: Any) -> None:

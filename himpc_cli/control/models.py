@@ -52,13 +52,15 @@ class ControlModels:
 
     def __init__(self, robot: RobotModel, kinematic: TrainedBNN | CasadiBNN,
                  dynamic: TrainedBNN | CasadiBNN, bounds: Bounds | None = None,
-                 posterior: str | None = None) -> None:
+                 posterior: str | None = None, dynamic_posterior: str | None = None) -> None:
         self.robot = robot
         self.n = robot.n_motors
         self.bounds = bounds or Bounds.from_robot(robot)
         self.kin = (kinematic.to_casadi(posterior) if isinstance(kinematic, TrainedBNN)
                     else kinematic)
-        self.dyn = dynamic.to_casadi(posterior) if isinstance(dynamic, TrainedBNN) else dynamic
+        dyn_posterior = posterior if dynamic_posterior is None else dynamic_posterior
+        self.dyn = (dynamic.to_casadi(dyn_posterior) if isinstance(dynamic, TrainedBNN)
+                    else dynamic)
         if self.kin.mean.size1_in(0) != self.n or self.kin.mean.size1_out(0) != 3:
             raise ValueError(f"kinematic model must map {self.n} motor positions to 3 tip "
                              f"errors, got {self.kin.mean.size1_in(0)} -> "

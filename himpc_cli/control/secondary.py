@@ -146,10 +146,15 @@ class SecondaryMPC(HorizonMPC):
         if lin is None:
             u0 = x0[:N * n].reshape(N, n) * self.vel_max
             lin = self.linearisation_along(*self._plan_points(theta0, u0))
+        # the secondary may not soften a torque bound more than the primary had to (its
+        # plan stays feasible): otherwise a steep variance cost buys self-motions with
+        # slack, i.e. with torques beyond the bounds
+        rho_cap = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N)) + 1e-9
+        ubx = np.concatenate([self.problem.ubx[:N * n], rho_cap])
         passes, total_time, total_iterations = 0, 0.0, 0
         while True:
             p = self.parameters(theta0, primary.tip, lin)
-            res = self.solver.solve(x0, p, lam_x, lam_g)
+            res = self.solver.solve(x0, p, lam_x, lam_g, ubx=ubx)
             total_time += res.solve_time
             total_iterations += res.iterations
             if not res.status.startswith("failed"):  # warm start even unconverged iterates

@@ -210,7 +210,7 @@ class GaussNewtonSQP:
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
-              trace: list | None = None) -> SQPResult:
+              trace: list | None = None, ubx: np.ndarray | None = None) -> SQPResult:
         """Solve from the initial guess ``x0`` (nx,) with parameters ``p`` (np,).
 
         Each iteration: QP for the step d; converged when the scaled KKT residual, the QP
@@ -221,11 +221,13 @@ class GaussNewtonSQP:
         second-order correction of the full step first (the task equality is curved: a
         plain step leaves it, the Maratos effect). If no trial point decreases the merit
         sufficiently, the iterate is kept and the status is ``line_search_failed``.
-        ``trace`` (a list) receives one dict per iteration.
+        ``trace`` (a list) receives one dict per iteration; ``ubx`` (nx,) replaces the
+        problem's upper variable bounds for this solve.
         """
         start = time.perf_counter()
         pr, cfg = self.problem, self.cfg
-        x = np.clip(np.asarray(x0, dtype=float).copy(), pr.lbx, pr.ubx)
+        lbx, ubx = pr.lbx, pr.ubx if ubx is None else np.asarray(ubx, float)
+        x = np.clip(np.asarray(x0, dtype=float).copy(), lbx, ubx)
         p = np.asarray(p, dtype=float)
         lam_x = np.zeros(pr.nx) if lam_x0 is None else np.asarray(lam_x0, float).copy()
         lam_g = np.zeros(pr.ng) if lam_g0 is None else np.asarray(lam_g0, float).copy()
@@ -233,7 +235,7 @@ class GaussNewtonSQP:
         status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
         damping = cfg.damping
         cost, g = self._values(x, p)
-        viol = pr.violation(x, g)
+        viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
         for count in range(1, n_iter + 1):
             it = count
             h_dm, grad_dm, g_dm, jg_dm, f0 = self.qp_data(x, p)
@@ -247,7 +249,7 @@ class GaussNewtonSQP:
                 status = "failed: non-finite model output"
                 break
             sol = self.qp(h=ca.DM(h), g=grad_dm, a=jg_dm, lba=pr.lbg - g, uba=pr.ubg - g,
-                          lbx=pr.lbx - x, ubx=pr.ubx - x, lam_x0=lam_x, lam_a0=lam_g)
+                          lbx=lbx - x, ubx=ubx - x, lam_x0=lam_x, lam_a0=lam_g)
             d = np.asarray(sol["x"]).ravel()
             if not self.qp.stats().get("success", False) or not np.all(np.isfinite(d)):
                 status = f"failed: QP {self.qp.stats().get('return_status', 'failed')}"
@@ -259,7 +261,7 @@ class GaussNewtonSQP:
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
             kkt = max(0.0, -float(grad @ d) - 0.5 * float(d @ (h @ d))) / max(1.0, f0)
-            viol = pr.violation(x, g)
+            viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
             step = float(np.max(np.abs(d), initial=0.0))
             entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt,
                      "step": step}
@@ -271,7 +273,7 @@ class GaussNewtonSQP:
                 status = "converged"
                 break
             if not cfg.line_search:
-                x = np.clip(x + d, pr.lbx, pr.ubx)
+                x = np.clip(x + d, lbx, ubx)
                 lam_x, lam_g = lam_x_qp, lam_g_qp
                 continue
             mu = max(mu, 1.1 * float(np.max(np.abs(lam_g_qp), initial=0.0)) + 1e-8)
@@ -279,18 +281,18 @@ class GaussNewtonSQP:
             phi0 = f0 + mu * viol1
             slope = min(float(grad @ d) - mu * viol1, 0.0)
             accepted = None
-            f_full, g_full = self._values(np.clip(x + d, pr.lbx, pr.ubx), p)
+            f_full, g_full = self._values(np.clip(x + d, lbx, ubx), p)
             if f_full + mu * self._l1_violation(g_full) <= phi0 + 1e-4 * slope:
                 accepted = (x + d, 1.0)
             else:
-                x_soc = np.clip(x + d + self._correction(x, g_full, jg), pr.lbx, pr.ubx)
+                x_soc = np.clip(x + d + self._correction(x, g_full, jg), lbx, ubx)
                 f_soc, g_soc = self._values(x_soc, p)
                 if f_soc + mu * self._l1_violation(g_soc) <= phi0 + 1e-4 * slope:
                     accepted = (x_soc, 1.0)
                 else:
                     alpha = 0.5
                     for _ in range(cfg.line_search_steps):
-                        f_a, g_a = self._values(np.clip(x + alpha * d, pr.lbx, pr.ubx), p)
+                        f_a, g_a = self._values(np.clip(x + alpha * d, lbx, ubx), p)
                         if f_a + mu * self._l1_violation(g_a) <= phi0 + 1e-4 * alpha * slope:
                             accepted = (x + alpha * d, alpha)
                             break
@@ -305,14 +307,14 @@ class GaussNewtonSQP:
             # was too flat; damp the next one more, relax again after full steps
             damping = min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping,
                                                                         damping / 10.0)
-            x = np.clip(x_new, pr.lbx, pr.ubx)
+            x = np.clip(x_new, lbx, ubx)
             lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
             lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
         else:
             status = "max_iter"
         if not status.startswith("failed"):
             cost, g = self._values(x, p)
-            viol = pr.violation(x, g)
+            viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
                          time.perf_counter() - start, kkt)
 
@@ -340,13 +342,15 @@ class NlpsolSolver:
         self.solver = ca.nlpsol("mpc_nlp", cfg.method, problem.nlp(), opts)
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
-              lam_g0: np.ndarray | None = None, max_iterations: int | None = None
-              ) -> SQPResult:
-        """Solve from ``x0`` with parameters ``p`` (``max_iterations`` is ignored)."""
-        del max_iterations
+              lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
+              trace: list | None = None, ubx: np.ndarray | None = None) -> SQPResult:
+        """Solve from ``x0`` with parameters ``p`` (``max_iterations`` and ``trace`` are
+        ignored; ``ubx`` replaces the upper variable bounds)."""
+        del max_iterations, trace
         start = time.perf_counter()
         pr = self.problem
-        args = {"x0": x0, "p": p, "lbx": pr.lbx, "ubx": pr.ubx, "lbg": pr.lbg, "ubg": pr.ubg}
+        ubx = pr.ubx if ubx is None else np.asarray(ubx, float)
+        args = {"x0": x0, "p": p, "lbx": pr.lbx, "ubx": ubx, "lbg": pr.lbg, "ubg": pr.ubg}
         if lam_x0 is not None:
             args["lam_x0"] = lam_x0
         if lam_g0 is not None:

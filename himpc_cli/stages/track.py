@@ -169,9 +169,11 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     identity = {"model": model.model_id, "controller": controller_cfg.effective(
         plain["controller"]), "path": plain["path"], "backend": plain["backend"],
         "run": plain["run"], "seed": int(cfg.seed)}
-    posterior = cfg.get("posterior")
+    posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
     if posterior is not None:  # only when set, so runs of the default keep their ids
         identity["posterior"] = str(posterior)
+    if dynamic_posterior is not None:
+        identity["dynamic_posterior"] = str(dynamic_posterior)
     run_id = content_id(KIND, identity)
     if store.exists(KIND, run_id):
         store.verify(KIND, run_id)
@@ -182,7 +184,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         return objective(metrics)
 
     robot = lineage.robot
-    models = control_models(model, robot, posterior)
+    models = control_models(model, robot, posterior, dynamic_posterior)
     controller = make_controller(controller_cfg, models)
     try:
         path = make_path(path_cfg)
@@ -213,6 +215,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         "controller": controller_cfg.kind, "feedback": controller_cfg.feedback,
         "path": plain["path"],
         "posterior": model.groups["kinematic"].bnn.resolve_posterior(posterior),
+        "dynamic_posterior": model.groups["dynamic"].bnn.resolve_posterior(
+            posterior if dynamic_posterior is None else dynamic_posterior),
         "completed": record.completed, "stop_reason": record.stop_reason,
         "primary_metric": {"err_norm_mean_mm": primary_metric(metrics),
                            "objective": objective(metrics)},

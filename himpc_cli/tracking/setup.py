@@ -69,8 +69,8 @@ def lineage_of(model: LearnedModel) -> Lineage:
     return Lineage(robot, noise)
 
 
-def control_models(model: LearnedModel, robot: RobotModel,
-                   posterior: str | None = None) -> ControlModels:
+def control_models(model: LearnedModel, robot: RobotModel, posterior: str | None = None,
+                   dynamic_posterior: str | None = None) -> ControlModels:
     """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot`` with ``posterior`` (``meanfield``,
     ``laplace``; None: the model's default) for both groups; ``UserError`` if a group is
     missing, lacks that posterior (an artifact from before the Laplace fit) or its
@@ -80,14 +80,16 @@ def control_models(model: LearnedModel, robot: RobotModel,
         raise UserError(f"model {model.model_id} has no {' and no '.join(missing)} group; "
                         "track needs both the kinematic and the dynamic BNN (train on data "
                         "with motor torques)")
+    chosen = {"kinematic": posterior,
+              "dynamic": posterior if dynamic_posterior is None else dynamic_posterior}
     for name in ("kinematic", "dynamic"):
         try:
-            model.groups[name].bnn.resolve_posterior(posterior)
+            model.groups[name].bnn.resolve_posterior(chosen[name])
         except ValueError as exc:
             raise UserError(f"model {model.model_id}, {name} group: {exc}") from None
     try:
         return ControlModels(robot, model.groups["kinematic"].bnn, model.groups["dynamic"].bnn,
-                             posterior=posterior)
+                             posterior=posterior, dynamic_posterior=dynamic_posterior)
     except ValueError as exc:
         raise UserError(f"model {model.model_id} does not fit robot '{robot.cfg.name}' "
                         f"({robot.n_motors} active motors): {exc}") from None
