@@ -253,6 +253,12 @@ class HorizonMPC:
         theta = theta0 + self.dt * np.vstack([np.zeros(self.n), np.cumsum(theta_dot, 0)])
         return theta[:-1], np.asarray(theta_dot, float)
 
+    def _needs_relinearisation(self, sol: MPCSolution) -> bool:
+        """Whether the full BNN breaks a tightened torque bound along ``sol`` by more than
+        its accuracy: 0.1 % of the bound (an active tightened bound is met by the
+        linearised model exactly and by the full BNN only to second order)."""
+        return self.torque_bound_excess(sol) > 1e-3 * float(np.min(self.tau_max))
+
     def torque_bound_excess(self, sol: MPCSolution) -> float:
         """Largest excess of the full BNN's |Γ̃| + cσ_τ over τ_M + ρ along a plan [N·m]
         (≤ 0: the tightened bounds hold for the model the linearisation stands for)."""
@@ -403,7 +409,7 @@ class PrimaryMPC(HorizonMPC):
                 self._warm = res
             sol = self._solution(res, theta0, res.x[N * n: N * n + N].copy())
             if not self.linearised or passes >= self.cfg.linearisation_passes or \
-                    res.status.startswith("failed") or self.torque_bound_excess(sol) <= 0.0:
+                    res.status.startswith("failed") or not self._needs_relinearisation(sol):
                 break
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))

@@ -161,7 +161,7 @@ class SecondaryMPC(HorizonMPC):
                 self._warm = res
             sol = self._solution(res, theta0, np.ones(N))
             if not self.linearised or passes >= self.cfg.linearisation_passes or \
-                    res.status.startswith("failed") or self.torque_bound_excess(sol) <= 0.0:
+                    res.status.startswith("failed") or not self._needs_relinearisation(sol):
                 break
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
