@@ -28,3 +28,57 @@ class CollectionConfig:
     """Unrecorded move from the home posture to the first point, and between circles [s]."""
     test_fraction: float = 0.3
     """Point-wise share of samples in the test split [-]."""
+
+
+@dataclass
+class CoverCollectionConfig(CollectionConfig):
+    """A collection that covers the tracking task on purpose (option ``cover``).
+
+    Instead of the paper's circles, the tip follows the reference paths of the tracking
+    experiments (``paths``, the presets of ``himpc_cli/control/config.py``; home-start
+    paths also the straight way from the measured home tip to the first point). The
+    approximate model moves the TRUE tip off its targets, so the targets are corrected
+    from pilot passes on the backend: run the planned commands, measure the tip of every
+    sample, shift each target by the measured miss, re-plan (``pilot_iterations`` times;
+    the measured tip only, never the true kinematic model). Every path is run once on the
+    posture-optimal postures (coverage pass) and ``excitation_passes`` times with the
+    posture moved along the self-motions: the null space of the approximate model's tip
+    Jacobian, with an amplitude of ``excitation_amplitude`` standard deviations of the
+    coverage postures per motor. The inherited circle fields (``radii``, ``center``,
+    ``z_amplitude``, ``z_periods_per_circle``) are not used.
+
+    Sample budget: ``n_samples`` recorded samples in total, ``coverage_share`` of them in
+    the coverage passes and the rest in the excitation passes, split evenly over the paths
+    and passes; the simulated duration is ``n_samples · sample_period`` recorded plus the
+    unrecorded moves between passes, times ``pilot_iterations + 1`` backend runs.
+    """
+
+    n_samples: int = 6000
+    """Recorded samples in total, split over the passes (see the class docstring) [-]."""
+    paths: list[str] = field(default_factory=lambda: ["circle", "square", "circle10"])
+    """Tracking paths to cover: names of ``PATH_PRESETS`` (``circle``, ``square``,
+    ``circle10``)."""
+    home_share: float = 0.15
+    """Home-start paths: share of the coverage pass's samples recorded on the way from
+    home, a quintic in motor space from θ = 0 to the pass's first posture [-]."""
+    coverage_share: float = 0.4
+    """Share of ``n_samples`` recorded on the posture-optimal coverage passes [-]; the
+    rest goes to the self-motion excitation passes."""
+    excitation_passes: int = 2
+    """Passes per path with the posture moved along the self-motions [-] (0: none)."""
+    excitation_amplitude: float = 3.0
+    """Peak of each of the two null-space excitation components, in standard deviations
+    of the coverage postures (per motor, over all coverage passes) [-]."""
+    excitation_periods: list[float] = field(default_factory=lambda: [3.0, 4.0])
+    """Periods of the two null-space components per excitation pass [-] (a Lissajous
+    figure in the 2-D null space; different values fill it); the k-th excitation pass
+    shifts their phases by k/excitation_passes of a period."""
+    excitation_ramp: float = 0.1
+    """Share of an excitation pass over which the amplitude ramps in and out (sin²), so
+    each pass starts and ends on the coverage postures [-]."""
+    pilot_iterations: int = 2
+    """Target corrections from pilot passes on the backend before the recorded pass [-]
+    (0: no correction; the targets are then the reference points themselves)."""
+    transition_speed: float = 0.3
+    """Unrecorded motor-space moves between passes: peak speed as a fraction of the motor
+    velocity bounds [-]."""

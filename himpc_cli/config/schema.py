@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.bnn.stage_config import BNNConfig
-from himpc_cli.config.collection import CollectionConfig
+from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.control.config import PathConfig
 from himpc_cli.robot.config import RobotConfig
@@ -222,6 +222,12 @@ GROUP_SCHEMAS: dict[str, type] = {
 }
 """Config group -> dataclass validating each of its options."""
 
+EXTRA_GROUP_SCHEMAS: dict[tuple[str, str], type] = {
+    ("collection", "cover_schema"): CoverCollectionConfig,
+}
+"""Further schemas of a group, (group, name) -> dataclass: a subclass of the group's
+schema, so the stage schema's field still accepts it (``collection=cover``)."""
+
 STAGE_SCHEMAS: dict[str, type] = {
     "collect": CollectStageConfig,
     "train_bnn": TrainBNNStageConfig,
@@ -239,6 +245,8 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     for group, node in GROUP_SCHEMAS.items():
         cs.store(group=group, name=f"{group}_schema", node=node)
+    for (group, name), node in EXTRA_GROUP_SCHEMAS.items():
+        cs.store(group=group, name=name, node=node)
     for name, node in STAGE_SCHEMAS.items():
         cs.store(name=f"{name}_schema", node=node)
 

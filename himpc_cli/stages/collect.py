@@ -19,7 +19,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from himpc_cli.backends.base import Backend, Observation
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
+from himpc_cli.collection.cover import cover_passes, path_coverage, plan_cover
 from himpc_cli.collection.split import assign_split
+from himpc_cli.config.collection import CoverCollectionConfig
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
@@ -117,6 +119,55 @@ def model_error_summary(frame: pd.DataFrame) -> dict[str, float]:
             **{f"mean_abs_{a}_mm": float(per_axis[:, i].mean()) for i, a in enumerate(AXES)}}
 
 
+def _miss_mm(tips: np.ndarray, references: np.ndarray) -> dict[str, float]:
+    dist = np.linalg.norm(tips - references, axis=1) * 1e3
+    return {"mean_mm": float(dist.mean()), "max_mm": float(dist.max())}
+
+
+def collect_cover(robot: RobotModel, collection: CoverCollectionConfig,
+                  ik_settings: IKSettings, backend: Backend,
+                  approach_duration: float = 0.0) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """The cover collection (``himpc_cli/collection/cover.py``): pilot passes that correct
+    the targets from the measured tip, then the recorded run. Returns the samples and a
+    record of the corrections (measured miss per pilot iteration, true miss of the data
+    [mm]), the excitation and the budget."""
+    passes = cover_passes(collection, robot, ik_settings)
+    references = np.vstack([p.references for p in passes])
+    targets = [p.references.copy() for p in passes]
+    counts = [len(p.references) for p in passes]
+    iterations = []
+    period = collection.sample_period
+    for iteration in range(collection.pilot_iterations + 1):
+        plan = plan_cover(robot, collection, ik_settings, passes, targets)
+        frame = simulate(robot, backend, plan.segments, plan.plans, period, approach_duration)
+        measured = frame[[f"p_{a}" for a in AXES]].to_numpy()[plan.on_reference]
+        iterations.append(_miss_mm(measured, references))
+        if iteration == collection.pilot_iterations:
+            break
+        offsets = np.split(measured - references, np.cumsum(counts)[:-1])
+        targets = [t - d for t, d in zip(targets, offsets, strict=True)]
+    true_tips = frame[[f"p_true_{a}" for a in AXES]].to_numpy()[plan.on_reference]
+    n_moves = sum(len(q) for s, q in zip(plan.segments, plan.plans, strict=True)
+                  if not s.recorded)
+    record = {
+        "passes": [{"name": p.name, "trajectory": p.trajectory, "n_samples": len(p.references),
+                    "from_home": p.from_home} for p in passes],
+        "measured_miss_per_run": iterations,
+        "true_miss": _miss_mm(true_tips, references),
+        "coverage_sigma_rad": plan.sigma.tolist(),
+        "excitation_peak_sigma": plan.excitation.tolist(),
+        "budget": {"n_samples": len(frame),
+                   "coverage": int(sum(len(p.references) + p.from_home for p in passes
+                                       if p.excitation < 0)),
+                   "from_home": int(sum(p.from_home for p in passes)),
+                   "excitation": int(sum(len(p.references) for p in passes
+                                         if p.excitation >= 0)),
+                   "backend_runs": collection.pilot_iterations + 1,
+                   "simulated_s_per_run": float((len(frame) + n_moves) * period)},
+    }
+    return frame, record
+
+
 def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Collect a dataset for the composed ``collect`` config; returns its id."""
     store = store or ArtifactStore(cfg.paths.root)
@@ -129,14 +180,24 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         return dataset_id
     robot = RobotModel(_as_object(cfg.robot))
     collection = _as_object(cfg.collection)
-    segments = collection_segments(collection)
-    plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period)
-    backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise), int(cfg.seed))
-    try:
-        frame = simulate(robot, backend, segments, plans, collection.sample_period,
-                         collection.approach_duration)
-    finally:
-        backend.close()
+    cover: dict[str, Any] | None = None
+    if isinstance(collection, CoverCollectionConfig):
+        backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
+                               int(cfg.seed))
+        try:
+            frame, cover = collect_cover(robot, collection, _as_object(cfg.ik), backend)
+        finally:
+            backend.close()
+    else:
+        segments = collection_segments(collection)
+        plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period)
+        backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
+                               int(cfg.seed))
+        try:
+            frame = simulate(robot, backend, segments, plans, collection.sample_period,
+                             collection.approach_duration)
+        finally:
+            backend.close()
     frame.insert(2, "split", assign_split(len(frame), collection.test_fraction, int(cfg.seed)))
     summary = model_error_summary(frame)
     manifest = {
@@ -149,10 +210,22 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "split": {"train": int((frame["split"] == "train").sum()),
                   "test": int((frame["split"] == "test").sum())},
         "approx_model_error": summary,
+        "path_coverage": path_coverage(
+            frame[[f"p_true_{a}" for a in AXES]].to_numpy(),
+            np.asarray(robot.true.tip_positions(np.zeros(robot.n_motors))).ravel()),
         "config": config_dict,
     }
+    if cover is not None:
+        manifest["cover"] = cover
     store.write_dataset(dataset_id, frame, manifest)
-    print(f"approximate-model tip error along the circles: mean {summary['mean_mm']:.2f} mm, "
-          f"max {summary['max_mm']:.2f} mm")
+    print(f"approximate-model tip error along the collection: mean {summary['mean_mm']:.2f} "
+          f"mm, max {summary['max_mm']:.2f} mm")
+    for name, entry in manifest["path_coverage"].items():
+        print(f"path {name}: reference to the nearest true tip of the data mean "
+              f"{entry['mean_mm']:.2f} mm, max {entry['max_mm']:.2f} mm")
+    if cover is not None:
+        misses = ", ".join(f"{m['mean_mm']:.2f}/{m['max_mm']:.2f}"
+                           for m in cover["measured_miss_per_run"])
+        print(f"cover: measured miss of the references per backend run (mean/max mm): {misses}")
     print(dataset_id)
     return dataset_id

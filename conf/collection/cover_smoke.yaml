@@ -1,0 +1,8 @@
+# A tiny cover collection for tests: 360 samples at 0.2 s, one pilot correction.
+defaults:
+  - cover
+  - _self_
+
+n_samples: 360
+sample_period: 0.2
+pilot_iterations: 1
