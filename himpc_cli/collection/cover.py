@@ -14,13 +14,16 @@ Passes
     singular straight posture the posture-optimal IK turns the roll faster than the
     velocity bounds allow, and folds of its branch make it jump.
 
-Target correction (pilot passes)
-    The approximate model's IK places the APPROXIMATE tip on a target T; the true tip
-    lands elsewhere. A pilot pass runs the planned commands on the backend and measures
-    the tip M of every sample; the next targets are T ← T − (M − R), sample by sample,
-    and the commands are re-planned. Only the backend's measured tip is used (a lab has
-    no true kinematic model). With J_true ≈ J_app the miss shrinks by about the relative
-    link-length error per iteration.
+Correction (pilot passes)
+    The approximate model's IK places the APPROXIMATE tip on R; the true tip lands
+    elsewhere. A pilot pass runs the planned commands on the backend and measures the tip
+    M of every sample; each command is then corrected by one Newton step on the measured
+    miss with the approximate Jacobian, θ ← θ − J_app(θ)⁺ (M − R) (iterative learning
+    control in motor space; a corrected TIP target would often lie outside the
+    approximate model's workspace). Only the backend's measured tip is used (a lab has no
+    true kinematic model). From the second pilot on, each sample's step is scaled by the
+    share of its miss the previous step removed (a scalar secant update): the true robot
+    answers the approximate Jacobian's steps weaker than predicted.
 
 Self-motion excitation
     In scaled motor coordinates u = θ / σ (σ: per-motor standard deviation of the coverage
@@ -55,6 +58,10 @@ SETTLE_STEPS_TIME = 0.5
 """Hold after each unrecorded move between passes [s]."""
 BOUND_SHARE = 0.9
 """The excitation is scaled down where θ* + δθ would leave this share of ±θ_M [-]."""
+CORRECTION_DAMPING = 1e-4
+"""Damping λ of the pilot correction J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ [m/rad]."""
+CORRECTION_STEP = 0.25
+"""Largest pilot correction per sample, as a share of each motor's bound [-]."""
 PROJECTION_TOLERANCE = 1e-9
 """Tip residual of an excited posture accepted as on the target [m]."""
 
@@ -279,20 +286,21 @@ def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
-def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSettings,
-               passes: list[Pass], targets: list[np.ndarray]) -> CoverPlan:
-    """Motor commands of one run: every pass's targets (N, 3) [m] solved from home by the
-    approximate IK, the excitation added and projected back, unrecorded quintic moves in
-    between; every command checked against the bounds (nothing moves here)."""
+def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSettings,
+                  passes: list[Pass]) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Uncorrected motor positions of every pass [rad] (N, n): the approximate IK of the
+    reference points (coverage passes from home, excitation passes continuing from the
+    previous pass) with the self-motion excitation added and projected back; also σ (n,)
+    and the largest |δθ|/σ per motor (n,)."""
     if cfg.excitation_passes and robot.n_motors <= 3:
         raise UserError(f"collection.excitation_passes: a robot with {robot.n_motors} active "
                         "motors has no self-motions; set it to 0")
     ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
     nominal: list[np.ndarray] = []
-    for p, tgt in zip(passes, targets, strict=True):
+    for p in passes:
         start = nominal[-1][-1] if p.excitation >= 0 else np.zeros(robot.n_motors)
         try:
-            nominal.append(ik.solve_path(tgt, start, far_start=p.excitation < 0))
+            nominal.append(ik.solve_path(p.references, start, far_start=p.excitation < 0))
         except UnreachableTargetError as exc:
             raise UserError(f"collection {p.name}: target unreachable by the approximate "
                             f"model within the motor bounds: {exc}") from None
@@ -300,20 +308,76 @@ def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSet
     sigma = np.maximum(coverage.std(axis=0), 1e-3 * robot.position_bounds)
     motion = SelfMotion(robot, sigma, cfg)
     excitation = np.zeros(robot.n_motors)
-    period = cfg.sample_period
-    segments: list[Segment] = []
-    plans: list[np.ndarray] = []
-    mask: list[np.ndarray] = []
-    theta = np.zeros(robot.n_motors)
-    for p, tgt, plan in zip(passes, targets, nominal, strict=True):
+    out = []
+    for p, plan in zip(passes, nominal, strict=True):
         if p.excitation >= 0:
             delta = motion.offsets(plan, p.excitation)
             excitation = np.maximum(excitation, np.max(np.abs(delta), axis=0) / sigma)
             try:
                 plan = np.array([motion.project(q + d, t)
-                                 for q, d, t in zip(plan, delta, tgt, strict=True)])
+                                 for q, d, t in zip(plan, delta, p.references, strict=True)])
             except UnreachableTargetError as exc:
                 raise UserError(f"collection {p.name}: {exc}") from None
+        out.append(plan)
+    return out, sigma, excitation
+
+
+def secant_gains(miss: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """Per-sample gain of the next correction (N,): where the last correction removed
+    only a share r = (e_prev − e)·e_prev / |e_prev|² of the miss, the next step is scaled
+    by 1/r (the true robot answered weaker than J_app predicts), clipped to [1, 4]."""
+    if previous is None:
+        return np.ones(len(miss))
+    removed = np.einsum("ij,ij->i", previous - miss, previous)
+    ratio = removed / np.maximum(np.einsum("ij,ij->i", previous, previous), 1e-18)
+    return np.clip(1.0 / np.maximum(ratio, 0.25), 1.0, 4.0)
+
+
+def corrected_postures(robot: RobotModel, postures: list[np.ndarray],
+                       misses: list[np.ndarray],
+                       gains: list[np.ndarray] | None = None) -> list[np.ndarray]:
+    """One correction from a pilot pass: θ ← θ − J_app(θ)⁺ (M − R) per sample, with the
+    measured miss M − R [m] (N, 3) of each pass; the minimum-norm step leaves the
+    self-motion component unchanged to first order; ``gains`` (per sample, from
+    ``secant_gains``) scale the miss. Damped (``CORRECTION_DAMPING``) and
+    limited to ``CORRECTION_STEP`` of the bounds near singular postures; clipped to the
+    position bounds."""
+    _, jac = robot.approx.casadi_functions
+    limit = CORRECTION_STEP * robot.position_bounds
+    out = []
+    gains = gains or [np.ones(len(m)) for m in misses]
+    for theta, miss, gain in zip(postures, misses, gains, strict=True):
+        steps = np.empty_like(theta)
+        for i, (q, e) in enumerate(zip(theta, miss * gain[:, None], strict=True)):
+            j = np.asarray(jac(q))
+            step = j.T @ np.linalg.solve(j @ j.T + CORRECTION_DAMPING**2 * np.eye(3), e)
+            steps[i] = step / max(1.0, float(np.max(np.abs(step) / limit)))
+        out.append(np.clip(theta - steps, -robot.position_bounds, robot.position_bounds))
+    return out
+
+
+def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
+            period: float) -> list[tuple[int, int]]:
+    """Index ranges [lo, hi) of ``plan`` (N, n) between steps beyond the velocity bounds
+    (IK branch jumps, bridged by unrecorded moves)."""
+    speeds = np.abs(np.diff(np.vstack([start, plan]), axis=0)) / period
+    jumps = [int(k) for k in np.flatnonzero(np.any(speeds > velocity_bounds, axis=1)) if k > 0]
+    edges = [0, *jumps, len(plan)]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, passes: list[Pass],
+               postures: list[np.ndarray], sigma: np.ndarray,
+               excitation: np.ndarray) -> CoverPlan:
+    """The commands of one backend run from the pass postures (N, n) [rad]: unrecorded
+    quintic moves between passes and across IK branch jumps, the recorded way from home
+    of home-start paths; every command checked against the bounds (nothing moves)."""
+    period = cfg.sample_period
+    segments: list[Segment] = []
+    plans: list[np.ndarray] = []
+    mask: list[np.ndarray] = []
+    theta = np.zeros(robot.n_motors)
+    for p, plan in zip(passes, postures, strict=True):
         goal = np.zeros_like(theta) if p.from_home else plan[0]
         move = approach_commands(theta, goal, period, robot.velocity_bounds,
                                  cfg.transition_speed)
@@ -342,7 +406,7 @@ def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSet
             chunk = plan[lo:hi]
             previous = goal if lo == 0 else (plans[-1][-1] if part else plan[lo - 1])
             _check(p.name, chunk, previous, robot, period)
-            segments.append(Segment(p.name, tgt[lo:hi], True, p.trajectory))
+            segments.append(Segment(p.name, p.references[lo:hi], True, p.trajectory))
             plans.append(chunk)
             mask.append(np.ones(len(chunk), bool))
         theta = plan[-1]

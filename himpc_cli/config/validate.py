@@ -189,6 +189,34 @@ def check_collection(collection: Any, time_step: float | None) -> None:
         _fail("collection.test_fraction", f"must be in (0, 1), got {collection.test_fraction!r}")
 
 
+def check_cover(collection: Any) -> None:
+    """Cover collection: known paths, shares in [0, 1], non-negative counts and amplitude,
+    two excitation periods, transition speed in (0, 1]."""
+    from himpc_cli.control.config import PATH_PRESETS
+
+    if not collection.paths:
+        _fail("collection.paths", "needs at least one path")
+    for i, name in enumerate(collection.paths):
+        if name not in PATH_PRESETS:
+            _fail(f"collection.paths[{i}]", f"unknown path {name!r} "
+                                            f"(known: {', '.join(sorted(PATH_PRESETS))})")
+    for name in ("home_share", "coverage_share", "excitation_ramp"):
+        value = _finite(f"collection.{name}", getattr(collection, name))
+        if not 0.0 <= value <= (0.5 if name == "excitation_ramp" else 1.0):
+            _fail(f"collection.{name}", f"out of range, got {value!r}")
+    for name in ("excitation_passes", "pilot_iterations"):
+        value = getattr(collection, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            _fail(f"collection.{name}", f"must be an integer >= 0, got {value!r}")
+    non_negative("collection.excitation_amplitude", collection.excitation_amplitude)
+    length("collection.excitation_periods", collection.excitation_periods, 2,
+           "one per null-space direction of the 5-motor tool")
+    each(non_negative, "collection.excitation_periods", collection.excitation_periods)
+    speed = _finite("collection.transition_speed", collection.transition_speed)
+    if not 0.0 < speed <= 1.0:
+        _fail("collection.transition_speed", f"must be in (0, 1], got {speed!r}")
+
+
 def check_ik(ik: Any, n_active: int | None) -> None:
     """IK settings: one positive posture weight per active motor, positive tolerances."""
     if n_active is not None and len(ik.posture_weights) < n_active:
@@ -366,6 +394,8 @@ def validate_config(cfg: Any) -> None:
         check_noise(cfg.noise)
     if getattr(cfg, "collection", None) is not None:
         check_collection(cfg.collection, getattr(backend, "time_step", None))
+        if hasattr(cfg.collection, "excitation_passes"):
+            check_cover(cfg.collection)
     if getattr(cfg, "ik", None) is not None:
         check_ik(cfg.ik, n_active)
     if getattr(cfg, "bnn", None) is not None:

@@ -19,7 +19,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from himpc_cli.backends.base import Backend, Observation
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
-from himpc_cli.collection.cover import cover_passes, path_coverage, plan_cover
+from himpc_cli.collection.cover import (
+    corrected_postures,
+    cover_passes,
+    pass_postures,
+    path_coverage,
+    plan_cover,
+    secant_gains,
+)
 from himpc_cli.collection.split import assign_split
 from himpc_cli.config.collection import CoverCollectionConfig
 from himpc_cli.errors import UserError
@@ -133,19 +140,22 @@ def collect_cover(robot: RobotModel, collection: CoverCollectionConfig,
     [mm]), the excitation and the budget."""
     passes = cover_passes(collection, robot, ik_settings)
     references = np.vstack([p.references for p in passes])
-    targets = [p.references.copy() for p in passes]
-    counts = [len(p.references) for p in passes]
+    counts = np.cumsum([len(p.references) for p in passes])[:-1]
+    postures, sigma, excitation = pass_postures(robot, collection, ik_settings, passes)
     iterations = []
+    previous = None
     period = collection.sample_period
     for iteration in range(collection.pilot_iterations + 1):
-        plan = plan_cover(robot, collection, ik_settings, passes, targets)
+        plan = plan_cover(robot, collection, passes, postures, sigma, excitation)
         frame = simulate(robot, backend, plan.segments, plan.plans, period, approach_duration)
         measured = frame[[f"p_{a}" for a in AXES]].to_numpy()[plan.on_reference]
         iterations.append(_miss_mm(measured, references))
         if iteration == collection.pilot_iterations:
             break
-        offsets = np.split(measured - references, np.cumsum(counts)[:-1])
-        targets = [t - d for t, d in zip(targets, offsets, strict=True)]
+        miss = measured - references
+        gains = np.split(secant_gains(miss, previous), counts)
+        postures = corrected_postures(robot, postures, np.split(miss, counts), gains)
+        previous = miss
     true_tips = frame[[f"p_true_{a}" for a in AXES]].to_numpy()[plan.on_reference]
     n_moves = sum(len(q) for s, q in zip(plan.segments, plan.plans, strict=True)
                   if not s.recorded)
