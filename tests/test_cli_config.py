@@ -52,3 +52,10 @@ def test_every_group_file_starts_from_a_schema(group):
     for path in (CONF_DIR / group).glob("*.yaml"):
         defaults = OmegaConf.load(path).get("defaults")
         assert defaults and defaults[-1] == "_self_", path
+
+
+def test_paper_link_errors_option_changes_only_the_errors():
+    paper = composed("robot=micro_iges_paper_errors").robot
+    assert paper == dataclasses.replace(
+        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3])
+    assert all(e > 0 for e in paper.link_length_errors)

@@ -1,0 +1,151 @@
+"""collection=cover: planning, a smoke-size collection, coverage, excitation, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from himpc_cli.cli import app
+from himpc_cli.collection.cover import (
+    cover_passes,
+    nearest_distances,
+    pass_postures,
+    path_coverage,
+    plan_cover,
+    resample_by_length,
+    path_shape,
+)
+from himpc_cli.config.collection import CoverCollectionConfig
+from himpc_cli.hydra_bridge import compose_config, split_hydra
+from himpc_cli.robot.config import RobotConfig
+from himpc_cli.robot.ik import IKSettings
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.store import ArtifactStore
+
+runner = CliRunner()
+SMOKE = CoverCollectionConfig(n_samples=360, sample_period=0.2, pilot_iterations=1)
+
+
+def collect(root: Path, *overrides: str) -> tuple[int, str]:
+    result = runner.invoke(app, ["collect", "collection=cover_smoke", f"paths.root={root}",
+                                 *overrides])
+    return result.exit_code, result.output
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel(RobotConfig())
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame, dict]:
+    root = tmp_path_factory.mktemp("cover")
+    code, output = collect(root)
+    assert code == 0, output
+    frame, manifest = ArtifactStore(root).load_dataset(output.strip().splitlines()[-1])
+    return root, frame, manifest
+
+
+def test_yaml_equals_schema_defaults() -> None:
+    job, _ = split_hydra(compose_config("collect", ["collection=cover"]))
+    from omegaconf import OmegaConf
+
+    assert OmegaConf.to_object(job).collection == CoverCollectionConfig()
+    job, _ = split_hydra(compose_config("collect", ["collection=cover_smoke"]))
+    assert OmegaConf.to_object(job).collection == SMOKE
+
+
+def test_plan_covers_every_path_within_bounds(robot: RobotModel) -> None:
+    passes = cover_passes(SMOKE, robot, IKSettings())
+    assert [p.path for p in passes] == ["circle"] * 3 + ["square"] * 3 + ["circle10"] * 3
+    assert sum(len(p.references) + p.from_home for p in passes) == SMOKE.n_samples
+    assert [p.from_home > 0 for p in passes if p.excitation < 0] == [False, True, True]
+    postures, sigma, excitation = pass_postures(robot, SMOKE, IKSettings(), passes)
+    plan = plan_cover(robot, SMOKE, passes, postures, sigma, excitation)
+    commands = np.vstack(plan.plans)
+    assert np.all(np.abs(commands) <= robot.position_bounds)
+    speeds = np.abs(np.diff(np.vstack([np.zeros(5), commands]), axis=0)) / SMOKE.sample_period
+    assert np.all(speeds <= robot.velocity_bounds)
+    assert plan.on_reference.sum() == sum(len(p.references) for p in passes)
+    # the excitation reaches a few σ along the self-motions, never beyond the amplitude
+    assert np.max(excitation) > 1.0
+    assert np.all(excitation <= SMOKE.excitation_amplitude * np.sqrt(2) + 1e-9)
+
+
+def test_excitation_keeps_the_approximate_tip_and_moves_the_posture(robot: RobotModel) -> None:
+    cfg = dataclasses.replace(SMOKE, paths=["circle"])
+    passes = cover_passes(cfg, robot, IKSettings())
+    postures, sigma, _ = pass_postures(robot, cfg, IKSettings(), passes)
+    fk, _ = robot.approx.casadi_functions
+    for p, q in zip(passes, postures, strict=True):
+        tips = robot.approx.tip_positions(q)
+        np.testing.assert_allclose(tips, p.references, atol=1e-8)
+    moved = np.abs(postures[1] - postures[0][:, :]).max(axis=0) if len(postures[1]) == len(
+        postures[0]) else None
+    spread_cover = np.ptp(postures[0], axis=0)
+    spread_excited = np.ptp(np.vstack(postures[1:]), axis=0)
+    assert moved is None or np.any(moved > 0.5 * sigma)
+    assert np.any(spread_excited[1:] > 1.5 * spread_cover[1:])  # elbows/wrist move more
+
+
+def test_too_fast_steps_are_bridged_never_commanded(robot: RobotModel) -> None:
+    """A pass sampled too fast for the velocity bounds gets unrecorded bridges; no
+    command of the run exceeds a bound (the backend would reject it)."""
+    cfg = dataclasses.replace(SMOKE, paths=["circle"], n_samples=40)
+    passes = cover_passes(cfg, robot, IKSettings())
+    postures, sigma, excitation = pass_postures(robot, cfg, IKSettings(), passes)
+    fast = dataclasses.replace(cfg, sample_period=0.002)
+    plan = plan_cover(robot, fast, passes, postures, sigma, excitation)
+    assert any("bridge" in s.name and not s.recorded for s in plan.segments)
+    commands = np.vstack(plan.plans)
+    speeds = np.abs(np.diff(np.vstack([np.zeros(5), commands]), axis=0)) / fast.sample_period
+    assert np.all(speeds <= robot.velocity_bounds)
+    assert plan.on_reference.sum() == sum(len(p.references) for p in passes)
+
+
+def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
+    _, frame, manifest = smoke
+    assert len(frame) == 360
+    assert set(frame["trajectory"]) == set(range(9))
+    cover = manifest["cover"]
+    misses = [m["mean_mm"] for m in cover["measured_miss_per_run"]]
+    assert len(misses) == 2 and misses[1] < misses[0]  # the pilot correction helps
+    tips = frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy()
+    # every point of the 15 mm circle is within 2 mm of a true tip of the data (the
+    # circles collection: 2.2 mm)
+    circle = resample_by_length(path_shape("circle"), 200)
+    assert nearest_distances(circle, tips).max() < 2.0e-3
+    assert manifest["path_coverage"]["circle"]["max_mm"] < 2.0
+    assert set(manifest["path_coverage"]) == {"circle", "square", "circle10"}
+
+
+def test_same_config_same_id(smoke: tuple[Path, pd.DataFrame, dict], tmp_path: Path) -> None:
+    _, frame, manifest = smoke
+    code, output = collect(tmp_path)
+    assert code == 0 and output.strip().splitlines()[-1] == manifest["id"]
+    again, _ = ArtifactStore(tmp_path).load_dataset(manifest["id"])
+    pd.testing.assert_frame_equal(frame, again)
+
+
+def test_path_coverage_measures_distance() -> None:
+    circle = resample_by_length(path_shape("circle"), 500)
+    lifted = circle + np.array([0.0, 0.0, 0.002])
+    result = path_coverage(lifted, np.array([0.0, 0.0, 0.05]), names=("circle",))
+    assert result["circle"]["mean_mm"] == pytest.approx(2.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("override, field", [
+    ("collection.paths=[circle,spiral]", "collection.paths[1]"),
+    ("collection.coverage_share=1.5", "collection.coverage_share"),
+    ("collection.excitation_periods=[1.0]", "collection.excitation_periods"),
+    ("collection.pilot_iterations=-1", "collection.pilot_iterations"),
+])
+def test_bad_cover_values_are_one_line_errors(tmp_path: Path, override: str,
+                                              field: str) -> None:
+    code, output = collect(tmp_path, override)
+    assert code == 2 and field in output and "Traceback" not in output
