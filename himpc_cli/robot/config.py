@@ -85,7 +85,9 @@ class RobotConfig:
         default_factory=lambda: [2.0e-3, -2.0e-3, 3.0e-3, -3.0e-3, 4.0e-3, -3.0e-3, 2.3e-3]
     )
     """Approximate-model link length minus true length [m] (paper IV-A: magnitudes
-    [2, 2, 3, 3, 4, 3, 2.3] mm; alternating signs are this project's choice)."""
+    [2, 2, 3, 3, 4, 3, 2.3] mm; alternating signs are this project's choice: with the
+    paper's all-positive set, ``robot=micro_iges_paper_errors``, the default circles
+    collection and the square's workspace check fail, see the README)."""
     link_masses: list[float] = field(
         default_factory=lambda: [40.0, 30.0, 30.0, 30.0, 30.0, 20.0, 20.0]
     )
