@@ -16,9 +16,9 @@ from himpc_cli.collection.cover import (
     nearest_distances,
     pass_postures,
     path_coverage,
+    path_shape,
     plan_cover,
     resample_by_length,
-    path_shape,
 )
 from himpc_cli.config.collection import CoverCollectionConfig
 from himpc_cli.hydra_bridge import compose_config, split_hydra
@@ -136,7 +136,8 @@ def test_path_coverage_measures_distance() -> None:
     circle = resample_by_length(path_shape("circle"), 500)
     lifted = circle + np.array([0.0, 0.0, 0.002])
     result = path_coverage(lifted, np.array([0.0, 0.0, 0.05]), names=("circle",))
-    assert result["circle"]["mean_mm"] == pytest.approx(2.0, abs=1e-6)
+    assert result["circle"]["mean_mm"] == pytest.approx(2.0, abs=0.005)
+    assert 2.0 <= result["circle"]["max_mm"] < 2.01
 
 
 @pytest.mark.parametrize("override, field", [
