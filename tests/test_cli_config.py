@@ -54,8 +54,8 @@ def test_every_group_file_starts_from_a_schema(group):
         assert defaults and defaults[-1] == "_self_", path
 
 
-def test_paper_link_errors_option_changes_only_the_errors():
-    paper = composed("robot=micro_iges_paper_errors").robot
-    assert paper == dataclasses.replace(
-        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3])
-    assert all(e > 0 for e in paper.link_length_errors)
+def test_link_errors_default_is_the_papers_and_alternating_is_an_option():
+    assert RobotConfig().link_length_errors == [2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]
+    alternating = composed("robot=micro_iges_alternating").robot
+    assert alternating == dataclasses.replace(
+        RobotConfig(), link_length_errors=[2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3])

@@ -5,12 +5,15 @@ solved as
 
     min_θ  h(θ) = ½ Σ_i w_i (θ_i / θ_M,i)²    s.t.  P(θ) = p,
 
-by Newton's method on its KKT conditions ∇h + Jᵀλ = 0, P(θ) = p, with the exact Hessian of
+(plus a cubic barrier beyond ``barrier_start`` of each bound) by Newton's method on its
+KKT conditions ∇h + Jᵀλ = 0, P(θ) = p, with the exact Hessian of
 the Lagrangian from CasADi (one SX Function call per iteration), warm-started from the
 previous point of a path so that the path is followed by one continuous branch of local
 minimisers. Where Newton does not converge (the first point, started at the singular
 straight posture), a Levenberg-Marquardt phase on  w_p²‖p − P(θ)‖² + 2h(θ)  brings θ close
-first. The small roll weight lets the roll turn the bending plane.
+first; if that fails or lands outside the bounds, LM restarts from the start with one
+motor moved by ±¼ of its bound. The small roll weight lets the roll turn the bending
+plane.
 Hand-written rather than an NLP solver call per point: it is about 3x faster than
 warm-started IPOPT on the 11,800 points of a collection (``scripts/bench_collect.py``).
 """
@@ -48,6 +51,11 @@ class IKSettings:
     """Levenberg-Marquardt iterations of the fallback phase (slow along the cheap roll)."""
     max_step: float = 0.2
     """Largest step per iteration, as a fraction of each motor's bound [-]."""
+    barrier_start: float = 0.85
+    """Share of each motor's bound beyond which a cubic barrier joins the posture cost
+    [-]: solutions further out are pushed back in (inside it the cost is unchanged)."""
+    barrier_weight: float = 1.0e3
+    """Weight b of the barrier b Σ max(0, |θ_i|/θ_M,i − barrier_start)³ [-]."""
 
 
 class PostureIK:
@@ -75,7 +83,10 @@ class PostureIK:
         z = ca.SX.sym("z", n + 6)
         theta, lam, target = z[:n], z[n:n + 3], z[n + 3:]
         constraint = kinematics.tip_position(theta, CASADI) - target
-        lagrangian = 0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + ca.dot(lam, constraint)
+        outside = ca.fmax(0.0, ca.fabs(theta / ca.DM(self.bounds)) - self.settings.barrier_start)
+        barrier = self.settings.barrier_weight * ca.sum1(outside**3)
+        lagrangian = (0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + barrier
+                      + ca.dot(lam, constraint))
         residual = ca.vertcat(ca.gradient(lagrangian, theta), constraint)
         kkt = ca.jacobian(residual, z[:n + 3])
         return ca.Function("ik_kkt", [z], [ca.vertcat(residual, ca.vec(kkt))])
@@ -132,9 +143,7 @@ class PostureIK:
         start = np.asarray(start, dtype=float)
         theta = None if from_far else self._newton(target, start)
         if theta is None:
-            self._last_multiplier = None
-            closer = self._solve_lm(target, start)[0]
-            theta = self._newton(target, closer) if np.all(np.isfinite(closer)) else None
+            theta = self._from_far(target, start)
         if theta is None:
             raise UnreachableTargetError("no IK solution (Newton on the KKT conditions "
                                          "did not converge)")
@@ -147,6 +156,29 @@ class PostureIK:
                 f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond "
                 f"±{self.bounds[i]:.0f} rad")
         return theta, residual
+
+    def _from_far(self, target: np.ndarray, start: np.ndarray) -> np.ndarray | None:
+        """LM then Newton from ``start``; if that fails or leaves the bounds, from
+        ``start`` with one motor moved by ±¼ of its bound (motor 0 first, + before −),
+        the first solution within the bounds (else the first solution, else None).
+        Deterministic; the extra starts run only when the first one fails."""
+        starts = [start]
+        for i in range(start.size):
+            for sign in (1.0, -1.0):
+                shifted = start.copy()
+                shifted[i] += sign * 0.25 * self.bounds[i]
+                starts.append(shifted)
+        first = None
+        for candidate in starts:
+            self._last_multiplier = None
+            closer = self._solve_lm(target, candidate)[0]
+            theta = self._newton(target, closer) if np.all(np.isfinite(closer)) else None
+            if theta is None:
+                continue
+            if np.all(np.abs(theta) <= self.bounds):
+                return theta
+            first = theta if first is None else first
+        return first
 
     def _solve_lm(self, target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
         """θ [rad] (n,) reaching ``target`` [m] (3,), and the residual norm [m].
