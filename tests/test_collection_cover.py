@@ -28,7 +28,7 @@ from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore
 
 runner = CliRunner()
-SMOKE = CoverCollectionConfig(n_samples=360, sample_period=0.2, pilot_iterations=1)
+SMOKE = CoverCollectionConfig(n_samples=360, sample_period=0.2, pilot_iterations=2)
 
 
 def collect(root: Path, *overrides: str) -> tuple[int, str]:

@@ -57,9 +57,15 @@ def test_unreachable_target_names_the_point(robot: RobotModel) -> None:
         ik.solve_path(far, np.zeros(robot.n_motors), far_start=True)
 
 
-def test_approximate_model_error_is_millimetre_scale(robot: RobotModel) -> None:
+@pytest.mark.parametrize("errors, low, high", [
+    ([2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3], 10e-3, 15e-3),    # the paper's (default)
+    ([2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3], 2e-3, 4e-3),  # micro_iges_alternating
+])
+def test_approximate_model_error_is_millimetre_scale(errors: list[float], low: float,
+                                                     high: float) -> None:
+    robot = RobotModel(RobotConfig(link_length_errors=errors))
     ik = PostureIK(robot.approx, robot.position_bounds)
     thetas = ik.solve_path(PATHS["training circle 15 mm"], np.zeros(robot.n_motors), far_start=True)
     err = np.linalg.norm(robot.true.tip_positions(thetas) - robot.approx.tip_positions(thetas),
                          axis=1)
-    assert 0.5e-3 < err.mean() < 10e-3
+    assert low < err.mean() < high

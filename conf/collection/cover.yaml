@@ -1,9 +1,10 @@
 # Data that cover the tracking task (CoverCollectionConfig, himpc_cli/config/collection.py;
-# the method in himpc_cli/collection/cover.py): the paper's tracking paths with targets
+# the method in himpc_cli/collection/cover.py): the paper's tracking paths with commands
 # corrected from pilot passes on the backend (measured tip), each path once on the
 # posture-optimal postures and twice moved along the self-motions (null space of the
-# approximate model's tip Jacobian). Budget: 6000 samples, 40 % coverage / 60 %
-# self-motion, 120 s recorded per backend run (plus the moves), 3 runs (2 pilots + the recorded one).
+# approximate model's tip Jacobian). Budget: 6000 samples, 40 % coverage (incl. the
+# ways from home) / 60 % self-motion, 120 s recorded per backend run plus the unrecorded
+# moves, 4 runs (3 pilots + the recorded one), about 1 min wall.
 defaults:
   - cover_schema
   - _self_
@@ -24,5 +25,5 @@ excitation_passes: 2             # self-motion passes per path [-]
 excitation_amplitude: 3.0        # peak per null-space component [std of coverage postures]
 excitation_periods: [3.0, 4.0]   # periods of the two null-space components per pass [-]
 excitation_ramp: 0.1             # sin² ramp in/out, share of a pass [-]
-pilot_iterations: 2              # target corrections from measured pilot passes [-]
+pilot_iterations: 3              # target corrections from measured pilot passes [-]
 transition_speed: 0.3            # moves between passes: peak speed / velocity bound [-]

@@ -36,21 +36,25 @@ class CoverCollectionConfig(CollectionConfig):
 
     Instead of the paper's circles, the tip follows the reference paths of the tracking
     experiments (``paths``, the presets of ``himpc_cli/control/config.py``; home-start
-    paths also the straight way from the measured home tip to the first point). The
-    approximate model moves the TRUE tip off its targets, so the targets are corrected
-    from pilot passes on the backend: run the planned commands, measure the tip of every
-    sample, shift each target by the measured miss, re-plan (``pilot_iterations`` times;
-    the measured tip only, never the true kinematic model). Every path is run once on the
-    posture-optimal postures (coverage pass) and ``excitation_passes`` times with the
-    posture moved along the self-motions: the null space of the approximate model's tip
-    Jacobian, with an amplitude of ``excitation_amplitude`` standard deviations of the
-    coverage postures per motor. The inherited circle fields (``radii``, ``center``,
-    ``z_amplitude``, ``z_periods_per_circle``) are not used.
+    paths also the way from home, a quintic in motor space from θ = 0 to the first
+    posture). The approximate model's IK moves the TRUE tip off the references, so the
+    commands are corrected from pilot passes on the backend: run them, measure the tip of
+    every sample, step each command by the measured miss through the approximate
+    Jacobian (``pilot_iterations`` times; the measured tip only, never the true kinematic
+    model). Every path is run once on the posture-optimal postures (coverage pass) and
+    ``excitation_passes`` times with the posture moved along the self-motions: the null
+    space of the approximate model's tip Jacobian, with an amplitude of
+    ``excitation_amplitude`` standard deviations of the coverage postures per motor. The
+    inherited circle fields (``radii``, ``center``, ``z_amplitude``,
+    ``z_periods_per_circle``, ``approach_duration``) are not used. Method:
+    ``himpc_cli/collection/cover.py``.
 
     Sample budget: ``n_samples`` recorded samples in total, ``coverage_share`` of them in
-    the coverage passes and the rest in the excitation passes, split evenly over the paths
-    and passes; the simulated duration is ``n_samples · sample_period`` recorded plus the
-    unrecorded moves between passes, times ``pilot_iterations + 1`` backend runs.
+    the coverage passes (``home_share`` of a home-start path's on its way from home) and
+    the rest in the excitation passes, split evenly over the paths and passes; the
+    simulated duration of a backend run is ``n_samples · sample_period`` recorded plus the
+    unrecorded moves between passes and across IK branch jumps, and the collection makes
+    ``pilot_iterations + 1`` runs (the last one is recorded).
     """
 
     n_samples: int = 6000
@@ -76,9 +80,9 @@ class CoverCollectionConfig(CollectionConfig):
     excitation_ramp: float = 0.1
     """Share of an excitation pass over which the amplitude ramps in and out (sin²), so
     each pass starts and ends on the coverage postures [-]."""
-    pilot_iterations: int = 2
-    """Target corrections from pilot passes on the backend before the recorded pass [-]
-    (0: no correction; the targets are then the reference points themselves)."""
+    pilot_iterations: int = 3
+    """Corrections from pilot passes on the backend before the recorded run [-] (0: no
+    correction; the commands are then the approximate IK of the references)."""
     transition_speed: float = 0.3
     """Unrecorded motor-space moves between passes: peak speed as a fraction of the motor
     velocity bounds [-]."""
