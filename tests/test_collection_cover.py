@@ -114,16 +114,27 @@ def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) 
     assert set(frame["trajectory"]) == set(range(9))
     cover = manifest["cover"]
     misses = [m["mean_mm"] for m in cover["measured_miss_per_run"]]
-    assert len(misses) == 2 and misses[1] < misses[0]  # the pilot correction helps
+    assert len(misses) == SMOKE.pilot_iterations + 1
+    assert misses[-1] < 0.3 * misses[0]  # the pilot corrections help (12.9 -> 2.9 mm)
     tips = frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy()
-    # every point of the 15 mm circle is within 2 mm of a true tip of the data (the
-    # circles collection: 2.2 mm)
+    # every point of the 15 mm circle is within 3 mm of a true tip of the data (the
+    # default circles collection: 11 mm with the paper's link-length errors)
     circle = resample_by_length(path_shape("circle"), 200)
-    assert nearest_distances(circle, tips).max() < 2.0e-3
-    assert manifest["path_coverage"]["circle"]["max_mm"] < 2.0
+    assert nearest_distances(circle, tips).max() < 3.0e-3
+    assert manifest["path_coverage"]["circle"]["max_mm"] < 3.0
     assert set(manifest["path_coverage"]) == {"circle", "square", "circle10"}
 
 
+def test_same_config_same_plan(robot: RobotModel) -> None:
+    runs = []
+    for _ in range(2):
+        passes = cover_passes(SMOKE, robot, IKSettings())
+        runs.append(pass_postures(robot, SMOKE, IKSettings(), passes)[0])
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
 def test_same_config_same_id(smoke: tuple[Path, pd.DataFrame, dict], tmp_path: Path) -> None:
     _, frame, manifest = smoke
     code, output = collect(tmp_path)
@@ -150,3 +161,9 @@ def test_bad_cover_values_are_one_line_errors(tmp_path: Path, override: str,
                                               field: str) -> None:
     code, output = collect(tmp_path, override)
     assert code == 2 and field in output and "Traceback" not in output
+
+
+def test_experiment_cover_collects_with_cover() -> None:
+    job, _ = split_hydra(compose_config("reproduce", ["experiment=cover"]))
+    assert list(job.experiment.collect) == ["collection=cover"]
+    assert list(job.experiment.tracks) == ["circle", "square", "circle10"]

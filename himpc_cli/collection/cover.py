@@ -129,13 +129,13 @@ def budget(cfg: CoverCollectionConfig) -> tuple[list[int], list[int]]:
     return per_path_cover, per_pass_excite
 
 
-def retimed_references(shape: np.ndarray, n: int, robot: RobotModel, ik: PostureIK,
-                       n_fine: int = 1000) -> np.ndarray:
+def retimed_references(shape: np.ndarray, n: int, robot: RobotModel,
+                       ik: PostureIK) -> np.ndarray:
     """``n`` reference points [m] (n, 3) along ``shape``, spaced half by arc length and
     half by the posture change of the uncorrected posture-optimal IK (largest motor step
     over its velocity bound), so a pass slows down where the posture turns fast (e.g.
     the roll near a near-singular posture)."""
-    fine = resample_by_length(shape, n_fine)
+    fine = resample_by_length(shape, min(1000, max(200, 4 * n)))
     try:
         theta = ik.solve_path(fine, np.zeros(robot.n_motors), far_start=True)
     except UnreachableTargetError as exc:
