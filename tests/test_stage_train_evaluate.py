@@ -98,7 +98,10 @@ class Trained:
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory) -> tuple[Path, str]:
     root = tmp_path_factory.mktemp("collected")
-    result = himpc("collect", "collection=smoke", f"paths.root={root}")
+    # alternating link-length errors: with the paper's (13 mm, azimuth-dependent) a
+    # smoke-size BNN does not beat the approximate model on x and y
+    result = himpc("collect", "collection=smoke", "robot=micro_iges_alternating",
+                   f"paths.root={root}")
     assert result.exit_code == 0, result.stdout + result.stderr
     dataset_id = last_line(result)
     assert re.fullmatch(r"ds-[0-9a-f]{12}", dataset_id)

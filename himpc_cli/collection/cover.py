@@ -1,18 +1,21 @@
-"""A collection that covers the tracking task: the reference paths with corrected targets
-and self-motion excitation (option ``collection=cover``, ``CoverCollectionConfig``).
+"""A collection that covers the tracking task: the reference paths with corrected
+commands and self-motion excitation (option ``collection=cover``,
+``CoverCollectionConfig``).
 
 Passes
-    For every covered path (a preset of ``PATH_PRESETS``) the reference points R are the
-    path's shape sampled uniformly in arc length. Each path is run once on the
-    posture-optimal IK postures of its targets (coverage pass) and ``excitation_passes``
-    times with the posture moved along the self-motions (excitation passes). Between
-    passes the motors move in motor space with a quintic law (unrecorded); every pass is
-    solved from home, as the tracking stage's workspace check and approach do, so the data
-    sit on the controller's branch. A path started from home has its way from home
-    recorded before its coverage pass: a quintic in motor space from θ = 0 to the pass's
-    first posture (``home_share`` of the pass's samples). Not a tip-space line: near the
-    singular straight posture the posture-optimal IK turns the roll faster than the
-    velocity bounds allow, and folds of its branch make it jump.
+    For every covered path (a preset of ``PATH_PRESETS``) the reference points R follow
+    the path's shape, spaced half by arc length and half by the posture change of the
+    approximate IK (so a pass slows down where the posture turns fast). Each path is run
+    once on the posture-optimal IK postures (coverage pass, solved from home like the
+    tracking stage's workspace check and approach, so the data sit on that branch) and
+    ``excitation_passes`` times with the posture moved along the self-motions (each
+    continuing from the previous pass's end, backwards, forwards, ...). A path started
+    from home has its way from home recorded before its coverage pass: a quintic in motor
+    space from θ = 0 to the pass's first posture (``home_share`` of the pass's samples);
+    not a tip-space line, because near the singular straight posture the posture-optimal
+    IK turns the roll faster than the velocity bounds allow. Between passes, and across
+    IK branch jumps inside a pass (a step beyond ``JUMP_SPEED`` of the velocity bounds),
+    the motors move in motor space with a quintic law, unrecorded.
 
 Correction (pilot passes)
     The approximate model's IK places the APPROXIMATE tip on R; the true tip lands
@@ -33,8 +36,9 @@ Self-motion excitation
         δu_k = A w(s_k) [sin(2π f_1 s_k + φ), sin(2π f_2 s_k + φ)] along N(θ*_k),
     s_k ∈ (0, 1) the pass fraction, w a sin² ramp at both ends, A = ``excitation_amplitude``
     and f = ``excitation_periods``, φ = 2π k / (passes) for the k-th pass. θ*_k + σ δu_k is
-    then projected back onto P_app(θ) = T_k by Gauss-Newton minimum-norm steps, so the
-    approximate tip stays on the target while the posture moves along the self-motion.
+    then projected back onto P_app(θ) = R_k by Gauss-Newton minimum-norm steps, so the
+    approximate tip stays on the reference while the posture moves along the
+    self-motion; δθ is scaled down where θ* + δθ would leave ``BOUND_SHARE`` of a bound.
 
 SI units: m, rad, s. Nothing here moves the robot: ``plan_cover`` checks every command
 against the position and velocity bounds before the caller runs it.
@@ -62,6 +66,9 @@ CORRECTION_DAMPING = 1e-4
 """Damping λ of the pilot correction J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ [m/rad]."""
 CORRECTION_STEP = 0.25
 """Largest pilot correction per sample, as a share of each motor's bound [-]."""
+JUMP_SPEED = 0.5
+"""A recorded step faster than this share of the velocity bounds counts as an IK branch
+jump and is bridged by an unrecorded move [-] (keeps the recorded motion moderate)."""
 PROJECTION_TOLERANCE = 1e-9
 """Tip residual of an excited posture accepted as on the target [m]."""
 
@@ -276,16 +283,6 @@ def _check(name: str, commands: np.ndarray, previous: np.ndarray, robot: RobotMo
                         "lengthen collection.sample_period or lower the excitation")
 
 
-def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
-            period: float) -> list[tuple[int, int]]:
-    """Index ranges [lo, hi) of ``plan`` (N, n) between steps beyond the velocity bounds
-    (IK branch jumps, bridged by unrecorded moves)."""
-    speeds = np.abs(np.diff(np.vstack([start, plan]), axis=0)) / period
-    jumps = [int(k) for k in np.flatnonzero(np.any(speeds > velocity_bounds, axis=1)) if k > 0]
-    edges = [0, *jumps, len(plan)]
-    return list(zip(edges[:-1], edges[1:], strict=True))
-
-
 def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSettings,
                   passes: list[Pass]) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Uncorrected motor positions of every pass [rad] (N, n): the approximate IK of the
@@ -358,10 +355,11 @@ def corrected_postures(robot: RobotModel, postures: list[np.ndarray],
 
 def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
             period: float) -> list[tuple[int, int]]:
-    """Index ranges [lo, hi) of ``plan`` (N, n) between steps beyond the velocity bounds
-    (IK branch jumps, bridged by unrecorded moves)."""
+    """Index ranges [lo, hi) of ``plan`` (N, n) between steps beyond ``JUMP_SPEED`` of
+    the velocity bounds (IK branch jumps, bridged by unrecorded moves)."""
     speeds = np.abs(np.diff(np.vstack([start, plan]), axis=0)) / period
-    jumps = [int(k) for k in np.flatnonzero(np.any(speeds > velocity_bounds, axis=1)) if k > 0]
+    fast = np.any(speeds > JUMP_SPEED * velocity_bounds, axis=1)
+    jumps = [int(k) for k in np.flatnonzero(fast) if k > 0]
     edges = [0, *jumps, len(plan)]
     return list(zip(edges[:-1], edges[1:], strict=True))
 
