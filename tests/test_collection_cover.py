@@ -167,3 +167,21 @@ def test_experiment_cover_collects_with_cover() -> None:
     job, _ = split_hydra(compose_config("reproduce", ["experiment=cover"]))
     assert list(job.experiment.collect) == ["collection=cover"]
     assert list(job.experiment.tracks) == ["circle", "square", "circle10"]
+
+
+def test_pilot_correction_accepts_better_steps_and_backs_off_worse(robot: RobotModel) -> None:
+    from himpc_cli.collection.cover import PilotCorrection
+
+    theta = np.array([[40.0, -3.0, -12.0, 35.0, -6.0]] * 2)
+    miss = np.array([[1e-3, 0.0, 0.0]] * 2)
+    correction = PilotCorrection(robot)
+    first = correction.next_postures([theta], [miss])[0]
+    tips = robot.approx.tip_positions(first) - robot.approx.tip_positions(theta)
+    np.testing.assert_allclose(tips, -miss, atol=1e-4)  # a Newton step on the miss
+    # sample 0 halved its miss (gain -> 2), sample 1 doubled it (rejected, gain -> 0.5)
+    second = correction.next_postures([first], [np.array([[0.5e-3, 0, 0], [2e-3, 0, 0]])])[0]
+    assert correction.rejected == 1
+    np.testing.assert_allclose(correction.gain, [2.0, 0.5])
+    np.testing.assert_array_equal(correction.best[1], theta[1])
+    step_back = robot.approx.tip_positions(second[1:]) - robot.approx.tip_positions(theta[1:])
+    np.testing.assert_allclose(step_back, -0.5 * miss[1:], atol=1e-4)

@@ -24,9 +24,9 @@ Correction (pilot passes)
     miss with the approximate Jacobian, θ ← θ − J_app(θ)⁺ (M − R) (iterative learning
     control in motor space; a corrected TIP target would often lie outside the
     approximate model's workspace). Only the backend's measured tip is used (a lab has no
-    true kinematic model). From the second pilot on, each sample's step is scaled by the
-    share of its miss the previous step removed (a scalar secant update): the true robot
-    answers the approximate Jacobian's steps weaker than predicted.
+    true kinematic model). A sample whose miss grew falls back to its best posture with
+    half the step; an accepted step rescales the next by the share of the miss it removed
+    (``PilotCorrection``).
 
 Self-motion excitation
     In scaled motor coordinates u = θ / σ (σ: per-motor standard deviation of the coverage
@@ -319,38 +319,53 @@ def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IK
     return out, sigma, excitation
 
 
-def secant_gains(miss: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-    """Per-sample gain of the next correction (N,): where the last correction removed
-    only a share r = (e_prev − e)·e_prev / |e_prev|² of the miss, the next step is scaled
-    by 1/r (the true robot answered weaker than J_app predicts), clipped to [1, 4]."""
-    if previous is None:
-        return np.ones(len(miss))
-    removed = np.einsum("ij,ij->i", previous - miss, previous)
-    ratio = removed / np.maximum(np.einsum("ij,ij->i", previous, previous), 1e-18)
-    return np.clip(1.0 / np.maximum(ratio, 0.25), 1.0, 4.0)
+class PilotCorrection:
+    """The per-sample correction of the commands from the pilot passes.
 
+    After each run, a sample whose measured miss e = M − R shrank keeps its new posture;
+    one whose miss grew falls back to its best posture so far and halves its gain. The
+    next posture is θ_best − g J_app(θ_best)⁺ e_best (damped by ``CORRECTION_DAMPING``,
+    limited to ``CORRECTION_STEP`` of the bounds, clipped to them). The gain g starts at
+    1 and, on an accepted step that removed a share r = (e_best,old − e)·e_best,old /
+    |e_best,old|² of the miss, becomes g / r clipped to [0.25, 4] (a scalar secant
+    update: the true robot answers the approximate Jacobian's steps weaker, r < 1, or
+    stronger, r > 1, than predicted)."""
 
-def corrected_postures(robot: RobotModel, postures: list[np.ndarray],
-                       misses: list[np.ndarray],
-                       gains: list[np.ndarray] | None = None) -> list[np.ndarray]:
-    """One correction from a pilot pass: θ ← θ − J_app(θ)⁺ (M − R) per sample, with the
-    measured miss M − R [m] (N, 3) of each pass; the minimum-norm step leaves the
-    self-motion component unchanged to first order; ``gains`` (per sample, from
-    ``secant_gains``) scale the miss. Damped (``CORRECTION_DAMPING``) and
-    limited to ``CORRECTION_STEP`` of the bounds near singular postures; clipped to the
-    position bounds."""
-    _, jac = robot.approx.casadi_functions
-    limit = CORRECTION_STEP * robot.position_bounds
-    out = []
-    gains = gains or [np.ones(len(m)) for m in misses]
-    for theta, miss, gain in zip(postures, misses, gains, strict=True):
-        steps = np.empty_like(theta)
-        for i, (q, e) in enumerate(zip(theta, miss * gain[:, None], strict=True)):
-            j = np.asarray(jac(q))
-            step = j.T @ np.linalg.solve(j @ j.T + CORRECTION_DAMPING**2 * np.eye(3), e)
-            steps[i] = step / max(1.0, float(np.max(np.abs(step) / limit)))
-        out.append(np.clip(theta - steps, -robot.position_bounds, robot.position_bounds))
-    return out
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        _, self.jac = robot.approx.casadi_functions
+        self.best: np.ndarray | None = None
+        self.best_miss: np.ndarray | None = None
+        self.gain: np.ndarray | None = None
+        self.rejected = 0
+        """Samples whose last step was rejected."""
+
+    def next_postures(self, postures: list[np.ndarray],
+                      misses: list[np.ndarray]) -> list[np.ndarray]:
+        """Postures of the next run (per pass, (N, n) [rad]) from those just run and their
+        measured misses (per pass, (N, 3) [m])."""
+        theta, miss = np.vstack(postures), np.vstack(misses)
+        if self.best is None or self.best_miss is None or self.gain is None:
+            self.best, self.best_miss, self.gain = theta, miss, np.ones(len(miss))
+        else:
+            old = self.best_miss
+            accept = np.linalg.norm(miss, axis=1) < np.linalg.norm(old, axis=1)
+            ratio = np.einsum("ij,ij->i", old - miss, old) / np.maximum(
+                np.einsum("ij,ij->i", old, old), 1e-18)
+            self.gain = np.where(accept, np.clip(self.gain / np.maximum(ratio, 1e-9), 0.25, 4.0),
+                                 0.5 * self.gain)
+            self.best = np.where(accept[:, None], theta, self.best)
+            self.best_miss = np.where(accept[:, None], miss, old)
+            self.rejected = int((~accept).sum())
+        limit = CORRECTION_STEP * self.robot.position_bounds
+        bounds = self.robot.position_bounds
+        out = np.empty_like(self.best)
+        for i, (q, e, g) in enumerate(zip(self.best, self.best_miss, self.gain, strict=True)):
+            j = np.asarray(self.jac(q))
+            step = g * (j.T @ np.linalg.solve(j @ j.T + CORRECTION_DAMPING**2 * np.eye(3), e))
+            step /= max(1.0, float(np.max(np.abs(step) / limit)))
+            out[i] = np.clip(q - step, -bounds, bounds)
+        return np.split(out, np.cumsum([len(p) for p in postures])[:-1])
 
 
 def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,

@@ -20,12 +20,11 @@ from himpc_cli.backends.base import Backend, Observation
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
 from himpc_cli.collection.cover import (
-    corrected_postures,
+    PilotCorrection,
     cover_passes,
     pass_postures,
     path_coverage,
     plan_cover,
-    secant_gains,
 )
 from himpc_cli.collection.split import assign_split
 from himpc_cli.config.collection import CoverCollectionConfig
@@ -135,27 +134,24 @@ def collect_cover(robot: RobotModel, collection: CoverCollectionConfig,
                   ik_settings: IKSettings, backend: Backend,
                   approach_duration: float = 0.0) -> tuple[pd.DataFrame, dict[str, Any]]:
     """The cover collection (``himpc_cli/collection/cover.py``): pilot passes that correct
-    the targets from the measured tip, then the recorded run. Returns the samples and a
-    record of the corrections (measured miss per pilot iteration, true miss of the data
-    [mm]), the excitation and the budget."""
+    the commands from the measured tip, then the recorded run. Returns the samples and a
+    record of the corrections (measured miss per run [mm] and how many samples' last step
+    was rejected, true miss of the data [mm]), the excitation and the budget."""
     passes = cover_passes(collection, robot, ik_settings)
     references = np.vstack([p.references for p in passes])
     counts = np.cumsum([len(p.references) for p in passes])[:-1]
     postures, sigma, excitation = pass_postures(robot, collection, ik_settings, passes)
     iterations = []
-    previous = None
+    correction = PilotCorrection(robot)
     period = collection.sample_period
     for iteration in range(collection.pilot_iterations + 1):
         plan = plan_cover(robot, collection, passes, postures, sigma, excitation)
         frame = simulate(robot, backend, plan.segments, plan.plans, period, approach_duration)
         measured = frame[[f"p_{a}" for a in AXES]].to_numpy()[plan.on_reference]
-        iterations.append(_miss_mm(measured, references))
+        iterations.append(_miss_mm(measured, references) | {"rejected": correction.rejected})
         if iteration == collection.pilot_iterations:
             break
-        miss = measured - references
-        gains = np.split(secant_gains(miss, previous), counts)
-        postures = corrected_postures(robot, postures, np.split(miss, counts), gains)
-        previous = miss
+        postures = correction.next_postures(postures, np.split(measured - references, counts))
     true_tips = frame[[f"p_true_{a}" for a in AXES]].to_numpy()[plan.on_reference]
     n_moves = sum(len(q) for s, q in zip(plan.segments, plan.plans, strict=True)
                   if not s.recorded)
