@@ -1,0 +1,78 @@
+"""Closed-loop acceptance of Hi-MPC on a small trained model (issue: closed-loop accuracy).
+
+A smoke dataset and model (alternating link-length errors, as the other smoke pipeline
+tests), then Hi-MPC runs through the real CLI on the DART backend. The budgets are stated
+here and checked from the run artifact (metrics.json and the MCAP log), so a secondary
+that fails, a bound that gives way or a task equality that is not held fails the test.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from cli_helpers import himpc, last_line
+from mcap.reader import make_reader
+
+FALLBACK_BUDGET = 0.10
+"""Largest share of tracking steps not driven by the secondary's plan [-]."""
+TASK_TOLERANCE = 1e-6
+"""Task equality (6g) of every converged secondary step, scaled rows (mm) [-]."""
+ERROR_BOUND_MM = 3.0
+"""Mean true-tip error norm over the run [mm] (the smoke model is rough: ~1.4 mm)."""
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("acceptance") / "store"
+    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
+                 ["train-bnn", "bnn=smoke"]):
+        result = himpc(*args, f"paths.root={path}")
+        assert result.exit_code == 0, result.stdout + result.stderr
+    return path
+
+
+def run(root: Path, *overrides: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    result = himpc("track", "controller=himpc", f"paths.root={root}", *overrides)
+    assert result.exit_code == 0, result.stdout + result.stderr
+    folder = root / "runs" / last_line(result)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    steps = []
+    with open(folder / "log.mcap", "rb") as f:
+        for _, _channel, message in make_reader(f).iter_messages(topics=["/mpc"]):
+            steps.append(json.loads(message.data))
+    return metrics, steps
+
+
+def check_run(metrics: dict[str, Any], steps: list[dict[str, Any]]) -> None:
+    assert metrics["completed"], metrics["stop_reason"]
+    assert metrics["any_violation"] is False, metrics["violations"]
+    track = [s for s in steps if s["source"] not in ("approach",)]
+    n = len(track)
+    assert n > 10
+    fallbacks = sum(s["source"] != "secondary" for s in track)
+    assert fallbacks <= FALLBACK_BUDGET * n, metrics["solver_status"]
+    for s in track:
+        sec = s["secondary"]
+        if sec["status"] == "converged":
+            assert sec["violation"] <= TASK_TOLERANCE, sec
+    assert metrics["err_norm_mean_all_mm"] <= ERROR_BOUND_MM
+
+
+def test_circle_himpc_acceptance(root: Path) -> None:
+    metrics, steps = run(root, "path=circle", "path.duration=8")
+    check_run(metrics, steps)
+    status = metrics["solver_status"]["secondary"]
+    assert status["failed"] == 0 and status["converged"] >= 0.9 * metrics["n_steps"]
+    assert np.isfinite(metrics["err_norm_mean_all_mm"])
+
+
+@pytest.mark.xfail(strict=True, reason="known: on the square from home the secondary fails "
+                   "on part of the steps and the true roll/pitch torque exceeds 10 N·m at "
+                   "the corners (dynamic BNN extrapolating to velocities the data lack)")
+def test_square_himpc_acceptance(root: Path) -> None:
+    metrics, steps = run(root, "path=square", "path.duration=25")
+    check_run(metrics, steps)
