@@ -31,7 +31,6 @@ from himpc_cli.control import (
     make_path,
 )
 from himpc_cli.control.models import analytic_bnn, analytic_models
-from himpc_cli.errors import UserError
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.tracking.config import TrackSettings
@@ -342,7 +341,7 @@ def corrected_models(robot: RobotModel) -> ControlModels:
     return ControlModels(robot, kin, dyn)
 
 
-def test_start_posture_puts_the_corrected_tip_on_the_path(robot) -> None:
+def test_start_posture_puts_the_corrected_tip_on_the_path(robot, capsys) -> None:
     models = corrected_models(robot)
     path = make_path("circle")
     goal = path.position(0.0)
@@ -352,6 +351,8 @@ def test_start_posture_puts_the_corrected_tip_on_the_path(robot) -> None:
     assert residual == pytest.approx(np.linalg.norm(models.tip_numeric(theta)[0] - goal))
     assert residual < 5e-5 and residual <= TrackSettings().start_tolerance
     assert np.all(np.abs(theta) <= robot.position_bounds)
-    with pytest.raises(UserError, match="run.start_iterations"):
-        start_posture(path, robot, models, theta_app,
-                      TrackSettings(start_iterations=1, start_tolerance=1e-12))
+    # not converged within the iterations: the closest posture, with a warning
+    theta1, residual1 = start_posture(path, robot, models, theta_app,
+                                      TrackSettings(start_iterations=1, start_tolerance=1e-12))
+    assert residual1 > 1e-12 and residual1 >= residual
+    assert capsys.readouterr().err.startswith("warning: start posture")

@@ -10,6 +10,7 @@ restating them as flags, so a run always simulates the robot the model was train
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -159,36 +160,61 @@ def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
     from t = P_d(0), warm-started from ``theta_guess`` (the approximate IK of P_d(0)).
     Newton steps t ← t − J_F⁻¹ F with J_F by forward differences (3 more IK solves; the
     plain fixed point t ← t − F converges too, but only linearly, at a rate of 0.2-0.7 on
-    the paper's circle), until |F| ≤ ``settings.start_tolerance``. ``UserError`` if a
-    corrected target is out of reach or it does not converge in
-    ``settings.start_iterations`` Newton steps."""
+    the paper's circle), until |F| ≤ ``settings.start_tolerance``; each step moves the
+    target by at most 5 mm and is halved while the corrected target is out of reach or the
+    miss grows. If it does not converge in ``settings.start_iterations`` steps (a model
+    far from its data can put P̃ out of reach), the closest posture found is returned with
+    a warning on stderr (its residual is logged with the run). ``UserError`` only if
+    P_d(0) itself is out of reach."""
     goal = path.position(0.0)
     ik = PostureIK(robot.approx, robot.position_bounds, active_motors=robot.cfg.active_motors)
     step = 1e-6  # forward-difference step of the target [m], 1000x the IK tolerance
+    max_move = 5e-3  # largest change of the IK target per Newton step [m]
 
-    def residual_at(target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def residual_at(target: np.ndarray, start: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
         try:
             theta, _ = ik.solve(target, start)
-        except UnreachableTargetError as exc:
-            mm = ", ".join(f"{v * 1e3:.2f}" for v in target)
-            raise UserError(f"path: start posture: the corrected IK target ({mm}) mm is out of "
-                            f"reach of the approximate model ({exc}); nothing was run") from None
+        except UnreachableTargetError:
+            return None
         return theta, models.tip_numeric(theta)[0] - goal
 
+    first = residual_at(goal, np.asarray(theta_guess, float))
+    if first is None:
+        mm = ", ".join(f"{v * 1e3:.2f}" for v in goal)
+        raise UserError(f"path: start posture: the first point ({mm}) mm is out of reach of "
+                        "the approximate model; nothing was run")
     target = goal.copy()
-    theta = np.asarray(theta_guess, float)
-    error = np.full(3, np.inf)
+    theta, error = first
+    best = (theta, error)
     for _ in range(settings.start_iterations):
-        theta, error = residual_at(target, theta)
         if np.linalg.norm(error) <= settings.start_tolerance:
             return theta, float(np.linalg.norm(error))
-        jac = np.column_stack([(residual_at(target + step * e, theta)[1] - error) / step
-                               for e in np.eye(3)])
+        columns = [residual_at(target + step * e, theta) for e in np.eye(3)]
         try:
-            target = target - np.linalg.solve(jac, error)
+            if any(c is None for c in columns):
+                raise np.linalg.LinAlgError
+            jac = np.column_stack([(c[1] - error) / step for c in columns])
+            move = -np.linalg.solve(jac, error)
         except np.linalg.LinAlgError:
-            target = target - error
-    raise UserError(f"path: start posture: the BNN-corrected tip is still "
-                    f"{np.linalg.norm(error) * 1e3:.3g} mm from the first point after "
-                    f"{settings.start_iterations} corrected IK solves (run.start_iterations, "
-                    f"run.start_tolerance); nothing was run")
+            move = -error
+        move *= min(1.0, max_move / max(float(np.linalg.norm(move)), 1e-300))
+        # backtrack while the corrected target is out of reach or the miss grows
+        for _ in range(6):
+            trial = residual_at(target + move, theta)
+            if trial is not None and np.linalg.norm(trial[1]) < np.linalg.norm(error):
+                break
+            move *= 0.5
+        else:
+            break
+        target = target + move
+        theta, error = trial
+        if np.linalg.norm(error) < np.linalg.norm(best[1]):
+            best = (theta, error)
+    theta, error = best
+    miss = float(np.linalg.norm(error))
+    if miss > settings.start_tolerance:
+        print(f"warning: start posture: the BNN-corrected tip stays {miss * 1e3:.3g} mm from "
+              f"the first point (run.start_tolerance {settings.start_tolerance * 1e3:g} mm); "
+              "tracking starts from the closest posture found", file=sys.stderr)
+    return theta, miss
