@@ -42,9 +42,14 @@ N = 6
 DT = 0.2
 
 
+ALTERNATING_ERRORS = [0.002, -0.002, 0.003, -0.003, 0.004, -0.003, 0.0023]
+"""The alternating link-length error set (``robot=micro_iges_alternating``) [m]: the
+geometry THETA_NOM and these tests' numbers were chosen for."""
+
+
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
-    return RobotModel(RobotConfig())
+    return RobotModel(RobotConfig(link_length_errors=ALTERNATING_ERRORS))
 
 
 @pytest.fixture(scope="module")

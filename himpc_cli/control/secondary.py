@@ -21,7 +21,7 @@ import numpy as np
 from himpc_cli.control.config import MPCConfig
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
-from himpc_cli.control.sqp import LsqProblem
+from himpc_cli.control.sqp import LsqProblem, SQPResult
 
 TIP_UNIT = 1e-3
 """Row scale of the task equality [m] (rows in mm)."""
@@ -128,45 +128,62 @@ class SecondaryMPC(HorizonMPC):
         """Solve eq. 6 from θ_0 (n,) keeping the tip plan of ``primary``.
 
         Starts from the shifted previous secondary plan (it is on the self-motions this
-        problem prefers; the primary's plan only fixes the tip targets), else from the
-        primary's plan. The dynamics are linearised along the starting plan (``lin``, e.g.
-        the primary's, when starting from the primary's plan) and, if the full BNN's
+        problem prefers; the primary's plan only fixes the tip targets) and, if that solve
+        does not converge, from the primary's plan (``lin``: the primary's linearisation).
+        The dynamics are linearised along the starting plan and, if the full BNN's
         torques along the solution break the tightened bounds, re-linearised along it
-        (``linearisation_passes``)."""
+        (``linearisation_passes``). The slacks are capped at the primary's."""
         N, n = self.N, self.n
         theta0 = np.asarray(theta0, float)
-        x0 = np.concatenate([(primary.theta_dot / self.vel_max).ravel(),
-                             (primary.rho / (RHO_UNIT * self.tau_max)).ravel()])
-        lam_x = lam_g = None
-        if self._warm is not None:
-            x0 = shift_blocks(self._warm.x, [(N, n), (N, n)])
-            lam_x = shift_blocks(self._warm.lam_x, [(N, n), (N, n)])
-            lam_g = shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)])
-            lin = None
-        if lin is None:
-            u0 = x0[:N * n].reshape(N, n) * self.vel_max
-            lin = self.linearisation_along(*self._plan_points(theta0, u0))
+        x_primary = np.concatenate([(primary.theta_dot / self.vel_max).ravel(),
+                                    (primary.rho / (RHO_UNIT * self.tau_max)).ravel()])
         # the secondary may not soften a torque bound more than the primary had to (its
         # plan stays feasible): otherwise a steep variance cost buys self-motions with
         # slack, i.e. with torques beyond the bounds
         rho_cap = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N)) + 1e-9
         ubx = np.concatenate([self.problem.ubx[:N * n], rho_cap])
+        starts = []
+        if self._warm is not None:
+            starts.append((shift_blocks(self._warm.x, [(N, n), (N, n)]),
+                           shift_blocks(self._warm.lam_x, [(N, n), (N, n)]),
+                           shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)]), None))
+        # the primary's plan holds the task equality exactly and is feasible with its own
+        # slacks: the start that always works (a shifted plan may not, e.g. near the
+        # singular straight posture, where the linearised task equality is rank deficient)
+        starts.append((x_primary, None, None, lin))
+        total_time, total_iterations = 0.0, 0
+        for x0, lam_x, lam_g, lin0 in starts:
+            res, sol, passes, elapsed, iterations = self._solve_from(
+                theta0, primary, x0, lam_x, lam_g, lin0, ubx)
+            total_time += elapsed
+            total_iterations += iterations
+            if res.converged:
+                break
+        self._warm = res if not res.status.startswith("failed") else self._warm
+        sol.solve_time, sol.iterations = total_time, total_iterations
+        sol.extra.update(tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))),
+                         linearisation_passes=passes)
+        return sol
+
+    def _solve_from(self, theta0: np.ndarray, primary: MPCSolution, x0: np.ndarray,
+                    lam_x: np.ndarray | None, lam_g: np.ndarray | None,
+                    lin: np.ndarray | None, ubx: np.ndarray
+                    ) -> tuple[SQPResult, MPCSolution, int, float, int]:
+        """One start of ``solve``: (result, solution, re-linearisations, time, iterations)."""
+        N, n = self.N, self.n
+        if lin is None:
+            u0 = x0[:N * n].reshape(N, n) * self.vel_max
+            lin = self.linearisation_along(*self._plan_points(theta0, u0))
         passes, total_time, total_iterations = 0, 0.0, 0
         while True:
             p = self.parameters(theta0, primary.tip, lin)
             res = self.solver.solve(x0, p, lam_x, lam_g, ubx=ubx)
             total_time += res.solve_time
             total_iterations += res.iterations
-            if not res.status.startswith("failed"):  # warm start even unconverged iterates
-                self._warm = res
             sol = self._solution(res, theta0, np.ones(N))
             if not self.linearised or passes >= self.cfg.linearisation_passes or \
                     res.status.startswith("failed") or not self._needs_relinearisation(sol):
-                break
+                return res, sol, passes, total_time, total_iterations
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
             x0, lam_x, lam_g = res.x, res.lam_x, res.lam_g
-        sol.solve_time, sol.iterations = total_time, total_iterations
-        sol.extra.update(tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))),
-                         linearisation_passes=passes)
-        return sol
