@@ -51,7 +51,9 @@ def cfg(**kw) -> MPCConfig:
 
     solver = kw.pop("solver", SolverConfig(max_iterations=10))
     weights = kw.pop("weights", MPCWeights(length_unit="m", slack_linear=[0.0]))
-    return MPCConfig(horizon=N, solver=solver, weights=weights, **kw)
+    margin = kw.pop("torque_model_margin", 0.0)
+    return MPCConfig(horizon=N, solver=solver, weights=weights, torque_model_margin=margin,
+                     **kw)
 
 
 def static_target(robot: RobotModel, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,20 +101,22 @@ def test_primary_tracks_reachable_reference(robot, models, dynamic_model: str) -
     assert np.linalg.norm(err) < 2e-5  # 20 µm (W_P balances W_v, W_t: not exactly zero)
 
 
-def test_torque_tightening_is_active(robot) -> None:
-    # Γ̃ = c θ̇ and σ_τ = σ: the 3σ-tightened bound allows |θ̇| ≤ (τ_M − 3σ)/c only.
+@pytest.mark.parametrize("margin", [0.0, 0.25])
+def test_torque_tightening_is_active(robot, margin: float) -> None:
+    # Γ̃ = c θ̇ and σ_τ = σ: the 3σ-tightened bound with the model margin m allows
+    # |θ̇| ≤ (τ_M − 3σ)/((1 + m) c) only.
     c, sigma, tau_max = 0.5, 0.1, 1.0
     bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
     models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
-    mpc = PrimaryMPC(models, cfg(dynamic_model="full"))
+    mpc = PrimaryMPC(models, cfg(dynamic_model="full", torque_model_margin=margin))
     pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))  # far: wants speed
     sol = mpc.solve(THETA_NOM, pd, dpd, np.zeros(5))
     assert sol.success
-    limit = (tau_max - 3 * sigma) / c
+    limit = (tau_max - 3 * sigma) / ((1 + margin) * c)
     u = np.abs(sol.theta_dot[0])
     assert u.max() <= limit * (1 + 1e-4)
     assert u.max() >= 0.99 * limit  # the tightened bound is the active one
-    assert np.max(np.abs(sol.torque[0]) + 3 * sigma) <= tau_max + 1e-4
+    assert np.max((1 + margin) * np.abs(sol.torque[0]) + 3 * sigma) <= tau_max + 1e-4
     assert np.max(sol.rho) < 1e-5
 
 

@@ -20,6 +20,7 @@ primary:
     variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/mm⁴] (secondary only)
   dynamic_model: linearised    # linearised (about the current state) or full BNN
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
+  torque_model_margin: 0.25    # ... and Γ̃ scaled by 1.25 there (BNN error off its data)
   linearisation_passes: 2      # re-linearise along the plan if the full BNN breaks a bound
   solver:
     method: gn_sqp
@@ -48,6 +49,7 @@ secondary:
     variance: [1.0e10, 1.0e10, 1.0e10]
   dynamic_model: linearised
   sigma_factor: 3.0
+  torque_model_margin: 0.25
   linearisation_passes: 2
   solver:
     method: gn_sqp

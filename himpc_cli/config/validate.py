@@ -321,6 +321,7 @@ def check_mpc(prefix: str, mpc: Any) -> None:
         _fail(f"{prefix}.dynamic_model",
               f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}")
     non_negative(f"{prefix}.sigma_factor", mpc.sigma_factor)
+    non_negative(f"{prefix}.torque_model_margin", mpc.torque_model_margin)
     solver = mpc.solver
     if solver.method not in KNOWN_SOLVERS:
         _fail(f"{prefix}.solver.method", f"unknown method {solver.method!r} "

@@ -129,6 +129,12 @@ class MPCConfig:
     expansion about the current state (θ_0, θ̇_0) (paper III-A-1), linear constraints."""
     sigma_factor: float = 3.0
     """Torque bounds are tightened by this many σ_τ (eqs. 5e-5f) [-]."""
+    torque_model_margin: float = 0.25
+    """m: the predicted torque enters the bounds as (1 + m) Γ̃ ± cσ_τ [-] (beyond the
+    paper, whose m is 0): a margin for the dynamic BNN's own error where it extrapolates.
+    Measured: at the 100 rad/s roll speeds the secondary's self-motions reach, 40× the
+    data's, the BNN predicted 9.1 N·m where the true torque was 11.0 N·m (−17 %), while
+    its σ_τ stayed 0.1 N·m."""
     linearisation_passes: int = 2
     """``linearised``: stage k is linearised along the shifted previous plan; if the full
     BNN's torques along the solution still break the tightened bounds, re-linearise along

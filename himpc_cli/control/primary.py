@@ -173,9 +173,11 @@ class HorizonMPC:
         return [np.sqrt(self.w_t) * tau, np.sqrt(self.w_v) * u, np.sqrt(self.w_rho) * rho]
 
     def _torque_rows(self, tau: ca.SX, std: ca.SX, rho: ca.SX) -> list[ca.SX]:
-        """Scaled eq. 5e/5f rows: (Γ̃ − cσ + ρ)/τ_M ≥ −1 and (Γ̃ + cσ − ρ)/τ_M ≤ 1."""
-        c = self.cfg.sigma_factor
-        return [(tau - c * std + rho) / self.tau_max, (tau + c * std - rho) / self.tau_max]
+        """Scaled eq. 5e/5f rows with the model margin m: ((1+m)Γ̃ − cσ + ρ)/τ_M ≥ −1 and
+        ((1+m)Γ̃ + cσ − ρ)/τ_M ≤ 1 (m = 0: the paper's)."""
+        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
+        return [((1 + m) * tau - c * std + rho) / self.tau_max,
+                ((1 + m) * tau + c * std - rho) / self.tau_max]
 
     def _stage_function(self, build, n_w: int, n_q: int, n_shared: int) -> ca.Function:
         """Wrap ``build(θ_k, u_k, w_k, q_k, shared) -> (r_k, g_k)`` (SX) as a Function that
@@ -260,10 +262,10 @@ class HorizonMPC:
         return self.torque_bound_excess(sol) > 1e-3 * float(np.min(self.tau_max))
 
     def torque_bound_excess(self, sol: MPCSolution) -> float:
-        """Largest excess of the full BNN's |Γ̃| + cσ_τ over τ_M + ρ along a plan [N·m]
+        """Largest excess of the full BNN's (1+m)|Γ̃| + cσ_τ over τ_M + ρ along a plan [N·m]
         (≤ 0: the tightened bounds hold for the model the linearisation stands for)."""
-        c = self.cfg.sigma_factor
-        excess = np.abs(sol.torque) + c * sol.torque_std - self.tau_max - sol.rho
+        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
+        excess = (1 + m) * np.abs(sol.torque) + c * sol.torque_std - self.tau_max - sol.rho
         return float(np.max(excess))
 
     def reset(self) -> None:
