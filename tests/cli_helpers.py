@@ -29,3 +29,13 @@ def assert_user_error(result: Result, *parts: str) -> str:
         assert part in lines[0], (part, lines[0])
     assert "Traceback" not in result.stdout + result.stderr
     return lines[0]
+
+
+def smoke_store(path: object) -> None:
+    """A store at ``path`` with one smoke dataset and one smoke model, the robot with the
+    alternating link-length errors: a smoke-size BNN cannot learn the paper set's 13 mm
+    azimuth-dependent error well enough to finish a short circle."""
+    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
+                 ["train-bnn", "bnn=smoke"]):
+        result = himpc(*args, f"paths.root={path}")
+        assert result.exit_code == 0, result.stdout + result.stderr

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from cli_helpers import himpc, last_line
+from cli_helpers import himpc, last_line, smoke_store
 from mcap.reader import make_reader
 
 FALLBACK_BUDGET = 0.10
@@ -28,10 +28,7 @@ ERROR_BOUND_MM = 3.0
 @pytest.fixture(scope="module")
 def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("acceptance") / "store"
-    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
-                 ["train-bnn", "bnn=smoke"]):
-        result = himpc(*args, f"paths.root={path}")
-        assert result.exit_code == 0, result.stdout + result.stderr
+    smoke_store(path)
     return path
 
 

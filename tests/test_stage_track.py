@@ -20,7 +20,7 @@ from typing import Any
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from cli_helpers import assert_user_error, himpc, last_line
+from cli_helpers import assert_user_error, himpc, last_line, smoke_store
 from mcap.reader import make_reader
 from omegaconf import OmegaConf
 from typer.testing import Result
@@ -51,12 +51,7 @@ POSITION_BOUNDS = np.array([280.0, 55.0, 47.0, 74.0, 74.0])
 def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A store with one smoke dataset and one smoke model."""
     path = tmp_path_factory.mktemp("track") / "store"
-    # the alternating link-length errors (3 mm): a smoke-size BNN cannot learn the paper
-    # set's 13 mm azimuth-dependent error well enough to finish a 6 s circle
-    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
-                 ["train-bnn", "bnn=smoke"]):
-        result = himpc(*args, f"paths.root={path}")
-        assert result.exit_code == 0, result.stdout + result.stderr
+    smoke_store(path)
     return path
 
 
