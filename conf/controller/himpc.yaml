@@ -54,7 +54,7 @@ secondary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 10
+    max_iterations: 20
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6

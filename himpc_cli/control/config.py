@@ -78,8 +78,9 @@ class SolverConfig:
     qp_solver: str = "daqp"
     """CasADi conic plugin for the QPs of ``gn_sqp``: ``daqp`` (dense dual active set),
     ``qrqp`` or ``osqp``."""
-    max_iterations: int = 10
-    """Most SQP iterations per control step [-] (1 = real-time iteration)."""
+    max_iterations: int = 20
+    """Most SQP iterations per control step [-] (1 = real-time iteration; the secondary
+    converges in 4-6 on the circle, the hard steps from home need up to ~20)."""
     step_tolerance: float = 1e-8
     """Also converged when the largest QP step of a (scaled) decision variable is below
     this [-] (and the constraints hold)."""
