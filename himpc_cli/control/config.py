@@ -93,8 +93,9 @@ class SolverConfig:
     """Largest (scaled) constraint violation of a converged solution [-]: scaled rows are
     motor positions / θ_M, torques / τ_M and tip positions in mm."""
     apply_unconverged: bool = False
-    """Also apply a plan that reached ``max_iterations`` with every constraint within
-    ``constraint_tolerance`` (status ``max_iter``, counted in the run's metrics). Off for
+    """Also apply a plan that stopped at ``max_iterations`` or by the line search with
+    every constraint within ``constraint_tolerance`` (status ``max_iter`` or
+    ``line_search_failed``, counted in the run's metrics). Off for
     the secondary (it must converge, else Hi-MPC falls back to the primary's plan); on for
     the primary, whose tip-space part converges fast while the redundant self-motion part
     creeps (Gauss-Newton's linear rate along the curved self-motion valley)."""

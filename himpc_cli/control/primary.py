@@ -285,10 +285,13 @@ class HorizonMPC:
         return x[-self.N * self.n:]
 
     def _usable(self, res: SQPResult) -> bool:
-        """Whether a solve's plan may be applied: converged, or (``apply_unconverged``) at
-        the iteration limit with every constraint within its tolerance."""
+        """Whether a solve's plan may be applied: converged, or (``apply_unconverged``)
+        stopped at the iteration limit or by the line search with the iterate holding every
+        constraint within its tolerance (a line search that finds no better point keeps
+        the last iterate; holding instead would pose the same problem again next step)."""
         sc = self.cfg.solver
-        return res.converged or (sc.apply_unconverged and res.status == "max_iter"
+        stopped = res.status in ("max_iter", "line_search_failed")
+        return res.converged or (sc.apply_unconverged and stopped
                                  and res.violation <= sc.constraint_tolerance)
 
     def _solution(self, res: SQPResult, theta0: np.ndarray, s: np.ndarray) -> MPCSolution:
