@@ -156,6 +156,21 @@ def mlp_forward(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops) -> Any:
     return h
 
 
+def forward_sweep(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
+                  ) -> tuple[list[Any], list[Any]]:
+    """The forward pass with what a backward sweep needs: (h_0..h_{L−1} layer inputs,
+    z_1..z_L pre-activations), shapes as in :func:`mlp_forward`."""
+    h, hs, zs = x, [x], []
+    n = len(layers)
+    for i, (w, b) in enumerate(layers):
+        z = ops.matmul(h, w) + b
+        zs.append(z)
+        if i < n - 1:
+            h = ops.act(z)
+            hs.append(h)
+    return hs, zs
+
+
 def mlp_output_and_gradient(
     x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
 ) -> tuple[Any, Any]:
@@ -164,16 +179,8 @@ def mlp_output_and_gradient(
     Shapes: torch x (..., B, n_in) -> y (..., B, 1), g (..., B, P); CasADi x (1, n_in) ->
     y (1, 1), g (P, 1).
     """
-    h = x
-    hs = [x]
-    zs = []
+    hs, zs = forward_sweep(x, layers, ops)
     n = len(layers)
-    for i, (w, b) in enumerate(layers):
-        z = ops.matmul(h, w) + b
-        zs.append(z)
-        if i < n - 1:
-            h = ops.act(z)
-            hs.append(h)
     delta = ops.ones_like(zs[-1])
     blocks: list[Any] = []
     for i in range(n - 1, -1, -1):

@@ -25,7 +25,13 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import torch
 
-from .functional import TORCH_OPS, mlp_forward, mlp_output_and_gradient, unflatten_torch
+from .functional import (
+    TORCH_OPS,
+    forward_sweep,
+    mlp_forward,
+    mlp_output_and_gradient,
+    unflatten_torch,
+)
 from .validate import check_inputs
 
 if TYPE_CHECKING:
@@ -53,16 +59,8 @@ def linearised_moments(
     Differentiable w.r.t. ``xn`` (and the parameters).
     """
     n_net = mu[0][0].shape[0]
-    h = xn.unsqueeze(0).expand(n_net, -1, -1)
-    hs = [h]
-    zs = []
+    hs, zs = forward_sweep(xn.unsqueeze(0).expand(n_net, -1, -1), mu, TORCH_OPS)
     n = len(mu)
-    for i, (w, b) in enumerate(mu):
-        z = TORCH_OPS.matmul(h, w) + b
-        zs.append(z)
-        if i < n - 1:
-            h = TORCH_OPS.act(z)
-            hs.append(h)
     mean = zs[-1].squeeze(-1)
     delta = torch.ones_like(zs[-1])  # dy/dz_L, (E, B, 1)
     epi = torch.zeros_like(mean)
