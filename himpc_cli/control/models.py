@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from himpc_cli.bnn import CasadiBNN, TrainedBNN
+from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.robot.mathops import CASADI
 from himpc_cli.robot.model import RobotModel
 
@@ -131,10 +132,12 @@ class ControlModels:
                            [mean, ca.jacobian(mean, x), std, ca.SX(self.n, 2 * self.n)],
                            ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
 
-    def _linearisation_map(self, n_stages: int) -> ca.Function:
+    def linearisation_map(self, n_stages: int) -> BufferedFunction:
+        """``torque_linearisation_along`` mapped over ``n_stages`` points x (2n, n_stages)
+        -> (Γ̃ (n, S), ∂Γ̃/∂x (n, 2nS), σ_τ (n, S), ∂σ_τ/∂x (n, 2nS)), buffered (views)."""
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
-            cache[n_stages] = self.torque_linearisation_along.map(n_stages)
+            cache[n_stages] = BufferedFunction(self.torque_linearisation_along.map(n_stages))
         return cache[n_stages]
 
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -158,10 +161,10 @@ class ControlModels:
         return ca.Function("stage_eval", [th, thd, nxt],
                            [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], self._opts)
 
-    def _stage_map(self, n_stages: int) -> ca.Function:
+    def _stage_map(self, n_stages: int) -> BufferedFunction:
         cache = self.__dict__.setdefault("_stage_maps", {})
         if n_stages not in cache:
-            cache[n_stages] = self.stage_eval.map(n_stages)
+            cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
         return cache[n_stages]
 
     def evaluate_plan(self, theta: np.ndarray, theta_dot: np.ndarray
@@ -171,7 +174,7 @@ class ControlModels:
         theta = np.atleast_2d(theta)
         theta_dot = np.atleast_2d(theta_dot)
         out = self._stage_map(theta_dot.shape[0])(theta[:-1].T, theta_dot.T, theta[1:].T)
-        return tuple(np.asarray(o).T for o in out)  # type: ignore[return-value]
+        return tuple(o.T.copy() for o in out)  # type: ignore[return-value]
 
 
 def _inline(fn: ca.Function, x: ca.SX | ca.MX) -> list:

@@ -241,9 +241,8 @@ class HorizonMPC:
         if not self.linearised:
             return np.zeros(0)
         x = np.hstack([theta, theta_dot]).T  # (2n, N)
-        t0, dtau, s0, dstd = self.models._linearisation_map(self.N)(x)
+        t0, dtau, s0, dstd = self.models.linearisation_map(self.N)(x)
         n, parts = self.n, []
-        t0, dtau, s0, dstd = (np.asarray(a) for a in (t0, dtau, s0, dstd))
         for k in range(self.N):
             parts += [x[:, k], t0[:, k], dtau[:, 2 * n * k:2 * n * (k + 1)].ravel("F"),
                       s0[:, k], dstd[:, 2 * n * k:2 * n * (k + 1)].ravel("F")]

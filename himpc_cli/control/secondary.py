@@ -18,6 +18,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import MPCConfig
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
@@ -73,7 +74,7 @@ class SecondaryMPC(HorizonMPC):
                           lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n),
                           self._curvature)
 
-    def _second_order(self) -> ca.Function:
+    def _second_order(self) -> BufferedFunction:
         """(θ_{k+1} (n,1), λ_k (3,1)) -> C_k (n, n): the second-order terms of stage k that
         Gauss-Newton drops, ∇²_θ [λ_kᵀ P̃(θ) + Σ_a W_a σ²_a(θ_{k+1}) σ²_a(θ)] (the σ² weights
         held at the stage's value).
@@ -94,7 +95,8 @@ class SecondaryMPC(HorizonMPC):
         hess_fn = ca.Function("second_order_terms", [th, lam, weight], [hess], {"cse": True})
         w_stage = ca.DM(self.w_var) * var
         block = hess_fn(th, lam, w_stage)
-        return ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N)
+        return BufferedFunction(
+            ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
 
     def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
         """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
@@ -102,19 +104,18 @@ class SecondaryMPC(HorizonMPC):
         N, n = self.N, self.n
         theta, _, _ = self._plan_from_x(p[:n], x)
         lam_task = lam_g.reshape(N, 3 * n + 3)[:, 3 * n:] / TIP_UNIT
-        blocks = np.asarray(self._stage_curvature(theta[1:].T, lam_task.T)).reshape(n, N, n)
+        blocks = self._stage_curvature(theta[1:].T, lam_task.T)[0].reshape(n, N, n)
         blocks = blocks.transpose(1, 0, 2)  # (N, n, n): C_k
         # positive part of each 5×5 block (batched eigh): the QP must stay convex, and a
         # uniform shift of the whole Hessian instead would over-damp every direction
         w, v = np.linalg.eigh(0.5 * (blocks + blocks.transpose(0, 2, 1)))
         blocks = np.einsum("kij,kj,klj->kil", v, np.maximum(w, 0.0), v)
         suffix = np.cumsum(blocks[::-1], axis=0)[::-1]  # Σ_{k ≥ j} C_k
-        d = self.dt * self.vel_max
+        d = np.tile(self.dt * self.vel_max, N)
+        stage = np.maximum.outer(np.arange(N), np.arange(N))  # block (i, j) <- max(i, j)
+        hvv = suffix[stage].transpose(0, 2, 1, 3).reshape(N * n, N * n)
         out = np.zeros((x.size, x.size))
-        for i in range(N):
-            for j in range(N):
-                out[i * n:(i + 1) * n, j * n:(j + 1) * n] = \
-                    d[:, None] * suffix[max(i, j)] * d[None, :]
+        out[:N * n, :N * n] = d[:, None] * hvv * d[None, :]
         return out
 
     def parameters(self, theta0: np.ndarray, tip_target: np.ndarray, lin: np.ndarray

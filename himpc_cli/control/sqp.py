@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import SolverConfig
 
 
@@ -139,8 +140,8 @@ class GaussNewtonSQP:
         opts = {"cse": cfg.cse}
         self.eval_full = ca.Function("lsq_linearise", [x, p], [r, jr, g, jg],
                                      ["x", "p"], ["r", "Jr", "g", "Jg"], opts)
-        self.eval_values = ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"],
-                                       opts)
+        self.eval_values = BufferedFunction(
+            ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"], opts))
         nx, ng = problem.nx, problem.ng
         # QP data without Python-side matrix conversions: an MX wrapper around the SX
         # Function forms H = JᵣᵀJᵣ and ∇f = Jᵣᵀr in C (sparse products).
@@ -148,14 +149,13 @@ class GaussNewtonSQP:
         rm, jrm, gm, jgm = self.eval_full(xm, pm)
         lin = ca.DM.zeros(nx) if problem.linear is None else ca.DM(problem.linear)
         self.linear = np.asarray(lin).ravel()
-        self.qp_data = ca.Function("gn_qp_data", [xm, pm],
-                                   [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm) + lin, gm, jgm,
-                                    0.5 * ca.dot(rm, rm) + ca.dot(lin, xm)],
-                                   ["x", "p"], ["H", "grad", "g", "Jg", "f"])
-        h_sp = self.qp_data.sparsity_out(0)
-        a_sp = self.qp_data.sparsity_out(3)
-        if cfg.qp_solver == "daqp":
-            h_sp, a_sp = ca.Sparsity.dense(nx, nx), ca.Sparsity.dense(ng, nx)
+        # numeric data as dense numpy arrays through the zero-copy buffer (the QP solvers
+        # here are dense, daqp, or take dense data)
+        self.qp_data = BufferedFunction(ca.Function(
+            "gn_qp_data", [xm, pm], [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm) + lin, gm, jgm,
+                                     0.5 * ca.dot(rm, rm) + ca.dot(lin, xm)],
+            ["x", "p"], ["H", "grad", "g", "Jg", "f"]))
+        h_sp, a_sp = ca.Sparsity.dense(nx, nx), ca.Sparsity.dense(ng, nx)
         qp_opts: dict = {"error_on_fail": False}
         if cfg.qp_solver == "qrqp":
             qp_opts["print_iter"] = False
@@ -165,13 +165,13 @@ class GaussNewtonSQP:
                                "polish": True, "max_iter": 20000}
             qp_opts["warm_start_primal"] = True
             qp_opts["warm_start_dual"] = True
-        self.qp = ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp}, qp_opts)
+        self.qp = BufferedFunction(ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp},
+                                            qp_opts))
 
     def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
         """(f = ½‖r‖² + lᵀx, g) at x."""
         r, g = self.eval_values(x, p)
-        r = np.asarray(r).ravel()
-        return 0.5 * float(r @ r) + float(self.linear @ x), np.asarray(g).ravel()
+        return 0.5 * float(r @ r) + float(self.linear @ x), g.copy()
 
     @staticmethod
     def _convexified(h: np.ndarray, damping: float) -> np.ndarray:
@@ -238,25 +238,20 @@ class GaussNewtonSQP:
         viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
         for count in range(1, n_iter + 1):
             it = count
-            h_dm, grad_dm, g_dm, jg_dm, f0 = self.qp_data(x, p)
-            h = np.asarray(h_dm)
+            h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
             if pr.curvature is not None:
                 h = self._convexified(h + pr.curvature(x, p, lam_g), damping)
-            g = np.asarray(g_dm).ravel()
-            grad = np.asarray(grad_dm).ravel()
-            f0 = float(f0)
+            f0 = float(f0[0])
             if not (np.isfinite(f0) and np.all(np.isfinite(g)) and np.all(np.isfinite(grad))):
                 status = "failed: non-finite model output"
                 break
-            sol = self.qp(h=ca.DM(h), g=grad_dm, a=jg_dm, lba=pr.lbg - g, uba=pr.ubg - g,
-                          lbx=lbx - x, ubx=ubx - x, lam_x0=lam_x, lam_a0=lam_g)
-            d = np.asarray(sol["x"]).ravel()
-            if not self.qp.stats().get("success", False) or not np.all(np.isfinite(d)):
-                status = f"failed: QP {self.qp.stats().get('return_status', 'failed')}"
+            d, _, lam_g_qp, lam_x_qp = (a.copy() for a in self.qp(
+                h=h, g=grad, a=jg, lba=pr.lbg - g, uba=pr.ubg - g, lbx=lbx - x, ubx=ubx - x,
+                lam_x0=lam_x, lam_a0=lam_g))
+            qp_stats = self.qp.stats()
+            if not qp_stats.get("success", False) or not np.all(np.isfinite(d)):
+                status = f"failed: QP {qp_stats.get('return_status', 'failed')}"
                 break
-            lam_x_qp = np.asarray(sol["lam_x"]).ravel()
-            lam_g_qp = np.asarray(sol["lam_a"]).ravel()
-            jg = np.asarray(jg_dm)
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
