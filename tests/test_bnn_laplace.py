@@ -328,3 +328,34 @@ def test_unknown_posterior_fails_validation(tmp_path) -> None:
     assert_user_error(himpc("train-bnn", "bnn.laplace.rank=-3", f"paths.root={tmp_path}"),
                       "bnn.laplace.rank")
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
+                                            ("laplace", 5)])
+def test_variance_gauss_newton_hessian(fitted, posterior: str, rank) -> None:
+    """var_hessian_gn = 2 s² Jᵀ Σ J with J = ∂g/∂x by central differences of the weight
+    gradient and Σ the posterior's covariance as a dense matrix; positive semidefinite."""
+    from himpc_cli.bnn.casadi_export import feature_function
+
+    cas = fitted.to_casadi(posterior, rank=rank)
+    n, lap = fitted.n_inputs, fitted.laplace
+    for xi in _points(fitted, 2.0, 3, 7):
+        h = np.asarray(cas.var_hessian_gn(xi))
+        for e in range(fitted.n_networks):
+            feat = feature_function(fitted, e)
+            xs = xi + 1e-6 * np.vstack([np.eye(n), -np.eye(n)])
+            gs = [np.asarray(feat(((v - fitted.x_mean) / fitted.x_std)[None, :])[1])
+                  for v in xs]
+            jac = np.hstack([(gs[i] - gs[n + i]) / 2e-6 for i in range(n)])
+            if posterior == "meanfield":
+                sigma = np.diag(fitted.flat_params(e)[1])
+            elif rank >= lap.n_params:
+                f = lap.cov_factor(e)
+                sigma = f @ f.T
+            else:
+                m = lap.data_factor(e, rank)
+                sigma = np.eye(lap.n_params) / lap.alpha[e] - m @ m.T
+            ref = 2 * fitted.y_std[e] ** 2 * jac.T @ sigma @ jac
+            block = h[:, e * n:(e + 1) * n]
+            np.testing.assert_allclose(block, ref, rtol=1e-5, atol=1e-8 * np.abs(ref).max())
+            assert np.linalg.eigvalsh(0.5 * (block + block.T)).min() >= -1e-10 * np.abs(ref).max()

@@ -49,6 +49,11 @@ class CasadiBNN:
     mean: casadi.Function
     var: casadi.Function
     mean_var: casadi.Function
+    var_hessian_gn: casadi.Function | None = None
+    """x -> [H_1 … H_E] (n_in, E·n_in): per network the Gauss-Newton part of ∇²ₓ var_e,
+    2 s_e² Jᵀ Σ_e J with J = ∂g_e/∂x (the variance is the quadratic form gᵀΣg of the
+    weight gradient g(x), so this is its Hessian without the Σ_p (Σg)_p ∇²g_p term):
+    positive semidefinite, numeric (an MX Function, not for inlining). None: not built."""
 
 
 def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
@@ -71,8 +76,33 @@ def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, c
     """(y, mean-field epistemic g^T diag(sigma^2) g) of network e, normalised units, SX of
     xn (1, n_in) only."""
     y, g = mlp_output_and_gradient(xn, _layers_dm(trained, e), CASADI_OPS)  # (1,1), (P,1)
-    _, s2 = trained.flat_params(e)
-    return y, casadi.mtimes(casadi.DM(s2).T, casadi.power(g, 2))
+    return y, covariance_form(trained, e, "meanfield", None)(g, g)
+
+
+def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | None):
+    """q(A, B) = Aᵀ Σ_e B for (P, k) matrices A, B (SX or MX): network e's weight
+    covariance, mean-field diag(σ_w²), Laplace exact F Fᵀ or its truncated rank-r upper
+    bound α⁻¹I − M_r M_rᵀ (normalised units). The epistemic variance is q(g, g)."""
+    if posterior == "meanfield":
+        s2 = casadi.DM(trained.flat_params(e)[1])
+        return lambda a, b: casadi.mtimes((a * s2).T, b) if a.size2() > 1 else \
+            casadi.mtimes(s2.T, a * b)
+    lap = trained.laplace
+    if lap is None:
+        raise ValueError("posterior 'laplace' cannot be exported: this model has no Laplace fit")
+    r = int(lap.rank[e]) if rank is None else int(rank)
+    if r < 0:
+        raise ValueError(f"rank must be >= 0, got {r}")
+    if r >= lap.n_params:
+        f = casadi.DM(lap.cov_factor(e))
+        return lambda a, b: casadi.mtimes(casadi.mtimes(f.T, a).T, casadi.mtimes(f.T, b))
+    m = lap.data_factor(e, r)
+    inv_alpha = 1.0 / float(lap.alpha[e])
+    if m.shape[1] == 0:
+        return lambda a, b: inv_alpha * casadi.mtimes(a.T, b)
+    md = casadi.DM(m)
+    return lambda a, b: (inv_alpha * casadi.mtimes(a.T, b)
+                         - casadi.mtimes(casadi.mtimes(md.T, a).T, casadi.mtimes(md.T, b)))
 
 
 def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
@@ -93,6 +123,21 @@ def laplace_epistemic(trained: TrainedBNN, e: int, g: casadi.MX, rank: int | Non
     if r >= lap.n_params:
         return _sumsq_proj(lap.cov_factor(e), g)
     return casadi.sumsqr(g) / float(lap.alpha[e]) - _sumsq_proj(lap.data_factor(e, r), g)
+
+
+def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
+                        rank: int | None) -> casadi.Function:
+    """The ``CasadiBNN.var_hessian_gn`` Function of a group (physical x)."""
+    xm = casadi.MX.sym("x", trained.n_inputs)
+    xnm = _normalised(trained, xm)
+    blocks = []
+    for e in range(trained.n_networks):
+        _, g = feature_function(trained, e)(xnm)
+        jac = casadi.jacobian(g, xm)  # (P, n_in), through the normalisation
+        q = covariance_form(trained, e, posterior, rank)
+        blocks.append(2.0 * float(trained.y_std[e]) ** 2 * q(jac, jac))
+    return casadi.Function(f"{prefix}_var_hessian_gn", [xm], [casadi.horzcat(*blocks)],
+                           ["x"], ["H"])
 
 
 def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> CasadiBNN:
@@ -128,8 +173,9 @@ def export_casadi(
         means.append(ym[e] + ys[e] * y_n)
         variances.append(nv[e] + ys[e] ** 2 * epi_n)
     sx = _functions(prefix, x, means, variances)
+    hess = variance_hessian_gn(trained, prefix, posterior, rank)
     if posterior == "meanfield":
-        return sx
+        return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess)
     # one MX Function per network, called from the group's: the x-Jacobian of the group
     # then differentiates each call separately (about 4x cheaper than one flat graph)
     xm = casadi.MX.sym("x", n_in)
@@ -143,7 +189,7 @@ def export_casadi(
         means_m.append(m_e)
         variances_m.append(v_e)
     mx = _functions(prefix, xm, means_m, variances_m)
-    return CasadiBNN(mean=sx.mean, var=mx.var, mean_var=mx.mean_var)
+    return CasadiBNN(mean=sx.mean, var=mx.var, mean_var=mx.mean_var, var_hessian_gn=hess)
 
 
 def evaluate_casadi(fn: casadi.Function, x: np.ndarray) -> np.ndarray:

@@ -85,18 +85,31 @@ class SecondaryMPC(HorizonMPC):
         Variance: the residual σ_P² never comes near zero (it is at least β⁻¹), so
         JᵣᵀJᵣ = W ∇σ²∇σ²ᵀ alone models ½ W (σ²)² as if σ² could be driven linearly to zero
         and the QP step runs off along the self-motions; the exact Hessian adds
-        W σ² ∇²σ². The sum can be indefinite: ``_curvature`` keeps its positive part.
+        W σ² ∇²σ², here with ∇²σ² by its Gauss-Newton part (``CasadiBNN.var_hessian_gn``).
+        The sum can be indefinite: ``_curvature`` keeps its positive part.
         """
         th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
-        weight = ca.SX.sym("w", 3)
-        var = self.models.tip_var_sx(th)
-        lagrangian = ca.dot(lam, self.models.tip_sx(th)) + ca.dot(weight, var)
-        hess, _ = ca.hessian(lagrangian, th)
-        hess_fn = ca.Function("second_order_terms", [th, lam, weight], [hess], {"cse": True})
-        w_stage = ca.DM(self.w_var) * var
-        block = hess_fn(th, lam, w_stage)
-        return BufferedFunction(
-            ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
+        task_hess, _ = ca.hessian(ca.dot(lam, self.models.tip_sx(th)), th)
+        hess_gn = self.models.kin.var_hessian_gn
+        if hess_gn is None:  # closed-form stand-in models: the exact Hessian
+            weight = ca.SX.sym("w", 3)
+            var = self.models.tip_var_sx(th)
+            hess, _ = ca.hessian(ca.dot(weight, var), th)
+            var_fn = ca.Function("variance_terms", [th, weight], [hess], {"cse": True})
+            block = task_hess + var_fn(th, ca.DM(self.w_var) * var)
+            return BufferedFunction(
+                ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
+        # the variance's Hessian by its Gauss-Newton part 2 s² JᵀΣJ (PSD; numeric MX: the
+        # exact one of the Laplace form is an SX graph of ~10^6 nodes, 14 ms per call)
+        task_fn = ca.Function("task_curvature", [th, lam], [task_hess], {"cse": True})
+        thm, lamm = ca.MX.sym("theta", self.n), ca.MX.sym("lam", 3)
+        var = self.models.kin.var(thm)
+        h = hess_gn(thm)
+        n = self.n
+        block = task_fn(thm, lamm)
+        for a in range(3):
+            block = block + float(self.w_var[a]) * var[a] * h[:, a * n:(a + 1) * n]
+        return BufferedFunction(ca.Function("stage_curvature", [thm, lamm], [block]).map(self.N))
 
     def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
         """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
