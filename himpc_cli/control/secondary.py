@@ -109,7 +109,10 @@ class SecondaryMPC(HorizonMPC):
         block = task_fn(thm, lamm)
         for a in range(3):
             block = block + float(self.w_var[a]) * var[a] * h[:, a * n:(a + 1) * n]
-        return BufferedFunction(ca.Function("stage_curvature", [thm, lamm], [block]).map(self.N))
+        fn = ca.Function("stage_curvature", [thm, lamm], [block])
+        if self.models.kin.var.is_a("SXFunction"):
+            fn = fn.expand()  # small scalar graphs (mean-field): SX evaluates them faster
+        return BufferedFunction(fn.map(self.N))
 
     def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
         """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
