@@ -32,10 +32,10 @@ def assert_user_error(result: Result, *parts: str) -> str:
 
 
 def smoke_store(path: object) -> None:
-    """A store at ``path`` with one smoke dataset and one smoke model, the robot with the
-    alternating link-length errors: a smoke-size BNN cannot learn the paper set's 13 mm
-    azimuth-dependent error well enough to finish a short circle."""
-    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
+    """A store at ``path`` with one smoke dataset and one smoke model, the default robot
+    (alternating link-length errors; a smoke-size BNN cannot learn the all-positive set's
+    13 mm azimuth-dependent error well enough to finish a short circle)."""
+    for args in (["collect", "collection=smoke"],
                  ["train-bnn", "bnn=smoke"]):
         result = himpc(*args, f"paths.root={path}")
         assert result.exit_code == 0, result.stdout + result.stderr

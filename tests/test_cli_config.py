@@ -54,8 +54,9 @@ def test_every_group_file_starts_from_a_schema(group):
         assert defaults and defaults[-1] == "_self_", path
 
 
-def test_link_errors_default_is_the_papers_and_alternating_is_an_option():
-    assert RobotConfig().link_length_errors == [2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]
-    alternating = composed("robot=micro_iges_alternating").robot
-    assert alternating == dataclasses.replace(
-        RobotConfig(), link_length_errors=[2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3])
+def test_link_errors_default_alternates_the_papers_and_all_positive_is_an_option():
+    assert RobotConfig().link_length_errors == [2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3]
+    assert composed().robot == RobotConfig()
+    positive = composed("robot=micro_iges_positive").robot
+    assert positive == dataclasses.replace(
+        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3])

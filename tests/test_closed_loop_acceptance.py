@@ -1,6 +1,6 @@
 """Closed-loop acceptance of Hi-MPC on a small trained model (issue: closed-loop accuracy).
 
-A smoke dataset and model (alternating link-length errors, as the other smoke pipeline
+A smoke dataset and model (the default alternating link-length errors, as the other smoke pipeline
 tests), then Hi-MPC runs through the real CLI on the DART backend. The budgets are stated
 here and checked from the run artifact (metrics.json and the MCAP log), so a secondary
 that fails, a bound that gives way or a task equality that is not held fails the test.

@@ -43,7 +43,7 @@ DT = 0.2
 
 
 ALTERNATING_ERRORS = [0.002, -0.002, 0.003, -0.003, 0.004, -0.003, 0.0023]
-"""The alternating link-length error set (``robot=micro_iges_alternating``) [m]: the
+"""The alternating link-length error set (the default ``robot=micro_iges``) [m]: the
 geometry THETA_NOM and these tests' numbers were chosen for."""
 
 

@@ -58,8 +58,8 @@ def test_unreachable_target_names_the_point(robot: RobotModel) -> None:
 
 
 @pytest.mark.parametrize("errors, low, high", [
-    ([2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3], 10e-3, 15e-3),    # the paper's (default)
-    ([2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3], 2e-3, 4e-3),  # micro_iges_alternating
+    ([2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3], 10e-3, 15e-3),    # micro_iges_positive
+    ([2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3], 2e-3, 4e-3),  # micro_iges (default)
 ])
 def test_approximate_model_error_is_millimetre_scale(errors: list[float], low: float,
                                                      high: float) -> None:

@@ -44,7 +44,7 @@ def one_line_error(result: Result, *parts: str) -> str:
 def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(store root, sweep folder) of a 3-job track sweep on a 4 s circle."""
     root = tmp_path_factory.mktemp("compare") / "store"
-    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
+    for args in (["collect", "collection=smoke"],
                  ["train-bnn", "bnn=smoke"],
                  ["evaluate-model"]):
         ok(himpc(*args, f"paths.root={root}"))

@@ -98,9 +98,9 @@ class Trained:
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory) -> tuple[Path, str]:
     root = tmp_path_factory.mktemp("collected")
-    # alternating link-length errors: with the paper's (13 mm, azimuth-dependent) a
-    # smoke-size BNN does not beat the approximate model on x and y
-    result = himpc("collect", "collection=smoke", "robot=micro_iges_alternating",
+    # the default alternating link-length errors: with the all-positive set (13 mm,
+    # azimuth-dependent) a smoke-size BNN does not beat the approximate model on x and y
+    result = himpc("collect", "collection=smoke",
                    f"paths.root={root}")
     assert result.exit_code == 0, result.stdout + result.stderr
     dataset_id = last_line(result)

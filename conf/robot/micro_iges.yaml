@@ -19,9 +19,9 @@ dh_theta_offset: [0.0, -1.5707963267948966, 0.0, 0.0, 0.0, 0.0, 0.0]
 # True link lengths [m]: shaft end->elbow 1, elbow-1 link, elbow 1->elbow 2,
 # elbow-2 link, elbow 2->wrist, wrist->jaw pivot, jaw pivot->tip
 link_lengths: [0.003, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
-# Approximate-model minus true link length [m], the paper's [2,2,3,3,4,3,2.3] mm (IV-A):
-# every approximate link longer (alternating signs: robot=micro_iges_alternating)
-link_length_errors: [0.002, 0.002, 0.003, 0.003, 0.004, 0.003, 0.0023]
+# Approximate-model minus true link length [m]: the paper's magnitudes [2,2,3,3,4,3,2.3] mm
+# (IV-A) with alternating signs (all positive: robot=micro_iges_positive)
+link_length_errors: [0.002, -0.002, 0.003, -0.003, 0.004, -0.003, 0.0023]
 link_masses: [40.0, 30.0, 30.0, 30.0, 30.0, 20.0, 20.0]  # [kg], scaled up for stability
 link_radius: 0.002               # radius of the cylinders giving each link's inertia [m]
 joint_damping: [100.0, 120.0, 120.0, 120.0, 120.0, 250.0, 250.0]  # viscous friction [N·m·s/rad]

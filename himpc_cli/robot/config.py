@@ -82,12 +82,14 @@ class RobotConfig:
     """True link lengths [m]: shaft end to elbow 1, the elbow-1 link, elbow 1 to elbow 2,
     the elbow-2 link, elbow 2 to wrist, wrist to jaw pivot, jaw pivot to the tip."""
     link_length_errors: list[float] = field(
-        default_factory=lambda: [2.0e-3, 2.0e-3, 3.0e-3, 3.0e-3, 4.0e-3, 3.0e-3, 2.3e-3]
+        default_factory=lambda: [2.0e-3, -2.0e-3, 3.0e-3, -3.0e-3, 4.0e-3, -3.0e-3, 2.3e-3]
     )
-    """Approximate-model link length minus true length [m]: the paper's
-    [2, 2, 3, 3, 4, 3, 2.3] mm (IV-A), every approximate link longer (the approximate
-    tool 69.3 mm against the true 50 mm). ``robot=micro_iges_alternating`` alternates
-    the signs [+2, −2, +3, −3, +4, −3, +2.3] mm."""
+    """Approximate-model link length minus true length [m]: the paper's magnitudes
+    [2, 2, 3, 3, 4, 3, 2.3] mm (IV-A; it gives no signs) with alternating signs (the
+    approximate tool 53.3 mm against the true 50 mm). ``robot=micro_iges_positive`` takes
+    them all positive (69.3 mm): then the true tips of the paper's training circles lie
+    ~10 mm from the circle the paper tracks, whose MPC 1 error of 0.3 mm (Table II) needs
+    data along it."""
     link_masses: list[float] = field(
         default_factory=lambda: [40.0, 30.0, 30.0, 30.0, 30.0, 20.0, 20.0]
     )
