@@ -16,6 +16,7 @@ import typer
 
 from himpc_cli.errors import EXIT_USER_ERROR, UserError
 from himpc_cli.hydra_bridge import register_stage
+from himpc_cli.store_cli import store_app
 
 app = typer.Typer(
     name="himpc",
@@ -56,6 +57,8 @@ register_stage(app, "reproduce", "reproduce", "himpc_cli.stages.reproduce:run_re
                help="The whole study in one command: collect → train-bnn → evaluate-model → "
                     "track (circle, square, 10 mm circle × MPC 1, Hi-MPC, pinv) → compare; "
                     "prints the report's path (experiment=paper|smoke).")
+
+app.add_typer(store_app, name="store")
 
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "

@@ -12,6 +12,16 @@ EXIT_USER_ERROR = 2
 """Exit code of bad input (same as a click/argparse usage error)."""
 EXIT_INTERRUPTED = 130
 """Exit code after Ctrl-C (128 + SIGINT), the shell convention."""
+EXIT_TERMINATED = 143
+"""Exit code after SIGTERM (128 + 15), handled like Ctrl-C."""
+EXIT_STORE_DAMAGED = 3
+"""Exit code of ``himpc store verify`` when it found a damaged artifact, a broken lineage
+link or a leftover temp folder."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's ``KeyboardInterrupt`` so the same clean-up runs
+    (temp folders removed, nothing half-written); the CLI exits ``EXIT_TERMINATED``."""
 
 
 class UserError(Exception):

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from himpc_cli.errors import UserError
+from himpc_cli.store.faults import is_storage_error, storage_error, write_problem
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -186,6 +187,34 @@ class ArtifactStore:
         """Whether a complete artifact (its dir with a manifest) exists."""
         return (self.path(kind, artifact_id) / MANIFEST).is_file()
 
+    def repair_hint(self) -> str:
+        """The command that moves damaged artifacts aside (named in every damage error)."""
+        return f"`himpc store repair --root {self.root}` moves it aside"
+
+    def _damaged(self, message: str) -> UserError:
+        return UserError(f"{message}; damaged artifact: {self.repair_hint()} so the same "
+                         "command can re-create it")
+
+    def check_root(self) -> None:
+        """UserError if ``paths.root`` exists but is not a folder."""
+        if self.root.exists() and not self.root.is_dir():
+            raise UserError(f"paths.root {self.root}: is a file, not a folder")
+
+    def require_writable(self, kind: str, artifact_id: str | None = None) -> None:
+        """Check, before any work, that artifact ``artifact_id`` of ``kind`` can be
+        written: the root is a folder, no damaged folder of that id is in the way, and a
+        probe file can be written (read-only file system, permissions, full disk).
+        Creates nothing; raises a one-line ``UserError`` naming the path and the cause."""
+        self.check_root()
+        if artifact_id is not None:
+            folder = self.path(kind, artifact_id)
+            if folder.exists() and not self.exists(kind, artifact_id):
+                raise self._damaged(f"{folder}: in the way of the new artifact (no "
+                                    f"{MANIFEST}: an incomplete or damaged folder)")
+        problem = write_problem(self.kind_dir(kind))
+        if problem is not None:
+            raise UserError(f"cannot write {kind} to the store: {problem}")
+
     # ----------------------------------------------------------------- writing
     def write_artifact(self, kind: str, artifact_id: str, files: Mapping[str, FileSource],
                        manifest: Mapping[str, Any]) -> Path:
@@ -204,6 +233,18 @@ class ArtifactStore:
         for name in files:
             if name == MANIFEST or not name or "/" in name or name.startswith("."):
                 raise ValueError(f"bad artifact file name {name!r}")
+        self.require_writable(kind, artifact_id)
+        try:
+            return self._write_new(kind, artifact_id, files, manifest)
+        except OSError as exc:
+            if is_storage_error(exc):
+                raise storage_error(exc, f"cannot write {kind} '{artifact_id}' (nothing "
+                                         "was stored)", final) from None
+            raise
+
+    def _write_new(self, kind: str, artifact_id: str, files: Mapping[str, FileSource],
+                   manifest: Mapping[str, Any]) -> Path:
+        final = self.path(kind, artifact_id)
         kind_dir = self.kind_dir(kind)
         kind_dir.mkdir(parents=True, exist_ok=True)
         self.clean_stale_tmp(kind)
@@ -237,9 +278,12 @@ class ArtifactStore:
             try:
                 os.rename(tmp, final)
             except OSError as exc:
-                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY) or not self.exists(
-                        kind, artifact_id):
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
                     raise
+                if not self.exists(kind, artifact_id):
+                    raise self._damaged(f"{final}: in the way of the new artifact (no "
+                                        f"{MANIFEST}: an incomplete or damaged folder)"
+                                        ) from None
                 # a concurrent writer of the same content finished first: reuse its result
                 shutil.rmtree(tmp, ignore_errors=True)
                 self.verify(kind, artifact_id)
@@ -283,16 +327,16 @@ class ArtifactStore:
                             f"'{artifact_id}' in {self.kind_dir(kind)}")
         path = folder / MANIFEST
         if not path.is_file():
-            raise UserError(f"{path}: manifest missing (incomplete or damaged artifact)")
+            raise self._damaged(f"{path}: manifest missing (incomplete or damaged artifact)")
         try:
             manifest = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise UserError(f"{path}: manifest unreadable: {exc}") from None
+            raise self._damaged(f"{path}: manifest unreadable: {exc}") from None
         if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
-            raise UserError(f"{path}: manifest malformed (no 'files' table)")
+            raise self._damaged(f"{path}: manifest malformed (no 'files' table)")
         if manifest.get("id") != artifact_id:
-            raise UserError(f"{path}: manifest id {manifest.get('id')!r} does not match "
-                            f"the directory name '{artifact_id}'")
+            raise self._damaged(f"{path}: manifest id {manifest.get('id')!r} does not match "
+                                f"the directory name '{artifact_id}'")
         return manifest
 
     def verify(self, kind: str, artifact_id: str) -> dict[str, Any]:
@@ -302,15 +346,15 @@ class ArtifactStore:
         for name, entry in manifest["files"].items():
             path = folder / name
             if not path.is_file():
-                raise UserError(f"{path}: file missing from {kind} '{artifact_id}'")
+                raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'")
             expected = entry.get("sha256") if isinstance(entry, dict) else None
             try:
                 actual = sha256_file(path)
             except OSError as exc:
-                raise UserError(f"{path}: unreadable: {exc}") from None
+                raise self._damaged(f"{path}: unreadable: {exc}") from None
             if actual != expected:
-                raise UserError(f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
-                                f"manifest's {str(expected)[:12]}…)")
+                raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not match "
+                                    f"the manifest's {str(expected)[:12]}…)")
         return manifest
 
     def list(self, kind: str) -> list[dict[str, Any]]:
@@ -319,6 +363,7 @@ class ArtifactStore:
         Temp dirs are skipped; an artifact whose manifest cannot be read is listed as
         ``{"id": <dir name>, "error": <message>}`` (sorted first) so it stays visible.
         """
+        self.check_root()
         kind_dir = self.kind_dir(kind)
         if not kind_dir.is_dir():
             return []

@@ -1,0 +1,166 @@
+"""Find and repair damaged artifacts (``himpc store verify`` / ``himpc store repair``).
+
+``scan`` checks every artifact of every kind in a store: its manifest (present, JSON,
+with a ``files`` table and its own id), every file against the manifest's sha256, and
+its lineage links (``lineage: {dataset, model, models, runs, evaluations}`` must name
+artifacts that exist and are intact). It also lists the leftover ``.tmp-*`` folders of
+interrupted writes. ``repair`` then
+
+* moves every damaged artifact aside to ``<root>/.damaged/<kind>/<id>-<UTC time>/`` (one
+  rename on the same file system; never deleted, listings ignore dot folders), so the
+  stage that made it can re-create it with the same command;
+* removes leftover temp folders whose writer is gone (a live writer's folder is kept and
+  reported): they are incomplete by construction, never data;
+* leaves artifacts whose only problem is a broken lineage link where they are (their
+  own files are intact; the link is reported).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from himpc_cli.errors import UserError
+from himpc_cli.store.artifacts import MANIFEST, TMP_PREFIX, ArtifactStore
+from himpc_cli.store.faults import is_storage_error, storage_error
+
+KNOWN_KINDS = ("datasets", "models", "evaluations", "runs", "comparisons")
+"""Artifact kinds the stages write (any other root folder holding a manifest counts too)."""
+NOT_KINDS = frozenset({"hydra", "sweeps", "results"})
+"""Root folders that hold no artifacts (Hydra's records, study results)."""
+DAMAGED_DIR = ".damaged"
+"""Folder under the root that repair moves damaged artifacts to."""
+LINEAGE_KINDS = {"dataset": "datasets", "model": "models", "models": "models",
+                 "runs": "runs", "evaluations": "evaluations", "evaluation": "evaluations"}
+"""Lineage keys that name artifacts, and their kinds."""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One problem in a store."""
+
+    kind: str
+    """Artifact kind (``datasets``, ...)."""
+    name: str
+    """The artifact id or the temp folder's name."""
+    path: Path
+    """The folder."""
+    problem: str
+    """``damaged``, ``lineage`` (a broken link only) or ``temp`` (a leftover temp folder)."""
+    reason: str
+    """What is wrong, in words."""
+    writer_alive: bool = False
+    """``temp`` only: whether its writer process still runs (then it is kept)."""
+
+
+def artifact_kinds(store: ArtifactStore) -> list[str]:
+    """The kind folders of ``store``: the known kinds that exist plus any other root
+    folder holding an artifact dir or a temp dir."""
+    store.check_root()
+    if not store.root.is_dir():
+        return []
+    kinds = [k for k in KNOWN_KINDS if store.kind_dir(k).is_dir()]
+    for folder in sorted(store.root.iterdir()):
+        if (folder.is_dir() and folder.name not in kinds and folder.name not in NOT_KINDS
+                and not folder.name.startswith(".")
+                and any((c / MANIFEST).is_file() or c.name.startswith(TMP_PREFIX)
+                        for c in folder.iterdir() if c.is_dir())):
+            kinds.append(folder.name)
+    return kinds
+
+
+def _short(message: str) -> str:
+    """A damage message without the repair hint (the table says what to do)."""
+    return message.split("; damaged artifact:")[0]
+
+
+def _links(manifest: dict[str, object]) -> list[tuple[str, str]]:
+    lineage = manifest.get("lineage")
+    if not isinstance(lineage, dict):
+        return []
+    links = []
+    for key, value in lineage.items():
+        kind = LINEAGE_KINDS.get(str(key))
+        if kind is None:
+            continue
+        for ref in value if isinstance(value, list) else [value]:
+            if isinstance(ref, str) and ref:
+                links.append((kind, ref))
+    return links
+
+
+def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
+    """Every problem in ``store`` and the number of artifacts checked."""
+    from himpc_cli.store.artifacts import _host, _pid_alive
+
+    findings: list[Finding] = []
+    manifests: dict[tuple[str, str], dict[str, object]] = {}
+    damaged: set[tuple[str, str]] = set()
+    checked = 0
+    for kind in artifact_kinds(store):
+        for folder in sorted(store.kind_dir(kind).iterdir()):
+            if not folder.is_dir():
+                continue
+            if folder.name.startswith(TMP_PREFIX):
+                parts = folder.name.rsplit("-", 3)
+                alive = (len(parts) == 4 and parts[1] == _host() and parts[2].isdigit()
+                         and _pid_alive(int(parts[2])))
+                findings.append(Finding(kind, folder.name, folder, "temp",
+                                        "leftover temp folder of an interrupted write" +
+                                        (" (its writer is still running)" if alive else ""),
+                                        alive))
+                continue
+            if folder.name.startswith("."):
+                continue
+            checked += 1
+            try:
+                manifests[(kind, folder.name)] = store.verify(kind, folder.name)
+            except UserError as exc:
+                damaged.add((kind, folder.name))
+                findings.append(Finding(kind, folder.name, folder, "damaged", _short(str(exc))))
+    for (kind, name), manifest in manifests.items():
+        broken = []
+        for link_kind, ref in _links(manifest):
+            if (link_kind, ref) in damaged:
+                broken.append(f"{link_kind[:-1]} {ref} is damaged")
+            elif not store.exists(link_kind, ref):
+                broken.append(f"{link_kind[:-1]} {ref} is missing")
+        if broken:
+            findings.append(Finding(kind, name, store.path(kind, name), "lineage",
+                                    "lineage: " + "; ".join(broken)))
+    return findings, checked
+
+
+def move_aside(store: ArtifactStore, finding: Finding) -> Path:
+    """Rename a damaged artifact to ``<root>/.damaged/<kind>/<id>-<UTC time>``."""
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S%fZ")
+    target = store.root / DAMAGED_DIR / finding.kind / f"{finding.name}-{stamp}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    os.rename(finding.path, target)
+    return target
+
+
+def repair(store: ArtifactStore, findings: list[Finding]) -> list[tuple[Finding, str]]:
+    """Act on ``findings`` (module docstring); returns (finding, what was done)."""
+    done = []
+    for finding in findings:
+        try:
+            if finding.problem == "damaged":
+                target = move_aside(store, finding)
+                done.append((finding, f"moved aside to {target}"))
+            elif finding.problem == "temp" and not finding.writer_alive:
+                shutil.rmtree(finding.path)
+                done.append((finding, "removed (incomplete write)"))
+            elif finding.problem == "temp":
+                done.append((finding, "kept (its writer is still running)"))
+            else:
+                done.append((finding, "kept (its own files are intact; re-create the "
+                                      "missing parent or move this one aside by hand)"))
+        except OSError as exc:
+            if is_storage_error(exc):
+                raise storage_error(exc, f"store repair of {finding.path}") from None
+            raise
+    return done
