@@ -26,11 +26,25 @@ as one line (prefixed by the job number and its overrides in a multirun) and the
 jobs continue; the command exits 2 if any job failed. A failed multirun job returns its
 stage module's ``FAILED_RESULT`` (None if it has none) to the sweeper: ``track`` returns a
 large finite objective, so an optimising sweeper (Optuna) ranks the trial last instead of
-aborting when no trial completed. Ctrl-C exits 130.
+aborting when no trial completed. Ctrl-C exits 130, SIGTERM 143.
 
-Hydra's own output is kept out of the working directory: the run dir is
-``${paths.root}/hydra/runs/<time>``, sweeps go to ``${paths.root}/sweeps/<time>/<job>``
-and Hydra's logging is disabled (``conf/_himpc_hydra.yaml``).
+Hydra's own output is kept out of the working directory and can never break a run
+(``conf/_himpc_hydra.yaml``; Hydra's logging is disabled). A single run's record
+(``.hydra/config.yaml``, ``overrides.yaml``, ``hydra.yaml``) is first written to a
+private temp folder (``hydra.run.dir`` is overridden to it) and moved to the configured
+``hydra.run.dir`` (``${paths.root}/hydra/runs/<time>``) only after the job succeeded and
+only if that place can be written; a failed job, or a read-only store, leaves no record
+and creates nothing in the store. A multirun's ``hydra.sweep.dir``
+(``${paths.root}/sweeps/<time>/<job>``, which ``compare sweep_dir=...`` reads) stays in
+the store when it can be written and goes to a temp folder removed afterwards when it
+cannot (a sweep that only reuses artifacts of a read-only store). An explicit
+``hydra.run.dir=`` / ``hydra.sweep.dir=`` override is used as given.
+
+SIGTERM is handled like Ctrl-C (``errors.Terminated``, a ``KeyboardInterrupt``): the
+same clean-up runs (an unfinished artifact's temp folder is removed), one line is
+printed and the command exits 143 (130 after Ctrl-C). A storage ``OSError`` that escapes
+a stage (read-only file system, permission denied, full disk, a file where a folder
+should be) is reported as one line naming the path and the cause, exit 2.
 
 Adding a stage is one call: ``register_stage(app, "train-bnn", "train_bnn",
 "himpc_cli.stages.train_bnn:run_train_bnn")`` plus its ``conf/train_bnn.yaml``.
@@ -44,8 +58,10 @@ import importlib
 import itertools
 import json
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -57,7 +73,15 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli.config.schema import CONF_DIR
-from himpc_cli.errors import EXIT_INTERRUPTED, EXIT_USER_ERROR, UserError, one_line
+from himpc_cli.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    EXIT_USER_ERROR,
+    Terminated,
+    UserError,
+    one_line,
+)
+from himpc_cli.store.faults import is_storage_error, storage_error, write_problem
 
 MAX_VALIDATED_COMBINATIONS = 16
 """A multirun validates at most this many sweep combinations up front (each job is
@@ -90,8 +114,22 @@ class StageSpec:
 
 # --------------------------------------------------------------------------- errors
 def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0].strip() if text else type(exc).__name__
+    """The first line of ``exc``'s message; a first line that ends in a colon (Hydra's
+    "... raised while composing config:") keeps the cause on the next line."""
+    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    if lines[0].endswith(":") and len(lines) > 1:
+        return f"{lines[0]} {lines[1]}"
+    return lines[0]
+
+
+def _full_key(exc: BaseException) -> str:
+    """The ``full_key: ...`` an OmegaConf error appends to its message ('' if none)."""
+    for line in str(exc).splitlines():
+        if line.strip().startswith("full_key:"):
+            return line.split(":", 1)[1].strip()
+    return ""
 
 
 def describe_config_error(exc: BaseException) -> str:
@@ -126,7 +164,8 @@ def describe_config_error(exc: BaseException) -> str:
             arg = text.split("'")[1] if "'" in text else text
             return one_line(f"{arg}: a sweep needs -m/--multirun (for a list use "
                             "key=[a,b]; for a string quote it: key='a,b')")
-        return one_line(_first_line(exc))
+        key = _full_key(exc)
+        return one_line(f"{key}: {_first_line(exc)}" if key else _first_line(exc))
     if isinstance(exc, OmegaConfBaseException):
         key = getattr(exc, "full_key", None)
         return one_line(f"{key}: {_first_line(exc)}" if key else _first_line(exc))
@@ -299,7 +338,11 @@ def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[D
             result = load_target(spec.target)(cfg, store)
             report.update(status="ok", result=None if result is None else str(result))
             return result
-        except UserError as exc:
+        except (UserError, OSError) as raised:
+            if isinstance(raised, OSError) and not is_storage_error(raised):
+                raise
+            exc = (storage_error(raised, "storage") if isinstance(raised, OSError)
+                   else raised)
             where = f"job {num} ({label or 'defaults'}): " if multirun else ""
             print(f"error: {where}{exc}", file=sys.stderr, flush=True)
             report.update(status="error", message=str(exc))
@@ -321,17 +364,27 @@ def _patched_argv(argv: list[str]) -> Iterator[None]:
         sys.argv = saved
 
 
-def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool) -> list[dict[str, Any]]:
-    """Run the stage through ``hydra.main``; returns the job reports (by job number)."""
+def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
+              record_target: Path | None = None,
+              sweep_fallback: bool = False) -> list[dict[str, Any]]:
+    """Run the stage through ``hydra.main``; returns the job reports (by job number).
+    ``record_target`` / ``sweep_fallback``: see ``hydra_record_plan``."""
     import hydra
     from hydra.core.global_hydra import GlobalHydra
 
     report_dir = Path(tempfile.mkdtemp(prefix="himpc-jobs-"))
+    staging: Path | None = None
     try:
         task = _make_task(spec, report_dir, multirun)
         main = hydra.main(config_path=str(CONF_DIR), config_name=spec.config_name,
                           version_base="1.3")(task)
-        argv = [f"himpc {spec.name}", *(["--multirun"] if multirun else []), *overrides]
+        extra: list[str] = []
+        if record_target is not None or sweep_fallback:
+            staging = Path(tempfile.mkdtemp(prefix="himpc-hydra-"))
+            key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
+            extra = [f"{key}={staging / 'record'}"]
+        argv = [f"himpc {spec.name}", *(["--multirun"] if multirun else []), *overrides,
+                *extra]
         GlobalHydra.instance().clear()
         try:
             with _patched_argv(argv):
@@ -339,29 +392,97 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool) -> list
         finally:
             GlobalHydra.instance().clear()
         reports = [json.loads(p.read_text()) for p in report_dir.glob("*.json")]
-        return sorted(reports, key=lambda r: r["job"])
+        reports = sorted(reports, key=lambda r: r["job"])
+        if (record_target is not None and staging is not None and reports
+                and all(r.get("status") == "ok" for r in reports)):
+            _keep_record(staging / "record", record_target)
+        return reports
     finally:
         shutil.rmtree(report_dir, ignore_errors=True)
+        if staging is not None:
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def _keep_record(record: Path, target: Path) -> None:
+    """Move a successful single run's Hydra record to ``target`` if that place can be
+    written (skipped silently otherwise: a read-only store keeps no record)."""
+    if not record.is_dir() or target.exists() or write_problem(target.parent) is not None:
+        return
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(record), str(target))
+    except OSError as exc:
+        print(f"note: Hydra's run record was not kept: {storage_error(exc)}",
+              file=sys.stderr)
+
+
+def _overridden(overrides: Sequence[str], key: str) -> bool:
+    return any(o.lstrip("+~").split("=", 1)[0] == key for o in overrides)
+
+
+def hydra_record_plan(cfg: DictConfig, overrides: Sequence[str],
+                      multirun: bool) -> tuple[Path | None, bool]:
+    """Where Hydra's records go (module docstring): (final folder of a single run's record,
+    moved there after success; None: Hydra writes where configured), and whether a
+    multirun's sweep folder goes to a temp folder because the store cannot be written."""
+    root = OmegaConf.select(cfg, "paths.root", default=None)
+    if multirun:
+        if _overridden(overrides, "hydra.sweep.dir") or root is None:
+            return None, False
+        return None, write_problem(Path(str(root))) is not None
+    if _overridden(overrides, "hydra.run.dir"):
+        return None, False
+    try:
+        target = OmegaConf.select(cfg, "hydra.run.dir", throw_on_resolution_failure=True)
+    except OmegaConfBaseException:
+        target = None
+    return (Path(str(target)).expanduser().absolute() if target else None), False
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises ``Terminated`` (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | None = None,
               resolve: bool = False, multirun: bool = False) -> int:
     """Validate, then print (``cfg_part``) or run a stage; returns the exit code."""
     try:
-        cfg, n_jobs = validate_stage(spec, overrides, multirun)
-        if cfg_part is not None:
-            if multirun and n_jobs > 1:
-                print(f"# multirun of {n_jobs} jobs; the config of job 0:")
-            print(format_cfg(cfg, cfg_part, resolve), end="")
-            return 0
-        reports = run_hydra(spec, overrides, multirun)
+        with sigterm_as_interrupt():
+            cfg, n_jobs = validate_stage(spec, overrides, multirun)
+            if cfg_part is not None:
+                if multirun and n_jobs > 1:
+                    print(f"# multirun of {n_jobs} jobs; the config of job 0:")
+                print(format_cfg(cfg, cfg_part, resolve), end="")
+                return 0
+            record_target, sweep_fallback = hydra_record_plan(cfg, overrides, multirun)
+            reports = run_hydra(spec, overrides, multirun, record_target, sweep_fallback)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print(f"\nerror: {spec.name} interrupted; nothing incomplete was stored",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except OSError as exc:
+        if not is_storage_error(exc):
+            raise
+        print(f"error: {storage_error(exc, 'storage')}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print(f"\nerror: {spec.name} {'terminated (SIGTERM)' if terminated else 'interrupted'}"
+              "; the unfinished artifact was not stored (artifacts finished before are "
+              "kept)", file=sys.stderr)
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
     failed = [r for r in reports if r.get("status") != "ok"]
     if multirun:
         for r in reports:

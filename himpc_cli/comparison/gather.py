@@ -135,7 +135,11 @@ class RunInfo:
             out.append(f"rejected {n} of {self.n_commands} commands")
         if self.n_commands == 0:
             out.append("no tracking step")
-        if not self.metrics.get("completed", True):
+        fault = self.metrics.get("fault") or self.manifest.get("fault")
+        if fault:
+            out.append(f"stopped by a fault at step {fault.get('step')}: "
+                       f"{fault.get('kind')}")
+        elif not self.metrics.get("completed", True):
             out.append("stopped at the cap")
         fallbacks = self.metrics.get("fallbacks")
         if fallbacks:

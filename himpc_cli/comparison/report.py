@@ -19,8 +19,11 @@ def runs_table(runs: list[RunInfo]) -> Table:
     """Provenance: one row per run."""
     table = Table("Runs compared", ["run", "path", "control", "model", "dataset", "outcome"])
     for run in runs:
-        outcome = "completed" if run.metrics.get("completed", True) else "stopped at the cap"
-        flags = [f for f in run.flags() if f != "stopped at the cap"]
+        flags = run.flags()
+        fault = next((f for f in flags if f.startswith("stopped by a fault")), None)
+        outcome = ("completed" if run.metrics.get("completed", True)
+                   else fault or "stopped at the cap")
+        flags = [f for f in flags if f not in ("stopped at the cap", fault)]
         table.rows.append([run.run_id, f"{ROLE_LABELS[run.role]} ({run.path_label()})",
                            run.label, run.model, run.dataset,
                            "; ".join([outcome, *flags])])

@@ -388,8 +388,9 @@ def _judge(runs: list[RunInfo | None], test: Callable[[], Verdict]) -> str:
     verdict = test()
     if isinstance(verdict, str):
         return f"unknown ({verdict})"
-    caveats = [f"{r.run_id} stopped at the cap" for r in present
-               if not r.metrics.get("completed", True)]
+    caveats = [f"{r.run_id} stopped " + ("by a fault" if r.metrics.get("fault") else
+                                         "at the cap")
+               for r in present if not r.metrics.get("completed", True)]
     return ("yes" if verdict else "no") + (f" ({'; '.join(caveats)})" if caveats else "")
 
 

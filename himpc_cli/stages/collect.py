@@ -184,6 +184,7 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         print(f"dataset {dataset_id} already exists for this config; reusing it")
         print(dataset_id)
         return dataset_id
+    store.require_writable("datasets", dataset_id)  # before minutes of simulation
     robot = RobotModel(_as_object(cfg.robot))
     collection = _as_object(cfg.collection)
     cover: dict[str, Any] | None = None

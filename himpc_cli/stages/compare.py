@@ -167,6 +167,8 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     cmp_id = comparison_id({"format": FORMAT_VERSION, "runs": [r.run_id for r in runs],
                             "evaluations": {m: (e[0] if e else None)
                                             for m, e in sorted(evaluations.items())}})
+    if not store.exists(KIND, cmp_id):
+        store.require_writable(KIND, cmp_id)  # before the tables and figures
     files, tables = build(runs, evaluations)
     manifest = {"lineage": {"runs": [r.run_id for r in runs],
                             "models": sorted(evaluations),

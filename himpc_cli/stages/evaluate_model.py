@@ -323,6 +323,8 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     run_ids = [r.run_id for r in stored_runs]
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
+    if not store.exists(KIND, eval_id):
+        store.require_writable(KIND, eval_id)  # before the tests
     out = _Outputs()
     _table_i(model, frame, data_manifest, out)
     kin_labels = output_labels("kinematic", kin, data_manifest)

@@ -112,6 +112,7 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         print(f"dataset {dataset_id} already holds this file and config; reusing it")
         print(dataset_id)
         return dataset_id
+    store.require_writable("datasets", dataset_id)
     n_motors = len(cfg.columns.motors)
     names = list(cfg.motor_names) or [str(c) for c in cfg.columns.motors]
     if len(names) != n_motors:

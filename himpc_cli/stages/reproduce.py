@@ -41,6 +41,7 @@ from himpc_cli.config.schema import CONF_DIR
 from himpc_cli.errors import UserError
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
+from himpc_cli.store.faults import write_problem
 
 REUSE_MARKERS = ("already exists", "reusing it")
 
@@ -146,6 +147,10 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     results = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
         exp.name)
     logs = results / "logs"
+    store.check_root()
+    problem = write_problem(logs)
+    if problem is not None:
+        raise UserError(f"results_dir: cannot write the study's results: {problem}")
     logs.mkdir(parents=True, exist_ok=True)
     console = Console(file=sys.stdout)
     tracks = [(path, controller) for path in exp.tracks for controller in exp.controllers]

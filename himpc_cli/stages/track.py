@@ -15,9 +15,14 @@ and seed; an existing run is verified and reused):
 * ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style).
 
 A path with a point the approximate model cannot reach within the motor bounds stops the
-stage before anything runs (``run.workspace_check_step``); a run the scaling factor holds
-back until the safety cap (``run.max_time_factor`` · T) is stored with
-``completed: false`` and its ``stop_reason``, and the stage says so. The stage prints the
+stage before anything runs (``run.workspace_check_step``), and so does a store that cannot
+be written (``ArtifactStore.require_writable``); a run the scaling factor holds back
+until the safety cap (``run.max_time_factor`` · T), or a run stopped by a fault inside
+the loop (an exception of the controller, the backend or the models, non-finite values,
+a storm of rejected commands: ``tracking/loop.py``), is stored with ``completed: false``,
+its ``stop_reason`` and (for a fault) ``fault`` = {kind, step, time, message} in the
+manifest and metrics, with the log up to the fault, and the stage says so (exit 0: the
+run was stored). A Ctrl-C / SIGTERM during the loop stores nothing. The stage prints the
 Table II rows and the run id last, and returns the sweep objective J [mm] (``objective``),
 the value a Hydra sweeper (e.g. Optuna) minimises:
 
@@ -182,6 +187,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         print(f"run {run_id} already exists for this config and model; reusing it")
         print(run_id)
         return objective(metrics)
+    store.require_writable(KIND, run_id)  # before the closed loop
 
     robot = lineage.robot
     models = control_models(model, robot, posterior, dynamic_posterior)
@@ -206,9 +212,11 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
+    metrics["fault"] = record.fault
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,
-                "completed": str(record.completed).lower(), "stop_reason": record.stop_reason}
+                "completed": str(record.completed).lower(), "stop_reason": record.stop_reason,
+                "fault": json.dumps(record.fault)}
     manifest = {
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
@@ -218,6 +226,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         "dynamic_posterior": model.groups["dynamic"].bnn.resolve_posterior(
             posterior if dynamic_posterior is None else dynamic_posterior),
         "completed": record.completed, "stop_reason": record.stop_reason,
+        "fault": record.fault,
         "primary_metric": {"err_norm_mean_mm": primary_metric(metrics),
                            "objective": objective(metrics)},
         "config": identity,

@@ -63,6 +63,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         print(f"model {model_id} already exists for this config and dataset; reusing it")
         print(model_id)
         return model_id
+    store.require_writable(KIND, model_id)  # before the training
     train = train_split(frame)
     settings = bnn_cfg.train
     train_cfg = TrainConfig(max_epochs=settings.max_epochs, batch_size=settings.batch_size,

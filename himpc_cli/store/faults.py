@@ -3,8 +3,10 @@
 A read-only store, a root that is a file, a full disk or a folder without write
 permission are things the user fixes, not bugs: ``storage_error`` turns the ``OSError``
 into a one-line ``UserError`` naming the path and the cause, and ``write_problem`` finds
-the same faults up front by really writing a small probe file (``os.access`` is not
-enough: it says yes to root on a chmod-protected folder and cannot see a full disk).
+the same faults up front by really writing a small probe file (``os.access`` cannot see
+a full disk). A folder without any write permission bit (``chmod a-w``) counts as
+read-only for root too, although the kernel would let root write there: a store made
+read-only by permissions stays so for every user.
 """
 
 from __future__ import annotations
@@ -74,6 +76,12 @@ def write_problem(folder: os.PathLike[str] | str) -> str | None:
     base = nearest_existing(folder)
     if not base.is_dir():
         return f"{base}: is a file, not a folder"
+    try:
+        mode = base.stat().st_mode
+    except OSError as exc:
+        return f"{base}: {cause(exc)}"
+    if not mode & 0o222:
+        return f"{base}: permission denied (no write permission, mode {mode & 0o777:o})"
     try:
         fd, probe = tempfile.mkstemp(prefix=".himpc-probe-", dir=base)
     except OSError as exc:

@@ -20,6 +20,21 @@
    controller's s (a stateless controller such as the pseudo-inverse would otherwise
    compute the same rejected command forever).
 
+5. Faults (``RunRecord.fault``; each is logged as a ``fault`` event and on ``/events``):
+   an exception from the controller's step (a solver that raises:
+   ``controller_error``), from the backend (``backend_error``; a ``CommandRejected`` is
+   not one) or from the models evaluated at the measured state (``model_error``) stops
+   the run at once, the robot holding the last accepted command. A non-finite command or
+   scaling from the controller (``nonfinite_command``) is never sent: the previous
+   accepted command is held for the period and the path time does not advance. Model
+   outputs that are not finite at the measured state (``nonfinite_model``) are logged and
+   the controller's (finite) command is still applied. Such steps and rejected commands
+   are faulty steps; ``MAX_FAULT_STEPS`` faulty steps in a row (a NaN model, a
+   CommandRejected storm) stop the run. A stopped run is returned with
+   ``completed = False``, the fault and every step up to it, so the stage stores it as
+   an incomplete run that can be inspected and compared. Ctrl-C / SIGTERM are not
+   faults: they propagate and nothing is stored.
+
 Each step is recorded AFTER the period: the observation at its end and the reference at
 the advanced path time P_d(τ_{j+1}), the point the step's command was aiming for.
 """
@@ -52,6 +67,26 @@ VECTOR_KEYS = ("reference", "target", "tip_true", "tip", "pred_tip", "pred_sigma
                "tau", "tau_pred", "sigma_tau", "plan_tau", "plan_sigma_tau", "slack",
                "disturbance")
 """Per-step vectors of a ``RunRecord`` (3 for tip quantities, n for motor quantities)."""
+MAX_FAULT_STEPS = 10
+"""Faulty steps in a row (non-finite command or model output, rejected command) after
+which the loop stops the run [-]."""
+FAULT_EVENT = "fault"
+"""Event kind of every fault (``RunRecord.fault["kind"]`` says which)."""
+
+
+class RunFault(Exception):
+    """Stops the loop: ``kind`` (``controller_error``, ``backend_error``, ``model_error``,
+    ``nonfinite_command``, ``nonfinite_model``, ``command_rejected``) and a message."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+def _describe(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 @dataclass
@@ -76,6 +111,25 @@ class RunRecord:
     """Wall-clock duration of the loop [s]."""
     start_residual: float | None = None
     """``on_path`` paths: |P̃(θ_start) − P_d(0)| of the start posture [m] (None from home)."""
+    fault: dict[str, Any] | None = None
+    """The fault that stopped the run: ``kind``, ``step``, ``time`` [s], ``message``
+    (None: no fault stopped it)."""
+    fault_streak: int = 0
+    """Faulty steps in a row so far (see ``MAX_FAULT_STEPS``)."""
+    last_faulty_step: int = -1
+    """The step last counted as faulty (a step counts once, whatever went wrong)."""
+
+    def faulty_step(self, kind: str, step: int, time_s: float, message: str,
+                    log: bool) -> None:
+        """Count a faulty step (logging it if ``log``); raises ``RunFault`` once
+        ``MAX_FAULT_STEPS`` came in a row."""
+        if step != self.last_faulty_step:
+            self.fault_streak += 1
+            self.last_faulty_step = step
+        if log:
+            self.event(FAULT_EVENT, step, time_s, f"{kind}: {message}")
+        if self.fault_streak >= MAX_FAULT_STEPS:
+            raise RunFault(kind, f"{MAX_FAULT_STEPS} faulty steps in a row ({kind}: {message})")
 
     def column(self, key: str, phase: str | None = "track") -> np.ndarray:
         """One field over the steps of ``phase`` (None: all): (M,) or (M, k)."""
@@ -86,15 +140,38 @@ class RunRecord:
         self.events.append({"kind": kind, "step": step, "time": time_s, "message": message})
 
 
+def _backend_step(backend: Backend, command: np.ndarray, dt: float) -> Observation:
+    """``backend.step``; any exception but ``CommandRejected`` is a ``backend_error``."""
+    try:
+        return backend.step(command, dt)
+    except CommandRejected:
+        raise
+    except Exception as exc:
+        raise RunFault("backend_error", f"the backend raised {_describe(exc)}") from exc
+
+
 def _apply(backend: Backend, command: np.ndarray, previous: np.ndarray, dt: float,
            record: RunRecord, step: int) -> tuple[Observation, np.ndarray, bool]:
-    """Step the backend; on ``CommandRejected`` log it and hold ``previous``."""
+    """Step the backend; on ``CommandRejected`` log it and hold ``previous`` (a faulty
+    step); a non-finite ``command`` is not sent, ``previous`` is held instead."""
+    command = np.asarray(command, float)
+    if not np.all(np.isfinite(command)):
+        record.faulty_step("nonfinite_command", step, backend.time,
+                           "non-finite motor command, holding the previous one", log=True)
+        return _backend_step(backend, previous, dt), previous, False
     try:
-        return backend.step(command, dt), np.asarray(command, float).copy(), True
+        obs = _backend_step(backend, command, dt)
     except CommandRejected as exc:
         record.event("command_rejected", step, backend.time,
                      f"backend rejected the command, holding the previous one: {exc}")
-        return backend.step(previous, dt), previous, False
+        try:
+            obs = _backend_step(backend, previous, dt)
+        except CommandRejected as again:
+            raise RunFault("command_rejected", "the backend rejected the held command too: "
+                           f"{again}") from again
+        record.faulty_step("command_rejected", step, backend.time, str(exc), log=False)
+        return obs, previous, False
+    return obs, command.copy(), True
 
 
 def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str, Any]:
@@ -133,8 +210,12 @@ def _record(record: RunRecord, models: ControlModels, step: int, phase: str, t: 
             decision: ControlDecision | None) -> None:
     """Append one step: the observation at the end of the period, the reference at the
     advanced path time, the BNN predictions at the measured state, the decision."""
-    tip, var = models.tip_numeric(obs.theta)
-    tau_pred, sigma_tau = models.torque_numeric(obs.theta, obs.theta_dot)
+    try:
+        tip, var = models.tip_numeric(obs.theta)
+        tau_pred, sigma_tau = models.torque_numeric(obs.theta, obs.theta_dot)
+    except Exception as exc:
+        raise RunFault("model_error", "the models raised "
+                       f"{_describe(exc)} at the measured state") from exc
     row: dict[str, Any] = {
         "step": step, "phase": phase, "time": float(obs.time), "t": t, "path_time": path_time,
         "s": s, "rejected": not accepted, "reference": np.asarray(reference, float),
@@ -145,6 +226,13 @@ def _record(record: RunRecord, models: ControlModels, step: int, phase: str, t: 
     }
     row.update(_decision_fields(decision, phase, models.n))
     record.steps.append(row)
+    values = (tip, var, tau_pred, sigma_tau)
+    if not all(np.all(np.isfinite(np.asarray(v, float))) for v in values):
+        record.faulty_step("nonfinite_model", step, float(obs.time),
+                           "the models returned non-finite values at the measured state",
+                           log=record.fault_streak == 0)
+    elif accepted:
+        record.fault_streak = 0
 
 
 def _progress(console: Console | None) -> Progress:
@@ -157,11 +245,35 @@ def _progress(console: Console | None) -> Progress:
 def run_track_loop(backend: Backend, controller: Controller, models: ControlModels,
                    path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
                    console: Console | None = None) -> RunRecord:
-    """Approach (``on_path`` paths) and track ``path`` until τ = T or the safety cap."""
+    """Approach (``on_path`` paths) and track ``path`` until τ = T, the safety cap or a
+    fault (module docstring, point 5)."""
     dt = float(controller.dt)
     record = RunRecord(duration=path.duration, dt=dt)
     start_wall = time.perf_counter()
-    obs = backend.reset()
+    try:
+        _run(record, backend, controller, models, path, theta_start, settings, console)
+    except RunFault as fault:
+        time_s = float(getattr(backend, "time", math.nan))
+        step = len(record.steps)
+        record.completed, record.t_act = False, None
+        record.fault = {"kind": fault.kind, "step": step, "time": time_s,
+                        "message": fault.message}
+        record.stop_reason = f"stopped by a fault at step {step}: {fault.message}"
+        record.event(FAULT_EVENT, step, time_s, f"{fault.kind}: {record.stop_reason}")
+    record.wall_time = time.perf_counter() - start_wall
+    return record
+
+
+def _run(record: RunRecord, backend: Backend, controller: Controller, models: ControlModels,
+         path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
+         console: Console | None) -> None:
+    """The loop of ``run_track_loop``, filling ``record``; raises ``RunFault``."""
+    dt = record.dt
+    try:
+        obs = backend.reset()
+    except Exception as exc:
+        raise RunFault("backend_error", f"the backend raised {_describe(exc)} on reset"
+                       ) from exc
     command = np.asarray(obs.theta, float).copy()
     step = 0
     if path.cfg.start == "on_path":
@@ -189,10 +301,21 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
         task = bar.add_task(path.cfg.shape, total=path.duration, t=0.0)
         for _ in range(max_steps):
             state = ControlState.from_observation(obs, command)
-            decision = controller.step(state, progress)
+            try:
+                decision = controller.step(state, progress)
+            except Exception as exc:
+                raise RunFault("controller_error", f"the controller raised {_describe(exc)}"
+                               ) from exc
             previous = command
             obs, command, ok = _apply(backend, decision.theta_cmd, previous, dt, record, step)
-            s = decision.s
+            s = float(decision.s)
+            if not math.isfinite(s):
+                record.faulty_step("nonfinite_command", step, obs.time,
+                                   f"non-finite scaling s = {s}, the path time holds",
+                                   log=True)
+                s = 0.0
+            elif not np.all(np.isfinite(np.asarray(decision.theta_cmd, float))):
+                s = 0.0  # the command was not sent: the path time holds too
             progress.advance(s, dt)
             _record(record, models, step, "track", round(obs.time - t0, 9), obs,
                     path.position(progress.tau), progress.tau, s, command,
@@ -201,7 +324,6 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
             bar.update(task, completed=progress.tau, t=progress.time)
             if progress.finished:
                 break
-    record.wall_time = time.perf_counter() - start_wall
     if progress.finished:
         record.completed, record.t_act = True, round(float(progress.t_act), 9)
         record.stop_reason = f"path time reached T = {path.duration:g} s at t = " \
@@ -214,4 +336,3 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
             "scaling factor held the robot back (bounds too tight, or the path leaves the "
             "reachable workspace)")
         record.event("safety_cap", step, obs.time, record.stop_reason)
-    return record

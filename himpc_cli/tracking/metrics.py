@@ -83,7 +83,7 @@ def _time_stats(values: np.ndarray) -> dict[str, float | None]:
 def _per_axis(values: np.ndarray) -> dict[str, float | None]:
     if values.size == 0:
         return dict.fromkeys(AXES)
-    return {a: float(x) for a, x in zip(AXES, values, strict=True)}
+    return {a: float(x) if np.isfinite(x) else None for a, x in zip(AXES, values, strict=True)}
 
 
 def status_class(status: str) -> str:
@@ -165,19 +165,28 @@ def solver_accounting(record: RunRecord, kind: str) -> dict[str, Any]:
 
 def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
                     settings: TrackSettings, motor_names: list[str]) -> dict[str, Any]:
-    """Every number of the run (JSON-able; see module docstring)."""
+    """Every number of the run (JSON-able; see module docstring). A run stopped by a
+    fault may have no tracking step (maxima 0, means None) and non-finite model outputs
+    at some steps (the σ and model-error means skip them)."""
+    n = len(motor_names)
+
+    def col(key: str, width: int) -> np.ndarray:
+        return record.column(key).reshape(-1, width)
+
     t = record.column("t")
-    err = record.column("tip_true") - record.column("reference")
+    err = col("tip_true", 3) - col("reference", 3)
     norm = np.linalg.norm(err, axis=1) if err.size else np.zeros(0)
     first = error_window(t, norm, start, settings)
     window = np.abs(err[first:]) * MM
     in_window = window.size > 0
-    theta_dot = np.abs(record.column("theta_dot"))
-    tau = np.abs(record.column("tau_true"))
-    theta = np.abs(record.column("theta"))
-    vel_max, tau_max, pos_max = theta_dot.max(0), tau.max(0), theta.max(0)
-    sigma_p = record.column("pred_sigma") * MM
-    model_err = np.abs(record.column("tip_true") - record.column("pred_tip")) * MM
+    theta_dot = np.abs(col("theta_dot", n))
+    tau = np.abs(col("tau_true", n))
+    theta = np.abs(col("theta", n))
+    vel_max, tau_max, pos_max = (a.max(0) if len(a) else np.zeros(n)
+                                 for a in (theta_dot, tau, theta))
+    sigma_p = col("pred_sigma", 3) * MM
+    model_err = np.abs(col("tip_true", 3) - col("pred_tip", 3)) * MM
+    sigma_tau_norm = np.linalg.norm(col("sigma_tau", n), axis=1)
     path_time = record.column("path_time")
     violated = {"velocity": vel_max > bounds.velocity, "torque": tau_max > bounds.torque,
                 "position": pos_max > bounds.position}
@@ -202,25 +211,38 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
         "err_norm_mean_mm": float(norm[first:].mean() * MM) if in_window else None,
         "err_norm_max_mm": float(norm[first:].max() * MM) if in_window else None,
         "err_norm_mean_all_mm": float(norm.mean() * MM) if len(norm) else None,
-        "model_err_mean_mm": _per_axis(model_err.mean(0) if len(t) else np.zeros(0)),
+        "model_err_mean_mm": _per_axis(_finite_mean(model_err) if len(t) else np.zeros(0)),
         "motors": motor_names,
         "velocity_bound": bounds.velocity.tolist(), "torque_bound": bounds.torque.tolist(),
         "position_bound": bounds.position.tolist(),
         "vel_max": vel_max.tolist(), "tau_max": tau_max.tolist(), "theta_max": pos_max.tolist(),
-        "cmd_vel_max": np.abs(record.column("theta_dot_cmd")).max(0).tolist(),
+        "cmd_vel_max": (np.abs(col("theta_dot_cmd", n)).max(0) if len(t) else
+                        np.zeros(n)).tolist(),
         "violations": {k: v.tolist() for k, v in violated.items()},
         "n_violations": int(sum(int(v.sum()) for v in violated.values())),
         "violation_steps": {k: int(np.any(v, axis=1).sum()) if v.size else 0
                             for k, v in beyond.items()},
         "any_violation": bool(any(np.any(v) for v in violated.values())),
-        "sigma_p_mean_mm": _per_axis(sigma_p.mean(0)),
-        "sigma_p_norm_mean_mm": float(np.linalg.norm(sigma_p, axis=1).mean()),
-        "sigma_tau_norm_mean": float(np.linalg.norm(record.column("sigma_tau"), axis=1).mean()),
+        "sigma_p_mean_mm": _per_axis(_finite_mean(sigma_p) if len(t) else np.zeros(0)),
+        "sigma_p_norm_mean_mm": _finite_scalar_mean(np.linalg.norm(sigma_p, axis=1)),
+        "sigma_tau_norm_mean": _finite_scalar_mean(sigma_tau_norm),
         "solve_time": {"primary": _time_stats(record.column("primary_time")),
                        "secondary": _time_stats(record.column("secondary_time")),
                        "step": _time_stats(record.column("step_time"))},
         "wall_time_s": record.wall_time,
     }
+
+
+def _finite_mean(values: np.ndarray) -> np.ndarray:
+    """Column means of (M, k) ``values`` over the rows that are finite (NaN if none)."""
+    rows = values[np.all(np.isfinite(values), axis=1)]
+    return rows.mean(0) if len(rows) else np.full(values.shape[1], np.nan)
+
+
+def _finite_scalar_mean(values: np.ndarray) -> float | None:
+    """Mean of the finite entries of ``values`` (None if none)."""
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else None
 
 
 def _mark(value: float, bound: float) -> str:
