@@ -59,6 +59,8 @@ class CountingController:
         self.counter.step += 1
         if self.mode == "raise" and self.counter.step >= K:
             raise RuntimeError("injected solver failure: KKT system singular")
+        if self.mode == "interrupt" and self.counter.step >= K:
+            raise KeyboardInterrupt
         decision = self.inner.step(state, progress)
         if self.mode == "nan_command" and self.counter.step >= K:
             decision.theta_cmd = np.full_like(decision.theta_cmd, np.nan)
@@ -197,6 +199,33 @@ class ArtifactCheck:
         return True
 
 
+def test_ctrl_c_during_track_stores_nothing(root: Path, monkeypatch: pytest.MonkeyPatch
+                                            ) -> None:
+    inject(monkeypatch, controller="interrupt")
+    before = sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []
+    result = himpc("track", *SHORT, f"paths.root={root}", "seed=77")
+    assert result.exit_code == 130
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "track interrupted" in lines[0] and "not stored" in lines[0]
+    after = sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []
+    assert after == before  # no run, no temp folder
+
+
+def test_compare_flags_fault_runs(root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from himpc_cli.comparison.gather import gather_ids
+    from himpc_cli.comparison.report import runs_table
+    from himpc_cli.store import ArtifactStore
+
+    inject(monkeypatch, controller="raise")
+    faulty = last_line(himpc("track", *SHORT, f"paths.root={root}", "seed=100"))
+    (run,) = gather_ids(ArtifactStore(root), [faulty], [], strict=True)
+    step = json.loads((root / "runs" / faulty / "manifest.json").read_text())["fault"]["step"]
+    assert f"stopped by a fault at step {step}: controller_error" in run.flags()
+    (row,) = runs_table([run]).rows
+    assert row[-1].startswith(f"stopped by a fault at step {step}: controller_error")
+
+
+@pytest.mark.slow
 def test_compare_marks_fault_runs(root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     inject(monkeypatch, controller="raise")
     faulty = last_line(himpc("track", *SHORT, f"paths.root={root}", "seed=100"))
