@@ -163,7 +163,12 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
+SLOW_CASES = ("nan_command", "rejection_storm")
+"""Cases beyond the three the issue names (model NaN, solver, backend): in ``-m slow``."""
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES
+                                  else c for c in CASES])
 def test_fault_is_stored_as_incomplete_run(root: Path, monkeypatch: pytest.MonkeyPatch,
                                            case: str) -> None:
     kwargs, kind, n_steps = CASES[case]

@@ -87,6 +87,16 @@ def test_read_only_store_reuses_and_refuses_new(read_only: tuple[Path, str],
     assert tree(root) == before  # no Hydra record, no temp folder
 
 
+def test_multirun_on_a_read_only_store_keeps_its_sweep_record_out(
+        runner, fake_stage, read_only: tuple[Path, str]) -> None:
+    app, stage = fake_stage
+    root, _ = read_only
+    before = tree(root)
+    result = runner.invoke(app, ["collect", "-m", "seed=1,2", f"paths.root={root}"])
+    assert result.exit_code == 0, result.output
+    assert len(stage.calls) == 2 and tree(root) == before
+
+
 def test_root_that_is_a_file(tmp_path: Path, no_compute: None) -> None:
     file = tmp_path / "file"
     file.write_text("x")

@@ -8,8 +8,9 @@ A run is loaded from its artifact only (``manifest.json``, ``metrics.json``,
 ``<sweep_dir>/<job>/.hydra/config.yaml``; the ``track`` stage stores that same config,
 resolved, as the run's ``config.yaml``. A job's run is therefore the run in the job's
 store (``paths.root`` of the job config) whose ``config.yaml`` equals the job's resolved
-config. If several runs match (``model=latest`` resolved to different models over time)
-the one created first after the job started is taken, else the newest one before (a
+config (``paths`` aside: a store copied or mounted elsewhere keeps its runs). If several
+runs match (``model=latest`` resolved to different models over time) the one created
+first after the job started is taken, else the newest one before (a
 reused run). A job without a matching run (it failed, or is still running) gives a
 warning naming it.
 
@@ -291,7 +292,10 @@ def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
                         started: float | None = None) -> str | None:
     """The id of the run whose stored ``config.yaml`` equals ``config`` (resolved), see
     the module docstring for the choice among several."""
-    target = canonical_json(config)
+    def without_paths(cfg: Any) -> Any:  # a store copied elsewhere keeps its runs
+        return {k: v for k, v in cfg.items() if k != "paths"} if isinstance(cfg, dict) else cfg
+
+    target = canonical_json(without_paths(config))
     matches = []
     for m in store.list(KIND):
         if "error" in m:
@@ -301,7 +305,7 @@ def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
         except (OSError, yaml.YAMLError):
             continue
         try:
-            if canonical_json(stored) == target:
+            if canonical_json(without_paths(stored)) == target:
                 matches.append((_parse_created(str(m.get("created", ""))), str(m["id"])))
         except ValueError:
             continue

@@ -19,8 +19,9 @@ time since tracking started [s], negative during the approach):
   ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status``,
   ``solve_time`` [s], ``iterations``, ``violation`` and ``kkt`` [-]; the task deviation
   of the secondary [m] and the whole step's time [s];
-* ``/events``: ``kind`` (phase, start, command_rejected, safety_cap, finished) and
-  ``message``.
+* ``/events``: ``kind`` (phase, start, command_rejected, safety_cap, finished, fault) and
+  ``message`` (a ``fault`` message starts with its kind, e.g. ``controller_error: ...``;
+  see ``loop.py``).
 
 Vectors of 3 are ``{"x", "y", "z"}`` objects, motor vectors arrays in motor order. NaN
 (no value, e.g. no plan during the approach) is written as ``null`` so strict JSON
