@@ -45,8 +45,10 @@ def _table(title: str, rows: list[tuple[str, str, str, str]]) -> None:
 
 @store_app.command("verify")
 def verify(root: RootOption = None) -> None:
-    """Check every artifact's manifest, file checksums and lineage links and list leftover
-    temp folders; exit 3 if anything is damaged (2 on a bad root)."""
+    """Check every artifact (manifest, file checksums, lineage links) and temp folders.
+
+    Prints a table of what is damaged and why; exit 3 if anything is (2 on a bad root).
+    """
     from himpc_cli.store.check import scan
 
     try:
@@ -71,9 +73,12 @@ def verify(root: RootOption = None) -> None:
 
 @store_app.command("repair")
 def repair(root: RootOption = None) -> None:
-    """Move damaged artifacts aside to <root>/.damaged/<kind>/ (nothing is deleted) so
-    the same stage command re-creates them, and remove leftover temp folders of
-    interrupted writes; artifacts with only a broken lineage link are reported and kept."""
+    """Move damaged artifacts aside (to <root>/.damaged/) and remove leftover temp folders.
+
+    Nothing is deleted but the temp folders of interrupted writes, so the same stage
+    command re-creates a damaged artifact; artifacts with only a broken lineage link are
+    reported and kept.
+    """
     from himpc_cli.store.check import repair as do_repair
     from himpc_cli.store.check import scan
 
