@@ -98,3 +98,22 @@ def repair(root: RootOption = None) -> None:
     print(f"store {store.root}: {sum(f.problem == 'damaged' for f, _ in done)} moved aside, "
           f"{sum(a.startswith('removed') for _, a in done)} temp folders removed, "
           f"{len(kept)} kept")
+
+
+@store_app.command("move-aside")
+def move_aside(
+    artifact_id: Annotated[str, typer.Argument(help="Exact artifact id, e.g. run-0123abcd4567.")],
+    root: RootOption = None,
+) -> None:
+    """Move one artifact aside (to <root>/.damaged/), e.g. an incomplete run to run again.
+
+    Nothing is deleted; the same stage command then re-creates the artifact.
+    """
+    from himpc_cli.store.check import move_aside_id
+
+    try:
+        kind, target = move_aside_id(_open(root), artifact_id)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_USER_ERROR) from None
+    print(f"{kind} {artifact_id} moved aside to {target}")

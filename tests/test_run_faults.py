@@ -193,6 +193,14 @@ def test_fault_is_stored_as_incomplete_run(root: Path, monkeypatch: pytest.Monke
     if kind == "command_rejected":
         assert sum(e["kind"] == "command_rejected" for e in logged) == MAX_FAULT_STEPS
     assert ArtifactCheck.verified(root, folder.name)
+    if case == "solver_raises":  # the same command reuses it and says how to rerun it
+        monkeypatch.undo()
+        again = himpc("track", *SHORT, f"paths.root={root}", f"seed={len(case)}")
+        assert again.exit_code == 0 and last_line(again) == folder.name
+        assert "stopped by a fault" in again.stdout and "move-aside" in again.stdout
+        moved = himpc("store", "move-aside", folder.name, "--root", root)
+        assert moved.exit_code == 0, moved.stdout + moved.stderr
+        assert not folder.exists() and "moved aside" in moved.stdout
 
 
 class ArtifactCheck:

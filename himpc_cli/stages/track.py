@@ -184,6 +184,9 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         store.verify(KIND, run_id)
         metrics = json.loads((store.path(KIND, run_id) / "metrics.json").read_text())
         _report(console, metrics, path_cfg)
+        if metrics.get("fault"):
+            console.print(f"the stored run was stopped by a fault; `himpc store move-aside "
+                          f"{run_id} --root {store.root}` lets this command run it again")
         print(f"run {run_id} already exists for this config and model; reusing it")
         print(run_id)
         return objective(metrics)

@@ -13,6 +13,9 @@ interrupted writes. ``repair`` then
   reported): they are incomplete by construction, never data;
 * leaves artifacts whose only problem is a broken lineage link where they are (their
   own files are intact; the link is reported).
+
+``move_aside_id`` moves one named artifact aside the same way (``himpc store
+move-aside <id>``), e.g. a run stopped by a fault that should run again.
 """
 
 from __future__ import annotations
@@ -141,6 +144,23 @@ def move_aside(store: ArtifactStore, finding: Finding) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     os.rename(finding.path, target)
     return target
+
+
+def move_aside_id(store: ArtifactStore, artifact_id: str) -> tuple[str, Path]:
+    """Move the artifact named ``artifact_id`` (any kind, exact id) aside, e.g. an
+    incomplete run so that the same ``track`` command runs it again; returns (kind, new
+    place)."""
+    kinds = [k for k in artifact_kinds(store) if store.path(k, artifact_id).is_dir()]
+    if not kinds:
+        raise UserError(f"no artifact '{artifact_id}' in {store.root} (give the exact id)")
+    kind = kinds[0]
+    finding = Finding(kind, artifact_id, store.path(kind, artifact_id), "aside", "asked")
+    try:
+        return kind, move_aside(store, finding)
+    except OSError as exc:
+        if is_storage_error(exc):
+            raise storage_error(exc, f"store move-aside of {finding.path}") from None
+        raise
 
 
 def repair(store: ArtifactStore, findings: list[Finding]) -> list[tuple[Finding, str]]:
