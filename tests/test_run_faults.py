@@ -163,6 +163,8 @@ CASES = {
 }
 
 
+FAULT_RUNS: dict[str, str] = {}
+"""Run id per case, for the compare test (which runs its own if the case did not run)."""
 SLOW_CASES = ("nan_command", "rejection_storm")
 """Cases beyond the three the issue names (model NaN, solver, backend): in ``-m slow``."""
 
@@ -178,6 +180,7 @@ def test_fault_is_stored_as_incomplete_run(root: Path, monkeypatch: pytest.Monke
     assert "Traceback" not in result.stdout + result.stderr
     assert "run incomplete" in result.stdout and "fault" in result.stdout
     folder = root / "runs" / last_line(result)
+    FAULT_RUNS[case] = folder.name
     manifest = json.loads((folder / "manifest.json").read_text())
     metrics = json.loads((folder / "metrics.json").read_text())
     assert manifest["completed"] is False and metrics["completed"] is False
@@ -229,13 +232,15 @@ def test_compare_flags_fault_runs(root: Path, monkeypatch: pytest.MonkeyPatch) -
     from himpc_cli.comparison.report import runs_table
     from himpc_cli.store import ArtifactStore
 
-    inject(monkeypatch, controller="raise")
-    faulty = last_line(himpc("track", *SHORT, f"paths.root={root}", "seed=100"))
+    faulty = FAULT_RUNS.get("backend_raises")
+    if faulty is None:
+        inject(monkeypatch, backend="raise")
+        faulty = last_line(himpc("track", *SHORT, f"paths.root={root}", "seed=100"))
     (run,) = gather_ids(ArtifactStore(root), [faulty], [], strict=True)
     step = json.loads((root / "runs" / faulty / "manifest.json").read_text())["fault"]["step"]
-    assert f"stopped by a fault at step {step}: controller_error" in run.flags()
+    assert f"stopped by a fault at step {step}: backend_error" in run.flags()
     (row,) = runs_table([run]).rows
-    assert row[-1].startswith(f"stopped by a fault at step {step}: controller_error")
+    assert row[-1].startswith(f"stopped by a fault at step {step}: backend_error")
 
 
 @pytest.mark.slow

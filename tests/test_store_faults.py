@@ -87,6 +87,7 @@ def test_read_only_store_reuses_and_refuses_new(read_only: tuple[Path, str],
     assert tree(root) == before  # no Hydra record, no temp folder
 
 
+@pytest.mark.slow
 def test_multirun_on_a_read_only_store_keeps_its_sweep_record_out(
         runner, fake_stage, read_only: tuple[Path, str]) -> None:
     app, stage = fake_stage
