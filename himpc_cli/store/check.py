@@ -178,7 +178,8 @@ def repair(store: ArtifactStore, findings: list[Finding]) -> list[tuple[Finding,
                 done.append((finding, "kept (its writer is still running)"))
             else:
                 done.append((finding, "kept (its own files are intact; re-create the "
-                                      "missing parent or move this one aside by hand)"))
+                                      "parent with its stage command, or `himpc store "
+                                      f"move-aside {finding.name}`)"))
         except OSError as exc:
             if is_storage_error(exc):
                 raise storage_error(exc, f"store repair of {finding.path}") from None
