@@ -21,6 +21,7 @@ primary:
   dynamic_model: linearised    # linearised (about the current state) or full BNN
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
   torque_model_margin: 0.25    # ... and Γ̃ scaled by 1.25 there (BNN error off its data)
+  max_acceleration: 150.0      # a_M [rad/s²]: first-stage θ̇ within θ̇_measured ± a_M Δt (0: off)
   linearisation_passes: 2      # re-linearise along the plan if the full BNN breaks a bound
   solver:
     method: gn_sqp
@@ -50,6 +51,7 @@ secondary:
   dynamic_model: linearised
   sigma_factor: 3.0
   torque_model_margin: 0.25
+  max_acceleration: 150.0
   linearisation_passes: 2
   solver:
     method: gn_sqp

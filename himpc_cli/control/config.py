@@ -137,6 +137,12 @@ class MPCConfig:
     Measured: at the 100 rad/s roll speeds the secondary's self-motions reach, 40× the
     data's, the BNN predicted 9.1 N·m where the true torque was 11.0 N·m (−17 %), while
     its σ_τ stayed 0.1 N·m."""
+    max_acceleration: float = 150.0
+    """a_M [rad/s²]: the first stage's velocity within θ̇_measured ± a_M Δt (0: off; beyond
+    the paper). The dynamic BNN maps (θ, θ̇) to τ without the acceleration, so a velocity
+    step far beyond the data's (a start from rest at home) has an inertial torque it
+    cannot predict: measured, 0 → 34 → 85 rad/s on the pitch in two periods gave 12.8 N·m
+    true against 3.0 predicted."""
     linearisation_passes: int = 2
     """``linearised``: stage k is linearised along the shifted previous plan; if the full
     BNN's torques along the solution still break the tightened bounds, re-linearise along

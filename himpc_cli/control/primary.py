@@ -403,10 +403,11 @@ class PrimaryMPC(HorizonMPC):
         else:
             lin = self.linearisation_along(*self._plan_points(theta0, np.asarray(u_init, float)))
         N, n = self.N, self.n
+        lbx, ubx = self.velocity_box(theta_dot0)
         passes, total_time, total_iterations = 0, 0.0, 0
         while True:
             p = self.parameters(theta0, pd, dpd, lin=lin)
-            res = self.solver.solve(x0, p, lam_x, lam_g)
+            res = self.solver.solve(x0, p, lam_x, lam_g, lbx=lbx, ubx=ubx)
             total_time += res.solve_time
             total_iterations += res.iterations
             if not res.status.startswith("failed"):  # warm start even unconverged iterates

@@ -158,7 +158,8 @@ class SecondaryMPC(HorizonMPC):
         # plan stays feasible): otherwise a steep variance cost buys self-motions with
         # slack, i.e. with torques beyond the bounds
         rho_cap = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N)) + 1e-9
-        ubx = np.concatenate([self.problem.ubx[:N * n], rho_cap])
+        lbx, ubx = self.velocity_box(theta_dot0)
+        ubx[N * n:] = rho_cap
         starts = []
         if self._warm is not None:
             starts.append((shift_blocks(self._warm.x, [(N, n), (N, n)]),
@@ -171,7 +172,7 @@ class SecondaryMPC(HorizonMPC):
         total_time, total_iterations = 0.0, 0
         for x0, lam_x, lam_g, lin0 in starts:
             res, sol, passes, elapsed, iterations = self._solve_from(
-                theta0, primary, x0, lam_x, lam_g, lin0, ubx)
+                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx)
             total_time += elapsed
             total_iterations += iterations
             if res.converged:
@@ -184,7 +185,7 @@ class SecondaryMPC(HorizonMPC):
 
     def _solve_from(self, theta0: np.ndarray, primary: MPCSolution, x0: np.ndarray,
                     lam_x: np.ndarray | None, lam_g: np.ndarray | None,
-                    lin: np.ndarray | None, ubx: np.ndarray
+                    lin: np.ndarray | None, lbx: np.ndarray, ubx: np.ndarray
                     ) -> tuple[SQPResult, MPCSolution, int, float, int]:
         """One start of ``solve``: (result, solution, re-linearisations, time, iterations)."""
         N, n = self.N, self.n
@@ -194,7 +195,7 @@ class SecondaryMPC(HorizonMPC):
         passes, total_time, total_iterations = 0, 0.0, 0
         while True:
             p = self.parameters(theta0, primary.tip, lin)
-            res = self.solver.solve(x0, p, lam_x, lam_g, ubx=ubx)
+            res = self.solver.solve(x0, p, lam_x, lam_g, lbx=lbx, ubx=ubx)
             total_time += res.solve_time
             total_iterations += res.iterations
             sol = self._solution(res, theta0, np.ones(N))

@@ -126,6 +126,11 @@ class SQPResult:
         return self.status == "converged"
 
 
+def _box_excess(x: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
+    """Largest violation of lbx ≤ x ≤ ubx."""
+    return float(max(np.max(x - ubx, initial=0.0), np.max(lbx - x, initial=0.0)))
+
+
 class GaussNewtonSQP:
     """Gauss-Newton SQP on an ``LsqProblem`` (see module docstring)."""
 
@@ -210,7 +215,8 @@ class GaussNewtonSQP:
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
-              trace: list | None = None, ubx: np.ndarray | None = None) -> SQPResult:
+              trace: list | None = None, ubx: np.ndarray | None = None,
+              lbx: np.ndarray | None = None) -> SQPResult:
         """Solve from the initial guess ``x0`` (nx,) with parameters ``p`` (np,).
 
         Each iteration: QP for the step d; converged when the scaled KKT residual, the QP
@@ -221,12 +227,13 @@ class GaussNewtonSQP:
         second-order correction of the full step first (the task equality is curved: a
         plain step leaves it, the Maratos effect). If no trial point decreases the merit
         sufficiently, the iterate is kept and the status is ``line_search_failed``.
-        ``trace`` (a list) receives one dict per iteration; ``ubx`` (nx,) replaces the
-        problem's upper variable bounds for this solve.
+        ``trace`` (a list) receives one dict per iteration; ``lbx``/``ubx`` (nx,) replace
+        the problem's variable bounds for this solve.
         """
         start = time.perf_counter()
         pr, cfg = self.problem, self.cfg
-        lbx, ubx = pr.lbx, pr.ubx if ubx is None else np.asarray(ubx, float)
+        lbx = pr.lbx if lbx is None else np.asarray(lbx, float)
+        ubx = pr.ubx if ubx is None else np.asarray(ubx, float)
         x = np.clip(np.asarray(x0, dtype=float).copy(), lbx, ubx)
         p = np.asarray(p, dtype=float)
         lam_x = np.zeros(pr.nx) if lam_x0 is None else np.asarray(lam_x0, float).copy()
@@ -235,7 +242,7 @@ class GaussNewtonSQP:
         status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
         damping = cfg.damping
         cost, g = self._values(x, p)
-        viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
+        viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
         for count in range(1, n_iter + 1):
             it = count
             h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
@@ -256,7 +263,7 @@ class GaussNewtonSQP:
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
             kkt = max(0.0, -float(grad @ d) - 0.5 * float(d @ (h @ d))) / max(1.0, f0)
-            viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
+            viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
             step = float(np.max(np.abs(d), initial=0.0))
             entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt,
                      "step": step}
@@ -309,7 +316,7 @@ class GaussNewtonSQP:
             status = "max_iter"
         if not status.startswith("failed"):
             cost, g = self._values(x, p)
-            viol = max(pr.violation(x, g), float(np.max(x - ubx, initial=0.0)))
+            viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
                          time.perf_counter() - start, kkt)
 
@@ -338,14 +345,16 @@ class NlpsolSolver:
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
-              trace: list | None = None, ubx: np.ndarray | None = None) -> SQPResult:
+              trace: list | None = None, ubx: np.ndarray | None = None,
+              lbx: np.ndarray | None = None) -> SQPResult:
         """Solve from ``x0`` with parameters ``p`` (``max_iterations`` and ``trace`` are
-        ignored; ``ubx`` replaces the upper variable bounds)."""
+        ignored; ``lbx``/``ubx`` replace the variable bounds)."""
         del max_iterations, trace
         start = time.perf_counter()
         pr = self.problem
         ubx = pr.ubx if ubx is None else np.asarray(ubx, float)
-        args = {"x0": x0, "p": p, "lbx": pr.lbx, "ubx": ubx, "lbg": pr.lbg, "ubg": pr.ubg}
+        lbx = pr.lbx if lbx is None else np.asarray(lbx, float)
+        args = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": pr.lbg, "ubg": pr.ubg}
         if lam_x0 is not None:
             args["lam_x0"] = lam_x0
         if lam_g0 is not None:
