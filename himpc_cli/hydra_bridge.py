@@ -384,10 +384,9 @@ def config_groups() -> dict[str, list[str]]:
 
 def _epilog(spec: StageSpec) -> str:
     groups = "; ".join(f"{g}: {', '.join(o)}" for g, o in config_groups().items())
-    return (f"Overrides: key=value (collection.n_samples=2000 seed=3), group=option "
-            f"(robot=micro_iges_real), +key=value to add, ~key to delete; with -m, "
-            f"comma lists sweep (seed=0,1,2). Primary config: conf/{spec.config_name}.yaml. "
-            f"Config groups: {groups}.")
+    return (f"Overrides: key=value (the config keys below), group=option, +key=value to "
+            f"add, ~key to delete; with -m, comma lists sweep (seed=0,1,2). Primary "
+            f"config: conf/{spec.config_name}.yaml. Config groups: {groups}.")
 
 
 def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
@@ -395,8 +394,11 @@ def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
     """Add ``himpc <name> [--cfg ...] [-m] [OVERRIDES]...`` running ``target``."""
     spec = StageSpec(name=name, config_name=config_name, target=target, help=help)
 
-    @app.command(name=name, help=help, epilog=_epilog(spec), context_settings={
-        "allow_extra_args": True, "ignore_unknown_options": True})
+    from himpc_cli.cli_help import stage_help_class
+
+    @app.command(name=name, help=help, epilog=_epilog(spec),
+                 cls=stage_help_class(name, config_name), context_settings={
+                     "allow_extra_args": True, "ignore_unknown_options": True})
     def command(
         ctx: typer.Context,
         overrides: Annotated[list[str] | None, typer.Argument(

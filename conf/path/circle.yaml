@@ -12,3 +12,10 @@ duration: 60.0         # T [s]
 start: on_path         # on_path (approach first) or home (start from θ = 0)
 start_angle: 0.0       # circle: angle of the first point from +x [rad]
 direction: 1           # +1 counter-clockwise about +z, -1 clockwise
+# keys of the other shapes (conf/path/polygon.yaml, lemniscate.yaml, waypoints.yaml);
+# unused by a circle and not part of its run id
+vertices: []           # polygon: corners [[x, y], ...] or [[x, y, z], ...] [m]
+side_timing: length    # polygon: time per side by its length, or equal
+file: null             # waypoints: CSV with columns t [s], x, y, z [file units]
+interpolation: cubic   # waypoints: cubic (zero end velocity), pchip or linear
+length_to_m: 1.0       # waypoints: file length unit to m [m/unit]

@@ -44,7 +44,8 @@ from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore, canonical_json
 
 KIND = "runs"
-ROLE_LABELS = {"circle": "Circle", "square": "Square", "circle10": "10 mm circle"}
+ROLE_LABELS = {"circle": "Circle", "square": "Square", "circle10": "10 mm circle",
+               "other": "Other path"}
 CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 FEEDBACK_LABELS = {"tip": "tip feedback"}
 MOSTLY_REJECTED = 0.5
@@ -179,14 +180,19 @@ class RunInfo:
         return canonical_json(self.path).decode()
 
     def path_label(self) -> str:
+        from himpc_cli.control.shapes import describe_path
+
         p = self.path
-        return (f"{p.get('shape', '?')} {float(p.get('size', 0.0)) * 1e3:g} mm, "
-                f"T = {float(p.get('duration', 0.0)):g} s, from {p.get('start', '?')}")
+        return (f"{describe_path(p)}, T = {float(p.get('duration', 0.0)):g} s, "
+                f"from {p.get('start', '?')}")
 
 
 def path_role(path: dict[str, Any]) -> str:
     """Which paper experiment a path stands for: ``square`` (Table II), ``circle10`` (a
-    circle started from home: the Fig. 4 test) or ``circle`` (Table II)."""
+    circle started from home: the Fig. 4 test), ``circle`` (Table II), or ``other`` for a
+    shape the paper has not (polygon, lemniscate, waypoints: a table of their own)."""
+    if path.get("shape", "circle") not in ("circle", "square"):
+        return "other"
     if path.get("shape") == "square":
         return "square"
     if path.get("shape") == "circle" and path.get("start") == "home":
@@ -283,11 +289,21 @@ def _parse_created(text: str) -> float:
         return 0.0
 
 
+def _comparable(config: Any) -> Any:
+    """``config`` with its ``path`` reduced to the keys the shape uses, so a run stored
+    before the path group grew keys (polygon, waypoints) still matches its job config."""
+    if not isinstance(config, dict) or not isinstance(config.get("path"), dict):
+        return config
+    from himpc_cli.control.shapes import normalise_path
+
+    return {**config, "path": normalise_path(config["path"])}
+
+
 def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
                         started: float | None = None) -> str | None:
     """The id of the run whose stored ``config.yaml`` equals ``config`` (resolved), see
     the module docstring for the choice among several."""
-    target = canonical_json(config)
+    target = canonical_json(_comparable(config))
     matches = []
     for m in store.list(KIND):
         if "error" in m:
@@ -297,7 +313,7 @@ def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
         except (OSError, yaml.YAMLError):
             continue
         try:
-            if canonical_json(stored) == target:
+            if canonical_json(_comparable(stored)) == target:
                 matches.append((_parse_created(str(m.get("created", ""))), str(m["id"])))
         except ValueError:
             continue

@@ -7,7 +7,9 @@ starts with ``<stage>_schema`` (the stage dataclass) so unknown keys and wrong t
 anywhere are rejected at composition time.
 
 ``paths.root`` defaults to ``${himpc_repo_root:}/data``; ``himpc_repo_root`` is an
-OmegaConf resolver returning the repository root (the directory holding ``conf/``).
+OmegaConf resolver returning the repository root (the directory holding ``conf/``);
+``himpc_conf_dir`` returns the config directory itself (``path.file`` of the shipped
+``conf/path/waypoints.yaml`` uses it).
 """
 
 from __future__ import annotations
@@ -38,8 +40,14 @@ def _repo_root() -> str:
     return str(REPO_ROOT)
 
 
+def _conf_dir() -> str:
+    return str(CONF_DIR)
+
+
 if not OmegaConf.has_resolver("himpc_repo_root"):
     OmegaConf.register_new_resolver("himpc_repo_root", _repo_root)
+if not OmegaConf.has_resolver("himpc_conf_dir"):  # files shipped beside the configs
+    OmegaConf.register_new_resolver("himpc_conf_dir", _conf_dir)
 
 
 @dataclass
@@ -150,7 +158,8 @@ class TrackStageConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     """The controller (group ``controller``: himpc, primary, pinv)."""
     path: PathConfig = field(default_factory=PathConfig)
-    """The reference path (group ``path``: circle, square, circle10)."""
+    """The reference path (group ``path``: circle, square, circle10, polygon, triangle,
+    lemniscate, waypoints, or your own yaml in ``conf/path/``)."""
     backend: DartBackendConfig = field(default_factory=DartBackendConfig)
     """The backend that executes the commands (group ``backend``)."""
     model: str = "latest"

@@ -375,9 +375,13 @@ def check_controller(controller: Any) -> None:
 
 
 def check_path(path: Any) -> None:
-    """Reference path: known shape and start, positive size and duration, 2-D centre."""
-    if path.shape not in ("circle", "square"):
-        _fail("path.shape", f"must be 'circle' or 'square', got {path.shape!r}")
+    """Reference path: known shape and start, positive size and duration, 2-D centre; a
+    polygon's vertices and side timing, a waypoint file's content and interpolation
+    (``control/shapes.py``)."""
+    from himpc_cli.control.shapes import SHAPES, make_curve
+
+    if path.shape not in SHAPES:
+        _fail("path.shape", f"must be one of {', '.join(SHAPES)}, got {path.shape!r}")
     length("path.center", path.center, 2, "x, y [m]")
     each(_finite, "path.center", path.center)
     positive("path.size", path.size)
@@ -388,6 +392,11 @@ def check_path(path: Any) -> None:
     _finite("path.start_angle", path.start_angle)
     if path.direction not in (1, -1):
         _fail("path.direction", f"must be 1 or -1, got {path.direction!r}")
+    if path.shape in ("polygon", "waypoints"):
+        try:
+            make_curve(path)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
 
 
 def check_track(cfg: Any) -> None:

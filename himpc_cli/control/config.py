@@ -210,15 +210,24 @@ class ObserverConfig:
 
 @dataclass
 class PathConfig:
-    """A reference tip path in the x-y plane at constant height (paper IV-A-2)."""
+    """A reference tip path (group ``path``; paper IV-A-2 for ``circle`` and ``square``).
+
+    Which fields a shape uses (the others are ignored and stay out of the run id,
+    ``path_identity`` in ``control/shapes.py``): ``circle``, ``square``, ``lemniscate``:
+    ``center``, ``size``, ``z``, ``start_angle``, ``direction``; ``polygon``:
+    ``vertices``, ``side_timing``, ``z``; ``waypoints``: ``file``, ``interpolation``,
+    ``length_to_m``; all: ``duration`` and ``start``."""
 
     shape: str = "circle"
-    """``circle`` (quintic time law on the angle) or ``square`` (quintic time law on each
-    side, starting at the first corner)."""
+    """``circle`` (quintic time law on the angle), ``square`` (quintic time law on each
+    side, starting at the first corner), ``polygon`` (``vertices``, quintic law per side),
+    ``lemniscate`` (figure-eight of Gerono, quintic law on the phase) or ``waypoints``
+    (a CSV ``file`` of times and positions, interpolated)."""
     center: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    """Centre of the shape in x-y [m]."""
+    """Centre of the shape in x-y [m] (circle, square, lemniscate)."""
     size: float = 0.015
-    """Radius of the circle or side of the square [m]."""
+    """Radius of the circle, side of the square, or half-length a of the lemniscate along
+    x (it spans ±a in x and ±a/2 in y) [m]."""
     z: float = 0.045
     """Height of the path plane [m]."""
     duration: float = 60.0
@@ -227,9 +236,28 @@ class PathConfig:
     """``on_path``: the robot starts at the first reference point (approximate-model IK);
     ``home``: it starts at the straight home configuration θ = 0."""
     start_angle: float = 0.0
-    """Circle: angle of the first point about the centre [rad], from +x towards +y."""
+    """Circle: angle of the first point about the centre [rad], from +x towards +y;
+    lemniscate: the phase φ₀ of the first point (0: the crossing at the centre, π/2: the
+    tip of the +x lobe) [rad]."""
     direction: int = 1
-    """+1 counter-clockwise about +z, −1 clockwise."""
+    """+1 counter-clockwise about +z, −1 clockwise (circle, square; lemniscate: the sense
+    of the phase)."""
+    vertices: list[list[float]] = field(default_factory=list)
+    """Polygon: the corners in visiting order, each ``[x, y]`` (at height ``z``) or
+    ``[x, y, z]`` [m]; the path runs through them and back to the first (at least 3)."""
+    side_timing: str = "length"
+    """Polygon: the time each side takes, ``length`` (T times its share of the perimeter,
+    an even average speed) or ``equal`` (T / number of sides)."""
+    file: str | None = None
+    """Waypoints: the CSV file (a relative path is relative to the working directory).
+    A header and the columns ``t`` [s], ``x``, ``y``, ``z`` (file units, see
+    ``length_to_m``); times strictly increasing, mapped linearly onto [0, ``duration``]."""
+    interpolation: str = "cubic"
+    """Waypoints: ``cubic`` (cubic spline with zero velocity at both ends, C² inside),
+    ``pchip`` (monotone piecewise cubic Hermite: no overshoot between waypoints, C¹) or
+    ``linear`` (straight segments, a velocity jump at every waypoint)."""
+    length_to_m: float = 1.0
+    """Waypoints: factor from the file's position unit to m (0.001 for mm) [m/unit]."""
 
 
 PATH_PRESETS: dict[str, PathConfig] = {

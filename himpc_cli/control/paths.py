@@ -29,6 +29,7 @@ Shapes
     Square of side a: the corners (c + a/2 (±1, ±1)) in counter-clockwise order (or
     clockwise for ``direction = −1``) from (+, +); each side takes T/4 with the same quintic
     law from corner to corner. P_d(0) is the first corner.
+    Polygon, lemniscate (figure-eight) and waypoints: ``control/shapes.py``.
 """
 
 from __future__ import annotations
@@ -38,20 +39,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from himpc_cli.control.config import PATH_PRESETS, PathConfig
+from himpc_cli.control.shapes import SHAPES, Curve, make_curve, quintic
 
-
-def quintic(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Quintic time law q(u) and dq/du on u ∈ [0, 1] (clipped outside)."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10.0 - 15.0 * u + 6.0 * u**2), 30.0 * u**2 * (1.0 - u) ** 2
+__all__ = ["PathProgress", "ReferencePath", "approach_commands", "make_path", "quintic"]
 
 
 class ReferencePath:
     """P_d(τ) [m] and its derivative dP_d/dτ [m/s] of one configured path."""
 
     def __init__(self, cfg: PathConfig) -> None:
-        if cfg.shape not in ("circle", "square"):
-            raise ValueError(f"path.shape must be 'circle' or 'square', got {cfg.shape!r}")
+        if cfg.shape not in SHAPES:
+            raise ValueError(f"path.shape must be one of {', '.join(SHAPES)}, "
+                             f"got {cfg.shape!r}")
         if not (cfg.size > 0.0 and cfg.duration > 0.0):
             raise ValueError("path.size and path.duration must be > 0")
         if len(cfg.center) != 2:
@@ -69,6 +68,14 @@ class ReferencePath:
             order = [order[0], *order[:0:-1]]
         self.corners = np.array([[self.center[0] + half * a, self.center[1] + half * b,
                                   self.center[2]] for a, b in [*order, order[0]]])
+        self.curve: Curve | None = None if cfg.shape in ("circle", "square") else \
+            make_curve(cfg)
+
+    @property
+    def key_times(self) -> np.ndarray:
+        """Path times of the corners or waypoints of a polygon / waypoints path, which the
+        workspace check includes (empty for the circle and the square) [s]."""
+        return np.zeros(0) if self.curve is None else np.asarray(self.curve.key_times)
 
     def position(self, tau: float | np.ndarray) -> np.ndarray:
         """P_d(τ) [m], shape (3,) for a scalar τ [s], (M, 3) for an array."""
@@ -82,7 +89,9 @@ class ReferencePath:
         scalar = np.ndim(tau) == 0
         t = np.clip(np.atleast_1d(np.asarray(tau, dtype=float)), 0.0, self.duration)
         inside = (np.atleast_1d(tau) > 0.0) & (np.atleast_1d(tau) < self.duration)
-        if self.cfg.shape == "circle":
+        if self.curve is not None:
+            pos, vel = self.curve.evaluate(t)
+        elif self.cfg.shape == "circle":
             q, dq = quintic(t / self.duration)
             phi = self.cfg.start_angle + self.cfg.direction * 2.0 * np.pi * q
             dphi = self.cfg.direction * 2.0 * np.pi * dq / self.duration

@@ -8,6 +8,7 @@ writes the immutable artifact ``<paths.root>/comparisons/cmp-<id>/`` (id from th
 evaluation ids) with:
 
 * ``table_I_kinematic``, ``table_I_dynamic``, ``table_II_a``, ``table_II_b``,
+  ``other_paths`` (runs on a polygon, lemniscate or waypoints path, never in Table II),
   ``solver_status``, ``fig4_uncertainty``, ``table_V``, ``trends`` — each ``.csv`` (ours
   and ``*_paper`` columns), ``.md`` and ``.tex`` (cells ``ours (paper)``), and printed;
 * ``fig3_paths.png``, ``fig4_uncertainty.png``, ``fig7_errors_<path>.png``;
@@ -38,6 +39,7 @@ from himpc_cli.comparison.gather import (
     gather_latest,
     gather_sweep,
 )
+from himpc_cli.comparison.other import other_paths_table
 from himpc_cli.comparison.report import report_markdown
 from himpc_cli.comparison.tables import (
     PairedTable,
@@ -101,6 +103,9 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     ii = table_ii(runs)
     if ii is not None:
         tables += [("table_II_a", ii[0]), ("table_II_b", ii[1])]
+    other = other_paths_table(runs)  # polygon, lemniscate, waypoints: not Table II
+    if other is not None:
+        tables.append(("other_paths", other))
     for stem, table in (("solver_status", solver_table(runs)),
                         ("fig4_uncertainty", fig4_table(runs)), ("table_V", table_v(runs)),
                         ("trends", trends_table(runs))):

@@ -52,6 +52,7 @@ from rich.console import Console
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.control import make_path
 from himpc_cli.control.config import PathConfig
+from himpc_cli.control.shapes import describe_path, normalise_path, path_identity
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
 from himpc_cli.store import ArtifactStore, content_id
@@ -137,7 +138,7 @@ def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: Dict
     paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"])
     a, b, wide = table_ii(metrics, path_cfg.shape, paper)
     kind = metrics["controller"]
-    title = (f"{CONTROL_LABELS[kind]}, {path_cfg.shape} {path_cfg.size * 1e3:g} mm, "
+    title = (f"{CONTROL_LABELS[kind]}, {describe_path(vars(path_cfg))}, "
              f"T = {path_cfg.duration:g} s")
     return {
         "log.mcap": run_log_mcap(record, metadata),
@@ -166,8 +167,12 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     settings: TrackSettings = OmegaConf.to_object(cfg.run)
     lineage = lineage_of(model)
     plain = OmegaConf.to_container(cfg, resolve=True)
+    try:
+        path_id = path_identity(path_cfg, plain["path"])
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     identity = {"model": model.model_id, "controller": controller_cfg.effective(
-        plain["controller"]), "path": plain["path"], "backend": plain["backend"],
+        plain["controller"]), "path": path_id, "backend": plain["backend"],
         "run": plain["run"], "seed": int(cfg.seed)}
     posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
     if posterior is not None:  # only when set, so runs of the default keep their ids
@@ -213,7 +218,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
         "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
         "controller": controller_cfg.kind, "feedback": controller_cfg.feedback,
-        "path": plain["path"],
+        "path": normalise_path(plain["path"]),
         "posterior": model.groups["kinematic"].bnn.resolve_posterior(posterior),
         "dynamic_posterior": model.groups["dynamic"].bnn.resolve_posterior(
             posterior if dynamic_posterior is None else dynamic_posterior),

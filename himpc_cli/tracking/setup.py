@@ -125,12 +125,14 @@ def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
 
 
 def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.ndarray:
-    """Approximate-model IK of P_d(τ) every ``step`` s of path time (and at τ = T), from
-    home; returns θ at τ = 0 (n,) [rad]. ``UserError`` naming the first unreachable
+    """Approximate-model IK of P_d(τ) every ``step`` s of path time (and at τ = T and the
+    path's ``key_times``: corners, waypoints), from home; returns θ at τ = 0 (n,) [rad]. ``UserError`` naming the first unreachable
     point: the run would only hold the robot back (s → 0) or leave the workspace.
 
     ``step = 0`` checks only the first point (needed for the approach)."""
     times = [0.0] if step <= 0.0 else [*np.arange(0.0, path.duration, step), path.duration]
+    if step > 0.0 and path.key_times.size:  # corners and waypoints of a polygon/waypoints path
+        times = sorted({*times, *path.key_times.tolist()})
     targets = path.position(np.asarray(times))
     ik = PostureIK(robot.approx, robot.position_bounds, active_motors=robot.cfg.active_motors)
     theta = np.zeros(robot.n_motors)
