@@ -1,14 +1,14 @@
 """The ``himpc`` command line: one small function per stage, no logic.
 
 Stage commands take Hydra overrides as trailing arguments (see ``hydra_bridge``); the
-store commands (``datasets``, ``show``) read the artifact store under ``paths.root``.
+store commands (``datasets``, ``models``, ``evaluations``, ``runs``, ``comparisons``,
+``show``; views in ``views.py``) read the artifact store under ``paths.root``.
 """
 
 from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -85,119 +85,87 @@ def _fail(exc: UserError) -> None:
     raise typer.Exit(EXIT_USER_ERROR)
 
 
-def _print_listing(kind: str, root: Path | None, columns: tuple[str, ...],
-                   row: Callable[[dict[str, Any]], list[str]]) -> None:
-    """A rich table of every stored artifact of ``kind``, one ``row(manifest)`` each."""
-    from rich.console import Console
-    from rich.table import Table
+JsonOption = Annotated[bool, typer.Option(
+    "--json", help="Print the rows as JSON (complete, for scripts).")]
 
-    store = _store(root)
+
+def _listing(folder: str, root: Path | None, as_json: bool) -> None:
+    from himpc_cli.views import print_listing
+
     try:
-        manifests = store.list(kind)
+        print_listing(_store(root), folder, as_json)
     except UserError as exc:
         _fail(exc)
-    console = Console()
-    if not manifests:
-        console.print(f"no {kind} in {store.kind_dir(kind)}")
-        return
-    table = Table(title=f"{kind} in {store.kind_dir(kind)}")
-    for column in columns:
-        table.add_column(column, justify="right" if column == "n_samples" else "left",
-                         no_wrap=column in ("id", "created"))
-    for manifest in manifests:
-        if "error" in manifest:
-            table.add_row(manifest["id"], *[""] * (len(columns) - 2), manifest["error"])
-        else:
-            table.add_row(*row(manifest))
-    console.print(table)
 
 
 @app.command("datasets")
-def datasets(root: RootOption = None) -> None:
+def datasets(root: RootOption = None, as_json: JsonOption = False) -> None:
     """List the stored datasets, oldest first."""
-    from himpc_cli.store.datasets import KIND, summarize
-
-    _print_listing(KIND, root, ("id", "created", "n_samples", "robot", "source", "config"),
-                   lambda manifest: list(summarize(manifest).values()))
-
-
-def _model_row(manifest: dict[str, Any]) -> list[str]:
-    shapes = [f"{name} {g['bnn']['spec']['n_networks']}x{g['bnn']['spec']['n_inputs']}"
-              f"→{'-'.join(map(str, g['bnn']['spec']['hidden']))}→1"
-              for name, g in manifest.get("groups", {}).items()]
-    seconds = manifest.get("training_seconds", {})
-    return [manifest["id"], manifest.get("created", ""),
-            manifest.get("lineage", {}).get("dataset", ""),
-            manifest.get("robot", {}).get("name", ""), ", ".join(shapes),
-            f"{sum(seconds.values()):.1f} s"]
+    _listing("datasets", root, as_json)
 
 
 @app.command("models")
-def models(root: RootOption = None) -> None:
+def models(root: RootOption = None, as_json: JsonOption = False) -> None:
     """List the stored models (trained BNN groups), oldest first."""
-    from himpc_cli.models.artifact import KIND
-
-    _print_listing(KIND, root, ("id", "created", "dataset", "robot", "groups", "training"),
-                   _model_row)
+    _listing("models", root, as_json)
 
 
-def _column_groups(columns: list[str]) -> str:
-    from himpc_cli.store.mcap_io import layout_for
+@app.command("evaluations")
+def evaluations(root: RootOption = None, as_json: JsonOption = False) -> None:
+    """List the stored model evaluations (Table I), oldest first."""
+    _listing("evaluations", root, as_json)
 
-    layout = layout_for(columns)
-    parts = [f"{b}_{{0..{len(c) - 1}}}" for b, c in layout.vectors.items()]
-    parts += [f"{b}_{{x,y,z}}" for b in layout.points]
-    return ", ".join(layout.scalars + parts)
+
+@app.command("runs")
+def runs(root: RootOption = None, as_json: JsonOption = False) -> None:
+    """List the stored track runs (controller, path, outcome, mean error), oldest first."""
+    _listing("runs", root, as_json)
+
+
+@app.command("comparisons")
+def comparisons(root: RootOption = None, as_json: JsonOption = False) -> None:
+    """List the stored comparisons (their runs), oldest first."""
+    _listing("comparisons", root, as_json)
 
 
 @app.command("show")
 def show(
-    ref: Annotated[str, typer.Argument(help="Dataset id, unique id prefix, or 'latest'.")],
+    ref: Annotated[str, typer.Argument(
+        help="Artifact id (ds-, md-, ev-, run-, cmp-), unique id prefix, or 'latest' (the "
+             "newest artifact; with --kind the newest of that kind).")],
+    kind: Annotated[str | None, typer.Option(
+        "--kind", "-k", help="dataset, model, evaluation, run or comparison.",
+        show_default=False)] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the manifest as JSON.")] = False,
     root: RootOption = None,
 ) -> None:
-    """Show a stored dataset's manifest (files are verified against their checksums)."""
-    from himpc_cli.store.datasets import KIND
+    """Show a stored artifact's manifest summary, any kind (files are verified against
+    their checksums)."""
+    from himpc_cli.views import resolve_any, show_lines
 
     store = _store(root)
     try:
-        manifest = store.verify(KIND, store.resolve(KIND, ref))
+        folder, artifact = resolve_any(store, ref, kind)
+        manifest = store.verify(folder, artifact)
     except UserError as exc:
         _fail(exc)
     if as_json:
         print(json.dumps(manifest, indent=2))
         return
     from rich.console import Console
+    from rich.text import Text
 
     console = Console()
-    robot = manifest.get("robot") or {}
-    noise = manifest.get("noise") or {}
-    config = manifest.get("config") or {}
-    lines = [
-        ("id", manifest.get("id")),
-        ("created", manifest.get("created")),
-        ("path", store.path(KIND, manifest["id"])),
-        ("source", manifest.get("source")),
-        ("robot", f"{robot.get('name', '?')} ({robot.get('n_motors', '?')} motors: "
-                  f"{', '.join(robot.get('motor_names', []))})"),
-        ("noise", ", ".join(f"{k}={v:g}" for k, v in noise.items()
-                            if isinstance(v, int | float)) or "-"),
-        ("seed", manifest.get("seed", config.get("seed"))),
-        ("samples", manifest.get("n_samples")),
-        ("split", ", ".join(f"{k} {v}" for k, v in (manifest.get("split") or {}).items())),
-        ("columns", _column_groups(manifest.get("columns") or [])),
-        ("lineage", json.dumps(manifest.get("lineage", {}))),
-    ]
-    if "approx_model_error" in manifest:
-        err = manifest["approx_model_error"]
-        lines.append(("model error", f"mean {err.get('mean_mm', float('nan')):.3f} mm, "
-                                     f"max {err.get('max_mm', float('nan')):.3f} mm"))
+    if not console.is_terminal:  # piped: long lines are not cut
+        console = Console(width=10_000)
+    lines = show_lines(store, folder, manifest)
+    width = max(len(key) for key, _ in [*lines, ("files", "")])
     for key, value in lines:
-        console.print(f"[bold]{key:>12}[/]  {value}", highlight=False)
-    console.print(f"[bold]{'files':>12}[/]  (verified)", highlight=False)
+        console.print(Text.assemble((f"{key:>{width}}", "bold"), f"  {value}"))
+    console.print(Text.assemble((f"{'files':>{width}}", "bold"), "  (verified)"))
     for name, entry in manifest["files"].items():
-        console.print(f"{'':>14}{name}  {entry['bytes']:>10,d} B  sha256 {entry['sha256'][:16]}…",
-                      highlight=False)
+        console.print(Text(f"{'':>{width + 2}}{name}  {entry['bytes']:>10,d} B  sha256 "
+                           f"{entry['sha256'][:16]}…"))
 
 
 def main() -> None:

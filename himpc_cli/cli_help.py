@@ -67,7 +67,6 @@ def print_stage_reference(name: str, config_name: str) -> None:
     """Print the examples and the config key table of one stage (stdout)."""
     from rich.console import Console
     from rich.table import Table
-
     from rich.text import Text
 
     from himpc_cli.config.docs import config_keys, first_sentence, plain

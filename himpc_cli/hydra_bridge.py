@@ -200,19 +200,37 @@ def split_hydra(cfg: DictConfig) -> tuple[DictConfig, DictConfig | None]:
     return job, hydra_node
 
 
-def check_job_config(job: DictConfig) -> None:
+def missing_keys(node: Any, prefix: str = "") -> list[str]:
+    """Dotted keys of ``node`` (recursively) still ``???`` (mandatory, not set)."""
+    if not isinstance(node, DictConfig):
+        return []
+    out = []
+    for key in node.keys():
+        if OmegaConf.is_missing(node, key):
+            out.append(f"{prefix}{key}")
+        else:
+            out.extend(missing_keys(node._get_node(key), f"{prefix}{key}."))
+    return out
+
+
+def check_job_config(job: DictConfig, allow_missing: bool = False) -> list[str]:
     """Resolve ``job``, reject keys outside the schema, run the semantic validator.
-    Raises ``UserError``."""
+    Raises ``UserError``. With ``allow_missing`` (``--cfg``) unset mandatory keys are
+    returned instead of failing, and the semantic checks (which need them) are skipped;
+    otherwise returns []."""
     from himpc_cli.config.validate import validate_config
 
+    missing = missing_keys(job) if allow_missing else []
     try:
-        OmegaConf.to_container(job, resolve=True, throw_on_missing=True)
+        OmegaConf.to_container(job, resolve=True, throw_on_missing=not missing)
         extra = _extra_keys(job)
         if extra:
             raise UserError(f"{extra[0]}: unknown key (not in the config schema)")
-        validate_config(OmegaConf.to_object(job))
+        if not missing:
+            validate_config(OmegaConf.to_object(job))
     except OmegaConfBaseException as exc:
         raise UserError(describe_config_error(exc)) from None
+    return missing
 
 
 def compose_config(config_name: str, overrides: Sequence[str],
@@ -233,11 +251,12 @@ def compose_config(config_name: str, overrides: Sequence[str],
 
 
 def validate_stage(spec: StageSpec, overrides: Sequence[str],
-                   multirun: bool) -> tuple[DictConfig, int]:
+                   multirun: bool, allow_missing: bool = False) -> tuple[DictConfig, int]:
     """Compose and check the config of (every validated combination of) a stage call.
 
     Returns the first combination's full config (hydra node included) and the number
-    of jobs a basic sweep would run (1 for a single run).
+    of jobs a basic sweep would run (1 for a single run). ``allow_missing`` (``--cfg``):
+    unset mandatory keys are no error (a note on stderr names them).
     """
     combos = sweep_combinations(overrides) if multirun else [list(overrides)]
     first: DictConfig | None = None
@@ -245,7 +264,10 @@ def validate_stage(spec: StageSpec, overrides: Sequence[str],
         cfg = compose_config(spec.config_name, combo)
         job, _ = split_hydra(cfg)
         try:
-            check_job_config(job)
+            missing = check_job_config(job, allow_missing)
+            if missing and first is None:
+                print(f"note: required before running: {', '.join(missing)} (???); the "
+                      "value checks that need them were skipped", file=sys.stderr)
         except UserError as exc:
             if multirun and len(combos) > 1:
                 raise UserError(f"[{' '.join(combo)}] {exc}") from None
@@ -348,7 +370,8 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
               resolve: bool = False, multirun: bool = False) -> int:
     """Validate, then print (``cfg_part``) or run a stage; returns the exit code."""
     try:
-        cfg, n_jobs = validate_stage(spec, overrides, multirun)
+        cfg, n_jobs = validate_stage(spec, overrides, multirun,
+                                     allow_missing=cfg_part is not None)
         if cfg_part is not None:
             if multirun and n_jobs > 1:
                 print(f"# multirun of {n_jobs} jobs; the config of job 0:")

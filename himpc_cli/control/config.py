@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -242,9 +243,11 @@ class PathConfig:
     direction: int = 1
     """+1 counter-clockwise about +z, −1 clockwise (circle, square; lemniscate: the sense
     of the phase)."""
-    vertices: list[list[float]] = field(default_factory=list)
+    vertices: list[Any] = field(default_factory=list)
     """Polygon: the corners in visiting order, each ``[x, y]`` (at height ``z``) or
-    ``[x, y, z]`` [m]; the path runs through them and back to the first (at least 3)."""
+    ``[x, y, z]`` [m]; the path runs through them and back to the first (at least 3).
+    Typed ``list[Any]`` as OmegaConf would not take an integer (``0``) in a nested float
+    list; ``control/shapes.py`` checks every entry."""
     side_timing: str = "length"
     """Polygon: the time each side takes, ``length`` (T times its share of the perimeter,
     an even average speed) or ``equal`` (T / number of sides)."""

@@ -235,6 +235,8 @@ def path_identity(cfg: PathConfig, as_dict: dict[str, Any]) -> dict[str, Any]:
     if keys is None:
         raise ValueError(f"path.shape: must be one of {', '.join(SHAPES)}, got {cfg.shape!r}")
     out = {k: as_dict[k] for k in keys if k in as_dict}
+    if cfg.shape == "polygon":  # 0 and 0.0 are the same corner
+        out["vertices"] = polygon_vertices(cfg).tolist()
     if cfg.shape == "waypoints":
         out["file_sha256"] = hashlib.sha256(waypoint_file(cfg).read_bytes()).hexdigest()
     return out

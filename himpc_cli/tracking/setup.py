@@ -126,8 +126,9 @@ def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
 
 def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.ndarray:
     """Approximate-model IK of P_d(τ) every ``step`` s of path time (and at τ = T and the
-    path's ``key_times``: corners, waypoints), from home; returns θ at τ = 0 (n,) [rad]. ``UserError`` naming the first unreachable
-    point: the run would only hold the robot back (s → 0) or leave the workspace.
+    path's ``key_times``: corners, waypoints), from home; returns θ at τ = 0 (n,) [rad].
+    ``UserError`` naming the first unreachable point: the run would only hold the robot
+    back (s → 0) or leave the workspace.
 
     ``step = 0`` checks only the first point (needed for the approach)."""
     times = [0.0] if step <= 0.0 else [*np.arange(0.0, path.duration, step), path.duration]
