@@ -426,7 +426,8 @@ def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
         ctx: typer.Context,
         overrides: Annotated[list[str] | None, typer.Argument(
             metavar="[OVERRIDES]...", show_default=False,
-            help="Hydra overrides, e.g. collection.n_samples=2000 seed=3")] = None,
+            help="Hydra overrides key=value or group=option, e.g. seed=3 (the config "
+                 "keys and examples are listed below)")] = None,
         cfg: Annotated[CfgPart | None, typer.Option(
             "--cfg", "-c", show_default=False,
             help="Print the composed config (job, hydra or all) and exit.")] = None,

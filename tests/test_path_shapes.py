@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import assert_user_error, himpc
 from omegaconf import OmegaConf
+from test_comparison_tables import make_run
 
 from himpc_cli.comparison.gather import _comparable, path_role
 from himpc_cli.comparison.other import other_paths_table
@@ -19,10 +21,7 @@ from himpc_cli.comparison.tables import table_ii
 from himpc_cli.control import PATH_PRESETS, PathConfig, make_path
 from himpc_cli.control.shapes import normalise_path, path_identity
 from himpc_cli.errors import UserError
-from himpc_cli.hydra_bridge import compose_config, split_hydra, validate_stage
-from himpc_cli.hydra_bridge import StageSpec
-from cli_helpers import assert_user_error, himpc
-from test_comparison_tables import make_run
+from himpc_cli.hydra_bridge import StageSpec, compose_config, split_hydra, validate_stage
 
 TRACK = StageSpec("track", "track", "himpc_cli.stages.track:run_track")
 PAPER_KEYS = ("shape", "center", "size", "z", "duration", "start", "start_angle", "direction")
