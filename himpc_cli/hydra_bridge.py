@@ -239,19 +239,37 @@ def split_hydra(cfg: DictConfig) -> tuple[DictConfig, DictConfig | None]:
     return job, hydra_node
 
 
-def check_job_config(job: DictConfig) -> None:
+def missing_keys(node: Any, prefix: str = "") -> list[str]:
+    """Dotted keys of ``node`` (recursively) still ``???`` (mandatory, not set)."""
+    if not isinstance(node, DictConfig):
+        return []
+    out = []
+    for key in node.keys():
+        if OmegaConf.is_missing(node, key):
+            out.append(f"{prefix}{key}")
+        else:
+            out.extend(missing_keys(node._get_node(key), f"{prefix}{key}."))
+    return out
+
+
+def check_job_config(job: DictConfig, allow_missing: bool = False) -> list[str]:
     """Resolve ``job``, reject keys outside the schema, run the semantic validator.
-    Raises ``UserError``."""
+    Raises ``UserError``. With ``allow_missing`` (``--cfg``) unset mandatory keys are
+    returned instead of failing, and the semantic checks (which need them) are skipped;
+    otherwise returns []."""
     from himpc_cli.config.validate import validate_config
 
+    missing = missing_keys(job) if allow_missing else []
     try:
-        OmegaConf.to_container(job, resolve=True, throw_on_missing=True)
+        OmegaConf.to_container(job, resolve=True, throw_on_missing=not missing)
         extra = _extra_keys(job)
         if extra:
             raise UserError(f"{extra[0]}: unknown key (not in the config schema)")
-        validate_config(OmegaConf.to_object(job))
+        if not missing:
+            validate_config(OmegaConf.to_object(job))
     except OmegaConfBaseException as exc:
         raise UserError(describe_config_error(exc)) from None
+    return missing
 
 
 def compose_config(config_name: str, overrides: Sequence[str],
@@ -272,11 +290,12 @@ def compose_config(config_name: str, overrides: Sequence[str],
 
 
 def validate_stage(spec: StageSpec, overrides: Sequence[str],
-                   multirun: bool) -> tuple[DictConfig, int]:
+                   multirun: bool, allow_missing: bool = False) -> tuple[DictConfig, int]:
     """Compose and check the config of (every validated combination of) a stage call.
 
     Returns the first combination's full config (hydra node included) and the number
-    of jobs a basic sweep would run (1 for a single run).
+    of jobs a basic sweep would run (1 for a single run). ``allow_missing`` (``--cfg``):
+    unset mandatory keys are no error (a note on stderr names them).
     """
     combos = sweep_combinations(overrides) if multirun else [list(overrides)]
     first: DictConfig | None = None
@@ -284,7 +303,10 @@ def validate_stage(spec: StageSpec, overrides: Sequence[str],
         cfg = compose_config(spec.config_name, combo)
         job, _ = split_hydra(cfg)
         try:
-            check_job_config(job)
+            missing = check_job_config(job, allow_missing)
+            if missing and first is None:
+                print(f"note: required before running: {', '.join(missing)} (???); the "
+                      "value checks that need them were skipped", file=sys.stderr)
         except UserError as exc:
             if multirun and len(combos) > 1:
                 raise UserError(f"[{' '.join(combo)}] {exc}") from None
@@ -461,7 +483,8 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
     """Validate, then print (``cfg_part``) or run a stage; returns the exit code."""
     try:
         with sigterm_as_interrupt():
-            cfg, n_jobs = validate_stage(spec, overrides, multirun)
+            cfg, n_jobs = validate_stage(spec, overrides, multirun,
+                                         allow_missing=cfg_part is not None)
             if cfg_part is not None:
                 if multirun and n_jobs > 1:
                     print(f"# multirun of {n_jobs} jobs; the config of job 0:")
@@ -505,10 +528,9 @@ def config_groups() -> dict[str, list[str]]:
 
 def _epilog(spec: StageSpec) -> str:
     groups = "; ".join(f"{g}: {', '.join(o)}" for g, o in config_groups().items())
-    return (f"Overrides: key=value (collection.n_samples=2000 seed=3), group=option "
-            f"(robot=micro_iges_real), +key=value to add, ~key to delete; with -m, "
-            f"comma lists sweep (seed=0,1,2). Primary config: conf/{spec.config_name}.yaml. "
-            f"Config groups: {groups}.")
+    return (f"Overrides: key=value (the config keys below), group=option, +key=value to "
+            f"add, ~key to delete; with -m, comma lists sweep (seed=0,1,2). Primary "
+            f"config: conf/{spec.config_name}.yaml. Config groups: {groups}.")
 
 
 def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
@@ -516,13 +538,17 @@ def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
     """Add ``himpc <name> [--cfg ...] [-m] [OVERRIDES]...`` running ``target``."""
     spec = StageSpec(name=name, config_name=config_name, target=target, help=help)
 
-    @app.command(name=name, help=help, epilog=_epilog(spec), context_settings={
-        "allow_extra_args": True, "ignore_unknown_options": True})
+    from himpc_cli.cli_help import stage_help_class
+
+    @app.command(name=name, help=help, epilog=_epilog(spec),
+                 cls=stage_help_class(name, config_name), context_settings={
+                     "allow_extra_args": True, "ignore_unknown_options": True})
     def command(
         ctx: typer.Context,
         overrides: Annotated[list[str] | None, typer.Argument(
             metavar="[OVERRIDES]...", show_default=False,
-            help="Hydra overrides, e.g. collection.n_samples=2000 seed=3")] = None,
+            help="Hydra overrides key=value or group=option, e.g. seed=3 (the config "
+                 "keys and examples are listed below)")] = None,
         cfg: Annotated[CfgPart | None, typer.Option(
             "--cfg", "-c", show_default=False,
             help="Print the composed config (job, hydra or all) and exit.")] = None,
