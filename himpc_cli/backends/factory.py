@@ -15,4 +15,12 @@ def make_backend(cfg: DartBackendConfig, robot: RobotModel, noise: NoiseConfig,
         from himpc_cli.backends.dart import DartBackend  # dartpy loads only when used
 
         return DartBackend(robot, cfg, noise, seed)
-    raise UserError(f"backend.kind: unknown backend '{cfg.kind}' (available: dart)")
+    if cfg.kind == "hardware":
+        from himpc_cli.hardware.backend import HardwareBackend  # canopen loads only when used
+        from himpc_cli.hardware.config import HardwareBackendConfig
+
+        if not isinstance(cfg, HardwareBackendConfig):
+            raise UserError("backend.kind: 'hardware' needs the hardware backend's settings: "
+                            "select them with backend=hardware")
+        return HardwareBackend(robot, cfg, noise, seed)
+    raise UserError(f"backend.kind: unknown backend '{cfg.kind}' (available: dart, hardware)")

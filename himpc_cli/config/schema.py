@@ -23,6 +23,7 @@ from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.control.config import PathConfig
+from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
@@ -250,6 +251,7 @@ GROUP_SCHEMAS: dict[str, type] = {
 
 EXTRA_GROUP_SCHEMAS: dict[tuple[str, str], type] = {
     ("collection", "cover_schema"): CoverCollectionConfig,
+    ("backend", "hardware_schema"): HardwareBackendConfig,
 }
 """Further schemas of a group, (group, name) -> dataclass: a subclass of the group's
 schema, so the stage schema's field still accepts it (``collection=cover``)."""

@@ -1,0 +1,48 @@
+# The real robot: CiA 402 drives over CANopen and an EM tracker (HardwareBackendConfig,
+# himpc_cli/hardware/config.py). The DART fields below describe the emulated robot when
+# emulate=true. See README "Hardware backend".
+defaults:
+  - hardware_schema
+  - _self_
+
+kind: hardware
+time_step: 0.001                 # emulator: internal forward-dynamics step [s]
+servo_stiffness: [50000.0, 50000.0, 50000.0, 50000.0, 50000.0, 50000.0, 50000.0]  # emulator [N·m/rad]
+servo_damping: [300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 300.0]        # emulator [N·m·s/rad]
+bus:
+  interface: virtual             # python-can interface: socketcan, pcan, kvaser, virtual, ...
+  channel: himpc                 # e.g. can0, PCAN_USBBUS1
+  bitrate: 1000000               # [bit/s]
+drives:
+  node_ids: []                   # one per active motor; empty: 1..n
+  mode: csp                      # csp (cyclic synchronous position) | pp (profile position)
+  counts_per_revolution: [65536.0]  # encoder counts per motor revolution (1 entry or n)
+  gear_ratio: [1.0]              # motor revolutions per revolution of θ (1 entry or n)
+  rated_torque: []               # 0x6076 [N·m] (1 entry or n); empty: the robot's torque bounds
+  heartbeat_period: 0.05         # written to 0x1017 [s]
+  heartbeat_timeout: 0.25        # older heartbeat: drive silent [s]
+  pdo_timeout: 0.1               # wait for the TPDOs after a SYNC [s]
+  sdo_timeout: 0.3               # [s]
+  bringup_timeout: 2.0           # [s]
+tracker:
+  kind: emulated                 # emulated | ndi
+  port: ""                       # NDI serial port, e.g. /dev/ttyUSB0; empty: probe
+  reference_port: 0              # NDI tool index of the reference sensor
+  tip_port: 1                    # NDI tool index of the tip sensor
+  base_from_reference: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+  node_id: 100                   # emulated tracker's CANopen node id
+  volume_min: [-0.25, -0.25, -0.25]  # emulated tracking volume [m]
+  volume_max: [0.25, 0.25, 0.25]
+  quality_limit: 0.001           # NDI: RMS error beyond it = out of volume [m]
+emulate: false                   # start the emulator in-process on the bus
+realtime: null                   # null: real time unless emulate
+home_speed: 0.2                  # reset: fraction of the velocity bounds [-]
+faults:                          # emulator fault injection (emulated time [s]; null = never)
+  silent_motor: null
+  silent_at: null
+  emcy_motor: null
+  emcy_at: null
+  emcy_code: 8976                # 0x2310 continuous over-current
+  tracker_dropout_at: null
+  tracker_out_of_volume_at: null
+log_dir: null                    # session logs; null: the Hydra run directory

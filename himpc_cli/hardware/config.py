@@ -1,0 +1,145 @@
+"""Typed schema of ``backend=hardware``: CiA 402 drives over CANopen and an EM tracker.
+
+``HardwareBackendConfig`` extends ``DartBackendConfig`` so that it is accepted wherever a
+stage's ``backend`` field is (Hydra merges a subclass schema into the field) and so that,
+with ``emulate: true``, the inherited DART fields describe the emulated robot's physics.
+SI units throughout unless a field says otherwise (drive units are named per field).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from himpc_cli.backends.config import DartBackendConfig
+
+
+@dataclass
+class BusConfig:
+    """The CAN bus as python-can opens it (``can.Bus(interface=..., channel=..., bitrate=...)``)."""
+
+    interface: str = "virtual"
+    """python-can interface: ``socketcan``, ``pcan``, ``kvaser``, ``ixxat``, ``virtual``, ..."""
+    channel: str = "himpc"
+    """Channel of that interface, e.g. ``can0`` (socketcan), ``PCAN_USBBUS1`` (pcan), ``0``
+    (kvaser); for ``virtual`` any name shared by host and emulator in one process."""
+    bitrate: int = 1000000
+    """Bit rate [bit/s] (ignored by interfaces that take it from the OS, e.g. socketcan)."""
+
+
+@dataclass
+class DrivesConfig:
+    """The CiA 402 drives, one per active motor of the robot, in motor order.
+
+    Per-motor lists take one entry per active motor, or a single entry for all of them.
+    Conversions: θ [rad] = 2π · counts / (counts_per_revolution · gear_ratio);
+    θ̇ [rad/s] the same from the velocity actual value 0x606C [counts/s];
+    τ [N·m] = gear_ratio · rated_torque · torque actual 0x6077 / 1000 (0x6077 is in
+    thousandths of the motor's rated torque, ideal gearhead)."""
+
+    node_ids: list[int] = field(default_factory=list)
+    """CANopen node id (1-127) of each motor's drive; empty: 1, 2, ..., n."""
+    mode: str = "csp"
+    """Position mode: ``csp`` (cyclic synchronous position, 0x6060 = 8: the target is
+    taken at every SYNC) or ``pp`` (profile position, 0x6060 = 1: a new set-point per
+    period, applied immediately, at the profile velocity = the motor's velocity bound)."""
+    counts_per_revolution: list[float] = field(default_factory=lambda: [65536.0])
+    """Encoder counts per revolution of the motor shaft [counts/rev]."""
+    gear_ratio: list[float] = field(default_factory=lambda: [1.0])
+    """Motor-shaft revolutions per revolution of θ (the gearhead between the encoder and the
+    capstan) [-]; 1 when θ is the encoder shaft's angle."""
+    rated_torque: list[float] = field(default_factory=list)
+    """Motor rated torque (object 0x6076, which the drive stores in mN·m) [N·m]; empty:
+    the robot's motor torque bounds (the emulator's choice; set it for a real drive)."""
+    heartbeat_period: float = 0.05
+    """Producer heartbeat time written to each drive's 0x1017 at bring-up [s]."""
+    heartbeat_timeout: float = 0.25
+    """A drive whose last heartbeat is older than this is silent: quick stop [s]."""
+    pdo_timeout: float = 0.1
+    """Longest wait for every drive's TPDOs after a SYNC before the drive counts as
+    silent [s]."""
+    sdo_timeout: float = 0.3
+    """SDO response timeout during bring-up [s]."""
+    bringup_timeout: float = 2.0
+    """Longest time for a drive to answer at all and to reach Operation Enabled [s]."""
+
+
+@dataclass
+class TrackerConfig:
+    """The electromagnetic tracker: tip sensor position in the reference sensor's frame."""
+
+    kind: str = "emulated"
+    """``emulated`` (the emulator's tracker node on the CAN bus) or ``ndi`` (an NDI
+    Aurora-type tracker through scikit-surgerynditracker)."""
+    port: str = ""
+    """Serial port of the NDI tracker, e.g. ``/dev/ttyUSB0`` or ``COM3``; empty: probe."""
+    reference_port: int = 0
+    """Index (0-based, in the order the NDI tracker reports its tools) of the reference
+    sensor on the shaft."""
+    tip_port: int = 1
+    """Index of the tip sensor, same order."""
+    base_from_reference: list[float] = field(default_factory=lambda: [
+        1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    """Homogeneous transform from the reference sensor's frame to the robot's base frame,
+    4×4 row-major (translation in m); identity: the reference sensor frame is the base."""
+    node_id: int = 100
+    """CANopen node id of the emulated tracker (``kind: emulated``)."""
+    volume_min: list[float] = field(default_factory=lambda: [-0.25, -0.25, -0.25])
+    """Emulated tracking volume, lower corner in the base frame [m]: a tip outside it is
+    reported as out of volume."""
+    volume_max: list[float] = field(default_factory=lambda: [0.25, 0.25, 0.25])
+    """Emulated tracking volume, upper corner [m]."""
+    quality_limit: float = 1.0e-3
+    """A frame whose reported RMS error exceeds this counts as out of volume [m]."""
+
+
+@dataclass
+class FaultsConfig:
+    """Faults the emulator injects (tests, drills); each at an emulated time since the
+    emulator started [s], ``null`` = never. Drive faults name a motor index (0-based)."""
+
+    silent_motor: int | None = None
+    """The drive of this motor falls silent: no heartbeat, PDO or SDO answer any more."""
+    silent_at: float | None = None
+    """When the drive falls silent [s]."""
+    emcy_motor: int | None = None
+    """The drive of this motor signals an EMCY and enters the FAULT state."""
+    emcy_at: float | None = None
+    """When the EMCY is sent [s]."""
+    emcy_code: int = 0x2310
+    """EMCY error code (CiA 301/402; 0x2310: continuous over-current)."""
+    tracker_dropout_at: float | None = None
+    """From then on the emulated tracker reports its frames as missing [s]."""
+    tracker_out_of_volume_at: float | None = None
+    """From then on the emulated tracker reports the tip as out of volume [s]."""
+
+
+@dataclass
+class HardwareBackendConfig(DartBackendConfig):
+    """The real robot: CiA 402 drives over CANopen (canopen on python-can) and an EM tracker.
+
+    With ``emulate: true`` the backend starts the emulator in-process on the same bus (the
+    drives as CANopen nodes backed by the DART model configured by the inherited fields,
+    and the tracker node), which is how this machine runs ``backend=hardware``."""
+
+    kind: str = "hardware"
+    """Backend selector; ``hardware`` is this backend."""
+    bus: BusConfig = field(default_factory=BusConfig)
+    """The CAN bus."""
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
+    """The drives, their node ids, timeouts and unit factors."""
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    """The EM tracker."""
+    emulate: bool = False
+    """Start the emulator in-process on ``bus`` (needed with the ``virtual`` interface,
+    whose bus exists only inside one process)."""
+    realtime: bool | None = None
+    """Pace the SYNCs at the control period in wall-clock time; ``null``: real time unless
+    ``emulate`` (the emulator runs one cycle per SYNC, as fast as the host sends them)."""
+    home_speed: float = 0.2
+    """Speed of the move back to θ = 0 in ``reset``, as a fraction of each velocity bound [-]."""
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
+    """Faults the in-process emulator injects (``emulate: true`` only)."""
+    log_dir: str | None = None
+    """Where each hardware session writes its MCAP log (commands, readings, events, the
+    fault that stopped it); ``null``: the Hydra run's output directory
+    (``<paths.root>/hydra/runs/<time>/``), outside Hydra the system temp directory."""
