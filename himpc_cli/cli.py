@@ -57,6 +57,11 @@ register_stage(app, "reproduce", "reproduce", "himpc_cli.stages.reproduce:run_re
                     "track (circle, square, 10 mm circle × MPC 1, Hi-MPC, pinv) → compare; "
                     "prints the report's path (experiment=paper|smoke).")
 
+register_stage(app, "emulate", "emulate", "himpc_cli.stages.emulate:run_emulate",
+               help="Play the robot's CiA 402 drives and EM tracker as CANopen nodes on "
+                    "backend.bus (the DART model behind them) until Ctrl-C, for "
+                    "backend=hardware in another process.")
+
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
                    "i.e. data/ at the repository root).", show_default=False)]

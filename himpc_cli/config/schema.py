@@ -23,8 +23,8 @@ from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.control.config import PathConfig
-from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
+from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
@@ -236,6 +236,26 @@ class ReproduceStageConfig:
     """Artifact store location (group ``paths``), passed on to every stage."""
 
 
+@dataclass
+class EmulateStageConfig:
+    """Config of ``himpc emulate``: the robot's CiA 402 drives and EM tracker as CANopen
+    nodes on ``backend.bus`` (``backend=hardware``), backed by the DART model."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    """The emulated robot (group ``robot``); one drive per active motor."""
+    backend: DartBackendConfig = field(default_factory=DartBackendConfig)
+    """The hardware settings it emulates (group ``backend``, ``hardware``): bus, node ids,
+    unit factors, faults, and the DART fields of the physics."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    """Measurement noise of the emulated sensors (group ``noise``)."""
+    duration: float | None = None
+    """Wall-clock time to run [s]; ``null``: until Ctrl-C."""
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    """Artifact store location (group ``paths``; Hydra's run record only)."""
+    seed: int = 0
+    """Seed of the emulated measurement noise [-]."""
+
+
 GROUP_SCHEMAS: dict[str, type] = {
     "robot": RobotConfig,
     "backend": DartBackendConfig,
@@ -264,6 +284,7 @@ STAGE_SCHEMAS: dict[str, type] = {
     "track": TrackStageConfig,
     "compare": CompareStageConfig,
     "reproduce": ReproduceStageConfig,
+    "emulate": EmulateStageConfig,
 }
 """Primary config name -> dataclass of the whole stage config."""
 
