@@ -43,7 +43,7 @@ from himpc_cli.backends.config import NoiseConfig
 from himpc_cli.errors import UserError
 from himpc_cli.hardware import od as odefs
 from himpc_cli.hardware.config import HardwareBackendConfig
-from himpc_cli.hardware.emulator import EmulatedRobot, interpolation_period
+from himpc_cli.hardware.emulator import NOTIFIER_CYCLE, EmulatedRobot, interpolation_period
 from himpc_cli.hardware.sessionlog import SessionLog
 from himpc_cli.hardware.tracker import CanTracker, NDITracker, Tracker, TrackerFrame
 from himpc_cli.hardware.units import DriveUnits, check_drives, node_ids
@@ -117,6 +117,9 @@ class HardwareBackend:
         self.log = SessionLog(log_dir, _session_stem())
         self._old_handlers: dict[int, Any] = {}
         self._monitor_stop = threading.Event()
+        self._wake = threading.Event()
+        self._pending: str | None = None
+        self.quick_stop_confirmed: float | None = None
         self._monitor: threading.Thread | None = None
         try:
             self._open(noise, seed)
@@ -136,6 +139,7 @@ class HardwareBackend:
         if self.cfg.emulate:
             self.emulator = EmulatedRobot(self.robot, self.cfg, noise, seed).start()
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE
         try:
             self.network.connect(interface=bus.interface, channel=bus.channel,
                                  bitrate=bus.bitrate)
@@ -167,7 +171,7 @@ class HardwareBackend:
         drives = self.cfg.drives
         node = BaseNode402(node_id, odefs.drive_dictionary(node_id))
         node.sdo.RESPONSE_TIMEOUT = drives.sdo_timeout
-        node.sdo.MAX_RETRIES = 0
+        node.sdo.MAX_RETRIES = 1  # one attempt: the bring-up loop retries until its deadline
         for attr in ("TIMEOUT_SWITCH_STATE_FINAL", "TIMEOUT_SWITCH_STATE_SINGLE",
                      "TIMEOUT_SWITCH_OP_MODE"):
             setattr(node, attr, drives.bringup_timeout)
@@ -246,9 +250,11 @@ class HardwareBackend:
         self._heartbeats[k] = time.monotonic()
 
     def _on_emcy(self, k: int, err: Any) -> None:
-        if err.code & 0xFF00:
-            self._trip(f"EMCY from {self._name(k)}: code 0x{err.code:04X} "
-                       f"({err.get_desc() or 'no description'})")
+        # bus thread: the monitor trips (the quick stop waits for replies on this thread)
+        if err.code & 0xFF00 and self._pending is None:
+            self._pending = (f"EMCY from {self._name(k)}: code 0x{err.code:04X} "
+                             f"({err.get_desc() or 'no description'})")
+            self._wake.set()
 
     def _start_monitor(self) -> None:
         now = time.monotonic()
@@ -259,7 +265,11 @@ class HardwareBackend:
 
     def _watch(self) -> None:
         timeout = self.cfg.drives.heartbeat_timeout
-        while not self._monitor_stop.wait(min(0.005, self.cfg.drives.heartbeat_period)):
+        while not self._monitor_stop.is_set():
+            self._wake.wait(min(0.005, self.cfg.drives.heartbeat_period))
+            self._wake.clear()
+            if self._pending is not None:
+                self._trip(self._pending)
             if self._signal is not None:
                 self._trip(f"interrupted ({self._signal})", kind="interrupt")
             now = time.monotonic()
@@ -276,6 +286,7 @@ class HardwareBackend:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self._signal = signal.Signals(signum).name
+        self._wake.set()  # the monitor sends the quick stop; this thread unwinds
         raise KeyboardInterrupt
 
     def _trip(self, reason: str, kind: str = "fault") -> None:
@@ -293,11 +304,30 @@ class HardwareBackend:
                 rx.transmit()
             self.network.sync.transmit()  # a real drive applies synchronous RPDOs here
             self.quick_stop_latency = time.monotonic() - detected
+            confirmed = self._confirm_stop(detected + self.cfg.drives.pdo_timeout)
+            self.quick_stop_confirmed = time.monotonic() - detected
             self.log.event(self._time, "quick_stop",
                            f"quick stop sent to {len(self.drives)} drives "
-                           f"{self.quick_stop_latency * 1e3:.2f} ms after the detection")
+                           f"{self.quick_stop_latency * 1e3:.2f} ms after the detection; "
+                           f"{confirmed} confirmed it (quick stop active or fault) within "
+                           f"{self.quick_stop_confirmed * 1e3:.2f} ms")
+
+    def _confirm_stop(self, deadline: float) -> int:
+        """How many drives report Quick Stop Active or Fault by ``deadline`` (polls the
+        TPDO statuswords the quick stop's SYNC brings back)."""
+        def stopped(node: Any) -> bool:
+            word = int(node.tpdo[1][0].raw)
+            return word & SW_ENABLED_MASK == 0x0007 or bool(word & SW_FAULT_MASK)
+
+        while True:
+            count = sum(stopped(node) for node in self.drives)
+            if count == len(self.drives) or time.monotonic() > deadline:
+                return count
+            time.sleep(2e-4)
 
     def _raise_if_stopped(self) -> None:
+        if self._pending is not None and self._fault is None:
+            self._trip(self._pending)
         if self._signal is not None:
             self._trip(f"interrupted ({self._signal})", kind="interrupt")
             raise KeyboardInterrupt
@@ -496,6 +526,7 @@ class HardwareBackend:
         if self._signal is not None:
             self._trip(f"interrupted ({self._signal})", kind="interrupt")
         self._monitor_stop.set()
+        self._wake.set()
         if self._monitor is not None:
             self._monitor.join(timeout=1.0)
         for sig, handler in self._old_handlers.items():

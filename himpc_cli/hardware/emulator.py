@@ -43,6 +43,8 @@ inactive), before the remote (bit 9) and mode bits are added."""
 SW_REMOTE, SW_TARGET_REACHED, SW_SETPOINT_ACK = 0x0200, 0x0400, 0x1000
 EMCY_REFERENCE_LIMIT = 0x8612
 """EMCY code of a target beyond the drive's position or velocity limit."""
+NOTIFIER_CYCLE = 0.05
+"""Receive timeout of the bus listener thread [s]: bounds the time to leave the bus."""
 
 
 def next_state(state: str, controlword: int, previous: int) -> str:
@@ -251,6 +253,7 @@ class EmulatedRobot:
 
         if network is None:
             network = canopen.Network()
+            network.NOTIFIER_CYCLE = NOTIFIER_CYCLE
             bus = self.cfg.bus
             network.connect(interface=bus.interface, channel=bus.channel, bitrate=bus.bitrate)
         self._network = network

@@ -1,0 +1,261 @@
+"""``backend=hardware`` through the real drivers (canopen on python-can) against the
+emulator on python-can's virtual bus, in-process: bring-up, units, both position modes,
+refusal before the bus, every injected fault ending in a quick stop with a clear error and
+a complete log, Ctrl-C, a standalone emulator, and the collect / track stages."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from cli_helpers import assert_user_error, himpc, last_line
+from mcap.reader import make_reader
+from omegaconf import OmegaConf
+
+from himpc_cli.backends.base import CommandRejected
+from himpc_cli.backends.factory import make_backend
+from himpc_cli.errors import UserError
+from himpc_cli.hardware.backend import HardwareBackend, HardwareFault
+from himpc_cli.hardware.config import HardwareBackendConfig
+from himpc_cli.hardware.emulator import ENABLED, FAULT, QUICK_STOP, EmulatedRobot
+from himpc_cli.hydra_bridge import compose_config, split_hydra
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.store import ArtifactStore
+
+PERIOD = 0.02
+_channels = iter(range(10**6))
+
+
+def composed(*overrides: str) -> Any:
+    """The collect stage config with ``backend=hardware`` and ``overrides``, as objects."""
+    job, _ = split_hydra(compose_config("collect", ["backend=hardware", *overrides]))
+    return OmegaConf.to_object(job)
+
+
+@pytest.fixture
+def emulated_hardware(tmp_path: Path) -> Iterator[Callable[..., HardwareBackend]]:
+    """Factory of hardware backends, each with the emulator in-process on its own virtual
+    channel; every backend made is closed at the end."""
+    made: list[HardwareBackend] = []
+
+    def make(*overrides: str) -> HardwareBackend:
+        cfg = composed("backend.emulate=true", f"backend.log_dir={tmp_path}",
+                       f"backend.bus.channel=test-{os.getpid()}-{next(_channels)}", *overrides)
+        backend = make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
+        made.append(backend)
+        return backend
+
+    yield make
+    for backend in made:
+        backend.close()
+
+
+def read_log(path: Path) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
+    """Messages by topic and the ``himpc.hardware`` metadata of a session log (the reader
+    checks the summary, so an unfinished file fails here)."""
+    messages: dict[str, list[dict[str, Any]]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _, channel, message in reader.iter_messages():
+            messages.setdefault(channel.topic, []).append(json.loads(message.data))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return messages, metadata["himpc.hardware"]
+
+
+def ramp(backend: HardwareBackend, steps: int, speed: float = 0.5) -> np.ndarray:
+    """Step towards +speed·t on every motor; returns the last command [rad]."""
+    theta = np.zeros(backend.n_motors)
+    for _ in range(steps):
+        theta = theta + speed * PERIOD
+        backend.step(theta, PERIOD)
+    return theta
+
+
+def test_bring_up_units_and_log(emulated_hardware):
+    backend = emulated_hardware()
+    emulator = backend.emulator
+    assert emulator.drive_states() == [ENABLED] * 5
+    assert [d.value(0x6061) for d in emulator.drives] == [8] * 5  # csp
+    assert [d.value(0x1017) for d in emulator.drives] == [50] * 5  # heartbeat [ms]
+    assert backend.bring_up_time < 5.0
+    obs = backend.reset()
+    assert obs.time == 0.0 and np.allclose(obs.theta, 0.0, atol=1e-3)
+    theta = ramp(backend, 25)
+    obs = backend.observe()
+    assert backend.time == pytest.approx(25 * PERIOD)
+    # the emulator's DART model got the command back from counts to within one count
+    assert np.allclose(emulator.dart.command, theta, atol=2 * backend.units.rad_per_count)
+    assert np.allclose(obs.theta, emulator.last.theta, atol=backend.units.rad_per_count)
+    assert np.allclose(obs.tau, emulator.last.tau, atol=backend.units.newton_metre_per_unit)
+    assert np.allclose(obs.tip, emulator.last.tip, atol=1e-7)
+    assert np.all(np.abs(obs.theta - theta) < 0.05)
+    backend.close()
+    assert emulator.drive_states() == ["SWITCHED ON"] * 5
+    messages, meta = read_log(backend.log.path)
+    assert meta["outcome"] == "ok"
+    cycles = messages["/hw/cycle"]
+    assert [c["phase"] for c in cycles].count("run") == 25
+    assert cycles[-1]["theta_cmd"] == pytest.approx(list(theta))
+    assert {e["kind"] for e in messages["/hw/events"]} >= {"bring_up", "close"}
+
+
+def test_profile_position_mode_and_unit_factors(emulated_hardware):
+    backend = emulated_hardware("backend.drives.mode=pp",
+                                "backend.drives.counts_per_revolution=[4096.0]",
+                                "backend.drives.gear_ratio=[10.0, 10.0, 20.0, 1.0, 1.0]")
+    emulator = backend.emulator
+    assert [d.value(0x6061) for d in emulator.drives] == [1] * 5
+    backend.reset()
+    theta = ramp(backend, 20)
+    assert np.allclose(emulator.dart.command, theta, atol=2 * backend.units.rad_per_count)
+    assert backend.units.rad_per_count[2] == pytest.approx(2 * np.pi / (4096 * 20))
+
+
+def test_out_of_bounds_refused_before_the_bus(emulated_hardware):
+    backend = emulated_hardware()
+    backend.reset()
+    cycles = backend.emulator.cycles
+    too_far = np.zeros(5)
+    too_far[1] = 60.0  # elbow bound ±55 rad
+    with pytest.raises(CommandRejected, match="position bounds"):
+        backend.step(too_far, PERIOD)
+    too_fast = np.zeros(5)
+    too_fast[3] = 3.0  # 150 rad/s > 100
+    with pytest.raises(CommandRejected, match="velocity bounds"):
+        backend.step(too_fast, PERIOD)
+    with pytest.raises(CommandRejected, match="not finite"):
+        backend.step(np.full(5, np.nan), PERIOD)
+    assert backend.emulator.cycles == cycles  # nothing reached the drives
+    backend.step(np.full(5, 0.01), PERIOD)
+    assert backend.emulator.cycles == cycles + 1
+
+
+FAULTS = {
+    "silent": (["backend.faults.silent_motor=2", "backend.faults.silent_at=0.5"],
+               "drive node 3 (motor 2, elbow2) silent"),
+    "emcy": (["backend.faults.emcy_motor=1", "backend.faults.emcy_at=0.5"],
+             "EMCY from drive node 2 (motor 1, elbow1): code 0x2310"),
+    "dropout": (["backend.faults.tracker_dropout_at=0.5"], "tracker frame missing"),
+    "out_of_volume": (["backend.faults.tracker_out_of_volume_at=0.5"],
+                      "tracker frame out of volume"),
+}
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_fault_quick_stops_every_drive_with_a_clear_error(emulated_hardware, fault):
+    overrides, message = FAULTS[fault]
+    backend = emulated_hardware(*overrides)
+    backend.reset()
+    emulator = backend.emulator
+    done = 0
+    with pytest.raises(HardwareFault) as info:
+        for done in range(1, 40):
+            backend.step(np.full(5, 0.01 * done), PERIOD)
+    text = str(info.value)
+    assert message in text and "quick stop" in text and "\n" not in text
+    assert 14 <= done <= 17  # 0.5 s of robot time: 0.2 s of reset, then 20 ms periods
+    states = emulator.drive_states()
+    expected = {"silent": [QUICK_STOP, QUICK_STOP, ENABLED, QUICK_STOP, QUICK_STOP],
+                "emcy": [QUICK_STOP, FAULT, QUICK_STOP, QUICK_STOP, QUICK_STOP]}
+    assert states == expected.get(fault, [QUICK_STOP] * 5)
+    assert backend.quick_stop_latency < PERIOD
+    with pytest.raises(HardwareFault):  # stays stopped
+        backend.step(np.full(5, 0.01 * done), PERIOD)
+    held = emulator.dart.command.copy()
+    backend.close()
+    assert np.allclose(emulator.dart.command, held)
+    messages, meta = read_log(backend.log.path)
+    assert message in meta["outcome"]
+    runs = [c for c in messages["/hw/cycle"] if c["phase"] == "run"]
+    assert len(runs) >= done - 1
+    assert all(c["tracker_status"] == "ok" for c in runs[:-1])
+    kinds = [e["kind"] for e in messages["/hw/events"]]
+    assert kinds.index("fault") < kinds.index("quick_stop") < kinds.index("close")
+
+
+def test_sigint_quick_stops_and_interrupts(emulated_hardware):
+    backend = emulated_hardware()
+    backend.reset()
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            for k in range(1, 100000):
+                backend.step(np.full(5, 1e-4 * (k % 1000)), PERIOD)
+                time.sleep(0.002)
+    finally:
+        timer.cancel()
+    backend.close()
+    assert backend.emulator.drive_states() == [QUICK_STOP] * 5
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    messages, meta = read_log(backend.log.path)
+    assert meta["outcome"] == "interrupted (SIGINT)"
+    assert [e["kind"] for e in messages["/hw/events"]].count("interrupt") == 1
+
+
+def test_standalone_emulator_and_bring_up_errors(tmp_path):
+    """The emulator started on its own (as ``himpc emulate`` does) and a host joining the
+    same bus; a wrong rated torque, wrong node ids and an empty bus are one-line errors."""
+    channel = f"test-standalone-{os.getpid()}"
+    cfg = composed(f"backend.bus.channel={channel}", f"backend.log_dir={tmp_path}")
+    robot = RobotModel(cfg.robot)
+    emulator = EmulatedRobot(robot, cfg.backend, cfg.noise, 0).start()
+    try:
+        host = HardwareBackend(robot, cfg.backend, cfg.noise, 0)
+        host.reset()
+        host.step(np.full(5, 0.01), PERIOD)
+        assert emulator.cycles >= 3 and emulator.drive_states() == [ENABLED] * 5
+        host.close()
+        wrong = composed(f"backend.bus.channel={channel}", f"backend.log_dir={tmp_path}",
+                         "backend.drives.rated_torque=[5.0]")
+        with pytest.raises(UserError, match="rated_torque: drive node 1 .* reports 10 N·m"):
+            HardwareBackend(robot, wrong.backend, cfg.noise, 0)
+        ids = composed(f"backend.bus.channel={channel}", "backend.drives.node_ids=[1, 2]")
+        with pytest.raises(UserError, match="node_ids: needs 5 ids"):
+            HardwareBackend(robot, ids.backend, cfg.noise, 0)
+    finally:
+        emulator.close()
+    empty = composed("backend.bus.channel=test-nobody", f"backend.log_dir={tmp_path}",
+                     "backend.drives.bringup_timeout=0.3", "backend.drives.sdo_timeout=0.1")
+    with pytest.raises(UserError, match="drive node 1 .* does not answer on virtual/test-nobody"):
+        HardwareBackend(robot, empty.backend, cfg.noise, 0)
+
+
+def test_config_defaults_and_yaml_agree():
+    cfg = composed()
+    assert isinstance(cfg.backend, HardwareBackendConfig)
+    assert cfg.backend == HardwareBackendConfig()
+
+
+def test_emulate_command_runs_and_refuses_the_dart_backend(tmp_path):
+    result = himpc("emulate", "duration=0.2", f"paths.root={tmp_path}",
+                   f"backend.bus.channel=test-cli-{os.getpid()}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "emulating 5 CiA 402 drives (node ids [1, 2, 3, 4, 5])" in result.stdout
+    assert_user_error(himpc("emulate", "backend=dart", "duration=0.2",
+                            f"paths.root={tmp_path}"), "backend=hardware")
+
+
+def test_collect_on_hardware(tmp_path):
+    """A short collect through the CLI, drives and tracker emulated in-process."""
+    root = tmp_path / "store"
+    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
+                   "collection.n_samples=60", f"paths.root={root}",
+                   f"backend.bus.channel=test-collect-{os.getpid()}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    frame, manifest = ArtifactStore(root).load_dataset(last_line(result))
+    assert manifest["backend"] == "hardware" and len(frame) == 60
+    assert np.all(np.isfinite(frame[[f"p_{a}" for a in "xyz"]].to_numpy()))
+    logs = list((root / "hydra" / "runs").glob("*/hw-*.mcap"))
+    assert len(logs) == 1
+    messages, meta = read_log(logs[0])
+    assert meta["outcome"] == "ok"
+    assert sum(c["phase"] == "run" for c in messages["/hw/cycle"]) >= 60
