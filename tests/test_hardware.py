@@ -244,18 +244,108 @@ def test_emulate_command_runs_and_refuses_the_dart_backend(tmp_path):
                             f"paths.root={tmp_path}"), "backend=hardware")
 
 
-def test_collect_on_hardware(tmp_path):
-    """A short collect through the CLI, drives and tracker emulated in-process."""
-    root = tmp_path / "store"
+@pytest.fixture(scope="module")
+def hw_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """A store with a smoke dataset collected on the emulated hardware (robot with the
+    alternating link-length errors, as the other smoke stores)."""
+    root = tmp_path_factory.mktemp("hardware") / "store"
     result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
-                   "collection.n_samples=60", f"paths.root={root}",
+                   "robot=micro_iges_alternating", f"paths.root={root}",
                    f"backend.bus.channel=test-collect-{os.getpid()}")
     assert result.exit_code == 0, result.stdout + result.stderr
-    frame, manifest = ArtifactStore(root).load_dataset(last_line(result))
-    assert manifest["backend"] == "hardware" and len(frame) == 60
+    return root, last_line(result)
+
+
+@pytest.fixture(scope="module")
+def hw_model(hw_store: tuple[Path, str]) -> Path:
+    """``hw_store`` with a smoke model of its dataset; returns the store root."""
+    root, dataset = hw_store
+    result = himpc("train-bnn", "bnn=smoke", f"dataset={dataset}", f"paths.root={root}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    return root
+
+
+def session_logs(root: Path) -> list[Path]:
+    """Every hardware session log under the store's Hydra run records, oldest first."""
+    return sorted((root / "hydra" / "runs").glob("*/hw-*.mcap"))
+
+
+def test_collect_on_hardware(hw_store):
+    """A short collect through the CLI, drives and tracker emulated in-process."""
+    root, dataset = hw_store
+    frame, manifest = ArtifactStore(root).load_dataset(dataset)
+    assert manifest["backend"] == "hardware" and len(frame) == 300
     assert np.all(np.isfinite(frame[[f"p_{a}" for a in "xyz"]].to_numpy()))
-    logs = list((root / "hydra" / "runs").glob("*/hw-*.mcap"))
+    logs = session_logs(root)
     assert len(logs) == 1
     messages, meta = read_log(logs[0])
     assert meta["outcome"] == "ok"
-    assert sum(c["phase"] == "run" for c in messages["/hw/cycle"]) >= 60
+    assert sum(c["phase"] == "run" for c in messages["/hw/cycle"]) >= 300
+
+
+TRACK = ["controller=himpc", "path=circle", "path.duration=6", "backend=hardware",
+         "backend.emulate=true"]
+
+
+@pytest.mark.slow
+def test_himpc_track_on_hardware(hw_model):
+    root = hw_model
+    before = len(session_logs(root))
+    result = himpc("track", *TRACK, f"paths.root={root}",
+                   f"backend.bus.channel=test-track-{os.getpid()}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    metrics = json.loads((root / "runs" / last_line(result) / "metrics.json").read_text())
+    assert metrics["completed"] and metrics["controller"] == "himpc"
+    assert metrics["rejected_commands"] == 0 and not metrics["any_violation"]
+    logs = session_logs(root)
+    assert len(logs) == before + 1
+    messages, meta = read_log(logs[-1])
+    assert meta["outcome"] == "ok" and float(meta["cycles"]) > 30
+
+
+@pytest.mark.slow
+def test_fault_during_track_stops_with_one_line_error_and_no_run(hw_model):
+    root = hw_model
+    runs = set((root / "runs").glob("*"))
+    result = himpc("track", *TRACK, f"paths.root={root}", "backend.faults.emcy_motor=3",
+                   "backend.faults.emcy_at=1.5", f"backend.bus.channel=test-fault-{os.getpid()}")
+    line = assert_user_error(result, "EMCY from drive node 4 (motor 3", "quick stop sent")
+    assert set((root / "runs").glob("*")) == runs  # nothing stored
+    log = Path(line.rsplit("log ", 1)[1])
+    messages, meta = read_log(log)
+    assert meta["outcome"].startswith("EMCY from drive node 4")
+    assert messages["/hw/cycle"][-1]["time"] == pytest.approx(1.5, abs=0.25)
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_track(hw_model):
+    root = hw_model
+    runs = set((root / "runs").glob("*"))
+    before = len(session_logs(root))
+    stop = threading.Event()
+
+    def interrupt_once_running() -> None:  # SIGINT 1 s after the session log appears
+        while not stop.wait(0.05):
+            if len(session_logs(root)) > before:
+                time.sleep(1.0)
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=interrupt_once_running, daemon=True)
+    watcher.start()
+    try:
+        result = himpc("track", *TRACK, "path.duration=600", f"paths.root={root}",
+                       f"backend.bus.channel=test-int-{os.getpid()}")
+    finally:
+        stop.set()
+        watcher.join()
+    assert result.exit_code == 130, result.stdout + result.stderr
+    assert "interrupted" in result.stderr
+    assert set((root / "runs").glob("*")) == runs
+    logs = session_logs(root)
+    assert len(logs) == before + 1
+    messages, meta = read_log(logs[-1])
+    assert meta["outcome"] == "interrupted (SIGINT)"
+    kinds = [e["kind"] for e in messages["/hw/events"]]
+    assert "interrupt" in kinds and "quick_stop" in kinds
+    assert sum(c["phase"] == "run" for c in messages["/hw/cycle"]) >= 3
