@@ -198,7 +198,7 @@ def test_help_lists_only_working_commands(runner):
     assert result.exit_code == 0
     names = {c.name for c in app.registered_commands}
     assert names == {"collect", "import-data", "train-bnn", "evaluate-model", "track", "compare",
-                     "reproduce", "datasets", "models", "show"}
+                     "reproduce", "emulate", "datasets", "models", "show"}
     for name in names:
         assert f"│ {name} " in result.stdout
 
