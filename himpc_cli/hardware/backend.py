@@ -332,6 +332,8 @@ class HardwareBackend:
             self._trip(f"interrupted ({self._signal})", kind="interrupt")
             raise KeyboardInterrupt
         if self._fault is not None:
+            with self._lock:  # a quick stop in progress (monitor thread) completes first
+                pass
             raise HardwareFault(f"hardware: {self._fault}; quick stop sent to every drive; "
                                 f"log {self.log.path}")
 
