@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -69,17 +70,19 @@ class SessionLog:
             sid = self._writer.register_schema(f"himpc.hw.{name}", "jsonschema", schema)
             self._ids[channel] = self._writer.register_channel(channel, "json", sid)
         self._sequence = 0
+        self._lock = threading.Lock()  # the safety monitor writes events from its thread
         self.events: list[dict[str, Any]] = []
         self.closed = False
 
     def _write(self, channel: str, message: dict[str, Any]) -> None:
-        if self.closed:
-            return
-        now = time.time_ns()
-        self._sequence += 1
-        self._writer.add_message(self._ids[channel], log_time=now, publish_time=now,
-                                 data=json.dumps(_clean(message)).encode(),
-                                 sequence=self._sequence)
+        data = json.dumps(_clean(message)).encode()
+        with self._lock:
+            if self.closed:
+                return
+            now = time.time_ns()
+            self._sequence += 1
+            self._writer.add_message(self._ids[channel], log_time=now, publish_time=now,
+                                     data=data, sequence=self._sequence)
 
     def cycle(self, **fields: Any) -> None:
         """One SYNC cycle (fields of ``CYCLE_FIELDS``)."""
@@ -93,9 +96,10 @@ class SessionLog:
 
     def close(self, metadata: dict[str, str]) -> None:
         """Write the metadata, summary and footer; idempotent."""
-        if self.closed:
-            return
-        self._writer.add_metadata(METADATA, metadata)
-        self._writer.finish()
-        self._stream.close()
-        self.closed = True
+        with self._lock:
+            if self.closed:
+                return
+            self._writer.add_metadata(METADATA, metadata)
+            self._writer.finish()
+            self._stream.close()
+            self.closed = True
