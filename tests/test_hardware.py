@@ -221,6 +221,9 @@ def test_standalone_emulator_and_bring_up_errors(tmp_path):
         ids = composed(f"backend.bus.channel={channel}", "backend.drives.node_ids=[1, 2]")
         with pytest.raises(UserError, match="node_ids: needs 5 ids"):
             HardwareBackend(robot, ids.backend, cfg.noise, 0)
+        milli = composed(f"backend.bus.channel={channel}", "backend.drives.rated_torque=[0.0043]")
+        with pytest.raises(UserError, match="rated_torque: 0x6076 holds whole mN·m"):
+            HardwareBackend(robot, milli.backend, cfg.noise, 0)
     finally:
         emulator.close()
     empty = composed("backend.bus.channel=test-nobody", f"backend.log_dir={tmp_path}",

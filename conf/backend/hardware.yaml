@@ -18,7 +18,7 @@ drives:
   mode: csp                      # csp (cyclic synchronous position) | pp (profile position)
   counts_per_revolution: [65536.0]  # encoder counts per motor revolution (1 entry or n)
   gear_ratio: [1.0]              # motor revolutions per revolution of θ (1 entry or n)
-  rated_torque: []               # 0x6076 [N·m] (1 entry or n); empty: the robot's torque bounds
+  rated_torque: []               # 0x6076 [N·m], whole mN·m (1 entry or n); empty: the torque bounds
   heartbeat_period: 0.05         # written to 0x1017 [s]
   heartbeat_timeout: 0.25        # older heartbeat: drive silent [s]
   pdo_timeout: 0.1               # wait for the TPDOs after a SYNC [s]

@@ -48,8 +48,9 @@ class DrivesConfig:
     """Motor-shaft revolutions per revolution of θ (the gearhead between the encoder and the
     capstan) [-]; 1 when θ is the encoder shaft's angle."""
     rated_torque: list[float] = field(default_factory=list)
-    """Motor rated torque (object 0x6076, which the drive stores in mN·m) [N·m]; empty:
-    the robot's motor torque bounds (the emulator's choice; set it for a real drive)."""
+    """Motor rated torque (object 0x6076, which the drive stores in whole mN·m) [N·m];
+    empty: the robot's motor torque bounds rounded up to whole mN·m (the emulator's
+    choice; set it for a real drive)."""
     heartbeat_period: float = 0.05
     """Producer heartbeat time written to each drive's 0x1017 at bring-up [s]."""
     heartbeat_timeout: float = 0.25

@@ -43,8 +43,13 @@ class DriveUnits:
         n = robot.n_motors
         cpr = _per_motor("counts_per_revolution", cfg.counts_per_revolution, n)
         gear = _per_motor("gear_ratio", cfg.gear_ratio, n)
-        rated = (_per_motor("rated_torque", cfg.rated_torque, n) if cfg.rated_torque
-                 else np.asarray(robot.torque_bounds, dtype=float))
+        if cfg.rated_torque:
+            rated = _per_motor("rated_torque", cfg.rated_torque, n)
+            if not np.allclose(rated * 1e3, np.rint(rated * 1e3), rtol=0.0, atol=1e-6):
+                raise UserError(f"backend.drives.rated_torque: 0x6076 holds whole mN·m, got "
+                                f"{list(cfg.rated_torque)} N·m")
+        else:  # the torque bounds, rounded up to whole mN·m
+            rated = np.ceil(np.asarray(robot.torque_bounds, dtype=float) * 1e3 - 1e-9) / 1e3
         return cls(rad_per_count=2.0 * math.pi / (cpr * gear),
                    newton_metre_per_unit=gear * rated / 1000.0, rated_torque=rated)
 
