@@ -181,10 +181,12 @@ def test_fault_quick_stops_every_drive_with_a_clear_error(emulated_hardware, fau
     assert kinds.index("fault") < kinds.index("quick_stop") < kinds.index("close")
 
 
-def test_sigint_quick_stops_and_interrupts(emulated_hardware):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_quick_stops_and_interrupts(emulated_hardware, sig):
+    previous = signal.getsignal(sig)
     backend = emulated_hardware()
     backend.reset()
-    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), sig))
     timer.start()
     try:
         with pytest.raises(KeyboardInterrupt):
@@ -195,10 +197,73 @@ def test_sigint_quick_stops_and_interrupts(emulated_hardware):
         timer.cancel()
     backend.close()
     assert backend.emulator.drive_states() == [QUICK_STOP] * 5
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(sig) is previous
     messages, meta = read_log(backend.log.path)
-    assert meta["outcome"] == "interrupted (SIGINT)"
+    assert meta["outcome"] == f"interrupted ({sig.name})"
     assert [e["kind"] for e in messages["/hw/events"]].count("interrupt") == 1
+
+
+class FakeAurora:
+    """Stands in for ``sksurgerynditracker.nditracker.NDITracker``: a reference and a tip
+    tool whose poses [mm], frame numbers and RMS quality [mm] the test sets."""
+
+    frames: list[tuple[list[np.ndarray], list[int], list[float]]] = []
+
+    def __init__(self, settings: dict[str, Any]) -> None:
+        self.settings = settings
+
+    def start_tracking(self) -> None:
+        pass
+
+    def get_frame(self) -> tuple[Any, ...]:
+        poses, numbers, quality = self.frames.pop(0)
+        return [0, 1], [0.5, 0.5], numbers, poses, quality
+
+    def stop_tracking(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_ndi_tracker_adapter(monkeypatch):
+    import sys
+    import types
+
+    from himpc_cli.hardware.config import TrackerConfig
+    from himpc_cli.hardware.tracker import NDITracker
+
+    monkeypatch.setitem(sys.modules, "sksurgerynditracker", None)
+    with pytest.raises(UserError, match="pip install scikit-surgerynditracker"):
+        NDITracker(TrackerConfig(kind="ndi"))
+    package = types.ModuleType("sksurgerynditracker")
+    module = types.ModuleType("sksurgerynditracker.nditracker")
+    module.NDITracker = FakeAurora
+    monkeypatch.setitem(sys.modules, "sksurgerynditracker", package)
+    monkeypatch.setitem(sys.modules, "sksurgerynditracker.nditracker", module)
+    reference = np.eye(4)
+    reference[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # 90° about z
+    reference[:3, 3] = [100.0, 0.0, 0.0]
+    tip = np.eye(4)
+    tip[:3, 3] = [100.0, 10.0, 50.0]  # 10 mm along the reference's x, 50 mm up
+    lost = np.full((4, 4), np.nan)
+    FakeAurora.frames = [([reference, tip], [7, 7], [0.1, 0.2]),
+                         ([reference, tip], [7, 7], [0.1, 0.2]),
+                         ([reference, lost], [8, 8], [0.1, 0.0]),
+                         ([reference, tip], [9, 9], [0.1, 5.0])]
+    base = [1.0, 0, 0, 0.001, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]
+    tracker = NDITracker(TrackerConfig(kind="ndi", port="/dev/ttyUSB7",
+                                       base_from_reference=base))
+    assert tracker._device.settings == {"tracker type": "aurora", "serial port": "/dev/ttyUSB7"}
+    first = tracker.read(0.0)
+    assert first.ok and first.quality == pytest.approx(2e-4) and first.frame_number == 7
+    assert first.position == pytest.approx([0.001 + 0.010, 0.0, 0.050])
+    assert tracker.read(0.0).status == "missing"  # same frame number: not passed on again
+    lost_frame = tracker.read(0.0)
+    assert lost_frame.status == "missing" and np.all(np.isnan(lost_frame.position))
+    edge = tracker.read(0.0)
+    assert edge.status == "out_of_volume" and np.all(np.isnan(edge.position))
+    tracker.close()
 
 
 def test_standalone_emulator_and_bring_up_errors(tmp_path):
