@@ -356,10 +356,17 @@ class HardwareBackend:
             value, index = interpolation_period(period)
         except ValueError as exc:
             raise UserError(f"backend: {exc}") from None
-        for node in self.drives:
-            node.sdo[0x60C2][1].raw = value
-            node.sdo[0x60C2][2].raw = index
-            node.sdo[0x1006].raw = int(round(period * 1e6))
+        from canopen.sdo.exceptions import SdoError
+
+        for k, node in enumerate(self.drives):
+            try:
+                node.sdo[0x60C2][1].raw = value
+                node.sdo[0x60C2][2].raw = index
+                node.sdo[0x1006].raw = int(round(period * 1e6))
+            except SdoError as exc:
+                self._trip(f"{self._name(k)} did not take the control period "
+                           f"{period:g} s (0x60C2): {exc}")
+                self._raise_if_stopped()
         self._period = period
         self._next_sync = None
 
