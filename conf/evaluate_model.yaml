@@ -20,3 +20,9 @@ selfmotion:
 runs: []          # stored track runs (ids, prefixes, latest) for the closed-loop test
 targets:
   off_data_distance: 3.0  # distance above which a posture is off the data [data stds]
+gp:                       # ARD Gaussian-process baseline rows (scikit-learn)
+  enabled: true
+  groups: [kinematic]     # model groups with a baseline
+  max_train_rows: 1000    # exact GP on at most this many training rows (seeded subset)
+  restarts: 0             # extra restarts of the marginal-likelihood optimiser
+  seed: 0

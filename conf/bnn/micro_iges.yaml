@@ -10,6 +10,7 @@ kinematic:                       # θ -> P_err = P - P_app, one network per axis
   targets: ['p_[xyz]']
   baseline: ['p_app_[xyz]']      # no such columns in the data: learn P directly
   hidden: [20]
+  hidden_candidates: []          # e.g. [[20],[64],[64,64]]: chosen by train.select_by
   noise_key: tip_position_std    # β⁻¹ = (dataset noise std)² [m²]
   noise_std: null
   learn_noise: false
@@ -21,6 +22,7 @@ dynamic:                         # [θ, θ̇] -> τ, one network per motor torqu
   targets: ['tau_\d+']
   baseline: []
   hidden: [20, 10]
+  hidden_candidates: []
   noise_key: motor_torque_std    # β⁻¹ = (dataset noise std)² [(N·m)²]
   noise_std: null
   learn_noise: false
@@ -32,9 +34,11 @@ train:
   batch_size: 512
   lr: 0.02
   lr_final: 0.0003
+  lr_decay_epochs: 300           # decay lr -> lr_final over these epochs, then lr_final
   val_fraction: 0.15
   patience: 40
   min_delta: 0.001
+  select_by: val_nll             # hidden_candidates score: val_nll | evidence
 posterior: meanfield             # default posterior of the model: meanfield | laplace
 laplace:                         # Laplace / GGN posterior, always fitted after VI
   prior_precision_init: 1.0      # α start of MacKay's evidence fixed point [-]

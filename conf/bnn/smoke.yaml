@@ -5,4 +5,5 @@ defaults:
 
 train:
   max_epochs: 15
+  lr_decay_epochs: 15
   patience: 5

@@ -156,7 +156,9 @@ class TrainConfig:
     Attributes:
         max_epochs: upper bound on epochs.
         batch_size: minibatch size (samples shared by all networks of the group).
-        lr: Adam learning rate; ``lr_final`` is reached by exponential decay at max_epochs.
+        lr: Adam learning rate; ``lr_final`` is reached by exponential decay at epoch
+            ``lr_decay_epochs`` (None: ``max_epochs``) and kept after it, so the schedule
+            does not depend on ``max_epochs`` when ``lr_decay_epochs`` is set.
         val_fraction: part of the given training data held out for early stopping.
         min_val_samples / min_train_samples: smallest allowed split sizes.
         patience: epochs without val-RMSE improvement (per network) before that network stops;
@@ -174,6 +176,7 @@ class TrainConfig:
     batch_size: int = 512
     lr: float = 2e-2
     lr_final: float = 3e-4
+    lr_decay_epochs: int | None = None
     val_fraction: float = 0.15
     min_val_samples: int = 10
     min_train_samples: int = 20
@@ -194,6 +197,9 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.val_fraction must be in (0, 1), got {self.val_fraction}")
         if not (self.lr > 0 and self.lr_final > 0):
             raise ValueError("TrainConfig.lr and lr_final must be > 0")
+        if self.lr_decay_epochs is not None and self.lr_decay_epochs < 1:
+            raise ValueError(f"TrainConfig.lr_decay_epochs must be >= 1, got "
+                             f"{self.lr_decay_epochs}")
         if self.patience < 1 or self.eval_every < 1:
             raise ValueError("TrainConfig.patience and eval_every must be >= 1")
 

@@ -21,6 +21,11 @@ class NetworkGroupConfig:
     directly (a user's robot without an approximate model)."""
     hidden: list[int] = field(default_factory=lambda: [20])
     """Hidden layer widths of each network [-]."""
+    hidden_candidates: list[list[int]] = field(default_factory=list)
+    """Architectures to choose from (e.g. ``[[20],[64],[64,64]]``): each is trained with
+    the same seed and validation part, the one with the best ``train.select_by`` score is
+    kept (``hidden`` is then ignored); the scores are in the model manifest. Empty: train
+    ``hidden`` only."""
     noise_key: str = "tip_position_std"
     """Key of the dataset manifest's ``noise`` table whose square is β⁻¹ (the paper sets
     the likelihood variance to the injected noise variance)."""
@@ -28,7 +33,9 @@ class NetworkGroupConfig:
     """Override of the likelihood noise std in target units (m or N·m); None: from the
     dataset manifest."""
     learn_noise: bool = False
-    """Learn β⁻¹ instead of fixing it (initialised from the value above)."""
+    """Learn β⁻¹ per network (per axis) instead of fixing it: trained with the weights
+    (initialised from the value above, or 1 % of the output variance), then set to its
+    maximum-likelihood value at the early-stopped weights on the validation part."""
     prior_precision: float = 1.0
     """α of the Gaussian prior N(0, α⁻¹ I) on the normalised weights [-]."""
     rho_init: float = -6.0
@@ -48,14 +55,26 @@ class TrainSettings:
     lr: float = 2e-2
     """Initial Adam learning rate [-]."""
     lr_final: float = 3e-4
-    """Learning rate reached by exponential decay at ``max_epochs`` [-]."""
+    """Learning rate reached by exponential decay at epoch ``lr_decay_epochs`` and kept
+    after it [-]."""
+    lr_decay_epochs: int | None = 300
+    """Epochs of the exponential decay from ``lr`` to ``lr_final``, independent of
+    ``max_epochs`` (raising the cap trains longer at ``lr_final``); null: ``max_epochs``
+    (the decay then stretches with the cap) [-]."""
     val_fraction: float = 0.15
     """Part of the training split held out for early stopping [-]."""
     patience: int = 40
     """Epochs without validation improvement before a network stops [-]."""
     min_delta: float = 1e-3
     """Relative validation improvement that counts as progress [-]."""
+    select_by: str = "val_nll"
+    """Score of ``hidden_candidates``: ``val_nll`` (mean Gaussian NLL of the default
+    posterior's predictive on the validation part, lower is better) or ``evidence`` (log
+    evidence of the Laplace posterior on the training part, higher is better)."""
 
+
+SELECTION_SCORES = ("val_nll", "evidence")
+"""Values of ``train.select_by``."""
 
 POSTERIORS = ("meanfield", "laplace")
 """Posteriors a model artifact holds: ``meanfield`` (the paper's Flipout VI, diagonal A⁻¹)

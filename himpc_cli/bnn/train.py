@@ -89,6 +89,14 @@ def _metrics_text(names: list[str], rmse: np.ndarray, floor: np.ndarray | None) 
     )
 
 
+def validation_indices(n_rows: int, cfg: TrainConfig, seed: int) -> np.ndarray:
+    """Rows of ``x`` that :func:`train_bnn_group` holds out for early stopping (the same
+    seeded permutation its generator draws first)."""
+    n_train, _ = split_sizes(n_rows, cfg)
+    perm = torch.randperm(n_rows, generator=torch.Generator().manual_seed(int(seed)))
+    return perm.numpy()[n_train:]
+
+
 def train_bnn_group(
     x: np.ndarray,
     y: np.ndarray,
@@ -164,7 +172,8 @@ def _train(
             noise_rho = nn.Parameter(inverse_softplus(nv_norm0_t))
             params.append(noise_rho)
         opt = torch.optim.Adam(params, lr=cfg.lr, fused=True)
-        gamma = (cfg.lr_final / cfg.lr) ** (1.0 / max(cfg.max_epochs - 1, 1))
+        decay = cfg.lr_decay_epochs or cfg.max_epochs
+        gamma = (cfg.lr_final / cfg.lr) ** (1.0 / max(decay - 1, 1))
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=gamma)
 
         names = list(spec.output_names or [f"y{e}" for e in range(n_net)])
@@ -203,7 +212,8 @@ def _train(
                 opt.step()
                 nll_acc += nll.detach().double() * idx.numel()
                 kl_acc += kl.detach().double() * idx.numel()
-            sched.step()
+            if sched.last_epoch < decay - 1:  # then lr_final for any further epoch
+                sched.step()
             nll_ep = (nll_acc / n_train).numpy()
             kl_ep = (kl_acc / n_train).numpy() / n_train
             hist["train_nll"].append(nll_ep)
@@ -246,7 +256,14 @@ def _train(
             for bs, p in zip(best_state, params, strict=True):
                 p.copy_(bs)
         if noise_rho is not None:
-            noise_var = F.softplus(noise_rho.detach()).double().numpy() * y_std**2
+            # β⁻¹ of the restored (early-stopped) weights: its maximum-likelihood value on
+            # the validation part, the mean squared residual there. The trained value
+            # belongs to the epoch the weights come from and lags far behind it when the
+            # validation optimum is early (observed: a 2× too small noise std).
+            model.eval()
+            with torch.no_grad():
+                pv = model(xv, sample=False).double().numpy().T * y_std + y_mean
+            noise_var = np.mean((pv - yv_phys) ** 2, axis=0)
         else:
             noise_var = np.asarray(nv0, dtype=np.float64)
 
@@ -273,5 +290,9 @@ def _train(
             "epochs_run": int(epoch + 1),
             "train_seconds": float(time.perf_counter() - t0),
             "best_val_rmse": [float(v) for v in best_rmse],
+            # networks that had not met the patience rule when training ended
+            "still_improving": [bool(v) for v in since_best < cfg.patience],
+            "hit_epoch_cap": bool(epoch + 1 == cfg.max_epochs
+                                  and not (since_best >= cfg.patience).all()),
         },
     )

@@ -1,14 +1,24 @@
-"""Typed schemas of the column mapping and units of ``himpc import-data`` (the stage
-schema is ``ImportStageConfig`` in ``schema.py``)."""
+"""Typed schemas of the column mapping, units, noise and split of ``himpc import-data``
+(the stage schema is ``ImportStageConfig`` in ``schema.py``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+SPLITS = ("none", "random", "by_trajectory", "by_column")
+"""Values of ``split``: no split (all rows serve training or evaluation), point-wise at
+random, whole motion patterns (``columns.pattern``) held out, or as a column of the file
+says (``columns.split``)."""
+MOTOR_QUANTITIES = ("angle", "length")
+"""What the motor columns hold: motor angles or tendon (or other linear) displacements."""
+
 
 @dataclass
 class ImportColumns:
-    """Which columns of the user's file hold what (names as in the file's header)."""
+    """Which columns of the user's file hold what (names as in the file's header).
+
+    The mapped columns are stored under the contract names below AND under their own
+    names (converted to SI), so ``bnn.*.inputs``/``targets`` regexes may use either."""
 
     motors: list[str] = field(default_factory=list)
     """Motor (or tendon) positions, one column per actuator; become ``theta_{i}``."""
@@ -23,19 +33,44 @@ class ImportColumns:
     kinematic networks learn the residual, as for the Micro-IGES)."""
     time: str | None = None
     """Optional time column; becomes ``t`` (else the row index times 1 s)."""
+    pattern: str | None = None
+    """Optional column naming the motion pattern (or trajectory) of each row; becomes the
+    integer ``trajectory`` (codes in order of first appearance, recorded in the manifest)
+    and is kept under its own name. Needed by ``split=by_trajectory``."""
+    split: str | None = None
+    """Optional column holding ``train``/``test`` per row; needed by ``split=by_column``."""
 
 
 @dataclass
 class ImportUnits:
-    """Factors converting the file's units to SI (value_SI = factor * value_file)."""
+    """Factors converting the file's units to SI, named for what they convert
+    (value_SI = factor · value_file); each must be > 0."""
 
-    motors: float = 1.0
-    """Motor position factor to rad (e.g. 0.017453292519943295 for degrees)."""
-    motor_velocities: float = 1.0
-    """Motor velocity factor to rad/s."""
-    tip: float = 1.0
-    """Tip position factor to m (e.g. 0.001 for millimetres)."""
-    torques: float = 1.0
-    """Torque factor to N·m (e.g. 0.001 for mN·m)."""
-    time: float = 1.0
-    """Time factor to s."""
+    motor: str = "angle"
+    """What the motor columns hold: ``angle`` (converted by ``angle_to_rad``) or
+    ``length``, e.g. tendon displacements (converted by ``length_to_m``)."""
+    angle_to_rad: float = 1.0
+    """Angle factor to rad (0.017453292519943295 for degrees)."""
+    length_to_m: float = 1.0
+    """Length factor to m (0.001 for millimetres): the tip, the approximate tip and
+    length-valued motor columns."""
+    torque_to_nm: float = 1.0
+    """Torque factor to N·m (0.001 for mN·m)."""
+    time_to_s: float = 1.0
+    """Time factor to s (0.001 for ms); motor velocities are read in the motor columns'
+    unit per the file's time unit."""
+
+
+@dataclass
+class ImportNoise:
+    """Measurement noise of the logged data, SI: the BNN likelihood variance β⁻¹ (train
+    with ``bnn.kinematic.learn_noise=true`` to learn it per axis instead)."""
+
+    tip_position_std: float | None = 1.0e-4
+    """Std of the tip measurement on every axis [m]; null: unknown (then train with
+    ``learn_noise=true`` or a ``noise_std``)."""
+    tip_position_std_xyz: list[float] = field(default_factory=list)
+    """Per-axis stds x, y, z [m] for an anisotropic sensor or robot; overrides the scalar
+    when given (3 values)."""
+    motor_torque_std: float | None = 3.0e-2
+    """Std of the torque measurement [N·m]; null: unknown."""

@@ -21,9 +21,14 @@ from omegaconf import OmegaConf
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
-from himpc_cli.config.import_data import ImportColumns, ImportUnits
+from himpc_cli.config.import_data import ImportColumns, ImportNoise, ImportUnits
 from himpc_cli.control.config import PathConfig
-from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
+from himpc_cli.evaluation.config import (
+    GPBaselineConfig,
+    HeldoutConfig,
+    SelfMotionConfig,
+    TargetsConfig,
+)
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
@@ -108,6 +113,8 @@ class EvaluateModelStageConfig:
     true tip the model's σ_P is checked against; empty: no closed-loop test."""
     targets: TargetsConfig = field(default_factory=TargetsConfig)
     """Settings of the calibration targets."""
+    gp: GPBaselineConfig = field(default_factory=GPBaselineConfig)
+    """ARD Gaussian-process baseline rows beside the BNN's."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``)."""
 
@@ -128,11 +135,21 @@ class ImportStageConfig:
     """Which file column holds what."""
     units: ImportUnits = field(default_factory=ImportUnits)
     """Unit conversion of the file's values to SI."""
-    noise: NoiseConfig = field(default_factory=NoiseConfig)
-    """Measurement noise std of the logged tip [m] and torques [N·m]: the BNN likelihood
-    variance β⁻¹ (train with ``bnn.kinematic.learn_noise=true`` if unknown)."""
+    noise: ImportNoise = field(default_factory=ImportNoise)
+    """Measurement noise std of the logged tip [m] (scalar or per axis) and torques [N·m]:
+    the BNN likelihood variance β⁻¹."""
+    split: str = "random"
+    """Train/test split: ``none`` (every row; ``train-bnn`` trains on all of them,
+    ``evaluate-model`` evaluates on all of them), ``random`` (point-wise,
+    ``test_fraction``), ``by_trajectory`` (whole motion patterns of ``columns.pattern``:
+    ``test_patterns``, or patterns drawn by the seed until ``test_fraction`` of the rows)
+    or ``by_column`` (``columns.split`` says ``train``/``test``). Any split needs ≥ 1 test
+    and ≥ 2 train rows."""
     test_fraction: float = 0.3
-    """Point-wise share of samples in the test split [-]."""
+    """Share of the rows in the test split (``random``; ``by_trajectory`` without
+    ``test_patterns``) [-]."""
+    test_patterns: list[str] = field(default_factory=list)
+    """Values of ``columns.pattern`` that form the test split (``by_trajectory``)."""
     seed: int = 0
     """Seed of the train/test split [-]."""
     paths: PathsConfig = field(default_factory=PathsConfig)

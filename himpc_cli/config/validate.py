@@ -159,7 +159,9 @@ def check_backend(backend: Any, n_joints: int | None) -> None:
 def check_noise(noise: Any) -> None:
     """Noise: every standard deviation finite and >= 0."""
     for name, value in vars(noise).items():
-        if name.endswith("_std"):
+        if isinstance(value, list | tuple):
+            each(non_negative, f"noise.{name}", value)
+        elif name.endswith("_std") and value is not None:
             non_negative(f"noise.{name}", value)
 
 
@@ -248,6 +250,10 @@ def _check_network_group(name: str, group: Any) -> None:
     for key in ("inputs", "targets", "baseline"):
         each(regex, f"{prefix}.{key}", list(getattr(group, key) or []))
     each(positive_int, f"{prefix}.hidden", list(group.hidden or []))
+    for k, hidden in enumerate(group.hidden_candidates or []):
+        if not hidden:
+            _fail(f"{prefix}.hidden_candidates[{k}]", "needs at least one hidden layer")
+        each(positive_int, f"{prefix}.hidden_candidates[{k}]", list(hidden))
     positive(f"{prefix}.prior_precision", group.prior_precision)
     if group.noise_std is not None:
         positive(f"{prefix}.noise_std", group.noise_std)
@@ -271,6 +277,13 @@ def check_bnn(bnn: Any) -> None:
     if not 0.0 < fraction < 1.0:
         _fail("bnn.train.val_fraction", f"must be in (0, 1), got {train.val_fraction!r}")
     non_negative("bnn.train.min_delta", train.min_delta)
+    if train.lr_decay_epochs is not None:
+        positive_int("bnn.train.lr_decay_epochs", train.lr_decay_epochs)
+    from himpc_cli.bnn.stage_config import SELECTION_SCORES
+
+    if train.select_by not in SELECTION_SCORES:
+        _fail("bnn.train.select_by", f"unknown score {train.select_by!r} "
+                                     f"(known: {', '.join(SELECTION_SCORES)})")
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     if bnn.posterior not in POSTERIORS:
@@ -434,6 +447,14 @@ def check_evaluation(cfg: Any) -> None:
     for i, ref in enumerate(cfg.runs):
         if not str(ref).strip():
             _fail(f"runs[{i}]", "must be a run id, prefix or latest")
+    gp = getattr(cfg, "gp", None)
+    if gp is not None:
+        positive_int("gp.max_train_rows", gp.max_train_rows)
+        if isinstance(gp.restarts, bool) or gp.restarts < 0:
+            _fail("gp.restarts", f"must be an integer >= 0, got {gp.restarts!r}")
+        for i, name in enumerate(gp.groups):
+            if name not in ("kinematic", "dynamic"):
+                _fail(f"gp.groups[{i}]", f"unknown group {name!r} (known: kinematic, dynamic)")
 
 
 def validate_config(cfg: Any) -> None:
@@ -467,6 +488,10 @@ def validate_config(cfg: Any) -> None:
         check_track(cfg)
     if getattr(cfg, "selfmotion", None) is not None:
         check_evaluation(cfg)
+    if getattr(cfg, "columns", None) is not None and getattr(cfg, "units", None) is not None:
+        from himpc_cli.config.validate_import import check_import
+
+        check_import(cfg)
     if getattr(cfg, "paths", None) is not None and not str(cfg.paths.root).strip():
         _fail("paths.root", "must be a directory path")
     seed = getattr(cfg, "seed", None)

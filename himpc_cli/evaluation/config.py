@@ -44,3 +44,21 @@ class TargetsConfig:
     off_data_distance: float = 3.0
     """Nearest-neighbour distance to the training postures above which a posture is off
     the data [data stds of θ]."""
+
+
+@dataclass
+class GPBaselineConfig:
+    """ARD Gaussian-process baseline rows beside the BNN (``evaluation/gp_baseline.py``),
+    fitted on the model's training rows."""
+
+    enabled: bool = True
+    """Fit and report the baseline."""
+    groups: list[str] = field(default_factory=lambda: ["kinematic"])
+    """Model groups that get a baseline (``kinematic``, ``dynamic``)."""
+    max_train_rows: int = 1000
+    """Largest number of training rows the exact GP is fitted on (a seeded subset above
+    it; the cost grows with its cube) [rows]."""
+    restarts: int = 0
+    """Extra random restarts of the marginal-likelihood optimiser [-]."""
+    seed: int = 0
+    """Seed of the subset and of the restarts [-]."""

@@ -33,22 +33,38 @@ class GroupColumns:
         return {"inputs": self.inputs, "targets": self.targets, "baseline": self.baseline}
 
 
-def resolve_columns(name: str, group: NetworkGroupConfig,
-                    columns: list[str]) -> GroupColumns | None:
-    """The group's columns in a frame; None if it has no targets and is optional."""
+def resolve_columns(name: str, group: NetworkGroupConfig, columns: list[str],
+                    aliases: dict[str, str] | None = None) -> GroupColumns | None:
+    """The group's columns in a frame; None if it has no targets and is optional.
+
+    ``aliases`` maps a file's own column names to the contract columns they duplicate
+    (``import-data``); a column used as input and as target (or as its baseline), under
+    either name, is leakage and a UserError."""
+    listing = f"(columns: {', '.join(columns)})"
     targets = match_columns(columns, group.targets)
     if not targets:
         if group.required:
             raise UserError(f"bnn.{name}.targets: no column of the dataset matches "
-                            f"{group.targets} (columns: {', '.join(columns)})")
+                            f"{list(group.targets)} {listing}")
         return None
     inputs = match_columns(columns, group.inputs)
     if not inputs:
-        raise UserError(f"bnn.{name}.inputs: no column of the dataset matches {group.inputs}")
+        raise UserError(f"bnn.{name}.inputs: no column of the dataset matches "
+                        f"{list(group.inputs)} {listing}")
     baseline = match_columns(columns, group.baseline)
     if baseline and len(baseline) != len(targets):
         raise UserError(f"bnn.{name}.baseline: {len(baseline)} columns {baseline} for "
                         f"{len(targets)} targets {targets}")
+    canon = aliases or {}
+    outputs = {canon.get(c, c): c for c in targets + baseline}
+    leaked = [c for c in inputs if canon.get(c, c) in outputs]
+    if leaked:
+        pairs = ", ".join(f"'{c}'" + (f" (= '{outputs[canon.get(c, c)]}')"
+                                      if outputs[canon.get(c, c)] != c else "")
+                          for c in leaked)
+        raise UserError(f"bnn.{name}.inputs: column(s) {pairs} also used as target "
+                        f"(leakage); inputs {list(group.inputs)} must not match "
+                        "target or baseline columns")
     return GroupColumns(inputs, targets, baseline)
 
 

@@ -21,6 +21,7 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +34,8 @@ from himpc_cli.bnn.stage_config import LaplaceSettings
 from himpc_cli.config.schema import EvaluateModelStageConfig
 from himpc_cli.errors import UserError
 from himpc_cli.evaluation.closedloop import StoredRun, evaluate_runs, load_stored_run, resolve_runs
-from himpc_cli.evaluation.config import SelfMotionConfig
+from himpc_cli.evaluation.config import GPBaselineConfig, SelfMotionConfig
+from himpc_cli.evaluation.gp_baseline import GPResult, fit_predict
 from himpc_cli.evaluation.heldout import check_heldout, run_heldout
 from himpc_cli.evaluation.metrics import (
     CALIBRATION_LEVELS,
@@ -50,7 +52,7 @@ from himpc_cli.evaluation.stats import PostureDistance
 from himpc_cli.evaluation.targets import evaluate_targets, targets_table
 from himpc_cli.evaluation.tip import TipPredictor, tip_predictor
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
-from himpc_cli.models.columns import check_columns_present, finite_rows
+from himpc_cli.models.columns import check_columns_present, finite_rows, group_arrays
 from himpc_cli.report.figures_model import (
     calibration_png,
     coverage_curves_png,
@@ -60,6 +62,7 @@ from himpc_cli.report.figures_ood import closedloop_png, selfmotion_png
 from himpc_cli.report.paper_reference import TABLE_I
 from himpc_cli.report.tables import Table
 from himpc_cli.robot.model import RobotModel
+from himpc_cli.stages.train_bnn import train_split
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.setup import lineage_of
 
@@ -84,11 +87,46 @@ def _unit(name: str) -> tuple[float, str]:
     return (1e3, "mm") if name == "kinematic" else (1.0, "N·m")
 
 
-def _splits(frame: pd.DataFrame) -> dict[str, pd.DataFrame]:
+PAPER_ROBOT = "micro_iges"
+"""The simulated robot of the paper's Table I (its published rows are shown only for it)."""
+
+
+def is_paper_robot(manifest: dict[str, Any]) -> bool:
+    """Data of the paper's simulated robot (not an imported file of a robot so named)."""
+    return (manifest.get("robot", {}).get("name") == PAPER_ROBOT
+            and manifest.get("source") != "file")
+
+
+def _splits(frame: pd.DataFrame, own: bool = True) -> dict[str, pd.DataFrame]:
+    """Rows per Table I row: the model's own dataset by its split (all rows if it has
+    none); another dataset is one evaluation set of all its rows."""
+    if not own:
+        return {"Evaluation set": frame}
     if "split" not in frame.columns:
         return {"All data": frame}
     return {"Train set": frame[frame["split"] == "train"],
             "Test set": frame[frame["split"] == "test"]}
+
+
+GPFit = Callable[[str, LearnedGroup, pd.DataFrame], GPResult]
+"""Fits a group's GP baseline and predicts the given rows."""
+
+
+def _gp_rows(name: str, group: LearnedGroup, rows: pd.DataFrame, split: str, fit: GPFit,
+             main: Table, calib: Table, scale: float) -> dict[str, Any]:
+    """Adds the GP baseline's rows to Table I and the calibration table; its metrics."""
+    result = fit(name, group, rows)
+    pred = result.prediction
+    err = rmse(pred.mean, pred.measured) * scale
+    cov = sigma_coverage(pred)
+    nll = gaussian_nll(pred)
+    main.rows.append([f"{split}: ARD GP baseline", *err.tolist()])
+    calib.rows.append(["mean NLL [nats] (ARD GP)", *nll.tolist()])
+    calib.rows.append(["±2σ coverage (ARD GP)", *cov["2sigma"]])
+    return {"rmse": err.tolist(), "nll": nll.tolist(), "coverage": cov,
+            "n_train": result.n_train, "length_scales": result.length_scales,
+            "noise_std": (np.asarray(result.noise_std) * scale).tolist(),
+            "seconds": result.seconds}
 
 
 def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame
@@ -100,15 +138,23 @@ def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame
 
 
 def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
-                   labels: list[str]) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
-    """Tables (by file stem) and metrics of one group on the dataset's splits."""
+                   labels: list[str], own: bool = True, paper: bool = True,
+                   gp_fit: GPFit | None = None
+                   ) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
+    """Tables (by file stem) and metrics of one group on the dataset's splits (``own``:
+    the model's training dataset; ``paper``: the paper's robot, whose published rows and
+    injected noise are mentioned); with ``gp_fit`` the GP baseline's rows on the test
+    (or evaluation) rows."""
     scale, unit = _unit(name)
     frame, dropped = finite_frame(name, group, frame)
     letter = "a" if name == "kinematic" else "b"
     what = "kinematic model" if name == "kinematic" else "dynamic model"
+    note = (f"RMSE in {unit}; measurements include the injected noise (the paper's "
+            "comparison)." if paper else f"RMSE in {unit} vs the measurements.")
+    if not own:
+        note += " Evaluation set: every row of a dataset the model was not trained on."
     main = Table(f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
-                 ["", *labels], note=f"RMSE in {unit}; measurements include the injected "
-                                     "noise (the paper's comparison).")
+                 ["", *labels], note=note)
     vs_truth = Table(f"RMSE ({unit}) of the BNN {what} vs the noiseless truth",
                      ["", *labels])
     approx = Table(f"RMSE ({unit}) of the uncorrected approximate model vs the measurements",
@@ -116,7 +162,8 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     metrics: dict[str, Any] = {"labels": labels, "unit": unit,
                                "nonfinite_rows_dropped": dropped}
     test_pred: GroupPrediction | None = None
-    for split, rows in _splits(frame).items():
+    test_rows, test_split = frame, "All data"
+    for split, rows in _splits(frame, own).items():
         pred = predict_group(group, rows)
         key = split.split()[0].lower()
         err = rmse(pred.mean, pred.measured) * scale
@@ -130,29 +177,34 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
             err_app = rmse(pred.baseline, pred.measured) * scale
             approx.rows.append([split, *err_app.tolist()])
             metrics[f"rmse_approx_{key}"] = err_app.tolist()
-        if key in ("test", "all"):
-            test_pred = pred
+        if key in ("test", "all", "evaluation"):
+            test_pred, test_rows, test_split = pred, rows, split
     assert test_pred is not None
-    paper = TABLE_I.get(name, {})
-    if paper and all(label in paper["Test set"] for label in labels):
+    reference = TABLE_I.get(name, {}) if paper else {}
+    if reference and all(label in reference["Test set"] for label in labels):
         main.note += (" Rows '(paper)': the published values of the authors' V-REP "
                       "simulation, for comparison of trends, not identical numbers.")
-        for split, values in paper.items():
+        for split, values in reference.items():
             main.rows.append([f"{split} (paper)", *[values[label] for label in labels]])
     noise_std = np.sqrt(group.bnn.noise_var) * scale
     metrics["noise_std"] = noise_std.tolist()
-    metrics["rmse_test_over_noise"] = (np.asarray(metrics.get("rmse_test",
-                                                  metrics.get("rmse_all"))) / noise_std).tolist()
+    metrics["evaluated_rows"] = test_split
+    metrics["rmse_test_over_noise"] = (np.asarray(metrics.get(
+        "rmse_test", metrics.get("rmse_all", metrics.get("rmse_evaluation")))) / noise_std
+    ).tolist()
     metrics["nll_test"] = gaussian_nll(test_pred).tolist()
     metrics["coverage_test"] = sigma_coverage(test_pred)
     metrics["calibration_levels"] = CALIBRATION_LEVELS.tolist()
     metrics["calibration_observed"] = coverage(test_pred, CALIBRATION_LEVELS).tolist()
-    calib = Table(f"Calibration of the {what} on the test set", ["", *labels])
+    calib = Table(f"Calibration of the {what} on the {test_split.lower()}", ["", *labels])
     calib.rows.append(["mean NLL [nats]", *metrics["nll_test"]])
     for k in (1, 2, 3):
         nominal = metrics["coverage_test"][f"{k}sigma_nominal"][0]
         calib.rows.append([f"±{k}σ coverage (nominal {nominal:.3f})",
                            *metrics["coverage_test"][f"{k}sigma"]])
+    if gp_fit is not None:
+        metrics["gp"] = _gp_rows(name, group, test_rows, test_split, gp_fit, main, calib,
+                                 scale)
     tables = {"table_I": main, "approx_model_rmse": approx, "rmse_vs_truth": vs_truth,
               "calibration": calib}
     return {stem: t for stem, t in tables.items() if t.rows}, metrics, test_pred
@@ -172,9 +224,11 @@ def _robot_for(model: LearnedModel, what: str) -> RobotModel:
         raise UserError(f"{what}: {exc}") from None
 
 
-def _indistribution(group: LearnedGroup, frame: pd.DataFrame) -> dict[str, dict[str, Any]]:
-    """Test-split RMSE [mm], NLL and ±kσ coverage of every posterior of ``group``."""
-    rows = _splits(frame).get("Test set", frame)
+def _indistribution(group: LearnedGroup, frame: pd.DataFrame,
+                    own: bool = True) -> dict[str, dict[str, Any]]:
+    """Test-split (or evaluation-set) RMSE [mm], NLL and ±kσ coverage of every posterior
+    of ``group``."""
+    rows = _splits(frame, own).get("Test set", frame)
     out = {}
     for name in posterior_names(group.bnn):
         pred = predict_group(group, rows, name)
@@ -199,10 +253,13 @@ def evaluation_identity(model_id: str, dataset_id: str, held: int | None,
                         opts: EvaluateModelStageConfig, run_ids: list[str]) -> dict[str, Any]:
     """What the evaluation id is derived from: the model, the dataset and every option
     that changes a result (a disabled test's settings do not count)."""
-    return {"model": model_id, "dataset": dataset_id, "heldout": held,
-            "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
-                           else None),
-            "runs": list(run_ids), "targets": dataclasses.asdict(opts.targets)}
+    identity = {"model": model_id, "dataset": dataset_id, "heldout": held,
+                "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
+                               else None),
+                "runs": list(run_ids), "targets": dataclasses.asdict(opts.targets)}
+    if opts.gp.enabled:
+        identity["gp"] = dataclasses.asdict(opts.gp)
+    return identity
 
 
 def _warn(message: str) -> None:
@@ -223,14 +280,32 @@ class _Outputs:
         self.printed.append(table)
 
 
+def gp_fitter(train_frame: pd.DataFrame, cfg: GPBaselineConfig) -> GPFit:
+    """A GP baseline fit on the model's training rows (train split of its dataset)."""
+
+    def fit(name: str, group: LearnedGroup, rows: pd.DataFrame) -> GPResult:
+        train, _ = finite_frame(name, group, train_split(train_frame))
+        x_train, y_train = group_arrays(train, group.columns)
+        x_eval, _ = group_arrays(rows, group.columns)
+        measured = rows[group.columns.targets].to_numpy(dtype=float)
+        baseline = (rows[group.columns.baseline].to_numpy(dtype=float)
+                    if group.columns.baseline else None)
+        return fit_predict(x_train, y_train, x_eval, measured, baseline, cfg)
+
+    return fit
+
+
 def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, Any],
-             out: _Outputs) -> None:
+             out: _Outputs, own: bool = True, gp: GPFit | None = None,
+             gp_groups: tuple[str, ...] = ()) -> None:
     """Table I, the calibration tables and their figures of every group (default
     posterior); warns about and counts dropped non-finite rows."""
     curves, scatter = {}, {}
+    paper = is_paper_robot(data_manifest)
     for name, group in model.groups.items():
         labels = output_labels(name, group, data_manifest)
-        tables, group_metrics, test_pred = evaluate_group(name, group, frame, labels)
+        tables, group_metrics, test_pred = evaluate_group(
+            name, group, frame, labels, own, paper, gp if name in gp_groups else None)
         if group_metrics["nonfinite_rows_dropped"]:
             _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
                   f"{len(frame)} rows with NaN/inf in its columns of dataset "
@@ -324,17 +399,19 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
     out = _Outputs()
-    _table_i(model, frame, data_manifest, out)
+    own = data_manifest["id"] == model.dataset_id
+    train_frame = frame if own else store.load_dataset(model.dataset_id)[0]
+    gp = gp_fitter(train_frame, opts.gp) if opts.gp.enabled else None
+    _table_i(model, frame, data_manifest, out, own, gp, tuple(opts.gp.groups))
     kin_labels = output_labels("kinematic", kin, data_manifest)
     kin_frame, _ = finite_frame("kinematic", kin, frame)
-    indist = _indistribution(kin, kin_frame)
+    indist = _indistribution(kin, kin_frame, own)
     out.metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
                                  "default": kin.bnn.default_posterior,
                                  "in_distribution": indist}
     out.add_table(_posterior_table(indist, kin_labels), "posteriors_kinematic")
-    train_postures = kin_frame[kin.columns.inputs].to_numpy(dtype=float)
-    if "split" in kin_frame.columns:
-        train_postures = train_postures[(kin_frame["split"] == "train").to_numpy()]
+    model_rows, _ = finite_frame("kinematic", kin, train_split(train_frame))
+    train_postures = model_rows[kin.columns.inputs].to_numpy(dtype=float)
     distance = PostureDistance(train_postures)
     off_data = float(opts.targets.off_data_distance)
     heldout = selfmotion = closed = None

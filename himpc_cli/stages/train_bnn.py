@@ -18,6 +18,7 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from himpc_cli.bnn import BNNSpec, TrainConfig, fit_laplace, make_progress, train_bnn_group
+from himpc_cli.bnn.selection import Candidate, select_architecture
 from himpc_cli.bnn.stage_config import BNNConfig, NetworkGroupConfig
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import KIND, LearnedGroup, write_model
@@ -25,14 +26,41 @@ from himpc_cli.models.columns import finite_rows, group_arrays, resolve_columns
 from himpc_cli.store import ArtifactStore, content_id
 
 
-def _noise_std(name: str, group: NetworkGroupConfig, manifest: dict[str, Any]) -> float:
+def _noise_std(name: str, group: NetworkGroupConfig, manifest: dict[str, Any],
+               n_outputs: int) -> float | tuple[float, ...] | None:
+    """β^(-1/2) of the group: the config's, else the dataset's (a scalar or one per
+    output, e.g. per tip axis); None when unknown and learnt."""
     if group.noise_std is not None:
         return float(group.noise_std)
     value = manifest.get("noise", {}).get(group.noise_key)
-    if value is None or not float(value) > 0.0:
+    if value is None and group.learn_noise:
+        return None
+    values = value if isinstance(value, list) else [value]
+    if value is None or not all(v is not None and float(v) > 0.0 for v in values):
         raise UserError(f"bnn.{name}.noise_std: the dataset records no positive noise "
                         f"'{group.noise_key}'; set bnn.{name}.noise_std or learn_noise=true")
-    return float(value)
+    if len(values) not in (1, n_outputs):
+        raise UserError(f"bnn.{name}: the dataset's noise '{group.noise_key}' has "
+                        f"{len(values)} values for {n_outputs} outputs")
+    return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
+
+
+def _noise_var(std: float | tuple[float, ...] | None) -> float | tuple[float, ...] | None:
+    if std is None or isinstance(std, float):
+        return None if std is None else std**2
+    return tuple(v**2 for v in std)
+
+
+def _epoch_cap_warning(name: str, bnn: Any, max_epochs: int) -> str | None:
+    """A warning if training ended at the epoch cap with networks still improving."""
+    if not bnn.info.get("hit_epoch_cap"):
+        return None
+    names = [n for n, s in zip(bnn.spec.output_names or [], bnn.info["still_improving"],
+                               strict=False) if s]
+    return (f"{name}: stopped at the {max_epochs}-epoch cap while {', '.join(names)} still "
+            f"improved on the validation part (best epochs "
+            f"{', '.join(str(int(e) + 1) for e in bnn.best_epoch)}); raise "
+            "bnn.train.max_epochs (the learning-rate schedule does not change with it)")
 
 
 def _laplace_line(name: str, info: dict[str, Any]) -> str:
@@ -40,6 +68,14 @@ def _laplace_line(name: str, info: dict[str, Any]) -> str:
     parts = [f"α {a:.3g} γ {g:.1f}/{info['n_params']} r {r}"
              for a, g, r in zip(info["alpha"], info["gamma"], info["rank"], strict=True)]
     return f"{name} Laplace: " + "; ".join(parts)
+
+
+def _selection_line(name: str, select_by: str, tried: list[Candidate],
+                    best: Candidate) -> str:
+    label = "val NLL" if select_by == "val_nll" else "−log evidence"
+    parts = [f"{list(c.hidden)} {c.score:.4g}" for c in tried]
+    return (f"{name} architecture by {label} (lower is better): " + "; ".join(parts)
+            + f" → {list(best.hidden)}")
 
 
 def train_split(frame: pd.DataFrame) -> pd.DataFrame:
@@ -67,15 +103,19 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     settings = bnn_cfg.train
     train_cfg = TrainConfig(max_epochs=settings.max_epochs, batch_size=settings.batch_size,
                             lr=settings.lr, lr_final=settings.lr_final,
+                            lr_decay_epochs=settings.lr_decay_epochs,
                             val_fraction=settings.val_fraction, patience=settings.patience,
                             min_delta=settings.min_delta)
     groups: dict[str, LearnedGroup] = {}
+    selections: dict[str, Any] = {}
+    warnings: list[str] = []
     timings: dict[str, float] = {}
     laplace_timings: dict[str, float] = {}
     with make_progress() as progress:
         for name in ("kinematic", "dynamic"):
             group: NetworkGroupConfig = getattr(bnn_cfg, name)
-            columns = resolve_columns(name, group, [str(c) for c in frame.columns])
+            columns = resolve_columns(name, group, [str(c) for c in frame.columns],
+                                      data_manifest.get("column_aliases") or {})
             if columns is None:
                 progress.console.print(f"[yellow]{name}: no target columns in the dataset; "
                                        "group skipped")
@@ -84,23 +124,43 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             rows = train[finite_rows(train, used, f"dataset {dataset_id}",
                                      bool(cfg.drop_nonfinite))]
             x, y = group_arrays(rows, columns)
-            std = _noise_std(name, group, data_manifest)
+            std = _noise_std(name, group, data_manifest, y.shape[1])
             try:
                 spec = BNNSpec(n_inputs=x.shape[1], hidden=tuple(group.hidden),
                                n_networks=y.shape[1], prior_precision=group.prior_precision,
-                               noise_var=std**2, learn_noise=group.learn_noise,
+                               noise_var=_noise_var(std), learn_noise=group.learn_noise,
                                rho_init=group.rho_init, input_names=tuple(columns.inputs),
                                output_names=tuple(columns.targets))
-                start = time.perf_counter()
-                bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
-                                      progress=progress, name=name)
-                timings[name] = time.perf_counter() - start
-                start = time.perf_counter()
-                bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
-                bnn = dataclasses.replace(bnn, default_posterior=bnn_cfg.posterior)
-                laplace_timings[name] = time.perf_counter() - start
+
+                def fit(spec: BNNSpec, x=x, y=y, name=name) -> Any:
+                    start = time.perf_counter()
+                    bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
+                                          progress=progress, name=f"{name} {spec.hidden}")
+                    timings[name] = timings.get(name, 0.0) + time.perf_counter() - start
+                    start = time.perf_counter()
+                    bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
+                    laplace_timings[name] = (laplace_timings.get(name, 0.0)
+                                             + time.perf_counter() - start)
+                    return dataclasses.replace(bnn, default_posterior=bnn_cfg.posterior)
+
+                if group.hidden_candidates:
+                    best, tried = select_architecture(
+                        x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
+                        int(cfg.seed), settings.select_by, fit)
+                    bnn = best.bnn
+                    selections[name] = {"select_by": settings.select_by,
+                                        "chosen": list(best.hidden),
+                                        "candidates": [c.summary() for c in tried]}
+                    progress.console.print(_selection_line(name, settings.select_by, tried,
+                                                           best))
+                else:
+                    bnn = fit(spec)
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
+            warning = _epoch_cap_warning(name, bnn, settings.max_epochs)
+            if warning:
+                warnings.append(warning)
+                progress.console.print(f"[yellow]warning: {warning}")
             progress.console.print(_laplace_line(name, bnn.info["laplace"]))
             groups[name] = LearnedGroup(bnn, columns)
     manifest = {
@@ -112,6 +172,9 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "training_seconds": timings,
         "laplace_seconds": laplace_timings,
         "default_posterior": bnn_cfg.posterior,
+        "architecture_selection": selections,
+        "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
+        "warnings": warnings,
         "laplace": {name: {k: v for k, v in g.bnn.info["laplace"].items()
                            if k != "truncation"} for name, g in groups.items()},
         "config": identity,

@@ -1,0 +1,76 @@
+"""The Gaussian-process baseline of ``evaluate-model``: one ARD GP per output of a group,
+fitted on the rows the model was trained on, predicting the rows it is evaluated on.
+
+Kernel (scikit-learn): C · RBF(ℓ₁…ℓ_d) + White, on standardised inputs and outputs, one
+length scale per input (automatic relevance determination), hyper-parameters by maximum
+marginal likelihood. The predictive variance includes the white-noise term, so its ±kσ
+coverage compares with the BNN's (whose σ² includes β⁻¹). Exact GPs cost O(n³): above
+``max_train_rows`` a seeded subset of the training rows is used (recorded).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from himpc_cli.evaluation.config import GPBaselineConfig
+from himpc_cli.evaluation.metrics import GroupPrediction
+
+
+@dataclass
+class GPResult:
+    """Predictions of the baselines on the evaluation rows and what was fitted."""
+
+    prediction: GroupPrediction
+    n_train: int
+    length_scales: list[list[float]]
+    noise_std: list[float]
+    seconds: float
+
+
+def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
+                measured_eval: np.ndarray, baseline_eval: np.ndarray | None,
+                cfg: GPBaselineConfig) -> GPResult:
+    """Fit one GP per column of ``y_train`` (N, E) on ``x_train`` (N, d) and predict
+    ``x_eval`` (M, d). ``y_train`` is what the BNN learns (targets − baseline);
+    ``baseline_eval`` (M, E) is added back to the prediction, which is compared with the
+    measured targets ``measured_eval`` (M, E)."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    if x_train.shape[0] > cfg.max_train_rows:
+        keep = np.sort(rng.choice(x_train.shape[0], cfg.max_train_rows, replace=False))
+        x_train, y_train = x_train[keep], y_train[keep]
+    x_mean, x_std = x_train.mean(axis=0), x_train.std(axis=0)
+    x_std = np.where(x_std > 0, x_std, 1.0)
+    xt, xe = (x_train - x_mean) / x_std, (x_eval - x_mean) / x_std
+    mean = np.empty((x_eval.shape[0], y_train.shape[1]))
+    var = np.empty_like(mean)
+    scales, noise = [], []
+    d = x_train.shape[1]
+    for e in range(y_train.shape[1]):
+        y_mean, y_std = y_train[:, e].mean(), y_train[:, e].std() or 1.0
+        kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d), (1e-2, 1e3))
+                  + WhiteKernel(1e-2, (1e-6, 1e1)))
+        gp = GaussianProcessRegressor(kernel, n_restarts_optimizer=cfg.restarts,
+                                      random_state=cfg.seed, normalize_y=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gp.fit(xt, (y_train[:, e] - y_mean) / y_std)
+        mu, sd = gp.predict(xe, return_std=True)
+        mean[:, e] = y_mean + y_std * mu
+        var[:, e] = (y_std * sd) ** 2
+        params = gp.kernel_.get_params()
+        scales.append(np.atleast_1d(params["k1__k2__length_scale"]).tolist())
+        noise.append(float(y_std * np.sqrt(params["k2__noise_level"])))
+    if baseline_eval is not None:
+        mean = mean + baseline_eval
+    pred = GroupPrediction(measured=measured_eval, mean=mean, var=var, baseline=baseline_eval,
+                           truth=None)
+    return GPResult(pred, int(x_train.shape[0]), scales, noise, time.perf_counter() - start)
