@@ -38,8 +38,8 @@ def planar_snake_log(path: Path, n: int = 400, seed: int = 1) -> None:
 IMPORT_ARGS = [
     "robot_name=planar_snake", "columns.motors=[m1_deg,m2_deg,m3_deg]",
     "columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]", "columns.torques=[tau1,tau2,tau3]",
-    "columns.time=time_s", "units.motors=0.017453292519943295", "units.tip=0.001",
-    "units.torques=0.001", "noise.tip_position_std=1e-4", "noise.motor_torque_std=5e-5",
+    "columns.time=time_s", "units.angle_to_rad=0.017453292519943295", "units.length_to_m=0.001",
+    "units.torque_to_nm=0.001", "noise.tip_position_std=1e-4", "noise.motor_torque_std=5e-5",
 ]
 
 
