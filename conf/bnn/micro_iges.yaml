@@ -36,6 +36,7 @@ train:
   lr_final: 0.0003
   lr_decay_epochs: 300           # decay lr -> lr_final over these epochs, then lr_final
   val_fraction: 0.15
+  val_split: random              # random | by_trajectory (whole motion patterns)
   patience: 40
   min_delta: 0.001
   select_by: val_nll             # hidden_candidates score: val_nll | evidence

@@ -52,24 +52,25 @@ def validation_nll(bnn: TrainedBNN, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def select_architecture(
     x: np.ndarray, y: np.ndarray, spec: BNNSpec, candidates: list[tuple[int, ...]],
     train_cfg: TrainConfig, seed: int, select_by: str,
-    fit: Callable[[BNNSpec], TrainedBNN],
+    train: Callable[[BNNSpec], TrainedBNN], laplace: Callable[[TrainedBNN], TrainedBNN],
+    groups: np.ndarray | None = None,
 ) -> tuple[Candidate, list[Candidate]]:
-    """Train every candidate (``fit(spec)`` trains and fits the posterior) and return the
-    best and all, in the given order. ``x``/``y`` are the rows training saw, physical
-    units."""
-    val = validation_indices(x.shape[0], train_cfg, seed)
+    """Train every candidate (``train(spec)``) and return the best and all, in the given
+    order; the best has its Laplace posterior (``laplace(bnn)``, fitted for every
+    candidate only when the evidence is the score). ``x``/``y`` are the rows training saw,
+    physical units; ``groups`` as for the validation split of training."""
+    val = validation_indices(x.shape[0], train_cfg, seed, groups)
     out = []
     for hidden in candidates:
-        bnn = fit(dataclasses.replace(spec, hidden=tuple(hidden)))
-        nll = validation_nll(bnn, x[val], y[val])
-        evidence = bnn.info.get("laplace", {}).get("log_evidence")
+        bnn = train(dataclasses.replace(spec, hidden=tuple(hidden)))
+        evidence = None
         if select_by == "evidence":
-            if evidence is None:
-                raise ValueError("select_by=evidence needs the Laplace fit")
-            score = -float(np.sum(evidence))
-        else:
-            score = float(np.sum(nll))
-        out.append(Candidate(tuple(hidden), bnn, score, [float(v) for v in nll],
-                             None if evidence is None else [float(v) for v in evidence]))
+            bnn = laplace(bnn)
+            evidence = [float(v) for v in bnn.info["laplace"]["log_evidence"]]
+        nll = validation_nll(bnn, x[val], y[val])
+        score = -float(np.sum(evidence)) if evidence is not None else float(np.sum(nll))
+        out.append(Candidate(tuple(hidden), bnn, score, [float(v) for v in nll], evidence))
     best = min(out, key=lambda c: c.score)
+    if best.bnn.laplace is None:
+        best.bnn = laplace(best.bnn)
     return best, out

@@ -63,6 +63,11 @@ class TrainSettings:
     (the decay then stretches with the cap) [-]."""
     val_fraction: float = 0.15
     """Part of the training split held out for early stopping [-]."""
+    val_split: str = "random"
+    """How that part is drawn: ``random`` rows, or ``by_trajectory``: whole trajectories
+    (motion patterns, the dataset's ``trajectory`` column) until ``val_fraction`` of the
+    rows, so that early stopping, ``hidden_candidates`` and a learnt noise are judged on a
+    motion the networks did not train on."""
     patience: int = 40
     """Epochs without validation improvement before a network stops [-]."""
     min_delta: float = 1e-3
@@ -73,6 +78,8 @@ class TrainSettings:
     evidence of the Laplace posterior on the training part, higher is better)."""
 
 
+VAL_SPLITS = ("random", "by_trajectory")
+"""Values of ``train.val_split``."""
 SELECTION_SCORES = ("val_nll", "evidence")
 """Values of ``train.select_by``."""
 

@@ -89,12 +89,41 @@ def _metrics_text(names: list[str], rmse: np.ndarray, floor: np.ndarray | None) 
     )
 
 
-def validation_indices(n_rows: int, cfg: TrainConfig, seed: int) -> np.ndarray:
+def split_rows(perm: np.ndarray, cfg: TrainConfig, groups: np.ndarray | None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(train rows, validation rows) of the early-stopping split from the seeded row
+    permutation: its last ``val_fraction`` of rows, or with ``groups`` (a label per row,
+    e.g. the motion pattern) whole groups, taken in the order the permutation first meets
+    them until they hold ``val_fraction`` of the rows (at least one group stays for
+    training); ``ValueError`` if a part is too small."""
+    n = perm.shape[0]
+    if groups is None:
+        n_train, _ = split_sizes(n, cfg)
+        return perm[:n_train], perm[n_train:]
+    labels = np.asarray(groups)[perm]
+    order = list(dict.fromkeys(labels.tolist()))
+    if len(order) < 2:
+        raise ValueError(f"a validation split by group needs at least 2 groups, the data has "
+                         f"{len(order)}")
+    chosen: set[Any] = set()
+    for label in order[:-1]:
+        if np.isin(labels, list(chosen)).sum() >= cfg.val_fraction * n:
+            break
+        chosen.add(label)
+    val = np.isin(labels, list(chosen))
+    if val.sum() < cfg.min_val_samples or (~val).sum() < cfg.min_train_samples:
+        raise ValueError(f"the validation split by group leaves {int((~val).sum())} train and "
+                         f"{int(val.sum())} validation rows (need {cfg.min_train_samples} and "
+                         f"{cfg.min_val_samples})")
+    return perm[~val], perm[val]
+
+
+def validation_indices(n_rows: int, cfg: TrainConfig, seed: int,
+                       groups: np.ndarray | None = None) -> np.ndarray:
     """Rows of ``x`` that :func:`train_bnn_group` holds out for early stopping (the same
     seeded permutation its generator draws first)."""
-    n_train, _ = split_sizes(n_rows, cfg)
     perm = torch.randperm(n_rows, generator=torch.Generator().manual_seed(int(seed)))
-    return perm.numpy()[n_train:]
+    return split_rows(perm.numpy(), cfg, groups)[1]
 
 
 def train_bnn_group(
@@ -106,6 +135,7 @@ def train_bnn_group(
     *,
     progress: ProgressLike | None = None,
     name: str = "bnn",
+    groups: np.ndarray | None = None,
 ) -> TrainedBNN:
     """Train E = spec.n_networks BNNs at once; network e learns column e of ``y``.
 
@@ -120,6 +150,8 @@ def train_bnn_group(
             task to; if None and
             ``train_cfg.progress``, a bar is shown for the duration of the call.
         name: task label in the progress bar.
+        groups: optional label per row (N,), e.g. the motion pattern: the validation part
+            is then made of whole groups (see :func:`split_rows`).
 
     Returns:
         A :class:`TrainedBNN` (best weights per network, curves, normalisation).
@@ -129,11 +161,15 @@ def train_bnn_group(
     """
     cfg = train_cfg or TrainConfig()
     xa, ya = check_xy(x, y, spec)
-    n_train, n_val = split_sizes(xa.shape[0], cfg)
+    if groups is None:
+        split_sizes(xa.shape[0], cfg)
+    elif np.asarray(groups).shape != (xa.shape[0],):
+        raise ValueError(f"groups needs one label per row ({xa.shape[0]}), got shape "
+                         f"{np.asarray(groups).shape}")
     if progress is None and cfg.progress:
         with make_progress() as own:
-            return _train(xa, ya, spec, cfg, seed, own, name, n_train, n_val)
-    return _train(xa, ya, spec, cfg, seed, progress, name, n_train, n_val)
+            return _train(xa, ya, spec, cfg, seed, own, name, groups)
+    return _train(xa, ya, spec, cfg, seed, progress, name, groups)
 
 
 def _train(
@@ -144,8 +180,7 @@ def _train(
     seed: int,
     progress: ProgressLike | None,
     name: str,
-    n_train: int,
-    n_val: int,
+    groups: np.ndarray | None,
 ) -> TrainedBNN:
     t0 = time.perf_counter()
     n_net = spec.n_networks
@@ -153,7 +188,8 @@ def _train(
         torch.manual_seed(seed)
         gen = torch.Generator().manual_seed(int(seed))
         perm = torch.randperm(xa.shape[0], generator=gen).numpy()
-        tr_idx, va_idx = perm[:n_train], perm[n_train:]
+        tr_idx, va_idx = split_rows(perm, cfg, groups)
+        n_train, n_val = len(tr_idx), len(va_idx)
         x_mean, x_std = _standardise(xa[tr_idx])
         y_mean, y_std = _standardise(ya[tr_idx])
         dt = torch.float32

@@ -279,7 +279,11 @@ def check_bnn(bnn: Any) -> None:
     non_negative("bnn.train.min_delta", train.min_delta)
     if train.lr_decay_epochs is not None:
         positive_int("bnn.train.lr_decay_epochs", train.lr_decay_epochs)
-    from himpc_cli.bnn.stage_config import SELECTION_SCORES
+    from himpc_cli.bnn.stage_config import SELECTION_SCORES, VAL_SPLITS
+
+    if train.val_split not in VAL_SPLITS:
+        _fail("bnn.train.val_split", f"unknown split {train.val_split!r} "
+                                     f"(known: {', '.join(VAL_SPLITS)})")
 
     if train.select_by not in SELECTION_SCORES:
         _fail("bnn.train.select_by", f"unknown score {train.select_by!r} "

@@ -14,6 +14,7 @@ import dataclasses
 import time
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
@@ -70,6 +71,21 @@ def _laplace_line(name: str, info: dict[str, Any]) -> str:
     return f"{name} Laplace: " + "; ".join(parts)
 
 
+def _validation_groups(rows: pd.DataFrame, val_split: str,
+                       dataset_id: str) -> np.ndarray | None:
+    """Motion-pattern label per training row for ``val_split=by_trajectory``."""
+    if val_split == "random":
+        return None
+    if "trajectory" not in rows.columns:
+        raise UserError(f"bnn.train.val_split=by_trajectory: dataset {dataset_id} has no "
+                        "trajectory column (import with columns.pattern=<column>)")
+    labels = rows["trajectory"].to_numpy()
+    if len(np.unique(labels)) < 2:
+        raise UserError(f"bnn.train.val_split=by_trajectory: the training rows of dataset "
+                        f"{dataset_id} hold only one trajectory")
+    return labels
+
+
 def _selection_line(name: str, select_by: str, tried: list[Candidate],
                     best: Candidate) -> str:
     label = "val NLL" if select_by == "val_nll" else "−log evidence"
@@ -124,6 +140,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             rows = train[finite_rows(train, used, f"dataset {dataset_id}",
                                      bool(cfg.drop_nonfinite))]
             x, y = group_arrays(rows, columns)
+            groups = _validation_groups(rows, settings.val_split, dataset_id)
             std = _noise_std(name, group, data_manifest, y.shape[1])
             try:
                 spec = BNNSpec(n_inputs=x.shape[1], hidden=tuple(group.hidden),
@@ -132,11 +149,15 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                                rho_init=group.rho_init, input_names=tuple(columns.inputs),
                                output_names=tuple(columns.targets))
 
-                def fit(spec: BNNSpec, x=x, y=y, name=name) -> Any:
+                def train(spec: BNNSpec, x=x, y=y, name=name, groups=groups) -> Any:
                     start = time.perf_counter()
                     bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
-                                          progress=progress, name=f"{name} {spec.hidden}")
+                                          progress=progress, name=f"{name} {spec.hidden}",
+                                          groups=groups)
                     timings[name] = timings.get(name, 0.0) + time.perf_counter() - start
+                    return bnn
+
+                def laplace(bnn: Any, x=x, y=y, name=name) -> Any:
                     start = time.perf_counter()
                     bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
                     laplace_timings[name] = (laplace_timings.get(name, 0.0)
@@ -146,7 +167,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 if group.hidden_candidates:
                     best, tried = select_architecture(
                         x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
-                        int(cfg.seed), settings.select_by, fit)
+                        int(cfg.seed), settings.select_by, train, laplace, groups)
                     bnn = best.bnn
                     selections[name] = {"select_by": settings.select_by,
                                         "chosen": list(best.hidden),
@@ -154,7 +175,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     progress.console.print(_selection_line(name, settings.select_by, tried,
                                                            best))
                 else:
-                    bnn = fit(spec)
+                    bnn = laplace(train(spec))
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
             warning = _epoch_cap_warning(name, bnn, settings.max_epochs)
