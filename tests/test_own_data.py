@@ -211,13 +211,28 @@ def test_lr_schedule_does_not_depend_on_max_epochs() -> None:
     assert short.info["hit_epoch_cap"] and long.info["hit_epoch_cap"]
 
 
+def test_validation_part_of_whole_groups() -> None:
+    from himpc_cli.bnn.train import split_rows
+
+    groups = np.repeat([0, 1, 2, 3], [50, 30, 40, 80])
+    perm = np.random.default_rng(3).permutation(200)
+    cfg = TrainConfig(val_fraction=0.3, min_val_samples=5, min_train_samples=5)
+    train, val = split_rows(perm, cfg, groups)
+    assert sorted(np.concatenate([train, val]).tolist()) == list(range(200))
+    assert not set(groups[train]) & set(groups[val])
+    assert len(val) >= 60 and set(groups[train])
+    with pytest.raises(ValueError, match="at least 2 groups"):
+        split_rows(perm, cfg, np.zeros(200))
+
+
 def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     train_id = imported(tmp_path, TRAIN_CSV, "split=by_trajectory", "test_patterns=[radial]")
     models = []
     for seed in (0, 1):
         code, out = invoke("train-bnn", f"paths.root={tmp_path}", f"dataset={train_id}",
                            *FAST, "bnn.kinematic.hidden_candidates=[[4],[16,16]]",
-                           "bnn.kinematic.learn_noise=true", f"seed={seed}")
+                           "bnn.kinematic.learn_noise=true", "bnn.train.val_split=by_trajectory",
+                           f"seed={seed}")
         assert code == 0, out
         assert "kinematic architecture by val NLL" in out
         models.append(last_id(out))

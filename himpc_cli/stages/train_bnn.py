@@ -140,7 +140,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             rows = train[finite_rows(train, used, f"dataset {dataset_id}",
                                      bool(cfg.drop_nonfinite))]
             x, y = group_arrays(rows, columns)
-            groups = _validation_groups(rows, settings.val_split, dataset_id)
+            val_groups = _validation_groups(rows, settings.val_split, dataset_id)
             std = _noise_std(name, group, data_manifest, y.shape[1])
             try:
                 spec = BNNSpec(n_inputs=x.shape[1], hidden=tuple(group.hidden),
@@ -149,11 +149,11 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                                rho_init=group.rho_init, input_names=tuple(columns.inputs),
                                output_names=tuple(columns.targets))
 
-                def train(spec: BNNSpec, x=x, y=y, name=name, groups=groups) -> Any:
+                def train(spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups) -> Any:
                     start = time.perf_counter()
                     bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
                                           progress=progress, name=f"{name} {spec.hidden}",
-                                          groups=groups)
+                                          groups=val_groups)
                     timings[name] = timings.get(name, 0.0) + time.perf_counter() - start
                     return bnn
 
@@ -167,7 +167,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 if group.hidden_candidates:
                     best, tried = select_architecture(
                         x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
-                        int(cfg.seed), settings.select_by, train, laplace, groups)
+                        int(cfg.seed), settings.select_by, train, laplace, val_groups)
                     bnn = best.bnn
                     selections[name] = {"select_by": settings.select_by,
                                         "chosen": list(best.hidden),
