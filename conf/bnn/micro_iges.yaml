@@ -41,7 +41,8 @@ train:
   min_delta: 0.001
   select_by: val_nll             # hidden_candidates score: val_nll | evidence
 posterior: meanfield             # default posterior of the model: meanfield | laplace
-laplace:                         # Laplace / GGN posterior, always fitted after VI
+laplace:                         # Laplace / GGN posterior, fitted after VI
+  enabled: true                  # false: mean-field only (large networks: minutes)
   prior_precision_init: 1.0      # α start of MacKay's evidence fixed point [-]
   max_iterations: 500
   tolerance: 1.0e-08             # relative change of α [-]

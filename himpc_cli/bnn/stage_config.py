@@ -96,6 +96,10 @@ class LaplaceSettings:
     normalised output units, J = ∂y/∂w per training row); α maximises the evidence by
     MacKay's fixed point α ← γ/‖w*‖², γ = Σ λᵢ/(λᵢ+α) over the eigenvalues λᵢ of βJᵀJ."""
 
+    enabled: bool = True
+    """Fit it. Its cost grows with the cube of the parameters per network (seconds for
+    1×20, minutes for 2×64): ``false`` stores the mean-field posterior only (and
+    ``posterior`` must then be ``meanfield``)."""
     prior_precision_init: float = 1.0
     """α the fixed point starts from [-] (normalised weights)."""
     max_iterations: int = 500

@@ -294,6 +294,12 @@ def check_bnn(bnn: Any) -> None:
         _fail("bnn.posterior", f"unknown posterior {bnn.posterior!r} "
                                f"(known: {', '.join(POSTERIORS)})")
     lap = bnn.laplace
+    if not lap.enabled and bnn.train.select_by == "evidence":
+        _fail("bnn.train.select_by", "'evidence' needs the Laplace fit "
+                                     "(bnn.laplace.enabled=true)")
+    if not lap.enabled and bnn.posterior != "meanfield":
+        _fail("bnn.posterior", f"{bnn.posterior!r} needs the Laplace fit "
+                               "(bnn.laplace.enabled=true)")
     positive("bnn.laplace.prior_precision_init", lap.prior_precision_init)
     positive_int("bnn.laplace.max_iterations", lap.max_iterations)
     positive("bnn.laplace.tolerance", lap.tolerance)

@@ -149,7 +149,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                                rho_init=group.rho_init, input_names=tuple(columns.inputs),
                                output_names=tuple(columns.targets))
 
-                def train(spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups) -> Any:
+                def train_net(spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups) -> Any:
                     start = time.perf_counter()
                     bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
                                           progress=progress, name=f"{name} {spec.hidden}",
@@ -158,6 +158,8 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     return bnn
 
                 def laplace(bnn: Any, x=x, y=y, name=name) -> Any:
+                    if not bnn_cfg.laplace.enabled:
+                        return bnn
                     start = time.perf_counter()
                     bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
                     laplace_timings[name] = (laplace_timings.get(name, 0.0)
@@ -167,7 +169,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 if group.hidden_candidates:
                     best, tried = select_architecture(
                         x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
-                        int(cfg.seed), settings.select_by, train, laplace, val_groups)
+                        int(cfg.seed), settings.select_by, train_net, laplace, val_groups)
                     bnn = best.bnn
                     selections[name] = {"select_by": settings.select_by,
                                         "chosen": list(best.hidden),
@@ -175,14 +177,15 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     progress.console.print(_selection_line(name, settings.select_by, tried,
                                                            best))
                 else:
-                    bnn = laplace(train(spec))
+                    bnn = laplace(train_net(spec))
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
             warning = _epoch_cap_warning(name, bnn, settings.max_epochs)
             if warning:
                 warnings.append(warning)
                 progress.console.print(f"[yellow]warning: {warning}")
-            progress.console.print(_laplace_line(name, bnn.info["laplace"]))
+            if "laplace" in bnn.info:
+                progress.console.print(_laplace_line(name, bnn.info["laplace"]))
             groups[name] = LearnedGroup(bnn, columns)
     manifest = {
         "lineage": {"dataset": dataset_id},
@@ -197,7 +200,8 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
         "warnings": warnings,
         "laplace": {name: {k: v for k, v in g.bnn.info["laplace"].items()
-                           if k != "truncation"} for name, g in groups.items()},
+                           if k != "truncation"} for name, g in groups.items()
+                    if "laplace" in g.bnn.info},
         "config": identity,
     }
     write_model(store, model_id, groups, manifest)
