@@ -23,6 +23,7 @@ targets:
 gp:                       # ARD Gaussian-process baseline rows (scikit-learn)
   enabled: true
   groups: [kinematic]     # model groups with a baseline
-  max_train_rows: 1000    # exact GP on at most this many training rows (seeded subset)
+  max_train_rows: 2000    # posterior on at most this many training rows (seeded subset)
+  hyper_rows: 400         # hyper-parameters fitted on this many of them
   restarts: 0             # extra restarts of the marginal-likelihood optimiser
   seed: 0

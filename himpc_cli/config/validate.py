@@ -460,6 +460,7 @@ def check_evaluation(cfg: Any) -> None:
     gp = getattr(cfg, "gp", None)
     if gp is not None:
         positive_int("gp.max_train_rows", gp.max_train_rows)
+        positive_int("gp.hyper_rows", gp.hyper_rows)
         if isinstance(gp.restarts, bool) or gp.restarts < 0:
             _fail("gp.restarts", f"must be an integer >= 0, got {gp.restarts!r}")
         for i, name in enumerate(gp.groups):

@@ -55,9 +55,13 @@ class GPBaselineConfig:
     """Fit and report the baseline."""
     groups: list[str] = field(default_factory=lambda: ["kinematic"])
     """Model groups that get a baseline (``kinematic``, ``dynamic``)."""
-    max_train_rows: int = 1000
-    """Largest number of training rows the exact GP is fitted on (a seeded subset above
-    it; the cost grows with its cube) [rows]."""
+    max_train_rows: int = 2000
+    """Largest number of training rows the GP posterior is conditioned on (a seeded
+    subset above it) [rows]."""
+    hyper_rows: int = 400
+    """Training rows (a seeded subset) the hyper-parameters (length scales, amplitude,
+    noise) are fitted on by maximum marginal likelihood; each optimiser step costs their
+    cube [rows]."""
     restarts: int = 0
     """Extra random restarts of the marginal-likelihood optimiser [-]."""
     seed: int = 0

@@ -4,8 +4,10 @@ fitted on the rows the model was trained on, predicting the rows it is evaluated
 Kernel (scikit-learn): C · RBF(ℓ₁…ℓ_d) + White, on standardised inputs and outputs, one
 length scale per input (automatic relevance determination), hyper-parameters by maximum
 marginal likelihood. The predictive variance includes the white-noise term, so its ±kσ
-coverage compares with the BNN's (whose σ² includes β⁻¹). Exact GPs cost O(n³): above
-``max_train_rows`` a seeded subset of the training rows is used (recorded).
+coverage compares with the BNN's (whose σ² includes β⁻¹). Exact GPs cost O(n³) per
+optimiser step: the hyper-parameters are fitted on a seeded subset of ``hyper_rows``
+training rows, the posterior (one Cholesky factorisation) on up to ``max_train_rows``
+rows (a seeded subset above it; both sizes recorded).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ class GPResult:
 
     prediction: GroupPrediction
     n_train: int
+    n_hyper: int
     length_scales: list[list[float]]
     noise_std: list[float]
     seconds: float
@@ -47,6 +50,8 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
     if x_train.shape[0] > cfg.max_train_rows:
         keep = np.sort(rng.choice(x_train.shape[0], cfg.max_train_rows, replace=False))
         x_train, y_train = x_train[keep], y_train[keep]
+    hyper = np.sort(rng.choice(x_train.shape[0], min(cfg.hyper_rows, x_train.shape[0]),
+                               replace=False))
     x_mean, x_std = x_train.mean(axis=0), x_train.std(axis=0)
     x_std = np.where(x_std > 0, x_std, 1.0)
     xt, xe = (x_train - x_mean) / x_std, (x_eval - x_mean) / x_std
@@ -58,11 +63,14 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
         y_mean, y_std = y_train[:, e].mean(), y_train[:, e].std() or 1.0
         kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d), (1e-2, 1e3))
                   + WhiteKernel(1e-2, (1e-6, 1e1)))
-        gp = GaussianProcessRegressor(kernel, n_restarts_optimizer=cfg.restarts,
-                                      random_state=cfg.seed, normalize_y=False)
+        target = (y_train[:, e] - y_mean) / y_std
+        fitted = GaussianProcessRegressor(kernel, n_restarts_optimizer=cfg.restarts,
+                                          random_state=cfg.seed, normalize_y=False)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            gp.fit(xt, (y_train[:, e] - y_mean) / y_std)
+            fitted.fit(xt[hyper], target[hyper])
+        gp = GaussianProcessRegressor(fitted.kernel_, optimizer=None, normalize_y=False)
+        gp.fit(xt, target)
         mu, sd = gp.predict(xe, return_std=True)
         mean[:, e] = y_mean + y_std * mu
         var[:, e] = (y_std * sd) ** 2
@@ -73,4 +81,5 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
         mean = mean + baseline_eval
     pred = GroupPrediction(measured=measured_eval, mean=mean, var=var, baseline=baseline_eval,
                            truth=None)
-    return GPResult(pred, int(x_train.shape[0]), scales, noise, time.perf_counter() - start)
+    return GPResult(pred, int(x_train.shape[0]), int(len(hyper)), scales, noise,
+                    time.perf_counter() - start)

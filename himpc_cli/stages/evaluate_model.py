@@ -124,7 +124,8 @@ def _gp_rows(name: str, group: LearnedGroup, rows: pd.DataFrame, split: str, fit
     calib.rows.append(["mean NLL [nats] (ARD GP)", *nll.tolist()])
     calib.rows.append(["±2σ coverage (ARD GP)", *cov["2sigma"]])
     return {"rmse": err.tolist(), "nll": nll.tolist(), "coverage": cov,
-            "n_train": result.n_train, "length_scales": result.length_scales,
+            "n_train": result.n_train, "n_hyper": result.n_hyper,
+            "length_scales": result.length_scales,
             "noise_std": (np.asarray(result.noise_std) * scale).tolist(),
             "seconds": result.seconds}
 
