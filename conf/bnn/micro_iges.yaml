@@ -40,6 +40,7 @@ train:
   patience: 40
   min_delta: 0.001
   select_by: val_nll             # hidden_candidates score: val_nll | evidence
+  refit: false                   # by_trajectory: retrain the choice on all rows
 posterior: meanfield             # default posterior of the model: meanfield | laplace
 laplace:                         # Laplace / GGN posterior, fitted after VI
   enabled: true                  # false: mean-field only (large networks: minutes)

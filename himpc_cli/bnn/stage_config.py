@@ -72,6 +72,11 @@ class TrainSettings:
     """Epochs without validation improvement before a network stops [-]."""
     min_delta: float = 1e-3
     """Relative validation improvement that counts as progress [-]."""
+    refit: bool = False
+    """With ``val_split=by_trajectory``: after choosing the architecture, the stopping
+    point and (``learn_noise``) β⁻¹ on the held-out patterns, retrain the chosen
+    architecture on every training row (early stopping on random rows) with that β⁻¹
+    fixed, so no pattern is lost to the weights [-]."""
     select_by: str = "val_nll"
     """Score of ``hidden_candidates``: ``val_nll`` (mean Gaussian NLL of the default
     posterior's predictive on the validation part, lower is better) or ``evidence`` (log

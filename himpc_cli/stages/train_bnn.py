@@ -71,6 +71,10 @@ def _laplace_line(name: str, info: dict[str, Any]) -> str:
     return f"{name} Laplace: " + "; ".join(parts)
 
 
+def _same(bnn: Any) -> Any:
+    return bnn
+
+
 def _validation_groups(rows: pd.DataFrame, val_split: str,
                        dataset_id: str) -> np.ndarray | None:
     """Motion-pattern label per training row for ``val_split=by_trajectory``."""
@@ -124,6 +128,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                             min_delta=settings.min_delta)
     groups: dict[str, LearnedGroup] = {}
     selections: dict[str, Any] = {}
+    refits: dict[str, Any] = {}
     warnings: list[str] = []
     timings: dict[str, float] = {}
     laplace_timings: dict[str, float] = {}
@@ -166,10 +171,12 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                                              + time.perf_counter() - start)
                     return dataclasses.replace(bnn, default_posterior=bnn_cfg.posterior)
 
+                refit = settings.refit and val_groups is not None
+                finish = laplace if not refit or settings.select_by == "evidence" else _same
                 if group.hidden_candidates:
                     best, tried = select_architecture(
                         x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
-                        int(cfg.seed), settings.select_by, train_net, laplace, val_groups)
+                        int(cfg.seed), settings.select_by, train_net, finish, val_groups)
                     bnn = best.bnn
                     selections[name] = {"select_by": settings.select_by,
                                         "chosen": list(best.hidden),
@@ -177,7 +184,15 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     progress.console.print(_selection_line(name, settings.select_by, tried,
                                                            best))
                 else:
-                    bnn = laplace(train_net(spec))
+                    bnn = finish(train_net(spec))
+                if refit:
+                    # the architecture and β⁻¹ judged on unseen patterns; the weights
+                    # from all patterns (early stopping on random rows)
+                    noise = tuple(float(v) for v in bnn.noise_var)
+                    refits[name] = {"noise_std": [v**0.5 for v in noise],
+                                    "hidden": list(bnn.spec.hidden)}
+                    bnn = laplace(train_net(dataclasses.replace(
+                        bnn.spec, noise_var=noise, learn_noise=False), val_groups=None))
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
             warning = _epoch_cap_warning(name, bnn, settings.max_epochs)
@@ -197,6 +212,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "laplace_seconds": laplace_timings,
         "default_posterior": bnn_cfg.posterior,
         "architecture_selection": selections,
+        "refit": refits,
         "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
         "warnings": warnings,
         "laplace": {name: {k: v for k, v in g.bnn.info["laplace"].items()
