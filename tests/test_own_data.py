@@ -232,7 +232,7 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
         code, out = invoke("train-bnn", f"paths.root={tmp_path}", f"dataset={train_id}",
                            *FAST, "bnn.kinematic.hidden_candidates=[[4],[16,16]]",
                            "bnn.kinematic.learn_noise=true", "bnn.train.val_split=by_trajectory",
-                           f"seed={seed}")
+                           "bnn.train.refit=true", f"seed={seed}")
         assert code == 0, out
         assert "kinematic architecture by val NLL" in out
         models.append(last_id(out))
@@ -241,7 +241,12 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     scores = {tuple(c["hidden"]): c["score"] for c in sel["candidates"]}
     assert set(scores) == {(4,), (16, 16)}
     assert scores[tuple(sel["chosen"])] == min(scores.values())
-    assert manifest["groups"]["kinematic"]["bnn"]["spec"]["hidden"] == sel["chosen"]
+    spec = manifest["groups"]["kinematic"]["bnn"]["spec"]
+    assert spec["hidden"] == sel["chosen"]
+    # refit: the noise found on the held-out pattern, fixed, weights from every row
+    assert not spec["learn_noise"]
+    np.testing.assert_allclose(np.sqrt(spec["noise_var"]),
+                               manifest["refit"]["kinematic"]["noise_std"])
     evals = []
     for model in models:
         code, out = invoke("evaluate-model", f"paths.root={tmp_path}", f"model={model}",
