@@ -4,9 +4,10 @@ Trains on the dataset's train split (its validation part for early stopping is c
 of it); the test split is left for ``evaluate-model``. β⁻¹ is the injected noise variance
 recorded in the dataset manifest unless the config fixes or learns it (paper IV-A-1).
 After VI training every network also gets its linearised Laplace / GGN posterior at the VI
-mean (``bnn/laplace.py``, fitted on the same rows), so the artifact holds both posteriors;
-``bnn.posterior`` records which one the model uses by default.
-"""
+mean (``bnn/laplace.py``, fitted on the same rows), so the artifact holds both posteriors
+(unless ``bnn.laplace.enabled=false``); ``bnn.posterior`` records which one the model uses
+by default. ``hidden_candidates`` choose the architecture (``bnn/selection.py``),
+``train.val_split``/``train.refit`` how the validation part is drawn and used."""
 
 from __future__ import annotations
 
