@@ -166,7 +166,8 @@ def test_evaluate_writes_table_I_layout(trained):
         table = pd.read_csv(trained.eval_dir / f"{stem}.csv", index_col=0)
         assert list(table.columns) == labels, stem
         paper_rows = ["Train set (paper)", "Test set (paper)"] if "table_I" in stem else []
-        assert list(table.index) == ["Train set", "Test set", *paper_rows], stem
+        gp_rows = ["Test set: ARD GP baseline"] if stem == "table_I_kinematic" else []
+        assert list(table.index) == ["Train set", "Test set", *paper_rows, *gp_rows], stem
         assert np.isfinite(table.to_numpy()).all()
         key = "rmse_approx" if stem.startswith("approx") else "rmse"
         # the CSV holds the metrics' floats exactly (repr)
@@ -174,7 +175,7 @@ def test_evaluate_writes_table_I_layout(trained):
         assert table.loc["Train set"].tolist() == metrics[group][f"{key}_train"]
     calib = pd.read_csv(trained.eval_dir / "calibration_kinematic.csv", index_col=0)
     assert list(calib.columns) == AXES
-    assert calib.index[0].startswith("mean NLL") and len(calib) == 4
+    assert calib.index[0].startswith("mean NLL") and len(calib) == 6  # + the GP's 2 rows
     assert "±2σ" in calib.index[2]
 
     for stem in stems:
