@@ -427,4 +427,6 @@ def test_nonfinite_rows_are_counted_and_warned(private):
     m = json.loads((private.root / "evaluations" / eval_id / "metrics.json").read_text())
     assert m["nonfinite_rows_dropped"] == {"kinematic": 3, "dynamic": 1}
     assert m["kinematic"]["nonfinite_rows_dropped"] == 3
-    assert all(np.isfinite(m["kinematic"]["rmse_test"]))
+    # another dataset than the model's own: one evaluation set of all its rows
+    assert m["kinematic"]["evaluated_rows"] == "Evaluation set"
+    assert all(np.isfinite(m["kinematic"]["rmse_evaluation"]))
