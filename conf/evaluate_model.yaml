@@ -20,3 +20,10 @@ selfmotion:
 runs: []          # stored track runs (ids, prefixes, latest) for the closed-loop test
 targets:
   off_data_distance: 3.0  # distance above which a posture is off the data [data stds]
+gp:                       # ARD Gaussian-process baseline rows (scikit-learn)
+  enabled: true
+  groups: [kinematic]     # model groups with a baseline
+  max_train_rows: 2000    # posterior on at most this many training rows (seeded subset)
+  hyper_rows: 400         # hyper-parameters fitted on this many of them
+  restarts: 0             # extra restarts of the marginal-likelihood optimiser
+  seed: 0

@@ -21,6 +21,11 @@ class NetworkGroupConfig:
     directly (a user's robot without an approximate model)."""
     hidden: list[int] = field(default_factory=lambda: [20])
     """Hidden layer widths of each network [-]."""
+    hidden_candidates: list[list[int]] = field(default_factory=list)
+    """Architectures to choose from (e.g. ``[[20],[64],[64,64]]``): each is trained with
+    the same seed and validation part, the one with the best ``train.select_by`` score is
+    kept (``hidden`` is then ignored); the scores are in the model manifest. Empty: train
+    ``hidden`` only."""
     noise_key: str = "tip_position_std"
     """Key of the dataset manifest's ``noise`` table whose square is β⁻¹ (the paper sets
     the likelihood variance to the injected noise variance)."""
@@ -28,7 +33,9 @@ class NetworkGroupConfig:
     """Override of the likelihood noise std in target units (m or N·m); None: from the
     dataset manifest."""
     learn_noise: bool = False
-    """Learn β⁻¹ instead of fixing it (initialised from the value above)."""
+    """Learn β⁻¹ per network (per axis) instead of fixing it: trained with the weights
+    (initialised from the value above, or 1 % of the output variance), then set to its
+    maximum-likelihood value at the early-stopped weights on the validation part."""
     prior_precision: float = 1.0
     """α of the Gaussian prior N(0, α⁻¹ I) on the normalised weights [-]."""
     rho_init: float = -6.0
@@ -48,14 +55,38 @@ class TrainSettings:
     lr: float = 2e-2
     """Initial Adam learning rate [-]."""
     lr_final: float = 3e-4
-    """Learning rate reached by exponential decay at ``max_epochs`` [-]."""
+    """Learning rate reached by exponential decay at epoch ``lr_decay_epochs`` and kept
+    after it [-]."""
+    lr_decay_epochs: int | None = 300
+    """Epochs of the exponential decay from ``lr`` to ``lr_final``, independent of
+    ``max_epochs`` (raising the cap trains longer at ``lr_final``); null: ``max_epochs``
+    (the decay then stretches with the cap) [-]."""
     val_fraction: float = 0.15
     """Part of the training split held out for early stopping [-]."""
+    val_split: str = "random"
+    """How that part is drawn: ``random`` rows, or ``by_trajectory``: whole trajectories
+    (motion patterns, the dataset's ``trajectory`` column) until ``val_fraction`` of the
+    rows, so that early stopping, ``hidden_candidates`` and a learnt noise are judged on a
+    motion the networks did not train on."""
     patience: int = 40
     """Epochs without validation improvement before a network stops [-]."""
     min_delta: float = 1e-3
     """Relative validation improvement that counts as progress [-]."""
+    refit: bool = False
+    """With ``val_split=by_trajectory``: after choosing the architecture, the stopping
+    point and (``learn_noise``) β⁻¹ on the held-out patterns, retrain the chosen
+    architecture on every training row (early stopping on random rows) with that β⁻¹
+    fixed, so no pattern is lost to the weights [-]."""
+    select_by: str = "val_nll"
+    """Score of ``hidden_candidates``: ``val_nll`` (mean Gaussian NLL of the default
+    posterior's predictive on the validation part, lower is better) or ``evidence`` (log
+    evidence of the Laplace posterior on the training part, higher is better)."""
 
+
+VAL_SPLITS = ("random", "by_trajectory")
+"""Values of ``train.val_split``."""
+SELECTION_SCORES = ("val_nll", "evidence")
+"""Values of ``train.select_by``."""
 
 POSTERIORS = ("meanfield", "laplace")
 """Posteriors a model artifact holds: ``meanfield`` (the paper's Flipout VI, diagonal A⁻¹)
@@ -70,6 +101,10 @@ class LaplaceSettings:
     normalised output units, J = ∂y/∂w per training row); α maximises the evidence by
     MacKay's fixed point α ← γ/‖w*‖², γ = Σ λᵢ/(λᵢ+α) over the eigenvalues λᵢ of βJᵀJ."""
 
+    enabled: bool = True
+    """Fit it. Its cost grows with the cube of the parameters per network (seconds for
+    1×20, minutes for 2×64): ``false`` stores the mean-field posterior only (and
+    ``posterior`` must then be ``meanfield``)."""
     prior_precision_init: float = 1.0
     """α the fixed point starts from [-] (normalised weights)."""
     max_iterations: int = 500
