@@ -12,6 +12,7 @@ tracking steps after the approach), so each takes a second or two.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -256,3 +257,18 @@ def test_compare_marks_fault_runs(root: Path, monkeypatch: pytest.MonkeyPatch) -
     report = (root / "comparisons" / last_line(result) / "report.md").read_text()
     row = next(line for line in report.splitlines() if faulty in line and "|" in line)
     assert "stopped by a fault at step" in row and "controller_error" in row
+
+
+def test_fault_at_the_first_tracking_step_is_stored(root: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run with no tracking step before the fault: its metrics have no per-axis means
+    (null), and the summary must still be written."""
+    monkeypatch.setattr(sys.modules[__name__], "K", 0)
+    inject(monkeypatch, controller="raise")
+    result = himpc("track", *SHORT, f"paths.root={root}", "seed=99")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    folder = root / "runs" / last_line(result)
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["completed"] is False and metrics["n_steps"] == 0
+    assert metrics["fault"]["kind"] == "controller_error"
+    assert "–" in (folder / "summary.md").read_text()

@@ -125,6 +125,19 @@ class HorizonMPC:
         self.problem = self._build()
         self.solver = make_solver(self.problem, self.cfg.solver)
 
+    def velocity_box(self, theta_dot0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(lbx, ubx) of the problem with the first stage's scaled velocity limited to
+        θ̇_measured ± a_M Δt (``max_acceleration``; the problem's own bounds when off)."""
+        lbx, ubx = self.problem.lbx.copy(), self.problem.ubx.copy()
+        a = float(self.cfg.max_acceleration)
+        if a > 0.0 and theta_dot0 is not None:
+            td = np.asarray(theta_dot0, float)
+            n = self.n
+            lo = np.clip((td - a * self.dt) / self.vel_max, -1.0, 1.0)
+            hi = np.clip((td + a * self.dt) / self.vel_max, -1.0, 1.0)
+            lbx[:n], ubx[:n] = lo, hi
+        return lbx, ubx
+
     def _build(self) -> LsqProblem:
         """The subclass's least-squares NLP over the horizon."""
         raise NotImplementedError

@@ -44,10 +44,15 @@ def _axis_panels(fig: plt.Figure) -> list[plt.Axes]:
     return panels
 
 
+def _xyz(record: RunRecord, name: str) -> np.ndarray:
+    """Column ``name`` of 3-vectors [m] as (steps, 3) in mm (also for a run without steps)."""
+    return np.reshape(record.column(name), (-1, 3)) * MM
+
+
 def path_png(record: RunRecord, kind: str, title: str) -> bytes:
     """Desired vs actual path: x-y plane and x, y, z over time."""
     t = record.column("t")
-    ref, tip = record.column("reference") * MM, record.column("tip_true") * MM
+    ref, tip = _xyz(record, "reference"), _xyz(record, "tip_true")
     color = COLOR.get(kind, "tab:red")
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
@@ -67,8 +72,8 @@ def path_png(record: RunRecord, kind: str, title: str) -> bytes:
 def uncertainty_png(record: RunRecord, kind: str, title: str) -> bytes:
     """Actual tip, BNN-predicted tip and its ±1σ_P band (x-y plane and per axis)."""
     t = record.column("t")
-    ref, tip = record.column("reference") * MM, record.column("tip_true") * MM
-    pred, sigma = record.column("pred_tip") * MM, record.column("pred_sigma") * MM
+    ref, tip = _xyz(record, "reference"), _xyz(record, "tip_true")
+    pred, sigma = _xyz(record, "pred_tip"), _xyz(record, "pred_sigma")
     color = COLOR.get(kind, "tab:red")
     fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)

@@ -338,6 +338,12 @@ def status_rows(m: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
+def _axes(values: dict[str, float | None], digits: int) -> str:
+    """'x, y, z' of per-axis values; '–' for one that is missing (a run without tracking
+    steps, a non-finite model output)."""
+    return ", ".join("–" if v is None else f"{v:.{digits}f}" for v in values.values())
+
+
 def summary_table(m: dict[str, Any]) -> Table:
     """Uncertainty, solver timing and safety counts of the run."""
     table = Table("Run summary", ["quantity", "value"], digits=3)
@@ -355,11 +361,10 @@ def summary_table(m: dict[str, Any]) -> Table:
         ["tip feedback", str(m.get("feedback", "none"))],
         ["start posture |P̃ − P_d(0)| (mm)", "–" if m.get("start_residual_mm") is None
          else f"{m['start_residual_mm']:.2g}"],
-        ["mean σ_P x, y, z (mm)", ", ".join(f"{v:.4f}" for v in m["sigma_p_mean_mm"].values())],
+        ["mean σ_P x, y, z (mm)", _axes(m["sigma_p_mean_mm"], 4)],
         ["mean ‖σ_P‖ (mm)", m["sigma_p_norm_mean_mm"]],
         ["mean ‖σ_τ‖ (N·m)", m["sigma_tau_norm_mean"]],
-        ["mean |P_true − P̃| x, y, z (mm)",
-         ", ".join(f"{v:.3f}" for v in m["model_err_mean_mm"].values())],
+        ["mean |P_true − P̃| x, y, z (mm)", _axes(m["model_err_mean_mm"], 3)],
         ["primary solve median / p95 / max (ms)", ms("primary")],
         ["secondary solve median / p95 / max (ms)", ms("secondary")],
         ["control step median / p95 / max (ms)", ms("step")],
