@@ -10,8 +10,9 @@
    baseline of the ratios).
 3. Prints median, p95 and max per step, the ratios, the secondary's solver statuses, its
    task-equality violation and the largest plan difference to IPOPT's solution.
-4. With ``--posteriors meanfield,laplace``: the same replay for each posterior of the model
-   (both BNN groups), medians and the ratio to the first.
+4. With ``--posteriors laplace,meanfield``: the same replay for each posterior of the
+   kinematic group (the dynamic group's is the track stage's default), medians and the
+   ratio to the first. The default is the track stage's ``posterior``.
 
 The model comes from the artifact store (``--root``, ``--model id|prefix|latest``), the
 robot and noise from its lineage (the config its data was collected with).
@@ -30,6 +31,7 @@ import numpy as np
 
 from himpc_cli.backends.config import DartBackendConfig
 from himpc_cli.backends.dart import DartBackend
+from himpc_cli.config.schema import TrackStageConfig
 from himpc_cli.control import (
     ControlModels,
     ControlState,
@@ -114,7 +116,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", default="data", help="artifact store (paths.root)")
     ap.add_argument("--model", default="latest", help="model id, unique prefix or latest")
-    ap.add_argument("--posteriors", default="",
+    ap.add_argument("--posteriors", default=str(TrackStageConfig().posterior),
                     help="comma-separated posteriors to compare (e.g. meanfield,laplace)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--skip-ipopt", action="store_true")
@@ -123,7 +125,8 @@ def main() -> None:
     lineage = lineage_of(model)
     cfg = ControllerConfig().himpc_config()
     posteriors = [p for p in args.posteriors.split(",") if p] or [None]
-    models = control_models(model, lineage.robot, posteriors[0])
+    dynamic = TrackStageConfig().dynamic_posterior  # the track stage's default
+    models = control_models(model, lineage.robot, posteriors[0], dynamic)
     recorded = record(lineage, models, cfg, args.steps)
     print(f"model {model.model_id}: {len(recorded)} closed-loop steps on the 15 mm circle "
           f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
@@ -146,7 +149,7 @@ def main() -> None:
               f"{hm / sm:.2f}x")
     for post in posteriors[1:]:
         start = time.perf_counter()
-        other = control_models(model, lineage.robot, post)
+        other = control_models(model, lineage.robot, post, dynamic)
         res = replay(other, cfg, recorded)
         print(f"posterior {post}: models built in {time.perf_counter() - start:.1f} s")
         om = stats(f"  Hi-MPC step ({post})", res["step"])

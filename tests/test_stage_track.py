@@ -295,15 +295,18 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
     return copy
 
 
-def test_laplace_posterior_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
-    """``posterior=laplace`` controls with the Laplace export of both groups; the run id
-    changes only when the posterior is set."""
-    folder = run_dir(root, track(root, "posterior=laplace"))
+def test_posterior_defaults_and_meanfield_run(root: Path, himpc_run: tuple[Path, Result]
+                                             ) -> None:
+    """The default run controls with the Laplace kinematic and the mean-field dynamic
+    posterior (both recorded); ``posterior=meanfield`` is another run."""
+    default = json.loads((himpc_run[0] / "manifest.json").read_text())
+    assert default["posterior"] == "laplace" and default["config"]["posterior"] == "laplace"
+    assert default["dynamic_posterior"] == "meanfield"
+    assert default["config"]["dynamic_posterior"] == "meanfield"
+    folder = run_dir(root, track(root, "posterior=meanfield"))
     assert folder != himpc_run[0]
     manifest = json.loads((folder / "manifest.json").read_text())
-    assert manifest["posterior"] == "laplace" and manifest["config"]["posterior"] == "laplace"
-    default = json.loads((himpc_run[0] / "manifest.json").read_text())
-    assert default["posterior"] == "meanfield" and "posterior" not in default["config"]
+    assert manifest["posterior"] == "meanfield" == manifest["config"]["posterior"]
     assert metrics_of(folder)["n_steps"] > 0
 
 

@@ -182,15 +182,20 @@ class TrackStageConfig:
     """The backend that executes the commands (group ``backend``)."""
     model: str = "latest"
     """Trained model (kinematic + dynamic BNN): an id, a unique id prefix, or ``latest``."""
-    posterior: str | None = None
+    posterior: str | None = "laplace"
     """Posterior of both BNN groups the controller uses: ``meanfield``, ``laplace``, or
-    ``null`` for the model's default (``bnn.posterior`` at training). Enters the run id
-    only when set."""
-    dynamic_posterior: str | None = None
+    ``null`` for the model's default (``bnn.posterior`` at training). Laplace by default:
+    its σ_P grows off the data, the mean-field one stays at the noise floor there
+    (measured, 15 mm circle: Hi-MPC mean error 0.10 / 0.03 / 0.01 mm with Laplace, 1.12 /
+    0.08 / 0.03 mm with mean-field, whose posture drifts to where the model is 1.1 mm off
+    with σ_P 0.1 mm). Enters the run id only when set."""
+    dynamic_posterior: str | None = "meanfield"
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
-    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). The Laplace
-    σ_τ is large wherever (θ, θ̇) leaves the training trajectories, a robot at rest
-    included, which can leave no torque margin at all. Enters the run id only when set."""
+    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). Mean-field by
+    default: the Laplace σ_τ is large wherever (θ, θ̇) leaves the training trajectories,
+    a robot at rest included, which can leave no torque margin at all (measured, 10 mm
+    circle from home: 270 of 303 secondary QPs infeasible). Enters the run id only when
+    set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
