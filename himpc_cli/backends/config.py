@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from himpc_cli.backends.defects import DefectsConfig
+
 
 @dataclass
 class NoiseConfig:
@@ -29,3 +31,13 @@ class DartBackendConfig:
     stable at any value; sets the tracking error ~ (gravity + friction torque) / gain)."""
     servo_damping: list[float] = field(default_factory=lambda: [3.0e2] * 7)
     """Derivative gain of each joint servo [N·m·s/rad] (acts on q̇_ref − q̇)."""
+
+
+@dataclass
+class DartRealBackendConfig(DartBackendConfig):
+    """The DART robot with the real robot's defects (option ``dart_real``, paper IV-B):
+    backlash and hysteresis in the transmission, an inexact drive position loop, the EM
+    tracker's rate and the homing offset (``himpc_cli/backends/defects.py``)."""
+
+    defects: DefectsConfig = field(default_factory=DefectsConfig)
+    """Sizes of the defects; each 0 (or ``enabled: false``) switches it off."""

@@ -39,6 +39,13 @@ What is reported (``Observation``), at the end of the period
     with the configured standard deviations, from a ``numpy.random.Generator`` seeded once
     by ``seed`` (its stream continues across resets). Torques are not saturated: they can
     exceed the motor torque bounds, which the controller's constraints must prevent.
+
+The real robot's defects (``backend=dart_real``, ``DartRealBackendConfig.defects``)
+    Backlash, hysteresis, the drives' inexact position loop, the homing offset and the
+    tracker's rate (``defects.py``): the joint reference is then q(θ_t) of the tendon-side
+    angle θ_t at every internal step (q̇_ref by finite differences), θ and θ̇ are the
+    motor (encoder) side, τ = L(θ_t)ᵀ τ_j, and the tip reading is held between tracker
+    frames. Without active defects the path above runs unchanged.
 """
 
 from __future__ import annotations
@@ -50,6 +57,7 @@ import numpy as np
 
 from himpc_cli.backends.base import CommandRejected, Observation, check_command
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
+from himpc_cli.backends.defects import DefectsConfig, MotorDefects
 from himpc_cli.robot.kinematics import DHRow
 from himpc_cli.robot.model import RobotModel
 
@@ -181,6 +189,9 @@ class DartBackend:
         self._tip_offset = np.array([robot.true_lengths[6], 0.0, 0.0])
         self._forces = np.zeros(N_JOINTS)
         self._closed = False
+        defects: DefectsConfig | None = getattr(cfg, "defects", None)
+        self.defects = (MotorDefects(defects, list(robot.cfg.active_motors), seed)
+                        if defects is not None and defects.active() else None)
         self.reset()
 
     # ------------------------------------------------------------------ interface
@@ -204,12 +215,17 @@ class DartBackend:
         self._check_open()
         self._steps = 0
         self.world.setTime(0.0)
-        self.skeleton.setPositions(np.zeros(N_JOINTS))
+        self._theta_ref = np.zeros(self.n_motors)
+        if self.defects is not None:
+            self.defects.reset()
+            self._q_ref = self._joint_positions(self.defects.tendon())
+            self._next_frame = 0.0
+        else:
+            self._q_ref = self._joint_positions(self._theta_ref)
+        self.skeleton.setPositions(self._q_ref)
         self.skeleton.setVelocities(np.zeros(N_JOINTS))
         self.skeleton.resetAccelerations()
         self.skeleton.setForces(np.zeros(N_JOINTS))
-        self._theta_ref = np.zeros(self.n_motors)
-        self._q_ref = self._joint_positions(self._theta_ref)
         self._q_dot_ref = np.zeros(N_JOINTS)
         self._last = self._measure()
         return self._last
@@ -224,6 +240,8 @@ class DartBackend:
         if n_steps < 1 or abs(n_steps * self.dt - period) > 1e-9 * max(1.0, period):
             raise ValueError(f"control period {period} s is not a whole number of "
                              f"time steps of {self.dt} s")
+        if self.defects is not None:
+            return self._step_with_defects(theta, n_steps)
         q_start = self._q_ref
         q_end = self._joint_positions(theta)
         q_dot_ref = (q_end - q_start) / period
@@ -241,6 +259,34 @@ class DartBackend:
         self._theta_ref, self._q_ref, self._q_dot_ref = theta, q_end, q_dot_ref
         self._last = self._measure()
         return self._last
+
+    def _step_with_defects(self, theta: np.ndarray, n_steps: int) -> Observation:
+        """One period through the defect chain (``defects.py``): q_ref = q(θ_t) at every
+        internal step, the implicit PD as in ``step``."""
+        assert self.defects is not None
+        fractions = np.arange(1, n_steps + 1)[:, None] / n_steps
+        reference = self._theta_ref + fractions * (theta - self._theta_ref)
+        tendon = self.defects.advance(reference, self.dt)
+        q_refs = self._joint_path(tendon)
+        q_dots = np.diff(np.vstack([self._q_ref, q_refs]), axis=0) / self.dt
+        forces = self.kp * q_refs + self.kd * q_dots
+        set_forces, world_step = self.skeleton.setForces, self.world.step
+        for k in range(n_steps):
+            set_forces(forces[k])
+            world_step()
+        self._steps += n_steps
+        self._theta_ref, self._q_ref, self._q_dot_ref = theta, q_refs[-1], q_dots[-1]
+        self._last = self._measure()
+        return self._last
+
+    def _joint_path(self, theta: np.ndarray) -> np.ndarray:
+        """q(θ) [rad] (N, 7) of motor angles θ (N, n), batched."""
+        tr = self.transmission
+        q = np.zeros((theta.shape[0], N_JOINTS))
+        if tr.roll_column is not None:
+            q[:, 0] = theta[:, tr.roll_column] / tr.gear_roll
+        q[:, 1:] = 2.0 * np.arcsin(theta @ tr.sine_map.T)
+        return q
 
     def observe(self) -> Observation:
         """The observation at the current time (the last one ``reset``/``step`` returned)."""
@@ -279,12 +325,27 @@ class DartBackend:
         tau_j = self.kp * (self._q_ref - q) + self.kd * (self._q_dot_ref - q_dot)
         tau_true = lmat.T @ tau_j
         tip_true = self.tip_position()
-        tip = tip_true + self._rng.normal(0.0, self.tip_std, 3)
+        if self.defects is None:
+            tip = tip_true + self._rng.normal(0.0, self.tip_std, 3)
+        else:  # the encoders read the motor side; the tracker updates at its own rate
+            theta = self.defects.motor.reshape(-1, 1).copy()
+            theta_dot = self.defects.motor_velocity.copy()
+            tip = self._tracker_reading(tip_true)
         tau = tau_true + self._rng.normal(0.0, self.tau_std, tau_true.size)
         arrays = [theta.reshape(-1), theta_dot, tau, tau_true, tip, tip_true]
         for array in arrays:
             array.flags.writeable = False  # observe() hands out this same sample again
         return Observation(self.time, *arrays)
+
+    def _tracker_reading(self, tip_true: np.ndarray) -> np.ndarray:
+        """A new noisy tip frame once a tracker frame time has passed, else the held one."""
+        assert self.defects is not None
+        period = self.defects.tracker_period
+        if period == 0.0 or self.time >= self._next_frame - 1e-9:
+            self._held_tip = tip_true + self._rng.normal(0.0, self.tip_std, 3)
+            if period > 0.0:
+                self._next_frame = (np.floor(self.time / period + 1e-9) + 1.0) * period
+        return self._held_tip.copy()
 
     def _check_open(self) -> None:
         if self._closed:

@@ -86,3 +86,16 @@ class CoverCollectionConfig(CollectionConfig):
     transition_speed: float = 0.3
     """Unrecorded motor-space moves between passes: peak speed as a fraction of the motor
     velocity bounds [-]."""
+
+
+@dataclass
+class CirclesXYCollectionConfig(CollectionConfig):
+    """The training circles with only some tip coordinates controlled (option ``real``,
+    paper IV-B-1: "in order to avoid damages in the system, the z component is not
+    controlled"). The approximate model's IK fixes the ``controlled_axes`` of every
+    target and leaves the others to the posture cost; ``center[2]``, ``z_amplitude`` and
+    ``z_periods_per_circle`` still define the targets' z but it is not imposed when z is
+    free."""
+
+    controlled_axes: list[int] = field(default_factory=lambda: [0, 1])
+    """Tip coordinates the IK imposes (0 = x, 1 = y, 2 = z), increasing [-]."""

@@ -18,9 +18,13 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
+from himpc_cli.backends.config import DartBackendConfig, DartRealBackendConfig, NoiseConfig
 from himpc_cli.bnn.stage_config import BNNConfig
-from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
+from himpc_cli.config.collection import (
+    CirclesXYCollectionConfig,
+    CollectionConfig,
+    CoverCollectionConfig,
+)
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
 from himpc_cli.control.config import PathConfig
 from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
@@ -250,6 +254,8 @@ GROUP_SCHEMAS: dict[str, type] = {
 
 EXTRA_GROUP_SCHEMAS: dict[tuple[str, str], type] = {
     ("collection", "cover_schema"): CoverCollectionConfig,
+    ("collection", "circles_xy_schema"): CirclesXYCollectionConfig,
+    ("backend", "dart_real_schema"): DartRealBackendConfig,
 }
 """Further schemas of a group, (group, name) -> dataclass: a subclass of the group's
 schema, so the stage schema's field still accepts it (``collection=cover``)."""

@@ -154,6 +154,21 @@ def check_backend(backend: Any, n_joints: int | None) -> None:
             if n_joints is not None:
                 length(f"backend.{name}", values, n_joints, "one per joint in robot.joint_names")
             each(non_negative, f"backend.{name}", values)
+    if getattr(backend, "defects", None) is not None:
+        _check_defects(backend.defects)
+
+
+def _check_defects(defects: Any) -> None:
+    """Defects of ``backend=dart_real``: one non-negative size per motor of the robot,
+    positive hysteresis lengths, non-negative lag and tracker rate."""
+    for name in ("backlash", "hysteresis", "hysteresis_length", "position_deadband",
+                 "home_offset_std"):
+        values = getattr(defects, name)
+        length(f"backend.defects.{name}", values, 5, "one per motor of the robot")
+        each(non_negative, f"backend.defects.{name}", values)
+    each(positive, "backend.defects.hysteresis_length", defects.hysteresis_length)
+    non_negative("backend.defects.position_lag", defects.position_lag)
+    non_negative("backend.defects.tracker_rate", defects.tracker_rate)
 
 
 def check_noise(noise: Any) -> None:
@@ -187,6 +202,11 @@ def check_collection(collection: Any, time_step: float | None) -> None:
     fraction = _finite("collection.test_fraction", collection.test_fraction)
     if not 0.0 < fraction < 1.0:
         _fail("collection.test_fraction", f"must be in (0, 1), got {collection.test_fraction!r}")
+    axes = getattr(collection, "controlled_axes", None)
+    if axes is not None and (not axes or list(axes) != sorted(set(axes))
+                             or not all(0 <= a <= 2 for a in axes)):
+        _fail("collection.controlled_axes", f"must be increasing tip axes in 0..2, got "
+                                            f"{list(axes)}")
 
 
 def check_cover(collection: Any) -> None:

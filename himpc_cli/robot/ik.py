@@ -63,8 +63,14 @@ class PostureIK:
 
     def __init__(self, kinematics: MotorKinematics, bounds: np.ndarray,
                  settings: IKSettings | None = None,
-                 active_motors: list[int] | None = None) -> None:
+                 active_motors: list[int] | None = None,
+                 axes: tuple[int, ...] = (0, 1, 2)) -> None:
         self.settings = settings or IKSettings()
+        self.axes = tuple(int(a) for a in axes)
+        """Tip coordinates the target fixes (0 = x, 1 = y, 2 = z); the others are free
+        (paper IV-B-1: on the real robot z is not controlled during the collection)."""
+        if not self.axes or sorted(set(self.axes)) != list(self.axes) or max(self.axes) > 2:
+            raise ValueError(f"IK axes must be increasing indices in 0..2, got {axes}")
         self.bounds = np.asarray(bounds, dtype=float)
         n = self.bounds.size
         active = list(range(n)) if active_motors is None else list(active_motors)
@@ -80,25 +86,28 @@ class PostureIK:
 
     def _kkt_function(self, kinematics: MotorKinematics, n: int) -> ca.Function:
         """z = [θ; λ; p] -> [KKT residual (n+3); its Jacobian w.r.t. (θ, λ), column-major]."""
-        z = ca.SX.sym("z", n + 6)
-        theta, lam, target = z[:n], z[n:n + 3], z[n + 3:]
-        constraint = kinematics.tip_position(theta, CASADI) - target
+        k = len(self.axes)
+        z = ca.SX.sym("z", n + 2 * k)
+        theta, lam, target = z[:n], z[n:n + k], z[n + k:]
+        tip = kinematics.tip_position(theta, CASADI)
+        constraint = ca.vertcat(*[tip[a] for a in self.axes]) - target
         outside = ca.fmax(0.0, ca.fabs(theta / ca.DM(self.bounds)) - self.settings.barrier_start)
         barrier = self.settings.barrier_weight * ca.sum1(outside**3)
         lagrangian = (0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + barrier
                       + ca.dot(lam, constraint))
         residual = ca.vertcat(ca.gradient(lagrangian, theta), constraint)
-        kkt = ca.jacobian(residual, z[:n + 3])
+        kkt = ca.jacobian(residual, z[:n + k])
         return ca.Function("ik_kkt", [z], [ca.vertcat(residual, ca.vec(kkt))])
 
     def _newton(self, target: np.ndarray, theta: np.ndarray) -> np.ndarray | None:
         """Newton on the KKT system from θ; None if it does not converge."""
         s = self.settings
         n = theta.size
-        m = n + 3
+        m = n + len(self.axes)
+        target = target[list(self.axes)]
         lam = self._last_multiplier
         if lam is None:
-            jac = np.asarray(self._jac(theta))
+            jac = np.asarray(self._jac(theta))[list(self.axes)]
             try:
                 lam = -np.linalg.lstsq(jac.T, self.hessian @ theta, rcond=None)[0]
             except np.linalg.LinAlgError:
@@ -124,11 +133,10 @@ class PostureIK:
         self._last_multiplier = None
         return None
 
-    @staticmethod
-    def _is_local_minimum(kkt: np.ndarray, n: int) -> bool:
+    def _is_local_minimum(self, kkt: np.ndarray, n: int) -> bool:
         """Second-order check: the Hessian of the Lagrangian is positive definite on the
         null space of the constraint Jacobian (Newton on KKT also finds saddles)."""
-        null = np.linalg.svd(kkt[n:, :n])[2][3:].T
+        null = np.linalg.svd(kkt[n:, :n])[2][len(self.axes):].T
         return bool(np.all(np.linalg.eigvalsh(null.T @ kkt[:n, :n] @ null) > 0.0))
 
     def solve(self, target: np.ndarray, start: np.ndarray,
@@ -147,7 +155,7 @@ class PostureIK:
         if theta is None:
             raise UnreachableTargetError("no IK solution (Newton on the KKT conditions "
                                          "did not converge)")
-        residual = float(np.linalg.norm(target - self._tip(theta)))
+        residual = float(np.linalg.norm((target - self._tip(theta))[list(self.axes)]))
         if residual > self.settings.tolerance or not np.all(np.isfinite(theta)):
             raise UnreachableTargetError(f"no IK solution (residual {residual * 1e3:.3g} mm)")
         if np.any(np.abs(theta) > self.bounds):
@@ -197,11 +205,12 @@ class PostureIK:
         def cost(th: np.ndarray, err: np.ndarray) -> float:
             return float(w_p**2 * err @ err + (root_h * th) @ (root_h * th))
 
-        error = target - self._tip(theta)
+        axes = list(self.axes)
+        error = (target - self._tip(theta))[axes]
         current = cost(theta, error)
         damping = 1e-4
         for _ in range(s.lm_iterations):
-            jac = np.asarray(self._jac(theta))
+            jac = np.asarray(self._jac(theta))[axes]
             stacked = np.vstack([w_p * jac, np.diag(root_h)])
             resid = np.concatenate([w_p * error, -root_h * theta])
             normal = stacked.T @ stacked
@@ -226,13 +235,13 @@ class PostureIK:
         for _ in range(5):
             if np.linalg.norm(error) < 1e-3 * s.tolerance:
                 break
-            jac = np.asarray(self._jac(theta))
+            jac = np.asarray(self._jac(theta))[axes]
             try:
                 step = h_inv @ jac.T @ np.linalg.solve(jac @ h_inv @ jac.T, error)
             except np.linalg.LinAlgError:
                 break
             theta = theta + step
-            error = target - self._tip(theta)
+            error = (target - self._tip(theta))[axes]
         return theta, float(np.linalg.norm(error))
 
     def _tip(self, theta: np.ndarray) -> np.ndarray:
@@ -242,7 +251,7 @@ class PostureIK:
              target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         scale = max(1.0, float(np.max(np.abs(step) / (self.settings.max_step * self.bounds))))
         candidate = theta + step / scale
-        return candidate, target - self._tip(candidate)
+        return candidate, (target - self._tip(candidate))[list(self.axes)]
 
     def solve_path(self, targets: np.ndarray, start: np.ndarray,
                    far_start: bool = False) -> np.ndarray:

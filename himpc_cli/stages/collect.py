@@ -43,10 +43,12 @@ def _as_object(node: Any) -> Any:
 
 
 def plan_commands(robot: RobotModel, segments: list[Segment], ik_settings: IKSettings,
-                  period: float) -> list[np.ndarray]:
-    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK,
-    checked against the velocity bounds at the command ``period`` [s]."""
-    ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
+                  period: float, axes: tuple[int, ...] = (0, 1, 2)) -> list[np.ndarray]:
+    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK
+    imposing the tip coordinates ``axes``, checked against the velocity bounds at the
+    command ``period`` [s]."""
+    ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors,
+                   axes=axes)
     theta = np.zeros(robot.n_motors)
     plans = []
     for segment in segments:
@@ -196,7 +198,9 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             backend.close()
     else:
         segments = collection_segments(collection)
-        plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period)
+        axes = tuple(getattr(collection, "controlled_axes", (0, 1, 2)))
+        plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period,
+                              axes)
         backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
                                int(cfg.seed))
         try:
