@@ -17,6 +17,6 @@ defects:
   hysteresis_length: [1.0, 1.5, 1.5, 1.5, 1.5]   # travel κ building the lag up [rad]
   position_lag: 0.03                             # drive position-loop time constant τ [s]
   position_deadband: [0.0, 0.1, 0.1, 0.1, 0.1]   # drive stops within δ of the command [rad]
-  home_offset_std: [0.0, 1.0, 1.0, 1.0, 1.0]     # manual homing offset θ_0 std [rad]
+  home_offset_std: [0.0, 0.3, 0.3, 0.3, 0.3]     # manual homing offset θ_0 std [rad]
   session: 0                                     # homing session: θ_0 drawn from (seed, session)
   tracker_rate: 5.0                              # EM tracker frames [Hz] (0: every sample)

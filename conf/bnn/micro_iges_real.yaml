@@ -6,3 +6,6 @@ defaults:
 
 dynamic:
   hidden: [30, 10]
+train:
+  max_epochs: 1500               # 2700 samples: more epochs for the same number of steps
+  patience: 150

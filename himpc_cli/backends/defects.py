@@ -25,7 +25,8 @@ The chain, per motor, evaluated every internal time step dt of the simulation::
 
 The joints follow q(θ_t). The encoders read θ_m (so the models see the motor side, the
 tip depends on the tendon side: the data carry the hysteresis) and θ̇_m; the torque is
-L(θ_t)ᵀ τ_j. At ``reset`` the motors are zeroed with the tool "straightened by hand":
+L(θ_t)ᵀ τ_j; θ̇_m is the mean over the period (a drive's filtered velocity: the
+stick-slip in the deadband makes the instantaneous one 0 or a spike). At ``reset`` the motors are zeroed with the tool "straightened by hand":
 θ_0 ~ N(0, diag(home_offset_std²)), drawn from (seed, session) so that every session
 (collection, a tracking run) starts from its own offset; the joints start at q(θ_0).
 The tracker delivers a frame every 1/rate s: a new noisy tip reading is taken at the end
@@ -57,7 +58,7 @@ class DefectsConfig:
     """Time constant τ of the drives' position loop [s] (0: no lag)."""
     position_deadband: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.1, 0.1, 0.1])
     """Deadband δ within which the drive stops short of the command [rad]."""
-    home_offset_std: list[float] = field(default_factory=lambda: [0.0, 1.0, 1.0, 1.0, 1.0])
+    home_offset_std: list[float] = field(default_factory=lambda: [0.0, 0.3, 0.3, 0.3, 0.3])
     """Std of the homing offset θ_0 drawn at every reset [rad of motor]."""
     session: int = 0
     """Index of the homing session: θ_0 is drawn from (seed, session); give a tracking
@@ -123,9 +124,8 @@ class MotorDefects:
         alpha = 1.0 - np.exp(-dt / self.lag) if self.lag > 0.0 else 1.0
         half = 0.5 * self.backlash
         motor, play, lag = self.motor, self.play, self.lag_state
-        previous = motor.copy()
+        start = motor.copy()
         for k, r in enumerate(reference):
-            previous[:] = motor
             error = r - motor
             moving = np.abs(error) > self.deadband
             motor = motor + np.where(moving, alpha * (error - np.sign(error) * self.deadband),
@@ -138,6 +138,6 @@ class MotorDefects:
                                                                      / self.length), lag)
             play = new_play
             out[k] = play - lag + self.offset
-        self.motor_velocity = (motor - previous) / dt
+        self.motor_velocity = (motor - start) / (dt * len(reference))
         self.motor, self.play, self.lag_state = motor, play, lag
         return out

@@ -12,6 +12,8 @@ FIGURE_CAPTIONS = {
                       "Hi-MPC (green).",
     "fig4_uncertainty.png": "Fig. 4 style: 10 mm circle from home; actual tip (full), BNN "
                             "prediction (dashed), ±1σ_P band; MPC 1 (blue) vs Hi-MPC (green).",
+    "fig6_paths.png": "Fig. 6 style: desired path (black) and actual tip with Hi-MPC (green), "
+                      "(emulated) real robot.",
 }
 
 

@@ -38,6 +38,7 @@ from himpc_cli.comparison.gather import (
     gather_latest,
     gather_sweep,
 )
+from himpc_cli.comparison.real import fig6_png, is_real, table_iii, table_iv
 from himpc_cli.comparison.report import report_markdown
 from himpc_cli.comparison.tables import (
     PairedTable,
@@ -87,10 +88,57 @@ def _evaluation(store: ArtifactStore, model: str, dataset: str,
     return eval_id, metrics
 
 
+def build_real(runs: list[RunInfo],
+               evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+               title: str = "Comparison with the paper: real robot (Section IV-B)"
+               ) -> tuple[dict[str, bytes], list[PairedTable]]:
+    """The Section IV-B layout (runs of a real-robot configuration): Tables III, IV, V,
+    the solver status, Figs. 6 and 7 (``comparison/real.py``)."""
+    tables: list[tuple[str, PairedTable]] = []
+    for model, evaluation in sorted(evaluations.items()):
+        if evaluation is not None:
+            stems = table_iii(evaluation[1], model)
+            if len(evaluations) > 1:
+                stems = [(f"{stem}_{model}", t) for stem, t in stems]
+            tables += stems
+    iv = table_iv(runs)
+    if iv is not None:
+        tables += [("table_IV_a", iv[0]), ("table_IV_b", iv[1])]
+    for stem, table in (("table_V", table_v(runs)), ("solver_status", solver_table(runs))):
+        if table is not None:
+            tables.append((stem, table))
+    files: dict[str, bytes] = {}
+    for stem, table in tables:
+        files.update(table.files(stem))
+    figures: dict[str, bytes | None] = {"fig6_paths.png": fig6_png(runs)}
+    for role in ("circle", "square"):
+        figures[f"fig7_errors_{role}.png"] = fig7_png(runs, role)
+    names = [name for name, data in figures.items() if data is not None]
+    files.update({name: data for name, data in figures.items() if data is not None})
+    files["report.md"] = report_markdown(title, runs, tables, names).encode()
+    files["comparison.json"] = _summary(runs, evaluations, tables, names, "real")
+    return files, [t for _, t in tables]
+
+
+def _summary(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+             tables: list[tuple[str, PairedTable]], names: list[str], layout: str) -> bytes:
+    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "controller_key": r.key,
+                         "flags": r.flags(), "role": r.role,
+                         "path": r.path, "model": r.model, "dataset": r.dataset,
+                         "robot": r.robot} for r in runs],
+               "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
+               "tables": [stem for stem, _ in tables], "figures": names}
+    if layout != "simulation":
+        summary["layout"] = layout
+    return (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode()
+
+
 def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
           title: str = "Comparison with the paper") -> tuple[dict[str, bytes],
                                                             list[PairedTable]]:
     """Every file of the comparison and the tables (in print order)."""
+    if is_real(runs):
+        return build_real(runs, evaluations)
     tables: list[tuple[str, PairedTable]] = []
     for model, evaluation in sorted(evaluations.items()):
         if evaluation is not None:
@@ -164,9 +212,12 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             if evaluations[run.model] is None:
                 print(f"warning: no evaluation of model {run.model} on {run.dataset}: "
                       "Table I left out (run `himpc evaluate-model`)", file=sys.stderr)
-    cmp_id = comparison_id({"format": FORMAT_VERSION, "runs": [r.run_id for r in runs],
-                            "evaluations": {m: (e[0] if e else None)
-                                            for m, e in sorted(evaluations.items())}})
+    content: dict[str, Any] = {"format": FORMAT_VERSION, "runs": [r.run_id for r in runs],
+                               "evaluations": {m: (e[0] if e else None)
+                                               for m, e in sorted(evaluations.items())}}
+    if is_real(runs):
+        content["layout"] = "real"
+    cmp_id = comparison_id(content)
     files, tables = build(runs, evaluations)
     manifest = {"lineage": {"runs": [r.run_id for r in runs],
                             "models": sorted(evaluations),

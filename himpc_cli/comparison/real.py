@@ -1,0 +1,149 @@
+"""The real-robot comparison of paper Section IV-B: Tables III and IV and Fig. 6, beside
+the paper's values (``report/paper_reference_real.py``); Table V and Fig. 7 are the
+simulation study's (``tables.table_v``, ``figures.fig7_png``), whose paper values are
+already the real robot's. Torques are shown in 10⁻³ N·m as in the paper.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from himpc_cli.comparison.figures import MM, _color, _last, _png, _series  # noqa: E402
+from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo, controller_label  # noqa: E402
+from himpc_cli.comparison.tables import (  # noqa: E402
+    AXES,
+    PairedTable,
+    Value,
+    _f,
+    _flags,
+    _keys,
+    _motor_labels,
+    _pick,
+)
+from himpc_cli.report.paper_reference_real import (  # noqa: E402
+    REAL_ROBOT_NAMES,
+    TABLE_III,
+    TABLE_IV,
+    TABLE_IV_BOUNDS,
+)
+
+REAL_NOTE = ("Each cell: ours (paper). Ours: the emulated real robot (DART with the "
+             "defects of backend=dart_real); the paper's: the authors' Micro-IGES. Compare "
+             "trends and magnitudes, not identical numbers.")
+KNM = 1e3
+"""N·m → 10⁻³ N·m."""
+
+
+def is_real(runs: list[RunInfo]) -> bool:
+    """Whether the runs are of a real-robot configuration (Section IV-B layout)."""
+    return bool(runs) and all(r.robot in REAL_ROBOT_NAMES for r in runs)
+
+
+def table_iii(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, PairedTable]]:
+    """Table III(a) kinematic RMSE per axis (mm), III(b) torque RMSE per motor (10⁻³ N·m),
+    train and test, from an evaluation's ``metrics.json``."""
+    out = []
+    for name, letter, unit, scale in (("kinematic", "a", "mm", 1.0),
+                                      ("dynamic", "b", "10⁻³ N·m", KNM)):
+        group = evaluation.get(name)
+        if not group:
+            continue
+        labels = list(group.get("labels", []))
+        table = PairedTable(f"Table III({letter}): RMSE ({unit}) of the BNN {name} model on "
+                            f"the (emulated) real robot (model {model_id})", [""], labels,
+                            digits=3, note=REAL_NOTE,
+                            csv_names=[f"rmse_{label.lower().replace(' ', '')}"
+                                       for label in labels])
+        paper = TABLE_III[name]
+        for split, key in (("Train set", "rmse_train"), ("Test set", "rmse_test")):
+            ours = group.get(key)
+            if ours is None:
+                continue
+            ref = paper.get(split, {})
+            table.rows.append(([split], [Value(float(v) * scale, _f(ref.get(label)))
+                                         for v, label in zip(ours, labels, strict=True)]))
+        out.append((f"table_III_{name}", table))
+    return out
+
+
+def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
+    """Table IV(a) times, scaling and tip errors, IV(b) max |θ̇| and max |τ| (10⁻³ N·m), of
+    the Hi-MPC runs (and variants, no paper value) on the circle and the square."""
+    chosen = [(role, r) for role in ("circle", "square") for k in _keys(runs, ("himpc",))
+              for r in _pick(runs, role, k)]
+    if not chosen:
+        return None
+    head = ["Shape", "Control", "Run", "Flags"]
+    a = PairedTable("Table IV(a): execution time, scaling and tip errors (mm), Hi-MPC",
+                    head, ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x",
+                           "y", "z"], note=REAL_NOTE,
+                    csv_names=["T_s", "T_act_s", "s_mean", *[f"err_mean_{x}_mm" for x in AXES],
+                               *[f"err_max_{x}_mm" for x in AXES]])
+    motors = _motor_labels(chosen[0][1])
+    b = PairedTable("Table IV(b): max |θ̇| (rad/s) and max |τ| (10⁻³ N·m) per motor; * beyond "
+                    "the bound", head, ["θ̇ bound", *motors, "τ bound", *motors],
+                    note=REAL_NOTE,
+                    csv_names=["vel_bound", *[f"vel_max_{m}" for m in motors], "tau_bound",
+                               *[f"tau_max_{m}_mNm" for m in motors]])
+    for role, run in chosen:
+        m = run.metrics
+        paper = TABLE_IV.get(role, {}) if run.key == "himpc" else {}
+        labels = [ROLE_LABELS[role], run.label, run.run_id, _flags(run)]
+        pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
+        a.rows.append((labels, [
+            Value(_f(m.get("T")), _f(paper.get("T"))),
+            Value(_f(m.get("T_act")) if m.get("T_act") is not None else "stopped",
+                  _f(paper.get("T_act"))),
+            Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
+            *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
+            *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES]]))
+        vb, tb = m["velocity_bound"], m["torque_bound"]
+        pv, pt = paper.get("vel_max", {}), paper.get("tau_max", {})
+        vel = [Value(float(v), _f(pv.get(label)), v > bound)
+               for v, bound, label in zip(m["vel_max"], vb, motors, strict=True)]
+        tau = [Value(float(v) * KNM, _f(pt.get(label)), v > bound)
+               for v, bound, label in zip(m["tau_max"], tb, motors, strict=True)]
+        b.rows.append((labels, [
+            Value(f"±{max(vb):g}", f"±{TABLE_IV_BOUNDS['velocity']:g}" if paper else None),
+            *vel,
+            Value(f"±{max(tb) * KNM:g}",
+                  f"±{TABLE_IV_BOUNDS['torque'] * KNM:g}" if paper else None),
+            *tau]))
+    a.note += " Errors of the true tip over the error window (initial positioning excluded)."
+    b.note += (" Measured motor velocities and noiseless motor torques over every tracking "
+               "step.")
+    return a, b
+
+
+def fig6_png(runs: list[RunInfo]) -> bytes | None:
+    """Desired (black) vs actual tip with Hi-MPC (green), circle and square, in x-y."""
+    keys = _keys(runs, ("himpc",))
+    roles = [role for role in ("circle", "square") if any(_last(runs, role, k) for k in keys)]
+    if not roles:
+        return None
+    fig, axes = plt.subplots(1, len(roles), figsize=(5.5 * len(roles), 5), squeeze=False)
+    for ax, role in zip(axes[0], roles, strict=True):
+        drawn_ref = False
+        for key in keys:
+            run = _last(runs, role, key)
+            if run is None:
+                continue
+            s = _series(run)
+            if not drawn_ref:
+                ax.plot(s.reference[:, 0] * MM, s.reference[:, 1] * MM, "k-", lw=1.6,
+                        label="desired")
+                drawn_ref = True
+            ax.plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=_color(key), lw=1.2,
+                    label=controller_label(key))
+        ax.set(xlabel="x (mm)", ylabel="y (mm)", title=ROLE_LABELS[role], aspect="equal")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Fig. 6 style: desired (black) vs actual tip with Hi-MPC, (emulated) real "
+                 "robot")
+    fig.tight_layout()
+    return _png(fig)
