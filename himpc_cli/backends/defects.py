@@ -26,9 +26,10 @@ The chain, per motor, evaluated every internal time step dt of the simulation::
 The joints follow q(θ_t). The encoders read θ_m (so the models see the motor side, the
 tip depends on the tendon side: the data carry the hysteresis) and θ̇_m; the torque is
 L(θ_t)ᵀ τ_j; θ̇_m is the mean over the period (a drive's filtered velocity: the
-stick-slip in the deadband makes the instantaneous one 0 or a spike). At ``reset`` the motors are zeroed with the tool "straightened by hand":
-θ_0 ~ N(0, diag(home_offset_std²)), drawn from (seed, session) so that every session
-(collection, a tracking run) starts from its own offset; the joints start at q(θ_0).
+stick-slip in the deadband makes the instantaneous one 0 or a spike). At ``reset`` the
+motors are zeroed with the tool "straightened by hand": θ_0 ~ N(0, diag(home_offset_std²)),
+drawn from (seed, session) so that every session (collection, a tracking run) starts
+from its own offset; the joints start at q(θ_0).
 The tracker delivers a frame every 1/rate s: a new noisy tip reading is taken at the end
 of the first control period that passes a frame time and held until the next one.
 """
