@@ -9,4 +9,4 @@ collect: [robot=micro_iges_real, collection=real, backend=dart_real, noise=real,
           collection.n_samples=300]
 train_bnn: [bnn=micro_iges_real, bnn.train.max_epochs=30]
 evaluate_model: [heldout.trajectory=null, selfmotion.enabled=false]
-track: [backend=dart_real, backend.defects.session=1, path.duration=8.0]
+track: [backend=dart_real, backend.defects.session=1, posterior=laplace, path.duration=8.0]
