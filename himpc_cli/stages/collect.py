@@ -26,8 +26,9 @@ from himpc_cli.collection.cover import (
     path_coverage,
     plan_cover,
 )
+from himpc_cli.collection.hysteresis import add_direction_columns
 from himpc_cli.collection.split import assign_split
-from himpc_cli.config.collection import CoverCollectionConfig
+from himpc_cli.config.collection import CirclesXYCollectionConfig, CoverCollectionConfig
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
@@ -208,6 +209,8 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                              collection.approach_duration)
         finally:
             backend.close()
+    if isinstance(collection, CirclesXYCollectionConfig):
+        frame = add_direction_columns(frame, robot.n_motors)
     frame.insert(2, "split", assign_split(len(frame), collection.test_fraction, int(cfg.seed)))
     summary = model_error_summary(frame)
     manifest = {
