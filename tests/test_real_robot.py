@@ -4,6 +4,7 @@ defect layer of the DART backend (backend=dart_real) and the config tree."""
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -128,3 +129,57 @@ def test_real_torques_and_defects_on_the_backend(real_cfg):
     assert all(np.array_equal(held[0], h) for h in held[:9]) and not np.array_equal(
         held[0], held[9])
     backend.close()
+
+
+def test_command_directions_hold_through_standstills():
+    from himpc_cli.collection.hysteresis import command_directions
+
+    commands = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, -1.0], [0.5, -1.0], [0.5, -1.0]])
+    np.testing.assert_array_equal(command_directions(commands),
+                                  [[1, 1], [1, 1], [1, -1], [-1, -1], [-1, -1]])
+
+
+def _real_run(run_id: str, controller: str, role: str, tau: float) -> Any:
+    from pathlib import Path
+
+    from himpc_cli.comparison.gather import RunInfo
+
+    path = {"shape": role, "size": 0.015 if role == "circle" else 0.02, "z": 0.052,
+            "duration": 60.0 if role == "circle" else 75.0,
+            "start": "on_path" if role == "circle" else "home"}
+    metrics = {"controller": controller, "completed": True, "T": path["duration"],
+               "T_act": path["duration"] + 5.0, "s_mean": 0.9, "n_steps": 300,
+               "err_mean_mm": {"x": 1.0, "y": 0.5, "z": 0.2},
+               "err_max_mm": {"x": 3.0, "y": 2.0, "z": 1.0},
+               "motors": ["elbow1", "elbow2", "pitch", "yaw"], "velocity_bound": [100.0] * 4,
+               "torque_bound": [4.3e-3] * 4, "vel_max": [5.0] * 4, "tau_max": [tau] * 4,
+               "any_violation": tau > 4.3e-3, "solver_status": {}}
+    manifest = {"controller": controller, "path": path, "robot": {"name": "micro_iges_real"},
+                "lineage": {"model": "md-r", "dataset": "ds-r"}}
+    return RunInfo(run_id, Path("/nonexistent"), manifest, metrics,
+                   {"controller": {"kind": controller}, "path": path})
+
+
+def test_real_tables_iii_iv_beside_the_papers_values():
+    from himpc_cli.comparison.real import is_real, table_iii, table_iv
+    from himpc_cli.comparison.tables import table_v
+
+    evaluation = {"kinematic": {"labels": ["x", "y", "z"], "rmse_train": [1e-3 * 1e3] * 3,
+                                "rmse_test": [1.1, 1.0, 0.5]},
+                  "dynamic": {"labels": ["Elbow 1", "Elbow 2", "Pitch", "Yaw"],
+                              "rmse_train": [5e-5] * 4, "rmse_test": [6e-5] * 4}}
+    kin, dyn = (t for _, t in table_iii(evaluation, "md-r"))
+    assert kin.rows[1][1][0].ours == 1.1 and kin.rows[1][1][0].paper == 1.114
+    assert dyn.rows[0][1][3].ours == pytest.approx(0.05) and dyn.rows[0][1][3].paper == 1.414
+    runs = [_real_run("run-a", "himpc", "circle", 4e-4), _real_run("run-b", "himpc", "square",
+                                                                   5e-3),
+            _real_run("run-c", "pinv", "circle", 4e-4)]
+    assert is_real(runs)
+    a, b = table_iv(runs)
+    assert [r[0][2] for r in a.rows] == ["run-a", "run-b"]          # Hi-MPC only
+    assert a.rows[0][1][1].paper == 89.7 and a.rows[1][1][1].paper == 101.2
+    circle_tau, square_tau = b.rows[0][1][6], b.rows[1][1][6]        # elbow 1 torque
+    assert circle_tau.ours == pytest.approx(0.4) and circle_tau.paper == 0.44
+    assert not circle_tau.ours_mark and square_tau.ours_mark         # 5e-3 > 4.3e-3
+    v = table_v(runs)
+    assert {r[0][1] for r in v.rows} == {"Classical", "Hi-MPC"}
