@@ -38,7 +38,7 @@ def tip_predictor(group: LearnedGroup, robot: RobotModel, what: str) -> TipPredi
     option that needs it) if the group does not map the robot's motor positions to the
     tip (imported data with other columns)."""
     columns = group.columns
-    motors = [f"theta_{i}" for i in robot.cfg.active_motors]
+    motors = [f"theta_{i}" for i in range(robot.n_motors)]  # dataset columns: active motors
     targets = [f"p_{a}" for a in AXES]
     if columns.inputs != motors or columns.targets != targets:
         raise UserError(f"{what}: the kinematic group maps {columns.inputs} -> "
