@@ -183,3 +183,28 @@ def test_real_tables_iii_iv_beside_the_papers_values():
     assert not circle_tau.ours_mark and square_tau.ours_mark         # 5e-3 > 4.3e-3
     v = table_v(runs)
     assert {r[0][1] for r in v.rows} == {"Classical", "Hi-MPC"}
+
+
+@pytest.mark.slow
+def test_real_smoke_study(tmp_path):
+    """``himpc reproduce experiment=real_smoke``: Tables III-V and Figs. 6-7 are written."""
+    import csv
+    import io
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from himpc_cli.cli import app
+
+    root = tmp_path / "store"
+    result = CliRunner().invoke(app, ["reproduce", "experiment=real_smoke",
+                                      f"paths.root={root}"])
+    assert result.exit_code == 0, result.stdout + result.stderr
+    folder = Path(result.stdout.strip().splitlines()[-1]).parent
+    for stem in ("table_III_kinematic", "table_III_dynamic", "table_IV_a", "table_IV_b",
+                 "table_V"):
+        rows = list(csv.reader(io.StringIO((folder / f"{stem}.csv").read_text())))
+        assert len(rows) >= 3 and any(h.endswith("_paper") for h in rows[0]), stem
+    for name in ("fig6_paths.png", "fig7_errors_circle.png", "fig7_errors_square.png"):
+        assert (folder / name).stat().st_size > 1000, name
+    assert not (folder / "table_II_a.csv").exists()
