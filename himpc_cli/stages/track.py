@@ -125,7 +125,8 @@ def objective(metrics: dict[str, Any]) -> float:
 def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> None:
     a, b, _ = table_ii(metrics, path_cfg.shape, paper_row(path_cfg.shape, path_cfg.size,
                                                           path_cfg.duration,
-                                                          metrics["controller"]))
+                                                          metrics["controller"],
+                                                          len(metrics["motors"])))
     for table in (a, b, summary_table(metrics)):
         console.print(table.to_rich())
     if not metrics["completed"]:
@@ -134,7 +135,8 @@ def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> 
 
 def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: DictConfig,
            metadata: dict[str, str]) -> dict[str, bytes]:
-    paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"])
+    paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"],
+                      len(metrics["motors"]))
     a, b, wide = table_ii(metrics, path_cfg.shape, paper)
     kind = metrics["controller"]
     title = (f"{CONTROL_LABELS[kind]}, {path_cfg.shape} {path_cfg.size * 1e3:g} mm, "

@@ -231,10 +231,13 @@ PAPER_PATHS = {"circle": (0.015, 60.0), "square": (0.020, 75.0)}
 """Size [m] and T [s] of the paper's Table II paths, by shape."""
 
 
-def paper_row(shape: str, size: float, duration: float, kind: str) -> dict[str, Any] | None:
-    """The paper's Table II row for this path and controller, if the path is the paper's."""
+def paper_row(shape: str, size: float, duration: float, kind: str,
+              n_motors: int = 5) -> dict[str, Any] | None:
+    """The paper's Table II row for this path and controller, if the path is the paper's
+    and the robot is its 5-motor simulation (a 4-motor real-robot run has none)."""
     ref = PAPER_PATHS.get(shape)
-    if ref is None or abs(size - ref[0]) > 1e-9 or abs(duration - ref[1]) > 1e-9:
+    if (ref is None or n_motors != 5 or abs(size - ref[0]) > 1e-9
+            or abs(duration - ref[1]) > 1e-9):
         return None
     return TABLE_II.get((shape, kind))
 
