@@ -27,6 +27,7 @@ from himpc_cli.comparison.tables import (  # noqa: E402
 )
 from himpc_cli.report.paper_reference_real import (  # noqa: E402
     REAL_ROBOT_NAMES,
+    REAL_WEIGHTS,
     TABLE_III,
     TABLE_IV,
     TABLE_IV_BOUNDS,
@@ -37,6 +38,8 @@ REAL_NOTE = ("Each cell: ours (paper). Ours: the emulated real robot (DART with 
              "trends and magnitudes, not identical numbers.")
 KNM = 1e3
 """N·m → 10⁻³ N·m."""
+REAL_FORMAT = 1
+"""Part of a real-layout comparison's id: bump when these tables' layout changes."""
 
 
 def is_real(runs: list[RunInfo]) -> bool:
@@ -147,3 +150,29 @@ def fig6_png(runs: list[RunInfo]) -> bytes | None:
                  "robot")
     fig.tight_layout()
     return _png(fig)
+
+
+def real_weights_notes(runs: list[RunInfo]) -> list[str]:
+    """Report lines on the MPC weights of the Hi-MPC runs against the paper's IV-B-2 ones."""
+    paper = ", ".join(f"W_{k} = {v:g}" for k, v in REAL_WEIGHTS.items())
+    own = []
+    for run in runs:
+        if run.controller != "himpc":
+            continue
+        ctrl = run.config.get("controller") or {}
+        diff = set()
+        for mpc in ("primary", "secondary"):
+            weights = (ctrl.get(mpc) or {}).get("weights") or {}
+            for name, value in REAL_WEIGHTS.items():
+                got = weights.get(name)
+                values = got if isinstance(got, list | tuple) else [got]
+                if got is None or any(v is None or abs(float(v) - value) > 1e-9 * value
+                                      for v in values):
+                    diff.add(name)
+        if diff:
+            own.append(f"{run.run_id} ({ROLE_LABELS[run.role]}: {', '.join(sorted(diff))})")
+    lines = [f"The paper's real-robot weights, both paths (IV-B-2): {paper} (multiples of "
+             "the identity, positions in mm)."]
+    if own:
+        lines.append("Runs with other weights (differing in): " + "; ".join(own) + ".")
+    return lines

@@ -31,17 +31,20 @@ def runs_table(runs: list[RunInfo]) -> Table:
 
 def report_markdown(title: str, runs: list[RunInfo],
                     tables: list[tuple[str, PairedTable]], figures: list[str],
-                    preamble: str = "") -> str:
-    """The report; ``tables`` are (file stem, table), ``figures`` file names."""
+                    preamble: str = "", note: str = TREND_NOTE,
+                    weights: list[str] | None = None) -> str:
+    """The report; ``tables`` are (file stem, table), ``figures`` file names; ``note``
+    heads it and ``weights`` are its weight lines (default: against the paper's
+    simulated circle, ``weights_notes``)."""
     lines = [f"# {title}", ""]
     if preamble:
         lines += [preamble.rstrip(), ""]
-    lines += ["> " + TREND_NOTE, "",
+    lines += ["> " + note, "",
               "Every number is read from the run and evaluation artifacts listed below; each "
               "table is also stored as CSV (ours and the paper's value in separate columns) "
               "and LaTeX beside this file.", "", "## Provenance", "",
               runs_table(runs).to_markdown()]
-    weights = weights_notes(runs)
+    weights = weights_notes(runs) if weights is None else weights
     if weights:
         lines += ["## Controller weights", "", *[f"- {w}" for w in weights], ""]
     lines += ["## Tables", ""]

@@ -38,7 +38,15 @@ from himpc_cli.comparison.gather import (
     gather_latest,
     gather_sweep,
 )
-from himpc_cli.comparison.real import fig6_png, is_real, table_iii, table_iv
+from himpc_cli.comparison.real import (
+    REAL_FORMAT,
+    REAL_NOTE,
+    fig6_png,
+    is_real,
+    real_weights_notes,
+    table_iii,
+    table_iv,
+)
 from himpc_cli.comparison.report import report_markdown
 from himpc_cli.comparison.tables import (
     PairedTable,
@@ -115,7 +123,8 @@ def build_real(runs: list[RunInfo],
         figures[f"fig7_errors_{role}.png"] = fig7_png(runs, role)
     names = [name for name, data in figures.items() if data is not None]
     files.update({name: data for name, data in figures.items() if data is not None})
-    files["report.md"] = report_markdown(title, runs, tables, names).encode()
+    files["report.md"] = report_markdown(title, runs, tables, names, note=REAL_NOTE,
+                                         weights=real_weights_notes(runs)).encode()
     files["comparison.json"] = _summary(runs, evaluations, tables, names, "real")
     return files, [t for _, t in tables]
 
@@ -217,6 +226,7 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                                                for m, e in sorted(evaluations.items())}}
     if is_real(runs):
         content["layout"] = "real"
+        content["real_format"] = REAL_FORMAT
     cmp_id = comparison_id(content)
     files, tables = build(runs, evaluations)
     manifest = {"lineage": {"runs": [r.run_id for r in runs],
