@@ -5,7 +5,9 @@ solved as
 
     min_θ  h(θ) = ½ Σ_i w_i (θ_i / θ_M,i)²    s.t.  P(θ) = p,
 
-(plus a cubic barrier beyond ``barrier_start`` of each bound) by Newton's method on its
+(plus a cubic barrier beyond ``barrier_start`` of each bound; with ``axes`` only those tip
+coordinates are imposed, e.g. x and y of the real robot's collection, z left free) by
+Newton's method on its
 KKT conditions ∇h + Jᵀλ = 0, P(θ) = p, with the exact Hessian of
 the Lagrangian from CasADi (one SX Function call per iteration), warm-started from the
 previous point of a path so that the path is followed by one continuous branch of local
@@ -66,9 +68,9 @@ class PostureIK:
                  active_motors: list[int] | None = None,
                  axes: tuple[int, ...] = (0, 1, 2)) -> None:
         self.settings = settings or IKSettings()
+        # tip coordinates the target fixes (0 = x, 1 = y, 2 = z); the others are free
+        # (paper IV-B-1: on the real robot z is not controlled during the collection)
         self.axes = tuple(int(a) for a in axes)
-        """Tip coordinates the target fixes (0 = x, 1 = y, 2 = z); the others are free
-        (paper IV-B-1: on the real robot z is not controlled during the collection)."""
         if not self.axes or sorted(set(self.axes)) != list(self.axes) or max(self.axes) > 2:
             raise ValueError(f"IK axes must be increasing indices in 0..2, got {axes}")
         self.bounds = np.asarray(bounds, dtype=float)
