@@ -13,8 +13,8 @@ import typer.core
 EXAMPLES: dict[str, list[tuple[str, str]]] = {
     "collect": [
         ("himpc collect collection=smoke seed=1", "a small 200-sample dataset, seed 1"),
-        ("himpc collect collection=cover robot=micro_iges_alternating",
-         "data covering the tracking paths, alternating link-length errors"),
+        ("himpc collect collection=cover robot=micro_iges_positive",
+         "data covering the tracking paths, all-positive link-length errors"),
     ],
     "import-data": [
         ("himpc import-data file=snake_log.csv robot_name=planar_snake "

@@ -315,10 +315,10 @@ def test_emulate_command_runs_and_refuses_the_dart_backend(tmp_path):
 @pytest.fixture(scope="module")
 def hw_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """A store with a smoke dataset collected on the emulated hardware (robot with the
-    alternating link-length errors, as the other smoke stores)."""
+    default alternating link-length errors, as the other smoke stores)."""
     root = tmp_path_factory.mktemp("hardware") / "store"
     result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
-                   "robot=micro_iges_alternating", f"paths.root={root}",
+                   f"paths.root={root}",
                    f"backend.bus.channel=test-collect-{os.getpid()}")
     assert result.exit_code == 0, result.stdout + result.stderr
     return root, last_line(result)

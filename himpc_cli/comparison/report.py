@@ -12,6 +12,8 @@ FIGURE_CAPTIONS = {
                       "Hi-MPC (green).",
     "fig4_uncertainty.png": "Fig. 4 style: 10 mm circle from home; actual tip (full), BNN "
                             "prediction (dashed), ±1σ_P band; MPC 1 (blue) vs Hi-MPC (green).",
+    "fig6_paths.png": "Fig. 6 style: desired path (black) and actual tip with Hi-MPC (green), "
+                      "(emulated) real robot.",
 }
 
 
@@ -32,17 +34,20 @@ def runs_table(runs: list[RunInfo]) -> Table:
 
 def report_markdown(title: str, runs: list[RunInfo],
                     tables: list[tuple[str, PairedTable]], figures: list[str],
-                    preamble: str = "") -> str:
-    """The report; ``tables`` are (file stem, table), ``figures`` file names."""
+                    preamble: str = "", note: str = TREND_NOTE,
+                    weights: list[str] | None = None) -> str:
+    """The report; ``tables`` are (file stem, table), ``figures`` file names; ``note``
+    heads it and ``weights`` are its weight lines (default: against the paper's
+    simulated circle, ``weights_notes``)."""
     lines = [f"# {title}", ""]
     if preamble:
         lines += [preamble.rstrip(), ""]
-    lines += ["> " + TREND_NOTE, "",
+    lines += ["> " + note, "",
               "Every number is read from the run and evaluation artifacts listed below; each "
               "table is also stored as CSV (ours and the paper's value in separate columns) "
               "and LaTeX beside this file.", "", "## Provenance", "",
               runs_table(runs).to_markdown()]
-    weights = weights_notes(runs)
+    weights = weights_notes(runs) if weights is None else weights
     if weights:
         lines += ["## Controller weights", "", *[f"- {w}" for w in weights], ""]
     lines += ["## Tables", ""]

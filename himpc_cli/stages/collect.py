@@ -26,8 +26,9 @@ from himpc_cli.collection.cover import (
     path_coverage,
     plan_cover,
 )
+from himpc_cli.collection.hysteresis import add_direction_columns
 from himpc_cli.collection.split import assign_split
-from himpc_cli.config.collection import CoverCollectionConfig
+from himpc_cli.config.collection import CirclesXYCollectionConfig, CoverCollectionConfig
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
@@ -43,10 +44,12 @@ def _as_object(node: Any) -> Any:
 
 
 def plan_commands(robot: RobotModel, segments: list[Segment], ik_settings: IKSettings,
-                  period: float) -> list[np.ndarray]:
-    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK,
-    checked against the velocity bounds at the command ``period`` [s]."""
-    ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
+                  period: float, axes: tuple[int, ...] = (0, 1, 2)) -> list[np.ndarray]:
+    """Motor commands [rad], one array (N_seg, n) per segment, from the approximate IK
+    imposing the tip coordinates ``axes``, checked against the velocity bounds at the
+    command ``period`` [s]."""
+    ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors,
+                   axes=axes)
     theta = np.zeros(robot.n_motors)
     plans = []
     for segment in segments:
@@ -197,7 +200,9 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             backend.close()
     else:
         segments = collection_segments(collection)
-        plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period)
+        axes = tuple(getattr(collection, "controlled_axes", (0, 1, 2)))
+        plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period,
+                              axes)
         backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
                                int(cfg.seed))
         try:
@@ -205,6 +210,8 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                              collection.approach_duration)
         finally:
             backend.close()
+    if isinstance(collection, CirclesXYCollectionConfig):
+        frame = add_direction_columns(frame, robot.n_motors)
     frame.insert(2, "split", assign_split(len(frame), collection.test_fraction, int(cfg.seed)))
     summary = model_error_summary(frame)
     manifest = {
