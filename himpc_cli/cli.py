@@ -1,7 +1,9 @@
 """The ``himpc`` command line: one small function per stage, no logic.
 
 Stage commands take Hydra overrides as trailing arguments (see ``hydra_bridge``); the
-store commands (``datasets``, ``show``) read the artifact store under ``paths.root``.
+store commands (``datasets``, ``models``, ``show``) read the artifact store under
+``paths.root``; ``info`` and ``--version`` tell what is installed and where it reads and
+writes.
 """
 
 from __future__ import annotations
@@ -59,11 +61,37 @@ register_stage(app, "reproduce", "reproduce", "himpc_cli.stages.reproduce:run_re
 
 RootOption = Annotated[Path | None, typer.Option(
     "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
-                   "i.e. data/ at the repository root).", show_default=False)]
+                   "i.e. $HIMPC_ROOT or ./data in the working directory).",
+    show_default=False)]
+
+
+def package_version() -> str:
+    """The installed distribution's version ("unknown" when run from an uninstalled tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("himpc")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        print(f"himpc {package_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: Annotated[bool, typer.Option(
+        "--version", callback=_version_callback, is_eager=True,
+        help="Print the version and exit.")] = False) -> None:
+    """BNN models + hierarchical MPC for a tendon-driven surgical robot: the experiment
+    pipeline. `himpc info` shows the config search path and the artifact store."""
 
 
 def default_root() -> Path:
-    """``paths.root`` of the default paths config, resolved."""
+    """``paths.root`` of the default paths config, resolved (the same value every stage
+    gets without a ``paths.root=`` override)."""
     from omegaconf import OmegaConf
 
     from himpc_cli.config.schema import CONF_DIR, PathsConfig
@@ -110,6 +138,39 @@ def _print_listing(kind: str, root: Path | None, columns: tuple[str, ...],
         else:
             table.add_row(*row(manifest))
     console.print(table)
+
+
+@app.command("info")
+def info(
+    config_dir: Annotated[list[Path] | None, typer.Option(
+        "--config-dir", metavar="DIR", show_default=False,
+        help="Also show this user config folder in the search path (as a stage would).")]
+        = None,
+    root: RootOption = None,
+) -> None:
+    """Version, where the package and its config tree are, Hydra's config search path and
+    the artifact store a stage would use."""
+    import himpc_cli
+    from himpc_cli.config.searchpath import with_config_dirs
+    from himpc_cli.config.sources import CONF, default_root_origin
+    from himpc_cli.hydra_bridge import compose_config
+
+    try:
+        cfg = compose_config("collect", with_config_dirs(config_dir, []))
+    except UserError as exc:
+        _fail(exc)
+    store_root = root if root is not None else default_root()
+    origin = "--root" if root is not None else default_root_origin()
+    lines = [("version", f"himpc {package_version()} (Python {sys.version.split()[0]})"),
+             ("package", Path(himpc_cli.__file__).parent),
+             ("config tree", f"{CONF.path} ({CONF.origin})")]
+    for number, source in enumerate(cfg.hydra.runtime.config_sources):
+        lines.append(("search path" if number == 0 else "",
+                      f"{source.schema}://{source.path}  [{source.provider}]"))
+    lines.append(("store", f"{Path(store_root).resolve()} ({origin}; "
+                           f"{'exists' if Path(store_root).is_dir() else 'not created yet'})"))
+    for key, value in lines:
+        print(f"{key:>12}  {value}")
 
 
 @app.command("datasets")

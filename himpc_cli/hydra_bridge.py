@@ -21,7 +21,8 @@ is chosen on purpose: typer owns the command line (``himpc <stage> [OPTIONS]
 The task wrapper imports the stage function lazily (``"module:function"``), calls it as
 ``fn(cfg, store)`` with the composed ``DictConfig`` and an ``ArtifactStore`` at
 ``paths.root``, and reports every job's outcome as a small JSON file in a temp dir the
-bridge owns (it works across launcher processes). A ``UserError`` inside a job is printed
+bridge owns (it works across launcher processes; a multirun's is under the store root,
+which SLURM nodes share, see ``sweeps.py``). A ``UserError`` inside a job is printed
 as one line (prefixed by the job number and its overrides in a multirun) and the other
 jobs continue; the command exits 2 if any job failed. A failed multirun job returns its
 stage module's ``FAILED_RESULT`` (None if it has none) to the sweeper: ``track`` returns a
@@ -31,6 +32,9 @@ aborting when no trial completed. Ctrl-C exits 130.
 Hydra's own output is kept out of the working directory: the run dir is
 ``${paths.root}/hydra/runs/<time>``, sweeps go to ``${paths.root}/sweeps/<time>/<job>``
 and Hydra's logging is disabled (``conf/_himpc_hydra.yaml``).
+
+``--config-dir DIR`` (or ``hydra.searchpath=[...]``) adds a user's config folder after the
+packaged tree (``config/searchpath.py``).
 
 Adding a stage is one call: ``register_stage(app, "train-bnn", "train_bnn",
 "himpc_cli.stages.train_bnn:run_train_bnn")`` plus its ``conf/train_bnn.yaml``.
@@ -45,7 +49,6 @@ import itertools
 import json
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -57,6 +60,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli.config.schema import CONF_DIR
+from himpc_cli.config.searchpath import with_config_dirs
 from himpc_cli.errors import EXIT_INTERRUPTED, EXIT_USER_ERROR, UserError, one_line
 
 MAX_VALIDATED_COMBINATIONS = 16
@@ -321,12 +325,18 @@ def _patched_argv(argv: list[str]) -> Iterator[None]:
         sys.argv = saved
 
 
-def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool) -> list[dict[str, Any]]:
-    """Run the stage through ``hydra.main``; returns the job reports (by job number)."""
+def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
+              shared_root: str | Path | None = None) -> list[dict[str, Any]]:
+    """Run the stage through ``hydra.main``; returns the job reports (by job number).
+    ``shared_root``: a folder the jobs' hosts share (the store root of a multirun) for the
+    job reports; None: the system temp dir."""
     import hydra
     from hydra.core.global_hydra import GlobalHydra
 
-    report_dir = Path(tempfile.mkdtemp(prefix="himpc-jobs-"))
+    from himpc_cli.sweeps import quiet_sacct
+    from himpc_cli.sweeps import report_dir as make_report_dir
+
+    report_dir = make_report_dir(shared_root)
     try:
         task = _make_task(spec, report_dir, multirun)
         main = hydra.main(config_path=str(CONF_DIR), config_name=spec.config_name,
@@ -334,7 +344,7 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool) -> list
         argv = [f"himpc {spec.name}", *(["--multirun"] if multirun else []), *overrides]
         GlobalHydra.instance().clear()
         try:
-            with _patched_argv(argv):
+            with _patched_argv(argv), quiet_sacct():
                 main()
         finally:
             GlobalHydra.instance().clear()
@@ -344,17 +354,27 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool) -> list
         shutil.rmtree(report_dir, ignore_errors=True)
 
 
+def _store_root(cfg: DictConfig) -> str | None:
+    """The resolved ``paths.root`` of a composed config (None if it has none)."""
+    root = OmegaConf.select(cfg, "paths.root")
+    return None if root is None else str(root)
+
+
 def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | None = None,
-              resolve: bool = False, multirun: bool = False) -> int:
-    """Validate, then print (``cfg_part``) or run a stage; returns the exit code."""
+              resolve: bool = False, multirun: bool = False,
+              config_dirs: Sequence[Path] | None = None) -> int:
+    """Validate, then print (``cfg_part``) or run a stage; returns the exit code.
+    ``config_dirs``: user config folders added to Hydra's search path (``--config-dir``)."""
     try:
+        overrides = with_config_dirs(config_dirs, overrides)
         cfg, n_jobs = validate_stage(spec, overrides, multirun)
         if cfg_part is not None:
             if multirun and n_jobs > 1:
                 print(f"# multirun of {n_jobs} jobs; the config of job 0:")
             print(format_cfg(cfg, cfg_part, resolve), end="")
             return 0
-        reports = run_hydra(spec, overrides, multirun)
+        reports = run_hydra(spec, overrides, multirun,
+                            shared_root=_store_root(cfg) if multirun else None)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -409,9 +429,15 @@ def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
             "--resolve", help="With --cfg: resolve interpolations.")] = False,
         multirun: Annotated[bool, typer.Option(
             "--multirun", "-m", help="Sweep: one job per combination, via Hydra's "
-            "launcher (hydra/launcher=basic|joblib|submitit_local).")] = False,
+            "launcher (hydra/launcher=basic|joblib|submitit_local|submitit_slurm).")] = False,
+        config_dir: Annotated[list[Path] | None, typer.Option(
+            "--config-dir", show_default=False, metavar="DIR",
+            help="A folder of your own config yamls laid out like conf/ (path/x.yaml, "
+                 "robot/y.yaml, ...), searched after the packaged ones; repeatable. Same as "
+                 "hydra.searchpath=[file://DIR].")] = None,
     ) -> None:
-        code = run_stage(spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun)
+        code = run_stage(spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun,
+                         config_dirs=config_dir)
         if code:
             raise typer.Exit(code)
 

@@ -198,7 +198,7 @@ def test_help_lists_only_working_commands(runner):
     assert result.exit_code == 0
     names = {c.name for c in app.registered_commands}
     assert names == {"collect", "import-data", "train-bnn", "evaluate-model", "track", "compare",
-                     "reproduce", "datasets", "models", "show"}
+                     "reproduce", "datasets", "models", "show", "info"}
     for name in names:
         assert f"│ {name} " in result.stdout
 
@@ -207,7 +207,7 @@ def test_conf_dir_found_from_package():
     from himpc_cli.config.schema import CONF_DIR
 
     assert (CONF_DIR / "collect.yaml").is_file()
-    assert Path(CONF_DIR).parent.joinpath("himpc_cli").is_dir()
+    assert Path(CONF_DIR).is_absolute()
 
 
 def test_real_collect_multirun_then_reuse(runner, tmp_path):

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import pytest
 from omegaconf import OmegaConf
 
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.config.collection import CollectionConfig
-from himpc_cli.config.schema import CONF_DIR, REPO_ROOT, CollectStageConfig
+from himpc_cli.config.schema import CONF_DIR, CollectStageConfig
 from himpc_cli.hydra_bridge import compose_config, split_hydra
 from himpc_cli.robot.config import RobotConfig
 
@@ -26,7 +27,8 @@ def test_default_groups_equal_schema_defaults():
     assert cfg.backend == DartBackendConfig()
     assert cfg.noise == NoiseConfig()
     assert cfg.collection == CollectionConfig()
-    assert cfg.paths.root == str(REPO_ROOT / "data")
+    expected = os.environ.get("HIMPC_ROOT") or os.path.join(os.getcwd(), "data")
+    assert cfg.paths.root == os.path.abspath(expected)
     assert cfg.seed == 0
 
 

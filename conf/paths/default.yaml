@@ -3,4 +3,4 @@ defaults:
   - paths_schema
   - _self_
 
-root: ${himpc_repo_root:}/data   # <repo>/data; override with paths.root=/some/dir
+root: ${himpc_default_root:}   # $HIMPC_ROOT, else ./data in the working directory

@@ -6,51 +6,38 @@ the dataclass stored here as ``<group>/<group>_schema``; each stage's primary co
 starts with ``<stage>_schema`` (the stage dataclass) so unknown keys and wrong types
 anywhere are rejected at composition time.
 
-``paths.root`` defaults to ``${himpc_repo_root:}/data``; ``himpc_repo_root`` is an
-OmegaConf resolver returning the repository root (the directory holding ``conf/``).
+``paths.root`` defaults to ``${himpc_default_root:}``: ``$HIMPC_ROOT`` or ``./data`` in the
+working directory (``config/sources.py``, which also locates the config tree).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import OmegaConf
 
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.bnn.stage_config import BNNConfig
 from himpc_cli.config.collection import CollectionConfig, CoverCollectionConfig
 from himpc_cli.config.import_data import ImportColumns, ImportUnits
+from himpc_cli.config.sources import CONF_DIR  # noqa: F401  (re-exported; registers resolver)
 from himpc_cli.control.config import PathConfig
 from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig, TargetsConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 
-REPO_ROOT: Path = Path(__file__).resolve().parents[2]
-"""Repository root: the parent of the ``himpc_cli`` package (editable install)."""
-CONF_DIR: Path = REPO_ROOT / "conf"
-"""Directory of the Hydra config tree."""
-
-
-def _repo_root() -> str:
-    return str(REPO_ROOT)
-
-
-if not OmegaConf.has_resolver("himpc_repo_root"):
-    OmegaConf.register_new_resolver("himpc_repo_root", _repo_root)
-
 
 @dataclass
 class PathsConfig:
     """Where artifacts and Hydra run records go (group ``paths``)."""
 
-    root: str = "${himpc_repo_root:}/data"
+    root: str = "${himpc_default_root:}"
     """Root of the artifact store: ``<root>/datasets/<id>/``, later ``models/`` and
     ``runs/``; Hydra run records under ``<root>/hydra/``, multirun sweeps under
     ``<root>/sweeps/``. Relative paths are relative to the working directory.
-    Default: ``data/`` at the repository root."""
+    Default: ``$HIMPC_ROOT`` if set, else ``./data`` in the working directory (absolute
+    once resolved). On a cluster, a folder every node sees."""
 
 
 @dataclass
