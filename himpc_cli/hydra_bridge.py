@@ -126,6 +126,13 @@ def describe_config_error(exc: BaseException) -> str:
                 key = text.split("'")[1] if text.count("'") >= 2 else key
                 message = f"unknown key ({message})"
             return one_line(f"{key}: {message}" if key else message)
+        if text.startswith("In '") and "full_key:" in text:
+            # a bad value inside a (packaged or user) yaml: name the key and the file
+            lines = [line.strip() for line in text.splitlines()]
+            where = text.split("'")[1]
+            key = next(line for line in lines if line.startswith("full_key:")).split(":", 1)[1]
+            detail = lines[1] if len(lines) > 1 else lines[0]
+            return one_line(f"{key.strip()}: {detail} (in {where}.yaml)")
         if text.startswith("Ambiguous value"):
             arg = text.split("'")[1] if "'" in text else text
             return one_line(f"{arg}: a sweep needs -m/--multirun (for a list use "
