@@ -150,7 +150,11 @@ def test_sacct_warning_shown_once(capsys: pytest.CaptureFixture[str]) -> None:
 
     handler = Keep()
     logger.addHandler(handler)
-    disabled, logger.disabled = logger.disabled, False  # Hydra's logging config disables it
+    # submitit configures its logger at import; earlier Hydra runs in this process may have
+    # disabled it or raised the root level, so set what submitit would
+    disabled, level = logger.disabled, logger.level
+    logger.disabled = False
+    logger.setLevel(logging.INFO)
     try:
         with quiet_sacct() as flt:
             for number in range(3):
@@ -160,6 +164,7 @@ def test_sacct_warning_shown_once(capsys: pytest.CaptureFixture[str]) -> None:
     finally:
         logger.removeHandler(handler)
         logger.disabled = disabled
+        logger.setLevel(level)
     assert flt.seen == 3
     assert records == ["something else", f"{SACCT_MARKER} after"]
     assert capsys.readouterr().err.count("note: sacct failed") == 1
