@@ -55,6 +55,30 @@ def test_checkout_runs_its_own_conf_tree() -> None:
     assert (CONF_DIR / "__init__.py").is_file() and (CONF_DIR / "collect.yaml").is_file()
 
 
+def _editable_install_of_this_checkout() -> bool:
+    """True when the environment's ``himpc`` distribution is ``pip install -e`` of REPO."""
+    import json
+    from importlib.metadata import distributions
+
+    # every "himpc" distribution on the path (a source tree's egg-info has no direct_url)
+    for dist in distributions(name="himpc"):
+        info = json.loads(dist.read_text("direct_url.json") or "{}")
+        if (info.get("dir_info", {}).get("editable", False)
+                and Path(info.get("url", "").removeprefix("file://")).resolve() == REPO):
+            return True
+    return False
+
+
+def test_editable_install_maps_himpc_conf_to_the_checkout() -> None:
+    """Installed with ``pip install -e .`` (as the README and CI do), the package name
+    ``himpc_conf`` is this checkout's ``conf/``: the same tree a wheel carries a copy of."""
+    if not _editable_install_of_this_checkout():
+        pytest.skip("himpc is not installed editable from this checkout here")
+    import importlib.resources
+
+    assert Path(str(importlib.resources.files("himpc_conf"))).resolve() == CONF_DIR
+
+
 def test_wheel_layout_finds_himpc_conf(tmp_path: Path) -> None:
     """Laid out as a wheel installs it (``himpc_cli`` and ``himpc_conf`` side by side, no
     ``conf/``), the package finds ``himpc_conf`` and composes a stage from any directory."""
