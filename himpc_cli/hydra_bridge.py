@@ -21,7 +21,8 @@ is chosen on purpose: typer owns the command line (``himpc <stage> [OPTIONS]
 The task wrapper imports the stage function lazily (``"module:function"``), calls it as
 ``fn(cfg, store)`` with the composed ``DictConfig`` and an ``ArtifactStore`` at
 ``paths.root``, and reports every job's outcome as a small JSON file in a temp dir the
-bridge owns (it works across launcher processes). A ``UserError`` inside a job is printed
+bridge owns (it works across launcher processes; a multirun's is under the store root,
+which SLURM nodes share, see ``sweeps.py``). A ``UserError`` inside a job is printed
 as one line (prefixed by the job number and its overrides in a multirun) and the other
 jobs continue; the command exits 2 if any job failed. A failed multirun job returns its
 stage module's ``FAILED_RESULT`` (None if it has none) to the sweeper: ``track`` returns a
@@ -45,6 +46,9 @@ same clean-up runs (an unfinished artifact's temp folder is removed), one line i
 printed and the command exits 143 (130 after Ctrl-C). A storage ``OSError`` that escapes
 a stage (read-only file system, permission denied, full disk, a file where a folder
 should be) is reported as one line naming the path and the cause, exit 2.
+
+``--config-dir DIR`` (or ``hydra.searchpath=[...]``) adds a user's config folder after the
+packaged tree (``config/searchpath.py``).
 
 Adding a stage is one call: ``register_stage(app, "train-bnn", "train_bnn",
 "himpc_cli.stages.train_bnn:run_train_bnn")`` plus its ``conf/train_bnn.yaml``.
@@ -73,6 +77,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli.config.schema import CONF_DIR
+from himpc_cli.config.searchpath import with_config_dirs
 from himpc_cli.errors import (
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
@@ -160,6 +165,13 @@ def describe_config_error(exc: BaseException) -> str:
                 key = text.split("'")[1] if text.count("'") >= 2 else key
                 message = f"unknown key ({message})"
             return one_line(f"{key}: {message}" if key else message)
+        if text.startswith("In '") and "full_key:" in text:
+            # a bad value inside a (packaged or user) yaml: name the key and the file
+            lines = [line.strip() for line in text.splitlines()]
+            where = text.split("'")[1]
+            key = next(line for line in lines if line.startswith("full_key:")).split(":", 1)[1]
+            detail = lines[1] if len(lines) > 1 else lines[0]
+            return one_line(f"{key.strip()}: {detail} (in {where}.yaml)")
         if text.startswith("Ambiguous value"):
             arg = text.split("'")[1] if "'" in text else text
             return one_line(f"{arg}: a sweep needs -m/--multirun (for a list use "
@@ -387,14 +399,19 @@ def _patched_argv(argv: list[str]) -> Iterator[None]:
 
 
 def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
-              record_target: Path | None = None,
-              sweep_fallback: bool = False) -> list[dict[str, Any]]:
+              record_target: Path | None = None, sweep_fallback: bool = False,
+              shared_root: str | Path | None = None) -> list[dict[str, Any]]:
     """Run the stage through ``hydra.main``; returns the job reports (by job number).
-    ``record_target`` / ``sweep_fallback``: see ``hydra_record_plan``."""
+    ``record_target`` / ``sweep_fallback``: see ``hydra_record_plan``; ``shared_root``: a
+    folder the jobs' hosts share (the store root of a multirun) for the job reports;
+    None: the system temp dir."""
     import hydra
     from hydra.core.global_hydra import GlobalHydra
 
-    report_dir = Path(tempfile.mkdtemp(prefix="himpc-jobs-"))
+    from himpc_cli.sweeps import quiet_sacct
+    from himpc_cli.sweeps import report_dir as make_report_dir
+
+    report_dir = make_report_dir(shared_root)
     staging: Path | None = None
     try:
         task = _make_task(spec, report_dir, multirun)
@@ -409,7 +426,7 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
                 *extra]
         GlobalHydra.instance().clear()
         try:
-            with _patched_argv(argv):
+            with _patched_argv(argv), quiet_sacct():
                 main()
         finally:
             GlobalHydra.instance().clear()
@@ -478,10 +495,19 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _store_root(cfg: DictConfig) -> str | None:
+    """The resolved ``paths.root`` of a composed config (None if it has none)."""
+    root = OmegaConf.select(cfg, "paths.root")
+    return None if root is None else str(root)
+
+
 def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | None = None,
-              resolve: bool = False, multirun: bool = False) -> int:
-    """Validate, then print (``cfg_part``) or run a stage; returns the exit code."""
+              resolve: bool = False, multirun: bool = False,
+              config_dirs: Sequence[Path] | None = None) -> int:
+    """Validate, then print (``cfg_part``) or run a stage; returns the exit code.
+    ``config_dirs``: user config folders added to Hydra's search path (``--config-dir``)."""
     try:
+        overrides = with_config_dirs(config_dirs, overrides)
         with sigterm_as_interrupt():
             cfg, n_jobs = validate_stage(spec, overrides, multirun,
                                          allow_missing=cfg_part is not None)
@@ -491,7 +517,9 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
                 print(format_cfg(cfg, cfg_part, resolve), end="")
                 return 0
             record_target, sweep_fallback = hydra_record_plan(cfg, overrides, multirun)
-            reports = run_hydra(spec, overrides, multirun, record_target, sweep_fallback)
+            shared = _store_root(cfg) if multirun and not sweep_fallback else None
+            reports = run_hydra(spec, overrides, multirun, record_target, sweep_fallback,
+                                shared_root=shared)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -556,9 +584,15 @@ def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
             "--resolve", help="With --cfg: resolve interpolations.")] = False,
         multirun: Annotated[bool, typer.Option(
             "--multirun", "-m", help="Sweep: one job per combination, via Hydra's "
-            "launcher (hydra/launcher=basic|joblib|submitit_local).")] = False,
+            "launcher (hydra/launcher=basic|joblib|submitit_local|submitit_slurm).")] = False,
+        config_dir: Annotated[list[Path] | None, typer.Option(
+            "--config-dir", show_default=False, metavar="DIR",
+            help="A folder of your own config yamls laid out like conf/ (path/x.yaml, "
+                 "robot/y.yaml, ...), searched after the packaged ones; repeatable. Same as "
+                 "hydra.searchpath=[file://DIR].")] = None,
     ) -> None:
-        code = run_stage(spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun)
+        code = run_stage(spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun,
+                         config_dirs=config_dir)
         if code:
             raise typer.Exit(code)
 

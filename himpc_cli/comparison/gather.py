@@ -277,7 +277,7 @@ def gather_latest(store: ArtifactStore, warnings: list[str],
 
 
 def _resolved_job_config(path: Path) -> dict[str, Any] | None:
-    import himpc_cli.config.schema  # noqa: F401  (registers the himpc_repo_root resolver)
+    import himpc_cli.config.schema  # noqa: F401  (registers the config resolvers)
 
     try:
         cfg = OmegaConf.load(path)
