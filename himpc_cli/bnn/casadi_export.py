@@ -61,13 +61,6 @@ def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]
             for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
 
 
-def _sumsq_proj(factor: np.ndarray, g: casadi.MX) -> casadi.MX:
-    """||factor^T g||^2 for a constant (P, k) factor."""
-    if factor.shape[1] == 0:
-        return casadi.MX(0)
-    return casadi.sumsqr(casadi.mtimes(casadi.DM(factor.T), g))
-
-
 def _normalised(trained: TrainedBNN, x: casadi.SX | casadi.MX) -> casadi.SX | casadi.MX:
     return ((x - casadi.DM(trained.x_mean)) / casadi.DM(trained.x_std)).T  # (1, n_in)
 
@@ -114,15 +107,7 @@ def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
 
 def laplace_epistemic(trained: TrainedBNN, e: int, g: casadi.MX, rank: int | None) -> casadi.MX:
     """g^T Sigma g (exact, rank >= P) or its rank-r upper bound, network e, normalised."""
-    lap = trained.laplace
-    if lap is None:
-        raise ValueError("posterior 'laplace' cannot be exported: this model has no Laplace fit")
-    r = int(lap.rank[e]) if rank is None else int(rank)
-    if r < 0:
-        raise ValueError(f"rank must be >= 0, got {r}")
-    if r >= lap.n_params:
-        return _sumsq_proj(lap.cov_factor(e), g)
-    return casadi.sumsqr(g) / float(lap.alpha[e]) - _sumsq_proj(lap.data_factor(e, r), g)
+    return covariance_form(trained, e, "laplace", rank)(g, g)
 
 
 def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
