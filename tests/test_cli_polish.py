@@ -35,7 +35,7 @@ def test_field_docs_and_units() -> None:
     assert keys["path.duration"].unit == "s" and keys["path.duration"].default == "60.0"
     assert keys["run.settle_tolerance"].unit == "m"
     assert keys["controller.primary.dt"].unit == "s"
-    assert keys["model"].default == "latest" and keys["posterior"].default == "null"
+    assert keys["model"].default == "latest" and keys["posterior"].default == "laplace"
     undocumented = [k.key for k in keys.values() if not k.doc]
     assert not undocumented, undocumented
 
