@@ -115,10 +115,10 @@ def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) 
     cover = manifest["cover"]
     misses = [m["mean_mm"] for m in cover["measured_miss_per_run"]]
     assert len(misses) == SMOKE.pilot_iterations + 1
-    assert misses[-1] < 0.3 * misses[0]  # the pilot corrections help (12.9 -> 2.9 mm)
+    assert misses[-1] < 0.5 * misses[0]  # the pilot corrections help (3.4 -> 1.3 mm)
     tips = frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy()
     # every point of the 15 mm circle is within 3 mm of a true tip of the data (the
-    # default circles collection: 11 mm with the paper's link-length errors)
+    # default circles collection: 11 mm with all-positive link-length errors)
     circle = resample_by_length(path_shape("circle"), 200)
     assert nearest_distances(circle, tips).max() < 3.0e-3
     assert manifest["path_coverage"]["circle"]["max_mm"] < 3.0
