@@ -163,8 +163,10 @@ def test_unreachable_point_is_named_before_the_run() -> None:
     from himpc_cli.robot.model import RobotModel
     from himpc_cli.tracking.setup import check_workspace
 
-    robot = RobotModel(RobotConfig())
-    # a figure-eight about the tool axis: its crossing is out of reach at z = 45 mm
+    # all-positive link-length errors (the approximate tool 69.3 mm long): a figure-eight
+    # about the tool axis has its crossing out of reach at z = 45 mm
+    robot = RobotModel(dataclasses.replace(
+        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]))
     cfg = dataclasses.replace(_path("path=lemniscate"), center=[0.0, 0.0], size=0.015,
                               start_angle=math.pi / 2, duration=10.0)
     with pytest.raises(UserError) as err:
@@ -172,10 +174,11 @@ def test_unreachable_point_is_named_before_the_run() -> None:
     text = str(err.value)
     assert text.startswith("path: the point at τ = ") and "mm, is outside the workspace" in text
     assert "\n" not in text and "nothing was run" in text
-    # the shipped one is reachable, corners of the triangle too
-    for name in ("lemniscate", "triangle"):
+    # the shipped one is reachable, corners of the triangle too (for the default robot too)
+    for name, model in [(n, r) for n in ("lemniscate", "triangle")
+                        for r in (robot, RobotModel(RobotConfig()))]:
         cfg = dataclasses.replace(_path(f"path={name}"), duration=10.0)
-        theta = check_workspace(make_path(cfg), robot, 1.0)
+        theta = check_workspace(make_path(cfg), model, 1.0)
         assert theta.shape == (5,)
 
 
