@@ -47,7 +47,7 @@ def test_dataset_content(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
              - frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy())
     assert 0.7e-4 < noise.std() < 1.3e-4
     err = manifest["approx_model_error"]
-    assert 5.0 < err["mean_mm"] < 20.0  # the paper's link-length errors: ~12.7 mm
+    assert 1.0 < err["mean_mm"] < 10.0  # the default alternating link-length errors: ~3.2 mm
     assert manifest["noise"]["tip_position_std"] == 1e-4
     assert manifest["robot"]["name"] == "micro_iges"
     # motor torques stay inside the ±10 N·m bounds on this moderate motion
