@@ -54,9 +54,10 @@ def _last(runs: list[RunInfo], role: str, key: str) -> RunInfo | None:
     return picked[-1] if picked else None
 
 
-def fig3_png(runs: list[RunInfo]) -> bytes | None:
-    """Desired vs actual paths, MPC 1 vs Hi-MPC (circle and square)."""
-    keys = _keys(runs, ("primary", "himpc"))
+def paths_png(runs: list[RunInfo], controllers: tuple[str, ...], title: str) -> bytes | None:
+    """Desired (black) vs actual tip in x-y of ``controllers`` on the circle and the square
+    (one panel each, the paths present); None without any such run."""
+    keys = _keys(runs, controllers)
     roles = [role for role in ("circle", "square") if any(_last(runs, role, k) for k in keys)]
     if not roles:
         return None
@@ -77,9 +78,15 @@ def fig3_png(runs: list[RunInfo]) -> bytes | None:
         ax.set(xlabel="x (mm)", ylabel="y (mm)", title=ROLE_LABELS[role], aspect="equal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Fig. 3 style: desired (black) vs actual tip, MPC 1 vs Hi-MPC")
+    fig.suptitle(title)
     fig.tight_layout()
     return _png(fig)
+
+
+def fig3_png(runs: list[RunInfo]) -> bytes | None:
+    """Desired vs actual paths, MPC 1 vs Hi-MPC (circle and square)."""
+    return paths_png(runs, ("primary", "himpc"),
+                     "Fig. 3 style: desired (black) vs actual tip, MPC 1 vs Hi-MPC")
 
 
 def fig4_png(runs: list[RunInfo]) -> bytes | None:

@@ -8,14 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from himpc_cli.comparison.figures import MM, _color, _last, _png, _series  # noqa: E402
-from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo, controller_label  # noqa: E402
-from himpc_cli.comparison.tables import (  # noqa: E402
+from himpc_cli.comparison.figures import paths_png
+from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo
+from himpc_cli.comparison.tables import (
     AXES,
     PairedTable,
     Value,
@@ -25,7 +20,7 @@ from himpc_cli.comparison.tables import (  # noqa: E402
     _motor_labels,
     _pick,
 )
-from himpc_cli.report.paper_reference_real import (  # noqa: E402
+from himpc_cli.report.paper_reference_real import (
     REAL_ROBOT_NAMES,
     REAL_WEIGHTS,
     TABLE_III,
@@ -125,31 +120,8 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
 
 def fig6_png(runs: list[RunInfo]) -> bytes | None:
     """Desired (black) vs actual tip with Hi-MPC (green), circle and square, in x-y."""
-    keys = _keys(runs, ("himpc",))
-    roles = [role for role in ("circle", "square") if any(_last(runs, role, k) for k in keys)]
-    if not roles:
-        return None
-    fig, axes = plt.subplots(1, len(roles), figsize=(5.5 * len(roles), 5), squeeze=False)
-    for ax, role in zip(axes[0], roles, strict=True):
-        drawn_ref = False
-        for key in keys:
-            run = _last(runs, role, key)
-            if run is None:
-                continue
-            s = _series(run)
-            if not drawn_ref:
-                ax.plot(s.reference[:, 0] * MM, s.reference[:, 1] * MM, "k-", lw=1.6,
-                        label="desired")
-                drawn_ref = True
-            ax.plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=_color(key), lw=1.2,
-                    label=controller_label(key))
-        ax.set(xlabel="x (mm)", ylabel="y (mm)", title=ROLE_LABELS[role], aspect="equal")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("Fig. 6 style: desired (black) vs actual tip with Hi-MPC, (emulated) real "
-                 "robot")
-    fig.tight_layout()
-    return _png(fig)
+    return paths_png(runs, ("himpc",), "Fig. 6 style: desired (black) vs actual tip with "
+                     "Hi-MPC, (emulated) real robot")
 
 
 def real_weights_notes(runs: list[RunInfo]) -> list[str]:
