@@ -98,19 +98,27 @@ def _evaluation(store: ArtifactStore, model: str, dataset: str,
     return eval_id, metrics
 
 
+def _model_tables(evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+                  table_fn: Any) -> list[tuple[str, PairedTable]]:
+    """(stem, table) of each model's evaluation tables (``table_fn(metrics, model)``: Table
+    I or III), the stems suffixed with the model id when there are several models."""
+    tables: list[tuple[str, PairedTable]] = []
+    for model, evaluation in sorted(evaluations.items()):
+        if evaluation is not None:
+            stems = table_fn(evaluation[1], model)
+            if len(evaluations) > 1:
+                stems = [(f"{stem}_{model}", t) for stem, t in stems]
+            tables += stems
+    return tables
+
+
 def build_real(runs: list[RunInfo],
                evaluations: dict[str, tuple[str, dict[str, Any]] | None],
                title: str = "Comparison with the paper: real robot (Section IV-B)"
                ) -> tuple[dict[str, bytes], list[PairedTable]]:
     """The Section IV-B layout (runs of a real-robot configuration): Tables III, IV, V,
     the solver status, Figs. 6 and 7 (``comparison/real.py``)."""
-    tables: list[tuple[str, PairedTable]] = []
-    for model, evaluation in sorted(evaluations.items()):
-        if evaluation is not None:
-            stems = table_iii(evaluation[1], model)
-            if len(evaluations) > 1:
-                stems = [(f"{stem}_{model}", t) for stem, t in stems]
-            tables += stems
+    tables = _model_tables(evaluations, table_iii)
     iv = table_iv(runs)
     if iv is not None:
         tables += [("table_IV_a", iv[0]), ("table_IV_b", iv[1])]
@@ -150,13 +158,7 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     """Every file of the comparison and the tables (in print order)."""
     if is_real(runs):
         return build_real(runs, evaluations)
-    tables: list[tuple[str, PairedTable]] = []
-    for model, evaluation in sorted(evaluations.items()):
-        if evaluation is not None:
-            stems = table_i(evaluation[1], model)
-            if len(evaluations) > 1:
-                stems = [(f"{stem}_{model}", t) for stem, t in stems]
-            tables += stems
+    tables = _model_tables(evaluations, table_i)
     ii = table_ii(runs)
     if ii is not None:
         tables += [("table_II_a", ii[0]), ("table_II_b", ii[1])]
