@@ -80,7 +80,7 @@ def test_track_sweep_on_slurm_then_compare(cluster: dict[str, str], installed: W
                                            tmp_path: Path) -> None:
     work = tmp_path / "work"
     work.mkdir()
-    for args in (["collect", "collection=smoke", "robot=micro_iges_alternating"],
+    for args in (["collect", "collection=smoke"],
                  ["train-bnn", "bnn=smoke"]):
         result = installed.run(*args, cwd=work)
         assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
