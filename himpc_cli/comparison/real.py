@@ -19,6 +19,7 @@ from himpc_cli.comparison.tables import (
     _keys,
     _motor_labels,
     _pick,
+    execution_cells,
 )
 from himpc_cli.report.paper_reference_real import (
     REAL_ROBOT_NAMES,
@@ -92,14 +93,7 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         m = run.metrics
         paper = TABLE_IV.get(role, {}) if run.key == "himpc" else {}
         labels = [ROLE_LABELS[role], run.label, run.run_id, _flags(run)]
-        pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
-        a.rows.append((labels, [
-            Value(_f(m.get("T")), _f(paper.get("T"))),
-            Value(_f(m.get("T_act")) if m.get("T_act") is not None else "stopped",
-                  _f(paper.get("T_act"))),
-            Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
-            *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
-            *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES]]))
+        a.rows.append((labels, execution_cells(m, paper)))
         vb, tb = m["velocity_bound"], m["torque_bound"]
         pv, pt = paper.get("vel_max", {}), paper.get("tau_max", {})
         vel = [Value(float(v), _f(pv.get(label)), v > bound)

@@ -185,6 +185,18 @@ def _motor_labels(run: RunInfo) -> list[str]:
 
 
 # ----------------------------------------------------------------- Table II
+def execution_cells(m: dict[str, Any], paper: dict[str, Any]) -> list[Value]:
+    """T, T_act, s̄, mean and max |e| per axis of a run's metrics ``m`` beside the paper's
+    row ``paper`` (Tables II(a) and IV(a))."""
+    pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
+    return [Value(_f(m.get("T")), _f(paper.get("T"))),
+            Value(_f(m.get("T_act")) if m.get("T_act") is not None else "stopped",
+                  _f(paper.get("T_act"))),
+            Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
+            *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
+            *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES]]
+
+
 def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
     """Table II(a) and II(b): MPC 1 vs Hi-MPC (and their feedback variants, no paper
     value) on the circle and the square."""
@@ -208,14 +220,7 @@ def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         m = run.metrics
         paper = TABLE_II.get((role, run.key), {})
         labels = [ROLE_LABELS[role], run.label, run.run_id, _flags(run)]
-        pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
-        a.rows.append((labels, [
-            Value(_f(m.get("T")), _f(paper.get("T"))),
-            Value(_f(m.get("T_act")) if m.get("T_act") is not None else "stopped",
-                  _f(paper.get("T_act"))),
-            Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
-            *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
-            *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES]]))
+        a.rows.append((labels, execution_cells(m, paper)))
         vb, tb = m["velocity_bound"], m["torque_bound"]
         pv, pt = paper.get("vel_max", {}), paper.get("tau_max", {})
         vel = [Value(float(v), _f(pv.get(label)), v > bound,

@@ -180,13 +180,7 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     names = [name for name, data in figures.items() if data is not None]
     files.update({name: data for name, data in figures.items() if data is not None})
     files["report.md"] = report_markdown(title, runs, tables, names).encode()
-    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "controller_key": r.key,
-                         "flags": r.flags(), "role": r.role,
-                         "path": r.path, "model": r.model, "dataset": r.dataset,
-                         "robot": r.robot} for r in runs],
-               "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
-               "tables": [stem for stem, _ in tables], "figures": names}
-    files["comparison.json"] = (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode()
+    files["comparison.json"] = _summary(runs, evaluations, tables, names, "simulation")
     return files, [t for _, t in tables]
 
 
