@@ -22,6 +22,7 @@ primary:
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
   torque_model_margin: 0.25    # ... and Γ̃ scaled by 1.25 there (BNN error off its data)
   max_acceleration: 150.0      # a_M [rad/s²]: first-stage θ̇ within θ̇_measured ± a_M Δt (0: off)
+  velocity_envelope: 3.0       # k: velocities within the dynamic data's mean ± k std (0: off)
   linearisation_passes: 2      # re-linearise along the plan if the full BNN breaks a bound
   solver:
     method: gn_sqp
@@ -34,6 +35,9 @@ primary:
     damping: 1.0e-6
     line_search: true
     line_search_steps: 8
+    globalisation: line_search    # backtracking on the ℓ1 merit
+    trust_radius: 0.05
+    trust_radius_min: 1.0e-7
     cse: false
     print_level: 0
 secondary:
@@ -52,11 +56,12 @@ secondary:
   sigma_factor: 3.0
   torque_model_margin: 0.25
   max_acceleration: 150.0
+  velocity_envelope: 3.0
   linearisation_passes: 2
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 20
+    max_iterations: 30
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6
@@ -64,6 +69,9 @@ secondary:
     damping: 1.0e-6
     line_search: true
     line_search_steps: 8
+    globalisation: trust_region   # boxed QP step, ratio test, restored onto the task
+    trust_radius: 0.05            # Δ₀ [-] (scaled velocities, ∞-norm)
+    trust_radius_min: 1.0e-7
     cse: false
     print_level: 0
 command_margin: 1.0e-6         # relative margin inside the position/velocity bounds [-]

@@ -54,6 +54,10 @@ class CasadiBNN:
     2 s_e² Jᵀ Σ_e J with J = ∂g_e/∂x (the variance is the quadratic form gᵀΣg of the
     weight gradient g(x), so this is its Hessian without the Σ_p (Σg)_p ∇²g_p term):
     positive semidefinite, numeric (an MX Function, not for inlining). None: not built."""
+    input_mean: np.ndarray | None = None
+    """Mean of the training inputs (n_in,), physical units; None: unknown."""
+    input_std: np.ndarray | None = None
+    """Standard deviation of the training inputs (n_in,), physical units; None: unknown."""
 
 
 def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
@@ -159,8 +163,9 @@ def export_casadi(
         variances.append(nv[e] + ys[e] ** 2 * epi_n)
     sx = _functions(prefix, x, means, variances)
     hess = variance_hessian_gn(trained, prefix, posterior, rank)
+    stats = (np.asarray(trained.x_mean, float).copy(), np.asarray(trained.x_std, float).copy())
     if posterior == "meanfield":
-        return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess)
+        return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess, *stats)
     # one MX Function per network, called from the group's: the x-Jacobian of the group
     # then differentiates each call separately (about 4x cheaper than one flat graph)
     xm = casadi.MX.sym("x", n_in)
@@ -174,7 +179,7 @@ def export_casadi(
         means_m.append(m_e)
         variances_m.append(v_e)
     mx = _functions(prefix, xm, means_m, variances_m)
-    return CasadiBNN(mean=sx.mean, var=mx.var, mean_var=mx.mean_var, var_hessian_gn=hess)
+    return CasadiBNN(sx.mean, mx.var, mx.mean_var, hess, *stats)
 
 
 def evaluate_casadi(fn: casadi.Function, x: np.ndarray) -> np.ndarray:

@@ -109,6 +109,16 @@ class SolverConfig:
     line_search_steps: int = 8
     """Halvings of the step tried after the full and the second-order-corrected step [-];
     if none decreases the merit, the solve ends with ``line_search_failed``."""
+    globalisation: str = "line_search"
+    """How a QP step is made safe: ``line_search`` (backtracking along the full QP step,
+    ``line_search`` must be true) or ``trust_region`` (the QP step is boxed to
+    ‖d‖∞ ≤ Δ and accepted by the ratio of the ℓ1 merit's actual to predicted decrease;
+    Δ grows after good steps and shrinks after bad ones): for problems whose QP model holds
+    only near the iterate, e.g. a steep variance cost off the data."""
+    trust_radius: float = 0.05
+    """Initial trust radius Δ₀ of each solve [-] (scaled decision variables, ∞-norm)."""
+    trust_radius_min: float = 1e-7
+    """The solve ends ``line_search_failed`` when Δ falls below this [-]."""
     cse: bool = False
     """Common-subexpression elimination when building the evaluation Functions: it can
     save evaluation time but took ~20 s to build with the full dynamic BNN inside."""
@@ -144,6 +154,13 @@ class MPCConfig:
     step far beyond the data's (a start from rest at home) has an inertial torque it
     cannot predict: measured, 0 → 34 → 85 rad/s on the pitch in two periods gave 12.8 N·m
     true against 3.0 predicted."""
+    velocity_envelope: float = 3.0
+    """k: every stage's motor velocities within mean ± k std of the dynamic BNN's training
+    velocities (intersected with the velocity bounds; 0: off; beyond the paper). The
+    torque bounds are only as good as the dynamic BNN's torques, and a posterior that does
+    not grow off the data (mean-field σ_τ) does not stop the plan from leaving them:
+    measured on the square, a converged secondary drove the roll to 95 rad/s (data: ≤ 20)
+    and its true torque to 10.6 N·m against the 10 N·m bound."""
     linearisation_passes: int = 2
     """``linearised``: stage k is linearised along the shifted previous plan; if the full
     BNN's torques along the solution still break the tightened bounds, re-linearise along
@@ -159,13 +176,20 @@ def primary_defaults() -> MPCConfig:
     return MPCConfig(solver=SolverConfig(max_iterations=3, apply_unconverged=True))
 
 
+def secondary_defaults() -> MPCConfig:
+    """The secondary MPC's defaults: ``MPCConfig`` with the trust-region globalisation
+    (off the data its variance cost is steep and curved: a full QP step leaves both the
+    task equality and the region where the Gauss-Newton model holds) and 30 iterations."""
+    return MPCConfig(solver=SolverConfig(max_iterations=30, globalisation="trust_region"))
+
+
 @dataclass
 class HiMPCConfig:
     """The hierarchical controller: primary MPC (tracking) then secondary (uncertainty)."""
 
     primary: MPCConfig = field(default_factory=lambda: primary_defaults())
     """Primary (tracking) MPC, eq. 5."""
-    secondary: MPCConfig = field(default_factory=MPCConfig)
+    secondary: MPCConfig = field(default_factory=lambda: secondary_defaults())
     """Secondary (uncertainty) MPC, eq. 6; its horizon and dt must equal the primary's."""
     use_secondary: bool = True
     """False runs the primary MPC alone (the paper's "MPC 1")."""

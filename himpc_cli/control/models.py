@@ -140,6 +140,26 @@ class ControlModels:
             cache[n_stages] = BufferedFunction(self.torque_linearisation_along.map(n_stages))
         return cache[n_stages]
 
+    def velocity_envelope(self, k: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) [rad/s] (n,) each: the dynamic BNN's training velocities mean ± k std,
+        None if the group does not carry its input statistics or k <= 0."""
+        mean, std = self.dyn.input_mean, self.dyn.input_std
+        if k <= 0.0 or mean is None or std is None:
+            return None
+        mean, std = np.asarray(mean, float)[self.n:], np.asarray(std, float)[self.n:]
+        return mean - k * std, mean + k * std
+
+    def tip_jacobian_map(self, n_stages: int) -> BufferedFunction:
+        """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), buffered:
+        the tip model without its variance, for projections onto a tip target."""
+        cache = self.__dict__.setdefault("_tip_jacobian_maps", {})
+        if n_stages not in cache:
+            th = ca.SX.sym("theta", self.n)
+            p = self.tip_sx(th)
+            fn = ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)], {"cse": True})
+            cache[n_stages] = BufferedFunction(fn.map(n_stages))
+        return cache[n_stages]
+
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P̃ (3,), σ_P² (3,)) at θ (n,)."""
         p, var, _ = self.tip(np.asarray(theta, float))

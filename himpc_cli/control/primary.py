@@ -126,15 +126,28 @@ class HorizonMPC:
         self.solver = make_solver(self.problem, self.cfg.solver)
 
     def velocity_box(self, theta_dot0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(lbx, ubx) of the problem with the first stage's scaled velocity limited to
-        θ̇_measured ± a_M Δt (``max_acceleration``; the problem's own bounds when off)."""
+        """(lbx, ubx) of the problem with every stage's scaled velocity within the dynamic
+        BNN's data envelope (``velocity_envelope``) and the first stage's also within
+        θ̇_measured ± a_M Δt (``max_acceleration``). Where the two exclude each other (the
+        measured velocity far outside the envelope), the first stage brakes toward the
+        envelope as hard as a_M allows."""
         lbx, ubx = self.problem.lbx.copy(), self.problem.ubx.copy()
+        n, N = self.n, self.N
+        envelope = self.models.velocity_envelope(float(self.cfg.velocity_envelope))
+        if envelope is not None:
+            env_lo = np.clip(envelope[0] / self.vel_max, -1.0, 1.0)
+            env_hi = np.clip(envelope[1] / self.vel_max, -1.0, 1.0)
+            lbx[:N * n] = np.maximum(lbx[:N * n], np.tile(env_lo, N))
+            ubx[:N * n] = np.minimum(ubx[:N * n], np.tile(env_hi, N))
         a = float(self.cfg.max_acceleration)
         if a > 0.0 and theta_dot0 is not None:
             td = np.asarray(theta_dot0, float)
-            n = self.n
-            lo = np.clip((td - a * self.dt) / self.vel_max, -1.0, 1.0)
-            hi = np.clip((td + a * self.dt) / self.vel_max, -1.0, 1.0)
+            acc_lo = np.clip((td - a * self.dt) / self.vel_max, -1.0, 1.0)
+            acc_hi = np.clip((td + a * self.dt) / self.vel_max, -1.0, 1.0)
+            lo, hi = np.maximum(lbx[:n], acc_lo), np.minimum(ubx[:n], acc_hi)
+            below, above = acc_hi < lbx[:n], acc_lo > ubx[:n]
+            lo[below], hi[below] = acc_hi[below], acc_hi[below]
+            lo[above], hi[above] = acc_lo[above], acc_lo[above]
             lbx[:n], ubx[:n] = lo, hi
         return lbx, ubx
 

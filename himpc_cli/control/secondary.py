@@ -72,7 +72,38 @@ class SecondaryMPC(HorizonMPC):
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n), np.zeros(3)]), N)
         return LsqProblem(ca.vertcat(v, rho_bar), ca.vertcat(*p_parts), r, g,
                           lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n),
-                          self._curvature)
+                          self._curvature, self._restore)
+
+    def _restore(self, x: np.ndarray, p: np.ndarray, iterations: int = 6
+                 ) -> np.ndarray | None:
+        """x with the velocities changed so that every P̃(θ_{k+1}) meets its target (eq. 6g)
+        to a tenth of the constraint tolerance: Newton's least-norm projection of each
+        θ_{k+1} onto its target's self-motion manifold (the stages decouple in θ), then the
+        velocities that reach the projected postures. None if it does not converge."""
+        N, n = self.N, self.n
+        theta, _, _ = self._plan_from_x(p[:n], x)
+        target = p[n:n + 3 * N].reshape(N, 3)
+        post = theta[1:].copy()
+        tol = 0.1 * self.cfg.solver.constraint_tolerance * TIP_UNIT
+        tip_map = self.models.tip_jacobian_map(N)
+        for _ in range(iterations + 1):
+            tip, jac = tip_map(post.T)
+            err = tip.T - target  # (N, 3)
+            if not np.all(np.isfinite(err)):
+                return None
+            if float(np.max(np.abs(err))) <= tol:
+                u = np.diff(np.vstack([theta[:1], post]), axis=0) / self.dt
+                out = x.copy()
+                out[:N * n] = (u / self.vel_max).ravel()
+                return out
+            j = jac.reshape(3, N, n).transpose(1, 0, 2)  # (N, 3, n)
+            jjt = np.einsum("kij,klj->kil", j, j)
+            try:
+                step = np.linalg.solve(jjt, err[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                return None
+            post -= np.einsum("kij,ki->kj", j, step)
+        return None
 
     def _second_order(self) -> BufferedFunction:
         """(θ_{k+1} (n,1), λ_k (3,1)) -> C_k (n, n): the second-order terms of stage k that

@@ -55,6 +55,11 @@ class LsqProblem:
     """Optional (x, p, λ_g) -> (nx, nx) array added to the Gauss-Newton Hessian JᵣᵀJᵣ:
     second-order terms Gauss-Newton drops that matter (see ``secondary.py``), assembled
     numerically from per-stage blocks. Ignored by the nlpsol solvers (exact Hessians)."""
+    restore: Callable[[np.ndarray, np.ndarray], np.ndarray | None] | None = None
+    """Optional (x, p) -> x' or None: a point near x that satisfies the (curved) equality
+    constraints again, or None if none is found (e.g. Newton's projection onto a task
+    equality). The trust-region globalisation tests the restored trial points (and
+    restores the initial guess) instead of second-order corrections."""
 
     def __post_init__(self) -> None:
         for name in ("x", "p", "r", "g"):
@@ -213,6 +218,69 @@ class GaussNewtonSQP:
         a = jg[rows]
         return -a.T @ np.linalg.lstsq(a @ a.T, g_trial[rows] - target[rows], rcond=None)[0]
 
+    def _merit(self, x: np.ndarray, p: np.ndarray, mu: float) -> tuple[float, np.ndarray]:
+        """(ℓ1 merit f + μ ‖viol(g)‖₁, g) at x."""
+        f, g = self._values(x, p)
+        return f + mu * self._l1_violation(g), g
+
+    def _line_search(self, x: np.ndarray, p: np.ndarray, d: np.ndarray, grad: np.ndarray,
+                     jg: np.ndarray, phi0: float, slope: float, mu: float, lbx: np.ndarray,
+                     ubx: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """Backtracking on the ℓ1 merit: the full step, its second-order correction, then
+        ``line_search_steps`` halvings (Armijo 1e-4); (x_new, α) or None."""
+        phi_full, g_full = self._merit(np.clip(x + d, lbx, ubx), p, mu)
+        if phi_full <= phi0 + 1e-4 * slope:
+            return x + d, 1.0
+        x_soc = np.clip(x + d + self._correction(x, g_full, jg), lbx, ubx)
+        if self._merit(x_soc, p, mu)[0] <= phi0 + 1e-4 * slope:
+            return x_soc, 1.0
+        alpha = 0.5
+        for _ in range(self.cfg.line_search_steps):
+            if self._merit(np.clip(x + alpha * d, lbx, ubx), p, mu)[0] <= \
+                    phi0 + 1e-4 * alpha * slope:
+                return x + alpha * d, alpha
+            alpha *= 0.5
+        return None
+
+    def _qp_step(self, x: np.ndarray, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
+                 jg: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lam_x: np.ndarray,
+                 lam_g: np.ndarray, radius: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """The QP step d (boxed to ‖d‖∞ ≤ ``radius``; inf = no trust region) and its
+        multipliers: (d, λ_g, λ_x, success, QP status)."""
+        pr = self.problem
+        lo, hi = lbx - x, ubx - x
+        if np.isfinite(radius):
+            lo, hi = np.maximum(lo, -radius), np.minimum(hi, radius)
+        # Jacobi scaling d = D y (D = diag(H)^-1/2, unit Hessian diagonal) and rows of the
+        # scaled constraint matrix normalised: off the data the variance cost reaches 1e15
+        # beside O(1) terms, and the dual active-set solver's absolute primal tolerance
+        # then let steps break their equality rows by 0.1 mm while reporting success
+        diag = np.abs(np.diag(h))
+        floor = 1e-12 * max(float(np.max(diag, initial=0.0)), 1e-300)
+        dsc = 1.0 / np.sqrt(np.maximum(diag, floor))
+        a_scaled = jg * dsc[None, :]
+        rows = np.linalg.norm(a_scaled, axis=1)
+        rows[rows == 0.0] = 1.0
+        lba, uba = pr.lbg - g, pr.ubg - g
+        y, _, lam_a, lam_y = (a.copy() for a in self.qp(
+            h=h * dsc[:, None] * dsc[None, :], g=grad * dsc, a=a_scaled / rows[:, None],
+            lba=lba / rows, uba=uba / rows, lbx=lo / dsc, ubx=hi / dsc, lam_x0=lam_x * dsc,
+            lam_a0=lam_g * rows))
+        d = y * dsc
+        lam_x_qp = lam_y / dsc
+        lam_g_qp = lam_a / rows
+        stats = self.qp.stats()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(d)))
+        status = str(stats.get("return_status", "failed"))
+        if ok:
+            lin = jg @ d
+            slip = max(float(np.max(lba - lin, initial=0.0)), float(np.max(lin - uba, initial=0.0)),
+                       _box_excess(d, lo, hi))
+            if slip > self.cfg.constraint_tolerance:
+                ok, status = False, f"step breaks its linearised constraints by {slip:.2g}"
+        return d, lam_g_qp, lam_x_qp, ok, status
+
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
               trace: list | None = None, ubx: np.ndarray | None = None,
@@ -222,96 +290,138 @@ class GaussNewtonSQP:
         Each iteration: QP for the step d; converged when the scaled KKT residual, the QP
         model's predicted cost decrease −(∇fᵀd + ½ dᵀHd) relative to max(1, f) (the Newton
         decrement: ½ ‖∇L‖² in the H⁻¹ norm, invariant to the scaling of the variables), and
-        the constraint violation are below the tolerances; otherwise a backtracking line
-        search on the ℓ1 merit f + μ ‖viol‖₁ (μ non-decreasing, ≥ 1.1 max |λ|), with a
-        second-order correction of the full step first (the task equality is curved: a
-        plain step leaves it, the Maratos effect). If no trial point decreases the merit
-        sufficiently, the iterate is kept and the status is ``line_search_failed``.
+        the constraint violation are below the tolerances (and a trust region, if any, does
+        not bind the step). Otherwise the step is globalised on the ℓ1 merit
+        f + μ ‖viol‖₁ (μ non-decreasing, ≥ 1.1 max |λ|), by ``cfg.globalisation``:
+
+        * ``line_search``: backtracking, with a second-order correction of the full step
+          first (the task equality is curved: a plain step leaves it, the Maratos
+          effect); if no trial point decreases the merit sufficiently, the iterate is
+          kept and the status is ``line_search_failed``;
+        * ``trust_region``: the QP step is boxed to ‖d‖∞ ≤ Δ and accepted (or its
+          second-order correction) when the merit's actual decrease is at least 0.1 of
+          the decrease the QP model predicts (−∇fᵀd − ½dᵀHd + μ ‖viol‖₁); Δ doubles
+          after a very good binding step and shrinks to ¼ ‖d‖∞ after a rejected one,
+          and the solve ends ``line_search_failed`` when Δ < ``trust_radius_min``.
+
         ``trace`` (a list) receives one dict per iteration; ``lbx``/``ubx`` (nx,) replace
         the problem's variable bounds for this solve.
         """
         start = time.perf_counter()
         pr, cfg = self.problem, self.cfg
+        trust = cfg.globalisation == "trust_region"
+        if not trust and cfg.globalisation != "line_search":
+            raise ValueError(f"solver.globalisation must be line_search or trust_region, "
+                             f"got {cfg.globalisation!r}")
         lbx = pr.lbx if lbx is None else np.asarray(lbx, float)
         ubx = pr.ubx if ubx is None else np.asarray(ubx, float)
         x = np.clip(np.asarray(x0, dtype=float).copy(), lbx, ubx)
         p = np.asarray(p, dtype=float)
+        if trust and pr.restore is not None:
+            restored = pr.restore(x, p)
+            if restored is not None:
+                x = np.clip(restored, lbx, ubx)
         lam_x = np.zeros(pr.nx) if lam_x0 is None else np.asarray(lam_x0, float).copy()
         lam_g = np.zeros(pr.ng) if lam_g0 is None else np.asarray(lam_g0, float).copy()
         n_iter = cfg.max_iterations if max_iterations is None else max_iterations
         status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
         damping = cfg.damping
+        radius = float(cfg.trust_radius) if trust else np.inf
         cost, g = self._values(x, p)
         viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
+        data = None  # the QP data at x, kept while a trust-region step is rejected
         for count in range(1, n_iter + 1):
             it = count
-            h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
-            if pr.curvature is not None:
-                h = self._convexified(h + pr.curvature(x, p, lam_g), damping)
-            f0 = float(f0[0])
+            if data is None:
+                h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
+                if pr.curvature is not None:
+                    h = self._convexified(h + pr.curvature(x, p, lam_g), damping)
+                f0 = float(f0[0])
+                data = (h, grad, g, jg, f0)
+            h, grad, g, jg, f0 = data
             if not (np.isfinite(f0) and np.all(np.isfinite(g)) and np.all(np.isfinite(grad))):
                 status = "failed: non-finite model output"
                 break
-            d, _, lam_g_qp, lam_x_qp = (a.copy() for a in self.qp(
-                h=h, g=grad, a=jg, lba=pr.lbg - g, uba=pr.ubg - g, lbx=lbx - x, ubx=ubx - x,
-                lam_x0=lam_x, lam_a0=lam_g))
-            qp_stats = self.qp.stats()
-            if not qp_stats.get("success", False) or not np.all(np.isfinite(d)):
-                status = f"failed: QP {qp_stats.get('return_status', 'failed')}"
+            d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
+                x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius)
+            if not ok and np.isfinite(radius):
+                # the boxed linearised constraints can be infeasible off the feasible set:
+                # the step of the whole box restores feasibility first
+                d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
+            if not ok:
+                status = f"failed: QP {qp_status}"
                 break
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
-            kkt = max(0.0, -float(grad @ d) - 0.5 * float(d @ (h @ d))) / max(1.0, f0)
+            decrease = -float(grad @ d) - 0.5 * float(d @ (h @ d))
+            kkt = max(0.0, decrease) / max(1.0, f0)
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
             step = float(np.max(np.abs(d), initial=0.0))
+            binding = step >= 0.999 * radius
             entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt,
                      "step": step}
+            if trust:
+                entry["radius"] = radius
             if trace is not None:
                 trace.append(entry)
-            if viol <= cfg.constraint_tolerance and (kkt <= cfg.kkt_tolerance
-                                                     or step <= cfg.step_tolerance):
+            if binding and viol <= cfg.constraint_tolerance and kkt <= cfg.kkt_tolerance:
+                # a small decrease inside a binding trust region may only mean a small
+                # region: judge stationarity on the step of the whole box
+                d_box, lam_g_box, lam_x_box, ok_box, _ = self._qp_step(
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
+                if ok_box:
+                    decrease = -float(grad @ d_box) - 0.5 * float(d_box @ (h @ d_box))
+                    kkt = max(0.0, decrease) / max(1.0, f0)
+                    d, lam_g_qp, lam_x_qp = d_box, lam_g_box, lam_x_box
+                    step = float(np.max(np.abs(d), initial=0.0))
+                    binding = False
+                    entry.update(kkt=kkt, step=step)
+            if viol <= cfg.constraint_tolerance and (step <= cfg.step_tolerance or (
+                    kkt <= cfg.kkt_tolerance and not binding)):
                 lam_x, lam_g, cost = lam_x_qp, lam_g_qp, f0
                 status = "converged"
                 break
-            if not cfg.line_search:
+            if not trust and not cfg.line_search:
                 x = np.clip(x + d, lbx, ubx)
-                lam_x, lam_g = lam_x_qp, lam_g_qp
+                lam_x, lam_g, data = lam_x_qp, lam_g_qp, None
                 continue
             mu = max(mu, 1.1 * float(np.max(np.abs(lam_g_qp), initial=0.0)) + 1e-8)
             viol1 = self._l1_violation(g)
             phi0 = f0 + mu * viol1
-            slope = min(float(grad @ d) - mu * viol1, 0.0)
-            accepted = None
-            f_full, g_full = self._values(np.clip(x + d, lbx, ubx), p)
-            if f_full + mu * self._l1_violation(g_full) <= phi0 + 1e-4 * slope:
-                accepted = (x + d, 1.0)
+            if trust:
+                accepted, ratio = self._trust_region_trial(x, p, d, jg, phi0,
+                                                           max(decrease, 0.0) + mu * viol1,
+                                                           mu, lbx, ubx)
+                entry["ratio"] = ratio
+                if accepted is None:
+                    radius = 0.25 * step
+                    entry["alpha"] = 0.0
+                    if radius < cfg.trust_radius_min:
+                        status = "line_search_failed: trust region collapsed"
+                        break
+                    continue
+                if ratio > 0.75 and binding:
+                    radius *= 2.0
+                x, alpha = np.clip(accepted, lbx, ubx), 1.0
             else:
-                x_soc = np.clip(x + d + self._correction(x, g_full, jg), lbx, ubx)
-                f_soc, g_soc = self._values(x_soc, p)
-                if f_soc + mu * self._l1_violation(g_soc) <= phi0 + 1e-4 * slope:
-                    accepted = (x_soc, 1.0)
-                else:
-                    alpha = 0.5
-                    for _ in range(cfg.line_search_steps):
-                        f_a, g_a = self._values(np.clip(x + alpha * d, lbx, ubx), p)
-                        if f_a + mu * self._l1_violation(g_a) <= phi0 + 1e-4 * alpha * slope:
-                            accepted = (x + alpha * d, alpha)
-                            break
-                        alpha *= 0.5
-            if accepted is None:
-                status = "line_search_failed"
-                entry["alpha"] = 0.0
-                break
-            x_new, alpha = accepted
+                slope = min(float(grad @ d) - mu * viol1, 0.0)
+                searched = self._line_search(x, p, d, grad, jg, phi0, slope, mu, lbx, ubx)
+                if searched is None:
+                    status = "line_search_failed"
+                    entry["alpha"] = 0.0
+                    break
+                x_new, alpha = searched
+                # Levenberg-Marquardt-style trust: a step that had to be cut means the
+                # model was too flat; damp the next one more, relax again after full steps
+                damping = min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping,
+                                                                            damping / 10.0)
+                x = np.clip(x_new, lbx, ubx)
             entry["alpha"] = alpha
-            # Levenberg-Marquardt-style trust: a step that had to be cut means the model
-            # was too flat; damp the next one more, relax again after full steps
-            damping = min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping,
-                                                                        damping / 10.0)
-            x = np.clip(x_new, lbx, ubx)
             lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
             lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
+            data = None
         else:
             status = "max_iter"
         if not status.startswith("failed"):
@@ -319,6 +429,34 @@ class GaussNewtonSQP:
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
                          time.perf_counter() - start, kkt)
+
+    def _trust_region_trial(self, x: np.ndarray, p: np.ndarray, d: np.ndarray,
+                            jg: np.ndarray, phi0: float, predicted: float, mu: float,
+                            lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """Ratio test of the step d (then of its second-order correction): (the accepted
+        point or None, actual/predicted merit decrease of the last trial)."""
+        if predicted <= 0.0:
+            return None, 0.0
+        restore = self.problem.restore
+        if restore is not None:
+            x_full = restore(np.clip(x + d, lbx, ubx), p)
+            if x_full is None:
+                return None, float("-inf")
+            x_full = np.clip(x_full, lbx, ubx)
+            ratio = (phi0 - self._merit(x_full, p, mu)[0]) / predicted
+            if np.isfinite(ratio) and ratio >= 0.1:
+                return x_full, float(ratio)
+            return None, float(ratio) if np.isfinite(ratio) else float("-inf")
+        x_full = np.clip(x + d, lbx, ubx)
+        phi_full, g_full = self._merit(x_full, p, mu)
+        ratio = (phi0 - phi_full) / predicted
+        if np.isfinite(ratio) and ratio >= 0.1:
+            return x_full, float(ratio)
+        x_soc = np.clip(x + d + self._correction(x, g_full, jg), lbx, ubx)
+        ratio_soc = (phi0 - self._merit(x_soc, p, mu)[0]) / predicted
+        if np.isfinite(ratio_soc) and ratio_soc >= 0.1:
+            return x_soc, float(ratio_soc)
+        return None, float(ratio) if np.isfinite(ratio) else float("-inf")
 
 
 class NlpsolSolver:

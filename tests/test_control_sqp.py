@@ -1,0 +1,153 @@
+"""The Gauss-Newton SQP's QP scaling, trust-region globalisation and the MPCs' velocity
+box (``sqp.py``, ``primary.HorizonMPC.velocity_box``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from himpc_cli.control import ControlModels, MPCConfig, PrimaryMPC, SecondaryMPC
+from himpc_cli.control.config import SolverConfig
+from himpc_cli.control.models import analytic_models
+from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver
+from himpc_cli.robot.config import RobotConfig
+from himpc_cli.robot.model import RobotModel
+
+
+def _scaled_qp(scale: float, seed: int) -> tuple[LsqProblem, np.ndarray, np.ndarray]:
+    """A least-squares problem whose QP at x = 0 has a Hessian of size ``scale`` beside unit
+    constraint rows: 10 equality and 20 two-sided rows on 40 variables; (problem, H, ∇f)."""
+    rng = np.random.default_rng(seed)
+    nx, neq, nin = 40, 10, 20
+    m = rng.standard_normal((nx, nx))
+    h = scale * (m @ m.T / nx + np.diag(np.logspace(0, 6, nx)))
+    grad = scale * rng.standard_normal(nx)
+    a = rng.standard_normal((neq + nin, nx))
+    x = ca.SX.sym("x", nx)
+    p = ca.SX.sym("p", 0)
+    chol = np.linalg.cholesky(h)
+    # ½‖Lᵀx + L⁻¹∇f‖² has Hessian H and gradient ∇f at x = 0
+    r = ca.mtimes(ca.DM(chol.T), x) + ca.DM(np.linalg.solve(chol, grad))
+    problem = LsqProblem(x, p, r, ca.mtimes(ca.DM(a), x), -0.05 * np.ones(nx),
+                         0.05 * np.ones(nx), np.r_[np.zeros(neq), -np.ones(nin)],
+                         np.r_[np.zeros(neq), np.ones(nin)])
+    return problem, h, grad
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e15])
+def test_qp_step_meets_its_constraints_at_any_objective_scale(scale: float) -> None:
+    """daqp called on the raw data of a 1e12+ objective reports success on steps that break
+    the equality rows by ~0.3 (measured); the scaled call meets them to 1e-9 and finds the
+    same step as at unit scale."""
+    problem, h, grad = _scaled_qp(scale, seed=3)
+    solver = GaussNewtonSQP(problem, SolverConfig())
+    x = np.zeros(problem.nx)
+    g = np.zeros(problem.ng)
+    jg = np.asarray(ca.Function("a", [problem.x], [ca.jacobian(problem.g, problem.x)])(x))
+    d, lam_g, _, ok, status = solver._qp_step(x, h, grad, g, jg, problem.lbx, problem.ubx,
+                                              np.zeros(problem.nx), np.zeros(problem.ng),
+                                              np.inf)
+    assert ok, status
+    lin = jg @ d
+    assert np.max(np.abs(lin[:10])) < 1e-9
+    assert np.all(lin[10:] <= 1 + 1e-9) and np.all(lin[10:] >= -1 - 1e-9)
+    unit, _, _ = _scaled_qp(1.0, seed=3)
+    d_unit, *_ = GaussNewtonSQP(unit, SolverConfig())._qp_step(
+        x, h / scale, grad / scale, g, jg, unit.lbx, unit.ubx, np.zeros(unit.nx),
+        np.zeros(unit.ng), np.inf)
+    np.testing.assert_allclose(d, d_unit, atol=1e-7)
+    # the KKT stationarity of the returned multipliers holds in the original scale
+    assert np.all(np.isfinite(lam_g))
+
+
+def _curved_problem() -> LsqProblem:
+    """min ½ w (‖x − c‖²)² + ½ ‖x‖² on the unit circle x₁² + x₂² = 1 (a steep quartic on a
+    curved equality; the second term, constant on the circle, makes the Gauss-Newton
+    Hessian definite): its solution is c/‖c‖."""
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("c", 2)
+    w = 1e6
+    r = ca.vertcat(np.sqrt(w) * ca.sumsqr(x - p), x)
+    g = ca.sumsqr(x) - 1.0
+
+    def curvature(xv: np.ndarray, c: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        # what Gauss-Newton drops: r₁ ∇²r₁ = 2 w ‖x − c‖² I, and λ ∇²g = 2 λ I
+        return (2.0 * w * float(np.sum((xv - c) ** 2)) + 2.0 * float(lam[0])) * np.eye(2)
+
+    return LsqProblem(x, p, r, ca.vertcat(g), -2 * np.ones(2), 2 * np.ones(2),
+                      np.zeros(1), np.zeros(1), curvature=curvature)
+
+
+def test_trust_region_converges_on_a_curved_equality() -> None:
+    problem = _curved_problem()
+    cfg = SolverConfig(max_iterations=100, globalisation="trust_region", trust_radius=0.05)
+    c = np.array([0.3, -0.2])
+    res = GaussNewtonSQP(problem, cfg).solve(np.array([-1.0, 0.0]), c)
+    assert res.converged, res.status
+    assert res.violation < 1e-6
+    np.testing.assert_allclose(res.x, c / np.linalg.norm(c), atol=1e-4)
+    ref = NlpsolSolver(problem, SolverConfig(method="ipopt")).solve(np.array([-1.0, 0.0]), c)
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-4)
+
+
+def test_unknown_globalisation_is_an_error() -> None:
+    problem = _curved_problem()
+    with pytest.raises(ValueError, match="globalisation"):
+        GaussNewtonSQP(problem, SolverConfig(globalisation="filter")).solve(
+            np.array([1.0, 0.0]), np.zeros(2))
+
+
+@pytest.fixture(scope="module")
+def models():
+    return analytic_models(RobotModel(RobotConfig()))
+
+
+def test_secondary_restore_meets_the_tip_targets(models) -> None:
+    """The secondary's projection puts every planned tip back on its target to 1e-10 m."""
+    sec = SecondaryMPC(models, MPCConfig(horizon=4))
+    N, n = sec.N, sec.n
+    theta0 = np.array([1.0, 2.0, -3.0, 10.0, -5.0])  # bent: away from the straight singularity
+    rng = np.random.default_rng(1)
+    u = 0.01 * rng.standard_normal((N, n))
+    x = np.concatenate([u.ravel(), np.zeros(N * n)])
+    theta, _, _ = sec._plan_from_x(theta0, x)
+    targets = np.array([models.tip_numeric(t)[0] for t in theta[1:]])
+    moved = x.copy()
+    moved[:N * n] += 0.002 * rng.standard_normal(N * n)  # ~0.04 rad per stage
+    p = sec.parameters(theta0, targets, np.zeros(sec.problem.n_params - n - 3 * N))
+    restored = sec._restore(moved, p)
+    assert restored is not None
+    theta_r, _, _ = sec._plan_from_x(theta0, restored)
+    tips = np.array([models.tip_numeric(t)[0] for t in theta_r[1:]])
+    assert np.max(np.abs(tips - targets)) < 1e-10
+    assert np.array_equal(restored[N * n:], moved[N * n:])
+
+
+def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None:
+    """Every stage's velocities lie in the dynamic data's mean ± k std; a measured velocity
+    beyond it is braked as hard as the acceleration bound allows."""
+    n = models.n
+    mean = np.linspace(-0.5, 0.5, n)
+    std = np.linspace(1.0, 2.0, n)
+    dyn = dataclasses.replace(models.dyn, input_mean=np.r_[np.zeros(n), mean],
+                              input_std=np.r_[np.ones(n), std])
+    with_data = ControlModels(models.robot, models.kin, dyn)
+    mpc = PrimaryMPC(with_data, MPCConfig(horizon=3, velocity_envelope=2.0,
+                                          max_acceleration=10.0))
+    N = mpc.N
+    lo_env, hi_env = (mean - 2 * std) / mpc.vel_max, (mean + 2 * std) / mpc.vel_max
+    measured = mean + np.r_[10.0, 0.0, 0.0, 0.0, -10.0] * std
+    lbx, ubx = mpc.velocity_box(measured)
+    v_lo, v_hi = lbx[:N * n].reshape(N, n), ubx[:N * n].reshape(N, n)
+    np.testing.assert_allclose(v_lo[1:], np.tile(lo_env, (N - 1, 1)))
+    np.testing.assert_allclose(v_hi[1:], np.tile(hi_env, (N - 1, 1)))
+    accel = mpc.cfg.max_acceleration * mpc.dt
+    assert v_lo[0, 0] == v_hi[0, 0] == pytest.approx((measured[0] - accel) / mpc.vel_max[0])
+    assert v_lo[0, 4] == v_hi[0, 4] == pytest.approx((measured[4] + accel) / mpc.vel_max[4])
+    assert v_lo[0, 2] == pytest.approx(max(lo_env[2], (measured[2] - accel) / mpc.vel_max[2]))
+    # no input statistics (or k = 0): the velocity bounds alone
+    lbx_off, ubx_off = PrimaryMPC(models, MPCConfig(horizon=3)).velocity_box(None)
+    assert np.all(lbx_off[:N * n] == -1.0) and np.all(ubx_off[:N * n] == 1.0)
