@@ -22,3 +22,4 @@ run:
   start_tolerance: 1.0e-6     # on_path start: corrected-model tip within 1 µm of P_d(0) [m] ...
   start_iterations: 20        # ... in at most 20 corrected-target IK solves [-]
   workspace_check_step: 0.5   # IK reachability check of the path every 0.5 s [s] (0: off)
+  reach_tolerance: 1.0e-4     # ... warn where the BNN-corrected model misses it by > 0.1 mm [m]

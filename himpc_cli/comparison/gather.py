@@ -143,6 +143,11 @@ class RunInfo:
                        f"{fault.get('kind')}")
         elif not self.metrics.get("completed", True):
             out.append("stopped at the cap")
+        miss = self.metrics.get("learned_reach_first_miss_s")
+        if miss is not None:
+            out.append(f"path beyond the learned model's reach from τ = {miss:.1f} s "
+                       f"(up to {self.metrics.get('learned_reach_gap_max_mm', float('nan')):.1f}"
+                       " mm)")
         fallbacks = self.metrics.get("fallbacks")
         if fallbacks:
             out.append(f"{fallbacks} fallback steps")

@@ -456,6 +456,7 @@ def check_track(cfg: Any) -> None:
     positive("run.start_tolerance", run.start_tolerance)
     positive_int("run.start_iterations", run.start_iterations)
     non_negative("run.workspace_check_step", run.workspace_check_step)
+    non_negative("run.reach_tolerance", run.reach_tolerance)
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     for key in ("posterior", "dynamic_posterior"):

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -71,6 +72,7 @@ from himpc_cli.tracking.metrics import (
     summary_table,
     table_ii,
 )
+from himpc_cli.tracking.reach import learned_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
     check_workspace,
@@ -209,6 +211,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     theta_start = check_workspace(path, robot, settings.workspace_check_step)
     if path.cfg.start == "on_path":
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
+    reach = None
+    if settings.workspace_check_step > 0.0 and settings.reach_tolerance > 0.0:
+        reach = learned_reach(path, models, theta_start, settings.workspace_check_step)
+        first_miss = reach.first_beyond(settings.reach_tolerance)
+        if first_miss is not None:
+            gap, at = reach.worst()
+            print(f"warning: path: from τ = {first_miss:.1f} s the BNN-corrected model cannot "
+                  f"reach the reference (up to {gap * 1e3:.2f} mm at τ = {at:.1f} s); the "
+                  "MPCs slow the path down there", file=sys.stderr)
     try:
         backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
                                int(cfg.seed))
@@ -222,6 +233,9 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
+    if reach is not None:
+        metrics["learned_reach_gap_max_mm"] = reach.worst()[0] * 1e3
+        metrics["learned_reach_first_miss_s"] = reach.first_beyond(settings.reach_tolerance)
     metrics["fault"] = record.fault
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,

@@ -97,3 +97,7 @@ class TrackSettings:
     """Before running, the reference is checked every this many seconds of path time
     for reachability by the approximate model's IK within the motor bounds [s]; an
     unreachable point stops the stage with a message (0 disables the check)."""
+    reach_tolerance: float = 1.0e-4
+    """... and for reach by the BNN-corrected model P̃ the MPCs plan with (``reach.py``):
+    a point it misses by more than this [m] gives a warning and the run's metrics
+    (``learned_reach_*``): the MPCs slow the path down there (s → 0). 0 disables it."""

@@ -1,0 +1,75 @@
+"""Reach of the learned model along a path, checked before a run.
+
+``check_workspace`` (setup.py) asks whether the APPROXIMATE model reaches each path point;
+the MPCs plan with the BNN-corrected model P̃ = P_app + P_err, which can reach less (off
+its data, P_err bends the workspace). Where P̃ cannot reach the reference, the primary MPC
+slows the path down (s → 0) and the run stalls: measured on the 20 mm square at z = 50 mm,
+P̃ misses (x, 10, 50) mm by 0.5 mm at x = −2 and 2.1 mm at x = −10 from the posture branch
+the run follows, and both MPCs stopped at x ≈ −1.6 mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from himpc_cli.control.models import ControlModels
+from himpc_cli.control.paths import ReferencePath
+
+
+@dataclass
+class ReachReport:
+    """Learned-model reach along a path."""
+
+    times: np.ndarray
+    """Path times checked τ (K,) [s]."""
+    gaps: np.ndarray
+    """min_θ |P̃(θ) − P_d(τ)| near the previous point's posture (K,) [m]."""
+
+    def worst(self) -> tuple[float, float]:
+        """(largest gap [m], its path time [s])."""
+        i = int(np.argmax(self.gaps))
+        return float(self.gaps[i]), float(self.times[i])
+
+    def first_beyond(self, tolerance: float) -> float | None:
+        """The first path time whose gap exceeds ``tolerance`` [m], None if none does."""
+        over = np.flatnonzero(self.gaps > tolerance)
+        return float(self.times[over[0]]) if over.size else None
+
+
+def learned_reach(path: ReferencePath, models: ControlModels, theta_start: np.ndarray,
+                  step: float, iterations: int = 40) -> ReachReport:
+    """Damped least squares on P̃ (Levenberg-Marquardt, θ held in the motor position
+    bounds) at P_d(τ) every ``step`` s of path time, each from the previous point's
+    posture (the branch a tracking controller follows), from ``theta_start`` (n,) [rad].
+
+    Hand-written rather than an NLP solver per point: 150 points of a 5-DOF tip model
+    take ~0.5 s this way (sequential, warm-started, one Jacobian evaluation a step)."""
+    times = np.array([*np.arange(0.0, path.duration, step), path.duration])
+    targets = path.position(times)
+    bound = models.bounds.position
+    tip_map = models.tip_jacobian_map(1)
+    theta = np.asarray(theta_start, float).copy()
+    gaps = np.empty(times.size)
+    for i, target in enumerate(targets):
+        damping = 1e-6
+        tip, jac = (a.copy() for a in tip_map(theta))
+        err = tip - target
+        for _ in range(iterations):
+            if float(np.linalg.norm(err)) < 1e-9:
+                break
+            hess = jac.T @ jac
+            trial = np.clip(theta - np.linalg.solve(
+                hess + damping * (np.trace(hess) / theta.size + 1e-12) * np.eye(theta.size),
+                jac.T @ err), -bound, bound)
+            tip_t, jac_t = (a.copy() for a in tip_map(trial))
+            if np.linalg.norm(tip_t - target) < np.linalg.norm(err):
+                theta, err, jac = trial, tip_t - target, jac_t
+                damping = max(damping / 10.0, 1e-9)
+            else:
+                damping *= 10.0
+                if damping > 1e6:
+                    break
+        gaps[i] = float(np.linalg.norm(err))
+    return ReachReport(times, gaps)
