@@ -258,7 +258,8 @@ def test_ndi_tracker_adapter(monkeypatch):
     first = tracker.read(0.0)
     assert first.ok and first.quality == pytest.approx(2e-4) and first.frame_number == 7
     assert first.position == pytest.approx([0.001 + 0.010, 0.0, 0.050])
-    assert tracker.read(0.0).status == "missing"  # same frame number: not passed on again
+    repeat = tracker.read(0.0)  # same frame number: not passed on again
+    assert repeat.status == "no_new_frame" and np.all(np.isnan(repeat.position))
     lost_frame = tracker.read(0.0)
     assert lost_frame.status == "missing" and np.all(np.isnan(lost_frame.position))
     edge = tracker.read(0.0)

@@ -1,6 +1,6 @@
 # The real robot: CiA 402 drives over CANopen and an EM tracker (HardwareBackendConfig,
-# himpc_cli/hardware/config.py). The DART fields below describe the emulated robot when
-# emulate=true. See README "Hardware backend".
+# himpc_cli/hardware/config.py). The DART fields and `defects` below describe the
+# emulated robot (emulate=true, himpc emulate). See README "Hardware backend".
 defaults:
   - hardware_schema
   - _self_
@@ -9,6 +9,16 @@ kind: hardware
 time_step: 0.001                 # emulator: internal forward-dynamics step [s]
 servo_stiffness: [50000.0, 50000.0, 50000.0, 50000.0, 50000.0, 50000.0, 50000.0]  # emulator [N·m/rad]
 servo_damping: [300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 300.0]        # emulator [N·m·s/rad]
+defects:                         # the emulator's real-robot defects (as backend=dart_real)
+  enabled: false                 # true: play them (one entry per motor of the full robot)
+  backlash: [0.0, 0.6, 0.6, 0.6, 0.6]            # total gearbox/capstan play b [rad]
+  hysteresis: [0.0, 0.4, 0.4, 0.4, 0.4]          # tendon-friction lag saturation h [rad]
+  hysteresis_length: [1.0, 1.5, 1.5, 1.5, 1.5]   # travel κ building the lag up [rad]
+  position_lag: 0.03                             # drive position-loop time constant τ [s]
+  position_deadband: [0.0, 0.1, 0.1, 0.1, 0.1]   # drive stops within δ of the command [rad]
+  home_offset_std: [0.0, 0.3, 0.3, 0.3, 0.3]     # manual homing offset θ_0 std [rad]
+  session: 0                                     # homing session: θ_0 drawn from (seed, session)
+  tracker_rate: 5.0                              # emulated tracker frames [Hz] (0: every SYNC)
 bus:
   interface: virtual             # python-can interface: socketcan, pcan, kvaser, virtual, ...
   channel: himpc                 # e.g. can0, PCAN_USBBUS1
@@ -34,6 +44,7 @@ tracker:
   volume_min: [-0.25, -0.25, -0.25]  # emulated tracking volume [m]
   volume_max: [0.25, 0.25, 0.25]
   quality_limit: 0.001           # NDI: RMS error beyond it = out of volume [m]
+  max_frame_age: 0.25            # pass on the last good frame this long without a new one [s]
 emulate: false                   # start the emulator in-process on the bus
 realtime: null                   # null: real time unless emulate
 home_speed: 0.2                  # reset: fraction of the velocity bounds [-]

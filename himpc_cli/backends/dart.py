@@ -45,7 +45,8 @@ The real robot's defects (``backend=dart_real``, ``DartRealBackendConfig.defects
     tracker's rate (``defects.py``): the joint reference is then q(θ_t) of the tendon-side
     angle θ_t at every internal step (q̇_ref by finite differences), θ and θ̇ are the
     motor (encoder) side, τ = L(θ_t)ᵀ τ_j, and the tip reading is held between tracker
-    frames. Without active defects the path above runs unchanged.
+    frames (``tip_frames`` counts the readings taken). Without active defects the path
+    above runs unchanged.
 """
 
 from __future__ import annotations
@@ -189,6 +190,12 @@ class DartBackend:
         self._tip_offset = np.array([robot.true_lengths[6], 0.0, 0.0])
         self._forces = np.zeros(N_JOINTS)
         self._closed = False
+        self.tip_frames = 0
+        """Tip readings (tracker frames) taken since construction: a new one per
+        observation, or per tracker frame with ``defects.tracker_rate`` (the emulator's
+        tracker numbers its frames by it)."""
+        self.tip_frame_time = 0.0
+        """Backend time [s] of the newest tip reading."""
         defects: DefectsConfig | None = getattr(cfg, "defects", None)
         self.defects = (MotorDefects(defects, list(robot.cfg.active_motors), seed)
                         if defects is not None and defects.active() else None)
@@ -327,6 +334,7 @@ class DartBackend:
         tip_true = self.tip_position()
         if self.defects is None:
             tip = tip_true + self._rng.normal(0.0, self.tip_std, 3)
+            self._new_frame()
         else:  # the encoders read the motor side; the tracker updates at its own rate
             theta = self.defects.motor.reshape(-1, 1).copy()
             theta_dot = self.defects.motor_velocity.copy()
@@ -343,9 +351,15 @@ class DartBackend:
         period = self.defects.tracker_period
         if period == 0.0 or self.time >= self._next_frame - 1e-9:
             self._held_tip = tip_true + self._rng.normal(0.0, self.tip_std, 3)
+            self._new_frame()
             if period > 0.0:
                 self._next_frame = (np.floor(self.time / period + 1e-9) + 1.0) * period
         return self._held_tip.copy()
+
+    def _new_frame(self) -> None:
+        """Count a new tip reading (a tracker frame) taken now."""
+        self.tip_frames += 1
+        self.tip_frame_time = self.time
 
     def _check_open(self) -> None:
         if self._closed:

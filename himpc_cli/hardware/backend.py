@@ -45,7 +45,13 @@ from himpc_cli.hardware import od as odefs
 from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.hardware.emulator import NOTIFIER_CYCLE, EmulatedRobot, interpolation_period
 from himpc_cli.hardware.sessionlog import SessionLog
-from himpc_cli.hardware.tracker import CanTracker, NDITracker, Tracker, TrackerFrame
+from himpc_cli.hardware.tracker import (
+    NO_NEW_FRAME,
+    CanTracker,
+    NDITracker,
+    Tracker,
+    TrackerFrame,
+)
 from himpc_cli.hardware.units import DriveUnits, check_drives, node_ids
 from himpc_cli.robot.model import RobotModel
 
@@ -85,6 +91,9 @@ class HardwareBackend:
         if cfg.tracker.kind not in ("emulated", "ndi"):
             raise UserError(f"backend.tracker.kind: must be 'emulated' or 'ndi', got "
                             f"'{cfg.tracker.kind}'")
+        if not cfg.tracker.max_frame_age >= 0.0:
+            raise UserError(f"backend.tracker.max_frame_age: must be >= 0 s, got "
+                            f"{cfg.tracker.max_frame_age!r}")
         if not 0.0 < cfg.home_speed <= 1.0:
             raise UserError(f"backend.home_speed: must be in (0, 1], got {cfg.home_speed!r}")
         self.cfg = cfg
@@ -108,6 +117,8 @@ class HardwareBackend:
         self._sync_times: list[float] = []
         self._next_sync: float | None = None
         self._last: Observation | None = None
+        self._good_frame: TrackerFrame | None = None
+        self._frame_age = 0.0
         self.emulator: EmulatedRobot | None = None
         self.network: Any = None
         self.tracker: Tracker | None = None
@@ -435,6 +446,7 @@ class HardwareBackend:
                            f"{self.cfg.drives.pdo_timeout * 1e3:.0f} ms of the SYNC")
                 self._raise_if_stopped()
         frame = self.tracker.read(deadline)
+        frame, tracker_problem = self._usable_frame(frame, period)
         cycle_time = time.monotonic() - sent
         self._cycle_times.append(cycle_time)
         status = np.array([node.tpdo[1][0].raw for node in self.drives])
@@ -452,12 +464,33 @@ class HardwareBackend:
             if word & SW_ENABLED_MASK != SW_ENABLED:
                 state = "FAULT" if word & SW_FAULT_MASK else f"statusword 0x{int(word):04X}"
                 self._trip(f"{self._name(k)} left Operation Enabled ({state})")
-        if not frame.ok:
-            self._trip(f"tracker frame {frame.status.replace('_', ' ')} at t = "
-                       f"{self._time:.3f} s")
+        if tracker_problem:
+            self._trip(f"tracker frame {tracker_problem} at t = {self._time:.3f} s")
         self._raise_if_stopped()
         self._last = obs
         return obs
+
+    def _usable_frame(self, frame: TrackerFrame, period: float
+                      ) -> tuple[TrackerFrame, str | None]:
+        """The frame to log and observe, and why it stops the run (None: it does not).
+
+        A ``no_new_frame`` within ``tracker.max_frame_age`` of the last good frame is that
+        frame again, with status ``no_new_frame`` (a tracker slower than the control
+        rate: the observation holds its newest measurement, as the EM tracker's user sees
+        it); any other frame that is not ``ok`` stops the run."""
+        if frame.ok:
+            self._good_frame, self._frame_age = frame, 0.0
+            return frame, None
+        if frame.status != NO_NEW_FRAME:
+            return frame, frame.status.replace("_", " ")
+        self._frame_age += period
+        limit = self.cfg.tracker.max_frame_age
+        good = self._good_frame
+        if good is None or self._frame_age > limit + 1e-9:
+            return frame, (f"missing: no new frame for {self._frame_age:.3g} s "
+                           f"(backend.tracker.max_frame_age {limit:g} s)")
+        return TrackerFrame(NO_NEW_FRAME, good.position, good.time, good.quality,
+                            good.frame_number), None
 
     def _observation(self, positions: np.ndarray, velocities: np.ndarray,
                      torques: np.ndarray, frame: TrackerFrame) -> Observation:

@@ -1,8 +1,11 @@
 """Typed schema of ``backend=hardware``: CiA 402 drives over CANopen and an EM tracker.
 
-``HardwareBackendConfig`` extends ``DartBackendConfig`` so that it is accepted wherever a
-stage's ``backend`` field is (Hydra merges a subclass schema into the field) and so that,
-with ``emulate: true``, the inherited DART fields describe the emulated robot's physics.
+``HardwareBackendConfig`` extends ``DartRealBackendConfig`` (a ``DartBackendConfig``) so
+that it is accepted wherever a stage's ``backend`` field is (Hydra merges a subclass
+schema into the field) and so that, with ``emulate: true`` or in ``himpc emulate``, the
+inherited DART fields describe the emulated robot's physics and ``defects`` the real
+robot's sources of error the emulator plays (the ``dart_real`` backend's defect model,
+``backends/defects.py``; off by default here).
 SI units throughout unless a field says otherwise (drive units are named per field).
 """
 
@@ -10,7 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from himpc_cli.backends.config import DartBackendConfig
+from himpc_cli.backends.config import DartRealBackendConfig
+from himpc_cli.backends.defects import DefectsConfig
 
 
 @dataclass
@@ -91,6 +95,11 @@ class TrackerConfig:
     """Emulated tracking volume, upper corner [m]."""
     quality_limit: float = 1.0e-3
     """A frame whose reported RMS error exceeds this counts as out of volume [m]."""
+    max_frame_age: float = 0.25
+    """Longest time the backend passes on the last good frame when a period brings no new
+    one (a tracker slower than the control rate, e.g. the paper's 5 Hz one with 0.1 s
+    reset periods) [s]; the cycle is logged as ``no_new_frame``. Older: the run stops as
+    on a missing frame. 0: every period needs a new frame."""
 
 
 @dataclass
@@ -115,12 +124,19 @@ class FaultsConfig:
 
 
 @dataclass
-class HardwareBackendConfig(DartBackendConfig):
+class HardwareBackendConfig(DartRealBackendConfig):
     """The real robot: CiA 402 drives over CANopen (canopen on python-can) and an EM tracker.
 
     With ``emulate: true`` the backend starts the emulator in-process on the same bus (the
     drives as CANopen nodes backed by the DART model configured by the inherited fields,
-    and the tracker node), which is how this machine runs ``backend=hardware``."""
+    with the inherited ``defects``, and the tracker node), which is how this machine runs
+    ``backend=hardware``."""
+
+    defects: DefectsConfig = field(default_factory=lambda: DefectsConfig(enabled=False))
+    """The real robot's defects the EMULATOR plays (``emulate: true``, ``himpc emulate``;
+    ignored on a real bus): the sizes of ``backend=dart_real``, off by default
+    (``backend.defects.enabled=true`` switches them on; the emulated tracker then sends
+    frames at ``defects.tracker_rate``)."""
 
     kind: str = "hardware"
     """Backend selector; ``hardware`` is this backend."""

@@ -13,6 +13,14 @@ the emulator runs as fast as the host sends SYNCs. A drive that is not in Operat
 Enabled holds the position at which it left it. The tracker node sends the DART tip
 (noise included) with a frame number, a time stamp and a status.
 
+The real robot's defects (``backend.defects``, the model of ``backend=dart_real`` in
+``backends/defects.py``, reused through the DART backend, off by default): the drives
+then report the motor-side encoder θ_m of the drive's inexact position loop behind the
+backlash and hysteresis, the joints follow the tendon side, the robot starts at the
+session's homing offset, and the tracker node takes a new frame (new frame number and
+time stamp) only at ``defects.tracker_rate``, repeating the last one on the SYNCs in
+between, as a 5 Hz tracker polled faster would.
+
 Faults (``FaultsConfig``) are injected at emulated times: a silent drive (stops its
 heartbeat and answers nothing), an EMCY (the drive enters FAULT), a tracker dropout or
 an out-of-volume tip.
@@ -341,7 +349,7 @@ class EmulatedRobot:
             status = odefs.TRACKER_OUT_OF_VOLUME
         if faults.tracker_dropout_at is not None and self.time >= faults.tracker_dropout_at:
             status = odefs.TRACKER_MISSING
-        self.frame_number = (self.frame_number + 1) % 65536
+        self.frame_number = self.dart.tip_frames % 65536  # a new number per tracker frame
         store = self.tracker.data_store
         od = self.tracker.object_dictionary
         raw = np.rint(np.nan_to_num(tip) / odefs.TRACKER_POSITION_UNIT).astype(np.int64)
@@ -350,7 +358,7 @@ class EmulatedRobot:
         for sub in range(3):
             store.setdefault(0x2000, {})[sub + 1] = od[0x2000][sub + 1].encode_raw(int(raw[sub]))
         values = {0x2001: status, 0x2004: self.frame_number,
-                  0x2003: int(round(self.time * 1e6)) % (1 << 32),
+                  0x2003: int(round(self.dart.tip_frame_time * 1e6)) % (1 << 32),
                   0x2002: int(round(self.tip_std / odefs.TRACKER_QUALITY_UNIT))}
         for index, value in values.items():
             store.setdefault(index, {})[0] = od[index].encode_raw(value)

@@ -1,9 +1,11 @@
 """The EM-tracker adapter: the tip sensor's position in the reference sensor's frame,
 mapped to the robot's base frame, with its time stamp and quality.
 
-A frame is ``ok``, ``missing`` (no new measurement: sensor not seen, tracker silent, or
-the same frame number as last time) or ``out_of_volume``; a frame that is not ``ok``
-carries NaN coordinates, never the last good value. Two implementations:
+A frame is ``ok``, ``missing`` (no measurement: sensor not seen, tracker silent),
+``no_new_frame`` (the same frame number as last time: a tracker slower than the polling)
+or ``out_of_volume``; a frame that is not ``ok`` carries NaN coordinates, never the last
+good value (the backend decides whether to pass the last good frame on,
+``TrackerConfig.max_frame_age``). Two implementations:
 
 * ``CanTracker``: the emulator's tracker node, read from its TPDOs after each SYNC;
 * ``NDITracker``: an NDI Aurora-type tracker through scikit-surgerynditracker (imported
@@ -23,7 +25,7 @@ from himpc_cli.errors import UserError
 from himpc_cli.hardware import od as odefs
 from himpc_cli.hardware.config import TrackerConfig
 
-OK, MISSING, OUT_OF_VOLUME = "ok", "missing", "out_of_volume"
+OK, MISSING, OUT_OF_VOLUME, NO_NEW_FRAME = "ok", "missing", "out_of_volume", "no_new_frame"
 STATUS_NAMES = {odefs.TRACKER_OK: OK, odefs.TRACKER_MISSING: MISSING,
                 odefs.TRACKER_OUT_OF_VOLUME: OUT_OF_VOLUME}
 
@@ -33,7 +35,7 @@ class TrackerFrame:
     """One tracker reading."""
 
     status: str
-    """``ok``, ``missing`` or ``out_of_volume``."""
+    """``ok``, ``missing``, ``no_new_frame`` or ``out_of_volume``."""
     position: np.ndarray
     """Tip position in the robot's base frame [m], shape (3,); NaN unless ``ok``."""
     time: float
@@ -54,6 +56,12 @@ def missing_frame() -> TrackerFrame:
     return TrackerFrame(MISSING, np.full(3, np.nan), float("nan"), float("nan"), -1)
 
 
+def no_new_frame(number: int) -> TrackerFrame:
+    """A frame reporting that the tracker's newest frame (``number``) was already read."""
+    return TrackerFrame(NO_NEW_FRAME, np.full(3, np.nan), float("nan"), float("nan"),
+                        number)
+
+
 def base_transform(cfg: TrackerConfig) -> np.ndarray:
     """``tracker.base_from_reference`` as a 4×4 matrix; raises ``UserError`` if malformed."""
     values = np.asarray(cfg.base_from_reference, dtype=float)
@@ -71,7 +79,8 @@ class Tracker(Protocol):
 
     def read(self, deadline: float) -> TrackerFrame:
         """The newest frame taken since the last ``read`` (``time.monotonic()`` deadline
-        for it to arrive); a ``missing`` frame if none did."""
+        for it to arrive); ``no_new_frame`` if the tracker has none newer than the last
+        one read, ``missing`` if nothing arrived."""
         ...
 
     def close(self) -> None:
@@ -120,7 +129,7 @@ class CanTracker:
             stamp = third[0].raw * 1.0e-6
             quality = third[1].raw * odefs.TRACKER_QUALITY_UNIT
         if number == self._last_number:
-            return missing_frame()
+            return no_new_frame(number)
         self._last_number = number
         if status != OK:
             return TrackerFrame(status, np.full(3, np.nan), stamp, quality, number)
@@ -168,7 +177,7 @@ class NDITracker:
                             f"reference_port={ref} / tip_port={tip} do not exist")
         number = int(numbers[tip])
         if number == self._last_number:
-            return missing_frame()
+            return no_new_frame(number)
         self._last_number = number
         t_ref, t_tip = np.asarray(poses[ref], float), np.asarray(poses[tip], float)
         stamp = float(stamps[tip])
