@@ -20,9 +20,10 @@ defects:                         # the emulator's real-robot defects (as backend
   session: 0                                     # homing session: θ_0 drawn from (seed, session)
   tracker_rate: 5.0                              # emulated tracker frames [Hz] (0: every SYNC)
 bus:
-  interface: virtual             # python-can interface: socketcan, pcan, kvaser, virtual, ...
+  interface: virtual             # python-can: socketcan, pcan, kvaser, virtual, udp_multicast, ...
   channel: himpc                 # e.g. can0, PCAN_USBBUS1
   bitrate: 1000000               # [bit/s]
+  options: {}                    # more python-can interface arguments, e.g. {port: 43113}
 drives:
   node_ids: []                   # one per active motor; empty: 1..n
   mode: csp                      # csp (cyclic synchronous position) | pp (profile position)

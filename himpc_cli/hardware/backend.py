@@ -152,9 +152,8 @@ class HardwareBackend:
         self.network = canopen.Network()
         self.network.NOTIFIER_CYCLE = NOTIFIER_CYCLE
         try:
-            self.network.connect(interface=bus.interface, channel=bus.channel,
-                                 bitrate=bus.bitrate)
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            self.network.connect(**bus.kwargs())
+        except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
             raise UserError(f"backend.bus: cannot open {bus.interface} channel "
                             f"'{bus.channel}': {exc}") from None
         for k, node_id in enumerate(self.node_ids):

@@ -12,6 +12,7 @@ SI units throughout unless a field says otherwise (drive units are named per fie
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from himpc_cli.backends.config import DartRealBackendConfig
 from himpc_cli.backends.defects import DefectsConfig
@@ -25,9 +26,20 @@ class BusConfig:
     """python-can interface: ``socketcan``, ``pcan``, ``kvaser``, ``ixxat``, ``virtual``, ..."""
     channel: str = "himpc"
     """Channel of that interface, e.g. ``can0`` (socketcan), ``PCAN_USBBUS1`` (pcan), ``0``
-    (kvaser); for ``virtual`` any name shared by host and emulator in one process."""
+    (kvaser); for ``virtual`` any name shared by host and emulator in one process; for
+    ``udp_multicast`` (between processes on one host, no kernel module) a multicast group
+    address, e.g. ``239.74.163.2``."""
     bitrate: int = 1000000
     """Bit rate [bit/s] (ignored by interfaces that take it from the OS, e.g. socketcan)."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Further keyword arguments of the python-can interface, e.g. ``{port: 43113}`` for
+    ``udp_multicast`` (the UDP port; give concurrent buses on one host their own) or
+    ``{host: ..., port: ...}`` for ``socketcand``."""
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``can.Bus`` / ``canopen.Network.connect``."""
+        return {"interface": self.interface, "channel": self.channel,
+                "bitrate": self.bitrate, **self.options}
 
 
 @dataclass

@@ -228,7 +228,7 @@ class EmulatedRobot:
         self.node_ids = node_ids(cfg.drives, robot.n_motors)
         self.tip_std = float(noise.tip_position_std)
         self.dart = DartBackend(robot, cfg, noise, seed)
-        self.last = self.dart.reset()
+        self.last = self.dart.observe()  # the constructor reset it: homed once per session
         self.time = 0.0
         self.frame_number = 0
         self.cycles = 0
@@ -263,7 +263,7 @@ class EmulatedRobot:
             network = canopen.Network()
             network.NOTIFIER_CYCLE = NOTIFIER_CYCLE
             bus = self.cfg.bus
-            network.connect(interface=bus.interface, channel=bus.channel, bitrate=bus.bitrate)
+            network.connect(**bus.kwargs())
         self._network = network
         for node in self.nodes:
             network.add_node(node)
