@@ -30,11 +30,12 @@ from himpc_cli.report.paper_reference_real import (
 )
 
 REAL_NOTE = ("Each cell: ours (paper). Ours: the emulated real robot (DART with the "
-             "defects of backend=dart_real); the paper's: the authors' Micro-IGES. Compare "
-             "trends and magnitudes, not identical numbers.")
+             "defects of backend=dart_real, directly or through the CANopen emulator of "
+             "backend=hardware); the paper's: the authors' Micro-IGES. Compare trends and "
+             "magnitudes, not identical numbers.")
 KNM = 1e3
 """N·m → 10⁻³ N·m."""
-REAL_FORMAT = 1
+REAL_FORMAT = 2
 """Part of a real-layout comparison's id: bump when these tables' layout changes."""
 
 
@@ -106,10 +107,19 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
             Value(f"±{max(tb) * KNM:g}",
                   f"±{TABLE_IV_BOUNDS['torque'] * KNM:g}" if paper else None),
             *tau]))
-    a.note += " Errors of the true tip over the error window (initial positioning excluded)."
+    kinds = {_backend_kind(run) for _, run in chosen}
+    measured = ("the true tip" if kinds == {"dart"} else "the tip as the EM tracker read it"
+                if kinds == {"hardware"} else "the true tip (DART), the tracker's reading "
+                "(hardware)")
+    a.note += f" Errors of {measured} over the error window (initial positioning excluded)."
     b.note += (" Measured motor velocities and noiseless motor torques over every tracking "
                "step.")
     return a, b
+
+
+def _backend_kind(run: RunInfo) -> str:
+    """``backend.kind`` of a run's resolved config (``dart`` if not recorded)."""
+    return str((run.config.get("backend") or {}).get("kind", "dart"))
 
 
 def fig6_png(runs: list[RunInfo]) -> bytes | None:
