@@ -373,17 +373,39 @@ def test_himpc_track_on_hardware(hw_model):
 
 
 @pytest.mark.slow
-def test_fault_during_track_stops_with_one_line_error_and_no_run(hw_model):
+def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
+    """An EMCY mid-run: quick stop, then the run is stored as the DART loop stores an
+    in-run fault (completed false, the fault record, the fault event on /events) with the
+    session log inside the artifact, and compare flags it."""
     root = hw_model
-    runs = set((root / "runs").glob("*"))
-    result = himpc("track", *TRACK, f"paths.root={root}", "backend.faults.emcy_motor=3",
-                   "backend.faults.emcy_at=1.5", f"backend.bus.channel=test-fault-{os.getpid()}")
-    line = assert_user_error(result, "EMCY from drive node 4 (motor 3", "quick stop sent")
-    assert set((root / "runs").glob("*")) == runs  # nothing stored
-    log = Path(line.rsplit("log ", 1)[1])
-    messages, meta = read_log(log)
+    result = himpc("track", *TRACK, "path.start=home", f"paths.root={root}",
+                   "backend.faults.emcy_motor=3", "backend.faults.emcy_at=1.5",
+                   f"backend.bus.channel=test-fault-{os.getpid()}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "run incomplete: stopped by a fault" in result.stdout
+    run_id = last_line(result)
+    folder = root / "runs" / run_id
+    metrics = json.loads((folder / "metrics.json").read_text())
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert not metrics["completed"] and not manifest["completed"]
+    fault = metrics["fault"]
+    assert fault == manifest["fault"] and fault["kind"] == "hardware_fault"
+    assert "EMCY from drive node 4 (motor 3, pitch): code 0x2310" in fault["message"]
+    assert "quick stop sent to every drive" in fault["message"]
+    assert fault["time"] == pytest.approx(1.5, abs=0.25) and metrics["n_steps"] >= 5
+    with open(folder / "log.mcap", "rb") as f:
+        events = [json.loads(m.data) for _, c, m in make_reader(f).iter_messages()
+                  if c.topic == "/events"]
+    assert [e["kind"] for e in events if e["kind"] == "fault"] == ["fault"]
+    messages, meta = read_log(folder / manifest["hardware_session"])
     assert meta["outcome"].startswith("EMCY from drive node 4")
     assert messages["/hw/cycle"][-1]["time"] == pytest.approx(1.5, abs=0.25)
+    kinds = [e["kind"] for e in messages["/hw/events"]]
+    assert kinds.index("fault") < kinds.index("quick_stop")
+    compared = himpc("compare", f"runs=[{run_id}]", f"paths.root={root}")
+    assert compared.exit_code == 0, compared.stdout + compared.stderr
+    assert "stopped by a fault at step" in compared.stdout
+    assert "hardware_fault" in compared.stdout
 
 
 @pytest.mark.slow

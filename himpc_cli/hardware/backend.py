@@ -64,6 +64,9 @@ _session_counter = 0
 class HardwareFault(UserError):
     """The run stopped on a hardware fault (after a quick stop to every drive)."""
 
+    fault_kind = "hardware_fault"
+    """The kind a tracking run's ``fault`` record names (``tracking/loop.py``)."""
+
 
 def _session_stem() -> str:
     global _session_counter
@@ -543,6 +546,11 @@ class HardwareBackend:
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("the hardware backend is closed")
+
+    @property
+    def session_log(self) -> Path:
+        """This session's MCAP log (finished by ``close``)."""
+        return self.log.path
 
     def timing(self) -> dict[str, float]:
         """Bring-up time and SYNC timing figures [s]: cycle (SYNC → last reply) mean and

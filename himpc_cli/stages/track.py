@@ -12,7 +12,10 @@ and seed; an existing run is verified and reused):
 * ``metrics.json``: every metric (``tracking/metrics.py`` defines them);
 * ``table_II.csv`` (one wide row: this run, plus the paper's row when the path is the
   paper's), ``table_II.md``/``.tex`` (parts (a) and (b)), ``summary.md``;
-* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style).
+* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style);
+* ``hardware_session.mcap`` (``backend=hardware`` only): the backend's session log (every
+  SYNC cycle's drive and tracker readings, the bring-up, a safety stop and its quick stop),
+  finished when the backend closed.
 
 A path with a point the approximate model cannot reach within the motor bounds stops the
 stage before anything runs (``run.workspace_check_step``), and so does a store that cannot
@@ -49,6 +52,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -81,6 +85,8 @@ from himpc_cli.tracking.setup import (
 )
 
 KIND = "runs"
+SESSION_LOG = "hardware_session.mcap"
+"""File of a hardware run's backend session log in the run artifact."""
 
 
 INCOMPLETE_PENALTY_MM = 1000.0
@@ -219,6 +225,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                                 console)
     finally:
         backend.close()
+    session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
@@ -241,8 +248,11 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                            "objective": objective(metrics)},
         "config": identity,
     }
-    folder = store.write_artifact(KIND, run_id, _files(record, metrics, path_cfg, cfg, metadata),
-                                  manifest)
+    files = _files(record, metrics, path_cfg, cfg, metadata)
+    if session_log is not None:
+        files[SESSION_LOG] = Path(session_log).read_bytes()
+        manifest["hardware_session"] = SESSION_LOG
+    folder = store.write_artifact(KIND, run_id, files, manifest)
     _report(console, metrics, path_cfg)
     console.print(f"run written to {folder} (wall time {record.wall_time:.1f} s for "
                   f"{metrics['n_steps']} steps)")

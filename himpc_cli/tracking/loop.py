@@ -84,6 +84,12 @@ class RunFault(Exception):
         self.message = message
 
 
+def _backend_kind(exc: BaseException) -> str:
+    """Fault kind of a backend exception: its ``fault_kind`` (e.g. ``hardware_fault``: the
+    hardware backend's safety stop), else ``backend_error``."""
+    return str(getattr(exc, "fault_kind", "backend_error"))
+
+
 def _describe(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -147,7 +153,7 @@ def _backend_step(backend: Backend, command: np.ndarray, dt: float) -> Observati
     except CommandRejected:
         raise
     except Exception as exc:
-        raise RunFault("backend_error", f"the backend raised {_describe(exc)}") from exc
+        raise RunFault(_backend_kind(exc), f"the backend raised {_describe(exc)}") from exc
 
 
 def _apply(backend: Backend, command: np.ndarray, previous: np.ndarray, dt: float,
@@ -272,7 +278,7 @@ def _run(record: RunRecord, backend: Backend, controller: Controller, models: Co
     try:
         obs = backend.reset()
     except Exception as exc:
-        raise RunFault("backend_error", f"the backend raised {_describe(exc)} on reset"
+        raise RunFault(_backend_kind(exc), f"the backend raised {_describe(exc)} on reset"
                        ) from exc
     command = np.asarray(obs.theta, float).copy()
     step = 0
