@@ -409,15 +409,15 @@ def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
 
 
 @pytest.mark.slow
-def test_ctrl_c_during_track(hw_model):
+def test_ctrl_c_during_track(hw_model, tmp_path):
     root = hw_model
     runs = set((root / "runs").glob("*"))
-    before = len(session_logs(root))
+    log_dir = tmp_path / "session_logs"  # the Hydra run record is staged elsewhere until the end
     stop = threading.Event()
 
     def interrupt_once_running() -> None:  # SIGINT 1 s after the session log appears
         while not stop.wait(0.05):
-            if len(session_logs(root)) > before:
+            if list(log_dir.glob("hw-*.mcap")):
                 time.sleep(1.0)
                 os.kill(os.getpid(), signal.SIGINT)
                 return
@@ -426,6 +426,7 @@ def test_ctrl_c_during_track(hw_model):
     watcher.start()
     try:
         result = himpc("track", *TRACK, "path.duration=600", f"paths.root={root}",
+                       f"backend.log_dir={log_dir}",
                        f"backend.bus.channel=test-int-{os.getpid()}")
     finally:
         stop.set()
@@ -433,8 +434,8 @@ def test_ctrl_c_during_track(hw_model):
     assert result.exit_code == 130, result.stdout + result.stderr
     assert "interrupted" in result.stderr
     assert set((root / "runs").glob("*")) == runs
-    logs = session_logs(root)
-    assert len(logs) == before + 1
+    logs = sorted(log_dir.glob("hw-*.mcap"))
+    assert len(logs) == 1
     messages, meta = read_log(logs[-1])
     assert meta["outcome"] == "interrupted (SIGINT)"
     kinds = [e["kind"] for e in messages["/hw/events"]]

@@ -40,9 +40,9 @@ def test_collect_against_an_emulator_in_another_process(tmp_path: Path):
                        "collection=smoke", f"paths.root={root}")
         assert result.exit_code == 0, result.stdout + result.stderr
     finally:
-        emulator.send_signal(signal.SIGINT)
+        emulator.send_signal(signal.SIGTERM)  # (SIGINT: ignored in a background job's child)
         out, err = emulator.communicate(timeout=30)
-    assert emulator.returncode == 130, out + err  # stopped by Ctrl-C, cleanly
+    assert emulator.returncode == 143, out + err  # stopped by SIGTERM, cleanly
     frame, manifest = ArtifactStore(root).load_dataset(last_line(result))
     assert manifest["backend"] == "hardware" and len(frame) == 300
     assert np.all(np.isfinite(frame[[f"p_{a}" for a in "xyz"]].to_numpy()))

@@ -66,6 +66,11 @@ from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
+from himpc_cli.tracking.direction import (
+    DirectionHeldController,
+    direction_control,
+    has_direction_inputs,
+)
 from himpc_cli.tracking.figures import path_png, uncertainty_png
 from himpc_cli.tracking.loop import run_track_loop
 from himpc_cli.tracking.metrics import (
@@ -206,8 +211,12 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     store.require_writable(KIND, run_id)  # before the closed loop
 
     robot = lineage.robot
-    models = control_models(model, robot, posterior, dynamic_posterior)
-    controller = make_controller(controller_cfg, models)
+    if has_direction_inputs(model):  # bnn=micro_iges_real_dir: directions held (direction.py)
+        models, controller = direction_control(model, robot, controller_cfg, posterior,
+                                               dynamic_posterior)
+    else:
+        models = control_models(model, robot, posterior, dynamic_posterior)
+        controller = make_controller(controller_cfg, models)
     try:
         path = make_path(path_cfg)
     except ValueError as exc:
@@ -230,6 +239,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
     metrics["fault"] = record.fault
+    if isinstance(controller, DirectionHeldController):
+        metrics["direction_switches"] = controller.switches
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,
                 "completed": str(record.completed).lower(), "stop_reason": record.stop_reason,
