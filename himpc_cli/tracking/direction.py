@@ -8,7 +8,8 @@ optimisation problems are built once, with θ their only model input), so the di
 is held at the measured one over the horizon: for each direction vector d the group is
 fixed at d (``fix_inputs``: P_err(·, d), σ_P²(·, d) and the Gauss-Newton variance Hessian's
 θ block), a ``ControlModels`` and the configured controller are built for it (lazily; at
-most 2^n), and ``DirectionHeldController`` steps the controller of the current d. A
+most 2^n), and ``DirectionHeldController`` steps the controller of the current d
+(``DirectionTracker``: a flip needs ``REVERSAL_TRAVEL`` of command travel back). A
 controller switched to is reset first (its warm start and plan belong to the other
 branch of the hysteresis), so a reversal costs a cold start. ``DirectionModels`` hands
 the loop the models of the current d (predictions recorded at the measured state use
@@ -79,24 +80,46 @@ def fix_inputs(bnn: CasadiBNN, n: int, direction: np.ndarray) -> CasadiBNN:
                      var_hessian_gn=hessian)
 
 
-class DirectionTracker:
-    """d (n,) ∈ {−1, +1}: the sign of each motor's last command move, held through
-    standstills (``collection/hysteresis.py``'s rule, applied online)."""
+REVERSAL_TRAVEL = 0.3
+"""Command travel against the held direction after which a motor's d flips [rad]. The
+training data's d flips at every reversal (``collection/hysteresis.py``), but its
+reversals are those of whole circles; in closed loop, flipping on every small reversal
+makes the held model jump by the hysteresis width at once, the controller answers the
+jump and the command chatters (measured: d flipped on 315 of 365 steps of the circle).
+Physically the branch changes only once the motor has crossed the play: 0.3 rad is half
+the emulated backlash (``backend.defects.backlash``); set it from a real robot's play."""
 
-    def __init__(self, n: int) -> None:
+
+class DirectionTracker:
+    """d (n,) ∈ {−1, +1}: each motor's command direction, a Schmitt trigger on the
+    command: d_i flips once the command has moved ``travel`` [rad] back from its extreme
+    in the held direction (travel 0: the sign of the last move, held through standstills,
+    ``collection/hysteresis.py``'s rule)."""
+
+    def __init__(self, n: int, travel: float = REVERSAL_TRAVEL) -> None:
         self.n = n
+        self.travel = float(travel)
         self.reset()
 
     def reset(self) -> None:
         """Directions +1; the robot starts at home θ = 0 (the reference of the first move)."""
         self.direction = np.ones(self.n)
+        self._extreme = np.zeros(self.n)
         self._previous = np.zeros(self.n)
 
     def update(self, command: np.ndarray) -> np.ndarray:
         """Fold in the latest accepted command [rad] (n,); returns d (a copy)."""
         command = np.asarray(command, float)
-        step = command - self._previous
-        self.direction = np.where(np.abs(step) > TOLERANCE, np.sign(step), self.direction)
+        if self.travel <= 0.0:
+            step = command - self._previous
+            self.direction = np.where(np.abs(step) > TOLERANCE, np.sign(step), self.direction)
+        else:
+            self._extreme = np.where(self.direction > 0, np.maximum(self._extreme, command),
+                                     np.minimum(self._extreme, command))
+            back = (self._extreme - command) * self.direction  # travel against d (>= 0)
+            flip = back > self.travel
+            self.direction = np.where(flip, -self.direction, self.direction)
+            self._extreme = np.where(flip, command, self._extreme)
         self._previous = command.copy()
         return self.direction.copy()
 
