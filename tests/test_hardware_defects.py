@@ -42,7 +42,9 @@ def hardware(tmp_path: Path) -> Iterator[Any]:
     def make(*overrides: str) -> tuple[HardwareBackend, Any]:
         cfg = composed("backend=hardware", "backend.emulate=true",
                        "backend.defects.enabled=true", f"backend.log_dir={tmp_path}",
-                       f"backend.bus.channel=defects-{os.getpid()}-{len(made)}", *overrides)
+                       f"backend.bus.channel=defects-{os.getpid()}-{len(made)}",
+                       "backend.drives.heartbeat_timeout=2.0",  # not under test: load-proof
+                       *overrides)
         backend = make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
         made.append(backend)
         return backend, cfg
@@ -105,3 +107,24 @@ def test_slow_tracker_frames_are_held_up_to_their_age(hardware):
     strict.reset()
     with pytest.raises(HardwareFault, match="no new frame for 0.1 s .*max_frame_age 0 s"):
         strict.step(np.full(4, 0.02), 0.1)
+
+
+@pytest.mark.parametrize("experiment, kind, defects", [
+    ("real", "hardware", True), ("real_smoke", "hardware", True), ("real_dir", "hardware", True),
+    ("real_dart", "dart", True)])
+def test_real_experiments_compose_on_their_backend(experiment, kind, defects):
+    """experiment=real runs IV-B through the CANopen emulator with the defects (real_dart
+    on the DART backend directly): its collect and track overrides compose to that."""
+    from himpc_cli.stages.reproduce import compose_stage
+
+    job, _ = split_hydra(compose_config("reproduce", [f"experiment={experiment}"]))
+    study = OmegaConf.to_object(job).experiment
+    collect = OmegaConf.to_object(compose_stage("collect", study.collect))
+    track = OmegaConf.to_object(compose_stage("track", [*study.track, "controller=himpc_real",
+                                                        "path=circle_real", "model=md-x"]))
+    for backend in (collect.backend, track.backend):
+        assert backend.kind == kind and backend.defects.enabled is defects
+        assert getattr(backend, "emulate", True)
+    assert track.backend.defects.session == 1 and collect.backend.defects.session == 0
+    bnn = OmegaConf.to_object(compose_stage("train_bnn", [*study.train_bnn, "dataset=ds-x"]))
+    assert any("theta_dir" in p for p in bnn.bnn.kinematic.inputs) == (experiment == "real_dir")

@@ -2,7 +2,10 @@
 loop and store the run (paper IV-A-2: Table II, Figs. 3-4).
 
 The robot and the measurement noise of the simulation come from the model's lineage (the
-config its training data was collected with); the backend from the ``backend`` group.
+config its training data was collected with); the backend from the ``backend`` group. A
+model whose kinematic group takes command directions (``bnn=micro_iges_real_dir``)
+drives the controller of the held direction (``tracking/direction.py``; the metrics
+count its ``direction_switches``).
 Writes the immutable artifact ``<paths.root>/runs/run-<id>/`` (id from the model id and
 the resolved controller — only the settings its kind uses —, path, backend, run settings
 and seed; an existing run is verified and reused):
