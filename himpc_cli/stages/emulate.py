@@ -3,8 +3,8 @@
 Runs the emulator (``hardware/emulator.py``) on ``backend.bus`` until Ctrl-C (or for
 ``duration`` seconds) so that ``himpc collect/track backend=hardware`` in another process
 can drive it over a bus that crosses processes: python-can's ``udp_multicast`` (loopback
-multicast, no kernel module; ``backend.bus.channel`` a group address, ``+backend.bus.
-options.port`` its UDP port), socketcan ``vcan0``, or a real bus. python-can's
+multicast, no kernel module; the channel is a group address, ``bus.options.port`` its UDP
+port), socketcan ``vcan0``, or a real bus. python-can's
 ``virtual`` interface only connects buses inside one process: there, use
 ``backend.emulate=true`` instead, which starts the same emulator in the stage's process.
 Writes nothing to the store.
