@@ -1,16 +1,21 @@
 """Typed schema of ``backend=hardware``: CiA 402 drives over CANopen and an EM tracker.
 
-``HardwareBackendConfig`` extends ``DartBackendConfig`` so that it is accepted wherever a
-stage's ``backend`` field is (Hydra merges a subclass schema into the field) and so that,
-with ``emulate: true``, the inherited DART fields describe the emulated robot's physics.
+``HardwareBackendConfig`` extends ``DartRealBackendConfig`` (a ``DartBackendConfig``) so
+that it is accepted wherever a stage's ``backend`` field is (Hydra merges a subclass
+schema into the field) and so that, with ``emulate: true`` or in ``himpc emulate``, the
+inherited DART fields describe the emulated robot's physics and ``defects`` the real
+robot's sources of error the emulator plays (the ``dart_real`` backend's defect model,
+``backends/defects.py``; off by default here).
 SI units throughout unless a field says otherwise (drive units are named per field).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
-from himpc_cli.backends.config import DartBackendConfig
+from himpc_cli.backends.config import DartRealBackendConfig
+from himpc_cli.backends.defects import DefectsConfig
 
 
 @dataclass
@@ -21,9 +26,20 @@ class BusConfig:
     """python-can interface: ``socketcan``, ``pcan``, ``kvaser``, ``ixxat``, ``virtual``, ..."""
     channel: str = "himpc"
     """Channel of that interface, e.g. ``can0`` (socketcan), ``PCAN_USBBUS1`` (pcan), ``0``
-    (kvaser); for ``virtual`` any name shared by host and emulator in one process."""
+    (kvaser); for ``virtual`` any name shared by host and emulator in one process; for
+    ``udp_multicast`` (between processes on one host, no kernel module) a multicast group
+    address, e.g. ``239.74.163.2``."""
     bitrate: int = 1000000
     """Bit rate [bit/s] (ignored by interfaces that take it from the OS, e.g. socketcan)."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Further keyword arguments of the python-can interface, e.g. ``{port: 43113}`` for
+    ``udp_multicast`` (the UDP port; give concurrent buses on one host their own) or
+    ``{host: ..., port: ...}`` for ``socketcand``."""
+
+    def kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``can.Bus`` / ``canopen.Network.connect``."""
+        return {"interface": self.interface, "channel": self.channel,
+                "bitrate": self.bitrate, **self.options}
 
 
 @dataclass
@@ -91,6 +107,11 @@ class TrackerConfig:
     """Emulated tracking volume, upper corner [m]."""
     quality_limit: float = 1.0e-3
     """A frame whose reported RMS error exceeds this counts as out of volume [m]."""
+    max_frame_age: float = 0.25
+    """Longest time the backend passes on the last good frame when a period brings no new
+    one (a tracker slower than the control rate, e.g. the paper's 5 Hz one with 0.1 s
+    reset periods) [s]; the cycle is logged as ``no_new_frame``. Older: the run stops as
+    on a missing frame. 0: every period needs a new frame."""
 
 
 @dataclass
@@ -115,12 +136,19 @@ class FaultsConfig:
 
 
 @dataclass
-class HardwareBackendConfig(DartBackendConfig):
+class HardwareBackendConfig(DartRealBackendConfig):
     """The real robot: CiA 402 drives over CANopen (canopen on python-can) and an EM tracker.
 
     With ``emulate: true`` the backend starts the emulator in-process on the same bus (the
     drives as CANopen nodes backed by the DART model configured by the inherited fields,
-    and the tracker node), which is how this machine runs ``backend=hardware``."""
+    with the inherited ``defects``, and the tracker node), which is how this machine runs
+    ``backend=hardware``."""
+
+    defects: DefectsConfig = field(default_factory=lambda: DefectsConfig(enabled=False))
+    """The real robot's defects the EMULATOR plays (``emulate: true``, ``himpc emulate``;
+    ignored on a real bus): the sizes of ``backend=dart_real``, off by default
+    (``backend.defects.enabled=true`` switches them on; the emulated tracker then sends
+    frames at ``defects.tracker_rate``)."""
 
     kind: str = "hardware"
     """Backend selector; ``hardware`` is this backend."""

@@ -2,7 +2,10 @@
 loop and store the run (paper IV-A-2: Table II, Figs. 3-4).
 
 The robot and the measurement noise of the simulation come from the model's lineage (the
-config its training data was collected with); the backend from the ``backend`` group.
+config its training data was collected with); the backend from the ``backend`` group. A
+model whose kinematic group takes command directions (``bnn=micro_iges_real_dir``)
+drives the controller of the held direction (``tracking/direction.py``; the metrics
+count its ``direction_switches``).
 Writes the immutable artifact ``<paths.root>/runs/run-<id>/`` (id from the model id and
 the resolved controller — only the settings its kind uses —, path, backend, run settings
 and seed; an existing run is verified and reused):
@@ -12,7 +15,10 @@ and seed; an existing run is verified and reused):
 * ``metrics.json``: every metric (``tracking/metrics.py`` defines them);
 * ``table_II.csv`` (one wide row: this run, plus the paper's row when the path is the
   paper's), ``table_II.md``/``.tex`` (parts (a) and (b)), ``summary.md``;
-* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style).
+* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style);
+* ``hardware_session.mcap`` (``backend=hardware`` only): the backend's session log (every
+  SYNC cycle's drive and tracker readings, the bring-up, a safety stop and its quick stop),
+  finished when the backend closed.
 
 A path with a point the approximate model cannot reach within the motor bounds stops the
 stage before anything runs (``run.workspace_check_step``), and so does a store that cannot
@@ -50,6 +56,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -63,6 +70,11 @@ from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
+from himpc_cli.tracking.direction import (
+    DirectionHeldController,
+    direction_control,
+    has_direction_inputs,
+)
 from himpc_cli.tracking.figures import path_png, uncertainty_png
 from himpc_cli.tracking.loop import run_track_loop
 from himpc_cli.tracking.metrics import (
@@ -83,6 +95,8 @@ from himpc_cli.tracking.setup import (
 )
 
 KIND = "runs"
+SESSION_LOG = "hardware_session.mcap"
+"""File of a hardware run's backend session log in the run artifact."""
 
 
 INCOMPLETE_PENALTY_MM = 1000.0
@@ -202,8 +216,12 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     store.require_writable(KIND, run_id)  # before the closed loop
 
     robot = lineage.robot
-    models = control_models(model, robot, posterior, dynamic_posterior)
-    controller = make_controller(controller_cfg, models)
+    if has_direction_inputs(model):  # bnn=micro_iges_real_dir: directions held (direction.py)
+        models, controller = direction_control(model, robot, controller_cfg, posterior,
+                                               dynamic_posterior)
+    else:
+        models = control_models(model, robot, posterior, dynamic_posterior)
+        controller = make_controller(controller_cfg, models)
     try:
         path = make_path(path_cfg)
     except ValueError as exc:
@@ -230,6 +248,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                                 console)
     finally:
         backend.close()
+    session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
@@ -237,6 +256,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         metrics["learned_reach_gap_max_mm"] = reach.worst()[0] * 1e3
         metrics["learned_reach_first_miss_s"] = reach.first_beyond(settings.reach_tolerance)
     metrics["fault"] = record.fault
+    if isinstance(controller, DirectionHeldController):
+        metrics["direction_switches"] = controller.switches
     metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
                 "controller": controller_cfg.kind, "path": path_cfg.shape,
                 "completed": str(record.completed).lower(), "stop_reason": record.stop_reason,
@@ -255,8 +276,11 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                            "objective": objective(metrics)},
         "config": identity,
     }
-    folder = store.write_artifact(KIND, run_id, _files(record, metrics, path_cfg, cfg, metadata),
-                                  manifest)
+    files = _files(record, metrics, path_cfg, cfg, metadata)
+    if session_log is not None:
+        files[SESSION_LOG] = Path(session_log).read_bytes()
+        manifest["hardware_session"] = SESSION_LOG
+    folder = store.write_artifact(KIND, run_id, files, manifest)
     _report(console, metrics, path_cfg)
     console.print(f"run written to {folder} (wall time {record.wall_time:.1f} s for "
                   f"{metrics['n_steps']} steps)")
