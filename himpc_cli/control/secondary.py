@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from himpc_cli.control.buffered import BufferedFunction
-from himpc_cli.control.config import MPCConfig
+from himpc_cli.control.config import MPCConfig, secondary_defaults
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
 from himpc_cli.control.sqp import LsqProblem, SQPResult
@@ -32,7 +32,7 @@ class SecondaryMPC(HorizonMPC):
     """Eq. 6 on pure SX; ``solve`` takes the primary's ``MPCSolution``."""
 
     def __init__(self, models: ControlModels, cfg: MPCConfig | None = None) -> None:
-        super().__init__(models, cfg or MPCConfig())
+        super().__init__(models, cfg or secondary_defaults())
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n

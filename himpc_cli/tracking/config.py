@@ -13,6 +13,7 @@ from himpc_cli.control.config import (
     ObserverConfig,
     PinvConfig,
     primary_defaults,
+    secondary_defaults,
 )
 
 CONTROLLER_KINDS = ("himpc", "primary", "pinv")
@@ -35,7 +36,7 @@ class ControllerConfig:
     """``himpc``, ``primary`` or ``pinv``."""
     primary: MPCConfig = field(default_factory=primary_defaults)
     """Primary (tracking) MPC, eq. 5 (N, Δt, weights, dynamic model, solver)."""
-    secondary: MPCConfig = field(default_factory=MPCConfig)
+    secondary: MPCConfig = field(default_factory=secondary_defaults)
     """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
     command_margin: float = 1e-6
     """Relative margin kept inside the position and velocity bounds by the command filter
