@@ -5,11 +5,17 @@ defaults:
   - himpc
   - _self_
 
+# velocity_envelope off: the real collection moves slowly (velocity std 0.03-0.28 rad/s)
+# while tracking needs up to ~6 rad/s (paper Table IV); k = 3 held the motors below
+# 0.8 rad/s and stalled both paths (measured), and without it the true torques stay
+# within the bounds (max 3.6e-3 of 4.3e-3 N·m on the square).
 primary:
   weights:
     torque: [1.0]                     # W_t [1/(N·m)²]
     velocity: [1.0]                   # W_v [s²/rad²]
+  velocity_envelope: 0.0
 secondary:
   weights:
     torque: [1.0]
     velocity: [1.0]
+  velocity_envelope: 0.0

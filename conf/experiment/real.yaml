@@ -10,16 +10,21 @@
 # (with mean-field σ_P at the noise floor everywhere, the secondary cannot keep the
 # posture in the data: circle mean |e| x 10.6 mm instead of 2.3 mm). experiment=real_dart
 # runs the same study on the DART backend directly (backend=dart_real, true-tip errors).
+# The in-process emulator shares the host's CPU: on a loaded machine its PDOs came later
+# than a real drive's 0.1 s (measured: a collect stopped by a missing tracker frame),
+# so the emulated sessions wait up to 1 s for them and 2 s for a heartbeat.
 defaults:
   - experiment_schema
   - _self_
 
 name: real
 collect: [robot=micro_iges_real, collection=real, noise=real, backend=hardware,
-          backend.emulate=true, backend.defects.enabled=true]
+          backend.emulate=true, backend.defects.enabled=true,
+          backend.drives.pdo_timeout=1.0, backend.drives.heartbeat_timeout=2.0]
 train_bnn: [bnn=micro_iges_real]
 evaluate_model: []
 track: [backend=hardware, backend.emulate=true, backend.defects.enabled=true,
+        backend.drives.pdo_timeout=1.0, backend.drives.heartbeat_timeout=2.0,
         backend.defects.session=1, posterior=laplace]
 controllers: [himpc_real, pinv_real]
 tracks: [circle_real, square_real]

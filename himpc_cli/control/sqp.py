@@ -263,14 +263,19 @@ class GaussNewtonSQP:
         rows = np.linalg.norm(a_scaled, axis=1)
         rows[rows == 0.0] = 1.0
         lba, uba = pr.lbg - g, pr.ubg - g
+        data = {"h": h * dsc[:, None] * dsc[None, :], "g": grad * dsc,
+                "a": a_scaled / rows[:, None], "lba": lba / rows, "uba": uba / rows,
+                "lbx": lo / dsc, "ubx": hi / dsc}
         y, _, lam_a, lam_y = (a.copy() for a in self.qp(
-            h=h * dsc[:, None] * dsc[None, :], g=grad * dsc, a=a_scaled / rows[:, None],
-            lba=lba / rows, uba=uba / rows, lbx=lo / dsc, ubx=hi / dsc, lam_x0=lam_x * dsc,
-            lam_a0=lam_g * rows))
+            **data, lam_x0=lam_x * dsc, lam_a0=lam_g * rows))
+        stats = self.qp.stats()
+        if not stats.get("success", False) and (np.any(lam_x) or np.any(lam_g)):
+            # a warm-started active set can cycle (daqp -2) where a cold start does not
+            y, _, lam_a, lam_y = (a.copy() for a in self.qp(**data))
+            stats = self.qp.stats()
         d = y * dsc
         lam_x_qp = lam_y / dsc
         lam_g_qp = lam_a / rows
-        stats = self.qp.stats()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(d)))
         status = str(stats.get("return_status", "failed"))
         if ok:
