@@ -43,13 +43,16 @@ DT = 0.2
 
 
 ALTERNATING_ERRORS = [0.002, -0.002, 0.003, -0.003, 0.004, -0.003, 0.0023]
-"""The alternating link-length error set (the default ``robot=micro_iges``) [m]: the
+"""The alternating link-length error set (the default ``robot=micro_iges``) [m]."""
+LINK_LENGTHS_50MM = [0.003, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
+"""A 50 mm tool (the default's first segment is 9 mm) [m]: with ALTERNATING_ERRORS, the
 geometry THETA_NOM and these tests' numbers were chosen for."""
 
 
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
-    return RobotModel(RobotConfig(link_length_errors=ALTERNATING_ERRORS))
+    return RobotModel(RobotConfig(link_lengths=LINK_LENGTHS_50MM,
+                                  link_length_errors=ALTERNATING_ERRORS))
 
 
 @pytest.fixture(scope="module")

@@ -35,7 +35,9 @@ N = 6
 
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
-    return RobotModel(RobotConfig())
+    # a 50 mm tool (the default's first segment is 9 mm): the geometry THETA_NOM is for
+    return RobotModel(RobotConfig(link_lengths=[0.003, 0.008, 0.010, 0.008, 0.010, 0.006,
+                                                0.005]))
 
 
 @pytest.fixture(scope="module")

@@ -163,10 +163,11 @@ def test_unreachable_point_is_named_before_the_run() -> None:
     from himpc_cli.robot.model import RobotModel
     from himpc_cli.tracking.setup import check_workspace
 
-    # all-positive link-length errors (the approximate tool 69.3 mm long): a figure-eight
-    # about the tool axis has its crossing out of reach at z = 45 mm
+    # a 50 mm tool with all-positive link-length errors (the approximate tool 69.3 mm
+    # long): a figure-eight about the tool axis has its crossing out of reach at z = 45 mm
     robot = RobotModel(dataclasses.replace(
-        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]))
+        RobotConfig(), link_lengths=[3e-3, 8e-3, 10e-3, 8e-3, 10e-3, 6e-3, 5e-3],
+        link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]))
     cfg = dataclasses.replace(_path("path=lemniscate"), center=[0.0, 0.0], size=0.015,
                               start_angle=math.pi / 2, duration=10.0)
     with pytest.raises(UserError) as err:

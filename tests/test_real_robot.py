@@ -67,8 +67,8 @@ def test_xy_ik_leaves_z_free_and_every_training_circle_is_reachable(real_cfg):
         tips = robot.approx.tip_positions(plan)
         np.testing.assert_allclose(tips[:, :2], segment.targets[:, :2], atol=1e-8)
         assert np.all(np.abs(plan) <= robot.position_bounds)
-    # z was not imposed: the targets' z (45 ± 3 mm) is far from the tips' (~52 mm)
-    assert np.min(np.abs(tips[:, 2] - segment.targets[:, 2])) > 3e-3
+    # z was not imposed: the targets' z (47.5 ± 3 mm) is away from the tips' (52-54.5 mm)
+    assert np.min(np.abs(tips[:, 2] - segment.targets[:, 2])) > 1e-3
 
 
 def test_play_hysteresis_deadband_and_homing():

@@ -13,7 +13,7 @@ source: simulation
 n_samples: 6000                  # recorded samples in total
 sample_period: 0.02              # command and recording period [s]
 radii: [0.013, 0.015, 0.017]     # unused by cover (inherited circle fields)
-center: [0.0, 0.0, 0.045]        # unused by cover
+center: [0.0, 0.0, 0.0475]       # unused by cover
 z_amplitude: 0.003               # unused by cover
 z_periods_per_circle: 5.0        # unused by cover
 approach_duration: 3.0           # unused by cover (moves between passes: transition_speed)

@@ -9,7 +9,7 @@ source: simulation
 n_samples: 2700                  # samples in total, split evenly over the circles
 sample_period: 0.2               # command and recording period [s]: the tracker's rate
 radii: [0.013, 0.015, 0.017]     # circle radii [m]
-center: [0.0, 0.0, 0.045]        # circle centre [m] (z not imposed: controlled_axes)
+center: [0.0, 0.0, 0.0475]       # circle centre [m] (z not imposed: controlled_axes)
 z_amplitude: 0.003               # z oscillation of the targets [m] (not imposed)
 z_periods_per_circle: 5.0        # [-]
 approach_duration: 3.0           # unrecorded moves home->first point and between circles [s]

@@ -17,8 +17,12 @@ dh_alpha: [0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0, -1.5707963267
 # Constant joint-angle offset [rad] (straight tool at q = 0)
 dh_theta_offset: [0.0, -1.5707963267948966, 0.0, 0.0, 0.0, 0.0, 0.0]
 # True link lengths [m]: shaft end->elbow 1, elbow-1 link, elbow 1->elbow 2,
-# elbow-2 link, elbow 2->wrist, wrist->jaw pivot, jaw pivot->tip
-link_lengths: [0.003, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
+# elbow-2 link, elbow 2->wrist, wrist->jaw pivot, jaw pivot->tip. The base frame sits on
+# the shaft 9 mm before elbow 1 (tip at 56 mm straight): the paper gives no lengths, and
+# with a 3 mm segment (tip at 50 mm) no point of its square at z = 50 mm is within the
+# true tool's reach (highest z on the square 47.7-48.9 mm; `track` reports the true
+# tool's reach on the simulation as true_reach_*).
+link_lengths: [0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
 # Approximate-model minus true link length [m]: the paper's magnitudes [2,2,3,3,4,3,2.3] mm
 # (IV-A) with alternating signs (all positive: robot=micro_iges_positive)
 link_length_errors: [0.002, -0.002, 0.003, -0.003, 0.004, -0.003, 0.0023]

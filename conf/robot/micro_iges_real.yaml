@@ -1,5 +1,5 @@
 # The real Micro-IGES tool of paper IV-B: the roll fixed (4 active motors), the real
-# motors' torque bounds, a longer shaft-end segment (the EM reference sensor sits on the
+# motors' torque bounds, the simulated tool's geometry (the EM reference sensor sits on the
 # shaft's end, 9 mm before elbow 1: tip at 56 mm straight; the free-z training circles
 # then lie at z = 50-54 mm around the z = 52 mm paths), half the paper's simulated
 # link-length errors with alternating signs, and
@@ -13,7 +13,6 @@ defaults:
 name: micro_iges_real
 active_motors: [1, 2, 3, 4]      # θ = [θ_e1, θ_e2, θ_W, θ_j1]; the roll is held at 0
 motor_torque_bounds: [0.0043, 0.0043, 0.0043, 0.0043, 0.0043]  # ±τ_M [N·m] (IV-B-2)
-link_lengths: [0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]  # true [m]
 link_length_errors: [0.001, -0.001, 0.0015, -0.0015, 0.002, -0.0015, 0.00115]  # [m]
 link_masses: [0.002, 0.0004, 0.0005, 0.0004, 0.0005, 0.0003, 0.0003]  # [kg]: steel links
 link_radius: 0.0015              # [m]

@@ -143,11 +143,12 @@ class RunInfo:
                        f"{fault.get('kind')}")
         elif not self.metrics.get("completed", True):
             out.append("stopped at the cap")
-        miss = self.metrics.get("learned_reach_first_miss_s")
-        if miss is not None:
-            out.append(f"path beyond the learned model's reach from τ = {miss:.1f} s "
-                       f"(up to {self.metrics.get('learned_reach_gap_max_mm', float('nan')):.1f}"
-                       " mm)")
+        for key, what in (("true", "the simulated tool's"), ("learned", "the learned model's")):
+            miss = self.metrics.get(f"{key}_reach_first_miss_s")
+            if miss is not None:
+                gap = self.metrics.get(f"{key}_reach_gap_max_mm", float("nan"))
+                out.append(f"path beyond {what} reach from τ = {miss:.1f} s "
+                           f"(up to {gap:.1f} mm)")
         fallbacks = self.metrics.get("fallbacks")
         if fallbacks:
             out.append(f"{fallbacks} fallback steps")

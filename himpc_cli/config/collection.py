@@ -18,7 +18,7 @@ class CollectionConfig:
     """Time between recorded samples, also the command period of the collection [s]."""
     radii: list[float] = field(default_factory=lambda: [0.013, 0.015, 0.017])
     """Radii of the circles, followed one after the other [m]."""
-    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.045])
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0475])
     """Centre of the circles in the base frame [m]."""
     z_amplitude: float = 0.003
     """Amplitude of the sinusoidal z oscillation [m]."""

@@ -332,8 +332,9 @@ class GaussNewtonSQP:
         status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
         damping = cfg.damping
         radius = float(cfg.trust_radius) if trust else np.inf
-        cost, g = self._values(x, p)
-        viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
+        # cost and violation at the returned x: a converged solve has them from its last
+        # QP data (x unchanged since), any other solve evaluates them at the end
+        cost, viol = float("nan"), float("nan")
         data = None  # the QP data at x, kept while a trust-region step is rejected
         for count in range(1, n_iter + 1):
             it = count
@@ -429,7 +430,7 @@ class GaussNewtonSQP:
             data = None
         else:
             status = "max_iter"
-        if not status.startswith("failed"):
+        if status != "converged":
             cost, g = self._values(x, p)
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),

@@ -77,7 +77,7 @@ class RobotConfig:
     )
     """Constant offset added to each joint angle [rad] (straight tool at q = 0)."""
     link_lengths: list[float] = field(
-        default_factory=lambda: [0.003, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
+        default_factory=lambda: [0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
     )
     """True link lengths [m]: shaft end to elbow 1, the elbow-1 link, elbow 1 to elbow 2,
     the elbow-2 link, elbow 2 to wrist, wrist to jaw pivot, jaw pivot to the tip."""

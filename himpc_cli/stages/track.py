@@ -59,15 +59,19 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
 from himpc_cli.backends.factory import make_backend
 from himpc_cli.control import make_path
 from himpc_cli.control.config import PathConfig
+from himpc_cli.control.models import ControlModels
+from himpc_cli.control.paths import ReferencePath
 from himpc_cli.control.shapes import describe_path, normalise_path, path_identity
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
+from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 from himpc_cli.tracking.direction import (
@@ -84,7 +88,7 @@ from himpc_cli.tracking.metrics import (
     summary_table,
     table_ii,
 )
-from himpc_cli.tracking.reach import learned_reach
+from himpc_cli.tracking.reach import ReachReport, learned_reach, true_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
     check_workspace,
@@ -142,6 +146,33 @@ def objective(metrics: dict[str, Any]) -> float:
     rejected = metrics.get("rejected_track_commands", metrics.get("rejected_commands"))
     value += REJECTED_PENALTY_MM * int(rejected or 0)
     return float(value)
+
+
+def _reach_checks(path: ReferencePath, models: ControlModels, robot: RobotModel,
+                  theta_start: np.ndarray, settings: TrackSettings,
+                  simulated: bool) -> dict[str, float | None]:
+    """The reach of P̃ along the path and, on the simulation (whose true tool is known), of
+    the true tool: a stage warning where either misses the reference by more than
+    ``run.reach_tolerance``, and the ``*_reach_*`` metrics [mm, s]."""
+    if settings.workspace_check_step <= 0.0 or settings.reach_tolerance <= 0.0:
+        return {}
+    checks: list[tuple[str, str, ReachReport]] = [
+        ("learned", "the BNN-corrected model",
+         learned_reach(path, models, theta_start, settings.workspace_check_step))]
+    if simulated:
+        checks.append(("true", "the simulated tool", true_reach(
+            path, robot.true, robot.position_bounds, theta_start,
+            settings.workspace_check_step)))
+    metrics: dict[str, float | None] = {}
+    for key, what, reach in checks:
+        first_miss = reach.first_beyond(settings.reach_tolerance)
+        gap, at = reach.worst()
+        metrics[f"{key}_reach_gap_max_mm"] = gap * 1e3
+        metrics[f"{key}_reach_first_miss_s"] = first_miss
+        if first_miss is not None:
+            print(f"warning: path: from τ = {first_miss:.1f} s {what} cannot reach the "
+                  f"reference (up to {gap * 1e3:.2f} mm at τ = {at:.1f} s)", file=sys.stderr)
+    return metrics
 
 
 def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> None:
@@ -229,15 +260,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     theta_start = check_workspace(path, robot, settings.workspace_check_step)
     if path.cfg.start == "on_path":
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
-    reach = None
-    if settings.workspace_check_step > 0.0 and settings.reach_tolerance > 0.0:
-        reach = learned_reach(path, models, theta_start, settings.workspace_check_step)
-        first_miss = reach.first_beyond(settings.reach_tolerance)
-        if first_miss is not None:
-            gap, at = reach.worst()
-            print(f"warning: path: from τ = {first_miss:.1f} s the BNN-corrected model cannot "
-                  f"reach the reference (up to {gap * 1e3:.2f} mm at τ = {at:.1f} s); the "
-                  "MPCs slow the path down there", file=sys.stderr)
+    reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
+                                  simulated=str(cfg.backend.kind) == "dart")
     try:
         backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
                                int(cfg.seed))
@@ -252,9 +276,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
-    if reach is not None:
-        metrics["learned_reach_gap_max_mm"] = reach.worst()[0] * 1e3
-        metrics["learned_reach_first_miss_s"] = reach.first_beyond(settings.reach_tolerance)
+    metrics.update(reach_metrics)
     metrics["fault"] = record.fault
     if isinstance(controller, DirectionHeldController):
         metrics["direction_switches"] = controller.switches

@@ -1,26 +1,34 @@
-"""Reach of the learned model along a path, checked before a run.
+"""Reach of the learned model (and, in simulation, of the true tool) along a path,
+checked before a run.
 
 ``check_workspace`` (setup.py) asks whether the APPROXIMATE model reaches each path point;
 the MPCs plan with the BNN-corrected model P̃ = P_app + P_err, which can reach less (off
 its data, P_err bends the workspace). Where P̃ cannot reach the reference, the primary MPC
-slows the path down (s → 0) and the run stalls: measured on the 20 mm square at z = 50 mm,
-P̃ misses (x, 10, 50) mm by 0.5 mm at x = −2 and 2.1 mm at x = −10 from the posture branch
-the run follows, and both MPCs stopped at x ≈ −1.6 mm.
+slows the path down (s → 0) and the run stalls: measured on the 20 mm square at z = 50 mm
+with a 50 mm tool, P̃ missed (x, 10, 50) mm by 0.5 mm at x = −2 and 2.1 mm at x = −10 from
+the posture branch the run follows, and both MPCs stopped at x ≈ −1.6 mm. That tool could
+not reach the square at all (``true_reach``): no controller can track such a path, which
+the simulation knows and a hardware run does not.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.paths import ReferencePath
+from himpc_cli.robot.model import MotorKinematics
+
+TipJacobian = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""θ (n,) [rad] -> (tip position (3,) [m], its motor Jacobian (3, n) [m/rad])."""
 
 
 @dataclass
 class ReachReport:
-    """Learned-model reach along a path."""
+    """A tip model's reach along a path."""
 
     times: np.ndarray
     """Path times checked τ (K,) [s]."""
@@ -39,31 +47,51 @@ class ReachReport:
 
 
 def learned_reach(path: ReferencePath, models: ControlModels, theta_start: np.ndarray,
-                  step: float, iterations: int = 40) -> ReachReport:
-    """Damped least squares on P̃ (Levenberg-Marquardt, θ held in the motor position
-    bounds) at P_d(τ) every ``step`` s of path time, each from the previous point's
-    posture (the branch a tracking controller follows), from ``theta_start`` (n,) [rad].
+                  step: float) -> ReachReport:
+    """``reach_along`` of P̃ (the BNN-corrected tip the MPCs plan with)."""
+    tip_map = models.tip_jacobian_map(1)
+    return reach_along(path, lambda theta: tuple(a.copy() for a in tip_map(theta)),
+                       models.bounds.position, theta_start, step)
+
+
+def true_reach(path: ReferencePath, kinematics: MotorKinematics, bound: np.ndarray,
+               theta_start: np.ndarray, step: float) -> ReachReport:
+    """``reach_along`` of a known tool (the simulated robot's true kinematics)."""
+    fk, jac = kinematics.casadi_functions
+    return reach_along(path, lambda theta: (np.asarray(fk(theta)).ravel(),
+                                            np.asarray(jac(theta))),
+                       bound, theta_start, step)
+
+
+def reach_along(path: ReferencePath, tip_jacobian: TipJacobian, bound: np.ndarray,
+                theta_start: np.ndarray, step: float, iterations: int = 300) -> ReachReport:
+    """Damped least squares on a tip model (Levenberg-Marquardt, θ held in the motor
+    position bounds ``bound`` (n,) [rad]) at P_d(τ) every ``step`` s of path time, each from
+    the previous point's posture (the branch a tracking controller follows), from
+    ``theta_start`` (n,) [rad].
 
     Hand-written rather than an NLP solver per point: 150 points of a 5-DOF tip model
-    take ~0.5 s this way (sequential, warm-started, one Jacobian evaluation a step)."""
+    take ~0.5 s this way (sequential, warm-started, one Jacobian evaluation a step; near a
+    motor bound, where the clipped steps are short, a point can take a few hundred)."""
     times = np.array([*np.arange(0.0, path.duration, step), path.duration])
     targets = path.position(times)
-    bound = models.bounds.position
-    tip_map = models.tip_jacobian_map(1)
+    tip_map = tip_jacobian
     theta = np.asarray(theta_start, float).copy()
     gaps = np.empty(times.size)
     for i, target in enumerate(targets):
         damping = 1e-6
-        tip, jac = (a.copy() for a in tip_map(theta))
+        tip, jac = tip_map(theta)
         err = tip - target
         for _ in range(iterations):
             if float(np.linalg.norm(err)) < 1e-9:
                 break
             hess = jac.T @ jac
-            trial = np.clip(theta - np.linalg.solve(
-                hess + damping * (np.trace(hess) / theta.size + 1e-12) * np.eye(theta.size),
-                jac.T @ err), -bound, bound)
-            tip_t, jac_t = (a.copy() for a in tip_map(trial))
+            # Marquardt's diagonal damping: the roll's motor angle moves the tip ~30x less
+            # per radian than the others, and an identity damping stalls it
+            scale = np.diag(hess) + 1e-12 * (np.trace(hess) + 1e-30)
+            trial = np.clip(theta - np.linalg.solve(hess + damping * np.diag(scale),
+                                                    jac.T @ err), -bound, bound)
+            tip_t, jac_t = tip_map(trial)
             if np.linalg.norm(tip_t - target) < np.linalg.norm(err):
                 theta, err, jac = trial, tip_t - target, jac_t
                 damping = max(damping / 10.0, 1e-9)
