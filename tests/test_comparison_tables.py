@@ -81,12 +81,14 @@ def make_run(run_id: str, controller: str, role: str, *, feedback: str | None = 
 def study() -> list[RunInfo]:
     return [
         make_run("run-c-p", "primary", "circle", err_mean=(0.2, 0.3, 0.7),
-                 err_max=(5.0, 1.0, 1.0), tau=76.5, any_violation=True),
+                 err_max=(5.0, 1.0, 1.0), tau=76.5, any_violation=True,
+                 model_err_mean_mm={"x": 0.25, "y": 0.35, "z": 0.75}),
         make_run("run-c-h", "himpc", "circle", err_mean=(0.3, 0.4, 0.8),
                  err_max=(3.0, 1.0, 1.0), err_norm=2.0),
         make_run("run-c-hf", "himpc", "circle", feedback="tip", err_mean=(0.1, 0.1, 0.1),
                  err_max=(0.5, 0.5, 0.5), err_norm=0.2, any_violation=True),
-        make_run("run-s-p", "primary", "square", err_max=(14.0, 9.0, 4.0), any_violation=None),
+        make_run("run-s-p", "primary", "square", err_max=(14.0, 9.0, 4.0), any_violation=None,
+                 violation_steps={"position": 0, "torque": 2, "velocity": 0}),
         make_run("run-s-h", "himpc", "square", err_max=(2.0, 1.5, 1.0), completed=False,
                  fallbacks=3),
         make_run("run-c10-p", "primary", "circle10", sigma_p=0.01, sigma_tau=10.0,
@@ -167,27 +169,38 @@ def test_fig4_table_and_ratio() -> None:
                        "20.000 (30.754)", "1.000"]
 
 
+BOUNDS_OURS = "max ∣τ∣ 0.50 of ±10 N·m, max ∣θ̇∣ 1.0 of ±100 rad/s"
 EXPECTED_TRENDS = [
-    ["Circle: Hi-MPC keeps every bound", "Table II(b)", "yes (yes)"],
-    ["Circle: MPC 1 violates a bound", "Table II(b)", "yes (yes)"],
-    ["Circle: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)", "yes (yes)"],
+    ["Circle: Hi-MPC keeps every bound", "Table II(b)", "yes (yes)",
+     f"{BOUNDS_OURS} (max ∣τ∣ 4.14 of ±10, max ∣θ̇∣ 11.3 of ±100)"],
+    ["Circle: MPC 1 violates a bound", "Table II(b)", "yes (yes)",
+     "max ∣τ∣ 76.50 of ±10 N·m, max ∣θ̇∣ 1.0 of ±100 rad/s "
+     "(max ∣τ∣ 76.60 of ±10, max ∣θ̇∣ 52.5 of ±100)"],
+    ["Circle: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)", "yes (yes)",
+     "3.00 vs 5.00 mm (3.20 vs 5.10 mm)"],
     ["Square: Hi-MPC keeps every bound", "Table II(b)",
-     "yes (run-s-h stopped at the cap) (yes)"],
+     "yes (run-s-h stopped at the cap) (yes)",
+     f"{BOUNDS_OURS} (max ∣τ∣ 1.17 of ±10, max ∣θ̇∣ 2.6 of ±100)"],
     ["Square: MPC 1 violates a bound", "Table II(b)",
-     "unknown (no any_violation in run-s-p metrics) (yes)"],
+     "unknown (no any_violation in run-s-p metrics) (yes)",
+     f"{BOUNDS_OURS}, 2 steps beyond the torque bound (max ∣τ∣ 94.20 of ±10, max ∣θ̇∣ "
+     "100.0 of ±100)"],
     ["Square: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)",
-     "yes (run-s-h stopped at the cap) (yes)"],
+     "yes (run-s-h stopped at the cap) (yes)", "2.00 vs 14.00 mm (4.20 vs 14.50 mm)"],
     ["Circle: MPC 1 mean ∣e∣ < Hi-MPC on every axis", "Table II(a), Sec. IV-A-2 text",
-     "yes (yes)"],
-    ["10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1", "Sec. IV-A-2 text", "yes (yes)"],
+     "yes (yes)",
+     "∣e∣ 0.20/0.30/0.70 vs 0.30/0.40/0.80 mm; BNN error 0.25/0.35/0.75 vs –/–/– mm; "
+     "mean ‖σ_P‖ 0.01 vs 0.01 mm (∣e∣ 0.29/0.31/0.78 vs 0.36/0.34/0.89 mm)"],
+    ["10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1", "Sec. IV-A-2 text", "yes (yes)",
+     "0.500 vs 10.000 N·m (20.0×) (0.61 vs 18.76 N·m (30.8×))"],
     ["10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1", "Sec. IV-A-2 text, Fig. 4 (qualitative)",
-     "no (yes)"],
+     "no (yes)", "0.03 vs 0.01 mm (0.3×)"],
     ["Circle: Hi-MPC mean ‖e‖ < pseudo-inverse", "Table V (real robot only)",
-     f"excluded: run-pi-c rejected 8 of 10 commands ({TABLE_V_NA})"],
+     f"excluded: run-pi-c rejected 8 of 10 commands ({TABLE_V_NA})", "2.00 vs 9.00 mm"],
     ["Square: Hi-MPC mean ‖e‖ < pseudo-inverse", "Table V (real robot only)",
-     f"yes (run-s-h stopped at the cap) ({TABLE_V_NA})"],
+     f"yes (run-s-h stopped at the cap) ({TABLE_V_NA})", "1.00 vs 3.00 mm"],
     ["10 mm circle: Hi-MPC mean ‖e‖ < pseudo-inverse", "Table V (real robot only)",
-     f"– ({TABLE_V_NA})"],
+     f"– ({TABLE_V_NA})", "–"],
 ]
 
 

@@ -443,6 +443,61 @@ def _paper_violates(role: str, controller: str) -> bool:
             or any(v > PAPER_BOUNDS["torque"] for v in row["tau_max"].values()))
 
 
+# the measured figures behind each claim (ours, paper), so that a claim that does not hold
+# shows the numbers that decide it
+def _mm(value: float | None) -> str:
+    return "–" if value is None else f"{float(value):.2f}"
+
+
+def _bound_figures(run: RunInfo | None) -> str | None:
+    """Largest true |τ| and |θ̇| against their bounds, and the violated-step count."""
+    if run is None:
+        return None
+    m = run.metrics
+    tau, vel = m.get("tau_max"), m.get("vel_max")
+    if not tau or not vel:
+        return "no tau_max / vel_max"
+    tb, vb = m.get("torque_bound") or [None], m.get("velocity_bound") or [None]
+    text = (f"max ∣τ∣ {max(tau):.2f} of ±{max(tb):g} N·m, max ∣θ̇∣ {max(vel):.1f} of "
+            f"±{max(vb):g} rad/s")
+    steps = m.get("violation_steps") or {}
+    bad = {kind: int(n) for kind, n in steps.items() if n} if isinstance(steps, dict) else {}
+    return text + "".join(f", {n} steps beyond the {kind} bound" for kind, n in bad.items())
+
+
+def _paper_bound_figures(role: str, controller: str) -> str:
+    row = TABLE_II[(role, controller)]
+    return (f"max ∣τ∣ {max(row['tau_max'].values()):.2f} of ±{PAPER_BOUNDS['torque']:g}, "
+            f"max ∣θ̇∣ {max(row['vel_max'].values()):.1f} of ±{PAPER_BOUNDS['velocity']:g}")
+
+
+def _pair(a: float | None, b: float | None, unit: str, ratio: bool = False,
+          digits: int = 2) -> str:
+    def fmt(v: float | None) -> str:
+        return "–" if v is None else f"{float(v):.{digits}f}"
+
+    text = f"{fmt(a)} vs {fmt(b)} {unit}"
+    if ratio and a and b is not None:
+        text += f" ({float(b) / float(a):.1f}×)"
+    return text
+
+
+def _axes(m: dict[str, Any], key: str) -> str:
+    values = m.get(key) or {}
+    return "/".join(_mm(values.get(x)) for x in AXES)
+
+
+def _mean_figures(p: RunInfo | None, h: RunInfo | None) -> str | None:
+    """MPC 1 vs Hi-MPC mean |e| per axis, with the model's own error and σ_P that explain
+    it (the BNN's error where each posture went)."""
+    if p is None or h is None:
+        return None
+    pm, hm = p.metrics, h.metrics
+    return (f"∣e∣ {_axes(pm, 'err_mean_mm')} vs {_axes(hm, 'err_mean_mm')} mm; BNN error "
+            f"{_axes(pm, 'model_err_mean_mm')} vs {_axes(hm, 'model_err_mean_mm')} mm; mean "
+            f"‖σ_P‖ {_pair(pm.get('sigma_p_norm_mean_mm'), hm.get('sigma_p_norm_mean_mm'), 'mm')}")
+
+
 def trends_table(runs: list[RunInfo]) -> PairedTable | None:
     """The paper's qualitative claims checked on our runs (plain controllers only: a
     feedback variant never stands in for Hi-MPC). Paper cells are derived from the
@@ -455,37 +510,55 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
     def yn(value: bool) -> str:
         return "yes" if value else "no"
 
-    rows: list[tuple[str, str, str, str]] = []
+    rows: list[tuple[str, str, str, str, str | None, str | None]] = []
     for role in ("circle", "square"):
         p, h = get(role, "primary"), get(role, "himpc")
         name = ROLE_LABELS[role]
         rows.append((f"{name}: Hi-MPC keeps every bound", "Table II(b)",
                      _judge([h], lambda h=h: _keeps_bounds(h)),
-                     yn(not _paper_violates(role, "himpc"))))
+                     yn(not _paper_violates(role, "himpc")), _bound_figures(h),
+                     _paper_bound_figures(role, "himpc")))
         rows.append((f"{name}: MPC 1 violates a bound", "Table II(b)",
                      _judge([p], lambda p=p: _violates(p)),
-                     yn(_paper_violates(role, "primary"))))
+                     yn(_paper_violates(role, "primary")), _bound_figures(p),
+                     _paper_bound_figures(role, "primary")))
         paper_max = (max(TABLE_II[(role, "himpc")]["err_max"].values())
                      < max(TABLE_II[(role, "primary")]["err_max"].values()))
         rows.append((f"{name}: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)",
                      _judge([h, p], lambda h=h, p=p: _less(h, p, _max_err, "max error")),
-                     yn(paper_max)))
+                     yn(paper_max),
+                     None if h is None or p is None else
+                     _pair(_max_err(h), _max_err(p), "mm"),
+                     _pair(max(TABLE_II[(role, "himpc")]["err_max"].values()),
+                           max(TABLE_II[(role, "primary")]["err_max"].values()), "mm")))
     p, h = get("circle", "primary"), get("circle", "himpc")
     paper_mean = all(TABLE_II[("circle", "primary")]["err_mean"][x]
                      < TABLE_II[("circle", "himpc")]["err_mean"][x] for x in AXES)
     rows.append(("Circle: MPC 1 mean ∣e∣ < Hi-MPC on every axis",
                  "Table II(a), Sec. IV-A-2 text",
-                 _judge([p, h], lambda p=p, h=h: _axes_less(p, h)), yn(paper_mean)))
+                 _judge([p, h], lambda p=p, h=h: _axes_less(p, h)), yn(paper_mean),
+                 _mean_figures(p, h),
+                 "∣e∣ " + " vs ".join("/".join(_mm(TABLE_II[("circle", c)]["err_mean"][x])
+                                              for x in AXES) for c in ("primary", "himpc"))
+                 + " mm"))
     p10, h10 = get("circle10", "primary"), get("circle10", "himpc")
     rows.append(("10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1", "Sec. IV-A-2 text",
                  _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_tau_norm_mean"),
                                                   "mean ‖σ_τ‖")),
-                 yn(FIG4_SIGMA_TAU_MEAN_NORM["himpc"] < FIG4_SIGMA_TAU_MEAN_NORM["primary"])))
+                 yn(FIG4_SIGMA_TAU_MEAN_NORM["himpc"] < FIG4_SIGMA_TAU_MEAN_NORM["primary"]),
+                 None if h10 is None or p10 is None else
+                 _pair(h10.metrics.get("sigma_tau_norm_mean"),
+                       p10.metrics.get("sigma_tau_norm_mean"), "N·m", ratio=True, digits=3),
+                 _pair(FIG4_SIGMA_TAU_MEAN_NORM["himpc"], FIG4_SIGMA_TAU_MEAN_NORM["primary"],
+                       "N·m", ratio=True)))
     rows.append(("10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1", "Sec. IV-A-2 text, Fig. 4 "
                  "(qualitative)",
                  _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_p_norm_mean_mm"),
                                                   "mean ‖σ_P‖")),
-                 yn(FIG4_SIGMA_P_LOWER_WITH_HIMPC)))
+                 yn(FIG4_SIGMA_P_LOWER_WITH_HIMPC),
+                 None if h10 is None or p10 is None else
+                 _pair(h10.metrics.get("sigma_p_norm_mean_mm"),
+                       p10.metrics.get("sigma_p_norm_mean_mm"), "mm", ratio=True), None))
     for role in ("circle", "square", "circle10"):
         pi, h = get(role, "pinv"), get(role, "himpc")
         if pi is None and h is None:
@@ -493,11 +566,15 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
         rows.append((f"{ROLE_LABELS[role]}: Hi-MPC mean ‖e‖ < pseudo-inverse",
                      "Table V (real robot only)",
                      _judge([h, pi], lambda h=h, pi=pi: _less(h, pi, _metric(
-                         "err_norm_mean_mm"), "mean error")), TABLE_V_NA))
+                         "err_norm_mean_mm"), "mean error")), TABLE_V_NA,
+                     None if h is None or pi is None else
+                     _pair(h.metrics.get("err_norm_mean_mm"),
+                           pi.metrics.get("err_norm_mean_mm"), "mm"), None))
     table = PairedTable("Trends: the paper's claims on our runs", ["Claim", "Paper source"],
-                        ["holds"])
-    table.rows = [([claim, source], [Value(ours, paper)])
-                  for claim, source, ours, paper in rows]
+                        ["holds", "measured (Hi-MPC vs MPC 1 / pseudo-inverse)"],
+                        csv_names=["holds", "measured"])
+    table.rows = [([claim, source], [Value(ours, paper), Value(figures, paper_figures)])
+                  for claim, source, ours, paper, figures, paper_figures in rows]
     table.note = ("Each cell: ours (paper). The paper's column is derived from its tables "
                   "and text (Tables II, V; Sec. IV-A-2); 'n/a (real robot, Table V)': the "
                   "paper compared Hi-MPC with the pseudo-inverse only on its real robot, "
@@ -505,7 +582,10 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
                   "lack the metric; 'excluded: ...' a run had more than half of its "
                   "tracking commands rejected by the backend, so it is no result (never "
                   "counted as a win); runs stopped at the safety cap are named. Plain "
-                  "controllers only (feedback variants are in Tables II and V).")
+                  "controllers only (feedback variants are in Tables II and V). 'measured': "
+                  "the figures that decide each claim, Hi-MPC first, then MPC 1 (or the "
+                  "pseudo-inverse); for 'MPC 1 mean ∣e∣' MPC 1 first, with each run's mean "
+                  "BNN error (P̃ − true tip) and ‖σ_P‖ along its postures.")
     return table
 
 
