@@ -237,6 +237,19 @@ def test_observer_converges_at_the_gain_rate() -> None:
         np.testing.assert_array_equal(obs.estimate, 0.0)
 
 
+def test_observer_gain_falls_with_the_model_spread_beyond_the_gate() -> None:
+    d, model_tip, gain, gate = np.array([1e-3, -2e-3, 0.5e-3]), np.zeros(3), 0.3, 4e-3
+    for spread, expected in [(1e-3, gain), (4e-3, gain), (8e-3, gain / 4), (2e-2, gain / 25)]:
+        std = np.array([0.6, 0.8, 0.0]) * spread  # ‖σ_P‖ = spread
+        obs = TipDisturbanceObserver(ObserverConfig(gain=gain, sigma_gate=gate), dt=DT)
+        np.testing.assert_allclose(obs.update(model_tip + d, model_tip, std), expected * d,
+                                   rtol=1e-12)
+    off = TipDisturbanceObserver(ObserverConfig(gain=gain, sigma_gate=0.0), dt=DT)
+    np.testing.assert_allclose(off.update(d, model_tip, np.full(3, 1.0)), gain * d)
+    with pytest.raises(ValueError, match="sigma_gate"):
+        TipDisturbanceObserver(ObserverConfig(sigma_gate=-1e-3), dt=DT)
+
+
 def test_observer_filters_measurement_noise() -> None:
     rng = np.random.default_rng(0)
     d, sigma, gain = np.array([1e-3, -2e-3, 0.5e-3]), 1e-4, 0.3

@@ -84,3 +84,4 @@ feedback: none                 # none (the paper) or tip: observer on the measur
 observer:                      # used with feedback: tip only
   gain: 0.3                    # L [-]: d̂ += L (P_meas − P̃(θ_meas) − d̂) per measurement
   period: 0.2                  # time between tip measurements [s] (multiple of Δt)
+  sigma_gate: 0.004            # g [m]: gain L (g/‖σ_P‖)² where ‖σ_P(θ_meas)‖ > g (0: off)

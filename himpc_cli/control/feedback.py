@@ -15,6 +15,14 @@ pseudo-inverse's tip error P_d − d̂ − P̃(θ).
 
 Measurements arrive every ``period`` s, a multiple m of the control period Δt: the
 observer updates at control steps 0, m, 2m, ... and holds d̂ in between.
+
+The output-disturbance model holds near the data, where the error varies slowly with θ.
+Far from them (‖σ_P(θ_meas)‖ above ``sigma_gate``) the error changes with every posture
+change, and a d̂ that follows it moves the reference, hence the posture, farther out: a
+loop measured on the 10 mm circle from home (posture driven to the pitch bound, BNN
+error 26 mm). There the gain falls with the model's spread, L (g / ‖σ_P(θ_meas)‖)² for
+‖σ_P‖ > g (``sigma_gate``), so that the secondary MPC brings the posture back towards
+the data before the correction takes over.
 """
 
 from __future__ import annotations
@@ -37,7 +45,10 @@ class TipDisturbanceObserver:
         if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
             raise ValueError(f"observer period {cfg.period:g} s must be a positive multiple "
                              f"of the control period {dt:g} s")
+        if not cfg.sigma_gate >= 0.0:
+            raise ValueError(f"observer sigma_gate must be >= 0 [m], got {cfg.sigma_gate}")
         self.gain = float(cfg.gain)
+        self.sigma_gate = float(cfg.sigma_gate)
         self.every = every
         """Control steps per tip measurement [-]."""
         self.reset()
@@ -48,9 +59,12 @@ class TipDisturbanceObserver:
         """d̂ [m] (3,)."""
         self._step = 0
 
-    def update(self, tip_measured: np.ndarray | None, tip_model: np.ndarray) -> np.ndarray:
+    def update(self, tip_measured: np.ndarray | None, tip_model: np.ndarray,
+               tip_std: np.ndarray | None = None) -> np.ndarray:
         """One control step: if a measurement is due, fold in the residual
-        P_meas − P̃(θ_meas) [m] (3,) with gain L; return d̂ [m] (3,) (a copy).
+        P_meas − P̃(θ_meas) [m] (3,) with gain L, scaled by (g / ‖σ_P‖)² where
+        ‖σ_P(θ_meas)‖ (``tip_std`` [m] (3,)) exceeds the gate g; return d̂ [m] (3,)
+        (a copy).
 
         ``ValueError`` when a measurement is due but ``tip_measured`` is missing or not
         finite (the loop must pass the measured tip in ``ControlState.tip``)."""
@@ -61,7 +75,11 @@ class TipDisturbanceObserver:
             if residual.shape != (3,) or not np.all(np.isfinite(residual)):
                 raise ValueError(f"measured tip must be 3 finite values [m], got "
                                  f"{np.asarray(tip_measured).tolist()}")
-            self.estimate = self.estimate + self.gain * (residual - self.estimate)
+            gain = self.gain
+            if self.sigma_gate > 0.0 and tip_std is not None:
+                spread = float(np.linalg.norm(tip_std))
+                gain *= min(1.0, (self.sigma_gate / spread) ** 2) if spread > 0 else 1.0
+            self.estimate = self.estimate + gain * (residual - self.estimate)
         self._step += 1
         return self.estimate.copy()
 

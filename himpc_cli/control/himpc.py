@@ -199,8 +199,8 @@ class HiMPC:
         """d̂ [m] (3,) after this step's measurement, None without feedback."""
         if self.observer is None:
             return None
-        tip_model, _ = self.models.tip_numeric(np.asarray(state.theta, float))
-        return self.observer.update(state.tip, tip_model)
+        tip_model, tip_var = self.models.tip_numeric(np.asarray(state.theta, float))
+        return self.observer.update(state.tip, tip_model, np.sqrt(tip_var))
 
     def step(self, state: ControlState, progress: PathProgress) -> ControlDecision:
         """One control step (see module docstring)."""

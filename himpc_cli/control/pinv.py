@@ -73,7 +73,8 @@ class PinvController:
         extra: dict = {}
         aim = target
         if self.observer is not None:
-            d_hat = self.observer.update(state.tip, self.models.tip_numeric(theta)[0])
+            tip_model, tip_var = self.models.tip_numeric(theta)
+            d_hat = self.observer.update(state.tip, tip_model, np.sqrt(tip_var))
             aim = target - d_hat
             extra["disturbance"] = d_hat
         theta_dot = self.velocity(theta, aim, progress.path.velocity(progress.tau))
