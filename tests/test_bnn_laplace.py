@@ -359,3 +359,16 @@ def test_variance_gauss_newton_hessian(fitted, posterior: str, rank) -> None:
             block = h[:, e * n:(e + 1) * n]
             np.testing.assert_allclose(block, ref, rtol=1e-5, atol=1e-8 * np.abs(ref).max())
             assert np.linalg.eigvalsh(0.5 * (block + block.T)).min() >= -1e-10 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
+                                            ("laplace", 5), ("laplace", 0)])
+def test_batched_variance_matches_the_per_point_function(fitted, posterior: str,
+                                                         rank) -> None:
+    """``var_batch`` (numeric, the covariance form in numpy) equals ``var`` at every
+    point, on and far off the data, for every posterior form."""
+    cas = fitted.to_casadi(posterior, rank=rank)
+    for scale, n in [(0.8, 10), (6.0, 7)]:
+        x = _points(fitted, scale, n, 11)
+        np.testing.assert_allclose(cas.var_batch(x.T).T, evaluate_casadi(cas.var, x),
+                                   rtol=1e-10, atol=0)

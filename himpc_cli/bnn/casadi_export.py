@@ -27,6 +27,7 @@ All Functions depend on x only, are differentiable w.r.t. x and can be code-gene
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -58,6 +59,9 @@ class CasadiBNN:
     """Mean of the training inputs (n_in,), physical units; None: unknown."""
     input_std: np.ndarray | None = None
     """Standard deviation of the training inputs (n_in,), physical units; None: unknown."""
+    var_batch: Callable[[np.ndarray], np.ndarray] | None = None
+    """X (n_in, S) -> var (n_networks, S), numeric: ``var`` at S points at once (a
+    ``BatchedVariance``), for evaluation along a horizon; None: not built."""
 
 
 def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
@@ -76,12 +80,19 @@ def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, c
     return y, covariance_form(trained, e, "meanfield", None)(g, g)
 
 
-def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | None):
-    """q(A, B) = Aᵀ Σ_e B for (P, k) matrices A, B (SX or MX): network e's weight
-    covariance, mean-field diag(σ_w²), Laplace exact F Fᵀ or its truncated rank-r upper
-    bound α⁻¹I − M_r M_rᵀ (normalised units). The epistemic variance is q(g, g)."""
+def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | None,
+                    numeric: bool = False):
+    """q(A, B) = Aᵀ Σ_e B for (P, k) matrices A, B (SX or MX; numpy arrays with
+    ``numeric``): network e's weight covariance, mean-field diag(σ_w²), Laplace exact
+    F Fᵀ or its truncated rank-r upper bound α⁻¹I − M_r M_rᵀ (normalised units). The
+    epistemic variance is q(g, g)."""
+    mm, const = (np.matmul, np.asarray) if numeric else (casadi.mtimes, casadi.DM)
     if posterior == "meanfield":
-        s2 = casadi.DM(trained.flat_params(e)[1])
+        s2 = trained.flat_params(e)[1]
+        if numeric:
+            s2c = np.asarray(s2, float)[:, None]
+            return lambda a, b: (a * s2c).T @ b
+        s2 = casadi.DM(s2)
         return lambda a, b: casadi.mtimes((a * s2).T, b) if a.size2() > 1 else \
             casadi.mtimes(s2.T, a * b)
     lap = trained.laplace
@@ -91,15 +102,14 @@ def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | Non
     if r < 0:
         raise ValueError(f"rank must be >= 0, got {r}")
     if r >= lap.n_params:
-        f = casadi.DM(lap.cov_factor(e))
-        return lambda a, b: casadi.mtimes(casadi.mtimes(f.T, a).T, casadi.mtimes(f.T, b))
+        f = const(lap.cov_factor(e))
+        return lambda a, b: mm(mm(f.T, a).T, mm(f.T, b))
     m = lap.data_factor(e, r)
     inv_alpha = 1.0 / float(lap.alpha[e])
     if m.shape[1] == 0:
-        return lambda a, b: inv_alpha * casadi.mtimes(a.T, b)
-    md = casadi.DM(m)
-    return lambda a, b: (inv_alpha * casadi.mtimes(a.T, b)
-                         - casadi.mtimes(casadi.mtimes(md.T, a).T, casadi.mtimes(md.T, b)))
+        return lambda a, b: inv_alpha * mm(a.T, b)
+    md = const(m)
+    return lambda a, b: inv_alpha * mm(a.T, b) - mm(mm(md.T, a).T, mm(md.T, b))
 
 
 def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
@@ -127,6 +137,45 @@ def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
         blocks.append(2.0 * float(trained.y_std[e]) ** 2 * q(jac, jac))
     return casadi.Function(f"{prefix}_var_hessian_gn", [xm], [casadi.horzcat(*blocks)],
                            ["x"], ["H"])
+
+
+class BatchedVariance:
+    """var at S points at once, numeric: X (n_in, S) [physical] -> (E, S) [physical², incl.
+    noise]. The weight gradients G_e (P, S) of the S points come from one buffered CasADi
+    evaluation of the networks' feature Functions, the epistemic part is the diagonal of
+    the covariance form q(G_e, G_e) (``covariance_form`` in numpy, BLAS products): for a
+    horizon of 10 dynamic Laplace evaluations 25 ms as an SX map, 6 ms as MX matrix
+    products, about 1 ms here (measured)."""
+
+    def __init__(self, trained: TrainedBNN, posterior: str, rank: int | None) -> None:
+        self._trained = trained
+        self._features = [feature_function(trained, e) for e in range(trained.n_networks)]
+        self._forms = [covariance_form(trained, e, posterior, rank, numeric=True)
+                       for e in range(trained.n_networks)]
+        self._noise = np.asarray(trained.noise_var, float)
+        self._scale = np.asarray(trained.y_std, float) ** 2
+        self._maps: dict[int, object] = {}
+
+    def _gradients(self, n_points: int):
+        if n_points not in self._maps:
+            from himpc_cli.control.buffered import BufferedFunction  # generic CasADi helper
+
+            t = self._trained
+            xs = casadi.MX.sym("x", t.n_inputs, n_points)
+            xn = ((xs - casadi.repmat(casadi.DM(t.x_mean), 1, n_points))
+                  / casadi.repmat(casadi.DM(t.x_std), 1, n_points))
+            flat = casadi.reshape(xn, 1, t.n_inputs * n_points)
+            grads = [feat.map(n_points)(flat)[1] for feat in self._features]
+            self._maps[n_points] = BufferedFunction(
+                casadi.Function("weight_gradients", [xs], grads))
+        return self._maps[n_points]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, float)
+        grads = self._gradients(x.shape[1])(x)
+        epistemic = np.stack([np.diag(q(g, g)) for q, g in zip(self._forms, grads,
+                                                              strict=True)])
+        return self._noise[:, None] + self._scale[:, None] * epistemic
 
 
 def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> CasadiBNN:
@@ -164,8 +213,9 @@ def export_casadi(
     sx = _functions(prefix, x, means, variances)
     hess = variance_hessian_gn(trained, prefix, posterior, rank)
     stats = (np.asarray(trained.x_mean, float).copy(), np.asarray(trained.x_std, float).copy())
+    batch = BatchedVariance(trained, posterior, rank)
     if posterior == "meanfield":
-        return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess, *stats)
+        return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess, *stats, var_batch=batch)
     # one MX Function per network, called from the group's: the x-Jacobian of the group
     # then differentiates each call separately (about 4x cheaper than one flat graph)
     xm = casadi.MX.sym("x", n_in)
@@ -179,7 +229,7 @@ def export_casadi(
         means_m.append(m_e)
         variances_m.append(v_e)
     mx = _functions(prefix, xm, means_m, variances_m)
-    return CasadiBNN(sx.mean, mx.var, mx.mean_var, hess, *stats)
+    return CasadiBNN(sx.mean, mx.var, mx.mean_var, hess, *stats, var_batch=batch)
 
 
 def evaluate_casadi(fn: casadi.Function, x: np.ndarray) -> np.ndarray:

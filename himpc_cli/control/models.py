@@ -12,6 +12,7 @@ Linearised dynamic model about x₀ (the paper's choice for code generation):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -132,12 +133,34 @@ class ControlModels:
                            [mean, ca.jacobian(mean, x), std, ca.SX(self.n, 2 * self.n)],
                            ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
 
-    def linearisation_map(self, n_stages: int) -> BufferedFunction:
-        """``torque_linearisation_along`` mapped over ``n_stages`` points x (2n, n_stages)
-        -> (Γ̃ (n, S), ∂Γ̃/∂x (n, 2nS), σ_τ (n, S), ∂σ_τ/∂x (n, 2nS)), buffered (views)."""
+    def linearisation_map(self, n_stages: int) -> Callable[[np.ndarray], list[np.ndarray]]:
+        """``torque_linearisation_along`` at ``n_stages`` points x (2n, n_stages)
+        -> (Γ̃ (n, S), ∂Γ̃/∂x (n, 2nS), σ_τ (n, S), ∂σ_τ/∂x (n, 2nS)), numeric.
+
+        With a matrix-form (Laplace) variance, Γ̃ and its Jacobian come from the mean's
+        SX map and σ_τ from ``CasadiBNN.var_batch``: the same values without expanding
+        the covariance into the SX graph of every stage (21 ms -> 3.3 ms for a dynamic
+        Laplace horizon of 10, measured); small SX (mean-field) variances stay in the
+        map, where they are cheaper."""
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
-            cache[n_stages] = BufferedFunction(self.torque_linearisation_along.map(n_stages))
+            if self.dyn.var_batch is None or self.dyn.var.is_a("SXFunction"):
+                cache[n_stages] = BufferedFunction(
+                    self.torque_linearisation_along.map(n_stages))
+            else:
+                x = ca.SX.sym("x", 2 * self.n)
+                mean = self.dyn.mean(x)
+                mean_map = BufferedFunction(ca.Function(
+                    "torque_mean_lin", [x], [mean, ca.jacobian(mean, x)],
+                    {"cse": True}).map(n_stages))
+                zeros = np.zeros((self.n, 2 * self.n * n_stages))
+                var_batch = self.dyn.var_batch
+
+                def along(xs: np.ndarray) -> list[np.ndarray]:
+                    tau, dtau = mean_map(xs)
+                    return [tau, dtau, np.sqrt(var_batch(xs)), zeros]
+
+                cache[n_stages] = along
         return cache[n_stages]
 
     def velocity_envelope(self, k: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -181,10 +204,31 @@ class ControlModels:
         return ca.Function("stage_eval", [th, thd, nxt],
                            [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], self._opts)
 
-    def _stage_map(self, n_stages: int) -> BufferedFunction:
+    def _stage_map(self, n_stages: int) -> Callable[..., list[np.ndarray]]:
+        """``stage_eval`` at ``n_stages`` stages (columns), numeric; with a matrix-form
+        (Laplace) variance in either group the means come from an SX map and σ_P², σ_τ
+        from ``var_batch`` (7.3 ms -> 2.1 ms for both groups Laplace, measured)."""
         cache = self.__dict__.setdefault("_stage_maps", {})
         if n_stages not in cache:
-            cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
+            small = self.kin.var.is_a("SXFunction") and self.dyn.var.is_a("SXFunction")
+            if self.kin.var_batch is None or self.dyn.var_batch is None or small:
+                cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
+            else:
+                th, thd, nxt = (ca.SX.sym(name, self.n)
+                                for name in ("theta", "theta_dot", "theta_next"))
+                means = BufferedFunction(ca.Function(
+                    "stage_means", [th, thd, nxt],
+                    [self.tip_sx(nxt), self.dyn.mean(ca.vertcat(th, thd))],
+                    {"cse": True}).map(n_stages))
+                kin_var, dyn_var = self.kin.var_batch, self.dyn.var_batch
+
+                def stages(theta: np.ndarray, theta_dot: np.ndarray, theta_next: np.ndarray
+                           ) -> list[np.ndarray]:
+                    tip, tau = means(theta, theta_dot, theta_next)
+                    return [tip, kin_var(theta_next), tau,
+                            np.sqrt(dyn_var(np.vstack([theta, theta_dot])))]
+
+                cache[n_stages] = stages
         return cache[n_stages]
 
     def evaluate_plan(self, theta: np.ndarray, theta_dot: np.ndarray
