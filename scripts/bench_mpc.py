@@ -11,8 +11,9 @@
 3. Prints median, p95 and max per step, the ratios, the secondary's solver statuses, its
    task-equality violation and the largest plan difference to IPOPT's solution.
 4. With ``--posteriors laplace,meanfield``: the same replay for each posterior of the
-   kinematic group (the dynamic group's is the track stage's default), medians and the
-   ratio to the first. The default is the track stage's ``posterior``.
+   kinematic group, medians and the
+   ratio to the first. The default is the track stage's ``posterior``; the dynamic
+   group's is the track stage's ``dynamic_posterior`` unless ``--dynamic-posterior``.
 
 The model comes from the artifact store (``--root``, ``--model id|prefix|latest``), the
 robot and noise from its lineage (the config its data was collected with).
@@ -118,6 +119,8 @@ def main() -> None:
     ap.add_argument("--model", default="latest", help="model id, unique prefix or latest")
     ap.add_argument("--posteriors", default=str(TrackStageConfig().posterior),
                     help="comma-separated posteriors to compare (e.g. meanfield,laplace)")
+    ap.add_argument("--dynamic-posterior", default=str(TrackStageConfig().dynamic_posterior),
+                    help="posterior of the dynamic group (σ_τ), default the track stage's")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--skip-ipopt", action="store_true")
     args = ap.parse_args()
@@ -125,12 +128,13 @@ def main() -> None:
     lineage = lineage_of(model)
     cfg = ControllerConfig().himpc_config()
     posteriors = [p for p in args.posteriors.split(",") if p] or [None]
-    dynamic = TrackStageConfig().dynamic_posterior  # the track stage's default
+    dynamic = args.dynamic_posterior
     models = control_models(model, lineage.robot, posteriors[0], dynamic)
     recorded = record(lineage, models, cfg, args.steps)
     print(f"model {model.model_id}: {len(recorded)} closed-loop steps on the 15 mm circle "
           f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
-          f"{cfg.primary.weights.length_unit}")
+          f"{cfg.primary.weights.length_unit}, posteriors {posteriors[0]} (σ_P) / "
+          f"{dynamic} (σ_τ)")
     ours = replay(models, cfg, recorded)
     sm = stats("primary MPC (SQP)", ours["primary"])
     hm = stats("Hi-MPC step (primary + secondary + log)", ours["step"])

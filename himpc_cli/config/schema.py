@@ -177,10 +177,13 @@ class TrackStageConfig:
     dynamic_posterior: str | None = "meanfield"
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
     ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). Mean-field by
-    default: the Laplace σ_τ is large wherever (θ, θ̇) leaves the training trajectories,
-    a robot at rest included, which can leave no torque margin at all (measured, 10 mm
-    circle from home: 270 of 303 secondary QPs infeasible). Enters the run id only when
-    set."""
+    default. The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories
+    (measured, default reproduce: 10 mm circle mean ‖σ_τ‖ MPC 1 / Hi-MPC 2.71 / 0.64 N·m,
+    mean-field 0.121 / 0.077; square Hi-MPC 1.65 / 1.38 / 1.86 mm against 1.85 / 2.21 /
+    1.86, no bound exceeded with either, step 62 vs 57 ms median), but its tightened
+    bounds leave more secondary QPs infeasible: 11 fallback steps on the square against 6,
+    and 7 of 61 steps on the small model of the closed-loop acceptance test (its budget is
+    10 %). Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
