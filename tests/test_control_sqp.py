@@ -151,3 +151,34 @@ def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None
     # no input statistics (or k = 0): the velocity bounds alone
     lbx_off, ubx_off = PrimaryMPC(models, MPCConfig(horizon=3)).velocity_box(None)
     assert np.all(lbx_off[:N * n] == -1.0) and np.all(ubx_off[:N * n] == 1.0)
+
+
+def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> None:
+    """The step of a QP the solver declares infeasible is retried once more with each
+    equality row relaxed to ±0.1 constraint_tolerance (daqp -1 on feasible secondary QPs,
+    measured); the retried step is returned and meets the equalities to the tolerance."""
+    problem, h, grad = _scaled_qp(1.0, seed=4)
+    cfg = SolverConfig()
+    solver = GaussNewtonSQP(problem, cfg)
+    x, g = np.zeros(problem.nx), np.zeros(problem.ng)
+    jg = np.asarray(ca.Function("a", [problem.x], [ca.jacobian(problem.g, problem.x)])(x))
+    real_qp, calls = solver.qp, []
+
+    class FailsOnExactEqualities:
+        def __call__(self, **data):
+            calls.append(data)
+            self.banded = bool(np.any(data["uba"][:10] > data["lba"][:10]))
+            return real_qp(**data)
+
+        def stats(self):
+            return real_qp.stats() if self.banded else {"success": False,
+                                                        "return_status": "-1"}
+
+    solver.qp = FailsOnExactEqualities()
+    d, _, _, ok, status = solver._qp_step(x, h, grad, g, jg, problem.lbx, problem.ubx,
+                                          np.zeros(problem.nx), np.zeros(problem.ng), np.inf)
+    assert ok, status
+    assert len(calls) == 2  # the cold call, then the banded one
+    rows = calls[1]["uba"][:10] - calls[1]["lba"][:10]
+    assert np.all(rows > 0) and np.all(calls[0]["uba"][:10] == calls[0]["lba"][:10])
+    assert np.max(np.abs((jg @ d)[:10])) <= 0.1 * cfg.constraint_tolerance + 1e-12

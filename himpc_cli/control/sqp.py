@@ -177,6 +177,8 @@ class GaussNewtonSQP:
             qp_opts["warm_start_dual"] = True
         self.qp = BufferedFunction(ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp},
                                             qp_opts))
+        self._equality_rows = (problem.lbg == problem.ubg).astype(float)
+        """1 for each equality row of g, else 0 (ng,)."""
 
     def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
         """(f = ½‖r‖² + lᵀx, g) at x."""
@@ -272,6 +274,16 @@ class GaussNewtonSQP:
         if not stats.get("success", False) and (np.any(lam_x) or np.any(lam_g)):
             # a warm-started active set can cycle (daqp -2) where a cold start does not
             y, _, lam_a, lam_y = (a.copy() for a in self.qp(**data))
+            stats = self.qp.stats()
+        if not stats.get("success", False) and np.any(self._equality_rows):
+            # daqp declares some feasible QPs with exact equality rows infeasible (-1;
+            # measured on the secondary from the primary's plan, where d = 0 is feasible
+            # and the task Jacobian has full rank): the equalities relaxed to a band of a
+            # tenth of the constraint tolerance are solved, and the step still meets
+            # them to the tolerance (the check below)
+            band = 0.1 * self.cfg.constraint_tolerance * self._equality_rows / rows
+            y, _, lam_a, lam_y = (a.copy() for a in self.qp(
+                **{**data, "lba": data["lba"] - band, "uba": data["uba"] + band}))
             stats = self.qp.stats()
         d = y * dsc
         lam_x_qp = lam_y / dsc
