@@ -67,6 +67,7 @@ def test_circle_himpc_acceptance(root: Path) -> None:
     assert np.isfinite(metrics["err_norm_mean_all_mm"])
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known: on the square from home the secondary fails "
                    "on part of the steps and the true roll/pitch torque exceeds 10 N·m at "
                    "the corners (dynamic BNN extrapolating to velocities the data lack)")

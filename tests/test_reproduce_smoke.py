@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 import matplotlib.image as mpimg
+import pytest
 from typer.testing import CliRunner
 
 from himpc_cli.cli import app
@@ -19,6 +20,7 @@ FIGURES = ("fig3_paths.png", "fig4_uncertainty.png", "fig7_errors_circle.png",
            "fig7_errors_square.png", "fig7_errors_circle10.png")
 
 
+@pytest.mark.slow
 def test_smoke_study(tmp_path: Path) -> None:
     root = tmp_path / "store"
     result = CliRunner().invoke(app, ["reproduce", "experiment=smoke", f"paths.root={root}"])

@@ -170,6 +170,7 @@ def test_parallel_launchers_and_compare(sweep: tuple[Path, Path], launcher: str)
     assert {r["path"]["duration"] for r in summary["runs"]} == {3.0}
 
 
+@pytest.mark.slow
 def test_optuna_sweeper_receives_the_mean_error(sweep: tuple[Path, Path]) -> None:
     import yaml
 

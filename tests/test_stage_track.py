@@ -218,6 +218,7 @@ def test_pinv_runs(root: Path) -> None:
     assert sum(clamped) == m["clamped"]
 
 
+@pytest.mark.slow
 def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     folder = run_dir(root, track(root, "controller.feedback=tip"))
     assert folder.name != himpc_run[0].name
@@ -233,6 +234,7 @@ def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
                for v in msg["disturbance"].values())
 
 
+@pytest.mark.slow
 def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path,
                                              himpc_run: tuple[Path, Result]) -> None:
     """The module's Hi-MPC run repeated from scratch in a fresh store with the same dataset
