@@ -372,3 +372,28 @@ def test_batched_variance_matches_the_per_point_function(fitted, posterior: str,
         x = _points(fitted, scale, n, 11)
         np.testing.assert_allclose(cas.var_batch(x.T).T, evaluate_casadi(cas.var, x),
                                    rtol=1e-10, atol=0)
+
+
+@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
+                                            ("laplace", 5)])
+def test_batched_variance_derivatives_match_casadi(fitted, posterior: str, rank) -> None:
+    """``var_batch.derivatives`` gives var, its x-gradient (CasADi AD of ``var``) and the
+    Gauss-Newton Hessian (``var_hessian_gn``) at every point, on and off the data."""
+    cas = fitted.to_casadi(posterior, rank=rank)
+    x_sym = casadi.MX.sym("x", fitted.n_inputs)
+    grad = casadi.Function("grad", [x_sym], [casadi.jacobian(cas.var(x_sym), x_sym)])
+    n_in = fitted.n_inputs
+    for scale, n in [(0.8, 10), (6.0, 7)]:
+        x = _points(fitted, scale, n, 13)
+        var, dvar, hess = cas.var_batch.derivatives(x.T)
+        assert var.shape == (fitted.n_networks, n) and dvar.shape == (fitted.n_networks, n, n_in)
+        np.testing.assert_allclose(var.T, evaluate_casadi(cas.var, x), rtol=1e-10, atol=0)
+        for s in range(n):
+            ref_grad = np.asarray(grad(x[s]))
+            np.testing.assert_allclose(dvar[:, s, :], ref_grad, rtol=1e-8,
+                                       atol=1e-10 * np.abs(ref_grad).max())
+            ref_h = np.asarray(cas.var_hessian_gn(x[s]))
+            for e in range(fitted.n_networks):
+                block = ref_h[:, e * n_in:(e + 1) * n_in]
+                np.testing.assert_allclose(hess[e, s], block, rtol=1e-8,
+                                           atol=1e-10 * np.abs(block).max())

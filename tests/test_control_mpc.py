@@ -239,10 +239,10 @@ def test_pinv_converges_to_static_target(robot, models) -> None:
     assert d.source == "pinv" and d.s == 1.0 and d.theta_cmd.shape == (5,)
 
 
-def test_himpc_with_trained_bnn(robot) -> None:
-    """Integration: tiny BNN groups trained for a few epochs drive Hi-MPC steps."""
-    from himpc_cli.bnn import BNNSpec, TrainConfig, train_bnn_group
-    from himpc_cli.control import ControlModels
+@pytest.fixture(scope="module")
+def trained_groups(robot):
+    """Tiny kinematic and dynamic BNN groups trained for a few epochs near THETA_NOM."""
+    from himpc_cli.bnn import BNNSpec, TrainConfig, fit_laplace, train_bnn_group
 
     rng = np.random.default_rng(0)
     theta = THETA_NOM + rng.normal(size=(200, 5)) * np.array([20, 1, 1, 2, 2])
@@ -253,7 +253,48 @@ def test_himpc_with_trained_bnn(robot) -> None:
     kin = train_bnn_group(theta, p_err, BNNSpec(5, (8,), 3, noise_var=1e-8), tc, seed=0)
     dyn = train_bnn_group(np.hstack([theta, theta_dot]), tau,
                           BNNSpec(10, (8, 4), 5, noise_var=1e-4), tc, seed=0)
-    models = ControlModels(robot, kin, dyn)
+    return fit_laplace(kin, theta, p_err), fit_laplace(dyn, np.hstack([theta, theta_dot]), tau)
+
+
+@pytest.mark.parametrize("posterior", ["meanfield", "laplace"])
+def test_secondary_numeric_variance_rows_equal_the_sx_rows(robot, trained_groups,
+                                                           posterior: str) -> None:
+    """With a trained BNN the Gauss-Newton solver takes the secondary's σ_P² rows from the
+    batched numeric form: they, their Jacobian, and the QP data built from them equal the
+    SX problem's (the one IPOPT solves), at a point off the primary's plan."""
+    from himpc_cli.control import ControlModels
+
+    kin, dyn = trained_groups
+    models = ControlModels(robot, kin, dyn, posterior=posterior)
+    mpc = SecondaryMPC(models, cfg())
+    pr = mpc.problem
+    assert pr.numeric is not None and pr.numeric.rows.size == 3 * N
+    rng = np.random.default_rng(1)
+    x = np.concatenate([0.05 * rng.standard_normal(N * 5), np.full(N * 5, 0.01)])
+    lin = mpc.linearisation_params(THETA_NOM, np.zeros(5))
+    p = mpc.parameters(THETA_NOM, np.tile(robot.approx.tip_positions(THETA_NOM[None])[0],
+                                          (N, 1)), lin)
+    full = ca.Function("full", [pr.x, pr.p], [pr.r, pr.jr])
+    r_sx, jr_sx = (np.asarray(a) for a in full(x, p))
+    rows, jac = pr.numeric.evaluate(x, p, True)
+    np.testing.assert_allclose(rows, r_sx.ravel()[pr.numeric.rows], rtol=1e-9,
+                               atol=1e-12 * np.abs(rows).max())
+    ref_jac = jr_sx[pr.numeric.rows]
+    np.testing.assert_allclose(jac, ref_jac, rtol=1e-7, atol=1e-9 * np.abs(ref_jac).max())
+    h, grad, _, _, f = mpc.solver._qp_data(x, p)
+    np.testing.assert_allclose(h, jr_sx.T @ jr_sx, rtol=1e-7, atol=1e-9 * np.abs(h).max())
+    ref_grad = jr_sx.T @ r_sx.ravel() + mpc.solver.linear
+    np.testing.assert_allclose(grad, ref_grad, rtol=1e-7, atol=1e-9 * np.abs(ref_grad).max())
+    ref_f = 0.5 * float(r_sx.ravel() @ r_sx.ravel()) + float(mpc.solver.linear @ x)
+    assert f == pytest.approx(ref_f, rel=1e-9)
+    assert mpc.solver._values(x, p)[0] == pytest.approx(ref_f, rel=1e-9)
+
+
+def test_himpc_with_trained_bnn(robot, trained_groups) -> None:
+    """Integration: tiny BNN groups trained for a few epochs drive Hi-MPC steps."""
+    from himpc_cli.control import ControlModels
+
+    models = ControlModels(robot, *trained_groups)
     ctl = HiMPC(models, HiMPCConfig(primary=cfg(), secondary=cfg()))
     prog = PathProgress(make_path("circle"))
     state = ControlState(THETA_NOM.copy(), np.zeros(5), THETA_NOM.copy())

@@ -155,6 +155,7 @@ class BatchedVariance:
         self._noise = np.asarray(trained.noise_var, float)
         self._scale = np.asarray(trained.y_std, float) ** 2
         self._maps: dict[int, object] = {}
+        self._jac_maps: dict[int, object] = {}
 
     def _gradients(self, n_points: int):
         if n_points not in self._maps:
@@ -169,6 +170,44 @@ class BatchedVariance:
             self._maps[n_points] = BufferedFunction(
                 casadi.Function("weight_gradients", [xs], grads))
         return self._maps[n_points]
+
+    def _gradient_jacobians(self, n_points: int):
+        """X (n_in, S) -> per network (G_e (P, S), ∂G_e/∂x (P, S·n_in), point-major)."""
+        if n_points not in self._jac_maps:
+            from himpc_cli.control.buffered import BufferedFunction  # generic CasADi helper
+
+            t = self._trained
+            x = casadi.SX.sym("x", t.n_inputs)
+            outs = []
+            for feat in self._features:
+                g = feat(_normalised(t, x))[1]
+                outs += [g, casadi.jacobian(g, x)]
+            point = casadi.Function("weight_gradient_jacobians", [x], outs, {"cse": True})
+            self._jac_maps[n_points] = BufferedFunction(point.map(n_points))
+        return self._jac_maps[n_points]
+
+    def derivatives(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At S points X (n_in, S) [physical]: (var (E, S), ∂var/∂x (E, S, n_in),
+        H (E, S, n_in, n_in)), H the Gauss-Newton part 2 s² Jᵀ Σ J of ∇²ₓ var with
+        J = ∂g/∂x (``CasadiBNN.var_hessian_gn``), all from one covariance-form product per
+        network of Z = [g_s, J_s]_s (P, S (1 + n_in))."""
+        x = np.asarray(x, float)
+        n_in, n_pts = x.shape
+        outs = self._gradient_jacobians(n_pts)(x)
+        width = 1 + n_in
+        var = np.empty((len(self._forms), n_pts))
+        dvar = np.empty((len(self._forms), n_pts, n_in))
+        hess = np.empty((len(self._forms), n_pts, n_in, n_in))
+        for e, q in enumerate(self._forms):
+            g, jac = outs[2 * e], outs[2 * e + 1].reshape(-1, n_pts, n_in)
+            z = np.concatenate([g.T[:, :, None], jac.transpose(1, 0, 2)], axis=2)  # (S, P, w)
+            z = z.transpose(1, 0, 2).reshape(g.shape[0], n_pts * width)
+            gram = q(z, z).reshape(n_pts, width, n_pts, width)
+            blocks = gram[np.arange(n_pts), :, np.arange(n_pts), :]  # (S, w, w)
+            var[e] = self._noise[e] + self._scale[e] * blocks[:, 0, 0]
+            dvar[e] = 2.0 * self._scale[e] * blocks[:, 0, 1:]
+            hess[e] = 2.0 * self._scale[e] * blocks[:, 1:, 1:]
+        return var, dvar, hess
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, float)

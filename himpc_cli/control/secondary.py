@@ -22,7 +22,7 @@ from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import MPCConfig, secondary_defaults
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
-from himpc_cli.control.sqp import LsqProblem, SQPResult
+from himpc_cli.control.sqp import LsqProblem, NumericRows, SQPResult
 
 TIP_UNIT = 1e-3
 """Row scale of the task equality [m] (rows in mm)."""
@@ -36,6 +36,7 @@ class SecondaryMPC(HorizonMPC):
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n
+        self._derivative_cache: tuple[bytes, tuple] | None = None
         self._stage_curvature = self._second_order()
         v = ca.SX.sym("v", N * n)
         rho_bar = ca.SX.sym("rho", N * n)
@@ -70,9 +71,49 @@ class SecondaryMPC(HorizonMPC):
         lbg = np.tile(np.concatenate([-np.ones(n), -np.ones(n), np.full(n, -inf),
                                       np.zeros(3)]), N)
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n), np.zeros(3)]), N)
+        numeric = None
+        if self._numeric_variance:
+            per_stage = r.numel() // N  # each stage's rows start with its 3 variance rows
+            rows = (per_stage * np.arange(N)[:, None] + np.arange(3)[None, :]).ravel()
+            numeric = NumericRows(rows, self._variance_rows)
         return LsqProblem(ca.vertcat(v, rho_bar), ca.vertcat(*p_parts), r, g,
                           lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n),
-                          self._curvature, self._restore)
+                          self._curvature, self._restore, numeric)
+
+    @property
+    def _numeric_variance(self) -> bool:
+        """Whether σ_P² and its derivatives come from the kinematic group's batched numeric
+        form (a trained BNN) rather than the SX graph (closed-form stand-in models)."""
+        kin = self.models.kin
+        return kin.var_batch is not None and kin.var_hessian_gn is not None
+
+    def _variance_derivatives(self, post: np.ndarray
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """σ_P² (3, N), ∂σ_P²/∂θ (3, N, n) and its Gauss-Newton Hessian (3, N, n, n) at the
+        planned postures θ_1..θ_N ``post`` (N, n); the last evaluation is kept, since the
+        QP data and the curvature of an iterate need the same one."""
+        key = post.tobytes()
+        if self._derivative_cache is None or self._derivative_cache[0] != key:
+            self._derivative_cache = (key, self.models.kin.var_batch.derivatives(post.T))
+        return self._derivative_cache[1]
+
+    def _variance_rows(self, x: np.ndarray, p: np.ndarray, jacobian: bool
+                       ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The variance rows √W_σP σ_P²(θ_{k+1}) of r, stage-major (3N,), and with
+        ``jacobian`` their ∂/∂x (3N, nx): θ_{k+1} depends on v_0..v_k by Δt diag(θ̇_M)."""
+        N, n = self.N, self.n
+        theta, _, _ = self._plan_from_x(p[:n], x)
+        root_w = np.sqrt(self.w_var)
+        if not jacobian:
+            return (root_w[:, None] * self.models.kin.var_batch(theta[1:].T)).T.ravel(), None
+        var, dvar, _ = self._variance_derivatives(theta[1:])
+        rows = (root_w[:, None] * var).T.ravel()
+        block = root_w[:, None, None] * dvar * (self.dt * self.vel_max)  # (3, N, n)
+        causal = np.tril(np.ones((N, N)))  # stage k <- controls j <= k
+        jac_v = block.transpose(1, 0, 2)[:, :, None, :] * causal[:, None, :, None]
+        jac = np.zeros((3 * N, x.size))
+        jac[:, :N * n] = jac_v.reshape(3 * N, N * n)
+        return rows, jac
 
     def _restore(self, x: np.ndarray, p: np.ndarray, iterations: int = 6
                  ) -> np.ndarray | None:
@@ -121,29 +162,17 @@ class SecondaryMPC(HorizonMPC):
         """
         th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
         task_hess, _ = ca.hessian(ca.dot(lam, self.models.tip_sx(th)), th)
-        hess_gn = self.models.kin.var_hessian_gn
-        if hess_gn is None:  # closed-form stand-in models: the exact Hessian
-            weight = ca.SX.sym("w", 3)
-            var = self.models.tip_var_sx(th)
-            hess, _ = ca.hessian(ca.dot(weight, var), th)
-            var_fn = ca.Function("variance_terms", [th, weight], [hess], {"cse": True})
-            block = task_hess + var_fn(th, ca.DM(self.w_var) * var)
-            return BufferedFunction(
-                ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
-        # the variance's Hessian by its Gauss-Newton part 2 s² JᵀΣJ (PSD; numeric MX: the
-        # exact one of the Laplace form is an SX graph of ~10^6 nodes, 14 ms per call)
         task_fn = ca.Function("task_curvature", [th, lam], [task_hess], {"cse": True})
-        thm, lamm = ca.MX.sym("theta", self.n), ca.MX.sym("lam", 3)
-        var = self.models.kin.var(thm)
-        h = hess_gn(thm)
-        n = self.n
-        block = task_fn(thm, lamm)
-        for a in range(3):
-            block = block + float(self.w_var[a]) * var[a] * h[:, a * n:(a + 1) * n]
-        fn = ca.Function("stage_curvature", [thm, lamm], [block])
-        if self.models.kin.var.is_a("SXFunction"):
-            fn = fn.expand()  # small scalar graphs (mean-field): SX evaluates them faster
-        return BufferedFunction(fn.map(self.N))
+        if self._numeric_variance:  # the variance's part is added by ``_curvature``
+            return BufferedFunction(task_fn.map(self.N))
+        # closed-form stand-in models: the variance's exact Hessian
+        weight = ca.SX.sym("w", 3)
+        var = self.models.tip_var_sx(th)
+        hess, _ = ca.hessian(ca.dot(weight, var), th)
+        var_fn = ca.Function("variance_terms", [th, weight], [hess], {"cse": True})
+        block = task_hess + var_fn(th, ca.DM(self.w_var) * var)
+        return BufferedFunction(
+            ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
 
     def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
         """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
@@ -153,6 +182,9 @@ class SecondaryMPC(HorizonMPC):
         lam_task = lam_g.reshape(N, 3 * n + 3)[:, 3 * n:] / TIP_UNIT
         blocks = self._stage_curvature(theta[1:].T, lam_task.T)[0].reshape(n, N, n)
         blocks = blocks.transpose(1, 0, 2)  # (N, n, n): C_k
+        if self._numeric_variance:  # + Σ_a W_a σ²_a ∇²σ²_a, ∇²σ² by its Gauss-Newton part
+            var, _, hess = self._variance_derivatives(theta[1:])
+            blocks = blocks + np.einsum("a,ak,akij->kij", self.w_var, var, hess)
         # positive part of each 5×5 block (batched eigh): the QP must stay convex, and a
         # uniform shift of the whole Hessian instead would over-damp every direction
         w, v = np.linalg.eigh(0.5 * (blocks + blocks.transpose(0, 2, 1)))

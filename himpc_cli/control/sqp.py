@@ -31,6 +31,19 @@ from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import SolverConfig
 
 
+@dataclass(frozen=True)
+class NumericRows:
+    """Rows of r that ``GaussNewtonSQP`` evaluates numerically instead of through its SX
+    Functions: e.g. a network's variance, whose dense covariance products are a few BLAS
+    calls in numpy but ~10^5 nodes as SX. They must equal those rows of ``LsqProblem.r``
+    (which the nlpsol solvers use)."""
+
+    rows: np.ndarray
+    """Indices of the rows in r (m,)."""
+    evaluate: Callable[[np.ndarray, np.ndarray, bool], tuple[np.ndarray, np.ndarray | None]]
+    """(x, p, jacobian) -> (the rows (m,), their ∂/∂x (m, nx) if ``jacobian`` else None)."""
+
+
 @dataclass
 class LsqProblem:
     """min ½‖r(x,p)‖² s.t. bounds; x (nx,1), p (np,1), r (nr,1), g (ng,1) SX; bounds numpy."""
@@ -60,6 +73,8 @@ class LsqProblem:
     constraints again, or None if none is found (e.g. Newton's projection onto a task
     equality). The trust-region globalisation tests the restored trial points (and
     restores the initial guess) instead of second-order corrections."""
+    numeric: NumericRows | None = None
+    """Optional rows of r evaluated numerically by ``GaussNewtonSQP`` (see ``NumericRows``)."""
 
     def __post_init__(self) -> None:
         for name in ("x", "p", "r", "g"):
@@ -147,6 +162,9 @@ class GaussNewtonSQP:
         x, p, r, g = problem.x, problem.p, problem.r, problem.g
         jr = ca.jacobian(r, x) if problem.jr is None else problem.jr
         jg = ca.jacobian(g, x) if problem.jg is None else problem.jg
+        if problem.numeric is not None:  # those rows come from problem.numeric instead
+            keep = np.setdiff1d(np.arange(r.numel()), problem.numeric.rows).tolist()
+            r, jr = r[keep], jr[keep, :]
         opts = {"cse": cfg.cse}
         self.eval_full = ca.Function("lsq_linearise", [x, p], [r, jr, g, jg],
                                      ["x", "p"], ["r", "Jr", "g", "Jg"], opts)
@@ -183,7 +201,23 @@ class GaussNewtonSQP:
     def _values(self, x: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
         """(f = ½‖r‖² + lᵀx, g) at x."""
         r, g = self.eval_values(x, p)
-        return 0.5 * float(r @ r) + float(self.linear @ x), g.copy()
+        f = 0.5 * float(r @ r) + float(self.linear @ x)
+        if self.problem.numeric is not None:
+            r_num, _ = self.problem.numeric.evaluate(x, p, False)
+            f += 0.5 * float(r_num @ r_num)
+        return f, g.copy()
+
+    def _qp_data(self, x: np.ndarray, p: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """(H = JᵣᵀJᵣ, ∇f, g, ∂g/∂x, f) at x, numeric rows included (own copies)."""
+        h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
+        f0 = float(f0[0])
+        if self.problem.numeric is not None:
+            r_num, j_num = self.problem.numeric.evaluate(x, p, True)
+            h += j_num.T @ j_num
+            grad += j_num.T @ r_num
+            f0 += 0.5 * float(r_num @ r_num)
+        return h, grad, g, jg, f0
 
     @staticmethod
     def _convexified(h: np.ndarray, damping: float) -> np.ndarray:
@@ -351,10 +385,9 @@ class GaussNewtonSQP:
         for count in range(1, n_iter + 1):
             it = count
             if data is None:
-                h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
+                h, grad, g, jg, f0 = self._qp_data(x, p)
                 if pr.curvature is not None:
                     h = self._convexified(h + pr.curvature(x, p, lam_g), damping)
-                f0 = float(f0[0])
                 data = (h, grad, g, jg, f0)
             h, grad, g, jg, f0 = data
             if not (np.isfinite(f0) and np.all(np.isfinite(g)) and np.all(np.isfinite(grad))):
