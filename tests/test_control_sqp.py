@@ -165,14 +165,12 @@ def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> Non
     real_qp, calls = solver.qp, []
 
     class FailsOnExactEqualities:
-        def __call__(self, **data):
+        def __call__(self, data, lam_x0=None, lam_a0=None, banded=False):
             calls.append(data)
-            self.banded = bool(np.any(data["uba"][:10] > data["lba"][:10]))
-            return real_qp(**data)
-
-        def stats(self):
-            return real_qp.stats() if self.banded else {"success": False,
-                                                        "return_status": "-1"}
+            out = real_qp(data, lam_x0, lam_a0, banded)
+            if np.any(data["uba"][:10] > data["lba"][:10]):
+                return out
+            return (*out[:3], False, "daqp -1")
 
     solver.qp = FailsOnExactEqualities()
     d, _, _, ok, status = solver._qp_step(x, h, grad, g, jg, problem.lbx, problem.ubx,

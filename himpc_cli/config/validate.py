@@ -333,8 +333,8 @@ def check_bnn(bnn: Any) -> None:
 
 KNOWN_SOLVERS = ("gn_sqp", "sqpmethod", "ipopt")
 """Values of ``solver.method`` the MPCs implement."""
-KNOWN_QP_SOLVERS = ("daqp", "qrqp", "osqp", "proxqp")
-"""CasADi conic plugins accepted for the QPs of ``gn_sqp``."""
+KNOWN_QP_SOLVERS = ("daqp", "casadi_daqp", "qrqp", "osqp", "proxqp")
+"""QP solvers accepted for ``gn_sqp``: the daqp package, or a CasADi conic plugin."""
 
 
 def _weight(field: str, values: Any, allowed: tuple[int, ...], what: str) -> None:

@@ -77,8 +77,9 @@ class SolverConfig:
     """``gn_sqp`` (this project's Gauss-Newton SQP), or a CasADi ``nlpsol`` plugin on the
     same SX problem: ``sqpmethod`` (exact Hessian, qrqp) or ``ipopt``."""
     qp_solver: str = "daqp"
-    """CasADi conic plugin for the QPs of ``gn_sqp``: ``daqp`` (dense dual active set),
-    ``qrqp`` or ``osqp``."""
+    """QP solver of ``gn_sqp``: ``daqp`` (dense dual active set, the ``daqp`` package,
+    warm-started with the previous multipliers), or a CasADi conic plugin: ``casadi_daqp``
+    (CasADi's daqp build), ``qrqp``, ``osqp`` or ``proxqp``."""
     max_iterations: int = 20
     """Most SQP iterations per control step [-] (1 = real-time iteration; the secondary
     converges in 4-6 on the circle, the hard steps from home need up to ~20)."""

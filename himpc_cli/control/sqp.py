@@ -183,18 +183,7 @@ class GaussNewtonSQP:
             "gn_qp_data", [xm, pm], [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm) + lin, gm, jgm,
                                      0.5 * ca.dot(rm, rm) + ca.dot(lin, xm)],
             ["x", "p"], ["H", "grad", "g", "Jg", "f"]))
-        h_sp, a_sp = ca.Sparsity.dense(nx, nx), ca.Sparsity.dense(ng, nx)
-        qp_opts: dict = {"error_on_fail": False}
-        if cfg.qp_solver == "qrqp":
-            qp_opts["print_iter"] = False
-            qp_opts["print_header"] = False
-        elif cfg.qp_solver == "osqp":
-            qp_opts["osqp"] = {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8,
-                               "polish": True, "max_iter": 20000}
-            qp_opts["warm_start_primal"] = True
-            qp_opts["warm_start_dual"] = True
-        self.qp = BufferedFunction(ca.conic("gn_qp", cfg.qp_solver, {"h": h_sp, "a": a_sp},
-                                            qp_opts))
+        self.qp = make_qp_solver(cfg.qp_solver, nx, ng, problem.lbg == problem.ubg)
         self._equality_rows = (problem.lbg == problem.ubg).astype(float)
         """1 for each equality row of g, else 0 (ng,)."""
 
@@ -302,28 +291,23 @@ class GaussNewtonSQP:
         data = {"h": h * dsc[:, None] * dsc[None, :], "g": grad * dsc,
                 "a": a_scaled / rows[:, None], "lba": lba / rows, "uba": uba / rows,
                 "lbx": lo / dsc, "ubx": hi / dsc}
-        y, _, lam_a, lam_y = (a.copy() for a in self.qp(
-            **data, lam_x0=lam_x * dsc, lam_a0=lam_g * rows))
-        stats = self.qp.stats()
-        if not stats.get("success", False) and (np.any(lam_x) or np.any(lam_g)):
+        y, lam_a, lam_y, success, status = self.qp(data, lam_x * dsc, lam_g * rows)
+        if not success and (np.any(lam_x) or np.any(lam_g)):
             # a warm-started active set can cycle (daqp -2) where a cold start does not
-            y, _, lam_a, lam_y = (a.copy() for a in self.qp(**data))
-            stats = self.qp.stats()
-        if not stats.get("success", False) and np.any(self._equality_rows):
+            y, lam_a, lam_y, success, status = self.qp(data)
+        if not success and np.any(self._equality_rows):
             # daqp declares some feasible QPs with exact equality rows infeasible (-1;
             # measured on the secondary from the primary's plan, where d = 0 is feasible
             # and the task Jacobian has full rank): the equalities relaxed to a band of a
             # tenth of the constraint tolerance are solved, and the step still meets
             # them to the tolerance (the check below)
             band = 0.1 * self.cfg.constraint_tolerance * self._equality_rows / rows
-            y, _, lam_a, lam_y = (a.copy() for a in self.qp(
-                **{**data, "lba": data["lba"] - band, "uba": data["uba"] + band}))
-            stats = self.qp.stats()
+            y, lam_a, lam_y, success, status = self.qp(
+                {**data, "lba": data["lba"] - band, "uba": data["uba"] + band}, banded=True)
         d = y * dsc
         lam_x_qp = lam_y / dsc
         lam_g_qp = lam_a / rows
-        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(d)))
-        status = str(stats.get("return_status", "failed"))
+        ok = success and bool(np.all(np.isfinite(d)))
         if ok:
             lin = jg @ d
             slip = max(float(np.max(lba - lin, initial=0.0)), float(np.max(lin - uba, initial=0.0)),
@@ -508,6 +492,86 @@ class GaussNewtonSQP:
         if np.isfinite(ratio_soc) and ratio_soc >= 0.1:
             return x_soc, float(ratio_soc)
         return None, float(ratio) if np.isfinite(ratio) else float("-inf")
+
+
+QPData = dict[str, np.ndarray]
+"""A dense QP min ½ yᵀHy + gᵀy s.t. lba ≤ A y ≤ uba, lbx ≤ y ≤ ubx: keys h, g, a, lba, uba,
+lbx, ubx."""
+
+
+class DaqpQP:
+    """DAQP (dual active set, dense) through its own Python package: about half the time
+    of CasADi's bundled daqp plugin on these QPs (1.0 vs 3.2 ms for the secondary's, both
+    measured in-process), and it takes the previous step's multipliers as a warm start
+    of the active set (``dual_start``). Equality rows are passed as such (sense 5)."""
+
+    _INF = 1e30
+    _EQUALITY = 5
+
+    def __init__(self, nx: int, ng: int, equality_rows: np.ndarray) -> None:
+        import daqp  # noqa: PLC0415 - the QP backend is chosen by config
+
+        self._solve = daqp.solve
+        self.nx = nx
+        self._sense = np.zeros(nx + ng, dtype=np.intc)
+        self._sense[nx:][np.asarray(equality_rows, bool)] = self._EQUALITY
+
+    def __call__(self, data: QPData, lam_x0: np.ndarray | None = None,
+                 lam_a0: np.ndarray | None = None, banded: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """(y, λ_a, λ_y, success, status) of ``data``; ``banded``: its equality rows were
+        relaxed to a band and are passed as inequalities."""
+        upper = np.minimum(np.concatenate([data["ubx"], data["uba"]]), self._INF)
+        lower = np.maximum(np.concatenate([data["lbx"], data["lba"]]), -self._INF)
+        sense = np.zeros_like(self._sense) if banded else self._sense
+        start = None
+        if lam_x0 is not None and lam_a0 is not None and (np.any(lam_x0) or np.any(lam_a0)):
+            start = np.concatenate([lam_x0, lam_a0])
+        y, _, flag, info = self._solve(np.ascontiguousarray(data["h"]),
+                                       np.ascontiguousarray(data["g"]),
+                                       np.ascontiguousarray(data["a"]), upper, lower,
+                                       sense.copy(), dual_start=start)
+        lam = np.asarray(info["lam"], float)
+        return (np.asarray(y, float), lam[self.nx:], lam[:self.nx], flag == 1,
+                f"daqp {flag}")
+
+
+class ConicQP:
+    """A CasADi ``conic`` plugin (qrqp, osqp, proxqp, or CasADi's own ``daqp`` build as
+    ``casadi_daqp``) on the dense QP, through the zero-copy buffer."""
+
+    def __init__(self, plugin: str, nx: int, ng: int) -> None:
+        opts: dict = {"error_on_fail": False}
+        if plugin == "qrqp":
+            opts["print_iter"] = False
+            opts["print_header"] = False
+        elif plugin == "osqp":
+            opts["osqp"] = {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8,
+                            "polish": True, "max_iter": 20000}
+            opts["warm_start_primal"] = True
+            opts["warm_start_dual"] = True
+        name = "daqp" if plugin == "casadi_daqp" else plugin
+        sparsity = {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(ng, nx)}
+        self._qp = BufferedFunction(ca.conic("gn_qp", name, sparsity, opts))
+
+    def __call__(self, data: QPData, lam_x0: np.ndarray | None = None,
+                 lam_a0: np.ndarray | None = None, banded: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """(y, λ_a, λ_y, success, status) of ``data`` (``banded`` is implied by the data)."""
+        del banded
+        warm = {} if lam_x0 is None else {"lam_x0": lam_x0, "lam_a0": lam_a0}
+        y, _, lam_a, lam_y = (a.copy() for a in self._qp(**data, **warm))
+        stats = self._qp.stats()
+        return (y, lam_a, lam_y, bool(stats.get("success", False)),
+                str(stats.get("return_status", "failed")))
+
+
+def make_qp_solver(name: str, nx: int, ng: int, equality_rows: np.ndarray
+                   ) -> DaqpQP | ConicQP:
+    """The QP solver ``name`` (``SolverConfig.qp_solver``) for nx variables, ng rows."""
+    if name == "daqp":
+        return DaqpQP(nx, ng, equality_rows)
+    return ConicQP(name, nx, ng)
 
 
 class NlpsolSolver:
