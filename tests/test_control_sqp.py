@@ -180,3 +180,14 @@ def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> Non
     rows = calls[1]["uba"][:10] - calls[1]["lba"][:10]
     assert np.all(rows > 0) and np.all(calls[0]["uba"][:10] == calls[0]["lba"][:10])
     assert np.max(np.abs((jg @ d)[:10])) <= 0.1 * cfg.constraint_tolerance + 1e-12
+
+
+def test_trust_region_stops_when_the_only_feasible_step_is_rejected() -> None:
+    """From a start whose linearised constraints have no step inside the trust region, the
+    step of the whole box is tried; when even that one is rejected, the solve ends at once
+    (the same QP would repeat as the region shrinks) with a status saying so."""
+    problem = _curved_problem()
+    cfg = SolverConfig(max_iterations=50, globalisation="trust_region", trust_radius=0.05)
+    res = GaussNewtonSQP(problem, cfg).solve(np.array([0.3, 0.0]), np.array([0.3, 0.0]))
+    assert res.status.startswith("line_search_failed: infeasible start"), res.status
+    assert res.iterations == 1

@@ -379,11 +379,13 @@ class GaussNewtonSQP:
                 break
             d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
                 x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius)
+            unboxed = False
             if not ok and np.isfinite(radius):
                 # the boxed linearised constraints can be infeasible off the feasible set:
                 # the step of the whole box restores feasibility first
                 d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
                     x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
+                unboxed = ok
             if not ok:
                 status = f"failed: QP {qp_status}"
                 break
@@ -407,12 +409,16 @@ class GaussNewtonSQP:
                 d_box, lam_g_box, lam_x_box, ok_box, _ = self._qp_step(
                     x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
                 if ok_box:
-                    decrease = -float(grad @ d_box) - 0.5 * float(d_box @ (h @ d_box))
-                    kkt = max(0.0, decrease) / max(1.0, f0)
-                    d, lam_g_qp, lam_x_qp = d_box, lam_g_box, lam_x_box
-                    step = float(np.max(np.abs(d), initial=0.0))
-                    binding = False
-                    entry.update(kkt=kkt, step=step)
+                    decrease_box = -float(grad @ d_box) - 0.5 * float(d_box @ (h @ d_box))
+                    kkt = max(0.0, decrease_box) / max(1.0, f0)
+                    entry.update(kkt=kkt)
+                    if kkt <= cfg.kkt_tolerance:
+                        d, lam_g_qp, lam_x_qp = d_box, lam_g_box, lam_x_box
+                        step = float(np.max(np.abs(d), initial=0.0))
+                        binding = False
+                        entry.update(step=step)
+                    # else: not stationary, and the boxed step is tried (the whole box's
+                    # step would be rejected again and again as the region shrinks)
             if viol <= cfg.constraint_tolerance and (step <= cfg.step_tolerance or (
                     kkt <= cfg.kkt_tolerance and not binding)):
                 lam_x, lam_g, cost = lam_x_qp, lam_g_qp, f0
@@ -431,8 +437,13 @@ class GaussNewtonSQP:
                                                            mu, lbx, ubx)
                 entry["ratio"] = ratio
                 if accepted is None:
-                    radius = 0.25 * step
                     entry["alpha"] = 0.0
+                    if unboxed:
+                        # the only step that meets the linearised constraints is rejected,
+                        # and a smaller region has none: the same QP would repeat
+                        status = "line_search_failed: infeasible start, restoring step rejected"
+                        break
+                    radius = 0.25 * min(step, radius)
                     if radius < cfg.trust_radius_min:
                         status = "line_search_failed: trust region collapsed"
                         break
