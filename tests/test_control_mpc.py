@@ -304,3 +304,22 @@ def test_himpc_with_trained_bnn(robot, trained_groups) -> None:
         assert np.all(np.isfinite(d.theta_cmd)) and np.isfinite(d.torque_std).all()
         state = ControlState(d.theta_cmd, d.theta_dot_cmd, d.theta_cmd)
         prog.advance(d.s, 0.2)
+
+
+def test_linearise_along_reuses_a_recent_linearisation(robot, trained_groups) -> None:
+    """The primary and the secondary linearise along the same shifted plan: the second
+    call returns the first one's values (equal to a fresh map evaluation), as copies."""
+    from himpc_cli.control import ControlModels
+
+    models = ControlModels(robot, *trained_groups, posterior="meanfield")
+    rng = np.random.default_rng(2)
+    x = np.vstack([THETA_NOM[:, None] + rng.normal(size=(5, N)),
+                   rng.normal(size=(5, N))])
+    first = models.linearise_along(x)
+    first[0][:] = np.nan  # a caller's edit must not reach the kept result
+    again = models.linearise_along(x.copy())
+    fresh = [np.asarray(a) for a in models.linearisation_map(N)(x)]
+    for a, b in zip(again, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+    other = models.linearise_along(x + 0.1)
+    assert not np.array_equal(other[0], again[0])

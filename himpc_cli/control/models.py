@@ -163,6 +163,18 @@ class ControlModels:
                 cache[n_stages] = along
         return cache[n_stages]
 
+    def linearise_along(self, x: np.ndarray) -> list[np.ndarray]:
+        """``linearisation_map(S)(x)`` for the S points x (2n, S), own copies; the last
+        two results are kept, since in one Hi-MPC step the primary and the secondary
+        usually linearise along the same shifted plan."""
+        key = (x.shape, x.tobytes())
+        cache = self.__dict__.setdefault("_recent_linearisations", {})
+        if key not in cache:
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[key] = [np.array(a, float) for a in self.linearisation_map(x.shape[1])(x)]
+        return [a.copy() for a in cache[key]]
+
     def velocity_envelope(self, k: float) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) [rad/s] (n,) each: the dynamic BNN's training velocities mean ± k std,
         None if the group does not carry its input statistics or k <= 0."""

@@ -267,7 +267,7 @@ class HorizonMPC:
         if not self.linearised:
             return np.zeros(0)
         x = np.hstack([theta, theta_dot]).T  # (2n, N)
-        t0, dtau, s0, dstd = self.models.linearisation_map(self.N)(x)
+        t0, dtau, s0, dstd = self.models.linearise_along(x)
         n, parts = self.n, []
         for k in range(self.N):
             parts += [x[:, k], t0[:, k], dtau[:, 2 * n * k:2 * n * (k + 1)].ravel("F"),
