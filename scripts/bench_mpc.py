@@ -10,7 +10,9 @@
    baseline of the ratios).
 3. Prints median, p95 and max per step, the ratios, the secondary's solver statuses, its
    task-equality violation and the largest plan difference to IPOPT's solution.
-4. With ``--posteriors laplace,meanfield``: the same replay for each posterior of the
+4. With ``--qp-solvers casadi_daqp`` (or qrqp, ...): the same Hi-MPC replay with the QPs
+   of both MPCs by that solver, its median and the ratio to the configured one.
+5. With ``--posteriors laplace,meanfield``: the same replay for each posterior of the
    kinematic group, medians and the
    ratio to the first. The default is the track stage's ``posterior``; the dynamic
    group's is the track stage's ``dynamic_posterior`` unless ``--dynamic-posterior``.
@@ -123,6 +125,9 @@ def main() -> None:
                     help="posterior of the dynamic group (σ_τ), default the track stage's")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--skip-ipopt", action="store_true")
+    ap.add_argument("--qp-solvers", default="",
+                    help="comma-separated other QP solvers of gn_sqp to replay beside the "
+                         "configured one (e.g. casadi_daqp: CasADi's daqp plugin)")
     args = ap.parse_args()
     model: LearnedModel = load_model(ArtifactStore(args.root), args.model)
     lineage = lineage_of(model)
@@ -151,6 +156,15 @@ def main() -> None:
               f"{gap:.3g} rad")
         print(f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
               f"{hm / sm:.2f}x")
+    for name in [q for q in args.qp_solvers.split(",") if q]:
+        other_cfg = copy.deepcopy(cfg)
+        for mpc in (other_cfg.primary, other_cfg.secondary):
+            mpc.solver.qp_solver = name
+        res = replay(models, other_cfg, recorded)
+        om = stats(f"  Hi-MPC step (QPs by {name})", res["step"])
+        gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(res["plans"])))
+        print(f"  ratio {name}/{cfg.primary.solver.qp_solver}: {om / hm:.2f}x; secondary "
+              f"statuses {dict(res['status'])}; largest command difference {gap:.3g} rad")
     for post in posteriors[1:]:
         start = time.perf_counter()
         other = control_models(model, lineage.robot, post, dynamic)

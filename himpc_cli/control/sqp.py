@@ -8,11 +8,13 @@ with r, g SX expressions of the decision vector x and the parameter vector p (re
 and current state), constant bounds. The same symbolic problem feeds
 
 * ``GaussNewtonSQP`` (default): per iteration ONE call of the SX Function
-  (x, p) -> (r, ∂r/∂x, g, ∂g/∂x), the Gauss-Newton Hessian H = JᵣᵀJᵣ (no second derivatives
-  of the networks, always positive semidefinite and here definite since every variable has
-  its own quadratic cost term), one convex QP for the step through a CasADi ``conic``
-  (daqp/qrqp/osqp), an optional backtracking on the ℓ1 merit ½‖r‖² + μ ‖viol‖₁, and early
-  exit on a small step. With ``max_iterations = 1`` it is a real-time iteration;
+  (x, p) -> (r, ∂r/∂x, g, ∂g/∂x) (plus any ``NumericRows`` of r, evaluated in numpy), the
+  Gauss-Newton Hessian H = JᵣᵀJᵣ (no second derivatives of the networks, always positive
+  semidefinite and here definite since every variable has its own quadratic cost term)
+  plus an optional ``curvature``, one convex QP for the step (the ``daqp`` package, or a
+  CasADi ``conic`` plugin), a line search or trust region on the ℓ1 merit
+  ½‖r‖² + μ ‖viol‖₁, and early exit on a small step. With ``max_iterations = 1`` it is a
+  real-time iteration;
 * ``NlpsolSolver``: CasADi ``nlpsol`` (``sqpmethod`` with its exact Hessian, ``ipopt``...).
 
 Both accept a primal and dual warm start and return an ``SQPResult``.
