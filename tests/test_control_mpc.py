@@ -24,6 +24,7 @@ from himpc_cli.control import (
     make_path,
 )
 from himpc_cli.control.models import analytic_models
+from himpc_cli.control.primary import RHO_UNIT
 from himpc_cli.control.sqp import SQPResult
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
@@ -323,3 +324,39 @@ def test_linearise_along_reuses_a_recent_linearisation(robot, trained_groups) ->
         np.testing.assert_array_equal(a, b)
     other = models.linearise_along(x + 0.1)
     assert not np.array_equal(other[0], again[0])
+
+
+def test_secondary_keeps_the_primarys_slacks(robot) -> None:
+    """Where the primary had to soften a torque bound (ρ > 0), the secondary plans its
+    self-motions with exactly those slacks: it may not soften a bound further, nor trade
+    slack for variance."""
+    from himpc_cli.control import MPCWeights
+
+    c, sigma, tau_max = 0.5, 0.1, 1.0
+    bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
+    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds,
+                             tip_var_center=THETA_NOM, tip_var_gain=50.0)
+    weights = MPCWeights(slack_linear=[0.0])  # the soft bound gives way (see above)
+    solver = SolverConfig(max_iterations=30, apply_unconverged=True)
+    prim = PrimaryMPC(models, cfg(dynamic_model="full", weights=weights, solver=solver))
+    sec = SecondaryMPC(models, cfg(dynamic_model="full", weights=weights,
+                                   solver=SolverConfig(max_iterations=30)))
+    pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))
+    p_sol = prim.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    assert p_sol.success and np.max(p_sol.rho) > 1e-3
+    boxes = []
+    solve = sec.solver.solve
+
+    def recording(*args, **kwargs):
+        boxes.append((kwargs["lbx"].copy(), kwargs["ubx"].copy()))
+        return solve(*args, **kwargs)
+
+    sec.solver.solve = recording
+    s_sol = sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin)
+    assert s_sol.status == "converged", s_sol.status
+    unit = RHO_UNIT * tau_max
+    held = p_sol.rho.ravel() / unit
+    for lbx, ubx in boxes:  # every start's slack box is the primary's slack
+        np.testing.assert_allclose(lbx[N * 5:], held, atol=2e-9)
+        np.testing.assert_allclose(ubx[N * 5:], held, atol=2e-9)
+    np.testing.assert_allclose(s_sol.rho, p_sol.rho, atol=2e-9 * unit)

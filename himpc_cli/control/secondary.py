@@ -212,17 +212,21 @@ class SecondaryMPC(HorizonMPC):
         does not converge, from the primary's plan (``lin``: the primary's linearisation).
         The dynamics are linearised along the starting plan and, if the full BNN's
         torques along the solution break the tightened bounds, re-linearised along it
-        (``linearisation_passes``). The slacks are capped at the primary's."""
+        (``linearisation_passes``). The slacks are held at the primary's."""
         N, n = self.N, self.n
         theta0 = np.asarray(theta0, float)
         x_primary = np.concatenate([(primary.theta_dot / self.vel_max).ravel(),
                                     (primary.rho / (RHO_UNIT * self.tau_max)).ravel()])
-        # the secondary may not soften a torque bound more than the primary had to (its
-        # plan stays feasible): otherwise a steep variance cost buys self-motions with
-        # slack, i.e. with torques beyond the bounds
-        rho_cap = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N)) + 1e-9
+        # the secondary keeps the primary's slacks: it may not soften a torque bound more
+        # than the primary had to (its plan stays feasible), else a steep variance cost
+        # buys self-motions with slack, i.e. with torques beyond the bounds; and where
+        # the primary needed slack, trading slack against self-motion left the trust
+        # region stalling at KKT ~1e-6 (measured on the acceptance test's rough model
+        # with the Laplace σ_τ: fallback steps 8 -> 3 of 60 with the slacks held)
+        rho_held = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N))
         lbx, ubx = self.velocity_box(theta_dot0)
-        ubx[N * n:] = rho_cap
+        lbx[N * n:] = np.maximum(rho_held - 1e-9, 0.0)
+        ubx[N * n:] = rho_held + 1e-9
         starts = []
         if self._warm is not None:
             starts.append((shift_blocks(self._warm.x, [(N, n), (N, n)]),
