@@ -180,10 +180,11 @@ class TrackStageConfig:
     default. The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories
     (measured, default reproduce: 10 mm circle mean ‖σ_τ‖ MPC 1 / Hi-MPC 2.71 / 0.64 N·m,
     mean-field 0.121 / 0.077; square Hi-MPC 1.65 / 1.38 / 1.86 mm against 1.85 / 2.21 /
-    1.86, no bound exceeded with either, step 62 vs 57 ms median), but its tightened
-    bounds leave more secondary QPs infeasible: 11 fallback steps on the square against 6,
-    and 7 of 61 steps on the small model of the closed-loop acceptance test (its budget is
-    10 %). Enters the run id only when set."""
+    1.86 and 0 fallback steps against 4, no bound exceeded with either). Not the
+    default yet: the Hi-MPC step costs 33.6 against 26.4 ms median (bench_mpc, separate
+    runs), and on rough models its tightened bounds make the primary lean on slack
+    (4-15 N·m on the small model of the closed-loop acceptance test, which then falls
+    back on 3 of 61 steps against 0; budget 10 %). Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
