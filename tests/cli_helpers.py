@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import atexit
+import shutil
+import tempfile
+from pathlib import Path
+
 from typer.testing import CliRunner, Result
 
 from himpc_cli.cli import app
@@ -31,11 +36,23 @@ def assert_user_error(result: Result, *parts: str) -> str:
     return lines[0]
 
 
+_SMOKE_CACHE: list[Path] = []
+"""The smoke store built once per test session (its folder), copied for each user."""
+
+
 def smoke_store(path: object) -> None:
     """A store at ``path`` with one smoke dataset and one smoke model, the default robot
     (alternating link-length errors; a smoke-size BNN cannot learn the all-positive set's
-    13 mm azimuth-dependent error well enough to finish a short circle)."""
-    for args in (["collect", "collection=smoke"],
-                 ["train-bnn", "bnn=smoke"]):
-        result = himpc(*args, f"paths.root={path}")
-        assert result.exit_code == 0, result.stdout + result.stderr
+    13 mm azimuth-dependent error well enough to finish a short circle). Built through
+    the CLI once per session and copied (deterministic: every build has the same ids;
+    the dataset manifest keeps the first build's ``paths.root``)."""
+    if not _SMOKE_CACHE:
+        folder = tempfile.mkdtemp(prefix="himpc-smoke-")
+        atexit.register(shutil.rmtree, folder, True)
+        built = Path(folder) / "store"
+        for args in (["collect", "collection=smoke"],
+                     ["train-bnn", "bnn=smoke"]):
+            result = himpc(*args, f"paths.root={built}")
+            assert result.exit_code == 0, result.stdout + result.stderr
+        _SMOKE_CACHE.append(built)
+    shutil.copytree(_SMOKE_CACHE[0], Path(str(path)), dirs_exist_ok=True)

@@ -11,6 +11,7 @@ import stat
 from pathlib import Path
 
 import pytest
+from cli_helpers import smoke_store
 from typer.testing import CliRunner, Result
 
 from himpc_cli.cli import app
@@ -44,10 +45,8 @@ def one_line_error(result: Result, *parts: str) -> str:
 def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(store root, sweep folder) of a 3-job track sweep on a 4 s circle."""
     root = tmp_path_factory.mktemp("compare") / "store"
-    for args in (["collect", "collection=smoke"],
-                 ["train-bnn", "bnn=smoke"],
-                 ["evaluate-model"]):
-        ok(himpc(*args, f"paths.root={root}"))
+    smoke_store(root)
+    ok(himpc("evaluate-model", f"paths.root={root}"))
     result = himpc("track", "-m", "controller=primary,himpc,pinv", "path=circle",
                    "path.duration=4", f"paths.root={root}")
     assert result.exit_code == 0, result.stdout + result.stderr
@@ -155,7 +154,8 @@ def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Pat
                          f"paths.root={root}"), bad.name)
 
 
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+@pytest.mark.parametrize("launcher", ["joblib",
+                                      pytest.param("submitit_local", marks=pytest.mark.slow)])
 def test_parallel_launchers_and_compare(sweep: tuple[Path, Path], launcher: str) -> None:
     root, _ = sweep
     before = set((root / "sweeps").iterdir())
