@@ -157,7 +157,9 @@ class SecondaryMPC(HorizonMPC):
         Variance: the residual σ_P² never comes near zero (it is at least β⁻¹), so
         JᵣᵀJᵣ = W ∇σ²∇σ²ᵀ alone models ½ W (σ²)² as if σ² could be driven linearly to zero
         and the QP step runs off along the self-motions; the exact Hessian adds
-        W σ² ∇²σ², here with ∇²σ² by its Gauss-Newton part (``CasadiBNN.var_hessian_gn``).
+        W σ² ∇²σ², here with ∇²σ² by its Gauss-Newton part 2 s² JᵀΣJ (the quantity of
+        ``CasadiBNN.var_hessian_gn``, computed by ``BatchedVariance.derivatives`` and added
+        in ``_curvature`` for a trained BNN; this Function then holds the task part only).
         The sum can be indefinite: ``_curvature`` keeps its positive part.
         """
         th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
