@@ -397,3 +397,22 @@ def test_batched_variance_derivatives_match_casadi(fitted, posterior: str, rank)
                 block = ref_h[:, e * n_in:(e + 1) * n_in]
                 np.testing.assert_allclose(hess[e, s], block, rtol=1e-8,
                                            atol=1e-10 * np.abs(block).max())
+
+
+@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 5)])
+def test_batched_mean_and_jacobian_match_casadi(fitted, posterior: str, rank) -> None:
+    """``var_batch.mean_jacobian_var`` (the shared network definition on numpy) gives the
+    mean, its x-Jacobian (CasADi AD of ``mean``) and var, on and off the data."""
+    cas = fitted.to_casadi(posterior, rank=rank)
+    x_sym = casadi.SX.sym("x", fitted.n_inputs)
+    jac = casadi.Function("mean_dx", [x_sym], [casadi.jacobian(cas.mean(x_sym), x_sym)])
+    for scale, n in [(0.8, 10), (6.0, 7)]:
+        x = _points(fitted, scale, n, 17)
+        mean, dmean, var = cas.var_batch.mean_jacobian_var(x.T)
+        np.testing.assert_allclose(mean.T, evaluate_casadi(cas.mean, x), rtol=1e-12,
+                                   atol=1e-14)
+        np.testing.assert_allclose(var.T, evaluate_casadi(cas.var, x), rtol=1e-10, atol=0)
+        for s in range(n):
+            ref = np.asarray(jac(x[s]))
+            np.testing.assert_allclose(dmean[:, s, :], ref, rtol=1e-10,
+                                       atol=1e-12 * np.abs(ref).max())

@@ -326,6 +326,30 @@ def test_linearise_along_reuses_a_recent_linearisation(robot, trained_groups) ->
     assert not np.array_equal(other[0], again[0])
 
 
+@pytest.mark.parametrize("posterior", ["meanfield", "laplace"])
+def test_numeric_horizon_maps_equal_the_sx_functions(robot, trained_groups, posterior) -> None:
+    """The numpy linearisation and plan evaluation along a horizon equal the SX
+    Functions they stand for (``torque_linearisation_along``, ``stage_eval``)."""
+    from himpc_cli.control import ControlModels
+
+    if posterior == "laplace" and trained_groups[0].laplace is None:
+        pytest.skip("the cached groups carry no Laplace fit")
+    models = ControlModels(robot, *trained_groups, posterior=posterior)
+    rng = np.random.default_rng(5)
+    theta = THETA_NOM + 0.5 * rng.normal(size=(N + 1, 5))
+    theta_dot = rng.normal(size=(N, 5))
+    x = np.vstack([theta[:-1].T, theta_dot.T])
+    along = models.linearisation_map(N)(x)
+    ref = [np.asarray(a) for a in models.torque_linearisation_along.map(N)(x)]
+    for a, b in zip(along, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    got = models.evaluate_plan(theta, theta_dot)
+    want = [np.asarray(a).T for a in models.stage_eval.map(N)(theta[:-1].T, theta_dot.T,
+                                                              theta[1:].T)]
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+
+
 def test_secondary_keeps_the_primarys_slacks(robot) -> None:
     """Where the primary had to soften a torque bound (ρ > 0), the secondary plans its
     self-motions with exactly those slacks: it may not soften a bound further, nor trade

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import casadi
 import numpy as np
 
-from .functional import CASADI_OPS, mlp_output_and_gradient
+from .functional import CASADI_OPS, NUMPY_OPS, mlp_output_and_gradient, mlp_output_gradients
 
 if TYPE_CHECKING:
     from .model import TrainedBNN
@@ -140,12 +140,14 @@ def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
 
 
 class BatchedVariance:
-    """var at S points at once, numeric: X (n_in, S) [physical] -> (E, S) [physical², incl.
-    noise]. The weight gradients G_e (P, S) of the S points come from one buffered CasADi
-    evaluation of the networks' feature Functions, the epistemic part is the diagonal of
-    the covariance form q(G_e, G_e) (``covariance_form`` in numpy, BLAS products): for a
-    horizon of 10 dynamic Laplace evaluations 25 ms as an SX map, 6 ms as MX matrix
-    products, about 1 ms here (measured)."""
+    """The group at S points at once, numeric: X (n_in, S) [physical] -> var (E, S)
+    [physical², incl. noise], and the mean with its x-Jacobian. The outputs and weight
+    gradients G_e (P, S) come from the shared network definition on numpy
+    (``functional.NUMPY_OPS``, all networks and points in one batched sweep), the
+    epistemic part is the diagonal of the covariance form q(G_e, G_e) (``covariance_form``
+    in numpy, BLAS products): a horizon of 10 dynamic Laplace evaluations costs 25 ms as an
+    SX map, 6 ms as MX matrix products, about 1 ms with the gradients from a CasADi map and
+    about 0.2 ms here (measured)."""
 
     def __init__(self, trained: TrainedBNN, posterior: str, rank: int | None) -> None:
         self._trained = trained
@@ -154,22 +156,32 @@ class BatchedVariance:
                        for e in range(trained.n_networks)]
         self._noise = np.asarray(trained.noise_var, float)
         self._scale = np.asarray(trained.y_std, float) ** 2
-        self._maps: dict[int, object] = {}
+        self._layers = [(np.asarray(w, float), np.asarray(b, float)[:, None, :])
+                        for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
+        self._x_mean = np.asarray(trained.x_mean, float)[:, None]
+        self._x_std = np.asarray(trained.x_std, float)[:, None]
+        self._y_mean = np.asarray(trained.y_mean, float)[:, None]
+        self._y_std = np.asarray(trained.y_std, float)[:, None]
         self._jac_maps: dict[int, object] = {}
 
-    def _gradients(self, n_points: int):
-        if n_points not in self._maps:
-            from himpc_cli.control.buffered import BufferedFunction  # generic CasADi helper
+    def features(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At S points X (n_in, S) [physical]: (mean (E, S) [physical], ∂mean/∂x
+        (E, S, n_in) [physical], weight gradients g (E, S, P) [normalised])."""
+        xn = ((np.asarray(x, float) - self._x_mean) / self._x_std).T  # (S, n_in)
+        batch = np.broadcast_to(xn, (len(self._forms), *xn.shape))
+        y, g, dy = mlp_output_gradients(batch, self._layers, NUMPY_OPS)
+        mean = self._y_mean + self._y_std * y[..., 0]
+        return mean, self._y_std[:, :, None] * dy / self._x_std.T[None], g
 
-            t = self._trained
-            xs = casadi.MX.sym("x", t.n_inputs, n_points)
-            xn = ((xs - casadi.repmat(casadi.DM(t.x_mean), 1, n_points))
-                  / casadi.repmat(casadi.DM(t.x_std), 1, n_points))
-            flat = casadi.reshape(xn, 1, t.n_inputs * n_points)
-            grads = [feat.map(n_points)(flat)[1] for feat in self._features]
-            self._maps[n_points] = BufferedFunction(
-                casadi.Function("weight_gradients", [xs], grads))
-        return self._maps[n_points]
+    def _epistemic(self, g: np.ndarray) -> np.ndarray:
+        """Diagonal of q_e(G_e, G_e) per network, g (E, S, P) -> (E, S) [normalised]."""
+        return np.stack([np.diag(q(ge.T, ge.T)) for q, ge in zip(self._forms, g,
+                                                                  strict=True)])
+
+    def mean_jacobian_var(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At S points X (n_in, S): (mean (E, S), ∂mean/∂x (E, S, n_in), var (E, S))."""
+        mean, dmean, g = self.features(x)
+        return mean, dmean, self._noise[:, None] + self._scale[:, None] * self._epistemic(g)
 
     def _gradient_jacobians(self, n_points: int):
         """X (n_in, S) -> per network (G_e (P, S), ∂G_e/∂x (P, S·n_in), point-major)."""
@@ -210,11 +222,7 @@ class BatchedVariance:
         return var, dvar, hess
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, float)
-        grads = self._gradients(x.shape[1])(x)
-        epistemic = np.stack([np.diag(q(g, g)) for q, g in zip(self._forms, grads,
-                                                              strict=True)])
-        return self._noise[:, None] + self._scale[:, None] * epistemic
+        return self.mean_jacobian_var(x)[2]
 
 
 def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> CasadiBNN:

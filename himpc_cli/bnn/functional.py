@@ -9,7 +9,8 @@ with W_l of shape (fan_in, fan_out) and b_l of shape (1, fan_out) (row-vector co
 
 * a torch graph for a batch x (B, n_in), or for E networks at once with x (E, B, n_in),
   W (E, fan_in, fan_out), b (E, 1, fan_out) (``@`` broadcasts the leading network dimension);
-* a CasADi SX graph with x a (1, n_in) row and W, b SX matrices.
+* a CasADi SX graph with x a (1, n_in) row and W, b SX matrices;
+* a numpy evaluation, batched like torch (``NUMPY_OPS``).
 
 The flat parameter vector w of one network (used for g = dy/dw) stacks, layer by layer,
 W_l in row-major order followed by b_l; :func:`unflatten` is the inverse for both backends.
@@ -136,8 +137,48 @@ class CasadiOps:
         return casadi.vertcat(*parts)
 
 
+class NumpyOps:
+    """numpy backend, batched like torch (x (E, B, n_in), W (E, fi, fo), b (E, 1, fo)):
+    the numeric evaluation of many points at once along an MPC horizon, where a CasADi
+    map's virtual machine costs ~10× more for these small networks (measured)."""
+
+    @staticmethod
+    def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return a @ b
+
+    @staticmethod
+    def act(z: np.ndarray) -> np.ndarray:
+        return z / (1.0 + np.exp(-z))
+
+    @staticmethod
+    def act_grad(z: np.ndarray) -> np.ndarray:
+        s = 1.0 / (1.0 + np.exp(-z))
+        return s * (1.0 + z * (1.0 - s))
+
+    @staticmethod
+    def matmul_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return a @ np.swapaxes(b, -1, -2)
+
+    @staticmethod
+    def ones_like(z: np.ndarray) -> np.ndarray:
+        return np.ones_like(z)
+
+    @staticmethod
+    def outer_flat(h: np.ndarray, d: np.ndarray) -> np.ndarray:
+        return (h[..., :, None] * d[..., None, :]).reshape(*h.shape[:-1], -1)
+
+    @staticmethod
+    def bias_part(d: np.ndarray) -> np.ndarray:
+        return d
+
+    @staticmethod
+    def concat(parts: Sequence[np.ndarray]) -> np.ndarray:
+        return np.concatenate(list(parts), axis=-1)
+
+
 TORCH_OPS = TorchOps()
 CASADI_OPS = CasadiOps()
+NUMPY_OPS = NumpyOps()
 
 
 def mlp_forward(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops) -> Any:
@@ -176,9 +217,18 @@ def mlp_output_and_gradient(
 ) -> tuple[Any, Any]:
     """(y, g = dy/dw at the given weights) in closed form, g in the flat order of w.
 
-    Shapes: torch x (..., B, n_in) -> y (..., B, 1), g (..., B, P); CasADi x (1, n_in) ->
-    y (1, 1), g (P, 1).
+    Shapes: torch / numpy x (..., B, n_in) -> y (..., B, 1), g (..., B, P); CasADi
+    x (1, n_in) -> y (1, 1), g (P, 1).
     """
+    y, g, _ = mlp_output_gradients(x, layers, ops)
+    return y, g
+
+
+def mlp_output_gradients(
+    x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
+) -> tuple[Any, Any, Any]:
+    """(y, g = dy/dw, dy/dx) from one backward sweep; dy/dx (..., B, n_in) (torch, numpy)
+    or (1, n_in) (CasADi), in the normalised input units."""
     hs, zs = forward_sweep(x, layers, ops)
     n = len(layers)
     delta = ops.ones_like(zs[-1])
@@ -187,7 +237,7 @@ def mlp_output_and_gradient(
         blocks = [ops.outer_flat(hs[i], delta), ops.bias_part(delta), *blocks]
         if i > 0:
             delta = ops.matmul_t(delta, layers[i][0]) * ops.act_grad(zs[i - 1])
-    return zs[-1], ops.concat(blocks)
+    return zs[-1], ops.concat(blocks), ops.matmul_t(delta, layers[0][0])
 
 
 def layer_shapes(sizes: Sequence[int]) -> list[tuple[int, int]]:

@@ -137,28 +137,22 @@ class ControlModels:
         """``torque_linearisation_along`` at ``n_stages`` points x (2n, n_stages)
         -> (Γ̃ (n, S), ∂Γ̃/∂x (n, 2nS), σ_τ (n, S), ∂σ_τ/∂x (n, 2nS)), numeric.
 
-        With a matrix-form (Laplace) variance, Γ̃ and its Jacobian come from the mean's
-        SX map and σ_τ from ``CasadiBNN.var_batch``: the same values without expanding
-        the covariance into the SX graph of every stage (21 ms -> 3.3 ms for a dynamic
-        Laplace horizon of 10, measured); small SX (mean-field) variances stay in the
-        map, where they are cheaper."""
+        With the group's numeric batch (``CasadiBNN.var_batch``, either posterior) all of
+        it comes from one numpy sweep of the shared network definition: the same values as
+        the SX map (2.3 ms for a mean-field horizon of 10) in about 0.2 ms (measured);
+        models without one (analytic stand-ins) use the SX map."""
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
-            if self.dyn.var_batch is None or self.dyn.var.is_a("SXFunction"):
+            if self.dyn.var_batch is None:
                 cache[n_stages] = BufferedFunction(
                     self.torque_linearisation_along.map(n_stages))
             else:
-                x = ca.SX.sym("x", 2 * self.n)
-                mean = self.dyn.mean(x)
-                mean_map = BufferedFunction(ca.Function(
-                    "torque_mean_lin", [x], [mean, ca.jacobian(mean, x)],
-                    {"cse": True}).map(n_stages))
                 zeros = np.zeros((self.n, 2 * self.n * n_stages))
-                var_batch = self.dyn.var_batch
+                batch = self.dyn.var_batch
 
                 def along(xs: np.ndarray) -> list[np.ndarray]:
-                    tau, dtau = mean_map(xs)
-                    return [tau, dtau, np.sqrt(var_batch(xs)), zeros]
+                    tau, dtau, var = batch.mean_jacobian_var(xs)
+                    return [tau, dtau.reshape(self.n, -1), np.sqrt(var), zeros]
 
                 cache[n_stages] = along
         return cache[n_stages]
@@ -217,28 +211,24 @@ class ControlModels:
                            [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], self._opts)
 
     def _stage_map(self, n_stages: int) -> Callable[..., list[np.ndarray]]:
-        """``stage_eval`` at ``n_stages`` stages (columns), numeric; with a matrix-form
-        (Laplace) variance in either group the means come from an SX map and σ_P², σ_τ
-        from ``var_batch`` (7.3 ms -> 2.1 ms for both groups Laplace, measured)."""
+        """``stage_eval`` at ``n_stages`` stages (columns), numeric. With both groups'
+        numeric batches (``var_batch``) only P̃ comes from an SX map and Γ̃, σ_P², σ_τ
+        from numpy (1.9 ms -> about 0.5 ms for a horizon of 10, measured); otherwise the
+        SX map of ``stage_eval``."""
         cache = self.__dict__.setdefault("_stage_maps", {})
         if n_stages not in cache:
-            small = self.kin.var.is_a("SXFunction") and self.dyn.var.is_a("SXFunction")
-            if self.kin.var_batch is None or self.dyn.var_batch is None or small:
+            if self.kin.var_batch is None or self.dyn.var_batch is None:
                 cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
             else:
-                th, thd, nxt = (ca.SX.sym(name, self.n)
-                                for name in ("theta", "theta_dot", "theta_next"))
-                means = BufferedFunction(ca.Function(
-                    "stage_means", [th, thd, nxt],
-                    [self.tip_sx(nxt), self.dyn.mean(ca.vertcat(th, thd))],
-                    {"cse": True}).map(n_stages))
-                kin_var, dyn_var = self.kin.var_batch, self.dyn.var_batch
+                th = ca.SX.sym("theta", self.n)
+                tips = BufferedFunction(ca.Function(
+                    "stage_tips", [th], [self.tip_sx(th)], {"cse": True}).map(n_stages))
+                kin_var, dyn = self.kin.var_batch, self.dyn.var_batch
 
                 def stages(theta: np.ndarray, theta_dot: np.ndarray, theta_next: np.ndarray
                            ) -> list[np.ndarray]:
-                    tip, tau = means(theta, theta_dot, theta_next)
-                    return [tip, kin_var(theta_next), tau,
-                            np.sqrt(dyn_var(np.vstack([theta, theta_dot])))]
+                    tau, _, var = dyn.mean_jacobian_var(np.vstack([theta, theta_dot]))
+                    return [tips(theta_next)[0].copy(), kin_var(theta_next), tau, np.sqrt(var)]
 
                 cache[n_stages] = stages
         return cache[n_stages]
