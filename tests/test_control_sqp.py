@@ -63,6 +63,36 @@ def test_qp_step_meets_its_constraints_at_any_objective_scale(scale: float) -> N
     assert np.all(np.isfinite(lam_g))
 
 
+def test_fixed_variables_leave_the_qp_with_the_same_step_and_multipliers() -> None:
+    """Variables with lbx = ubx (the secondary's held slacks) are dropped from daqp's QP:
+    the step, λ_g and λ_x (the fixed ones' from stationarity) equal those of the full QP
+    with them as equal bounds (CasADi's qrqp, which keeps every variable)."""
+    problem, h, grad = _scaled_qp(1.0, seed=4)
+    lbx, ubx = problem.lbx.copy(), problem.ubx.copy()
+    fixed = np.arange(0, problem.nx, 3)
+    lbx[fixed] = ubx[fixed] = 0.01
+    x = np.zeros(problem.nx)
+    x[fixed] = 0.0  # off its fixed value: the step must move it there
+    g = np.zeros(problem.ng)
+    jg = np.asarray(ca.Function("a", [problem.x], [ca.jacobian(problem.g, problem.x)])(x))
+    zeros = (np.zeros(problem.nx), np.zeros(problem.ng))
+    reduced = GaussNewtonSQP(problem, SolverConfig())
+    assert reduced.qp.variable_size
+    d, lam_g, lam_x, ok, status = reduced._qp_step(x, h, grad, g, jg, lbx, ubx, *zeros, np.inf)
+    assert ok, status
+    full = GaussNewtonSQP(problem, SolverConfig(qp_solver="qrqp"))
+    assert not full.qp.variable_size
+    d_ref, lam_g_ref, lam_x_ref, ok_ref, _ = full._qp_step(x, h, grad, g, jg, lbx, ubx, *zeros,
+                                                           np.inf)
+    assert ok_ref
+    np.testing.assert_allclose(d[fixed], 0.01, atol=1e-12)
+    np.testing.assert_allclose(d, d_ref, atol=1e-8)
+    np.testing.assert_allclose(lam_g, lam_g_ref, atol=1e-6 * np.abs(lam_g_ref).max())
+    np.testing.assert_allclose(lam_x, lam_x_ref, atol=1e-6 * np.abs(lam_x_ref).max())
+    np.testing.assert_allclose(h @ d + grad + jg.T @ lam_g + lam_x, 0.0,
+                               atol=1e-6 * np.abs(grad).max())
+
+
 def _curved_problem() -> LsqProblem:
     """min ½ w (‖x − c‖²)² + ½ ‖x‖² on the unit circle x₁² + x₂² = 1 (a steep quartic on a
     curved equality; the second term, constant on the circle, makes the Gauss-Newton

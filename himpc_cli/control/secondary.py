@@ -227,8 +227,7 @@ class SecondaryMPC(HorizonMPC):
         # with the Laplace σ_τ: fallback steps 8 -> 3 of 60 with the slacks held)
         rho_held = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N))
         lbx, ubx = self.velocity_box(theta_dot0)
-        lbx[N * n:] = np.maximum(rho_held - 1e-9, 0.0)
-        ubx[N * n:] = rho_held + 1e-9
+        lbx[N * n:] = ubx[N * n:] = np.maximum(rho_held, 0.0)  # fixed: they leave the QP
         starts = []
         if self._warm is not None:
             starts.append((shift_blocks(self._warm.x, [(N, n), (N, n)]),

@@ -275,10 +275,37 @@ class GaussNewtonSQP:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP step d (boxed to ‖d‖∞ ≤ ``radius``; inf = no trust region) and its
         multipliers: (d, λ_g, λ_x, success, QP status)."""
-        pr = self.problem
         lo, hi = lbx - x, ubx - x
         if np.isfinite(radius):
             lo, hi = np.maximum(lo, -radius), np.minimum(hi, radius)
+        fixed = hi <= lo
+        if not (np.any(fixed) and self.qp.variable_size):
+            return self._scaled_qp_step(h, grad, g, jg, lo, hi, lam_x, lam_g)
+        # variables without room (the secondary's held slacks) leave the QP: in the dual
+        # active-set solver each would be one more active bound to factor (the secondary's
+        # QP with its 50 held slacks took 3.8 ms, without them about 1 ms; measured)
+        free = ~fixed
+        d_fixed = lo[fixed]
+        grad_free = grad[free] + h[np.ix_(free, fixed)] @ d_fixed
+        g_free = g + jg[:, fixed] @ d_fixed
+        d_part, lam_g_qp, lam_x_part, ok, status = self._scaled_qp_step(
+            h[np.ix_(free, free)], grad_free, g_free, jg[:, free], lo[free], hi[free],
+            lam_x[free], lam_g)
+        d = np.empty_like(x)
+        d[free], d[fixed] = d_part, d_fixed
+        lam_x_qp = np.zeros_like(x)
+        lam_x_qp[free] = lam_x_part
+        if ok:  # the fixed ones' bound multipliers from stationarity, Hd + ∇f + Jᵍᵀλ_g + λ_x = 0
+            lam_x_qp[fixed] = -(h[fixed] @ d + grad[fixed] + jg[:, fixed].T @ lam_g_qp)
+        return d, lam_g_qp, lam_x_qp, ok, status
+
+    def _scaled_qp_step(self, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
+                        jg: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam_x: np.ndarray,
+                        lam_g: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """The QP min ½dᵀHd + ∇fᵀd s.t. lbg ≤ g + J d ≤ ubg, lo ≤ d ≤ hi on scaled data:
+        (d, λ_g, λ_x, success, status)."""
+        pr = self.problem
         # Jacobi scaling d = D y (D = diag(H)^-1/2, unit Hessian diagonal) and rows of the
         # scaled constraint matrix normalised: off the data the variance cost reaches 1e15
         # beside O(1) terms, and the dual active-set solver's absolute primal tolerance
@@ -520,14 +547,16 @@ class DaqpQP:
 
     _INF = 1e30
     _EQUALITY = 5
+    variable_size = True
+    """Takes QPs of any number of variables (the SQP drops the fixed ones)."""
 
     def __init__(self, nx: int, ng: int, equality_rows: np.ndarray) -> None:
         import daqp  # noqa: PLC0415 - the QP backend is chosen by config
 
         self._solve = daqp.solve
-        self.nx = nx
-        self._sense = np.zeros(nx + ng, dtype=np.intc)
-        self._sense[nx:][np.asarray(equality_rows, bool)] = self._EQUALITY
+        self._row_sense = np.zeros(ng, dtype=np.intc)
+        self._row_sense[np.asarray(equality_rows, bool)] = self._EQUALITY
+        del nx  # any number of variables: the SQP passes the QP without its fixed ones
 
     def __call__(self, data: QPData, lam_x0: np.ndarray | None = None,
                  lam_a0: np.ndarray | None = None, banded: bool = False
@@ -536,22 +565,28 @@ class DaqpQP:
         relaxed to a band and are passed as inequalities."""
         upper = np.minimum(np.concatenate([data["ubx"], data["uba"]]), self._INF)
         lower = np.maximum(np.concatenate([data["lbx"], data["lba"]]), -self._INF)
-        sense = np.zeros_like(self._sense) if banded else self._sense
+        nx = data["h"].shape[0]
+        sense = np.zeros(nx + self._row_sense.size, dtype=np.intc)
+        if not banded:
+            sense[nx:] = self._row_sense
         start = None
         if lam_x0 is not None and lam_a0 is not None and (np.any(lam_x0) or np.any(lam_a0)):
             start = np.concatenate([lam_x0, lam_a0])
         y, _, flag, info = self._solve(np.ascontiguousarray(data["h"]),
                                        np.ascontiguousarray(data["g"]),
                                        np.ascontiguousarray(data["a"]), upper, lower,
-                                       sense.copy(), dual_start=start)
+                                       sense, dual_start=start)
         lam = np.asarray(info["lam"], float)
-        return (np.asarray(y, float), lam[self.nx:], lam[:self.nx], flag == 1,
+        return (np.asarray(y, float), lam[nx:], lam[:nx], flag == 1,
                 f"daqp {flag}")
 
 
 class ConicQP:
     """A CasADi ``conic`` plugin (qrqp, osqp, proxqp, or CasADi's own ``daqp`` build as
     ``casadi_daqp``) on the dense QP, through the zero-copy buffer."""
+
+    variable_size = False
+    """Built for nx variables: fixed variables stay in the QP as equal bounds."""
 
     def __init__(self, plugin: str, nx: int, ng: int) -> None:
         opts: dict = {"error_on_fail": False}
