@@ -16,6 +16,9 @@
    kinematic group, medians and the
    ratio to the first. The default is the track stage's ``posterior``; the dynamic
    group's is the track stage's ``dynamic_posterior`` unless ``--dynamic-posterior``.
+6. Everything runs with numpy's BLAS held to ``--blas-threads`` (default: the track
+   stage's ``run.blas_threads``); the Hi-MPC replay is repeated with the library's
+   default thread count for the ratio.
 
 The model comes from the artifact store (``--root``, ``--model id|prefix|latest``), the
 robot and noise from its lineage (the config its data was collected with).
@@ -31,6 +34,7 @@ import time
 from collections import Counter
 
 import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from himpc_cli.backends.config import DartBackendConfig
 from himpc_cli.backends.dart import DartBackend
@@ -128,7 +132,17 @@ def main() -> None:
     ap.add_argument("--qp-solvers", default="",
                     help="comma-separated other QP solvers of gn_sqp to replay beside the "
                          "configured one (e.g. casadi_daqp: CasADi's daqp plugin)")
+    ap.add_argument("--blas-threads", type=int, default=TrackSettings().blas_threads,
+                    help="numpy's BLAS threads while replaying (run.blas_threads of track; "
+                         "0: the library default); the default is also replayed for the ratio")
     args = ap.parse_args()
+    default = max((i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"),
+                  default=1)
+    with threadpool_limits(limits=args.blas_threads or None, user_api="blas"):
+        _compare(args, default)
+
+
+def _compare(args: argparse.Namespace, default_threads: int) -> None:
     model: LearnedModel = load_model(ArtifactStore(args.root), args.model)
     lineage = lineage_of(model)
     cfg = ControllerConfig().himpc_config()
@@ -156,6 +170,11 @@ def main() -> None:
               f"{gap:.3g} rad")
         print(f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
               f"{hm / sm:.2f}x")
+    if args.blas_threads and args.blas_threads != default_threads:
+        with threadpool_limits(limits=default_threads, user_api="blas"):
+            res = replay(models, cfg, recorded)
+        om = stats(f"  Hi-MPC step (BLAS default, {default_threads} threads)", res["step"])
+        print(f"  ratio BLAS default / {args.blas_threads} thread(s): {om / hm:.2f}x")
     for name in [q for q in args.qp_solvers.split(",") if q]:
         other_cfg = copy.deepcopy(cfg)
         for mpc in (other_cfg.primary, other_cfg.secondary):

@@ -237,3 +237,27 @@ def test_compare_puts_other_paths_in_a_table_of_their_own() -> None:
     assert cells[9].ours == 3.25 and all(c.paper is None for c in cells)
     assert cells[11].ours == pytest.approx(1.2) and cells[11].ours_mark  # beyond the bound
     assert other_paths_table(paper) is None
+
+
+@pytest.mark.parametrize("value", ["-1", "two", "1.5"])
+def test_bad_blas_threads_is_one_line_error(value: str) -> None:
+    with pytest.raises(UserError) as err:
+        validate_stage(TRACK, [f"run.blas_threads={value}"], False)
+    assert str(err.value).startswith("run.blas_threads: ") and "\n" not in str(err.value)
+
+
+def test_closed_loop_blas_threads_are_limited_and_restored() -> None:
+    """``run.blas_threads`` holds numpy's BLAS to that many threads inside the loop only."""
+    from threadpoolctl import threadpool_info
+
+    from himpc_cli.tracking.loop import _blas_threads
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    with _blas_threads(1):
+        assert blas_threads() and set(blas_threads()) == {1}
+    assert blas_threads() == before
+    with _blas_threads(0):
+        assert blas_threads() == before

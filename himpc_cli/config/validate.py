@@ -457,6 +457,9 @@ def check_track(cfg: Any) -> None:
     positive_int("run.start_iterations", run.start_iterations)
     non_negative("run.workspace_check_step", run.workspace_check_step)
     non_negative("run.reach_tolerance", run.reach_tolerance)
+    threads = run.blas_threads
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        _fail("run.blas_threads", f"must be an integer >= 0, got {threads!r}")
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     for key in ("posterior", "dynamic_posterior"):

@@ -102,3 +102,9 @@ class TrackSettings:
     """... and for reach by the BNN-corrected model P̃ the MPCs plan with (``reach.py``):
     a point it misses by more than this [m] gives a warning and the run's metrics
     (``learned_reach_*``): the MPCs slow the path down there (s → 0). 0 disables it."""
+    blas_threads: int = 1
+    """Threads of the BLAS library (numpy's OpenBLAS) during the closed loop [-]; 0 leaves
+    the library's default. The controllers' matrices are small (≤ 200 rows): a second
+    thread spins beside the first and doubles the CPU time of a Hi-MPC step without
+    shortening it (20 vs 21 ms wall, 20 vs 41 ms CPU, measured), and sweeps run jobs side
+    by side."""

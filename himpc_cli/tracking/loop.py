@@ -41,6 +41,7 @@ the advanced path time P_d(τ_{j+1}), the point the step's command was aiming fo
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -49,6 +50,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from threadpoolctl import threadpool_limits
 
 from himpc_cli.backends.base import Backend, CommandRejected, Observation
 from himpc_cli.control import (
@@ -257,7 +259,8 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
     record = RunRecord(duration=path.duration, dt=dt)
     start_wall = time.perf_counter()
     try:
-        _run(record, backend, controller, models, path, theta_start, settings, console)
+        with _blas_threads(settings.blas_threads):
+            _run(record, backend, controller, models, path, theta_start, settings, console)
     except RunFault as fault:
         time_s = float(getattr(backend, "time", math.nan))
         step = len(record.steps)
@@ -268,6 +271,13 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
         record.event(FAULT_EVENT, step, time_s, f"{fault.kind}: {record.stop_reason}")
     record.wall_time = time.perf_counter() - start_wall
     return record
+
+
+def _blas_threads(n: int) -> contextlib.AbstractContextManager:
+    """numpy's BLAS limited to ``n`` threads inside the block (0: unchanged)."""
+    if n < 0:
+        raise ValueError(f"run.blas_threads must be >= 0, got {n}")
+    return threadpool_limits(limits=n, user_api="blas") if n else contextlib.nullcontext()
 
 
 def _run(record: RunRecord, backend: Backend, controller: Controller, models: ControlModels,
