@@ -183,6 +183,11 @@ class BatchedVariance:
         mean, dmean, g = self.features(x)
         return mean, dmean, self._noise[:, None] + self._scale[:, None] * self._epistemic(g)
 
+    def prepare(self, n_points: int) -> None:
+        """Build the CasADi map of ``derivatives`` for ``n_points`` now (about 40 ms), not
+        in the first call (a controller's first step)."""
+        self._gradient_jacobians(n_points)
+
     def _gradient_jacobians(self, n_points: int):
         """X (n_in, S) -> per network (G_e (P, S), ∂G_e/∂x (P, S·n_in), point-major)."""
         if n_points not in self._jac_maps:

@@ -174,17 +174,17 @@ class TrackStageConfig:
     (measured, 15 mm circle: Hi-MPC mean error 0.10 / 0.03 / 0.01 mm with Laplace, 1.12 /
     0.08 / 0.03 mm with mean-field, whose posture drifts to where the model is 1.1 mm off
     with σ_P 0.1 mm). Enters the run id only when set."""
-    dynamic_posterior: str | None = "meanfield"
+    dynamic_posterior: str | None = "laplace"
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
-    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). Mean-field by
-    default. The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories
-    (measured, default reproduce: 10 mm circle mean ‖σ_τ‖ MPC 1 / Hi-MPC 2.71 / 0.64 N·m,
-    mean-field 0.121 / 0.077; square Hi-MPC 1.65 / 1.38 / 1.86 mm against 1.85 / 2.21 /
-    1.86 and 0 fallback steps against 4, no bound exceeded with either). Not the
-    default yet: the Hi-MPC step costs 33.6 against 26.4 ms median (bench_mpc, separate
-    runs), and on rough models its tightened bounds make the primary lean on slack
-    (4-15 N·m on the small model of the closed-loop acceptance test, which then falls
-    back on 3 of 61 steps against 0; budget 10 %). Enters the run id only when set."""
+    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). Laplace by
+    default: its σ_τ grows where (θ, θ̇) leaves the training trajectories, the mean-field
+    one barely does (measured, default reproduce: 10 mm circle mean ‖σ_τ‖ MPC 1 / Hi-MPC
+    2.71 / 0.64 N·m with Laplace, 0.121 / 0.077 with mean-field; square Hi-MPC 1.65 /
+    1.38 / 1.86 mm against 1.85 / 2.21 / 1.86 and 0 fallback steps against 4, no bound
+    exceeded with either), at the same cost (Hi-MPC step 15.9 against 15.5 ms median,
+    bench_mpc, same model). On rough models its tightened bounds make the primary lean
+    on slack (4-15 N·m on the small model of the closed-loop acceptance test, which falls
+    back on 3 of 61 steps; budget 10 %). Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)

@@ -119,9 +119,9 @@ class HorizonMPC:
         self._warm: SQPResult | None = None
         self.last_lin = np.zeros(0)
         # build the lazily created model Functions now, not inside the first control step
-        _ = models.stage_eval, models._stage_map(self.N)
+        _ = models.stage_eval, models._stage_map(self.N), models.tip_jacobian_map(self.N)
         if self.linearised:
-            _ = models.torque_linearisation
+            _ = models.torque_linearisation, models.linearisation_map(self.N)
         self.problem = self._build()
         self.solver = make_solver(self.problem, self.cfg.solver)
 

@@ -33,6 +33,8 @@ class SecondaryMPC(HorizonMPC):
 
     def __init__(self, models: ControlModels, cfg: MPCConfig | None = None) -> None:
         super().__init__(models, cfg or secondary_defaults())
+        if self._numeric_variance:
+            self.models.kin.var_batch.prepare(self.N)
 
     def _build(self) -> LsqProblem:
         N, n = self.N, self.n
