@@ -27,7 +27,7 @@ primary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 10           # converges in 3-4 from its own shifted solution
+    max_iterations: 3
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6

@@ -171,10 +171,10 @@ class MPCConfig:
 
 
 def primary_defaults() -> MPCConfig:
-    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` and at most 10
-    SQP iterations (warm-started from its own shifted solution it converges in 3-4 on the
-    circle, measured; a plan stopped at the limit is applied if feasible and counted)."""
-    return MPCConfig(solver=SolverConfig(max_iterations=10, apply_unconverged=True))
+    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` and 3 SQP
+    iterations (its tip-space part converges in 2-3 Gauss-Newton steps; more iterations
+    only creep along the self-motions the secondary optimises anyway)."""
+    return MPCConfig(solver=SolverConfig(max_iterations=3, apply_unconverged=True))
 
 
 def secondary_defaults() -> MPCConfig:

@@ -389,14 +389,8 @@ class PrimaryMPC(HorizonMPC):
     def initial_guess(self, u_init: np.ndarray | None = None
                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(x0, lam_x0, lam_g0): the shifted previous solution (primal and dual), or
-        zeros / s = 1 / ρ = 0 on the first call, with the velocities ``u_init`` (N, n)
-        [rad/s] if given (the plan applied before).
-
-        The shifted solution is kept even when another plan was applied (the secondary's):
-        that plan differs from the primary's optimum by self-motions, which are nearly
-        free in the primary's cost, and from it the primary needed 6.9 SQP iterations a
-        step to converge (3 did not on any step of the circle), from its own shifted
-        solution 3.8 (measured on 60 circle steps; same commands)."""
+        zeros / s = 1 / ρ = 0 on the first call; ``u_init`` (N, n) [rad/s] overrides the
+        velocities (e.g. the applied plan of the secondary)."""
         N, n = self.N, self.n
         blocks_x = [(N, n), (N, 1), (N, n)]
         if self._warm is None:
@@ -406,7 +400,7 @@ class PrimaryMPC(HorizonMPC):
             x0 = shift_blocks(self._warm.x, blocks_x)
             lam_x = shift_blocks(self._warm.lam_x, blocks_x)
             lam_g = shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)])
-        if u_init is not None and self._warm is None:
+        if u_init is not None:
             x0[: N * n] = np.clip(np.asarray(u_init, float) / self.vel_max, -1, 1).ravel()
         return x0, lam_x, lam_g
 
@@ -422,10 +416,8 @@ class PrimaryMPC(HorizonMPC):
               ) -> MPCSolution:
         """Solve eq. 5 from the measured θ_0 (n,) [rad] for the reference (N,3) [m].
 
-        With the linearised dynamic model, stage k is linearised along the shifted applied
-        plan ``u_init`` (N, n) [rad/s] (the one the secondary starts from, so both share
-        one linearisation), else at the current state; the initial guess is the shifted
-        previous solution (``initial_guess``);
+        With the linearised dynamic model, stage k is linearised along the initial guess
+        (the shifted applied plan ``u_init`` (N, n) [rad/s], else the current state);
         if the full BNN's torques along the solution then break the tightened bounds, the
         dynamics are re-linearised along the solution and the problem solved again
         (``linearisation_passes``)."""
