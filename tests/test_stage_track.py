@@ -298,12 +298,12 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
 
 
 def test_posterior_defaults_are_recorded(himpc_run: tuple[Path, Result]) -> None:
-    """The default run controls with the Laplace posterior of both groups, both
-    recorded."""
+    """The default run controls with the Laplace kinematic and the mean-field dynamic
+    posterior, both recorded."""
     default = json.loads((himpc_run[0] / "manifest.json").read_text())
     assert default["posterior"] == "laplace" and default["config"]["posterior"] == "laplace"
-    assert default["dynamic_posterior"] == "laplace"
-    assert default["config"]["dynamic_posterior"] == "laplace"
+    assert default["dynamic_posterior"] == "meanfield"
+    assert default["config"]["dynamic_posterior"] == "meanfield"
 
 
 @pytest.mark.slow
