@@ -183,7 +183,7 @@ class TrackStageConfig:
     with 0 fallback steps against 1.85 / 2.21 / 1.86 and 4, no bound exceeded with
     either; Hi-MPC step 16.5 against 15.6 ms median, bench_mpc). Not the default: on the
     cover study's 10 mm circle (``experiment=cover``) Hi-MPC with it exceeded a true
-    torque bound (yaw 11.0 N·m against 10; the BNN predicted −5.2 N·m with σ_τ 0.6
+    torque bound (yaw 11.0 N·m against 10; the BNN predicted −5.3 N·m with σ_τ 0.6
     there), with the mean-field σ_τ it did not (8.5 N·m). Enters the run id only when
     set."""
     run: TrackSettings = field(default_factory=TrackSettings)
