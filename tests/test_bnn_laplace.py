@@ -399,6 +399,24 @@ def test_batched_variance_derivatives_match_casadi(fitted, posterior: str, rank)
                                            atol=1e-10 * np.abs(block).max())
 
 
+def test_batched_mean_hessian_matches_casadi(fitted) -> None:
+    """``var_batch.mean_hessian`` (the closed-form input Hessian of the two-hidden-layer
+    networks, in numpy) equals CasADi's Hessian of ``mean``, on and off the data."""
+    cas = fitted.to_casadi("meanfield")
+    x_sym = casadi.SX.sym("x", fitted.n_inputs)
+    mean = cas.mean(x_sym)
+    hess = casadi.Function("mean_dxx", [x_sym], [casadi.vertcat(*[
+        casadi.hessian(mean[e], x_sym)[0] for e in range(fitted.n_networks)])])
+    for scale, n in [(0.8, 6), (6.0, 5)]:
+        x = _points(fitted, scale, n, 23)
+        got = cas.var_batch.mean_hessian(x.T)
+        assert got.shape == (fitted.n_networks, n, fitted.n_inputs, fitted.n_inputs)
+        for s in range(n):
+            ref = np.asarray(hess(x[s])).reshape(fitted.n_networks, fitted.n_inputs, -1)
+            assert np.abs(ref).max() > 1e-6
+            np.testing.assert_allclose(got[:, s], ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 5)])
 def test_batched_mean_and_jacobian_match_casadi(fitted, posterior: str, rank) -> None:
     """``var_batch.mean_jacobian_var`` (the shared network definition on numpy) gives the

@@ -348,6 +348,22 @@ def test_numeric_horizon_maps_equal_the_sx_functions(robot, trained_groups, post
                                                               theta[1:].T)]
     for a, b in zip(got, want, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+    # the tip and its Jacobian, and the task equality's curvature λᵀ∇²P̃, against SX
+    th_sym, lam_sym = ca.SX.sym("theta", 5), ca.SX.sym("lam", 3)
+    tip = models.tip_sx(th_sym)
+    ref_tip = ca.Function("ref_tip", [th_sym], [tip, ca.jacobian(tip, th_sym)]).map(N)
+    lam = rng.normal(size=(3, N))
+    ref_hess = ca.Function("ref_hess", [th_sym, lam_sym],
+                           [ca.hessian(ca.dot(lam_sym, tip), th_sym)[0]]).map(N)
+    posts = theta[1:].T
+    for a, b in zip(models.tip_jacobian_map(N)(posts), ref_tip(posts), strict=True):
+        np.testing.assert_allclose(a, np.asarray(b), rtol=1e-9, atol=1e-15)
+    curv = models.tip_curvature_map(N)(posts, lam)
+    want_curv = np.asarray(ref_hess(posts, lam)).reshape(5, N, 5).transpose(1, 0, 2)
+    assert np.max(np.abs(want_curv)) > 1e-6  # the BNN's and the DH model's curvature
+    np.testing.assert_allclose(curv, want_curv, rtol=1e-9, atol=1e-15)
+    one = models.tip_jacobian_map(1)(posts[:, 0])
+    np.testing.assert_allclose(one[0], np.asarray(ref_tip(posts)[0])[:, 0], rtol=1e-12)
 
 
 def test_secondary_keeps_the_primarys_slacks(robot) -> None:

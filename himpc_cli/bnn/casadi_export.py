@@ -34,7 +34,13 @@ from typing import TYPE_CHECKING
 import casadi
 import numpy as np
 
-from .functional import CASADI_OPS, NUMPY_OPS, mlp_output_and_gradient, mlp_output_gradients
+from .functional import (
+    CASADI_OPS,
+    NUMPY_OPS,
+    mlp_input_hessian,
+    mlp_output_and_gradient,
+    mlp_output_gradients,
+)
 
 if TYPE_CHECKING:
     from .model import TrainedBNN
@@ -172,6 +178,14 @@ class BatchedVariance:
         y, g, dy = mlp_output_gradients(batch, self._layers, NUMPY_OPS)
         mean = self._y_mean + self._y_std * y[..., 0]
         return mean, self._y_std[:, :, None] * dy / self._x_std.T[None], g
+
+    def mean_hessian(self, x: np.ndarray) -> np.ndarray:
+        """∂²mean/∂x² (E, S, n_in, n_in) [physical] at S points X (n_in, S)."""
+        xn = ((np.asarray(x, float) - self._x_mean) / self._x_std).T  # (S, n_in)
+        batch = np.broadcast_to(xn, (len(self._forms), *xn.shape))
+        scale = 1.0 / self._x_std[:, 0]
+        hess = mlp_input_hessian(batch, self._layers)
+        return self._y_std[:, :, None, None] * hess * np.multiply.outer(scale, scale)
 
     def _epistemic(self, g: np.ndarray) -> np.ndarray:
         """Diagonal of q_e(G_e, G_e) per network, g (E, S, P) -> (E, S) [normalised]."""

@@ -156,6 +156,12 @@ class NumpyOps:
         return s * (1.0 + z * (1.0 - s))
 
     @staticmethod
+    def act_grad2(z: np.ndarray) -> np.ndarray:
+        """Second derivative of swish: s (1 − s) (2 + z (1 − 2 s)), s = sigmoid(z)."""
+        s = 1.0 / (1.0 + np.exp(-z))
+        return s * (1.0 - s) * (2.0 + z * (1.0 - 2.0 * s))
+
+    @staticmethod
     def matmul_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return a @ np.swapaxes(b, -1, -2)
 
@@ -238,6 +244,35 @@ def mlp_output_gradients(
         if i > 0:
             delta = ops.matmul_t(delta, layers[i][0]) * ops.act_grad(zs[i - 1])
     return zs[-1], ops.concat(blocks), ops.matmul_t(delta, layers[0][0])
+
+
+def mlp_input_hessian(x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarray]]
+                      ) -> np.ndarray:
+    """∂²y/∂x² (E, B, n_in, n_in) of the MLP at x (E, B, n_in), numpy (``NUMPY_OPS``
+    layout), in the normalised input units: the backward sweep of
+    :func:`mlp_output_gradients` differentiated along the n_in input directions (forward
+    tangents ż_l of every pre-activation, then δ̇_{l−1} = (δ̇_l W_lᵀ) ⊙ swish′(z_{l−1}) +
+    (δ_l W_lᵀ) ⊙ swish″(z_{l−1}) ⊙ ż_{l−1}). Written here because the controllers need it
+    batched along a horizon, where a CasADi map of the SX Hessian costs ~4× more."""
+    ops = NUMPY_OPS
+    hs, zs = forward_sweep(x, layers, ops)
+    n_in = x.shape[-1]
+    tangent = np.broadcast_to(np.eye(n_in), (*x.shape[:-1], n_in, n_in))  # (E, B, d, n_in)
+    z_dots = []
+    for i, (w, _) in enumerate(layers[:-1]):
+        z_dot = tangent @ w[:, None]  # (E, B, d, fan_out)
+        z_dots.append(z_dot)
+        tangent = ops.act_grad(zs[i])[..., None, :] * z_dot
+    delta = ops.ones_like(zs[-1])  # (E, B, 1)
+    delta_dot = np.zeros((*delta.shape[:-1], n_in, 1))
+    for i in range(len(layers) - 1, 0, -1):
+        w_t = np.swapaxes(layers[i][0], -1, -2)  # (E, fan_out, fan_in)
+        back, back_dot = delta @ w_t, delta_dot @ w_t[:, None]
+        z = zs[i - 1]
+        delta_dot = (back_dot * ops.act_grad(z)[..., None, :]
+                     + (back * ops.act_grad2(z))[..., None, :] * z_dots[i - 1])
+        delta = back * ops.act_grad(z)
+    return delta_dot @ np.swapaxes(layers[0][0], -1, -2)[:, None]
 
 
 def layer_shapes(sizes: Sequence[int]) -> list[tuple[int, int]]:

@@ -180,8 +180,10 @@ def primary_defaults() -> MPCConfig:
 def secondary_defaults() -> MPCConfig:
     """The secondary MPC's defaults: ``MPCConfig`` with the trust-region globalisation
     (off the data its variance cost is steep and curved: a full QP step leaves both the
-    task equality and the region where the Gauss-Newton model holds) and 30 iterations."""
-    return MPCConfig(solver=SolverConfig(max_iterations=30, globalisation="trust_region"))
+    task equality and the region where the Gauss-Newton model holds) and 10 iterations
+    per start: a converged solve takes 2-7 (98 % of the square's steps); one still running at
+    10 rarely converges and, with its second start, would take the step past 100 ms."""
+    return MPCConfig(solver=SolverConfig(max_iterations=10, globalisation="trust_region"))
 
 
 @dataclass

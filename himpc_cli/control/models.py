@@ -178,15 +178,58 @@ class ControlModels:
         mean, std = np.asarray(mean, float)[self.n:], np.asarray(std, float)[self.n:]
         return mean - k * std, mean + k * std
 
-    def tip_jacobian_map(self, n_stages: int) -> BufferedFunction:
-        """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), buffered:
-        the tip model without its variance, for projections onto a tip target."""
+    def tip_jacobian_map(self, n_stages: int
+                         ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), numeric:
+        the tip model without its variance, for projections onto a tip target. With the
+        kinematic group's numeric batch, P_app and its Jacobian come from an SX map and
+        P_err with its Jacobian from numpy (0.26 -> 0.14 ms for 10 stages, measured)."""
         cache = self.__dict__.setdefault("_tip_jacobian_maps", {})
         if n_stages not in cache:
             th = ca.SX.sym("theta", self.n)
-            p = self.tip_sx(th)
-            fn = ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)], {"cse": True})
-            cache[n_stages] = BufferedFunction(fn.map(n_stages))
+            batch = self.kin.var_batch
+            p = self.tip_sx(th) if batch is None else self.robot.approx.tip_position(th, CASADI)
+            fn = BufferedFunction(ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)],
+                                              {"cse": True}).map(n_stages))
+            if batch is None:
+                cache[n_stages] = fn
+            else:
+                def tips(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    theta = np.asarray(theta, float).reshape(self.n, n_stages)
+                    p_app, j_app = fn(theta)
+                    p_err, j_err, _ = batch.features(theta)
+                    tip = p_app.reshape(3, n_stages) + p_err
+                    jac = j_app + j_err.reshape(3, -1)
+                    return (tip[:, 0] if n_stages == 1 else tip), jac
+
+                cache[n_stages] = tips
+        return cache[n_stages]
+
+    def tip_curvature_map(self, n_stages: int
+                          ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """(θ (n, S), λ (3, S)) -> ∇²_θ λ_kᵀ P̃(θ_k) (S, n, n) [m/rad² per unit of λ]:
+        the task equality's curvature along a horizon. With the kinematic group's numeric
+        batch the BNN's part is the closed-form input Hessian in numpy beside an SX map of
+        P_app's (0.62 -> about 0.25 ms for 10 stages, measured); else one SX map."""
+        cache = self.__dict__.setdefault("_tip_curvature_maps", {})
+        if n_stages not in cache:
+            th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
+            batch = self.kin.var_batch
+            p = self.tip_sx(th) if batch is None else self.robot.approx.tip_position(th, CASADI)
+            hess, _ = ca.hessian(ca.dot(lam, p), th)
+            fn = BufferedFunction(ca.Function("task_curvature", [th, lam], [hess],
+                                              {"cse": True}).map(n_stages))
+            n = self.n
+
+            def curvature(theta: np.ndarray, lam_k: np.ndarray) -> np.ndarray:
+                theta = np.asarray(theta, float).reshape(n, n_stages)
+                lam_k = np.asarray(lam_k, float).reshape(3, n_stages)
+                out = fn(theta, lam_k)[0].reshape(n, n_stages, n).transpose(1, 0, 2)
+                if batch is not None:
+                    out = out + np.einsum("ak,akij->kij", lam_k, batch.mean_hessian(theta))
+                return out
+
+            cache[n_stages] = curvature
         return cache[n_stages]
 
     def tip_numeric(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

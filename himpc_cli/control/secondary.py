@@ -15,6 +15,8 @@ Decision vector x = [v (N·n) | ρ̄ (N·n)]; parameters p = [θ_0 (n) | P̃* (3
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import casadi as ca
 import numpy as np
 
@@ -148,8 +150,8 @@ class SecondaryMPC(HorizonMPC):
             post -= np.einsum("kij,ki->kj", j, step)
         return None
 
-    def _second_order(self) -> BufferedFunction:
-        """(θ_{k+1} (n,1), λ_k (3,1)) -> C_k (n, n): the second-order terms of stage k that
+    def _second_order(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """(θ_1..θ_N (n, N), λ (3, N)) -> C_1..C_N (N, n, n): the second-order terms of stage k that
         Gauss-Newton drops, ∇²_θ [λ_kᵀ P̃(θ) + Σ_a W_a σ²_a(θ_{k+1}) σ²_a(θ)] (the σ² weights
         held at the stage's value).
 
@@ -161,22 +163,24 @@ class SecondaryMPC(HorizonMPC):
         and the QP step runs off along the self-motions; the exact Hessian adds
         W σ² ∇²σ², here with ∇²σ² by its Gauss-Newton part 2 s² JᵀΣJ (the quantity of
         ``CasadiBNN.var_hessian_gn``, computed by ``BatchedVariance.derivatives`` and added
-        in ``_curvature`` for a trained BNN; this Function then holds the task part only).
+        in ``_curvature`` for a trained BNN; this map then holds the task part only).
         The sum can be indefinite: ``_curvature`` keeps its positive part.
         """
+        if self._numeric_variance:  # the variance's part is added by ``_curvature``
+            return self.models.tip_curvature_map(self.N)
+        # closed-form stand-in models: the task's and the variance's exact Hessian, one SX map
         th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
         task_hess, _ = ca.hessian(ca.dot(lam, self.models.tip_sx(th)), th)
-        task_fn = ca.Function("task_curvature", [th, lam], [task_hess], {"cse": True})
-        if self._numeric_variance:  # the variance's part is added by ``_curvature``
-            return BufferedFunction(task_fn.map(self.N))
-        # closed-form stand-in models: the variance's exact Hessian
         weight = ca.SX.sym("w", 3)
         var = self.models.tip_var_sx(th)
         hess, _ = ca.hessian(ca.dot(weight, var), th)
         var_fn = ca.Function("variance_terms", [th, weight], [hess], {"cse": True})
         block = task_hess + var_fn(th, ca.DM(self.w_var) * var)
-        return BufferedFunction(
+        stage = BufferedFunction(
             ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N))
+        n, n_stages = self.n, self.N
+        return lambda theta, lam_k: (stage(theta, lam_k)[0].reshape(n, n_stages, n)
+                                     .transpose(1, 0, 2))
 
     def _curvature(self, x: np.ndarray, p: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
         """Σ_k M_kᵀ C_k M_k (nx, nx) at (x, λ_g), M_k = ∂θ_{k+1}/∂x = [D … D 0 …] (k+1
@@ -184,8 +188,7 @@ class SecondaryMPC(HorizonMPC):
         N, n = self.N, self.n
         theta, _, _ = self._plan_from_x(p[:n], x)
         lam_task = lam_g.reshape(N, 3 * n + 3)[:, 3 * n:] / TIP_UNIT
-        blocks = self._stage_curvature(theta[1:].T, lam_task.T)[0].reshape(n, N, n)
-        blocks = blocks.transpose(1, 0, 2)  # (N, n, n): C_k
+        blocks = self._stage_curvature(theta[1:].T, lam_task.T)  # (N, n, n): C_k
         if self._numeric_variance:  # + Σ_a W_a σ²_a ∇²σ²_a, ∇²σ² by its Gauss-Newton part
             var, _, hess = self._variance_derivatives(theta[1:])
             blocks = blocks + np.einsum("a,ak,akij->kij", self.w_var, var, hess)
