@@ -61,8 +61,8 @@ secondary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 10            # per start (shifted plan, then primary plan): a step's
-                                  # secondary stays within ~90 ms; converged solves take 2-7
+    max_iterations: 20            # per step, over both starts (shifted plan, then the
+                                  # primary's) and re-linearisations: ~90 ms at most
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6

@@ -81,8 +81,9 @@ class SolverConfig:
     warm-started with the previous multipliers), or a CasADi conic plugin: ``casadi_daqp``
     (CasADi's daqp build), ``qrqp``, ``osqp`` or ``proxqp``."""
     max_iterations: int = 20
-    """Most SQP iterations per control step [-] (1 = real-time iteration; the secondary
-    converges in 4-6 on the circle, the hard steps from home need up to ~20)."""
+    """Most SQP iterations per control step [-] (1 = real-time iteration). The secondary
+    spends them over all its starts and re-linearisations of the step; it converges in
+    2-7 on the default model's paths, in up to ~18 on a rough model."""
     step_tolerance: float = 1e-8
     """Also converged when the largest QP step of a (scaled) decision variable is below
     this [-] (and the constraints hold)."""
@@ -180,10 +181,12 @@ def primary_defaults() -> MPCConfig:
 def secondary_defaults() -> MPCConfig:
     """The secondary MPC's defaults: ``MPCConfig`` with the trust-region globalisation
     (off the data its variance cost is steep and curved: a full QP step leaves both the
-    task equality and the region where the Gauss-Newton model holds) and 10 iterations
-    per start: a converged solve takes 2-7 (98 % of the square's steps); one still running at
-    10 rarely converges and, with its second start, would take the step past 100 ms."""
-    return MPCConfig(solver=SolverConfig(max_iterations=10, globalisation="trust_region"))
+    task equality and the region where the Gauss-Newton model holds) and 20 SQP
+    iterations per step, over its starts and re-linearisations (``SecondaryMPC.solve``):
+    with the default model a converged solve takes 2-7 (98 % of the square's steps), with
+    the tests' rough smoke model up to 18; the square's 4 solves that ran to 30 from each
+    of the two starts took the step to 268 ms."""
+    return MPCConfig(solver=SolverConfig(max_iterations=20, globalisation="trust_region"))
 
 
 @dataclass

@@ -219,7 +219,9 @@ class SecondaryMPC(HorizonMPC):
         does not converge, from the primary's plan (``lin``: the primary's linearisation).
         The dynamics are linearised along the starting plan and, if the full BNN's
         torques along the solution break the tightened bounds, re-linearised along it
-        (``linearisation_passes``). The slacks are held at the primary's."""
+        (``linearisation_passes``). The slacks are held at the primary's. All starts and
+        passes share one budget of ``solver.max_iterations`` SQP iterations, which bounds
+        the step's time."""
         N, n = self.N, self.n
         theta0 = np.asarray(theta0, float)
         x_primary = np.concatenate([(primary.theta_dot / self.vel_max).ravel(),
@@ -243,12 +245,14 @@ class SecondaryMPC(HorizonMPC):
         # singular straight posture, where the linearised task equality is rank deficient)
         starts.append((x_primary, None, None, lin))
         total_time, total_iterations = 0.0, 0
+        budget = int(self.cfg.solver.max_iterations)  # shared by the starts and passes
         for x0, lam_x, lam_g, lin0 in starts:
             res, sol, passes, elapsed, iterations = self._solve_from(
-                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx)
+                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx,
+                budget - total_iterations)
             total_time += elapsed
             total_iterations += iterations
-            if res.converged:
+            if res.converged or total_iterations >= budget:
                 break
         self._warm = res if not res.status.startswith("failed") else self._warm
         sol.solve_time, sol.iterations = total_time, total_iterations
@@ -258,9 +262,10 @@ class SecondaryMPC(HorizonMPC):
 
     def _solve_from(self, theta0: np.ndarray, primary: MPCSolution, x0: np.ndarray,
                     lam_x: np.ndarray | None, lam_g: np.ndarray | None,
-                    lin: np.ndarray | None, lbx: np.ndarray, ubx: np.ndarray
-                    ) -> tuple[SQPResult, MPCSolution, int, float, int]:
-        """One start of ``solve``: (result, solution, re-linearisations, time, iterations)."""
+                    lin: np.ndarray | None, lbx: np.ndarray, ubx: np.ndarray,
+                    budget: int) -> tuple[SQPResult, MPCSolution, int, float, int]:
+        """One start of ``solve`` within ``budget`` SQP iterations (≥ 1): (result,
+        solution, re-linearisations, time, iterations)."""
         N, n = self.N, self.n
         if lin is None:
             u0 = x0[:N * n].reshape(N, n) * self.vel_max
@@ -268,12 +273,14 @@ class SecondaryMPC(HorizonMPC):
         passes, total_time, total_iterations = 0, 0.0, 0
         while True:
             p = self.parameters(theta0, primary.tip, lin)
-            res = self.solver.solve(x0, p, lam_x, lam_g, lbx=lbx, ubx=ubx)
+            res = self.solver.solve(x0, p, lam_x, lam_g, lbx=lbx, ubx=ubx,
+                                    max_iterations=max(1, budget - total_iterations))
             total_time += res.solve_time
             total_iterations += res.iterations
             sol = self._solution(res, theta0, np.ones(N))
             if not self.linearised or passes >= self.cfg.linearisation_passes or \
-                    res.status.startswith("failed") or not self._needs_relinearisation(sol):
+                    total_iterations >= budget or res.status.startswith("failed") or \
+                    not self._needs_relinearisation(sol):
                 return res, sol, passes, total_time, total_iterations
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
