@@ -75,7 +75,8 @@ secondary:
     trust_radius_min: 1.0e-7
     cse: false
     print_level: 0
-command_margin: 1.0e-6         # relative margin inside the position/velocity bounds [-]
+command_margin: 1.0e-3         # relative margin inside the position/velocity bounds [-]:
+                               # the servo overshoots a command by up to 2.5e-4 of the bound
 pinv:                          # unused by this kind
   gain: [2.0, 2.0, 2.0]
   dt: 0.2

@@ -199,9 +199,12 @@ class HiMPCConfig:
     """Secondary (uncertainty) MPC, eq. 6; its horizon and dt must equal the primary's."""
     use_secondary: bool = True
     """False runs the primary MPC alone (the paper's "MPC 1")."""
-    command_margin: float = 1e-6
+    command_margin: float = 1e-3
     """Relative margin kept inside the position and velocity bounds by the command filter
-    [-] (the backend rejects commands outside them)."""
+    [-] (the backend rejects commands outside them). The simulated motor's position loop
+    overshoots a command by up to 2.5e-4 of the bound (yaw, 18 mrad of 74 rad, measured on
+    the cover study's 10 mm circle), so a command at 1 − 1e-6 of the bound left the true
+    position beyond it on 47 steps; at 1 − 1e-3 on none."""
 
 
 @dataclass

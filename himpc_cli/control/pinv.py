@@ -36,7 +36,7 @@ class PinvController:
 
     def __init__(self, models: ControlModels, cfg: PinvConfig | None = None,
                  observer: TipDisturbanceObserver | None = None,
-                 command_margin: float = 1e-6) -> None:
+                 command_margin: float = 1e-3) -> None:
         self.models = models
         self.cfg = cfg or PinvConfig()
         if not self.cfg.dt > 0.0 or self.cfg.damping < 0.0:

@@ -38,7 +38,7 @@ class ControllerConfig:
     """Primary (tracking) MPC, eq. 5 (N, Δt, weights, dynamic model, solver)."""
     secondary: MPCConfig = field(default_factory=secondary_defaults)
     """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
-    command_margin: float = 1e-6
+    command_margin: float = 1e-3
     """Relative margin kept inside the position and velocity bounds by the command filter
     of the MPCs and of the clipping pseudo-inverse [-]."""
     pinv: PinvConfig = field(default_factory=PinvConfig)
