@@ -19,6 +19,11 @@
 6. Everything runs with numpy's BLAS held to ``--blas-threads`` (default: the track
    stage's ``run.blas_threads``); the Hi-MPC replay is repeated with the library's
    default thread count for the ratio.
+7. This machine's speed drifts by up to 1.5x within minutes, so the replays of our
+   controller and of its variants (BLAS threads, QP solvers, posteriors) run in
+   ``--rounds`` interleaved rounds (A, B, ..., A, B, ...), and each step's time is its
+   median over the rounds: every figure and ratio is then read over the same spells.
+   IPOPT (about 40x slower) is replayed once.
 
 The model comes from the artifact store (``--root``, ``--model id|prefix|latest``), the
 robot and noise from its lineage (the config its data was collected with).
@@ -32,6 +37,7 @@ import argparse
 import copy
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -111,6 +117,23 @@ def replay(models: ControlModels, cfg: HiMPCConfig, recorded: list) -> dict:
     return out
 
 
+def interleaved(variants: dict[str, Callable[[], dict]], rounds: int) -> dict[str, dict]:
+    """Each variant's ``replay`` run ``rounds`` times, the variants alternating within
+    every round; the times ("step", "primary", "secondary") are each step's median over
+    the rounds, the outcomes those of the first round (replays are deterministic)."""
+    runs: dict[str, list[dict]] = {name: [] for name in variants}
+    for _ in range(max(1, rounds)):
+        for name, run in variants.items():
+            runs[name].append(run())
+    out = {}
+    for name, results in runs.items():
+        combined = dict(results[0])
+        for key in ("step", "primary", "secondary"):
+            combined[key] = list(np.nanmedian(np.array([r[key] for r in results], float), 0))
+        out[name] = combined
+    return out
+
+
 def stats(name: str, t: list[float]) -> float:
     a = np.asarray(t, float) * 1e3
     med = float(np.nanmedian(a))
@@ -128,6 +151,9 @@ def main() -> None:
     ap.add_argument("--dynamic-posterior", default=str(TrackStageConfig().dynamic_posterior),
                     help="posterior of the dynamic group (σ_τ), default the track stage's")
     ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="interleaved replays of our controller and its variants; each "
+                         "step's time is its median over the rounds")
     ap.add_argument("--skip-ipopt", action="store_true")
     ap.add_argument("--qp-solvers", default="",
                     help="comma-separated other QP solvers of gn_sqp to replay beside the "
@@ -154,7 +180,26 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
           f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
           f"{cfg.primary.weights.length_unit}, posteriors {posteriors[0]} (σ_P) / "
           f"{dynamic} (σ_τ)")
-    ours = replay(models, cfg, recorded)
+    variants: dict[str, Callable[[], dict]] = {"ours": lambda: replay(models, cfg, recorded)}
+    if args.blas_threads and args.blas_threads != default_threads:
+        def blas_default() -> dict:
+            with threadpool_limits(limits=default_threads, user_api="blas"):
+                return replay(models, cfg, recorded)
+
+        variants["blas"] = blas_default
+    for name in [q for q in args.qp_solvers.split(",") if q]:
+        other_cfg = copy.deepcopy(cfg)
+        for mpc in (other_cfg.primary, other_cfg.secondary):
+            mpc.solver.qp_solver = name
+        variants[f"qp:{name}"] = lambda c=other_cfg: replay(models, c, recorded)
+    for post in posteriors[1:]:
+        start = time.perf_counter()
+        other = control_models(model, lineage.robot, post, dynamic)
+        print(f"posterior {post}: models built in {time.perf_counter() - start:.1f} s")
+        variants[f"posterior:{post}"] = lambda m=other: replay(m, cfg, recorded)
+    results = interleaved(variants, args.rounds)
+    ours = results["ours"]
+    print(f"step times: median over {max(1, args.rounds)} interleaved rounds per step")
     sm = stats("primary MPC (SQP)", ours["primary"])
     hm = stats("Hi-MPC step (primary + secondary + log)", ours["step"])
     stats("  of which the secondary", ours["secondary"])
@@ -170,29 +215,22 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
               f"{gap:.3g} rad")
         print(f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
               f"{hm / sm:.2f}x")
-    if args.blas_threads and args.blas_threads != default_threads:
-        with threadpool_limits(limits=default_threads, user_api="blas"):
-            res = replay(models, cfg, recorded)
-        om = stats(f"  Hi-MPC step (BLAS default, {default_threads} threads)", res["step"])
+    if "blas" in results:
+        om = stats(f"  Hi-MPC step (BLAS default, {default_threads} threads)",
+                   results["blas"]["step"])
         print(f"  ratio BLAS default / {args.blas_threads} thread(s): {om / hm:.2f}x")
-    for name in [q for q in args.qp_solvers.split(",") if q]:
-        other_cfg = copy.deepcopy(cfg)
-        for mpc in (other_cfg.primary, other_cfg.secondary):
-            mpc.solver.qp_solver = name
-        res = replay(models, other_cfg, recorded)
-        om = stats(f"  Hi-MPC step (QPs by {name})", res["step"])
-        gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(res["plans"])))
-        print(f"  ratio {name}/{cfg.primary.solver.qp_solver}: {om / hm:.2f}x; secondary "
-              f"statuses {dict(res['status'])}; largest command difference {gap:.3g} rad")
-    for post in posteriors[1:]:
-        start = time.perf_counter()
-        other = control_models(model, lineage.robot, post, dynamic)
-        res = replay(other, cfg, recorded)
-        print(f"posterior {post}: models built in {time.perf_counter() - start:.1f} s")
-        om = stats(f"  Hi-MPC step ({post})", res["step"])
-        print(f"  ratio {post}/{posteriors[0] or 'default'}: {om / hm:.2f}x; secondary "
-              f"statuses {dict(res['status'])}")
-
+    for key, res in results.items():
+        if key.startswith("qp:"):
+            name = key[3:]
+            om = stats(f"  Hi-MPC step (QPs by {name})", res["step"])
+            gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(res["plans"])))
+            print(f"  ratio {name}/{cfg.primary.solver.qp_solver}: {om / hm:.2f}x; secondary "
+                  f"statuses {dict(res['status'])}; largest command difference {gap:.3g} rad")
+        elif key.startswith("posterior:"):
+            post = key[len("posterior:"):]
+            om = stats(f"  Hi-MPC step ({post})", res["step"])
+            print(f"  ratio {post}/{posteriors[0] or 'default'}: {om / hm:.2f}x; secondary "
+                  f"statuses {dict(res['status'])}")
 
 if __name__ == "__main__":
     main()
