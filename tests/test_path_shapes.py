@@ -246,6 +246,13 @@ def test_bad_blas_threads_is_one_line_error(value: str) -> None:
     assert str(err.value).startswith("run.blas_threads: ") and "\n" not in str(err.value)
 
 
+def test_bad_home_roll_is_one_line_error() -> None:
+    with pytest.raises(UserError) as err:
+        validate_stage(TRACK, ["run.home_roll=datum"], False)
+    assert str(err.value).startswith("run.home_roll: ") and "\n" not in str(err.value)
+    validate_stage(TRACK, ["run.home_roll=zero"], False)
+
+
 def test_closed_loop_blas_threads_are_limited_and_restored() -> None:
     """``run.blas_threads`` holds numpy's BLAS to that many threads inside the loop only."""
     from threadpoolctl import threadpool_info

@@ -45,3 +45,41 @@ def test_the_papers_square_is_within_the_true_tools_reach_and_not_a_50_mm_tools(
     # every corner and side is above that tool's highest tip (z ≤ 48.9 mm there)
     assert report.first_beyond(1e-4) == 0.0
     assert 1e-3 < report.worst()[0] < 5e-3
+
+
+def _data_stats(models, mean: list[float]):
+    """``models`` with a kinematic group whose training inputs had this mean posture."""
+    from dataclasses import replace
+
+    models.kin = replace(models.kin, input_mean=np.asarray(mean, float),
+                         input_std=np.ones(len(mean)))
+    return models
+
+
+def test_home_posture_rolls_the_straight_tool_so_the_datas_bend_points_at_the_path() -> None:
+    """``run.home_roll=data``: only the roll moves (the straight tool's tip stays where it
+    is), and from there the bend the data lean on most, moved in its data sign, moves the
+    tip towards the path's first point; data bent the other way give the other branch,
+    half a joint revolution away; ``zero`` is θ = 0."""
+    from himpc_cli.tracking.setup import home_posture
+
+    robot = RobotModel(RobotConfig())
+    square = make_path(PathConfig(shape="square", size=0.020, z=0.050, duration=75.0,
+                                  start="home"))
+    fk, _ = robot.approx.casadi_functions
+    home_tip = np.asarray(fk(np.zeros(5))).ravel()
+    goal = square.position(0.0) - home_tip
+    rolls = []
+    for sign in (1.0, -1.0):  # the data's pitch bend at +46 rad, then at -46 rad
+        models = _data_stats(analytic_models(robot), [136.0, -3.8, -14.9, sign * 46.3, -7.1])
+        theta = home_posture(square, robot, models, "data")
+        assert np.all(theta[1:] == 0.0) and theta[0] != 0.0
+        np.testing.assert_allclose(np.asarray(fk(theta)).ravel(), home_tip, atol=1e-12)
+        bent = theta.copy()
+        bent[3] = 0.01 * sign
+        move = np.asarray(fk(bent)).ravel() - home_tip
+        cos = move[:2] @ goal[:2] / (np.linalg.norm(move[:2]) * np.linalg.norm(goal[:2]))
+        assert cos > np.cos(np.radians(0.5))
+        rolls.append(theta[0])
+    assert abs(rolls[0] - rolls[1]) > 10.0, rolls  # a different branch, not a nudge
+    assert np.all(home_posture(square, robot, models, "zero") == 0.0)

@@ -460,6 +460,8 @@ def check_track(cfg: Any) -> None:
     threads = run.blas_threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
         _fail("run.blas_threads", f"must be an integer >= 0, got {threads!r}")
+    if run.home_roll not in ("data", "zero"):
+        _fail("run.home_roll", f"must be 'data' or 'zero', got {run.home_roll!r}")
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     for key in ("posterior", "dynamic_posterior"):

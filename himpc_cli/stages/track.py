@@ -93,6 +93,7 @@ from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
     check_workspace,
     control_models,
+    home_posture,
     lineage_of,
     make_controller,
     start_posture,
@@ -262,6 +263,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
                                   simulated=str(cfg.backend.kind) == "dart")
+    if path.cfg.start == "home":
+        theta_start = home_posture(path, robot, models, settings.home_roll)
     try:
         backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
                                int(cfg.seed))

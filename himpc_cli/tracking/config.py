@@ -102,6 +102,13 @@ class TrackSettings:
     """... and for reach by the BNN-corrected model P̃ the MPCs plan with (``reach.py``):
     a point it misses by more than this [m] gives a warning and the run's metrics
     (``learned_reach_*``): the MPCs slow the path down there (s → 0). 0 disables it."""
+    home_roll: str = "data"
+    """Paths started from home: ``zero`` starts at θ = 0; ``data`` (default) starts at the
+    same straight configuration rolled about the shaft (the tip does not move) so that
+    the kinematic data's mean bend points the tip at P_d(0) (``setup.home_posture``): from
+    the singular straight posture the first moves choose the posture branch for the
+    whole run, and from θ = 0 the square's first corner (10, 10) mm led into the mirror
+    of the data's branch (σ_P 6-8 mm, true error 1.86/2.21/1.86 mm, measured)."""
     blas_threads: int = 1
     """Threads of the BLAS library (numpy's OpenBLAS) during the closed loop [-]; 0 leaves
     the library's default. The controllers' matrices are small (≤ 200 rows): a second

@@ -6,8 +6,10 @@
    the posture family of the data; its residual |P̃(θ_start) − P_d(0)| is logged as the
    ``start`` event and ``RunRecord.start_residual``) with a quintic law at a fraction of
    the velocity bounds (``approach_commands``); logged with phase ``approach``, excluded
-   from every metric. Paths with ``start: home`` skip it: the initial positioning is part
-   of the run (the metrics window excludes it, see ``metrics.py``).
+   from every metric. Paths with ``start: home`` start from the straight configuration
+   ``theta_start`` (``setup.home_posture``): θ = 0, or rolled about the shaft, reached by
+   the same kind of approach (the tip does not move); the initial positioning from there
+   is part of the run (the metrics window excludes it, see ``metrics.py``).
 3. Tracking: every Δt the controller gets the measured state (motor positions and
    velocities, and the measured tip for tip feedback) and the previous accepted
    command, returns ``theta_cmd`` and s; the backend runs one period towards
@@ -253,8 +255,9 @@ def _progress(console: Console | None) -> Progress:
 def run_track_loop(backend: Backend, controller: Controller, models: ControlModels,
                    path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
                    console: Console | None = None) -> RunRecord:
-    """Approach (``on_path`` paths) and track ``path`` until τ = T, the safety cap or a
-    fault (module docstring, point 5)."""
+    """Approach (to ``theta_start``: the start posture of an ``on_path`` path, the home
+    posture of the others) and track ``path`` until τ = T, the safety cap or a fault
+    (module docstring, point 5)."""
     dt = float(controller.dt)
     record = RunRecord(duration=path.duration, dt=dt)
     start_wall = time.perf_counter()
@@ -292,13 +295,20 @@ def _run(record: RunRecord, backend: Backend, controller: Controller, models: Co
                        ) from exc
     command = np.asarray(obs.theta, float).copy()
     step = 0
-    if path.cfg.start == "on_path":
-        record.event("phase", step, obs.time, "approach: home to the first point of the path")
+    on_path = path.cfg.start == "on_path"
+    if on_path or np.any(np.asarray(theta_start, float) != 0.0):
         first = path.position(0.0)
-        record.start_residual = float(np.linalg.norm(
-            models.tip_numeric(np.asarray(theta_start, float))[0] - first))
-        record.event("start", step, obs.time, "start posture: BNN-corrected tip "
-                     f"{record.start_residual * 1e3:.4g} mm from the first point of the path")
+        if on_path:
+            record.event("phase", step, obs.time,
+                         "approach: home to the first point of the path")
+            record.start_residual = float(np.linalg.norm(
+                models.tip_numeric(np.asarray(theta_start, float))[0] - first))
+            record.event("start", step, obs.time, "start posture: BNN-corrected tip "
+                         f"{record.start_residual * 1e3:.4g} mm from the first point of "
+                         "the path")
+        else:
+            record.event("phase", step, obs.time, "approach: the straight tool rolled to "
+                         "θ = " + ", ".join(f"{v:.3g}" for v in theta_start) + " rad")
         plan = approach_commands(obs.theta, theta_start, dt, models.bounds.velocity,
                                  settings.approach_speed)
         t_end = len(plan) * dt

@@ -152,6 +152,57 @@ def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.n
 
 
 
+def home_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
+                 mode: str) -> np.ndarray:
+    """The posture θ_home (n,) [rad] a path started from home begins at.
+
+    ``zero``: θ = 0. ``data``: the straight tool rolled about its shaft, a pure
+    self-motion there (the motors whose tip-Jacobian column at θ = 0 is zero: the roll),
+    so that the bend the kinematic data lean on most (the motor of largest
+    |mean| / bound in the data, here the pitch at +46 of 74 rad), moved from straight in
+    its data sign, moves the approximate model's tip towards P_d(0) (azimuth about the
+    shaft): from the singular straight posture the sign in which the bends leave zero
+    sets the posture branch of the whole run, and this makes it the data's. Of the rolls
+    on a 0.01 rad grid over the bounds that do, the one closest to 0; θ = 0 with a
+    warning if there is none (or the group carries no input statistics). Measured on
+    the square, from θ = 0 (first corner (10, 10) mm): the mirror branch, σ_P 8.5 mm,
+    error 1.86/2.21/1.86 mm; rolled by 24.25 rad: 0.39/0.18/0.09 mm. Rolling so that
+    the data's whole mean bend points at P_d(0) instead (67 rad) was worse on the 10 mm
+    circle (5.44 against 0.89 mm in x)."""
+    n = robot.n_motors
+    zero = np.zeros(n)
+    if mode == "zero":
+        return zero
+    mean = models.kin.input_mean
+    fk, jac = robot.approx.casadi_functions
+    free = np.linalg.norm(np.asarray(jac(zero)), axis=0) <= 1e-12
+    if mean is None or not np.any(free) or np.all(free):
+        return zero
+    mean = np.asarray(mean, float)
+    bound = robot.position_bounds
+    lean = np.where(free, -np.inf, np.abs(mean) / bound)
+    dominant = int(np.argmax(lean))
+    roll = int(np.flatnonzero(free)[0])
+    home_tip = np.asarray(fk(zero)).ravel()
+    goal = path.position(0.0) - home_tip
+    grid = np.arange(-bound[roll], bound[roll], 0.01)
+    postures = np.zeros((grid.size, n))
+    postures[:, roll] = grid
+    postures[:, dominant] = 0.01 * np.sign(mean[dominant])
+    moves = robot.approx.tip_positions(postures) - home_tip
+    miss = np.angle(np.exp(1j * (np.arctan2(moves[:, 1], moves[:, 0])
+                                 - np.arctan2(goal[1], goal[0]))))
+    hits = np.flatnonzero((np.sign(miss[:-1]) != np.sign(miss[1:]))
+                          & (np.abs(miss[:-1]) < 0.5))  # zero crossings, not the ±π wrap
+    if hits.size == 0 or not np.any(goal[:2]):
+        print("warning: no roll of the straight tool points the data's bend at the path's "
+              "first point; starting at θ = 0", file=sys.stderr)
+        return zero
+    out = zero.copy()
+    out[roll] = grid[min(hits, key=lambda i: abs(grid[i]))]
+    return out
+
+
 def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
                   theta_guess: np.ndarray, settings: TrackSettings) -> tuple[np.ndarray, float]:
     """The posture θ_start (n,) [rad] an ``on_path`` run starts tracking from, and its
