@@ -68,9 +68,9 @@ def test_circle_himpc_acceptance(root: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: on the square from home the secondary fails "
-                   "on part of the steps and the true roll/pitch torque exceeds 10 N·m at "
-                   "the corners (dynamic BNN extrapolating to velocities the data lack)")
+@pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary QP "
+                   "is infeasible (daqp -1) on about half of the steps and the run stops at "
+                   "the 3 T cap (193 of 375 steps, mean error 9.3 mm; no bound exceeded)")
 def test_square_himpc_acceptance(root: Path) -> None:
     metrics, steps = run(root, "path=square", "path.duration=25")
     check_run(metrics, steps)
