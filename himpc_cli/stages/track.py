@@ -279,6 +279,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
+    if path.cfg.start == "home":  # θ the run started from: 0, or the rolled straight tool
+        metrics["home_posture"] = [float(v) for v in theta_start]
     metrics.update(reach_metrics)
     metrics["fault"] = record.fault
     if isinstance(controller, DirectionHeldController):
