@@ -316,3 +316,19 @@ def test_latest_selection_keeps_feedback_variants_apart(tmp_path: Path) -> None:
     # run 1 (no key) and run 3 (none) are the same plain Hi-MPC: the newer one wins
     assert sorted((r.run_id, r.key) for r in runs) == [("run-000000000002", "himpc+tip"),
                                                        ("run-000000000003", "himpc")]
+
+
+def test_path_label_names_the_rolled_home_posture() -> None:
+    """A run started from the rolled straight posture says so in the report's provenance;
+    one from θ = 0 (or an older run without ``home_posture``) reads as before."""
+    from himpc_cli.comparison.gather import RunInfo
+
+    path = {"shape": "square", "size": 0.02, "duration": 75.0, "start": "home"}
+
+    def label(metrics: dict) -> str:
+        return RunInfo("run-x", Path("/nonexistent"), {"path": path}, metrics, {}).path_label()
+
+    assert label({"home_posture": [24.27, 0.0, 0.0, 0.0, 0.0]}) == (
+        "square 20 mm, T = 75 s, from home rolled to θ = (24.3, 0, 0, 0, 0) rad")
+    assert label({"home_posture": [0.0] * 5}) == "square 20 mm, T = 75 s, from home"
+    assert label({}) == "square 20 mm, T = 75 s, from home"

@@ -194,8 +194,12 @@ class RunInfo:
         from himpc_cli.control.shapes import describe_path
 
         p = self.path
+        start = str(p.get("start", "?"))
+        home = self.metrics.get("home_posture")
+        if start == "home" and home and any(float(v) != 0.0 for v in home):
+            start += " rolled to θ = (" + ", ".join(f"{float(v):.3g}" for v in home) + ") rad"
         return (f"{describe_path(p)}, T = {float(p.get('duration', 0.0)):g} s, "
-                f"from {p.get('start', '?')}")
+                f"from {start}")
 
 
 def path_role(path: dict[str, Any]) -> str:
