@@ -178,6 +178,13 @@ class ControlModels:
         mean, std = np.asarray(mean, float)[self.n:], np.asarray(std, float)[self.n:]
         return mean - k * std, mean + k * std
 
+    def _symbolic_tip_part(self, theta: ca.SX) -> ca.SX:
+        """The part of P̃(θ) [m] (3,1) the SX maps along a horizon hold: P_app alone when
+        the kinematic group has a numeric batch (P_err then comes from numpy), else P̃."""
+        if self.kin.var_batch is None:
+            return self.tip_sx(theta)
+        return self.robot.approx.tip_position(theta, CASADI)
+
     def tip_jacobian_map(self, n_stages: int
                          ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), numeric:
@@ -188,7 +195,7 @@ class ControlModels:
         if n_stages not in cache:
             th = ca.SX.sym("theta", self.n)
             batch = self.kin.var_batch
-            p = self.tip_sx(th) if batch is None else self.robot.approx.tip_position(th, CASADI)
+            p = self._symbolic_tip_part(th)
             fn = BufferedFunction(ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)],
                                               {"cse": True}).map(n_stages))
             if batch is None:
@@ -215,7 +222,7 @@ class ControlModels:
         if n_stages not in cache:
             th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
             batch = self.kin.var_batch
-            p = self.tip_sx(th) if batch is None else self.robot.approx.tip_position(th, CASADI)
+            p = self._symbolic_tip_part(th)
             hess, _ = ca.hessian(ca.dot(lam, p), th)
             fn = BufferedFunction(ca.Function("task_curvature", [th, lam], [hess],
                                               {"cse": True}).map(n_stages))

@@ -151,7 +151,6 @@ def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.n
     return first
 
 
-
 def home_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
                  mode: str) -> np.ndarray:
     """The posture θ_home (n,) [rad] a path started from home begins at.
