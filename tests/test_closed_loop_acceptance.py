@@ -68,9 +68,10 @@ def test_circle_himpc_acceptance(root: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary QP "
-                   "is infeasible (daqp -1) on about half of the steps and the run stops at "
-                   "the 3 T cap (193 of 375 steps, mean error 9.3 mm; no bound exceeded)")
+@pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary "
+                   "drives 150 of 238 steps; the others fall back (58 at its iteration "
+                   "budget, 7 failed QPs, 21 after a failed primary) and the mean error is "
+                   "9.2 mm (the run completes in 47.6 s; no bound exceeded)")
 def test_square_himpc_acceptance(root: Path) -> None:
     metrics, steps = run(root, "path=square", "path.duration=25")
     check_run(metrics, steps)

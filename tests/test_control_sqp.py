@@ -212,12 +212,69 @@ def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> Non
     assert np.max(np.abs((jg @ d)[:10])) <= 0.1 * cfg.constraint_tolerance + 1e-12
 
 
-def test_trust_region_stops_when_the_only_feasible_step_is_rejected() -> None:
+def test_trust_region_goes_elastic_when_the_only_feasible_step_is_rejected() -> None:
     """From a start whose linearised constraints have no step inside the trust region, the
-    step of the whole box is tried; when even that one is rejected, the solve ends at once
-    (the same QP would repeat as the region shrinks) with a status saying so."""
+    step of the whole box is tried first; when the merit rejects it, the solve goes on
+    with elastic steps inside the region (not the same rejected step again) and reaches
+    the solution IPOPT finds."""
     problem = _curved_problem()
-    cfg = SolverConfig(max_iterations=50, globalisation="trust_region", trust_radius=0.05)
-    res = GaussNewtonSQP(problem, cfg).solve(np.array([0.3, 0.0]), np.array([0.3, 0.0]))
-    assert res.status.startswith("line_search_failed: infeasible start"), res.status
-    assert res.iterations == 1
+    cfg = SolverConfig(max_iterations=100, globalisation="trust_region", trust_radius=0.05)
+    c = np.array([0.3, 0.0])
+    trace: list = []
+    res = GaussNewtonSQP(problem, cfg).solve(np.array([0.3, 0.0]), c, trace=trace)
+    assert trace[0]["alpha"] == 0.0 and trace[0]["step"] > 1.0  # the whole box's, rejected
+    assert all(e["step"] <= e["radius"] * (1 + 1e-9) for e in trace[1:])
+    assert res.converged, res.status
+    ref = NlpsolSolver(problem, SolverConfig(method="ipopt")).solve(np.array([0.3, 0.0]), c)
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-4)
+
+
+def _cubic_equality_problem() -> LsqProblem:
+    """min ½ ‖x‖² s.t. x₀³ = 1, −2 ≤ x ≤ 2: from x₀ = 0.1 the linearised equality needs
+    the step d₀ = 33, far beyond the bounds, so that QP is infeasible; the solution is
+    x = (1, 0)."""
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p", 0)
+    return LsqProblem(x, p, x, ca.vertcat(x[0] ** 3 - 1.0), -2 * np.ones(2), 2 * np.ones(2),
+                      np.zeros(1), np.zeros(1))
+
+
+@pytest.mark.parametrize("globalisation", ["line_search", "trust_region"])
+def test_infeasible_qp_takes_the_elastic_step_and_reaches_the_feasible_solution(
+        globalisation: str) -> None:
+    """A QP with no step that meets its linearised constraints within the bounds is solved
+    in elastic mode (ℓ1 slacks on the violated rows): the step goes as far toward
+    feasibility as the bounds allow, and the SQP then converges to the solution instead
+    of failing at the first iteration."""
+    problem = _cubic_equality_problem()
+    cfg = SolverConfig(max_iterations=50, globalisation=globalisation, trust_radius=10.0)
+    solver = GaussNewtonSQP(problem, cfg)
+    x0 = np.array([0.1, 0.5])
+    h, grad, g, jg, _ = solver._qp_data(x0, np.zeros(0))
+    d, _, _, ok, status = solver._qp_step(x0, h, grad, g, jg, problem.lbx, problem.ubx,
+                                          np.zeros(2), np.zeros(1), np.inf)
+    assert not ok and "daqp" in status  # the plain QP has no step
+    d, _, _, ok, status = solver._qp_step(x0, h, grad, g, jg, problem.lbx, problem.ubx,
+                                          np.zeros(2), np.zeros(1), np.inf, elastic=True)
+    assert ok and status.startswith("elastic"), status
+    np.testing.assert_allclose(x0[0] + d[0], 2.0, atol=1e-6)  # to the bound, toward x₀³ = 1
+    res = solver.solve(x0, np.zeros(0))
+    assert res.converged, res.status
+    np.testing.assert_allclose(res.x, [1.0, 0.0], atol=1e-6)
+
+
+def test_elastic_qp_keeps_the_rows_that_hold() -> None:
+    """The elastic QP slacks only the rows violated at the current point (and equality
+    rows): a row that holds at d = 0 still holds after the elastic step."""
+    x = ca.SX.sym("x", 2)
+    # x₀³ = 1 (infeasible linearisation from x₀ = 0.1 within the bounds) and x₁ ≤ x₀ − 0.5
+    g = ca.vertcat(x[0] ** 3 - 1.0, x[1] - x[0])
+    problem = LsqProblem(x, ca.SX.sym("p", 0), x, g, -2 * np.ones(2), 2 * np.ones(2),
+                         np.array([0.0, -np.inf]), np.array([0.0, -0.05]))
+    solver = GaussNewtonSQP(problem, SolverConfig())
+    x0 = np.array([0.1, -1.0])
+    h, grad, gv, jg, _ = solver._qp_data(x0, np.zeros(0))
+    d, _, _, ok, status = solver._qp_step(x0, h, grad, gv, jg, problem.lbx, problem.ubx,
+                                          np.zeros(2), np.zeros(2), np.inf, elastic=True)
+    assert ok, status
+    assert gv[1] + jg[1] @ d <= -0.05 + 1e-9

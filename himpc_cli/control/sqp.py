@@ -148,6 +148,14 @@ class SQPResult:
         return self.status == "converged"
 
 
+ELASTIC_PRICE = 1e3
+"""Price per unit of a slack of the elastic-mode QP (scaled, unit-norm rows), relative to
+the largest gradient entry of the scaled QP [-]: above its multipliers, so the step
+removes every violation it can (ℓ1 exactness)."""
+ELASTIC_CURVATURE = 1e-6
+"""Quadratic term on the elastic slacks (the dual active-set QP solver needs H ≻ 0) [-]."""
+
+
 def _box_excess(x: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
     """Largest violation of lbx ≤ x ≤ ubx."""
     return float(max(np.max(x - ubx, initial=0.0), np.max(lbx - x, initial=0.0)))
@@ -271,16 +279,17 @@ class GaussNewtonSQP:
 
     def _qp_step(self, x: np.ndarray, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
                  jg: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lam_x: np.ndarray,
-                 lam_g: np.ndarray, radius: float
+                 lam_g: np.ndarray, radius: float, elastic: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP step d (boxed to ‖d‖∞ ≤ ``radius``; inf = no trust region) and its
-        multipliers: (d, λ_g, λ_x, success, QP status)."""
+        multipliers: (d, λ_g, λ_x, success, QP status); ``elastic`` see
+        ``_scaled_qp_step``."""
         lo, hi = lbx - x, ubx - x
         if np.isfinite(radius):
             lo, hi = np.maximum(lo, -radius), np.minimum(hi, radius)
         fixed = hi <= lo
         if not (np.any(fixed) and self.qp.variable_size):
-            return self._scaled_qp_step(h, grad, g, jg, lo, hi, lam_x, lam_g)
+            return self._scaled_qp_step(h, grad, g, jg, lo, hi, lam_x, lam_g, elastic)
         # variables without room (the secondary's held slacks) leave the QP: in the dual
         # active-set solver each would be one more active bound to factor (the secondary's
         # QP with its 50 held slacks took 3.8 ms, without them about 1 ms; measured)
@@ -290,7 +299,7 @@ class GaussNewtonSQP:
         g_free = g + jg[:, fixed] @ d_fixed
         d_part, lam_g_qp, lam_x_part, ok, status = self._scaled_qp_step(
             h[np.ix_(free, free)], grad_free, g_free, jg[:, free], lo[free], hi[free],
-            lam_x[free], lam_g)
+            lam_x[free], lam_g, elastic)
         d = np.empty_like(x)
         d[free], d[fixed] = d_part, d_fixed
         lam_x_qp = np.zeros_like(x)
@@ -301,10 +310,11 @@ class GaussNewtonSQP:
 
     def _scaled_qp_step(self, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
                         jg: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam_x: np.ndarray,
-                        lam_g: np.ndarray
+                        lam_g: np.ndarray, elastic: bool = False
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP min ½dᵀHd + ∇fᵀd s.t. lbg ≤ g + J d ≤ ubg, lo ≤ d ≤ hi on scaled data:
-        (d, λ_g, λ_x, success, status)."""
+        (d, λ_g, λ_x, success, status); ``elastic``: an infeasible QP is solved again in
+        elastic mode (``_elastic_qp``), whose step may leave linearised rows violated."""
         pr = self.problem
         # Jacobi scaling d = D y (D = diag(H)^-1/2, unit Hessian diagonal) and rows of the
         # scaled constraint matrix normalised: off the data the variance cost reaches 1e15
@@ -333,17 +343,54 @@ class GaussNewtonSQP:
             band = 0.1 * self.cfg.constraint_tolerance * self._equality_rows / rows
             y, lam_a, lam_y, success, status = self.qp(
                 {**data, "lba": data["lba"] - band, "uba": data["uba"] + band}, banded=True)
+        if not success and elastic and self.qp.elastic:
+            y, lam_a, lam_y, success, status = self._elastic_qp(data, status)
+        else:
+            elastic = False
         d = y * dsc
         lam_x_qp = lam_y / dsc
         lam_g_qp = lam_a / rows
         ok = success and bool(np.all(np.isfinite(d)))
-        if ok:
+        if ok and not elastic:
             lin = jg @ d
             slip = max(float(np.max(lba - lin, initial=0.0)), float(np.max(lin - uba, initial=0.0)),
                        _box_excess(d, lo, hi))
             if slip > self.cfg.constraint_tolerance:
                 ok, status = False, f"step breaks its linearised constraints by {slip:.2g}"
         return d, lam_g_qp, lam_x_qp, ok, status
+
+    def _elastic_qp(self, data: QPData, status: str
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """The QP in elastic mode (Sℓ1QP) after ``data`` was found infeasible: the rows
+        violated at y = 0 and the equality rows get slacks t ≥ 0 at the exact-penalty
+        price ``ELASTIC_PRICE`` (relative to the gradient) per unit of scaled row, so
+        y = 0 is feasible and the step reduces the linearised ℓ1 violation as far as the
+        other rows and the box allow (the merit the SQP globalises on is the same ℓ1
+        penalty). The slacks carry a tiny quadratic term: the dual active-set solver
+        needs H ≻ 0. Written out here because DAQP's own soft rows (sense 8) are a
+        quadratic penalty and reported a one-row elastic QP infeasible (daqp -1,
+        measured on the curved-equality test). (y, λ_a, λ_y, success, status) of the
+        original variables and rows."""
+        nv, lba, uba = data["h"].shape[0], data["lba"], data["uba"]
+        equality = self._equality_rows > 0
+        low = np.flatnonzero(equality | (lba > 0.0))  # rows with +t: a y + t >= lba
+        up = np.flatnonzero(equality | (uba < 0.0))  # rows with -t: a y - t <= uba
+        nt = low.size + up.size
+        columns = np.zeros((lba.size, nt))
+        columns[low, np.arange(low.size)] = 1.0
+        columns[up, low.size + np.arange(up.size)] = -1.0
+        h = np.zeros((nv + nt, nv + nt))
+        h[:nv, :nv] = data["h"]
+        h[nv:, nv:] = ELASTIC_CURVATURE * np.eye(nt)
+        price = ELASTIC_PRICE * max(1.0, float(np.max(np.abs(data["g"]), initial=0.0)))
+        elastic = {"h": h, "g": np.concatenate([data["g"], np.full(nt, price)]),
+                   "a": np.hstack([data["a"], columns]), "lba": lba, "uba": uba,
+                   "lbx": np.concatenate([data["lbx"], np.zeros(nt)]),
+                   "ubx": np.concatenate([data["ubx"], np.full(nt, np.inf)])}
+        z, lam_a, lam_z, success, elastic_status = self.qp(elastic)
+        if not success:
+            return z[:nv], lam_a, lam_z[:nv], False, f"{status}; elastic {elastic_status}"
+        return z[:nv], lam_a, lam_z[:nv], True, f"elastic after {status}"
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
               lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
@@ -366,7 +413,16 @@ class GaussNewtonSQP:
           second-order correction) when the merit's actual decrease is at least 0.1 of
           the decrease the QP model predicts (−∇fᵀd − ½dᵀHd + μ ‖viol‖₁); Δ doubles
           after a very good binding step and shrinks to ¼ ‖d‖∞ after a rejected one,
-          and the solve ends ``line_search_failed`` when Δ < ``trust_radius_min``.
+          and the solve ends ``line_search_failed`` when Δ < ``trust_radius_min``. A
+          boxed QP without a feasible step is replaced by the step of the whole box
+          (it restores feasibility) and, once such a step was rejected, by the boxed
+          elastic step.
+
+        A QP with no step that meets its linearised constraints is solved in elastic mode
+        (``_elastic_qp``: ℓ1 slacks on the violated rows, the merit's kind of penalty),
+        so the step reduces the violation as far as it can instead of the solve failing;
+        the predicted merit decrease then counts the linearised violation the step leaves
+        (μ (‖viol‖₁ − ‖viol_lin(d)‖₁)).
 
         ``trace`` (a list) receives one dict per iteration; ``lbx``/``ubx`` (nx,) replace
         the problem's variable bounds for this solve.
@@ -395,6 +451,7 @@ class GaussNewtonSQP:
         # QP data (x unchanged since), any other solve evaluates them at the end
         cost, viol = float("nan"), float("nan")
         data = None  # the QP data at x, kept while a trust-region step is rejected
+        restoring_rejected = False
         for count in range(1, n_iter + 1):
             it = count
             if data is None:
@@ -409,15 +466,24 @@ class GaussNewtonSQP:
             d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
                 x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius)
             unboxed = False
-            if not ok and np.isfinite(radius):
+            if not ok and np.isfinite(radius) and not restoring_rejected:
                 # the boxed linearised constraints can be infeasible off the feasible set:
                 # the step of the whole box restores feasibility first
                 d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
                     x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
                 unboxed = ok
             if not ok:
+                # no step meets the linearised constraints (a violated iterate, a rank-
+                # deficient task Jacobian, a restoring step the merit rejected): the
+                # elastic step that reduces their violation within the region
+                d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius, elastic=True)
+            if not ok:
                 status = f"failed: QP {qp_status}"
                 break
+            # the ℓ1 violation of the linearised constraints after the step: 0 unless the
+            # QP was infeasible and solved in elastic mode
+            viol_after = self._l1_violation(g + jg @ d)
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
@@ -462,16 +528,16 @@ class GaussNewtonSQP:
             phi0 = f0 + mu * viol1
             if trust:
                 accepted, ratio = self._trust_region_trial(x, p, d, jg, phi0,
-                                                           max(decrease, 0.0) + mu * viol1,
+                                                           max(decrease, 0.0)
+                                                           + mu * (viol1 - viol_after),
                                                            mu, lbx, ubx)
                 entry["ratio"] = ratio
                 if accepted is None:
                     entry["alpha"] = 0.0
-                    if unboxed:
-                        # the only step that meets the linearised constraints is rejected,
-                        # and a smaller region has none: the same QP would repeat
-                        status = "line_search_failed: infeasible start, restoring step rejected"
-                        break
+                    # the only step that met the linearised constraints is rejected,
+                    # and a smaller region has none: elastic steps from here on (the
+                    # same QP would repeat)
+                    restoring_rejected = restoring_rejected or unboxed
                     radius = 0.25 * min(step, radius)
                     if radius < cfg.trust_radius_min:
                         status = "line_search_failed: trust region collapsed"
@@ -481,7 +547,7 @@ class GaussNewtonSQP:
                     radius *= 2.0
                 x, alpha = np.clip(accepted, lbx, ubx), 1.0
             else:
-                slope = min(float(grad @ d) - mu * viol1, 0.0)
+                slope = min(float(grad @ d) - mu * (viol1 - viol_after), 0.0)
                 searched = self._line_search(x, p, d, grad, jg, phi0, slope, mu, lbx, ubx)
                 if searched is None:
                     status = "line_search_failed"
@@ -549,6 +615,8 @@ class DaqpQP:
     _EQUALITY = 5
     variable_size = True
     """Takes QPs of any number of variables (the SQP drops the fixed ones)."""
+    elastic = True
+    """Solves the SQP's elastic-mode QPs (more variables than the problem's)."""
 
     def __init__(self, nx: int, ng: int, equality_rows: np.ndarray) -> None:
         import daqp  # noqa: PLC0415 - the QP backend is chosen by config
@@ -577,8 +645,7 @@ class DaqpQP:
                                        np.ascontiguousarray(data["a"]), upper, lower,
                                        sense, dual_start=start)
         lam = np.asarray(info["lam"], float)
-        return (np.asarray(y, float), lam[nx:], lam[:nx], flag == 1,
-                f"daqp {flag}")
+        return np.asarray(y, float), lam[nx:], lam[:nx], flag == 1, f"daqp {flag}"
 
 
 class ConicQP:
@@ -587,6 +654,8 @@ class ConicQP:
 
     variable_size = False
     """Built for nx variables: fixed variables stay in the QP as equal bounds."""
+    elastic = False
+    """Built for nx variables: an infeasible QP stays a failed step."""
 
     def __init__(self, plugin: str, nx: int, ng: int) -> None:
         opts: dict = {"error_on_fail": False}
