@@ -183,6 +183,28 @@ def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None
     assert np.all(lbx_off[:N * n] == -1.0) and np.all(ubx_off[:N * n] == 1.0)
 
 
+def test_velocity_envelope_is_at_least_its_floor_wide(models) -> None:
+    """Motors the data hardly move keep ± floor around their data mean; the others
+    k std; k = 0 switches the envelope off whatever the floor."""
+    n = models.n
+    mean = np.linspace(-0.2, 0.2, n)
+    std = np.array([0.1, 0.2, 1.0, 3.0, 0.05])[:n]
+    dyn = dataclasses.replace(models.dyn, input_mean=np.r_[np.zeros(n), mean],
+                              input_std=np.r_[np.ones(n), std])
+    with_data = ControlModels(models.robot, models.kin, dyn)
+    lo, hi = with_data.velocity_envelope(3.0, 1.5)
+    half = np.where(3.0 * std > 1.5, 3.0 * std, 1.5)
+    np.testing.assert_allclose(lo, mean - half)
+    np.testing.assert_allclose(hi, mean + half)
+    assert with_data.velocity_envelope(0.0, 1.5) is None
+    mpc = PrimaryMPC(with_data, MPCConfig(horizon=3, velocity_envelope=3.0,
+                                          velocity_envelope_floor=1.5, max_acceleration=0.0))
+    lbx, ubx = mpc.velocity_box(None)
+    N = mpc.N
+    np.testing.assert_allclose(ubx[:N * n].reshape(N, n) * mpc.vel_max,
+                               np.tile(np.minimum(mean + half, mpc.vel_max), (N, 1)))
+
+
 def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> None:
     """The step of a QP the solver declares infeasible is retried once more with each
     equality row relaxed to ±0.1 constraint_tolerance (daqp -1 on feasible secondary QPs,

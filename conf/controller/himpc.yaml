@@ -23,6 +23,7 @@ primary:
   torque_model_margin: 0.25    # ... and Γ̃ scaled by 1.25 there (BNN error off its data)
   max_acceleration: 150.0      # a_M [rad/s²]: first-stage θ̇ within θ̇_measured ± a_M Δt (0: off)
   velocity_envelope: 3.0       # k: velocities within the dynamic data's mean ± k std (0: off)
+  velocity_envelope_floor: 2.0 # ... ± at least this [rad/s] (motors the data hardly move)
   linearisation_passes: 2      # re-linearise along the plan if the full BNN breaks a bound
   solver:
     method: gn_sqp
@@ -57,6 +58,7 @@ secondary:
   torque_model_margin: 0.25
   max_acceleration: 150.0
   velocity_envelope: 3.0
+  velocity_envelope_floor: 2.0
   linearisation_passes: 2
   solver:
     method: gn_sqp

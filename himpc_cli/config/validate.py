@@ -365,6 +365,8 @@ def check_mpc(prefix: str, mpc: Any) -> None:
               f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}")
     non_negative(f"{prefix}.sigma_factor", mpc.sigma_factor)
     non_negative(f"{prefix}.torque_model_margin", mpc.torque_model_margin)
+    for name in ("max_acceleration", "velocity_envelope", "velocity_envelope_floor"):
+        non_negative(f"{prefix}.{name}", getattr(mpc, name))
     solver = mpc.solver
     if solver.method not in KNOWN_SOLVERS:
         _fail(f"{prefix}.solver.method", f"unknown method {solver.method!r} "

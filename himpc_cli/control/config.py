@@ -163,6 +163,15 @@ class MPCConfig:
     not grow off the data (mean-field σ_τ) does not stop the plan from leaving them:
     measured on the square, a converged secondary drove the roll to 95 rad/s (data: ≤ 20)
     and its true torque to 10.6 N·m against the 10 N·m bound."""
+    velocity_envelope_floor: float = 2.0
+    """The envelope's least half-width [rad/s] (beyond the paper): mean ± max(k std,
+    floor). The training circles hardly move the yaw and elbow 1 (std 0.22 rad/s), so
+    k = 3 alone held them within ±0.65 rad/s, 0.65 % of their bound, and the 10 mm circle
+    from home then needed 15 s to bring the posture into the data (mean ‖σ_τ‖ 2.4 N·m
+    with the Laplace posterior over its first 8 s). Measured on the paper's three paths
+    at 2 rad/s against none: Hi-MPC 10 mm circle 0.89/0.21/0.10 → 0.41/0.13/0.04 mm,
+    square 0.39/0.18/0.09 → 0.24/0.25/0.07 mm, largest true torque 1.50 N·m; at
+    1 rad/s the 10 mm circle was 0.71/0.19/0.07 mm (Laplace σ_τ)."""
     linearisation_passes: int = 2
     """``linearised``: stage k is linearised along the shifted previous plan; if the full
     BNN's torques along the solution still break the tightened bounds, re-linearise along

@@ -169,14 +169,17 @@ class ControlModels:
             cache[key] = [np.array(a, float) for a in self.linearisation_map(x.shape[1])(x)]
         return [a.copy() for a in cache[key]]
 
-    def velocity_envelope(self, k: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """(lo, hi) [rad/s] (n,) each: the dynamic BNN's training velocities mean ± k std,
-        None if the group does not carry its input statistics or k <= 0."""
+    def velocity_envelope(self, k: float, floor: float = 0.0
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lo, hi) [rad/s] (n,) each: the dynamic BNN's training velocities mean ±
+        max(k std, ``floor`` [rad/s]), None if the group does not carry its input
+        statistics or k <= 0."""
         mean, std = self.dyn.input_mean, self.dyn.input_std
         if k <= 0.0 or mean is None or std is None:
             return None
         mean, std = np.asarray(mean, float)[self.n:], np.asarray(std, float)[self.n:]
-        return mean - k * std, mean + k * std
+        half = np.maximum(k * std, float(floor))
+        return mean - half, mean + half
 
     def _symbolic_tip_part(self, theta: ca.SX) -> ca.SX:
         """The part of P̃(θ) [m] (3,1) the SX maps along a horizon hold: P_app alone when

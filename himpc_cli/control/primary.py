@@ -127,13 +127,15 @@ class HorizonMPC:
 
     def velocity_box(self, theta_dot0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(lbx, ubx) of the problem with every stage's scaled velocity within the dynamic
-        BNN's data envelope (``velocity_envelope``) and the first stage's also within
+        BNN's data envelope (``velocity_envelope``, at least ``velocity_envelope_floor``
+        wide) and the first stage's also within
         θ̇_measured ± a_M Δt (``max_acceleration``). Where the two exclude each other (the
         measured velocity far outside the envelope), the first stage brakes toward the
         envelope as hard as a_M allows."""
         lbx, ubx = self.problem.lbx.copy(), self.problem.ubx.copy()
         n, N = self.n, self.N
-        envelope = self.models.velocity_envelope(float(self.cfg.velocity_envelope))
+        envelope = self.models.velocity_envelope(float(self.cfg.velocity_envelope),
+                                                 float(self.cfg.velocity_envelope_floor))
         if envelope is not None:
             env_lo = np.clip(envelope[0] / self.vel_max, -1.0, 1.0)
             env_hi = np.clip(envelope[1] / self.vel_max, -1.0, 1.0)

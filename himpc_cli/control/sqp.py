@@ -481,9 +481,14 @@ class GaussNewtonSQP:
             if not ok:
                 status = f"failed: QP {qp_status}"
                 break
-            # the ℓ1 violation of the linearised constraints after the step: 0 unless the
-            # QP was infeasible and solved in elastic mode
-            viol_after = self._l1_violation(g + jg @ d)
+            # the ℓ1 violation of the linearised constraints after the step: an elastic
+            # step's own; any other step meets them within the tolerance (checked in
+            # ``_scaled_qp_step``), and its QP's round-off there (~1e-6 on the task rows)
+            # times μ (up to 1e17 where the variance cost is 1e16) must not make the
+            # predicted merit decrease negative: measured, every such step was rejected
+            # until the trust region collapsed at a KKT measure of 1.4-2.1e-6
+            viol_after = self._l1_violation(g + jg @ d) \
+                if qp_status.startswith("elastic") else 0.0
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
