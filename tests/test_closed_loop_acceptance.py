@@ -69,9 +69,10 @@ def test_circle_himpc_acceptance(root: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary "
-                   "drives 150 of 238 steps; the others fall back (58 at its iteration "
-                   "budget, 7 failed QPs, 21 after a failed primary) and the mean error is "
-                   "9.2 mm (the run completes in 47.6 s; no bound exceeded)")
+                   "drives 141 of 231 steps; the others fall back (64 at its iteration "
+                   "budget, 1 trust-region collapse, 1 failed QP, 24 after a failed "
+                   "primary) and the mean error is 8.6 mm (the run completes in 46.9 s; "
+                   "no bound exceeded)")
 def test_square_himpc_acceptance(root: Path) -> None:
     metrics, steps = run(root, "path=square", "path.duration=25")
     check_run(metrics, steps)
