@@ -3,6 +3,8 @@ closed-form stand-in models (fast) and one tiny trained BNN."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -400,3 +402,61 @@ def test_secondary_keeps_the_primarys_slacks(robot) -> None:
         np.testing.assert_allclose(lbx[N * 5:], held, atol=2e-9)
         np.testing.assert_allclose(ubx[N * 5:], held, atol=2e-9)
     np.testing.assert_allclose(s_sol.rho, p_sol.rho, atol=2e-9 * unit)
+
+
+def test_relinearised_pass_holds_the_slacks_its_start_needs(robot) -> None:
+    """A re-linearised pass starts from the previous pass's plan, where the new
+    linearisation equals the full BNN: the held slacks are raised to
+    (1+m)|Γ̃| + cσ_τ − τ_M there (so that start is feasible), never lowered, and the
+    velocity box is left alone."""
+    c, sigma, tau_max, margin = 0.5, 0.1, 1.0, 0.25
+    bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
+    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
+    prim = PrimaryMPC(models, cfg(torque_model_margin=margin))
+    sec = SecondaryMPC(models, cfg(torque_model_margin=margin))
+    pd, dpd = static_target(robot, np.array([1.0, 0.0, 0.0, 0.0, 0.0]))
+    p_sol = prim.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    torque = np.zeros((N, 5))
+    torque[2, 1], torque[4, 3] = 0.9, -1.2  # beyond the tightened bound: needs slack
+    std = np.full((N, 5), sigma)
+    start = replace(p_sol, torque=torque, torque_std=std)
+    lbx, ubx = sec.velocity_box(None)
+    held = np.full(N * 5, 50.0)  # 0.05 N·m held by the primary everywhere
+    lbx[N * 5:] = ubx[N * 5:] = held
+    lbx0, ubx0 = lbx.copy(), ubx.copy()
+    lo, hi = sec._slacks_for_start(start, lbx, ubx)
+    needed = ((1 + margin) * np.abs(torque) + 3.0 * std - tau_max) / (RHO_UNIT * tau_max)
+    expected = np.maximum(held, needed.ravel())
+    np.testing.assert_allclose(lo[N * 5:], expected, rtol=1e-12)
+    np.testing.assert_allclose(hi[N * 5:], expected, rtol=1e-12)
+    assert expected[2 * 5 + 1] == pytest.approx((1.25 * 0.9 + 0.3 - 1.0) / RHO_UNIT)
+    assert np.count_nonzero(expected > held) == 2
+    np.testing.assert_array_equal(lo[:N * 5], lbx0[:N * 5])
+    np.testing.assert_array_equal(hi[:N * 5], ubx0[:N * 5])
+    np.testing.assert_array_equal(lbx, lbx0)  # the caller's box is not changed
+
+
+def test_shifted_start_leaves_half_the_budget_to_the_primarys_plan(robot, models) -> None:
+    """A shifted secondary plan that stalls uses at most half of ``max_iterations``; the
+    primary's plan (the start that always works) gets the rest."""
+    prim = PrimaryMPC(models, cfg())
+    sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=20)))
+    pd, dpd = static_target(robot, np.array([1.0, 0.5, -0.5, 0.5, 0.5]))
+    p_sol = prim.solve(THETA_NOM, pd, dpd, np.zeros(5))
+    assert sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin).success  # a warm plan
+    budgets: list[tuple[bool, int]] = []
+    solve = sec.solver.solve
+
+    def stalling_shifted(x0, p, lam_x=None, lam_g=None, **kwargs):
+        shifted = lam_x is not None and not budgets  # the first call of this step
+        budgets.append((shifted, kwargs["max_iterations"]))
+        if shifted:
+            return replace(solve(x0, p, lam_x, lam_g, **{**kwargs, "max_iterations": 1}),
+                           status="max_iter", iterations=kwargs["max_iterations"])
+        return solve(x0, p, lam_x, lam_g, **kwargs)
+
+    sec.solver.solve = stalling_shifted
+    sol = sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin)
+    assert budgets[0] == (True, 10)
+    assert budgets[1][1] == 10  # the primary's plan: the other half
+    assert sol.status == "converged", sol.status

@@ -246,10 +246,14 @@ class SecondaryMPC(HorizonMPC):
         starts.append((x_primary, None, None, lin))
         total_time, total_iterations = 0.0, 0
         budget = int(self.cfg.solver.max_iterations)  # shared by the starts and passes
-        for x0, lam_x, lam_g, lin0 in starts:
+        for index, (x0, lam_x, lam_g, lin0) in enumerate(starts):
+            # a start that is not the last gets half the budget: an infeasible shifted
+            # plan (off the dynamic data, its torque rows violated) can stall for all
+            # 20 iterations and leave none to the start that always works (measured on
+            # the 10 mm circle from home with the Laplace σ_τ: 5 of 12 fallback steps)
+            share = budget - total_iterations if index == len(starts) - 1 else budget // 2
             res, sol, passes, elapsed, iterations = self._solve_from(
-                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx,
-                budget - total_iterations)
+                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx, share)
             total_time += elapsed
             total_iterations += iterations
             if res.converged or total_iterations >= budget:
@@ -259,6 +263,26 @@ class SecondaryMPC(HorizonMPC):
         sol.extra.update(tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))),
                          linearisation_passes=passes)
         return sol
+
+    def _slacks_for_start(self, sol: MPCSolution, lbx: np.ndarray, ubx: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """The variable bounds of a re-linearised pass, with the held slacks raised to
+        what the full BNN says the pass's start ``sol`` needs: ρ ≥ (1+m)|Γ̃| + cσ_τ − τ_M
+        along it (the new linearisation is exact there), so the start is feasible.
+
+        Without this, a start whose full-BNN σ_τ exceeds the linearised one (off the
+        dynamic data, e.g. near home with the Laplace σ_τ, by up to 3 N·m) leaves every
+        QP of the pass infeasible and the step falls back (measured: 19 of 377 square
+        steps). The raised slacks are held too: the secondary softens a bound only as far
+        as its own start needs, never to buy variance."""
+        N, n = self.N, self.n
+        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
+        needed = (1 + m) * np.abs(sol.torque) + c * sol.torque_std - self.tau_max
+        scaled = (needed / (RHO_UNIT * self.tau_max)).ravel()
+        lbx, ubx = lbx.copy(), ubx.copy()
+        held = np.maximum(lbx[N * n:], scaled)
+        lbx[N * n:] = ubx[N * n:] = held
+        return lbx, ubx
 
     def _solve_from(self, theta0: np.ndarray, primary: MPCSolution, x0: np.ndarray,
                     lam_x: np.ndarray | None, lam_g: np.ndarray | None,
@@ -284,4 +308,5 @@ class SecondaryMPC(HorizonMPC):
                 return res, sol, passes, total_time, total_iterations
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))
-            x0, lam_x, lam_g = res.x, res.lam_x, res.lam_g
+            lbx, ubx = self._slacks_for_start(sol, lbx, ubx)
+            x0, lam_x, lam_g = np.clip(res.x, lbx, ubx), res.lam_x, res.lam_g
