@@ -435,28 +435,3 @@ def test_relinearised_pass_holds_the_slacks_its_start_needs(robot) -> None:
     np.testing.assert_array_equal(hi[:N * 5], ubx0[:N * 5])
     np.testing.assert_array_equal(lbx, lbx0)  # the caller's box is not changed
 
-
-def test_shifted_start_leaves_half_the_budget_to_the_primarys_plan(robot, models) -> None:
-    """A shifted secondary plan that stalls uses at most half of ``max_iterations``; the
-    primary's plan (the start that always works) gets the rest."""
-    prim = PrimaryMPC(models, cfg())
-    sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=20)))
-    pd, dpd = static_target(robot, np.array([1.0, 0.5, -0.5, 0.5, 0.5]))
-    p_sol = prim.solve(THETA_NOM, pd, dpd, np.zeros(5))
-    assert sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin).success  # a warm plan
-    budgets: list[tuple[bool, int]] = []
-    solve = sec.solver.solve
-
-    def stalling_shifted(x0, p, lam_x=None, lam_g=None, **kwargs):
-        shifted = lam_x is not None and not budgets  # the first call of this step
-        budgets.append((shifted, kwargs["max_iterations"]))
-        if shifted:
-            return replace(solve(x0, p, lam_x, lam_g, **{**kwargs, "max_iterations": 1}),
-                           status="max_iter", iterations=kwargs["max_iterations"])
-        return solve(x0, p, lam_x, lam_g, **kwargs)
-
-    sec.solver.solve = stalling_shifted
-    sol = sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin)
-    assert budgets[0] == (True, 10)
-    assert budgets[1][1] == 10  # the primary's plan: the other half
-    assert sol.status == "converged", sol.status

@@ -246,14 +246,10 @@ class SecondaryMPC(HorizonMPC):
         starts.append((x_primary, None, None, lin))
         total_time, total_iterations = 0.0, 0
         budget = int(self.cfg.solver.max_iterations)  # shared by the starts and passes
-        for index, (x0, lam_x, lam_g, lin0) in enumerate(starts):
-            # a start that is not the last gets half the budget: an infeasible shifted
-            # plan (off the dynamic data, its torque rows violated) can stall for all
-            # 20 iterations and leave none to the start that always works (measured on
-            # the 10 mm circle from home with the Laplace σ_τ: 5 of 12 fallback steps)
-            share = budget - total_iterations if index == len(starts) - 1 else budget // 2
+        for x0, lam_x, lam_g, lin0 in starts:
             res, sol, passes, elapsed, iterations = self._solve_from(
-                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx, share)
+                theta0, primary, x0, lam_x, lam_g, lin0, lbx, ubx,
+                budget - total_iterations)
             total_time += elapsed
             total_iterations += iterations
             if res.converged or total_iterations >= budget:
