@@ -435,3 +435,26 @@ def test_relinearised_pass_holds_the_slacks_its_start_needs(robot) -> None:
     np.testing.assert_array_equal(hi[:N * 5], ubx0[:N * 5])
     np.testing.assert_array_equal(lbx, lbx0)  # the caller's box is not changed
 
+
+
+def test_shifted_plan_that_breaks_a_torque_bound_is_no_start(robot) -> None:
+    """A shifted secondary plan along which the full model breaks a tightened torque bound
+    (with the held slacks) is not tried; a plan within the bounds is, with the
+    linearisation along it."""
+    c, sigma, tau_max = 0.5, 0.1, 1.0
+    bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
+    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
+    sec = SecondaryMPC(models, cfg())
+    held = np.zeros(N * 5)
+    slow = np.zeros(2 * N * 5)
+    slow[:N * 5] = 1.0 / models.bounds.velocity[0]  # 1 rad/s: |Γ̃| + 3σ = 0.8 N·m
+    lin = sec._feasible_torque_linearisation(THETA_NOM, slow, held)
+    u = slow[:N * 5].reshape(N, 5) * sec.vel_max
+    np.testing.assert_array_equal(lin, sec.linearisation_along(*sec._plan_points(THETA_NOM, u)))
+    fast = slow.copy()
+    fast[3 * 5 + 2] = 2.0 / models.bounds.velocity[2]  # stage 3, motor 2: 1.0 + 0.3 N·m
+    assert sec._feasible_torque_linearisation(THETA_NOM, fast, held) is None
+    # the primary's slack on that stage and motor (0.3 N·m) makes it a start again
+    softened = held.copy()
+    softened[3 * 5 + 2] = 0.3 / (RHO_UNIT * tau_max)
+    assert sec._feasible_torque_linearisation(THETA_NOM, fast, softened) is not None

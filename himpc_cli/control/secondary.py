@@ -237,9 +237,12 @@ class SecondaryMPC(HorizonMPC):
         lbx[N * n:] = ubx[N * n:] = np.maximum(rho_held, 0.0)  # fixed: they leave the QP
         starts = []
         if self._warm is not None:
-            starts.append((shift_blocks(self._warm.x, [(N, n), (N, n)]),
-                           shift_blocks(self._warm.lam_x, [(N, n), (N, n)]),
-                           shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)]), None))
+            x_shifted = shift_blocks(self._warm.x, [(N, n), (N, n)])
+            lin_shifted = self._feasible_torque_linearisation(theta0, x_shifted, lbx[N * n:])
+            if lin_shifted is not None:
+                starts.append((x_shifted, shift_blocks(self._warm.lam_x, [(N, n), (N, n)]),
+                               shift_blocks(self._warm.lam_g, [(N, self.problem.ng // N)]),
+                               lin_shifted))
         # the primary's plan holds the task equality exactly and is feasible with its own
         # slacks: the start that always works (a shifted plan may not, e.g. near the
         # singular straight posture, where the linearised task equality is rank deficient)
@@ -259,6 +262,31 @@ class SecondaryMPC(HorizonMPC):
         sol.extra.update(tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))),
                          linearisation_passes=passes)
         return sol
+
+    def _feasible_torque_linearisation(self, theta0: np.ndarray, x: np.ndarray,
+                                       rho_held: np.ndarray) -> np.ndarray | None:
+        """The linearisation along the shifted plan ``x`` (scaled decision vector), or
+        None where its torque rows are violated with the held slacks ``rho_held``
+        (scaled, (N·n,)): the full BNN (exact there) breaks a tightened bound along it by
+        more than its accuracy (as ``_needs_relinearisation``). Such a start cannot
+        become feasible by a self-motion the QP finds: measured off the dynamic data
+        with the Laplace σ_τ, its QPs were infeasible, their elastic QPs took ~10 ms each
+        and the start used up the step's iteration budget."""
+        N, n = self.N, self.n
+        u = x[:N * n].reshape(N, n) * self.vel_max
+        lin = self.linearisation_along(*self._plan_points(theta0, u))
+        if not self.linearised:
+            return lin
+        size = self.lin_size
+        stages = lin.reshape(N, size)
+        tau = stages[:, 2 * n:3 * n]
+        std = stages[:, 3 * n + 2 * n * n:4 * n + 2 * n * n]
+        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
+        rho = rho_held.reshape(N, n) * RHO_UNIT * self.tau_max
+        excess = (1 + m) * np.abs(tau) + c * std - self.tau_max - rho
+        if float(np.max(excess)) > 1e-3 * float(np.min(self.tau_max)):
+            return None
+        return lin
 
     def _slacks_for_start(self, sol: MPCSolution, lbx: np.ndarray, ubx: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
