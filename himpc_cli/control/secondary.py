@@ -219,7 +219,9 @@ class SecondaryMPC(HorizonMPC):
         does not converge, from the primary's plan (``lin``: the primary's linearisation).
         The dynamics are linearised along the starting plan and, if the full BNN's
         torques along the solution break the tightened bounds, re-linearised along it
-        (``linearisation_passes``). The slacks are held at the primary's. All starts and
+        (``linearisation_passes``). The slacks are held at the primary's (in a
+        re-linearised pass, raised to what that pass's start needs; a shifted plan that
+        needs more than the primary's is no start). All starts and
         passes share one budget of ``solver.max_iterations`` SQP iterations, which bounds
         the step's time."""
         N, n = self.N, self.n
