@@ -291,9 +291,13 @@ class HorizonMPC:
     def torque_bound_excess(self, sol: MPCSolution) -> float:
         """Largest excess of the full BNN's (1+m)|Γ̃| + cσ_τ over τ_M + ρ along a plan [N·m]
         (≤ 0: the tightened bounds hold for the model the linearisation stands for)."""
+        return float(np.max(self.slack_needed(sol.torque, sol.torque_std) - sol.rho))
+
+    def slack_needed(self, torque: np.ndarray, torque_std: np.ndarray) -> np.ndarray:
+        """Slack ρ that the tightened bounds need at torques Γ̃ and σ_τ (N, n) [N·m]:
+        (1+m)|Γ̃| + cσ_τ − τ_M (≤ 0 where a bound holds without one), (N, n) [N·m]."""
         c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
-        excess = (1 + m) * np.abs(sol.torque) + c * sol.torque_std - self.tau_max - sol.rho
-        return float(np.max(excess))
+        return (1 + m) * np.abs(torque) + c * torque_std - self.tau_max
 
     def reset(self) -> None:
         """Forget the warm start."""

@@ -279,14 +279,11 @@ class SecondaryMPC(HorizonMPC):
         lin = self.linearisation_along(*self._plan_points(theta0, u))
         if not self.linearised:
             return lin
-        size = self.lin_size
-        stages = lin.reshape(N, size)
+        stages = lin.reshape(N, self.lin_size)  # per stage [x, Γ̃, ∂Γ̃, σ_τ, ∂σ_τ] (_lin_split)
         tau = stages[:, 2 * n:3 * n]
         std = stages[:, 3 * n + 2 * n * n:4 * n + 2 * n * n]
-        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
         rho = rho_held.reshape(N, n) * RHO_UNIT * self.tau_max
-        excess = (1 + m) * np.abs(tau) + c * std - self.tau_max - rho
-        if float(np.max(excess)) > 1e-3 * float(np.min(self.tau_max)):
+        if float(np.max(self.slack_needed(tau, std) - rho)) > 1e-3 * float(np.min(self.tau_max)):
             return None
         return lin
 
@@ -302,8 +299,7 @@ class SecondaryMPC(HorizonMPC):
         steps). The raised slacks are held too: the secondary softens a bound only as far
         as its own start needs, never to buy variance."""
         N, n = self.N, self.n
-        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
-        needed = (1 + m) * np.abs(sol.torque) + c * sol.torque_std - self.tau_max
+        needed = self.slack_needed(sol.torque, sol.torque_std)
         scaled = (needed / (RHO_UNIT * self.tau_max)).ravel()
         lbx, ubx = lbx.copy(), ubx.copy()
         held = np.maximum(lbx[N * n:], scaled)
