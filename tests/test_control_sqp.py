@@ -300,3 +300,29 @@ def test_elastic_qp_keeps_the_rows_that_hold() -> None:
                                           np.zeros(2), np.zeros(2), np.inf, elastic=True)
     assert ok, status
     assert gv[1] + jg[1] @ d <= -0.05 + 1e-9
+
+
+def test_extra_iterations_run_only_while_the_iterate_is_infeasible() -> None:
+    """``extra_iterations_infeasible``: past ``max_iterations`` the solve goes on only
+    until its iterate holds the constraints, and stops there (the iterate a plain solve
+    with that many iterations returns); a solve given its own budget gets no extra."""
+    problem = _cubic_equality_problem()
+    x0 = np.array([0.1, 0.5])
+    plain = GaussNewtonSQP(problem, SolverConfig(max_iterations=1)).solve(x0, np.zeros(0))
+    assert plain.status == "max_iter" and plain.violation > 1e-6
+    cfg = SolverConfig(max_iterations=1, extra_iterations_infeasible=50, kkt_tolerance=0.0,
+                       step_tolerance=0.0)
+    solver = GaussNewtonSQP(problem, cfg)
+    res = solver.solve(x0, np.zeros(0))
+    assert res.status == "max_iter" and res.violation <= 1e-6 and res.iterations > 1
+    same = GaussNewtonSQP(problem, dataclasses.replace(
+        cfg, max_iterations=res.iterations, extra_iterations_infeasible=0)).solve(
+        x0, np.zeros(0))
+    np.testing.assert_array_equal(res.x, same.x)
+    assert same.iterations == res.iterations
+    shorter = GaussNewtonSQP(problem, dataclasses.replace(
+        cfg, max_iterations=res.iterations - 1, extra_iterations_infeasible=0)).solve(
+        x0, np.zeros(0))
+    assert shorter.violation > 1e-6  # it stopped at the first feasible iterate
+    budgeted = solver.solve(x0, np.zeros(0), max_iterations=1)
+    np.testing.assert_array_equal(budgeted.x, plain.x)

@@ -28,7 +28,8 @@ primary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 3
+    max_iterations: 2
+    extra_iterations_infeasible: 2  # ... and up to 2 more while its iterate breaks a bound
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6
@@ -65,6 +66,7 @@ secondary:
     qp_solver: daqp
     max_iterations: 20            # per step, over both starts (shifted plan, then the
                                   # primary's) and re-linearisations: ~90 ms at most
+    extra_iterations_infeasible: 0  # (the starts share one budget)
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6
     constraint_tolerance: 1.0e-6

@@ -84,6 +84,11 @@ class SolverConfig:
     """Most SQP iterations per control step [-] (1 = real-time iteration). The secondary
     spends them over all its starts and re-linearisations of the step; it converges in
     2-7 on the default model's paths, in up to ~18 on a rough model."""
+    extra_iterations_infeasible: int = 0
+    """More SQP iterations [-] a solve may take past ``max_iterations`` while its iterate
+    breaks a constraint (beyond ``constraint_tolerance``); it stops at the first feasible
+    iterate after ``max_iterations``. Only for solves called without their own iteration
+    budget (the primary's); the secondary's starts share one budget."""
     step_tolerance: float = 1e-8
     """Also converged when the largest QP step of a (scaled) decision variable is below
     this [-] (and the constraints hold)."""
@@ -181,10 +186,12 @@ class MPCConfig:
 
 
 def primary_defaults() -> MPCConfig:
-    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` and 3 SQP
-    iterations (its tip-space part converges in 2-3 Gauss-Newton steps; more iterations
-    only creep along the self-motions the secondary optimises anyway)."""
-    return MPCConfig(solver=SolverConfig(max_iterations=3, apply_unconverged=True))
+    """The primary MPC's defaults: ``MPCConfig`` with ``apply_unconverged`` and 2 SQP
+    iterations, up to 2 more while the iterate is infeasible (its tip-space part
+    converges in 2-3 Gauss-Newton steps; more iterations only creep along the
+    self-motions the secondary optimises anyway)."""
+    return MPCConfig(solver=SolverConfig(max_iterations=2, extra_iterations_infeasible=2,
+                                         apply_unconverged=True))
 
 
 def secondary_defaults() -> MPCConfig:

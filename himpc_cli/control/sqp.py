@@ -444,6 +444,7 @@ class GaussNewtonSQP:
         lam_x = np.zeros(pr.nx) if lam_x0 is None else np.asarray(lam_x0, float).copy()
         lam_g = np.zeros(pr.ng) if lam_g0 is None else np.asarray(lam_g0, float).copy()
         n_iter = cfg.max_iterations if max_iterations is None else max_iterations
+        n_limit = n_iter + (cfg.extra_iterations_infeasible if max_iterations is None else 0)
         status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
         damping = cfg.damping
         radius = float(cfg.trust_radius) if trust else np.inf
@@ -452,7 +453,13 @@ class GaussNewtonSQP:
         cost, viol = float("nan"), float("nan")
         data = None  # the QP data at x, kept while a trust-region step is rejected
         restoring_rejected = False
-        for count in range(1, n_iter + 1):
+        for count in range(1, n_limit + 1):
+            if count > n_iter:  # past the budget only while the iterate is infeasible
+                cost, g = self._values(x, p)
+                viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
+                if viol <= cfg.constraint_tolerance:
+                    break
+                cost = float("nan")
             it = count
             if data is None:
                 h, grad, g, jg, f0 = self._qp_data(x, p)
@@ -568,9 +575,7 @@ class GaussNewtonSQP:
             lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
             lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
             data = None
-        else:
-            status = "max_iter"
-        if status != "converged":
+        if status != "converged" and not np.isfinite(cost):
             cost, g = self._values(x, p)
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
         return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
