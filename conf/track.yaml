@@ -12,7 +12,7 @@ defaults:
 
 model: latest     # model id, unique id prefix, or latest
 posterior: laplace       # meanfield | laplace for both BNN groups; null: the model's default
-dynamic_posterior: meanfield  # the dynamic group's alone (σ_τ); null: as posterior
+dynamic_posterior: null  # the dynamic group's alone (σ_τ); null: as posterior
 seed: 0           # backend measurement noise
 run:
   approach_speed: 0.2         # approach home -> first point: peak speed / velocity bound [-]

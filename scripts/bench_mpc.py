@@ -148,8 +148,9 @@ def main() -> None:
     ap.add_argument("--model", default="latest", help="model id, unique prefix or latest")
     ap.add_argument("--posteriors", default=str(TrackStageConfig().posterior),
                     help="comma-separated posteriors to compare (e.g. meanfield,laplace)")
-    ap.add_argument("--dynamic-posterior", default=str(TrackStageConfig().dynamic_posterior),
-                    help="posterior of the dynamic group (σ_τ), default the track stage's")
+    ap.add_argument("--dynamic-posterior", default=TrackStageConfig().dynamic_posterior,
+                    help="posterior of the dynamic group (σ_τ); default the track stage's "
+                         "(unset: each compared posterior's own)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=3,
                     help="interleaved replays of our controller and its variants; each "
@@ -179,7 +180,7 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
     print(f"model {model.model_id}: {len(recorded)} closed-loop steps on the 15 mm circle "
           f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
           f"{cfg.primary.weights.length_unit}, posteriors {posteriors[0]} (σ_P) / "
-          f"{dynamic} (σ_τ)")
+          f"{dynamic or posteriors[0]} (σ_τ)")
     variants: dict[str, Callable[[], dict]] = {"ours": lambda: replay(models, cfg, recorded)}
     if args.blas_threads and args.blas_threads != default_threads:
         def blas_default() -> dict:

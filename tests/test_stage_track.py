@@ -304,21 +304,22 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
 
 
 def test_posterior_defaults_are_recorded(himpc_run: tuple[Path, Result]) -> None:
-    """The default run controls with the Laplace kinematic and the mean-field dynamic
-    posterior, both recorded."""
+    """The default run controls with the Laplace posterior of both groups, both
+    recorded."""
     default = json.loads((himpc_run[0] / "manifest.json").read_text())
     assert default["posterior"] == "laplace" and default["config"]["posterior"] == "laplace"
-    assert default["dynamic_posterior"] == "meanfield"
-    assert default["config"]["dynamic_posterior"] == "meanfield"
+    assert default["dynamic_posterior"] == "laplace"
+    assert "dynamic_posterior" not in default["config"]  # unset: as posterior
 
 
 @pytest.mark.slow
 def test_meanfield_run_is_another_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
-    """``posterior=meanfield`` is another run, recorded as such."""
+    """``posterior=meanfield`` is another run, recorded as such, for both groups."""
     folder = run_dir(root, track(root, "posterior=meanfield"))
     assert folder != himpc_run[0]
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["posterior"] == "meanfield" == manifest["config"]["posterior"]
+    assert manifest["dynamic_posterior"] == "meanfield"
     assert metrics_of(folder)["n_steps"] > 0
 
 

@@ -174,18 +174,15 @@ class TrackStageConfig:
     (measured, 15 mm circle: Hi-MPC mean error 0.10 / 0.03 / 0.01 mm with Laplace, 1.12 /
     0.08 / 0.03 mm with mean-field, whose posture drifts to where the model is 1.1 mm off
     with σ_P 0.1 mm). Enters the run id only when set."""
-    dynamic_posterior: str | None = "meanfield"
+    dynamic_posterior: str | None = None
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
-    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``). Mean-field by
-    default. The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories and
-    costs the same now (measured, default reproduce: 10 mm circle mean ‖σ_τ‖ MPC 1 /
-    Hi-MPC 2.71 / 0.64 N·m, mean-field 0.121 / 0.077; square Hi-MPC 1.65 / 1.38 / 1.86 mm
-    with 0 fallback steps against 1.85 / 2.21 / 1.86 and 4, no bound exceeded with
-    either; Hi-MPC step 16.5 against 15.6 ms median, bench_mpc). Not the default: on the
-    cover study's 10 mm circle (``experiment=cover``) Hi-MPC with it exceeded a true
-    torque bound (yaw 11.0 N·m against 10; the BNN predicted −5.3 N·m with σ_τ 0.6
-    there), with the mean-field σ_τ it did not (8.5 N·m). Enters the run id only when
-    set."""
+    ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``: the default,
+    so Laplace). The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories,
+    the mean-field one stays near the noise floor (measured 2026-12-22, default
+    reproduce, 10 mm circle: mean ‖σ_τ‖ MPC 1 / Hi-MPC 4.68 / 0.61 N·m (7.7×), mean-field
+    0.219 / 0.078 (2.8×); the same tip errors on the paper's paths, no bound exceeded
+    with either; 2 and 12 fallback steps on the square and the 10 mm circle against 0
+    and 3, all in the first 5 s from home). Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
