@@ -178,11 +178,11 @@ class TrackStageConfig:
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
     ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``: the default,
     so Laplace). The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories,
-    the mean-field one stays near the noise floor (measured 2026-12-22, default
-    reproduce, 10 mm circle: mean ‖σ_τ‖ MPC 1 / Hi-MPC 4.68 / 0.61 N·m (7.7×), mean-field
-    0.219 / 0.078 (2.8×); the same tip errors on the paper's paths, no bound exceeded
-    with either; 2 and 12 fallback steps on the square and the 10 mm circle against 0
-    and 3, all in the first 5 s from home). Enters the run id only when set."""
+    the mean-field one stays near its noise floor of 0.067 N·m (measured 2026-12-22,
+    default reproduce, 10 mm circle: mean ‖σ_τ‖ MPC 1 / Hi-MPC 5.42 / 0.61 N·m (8.8×),
+    mean-field 0.219 / 0.078 (2.8×); the same tip errors on the paper's paths, no bound
+    exceeded with either; 2 and 2 fallback steps on the square and the 10 mm circle
+    against 0 and 1, all in the first 5 s from home). Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
