@@ -69,10 +69,11 @@ def test_circle_himpc_acceptance(root: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary "
-                   "drives 141 of 231 steps; the others fall back (64 at its iteration "
-                   "budget, 1 trust-region collapse, 1 failed QP, 24 after a failed "
-                   "primary) and the mean error is 8.6 mm (the run completes in 46.9 s; "
-                   "no bound exceeded)")
+                   "drives 144 of 289 steps; the others fall back (120 at its iteration "
+                   "budget, 5 trust-region collapses, 20 after a failed primary) and the "
+                   "mean error is 13.5 mm (the run completes; no bound exceeded: without "
+                   "the tightening cap its Laplace σ_τ of up to 100 N·m left every bound "
+                   "to slack and a true torque reached 17.6 N·m)")
 def test_square_himpc_acceptance(root: Path) -> None:
     metrics, steps = run(root, "path=square", "path.duration=25")
     check_run(metrics, steps)

@@ -458,3 +458,22 @@ def test_shifted_plan_that_breaks_a_torque_bound_is_no_start(robot) -> None:
     softened = held.copy()
     softened[3 * 5 + 2] = 0.3 / (RHO_UNIT * tau_max)
     assert sec._feasible_torque_linearisation(THETA_NOM, fast, softened) is not None
+
+
+def test_tightening_cap_limits_the_sigma_margin_in_the_rows_and_the_slack(models) -> None:
+    """``tightening_cap`` κ: the torque rows and the slack they need use min(cσ_τ, κ τ_M);
+    below the cap they are the paper's cσ_τ rows, unchanged."""
+    capped = PrimaryMPC(models, cfg(tightening_cap=0.5))
+    plain = PrimaryMPC(models, cfg(tightening_cap=None))
+    tau_max = capped.tau_max
+    tau = np.array([[1.0, -2.0, 0.0, 0.5, 0.0]])
+    std = np.array([[0.1, 0.2, 100.0, 5.0, 0.0]])
+    expected = np.abs(tau) + np.minimum(3.0 * std, 0.5 * tau_max) - tau_max
+    np.testing.assert_allclose(capped.slack_needed(tau, std), expected)
+    np.testing.assert_allclose(plain.slack_needed(tau, std), np.abs(tau) + 3.0 * std - tau_max)
+    t, s, r = (ca.SX.sym(k, 5) for k in ("tau", "std", "rho"))
+    rows = ca.Function("rows", [t, s, r], capped._torque_rows(t, s, r))
+    lower, upper = (np.asarray(v).ravel() for v in rows(tau[0], std[0], np.zeros(5)))
+    margin = np.minimum(3.0 * std[0], 0.5 * tau_max)
+    np.testing.assert_allclose(upper, (tau[0] + margin) / tau_max)
+    np.testing.assert_allclose(lower, (tau[0] - margin) / tau_max)

@@ -20,6 +20,7 @@ primary:
     variance: [1.0e10, 1.0e10, 1.0e10]  # W_σP [1/mm⁴] (secondary only)
   dynamic_model: linearised    # linearised (about the current state) or full BNN
   sigma_factor: 3.0            # torque bounds tightened by 3 σ_τ
+  tightening_cap: 0.5          # ... by at most 0.5 τ_M (null: uncapped, the paper's)
   torque_model_margin: 0.25    # ... and Γ̃ scaled by 1.25 there (BNN error off its data)
   max_acceleration: 150.0      # a_M [rad/s²]: first-stage θ̇ within θ̇_measured ± a_M Δt (0: off)
   velocity_envelope: 3.0       # k: velocities within the dynamic data's mean ± k std (0: off)
@@ -56,6 +57,7 @@ secondary:
     variance: [1.0e10, 1.0e10, 1.0e10]
   dynamic_model: linearised
   sigma_factor: 3.0
+  tightening_cap: 0.5
   torque_model_margin: 0.25
   max_acceleration: 150.0
   velocity_envelope: 3.0

@@ -365,6 +365,8 @@ def check_mpc(prefix: str, mpc: Any) -> None:
               f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}")
     non_negative(f"{prefix}.sigma_factor", mpc.sigma_factor)
     non_negative(f"{prefix}.torque_model_margin", mpc.torque_model_margin)
+    if mpc.tightening_cap is not None and not 0.0 <= mpc.tightening_cap <= 1.0:
+        _fail(f"{prefix}.tightening_cap", f"must be in [0, 1] or null, got {mpc.tightening_cap!r}")
     for name in ("max_acceleration", "velocity_envelope", "velocity_envelope_floor"):
         non_negative(f"{prefix}.{name}", getattr(mpc, name))
     solver = mpc.solver
@@ -375,6 +377,10 @@ def check_mpc(prefix: str, mpc: Any) -> None:
         _fail(f"{prefix}.solver.qp_solver", f"unknown QP solver {solver.qp_solver!r} "
                                             f"(known: {', '.join(KNOWN_QP_SOLVERS)})")
     positive_int(f"{prefix}.solver.max_iterations", solver.max_iterations)
+    extra = solver.extra_iterations_infeasible
+    if isinstance(extra, bool) or not isinstance(extra, int) or extra < 0:
+        _fail(f"{prefix}.solver.extra_iterations_infeasible",
+              f"must be an integer >= 0, got {extra!r}")
     for name in ("step_tolerance", "kkt_tolerance", "constraint_tolerance"):
         positive(f"{prefix}.solver.{name}", getattr(solver, name))
 

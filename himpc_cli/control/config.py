@@ -149,6 +149,12 @@ class MPCConfig:
     expansion about the current state (θ_0, θ̇_0) (paper III-A-1), linear constraints."""
     sigma_factor: float = 3.0
     """Torque bounds are tightened by this many σ_τ (eqs. 5e-5f) [-]."""
+    tightening_cap: float | None = 0.5
+    """κ: the tightening cσ_τ is at most κ τ_M [-] (null: uncapped, the paper's; beyond
+    the paper). Off the data the Laplace σ_τ of a rough model reached 100 N·m: uncapped,
+    every bound needed slack and a true torque reached 17.6 N·m against 10 (smoke model,
+    square); capped at 0.5 no bound was exceeded, and on the default model the fallback
+    steps from home fell from 2 / 2 to 1 / 1 (square / 10 mm circle)."""
     torque_model_margin: float = 0.25
     """m: the predicted torque enters the bounds as (1 + m) Γ̃ ± cσ_τ [-] (beyond the
     paper, whose m is 0): a margin for the dynamic BNN's own error where it extrapolates.

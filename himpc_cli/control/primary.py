@@ -201,11 +201,24 @@ class HorizonMPC:
         return [np.sqrt(self.w_t) * tau, np.sqrt(self.w_v) * u, np.sqrt(self.w_rho) * rho]
 
     def _torque_rows(self, tau: ca.SX, std: ca.SX, rho: ca.SX) -> list[ca.SX]:
-        """Scaled eq. 5e/5f rows with the model margin m: ((1+m)Γ̃ − cσ + ρ)/τ_M ≥ −1 and
-        ((1+m)Γ̃ + cσ − ρ)/τ_M ≤ 1 (m = 0: the paper's)."""
-        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
-        return [((1 + m) * tau - c * std + rho) / self.tau_max,
-                ((1 + m) * tau + c * std - rho) / self.tau_max]
+        """Scaled eq. 5e/5f rows with the model margin m: ((1+m)Γ̃ − t + ρ)/τ_M ≥ −1 and
+        ((1+m)Γ̃ + t − ρ)/τ_M ≤ 1, t the tightening (``tightening``; m = 0 and t = cσ:
+        the paper's)."""
+        m = self.cfg.torque_model_margin
+        t = self.tightening(std, ca.fmin)
+        return [((1 + m) * tau - t + rho) / self.tau_max,
+                ((1 + m) * tau + t - rho) / self.tau_max]
+
+    def tightening(self, std, fmin=np.minimum):
+        """t = min(cσ_τ, κ τ_M) [N·m]: the 3σ tightening, at most the fraction κ
+        (``tightening_cap``) of the bound. Where cσ_τ exceeds the bound itself the model
+        knows nothing of the torque and no plan meets the tightened bound without slack,
+        which then softens the bound on the predicted torque as well (measured on a rough
+        model: σ_τ 100 N·m, slacks 300 N·m, a true torque of 17.6 N·m)."""
+        c, cap = self.cfg.sigma_factor, self.cfg.tightening_cap
+        if cap is None:
+            return c * std
+        return fmin(c * std, cap * self.tau_max)
 
     def _stage_function(self, build, n_w: int, n_q: int, n_shared: int) -> ca.Function:
         """Wrap ``build(θ_k, u_k, w_k, q_k, shared) -> (r_k, g_k)`` (SX) as a Function that
@@ -296,8 +309,8 @@ class HorizonMPC:
     def slack_needed(self, torque: np.ndarray, torque_std: np.ndarray) -> np.ndarray:
         """Slack ρ that the tightened bounds need at torques Γ̃ and σ_τ (N, n) [N·m]:
         (1+m)|Γ̃| + cσ_τ − τ_M (≤ 0 where a bound holds without one), (N, n) [N·m]."""
-        c, m = self.cfg.sigma_factor, self.cfg.torque_model_margin
-        return (1 + m) * np.abs(torque) + c * torque_std - self.tau_max
+        m = self.cfg.torque_model_margin
+        return (1 + m) * np.abs(torque) + self.tightening(torque_std) - self.tau_max
 
     def reset(self) -> None:
         """Forget the warm start."""
