@@ -136,7 +136,8 @@ def models():
 
 
 def test_secondary_restore_meets_the_tip_targets(models) -> None:
-    """The secondary's projection puts every planned tip back on its target to 1e-10 m."""
+    """The secondary's projection puts every planned tip back on its target to 1e-13 m
+    (``RESTORE_TOLERANCE`` of the 1e-6 mm constraint tolerance)."""
     sec = SecondaryMPC(models, MPCConfig(horizon=4))
     N, n = sec.N, sec.n
     theta0 = np.array([1.0, 2.0, -3.0, 10.0, -5.0])  # bent: away from the straight singularity
@@ -152,7 +153,7 @@ def test_secondary_restore_meets_the_tip_targets(models) -> None:
     assert restored is not None
     theta_r, _, _ = sec._plan_from_x(theta0, restored)
     tips = np.array([models.tip_numeric(t)[0] for t in theta_r[1:]])
-    assert np.max(np.abs(tips - targets)) < 1e-10
+    assert np.max(np.abs(tips - targets)) <= 1e-13
     assert np.array_equal(restored[N * n:], moved[N * n:])
 
 

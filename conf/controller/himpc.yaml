@@ -66,8 +66,8 @@ secondary:
   solver:
     method: gn_sqp
     qp_solver: daqp
-    max_iterations: 20            # per step, over both starts (shifted plan, then the
-                                  # primary's) and re-linearisations: ~90 ms at most
+    max_iterations: 25            # per step, over both starts (shifted plan, then the
+                                  # primary's) and re-linearisations: ~100 ms at most
     extra_iterations_infeasible: 0  # (the starts share one budget)
     step_tolerance: 1.0e-8
     kkt_tolerance: 1.0e-6

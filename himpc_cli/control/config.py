@@ -203,12 +203,13 @@ def primary_defaults() -> MPCConfig:
 def secondary_defaults() -> MPCConfig:
     """The secondary MPC's defaults: ``MPCConfig`` with the trust-region globalisation
     (off the data its variance cost is steep and curved: a full QP step leaves both the
-    task equality and the region where the Gauss-Newton model holds) and 20 SQP
+    task equality and the region where the Gauss-Newton model holds) and 25 SQP
     iterations per step, over its starts and re-linearisations (``SecondaryMPC.solve``):
     with the default model a converged solve takes 2-7 (98 % of the square's steps), with
-    the tests' rough smoke model up to 18; the square's 4 solves that ran to 30 from each
-    of the two starts took the step to 268 ms."""
-    return MPCConfig(solver=SolverConfig(max_iterations=20, globalisation="trust_region"))
+    the tests' rough smoke model up to 18; from home on the 10 mm circle one solve needed
+    21-25 (at 20: 1 fallback step); the square's 4 solves that ran to 30 from each of the
+    two starts took the step to 268 ms."""
+    return MPCConfig(solver=SolverConfig(max_iterations=25, globalisation="trust_region"))
 
 
 @dataclass

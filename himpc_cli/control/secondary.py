@@ -28,6 +28,13 @@ from himpc_cli.control.sqp import LsqProblem, NumericRows, SQPResult
 
 TIP_UNIT = 1e-3
 """Row scale of the task equality [m] (rows in mm)."""
+RESTORE_TOLERANCE = 1e-4
+"""The restored tips meet their targets to this fraction of the constraint tolerance [-].
+Near convergence the trust region's ratio test compares a predicted decrease of ~1e-6 of
+the cost with the merit's change, whose violation term μ‖viol‖₁ has μ up to 1e10: at a
+tenth of the tolerance the restore's leftover violation outweighed the decrease, every
+step was rejected and the region collapsed at KKT 5e-6 (measured, square from home).
+Newton converges quadratically there: one more iteration, ~0.05 ms."""
 
 
 class SecondaryMPC(HorizonMPC):
@@ -119,17 +126,18 @@ class SecondaryMPC(HorizonMPC):
         jac[:, :N * n] = jac_v.reshape(3 * N, N * n)
         return rows, jac
 
-    def _restore(self, x: np.ndarray, p: np.ndarray, iterations: int = 6
+    def _restore(self, x: np.ndarray, p: np.ndarray, iterations: int = 8
                  ) -> np.ndarray | None:
         """x with the velocities changed so that every P̃(θ_{k+1}) meets its target (eq. 6g)
-        to a tenth of the constraint tolerance: Newton's least-norm projection of each
-        θ_{k+1} onto its target's self-motion manifold (the stages decouple in θ), then the
-        velocities that reach the projected postures. None if it does not converge."""
+        to ``RESTORE_TOLERANCE`` of the constraint tolerance: Newton's least-norm projection
+        of each θ_{k+1} onto its target's self-motion manifold (the stages decouple in θ),
+        then the velocities that reach the projected postures. None if it does not
+        converge."""
         N, n = self.N, self.n
         theta, _, _ = self._plan_from_x(p[:n], x)
         target = p[n:n + 3 * N].reshape(N, 3)
         post = theta[1:].copy()
-        tol = 0.1 * self.cfg.solver.constraint_tolerance * TIP_UNIT
+        tol = RESTORE_TOLERANCE * self.cfg.solver.constraint_tolerance * TIP_UNIT
         tip_map = self.models.tip_jacobian_map(N)
         for _ in range(iterations + 1):
             tip, jac = tip_map(post.T)
