@@ -23,12 +23,27 @@ TASK_TOLERANCE = 1e-6
 """Task equality (6g) of every converged secondary step, scaled rows (mm) [-]."""
 ERROR_BOUND_MM = 3.0
 """Mean true-tip error norm over the run [mm] (the smoke model is rough: ~1.4 mm)."""
+DEFAULT_MODEL_FALLBACKS = 3
+"""Most fallback steps of the default model's square (measured: 0 of 377)."""
+DEFAULT_MODEL_ERROR_MM = 1.0
+"""Mean true-tip error norm over the error window, default model's square [mm] (0.44)."""
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("acceptance") / "store"
     smoke_store(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def default_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A store with the default dataset and model (the paper's circles collection and
+    BNN sizes, ~1 min to build): the model ``himpc reproduce`` controls with."""
+    path = tmp_path_factory.mktemp("acceptance_default") / "store"
+    for args in (["collect"], ["train-bnn"]):
+        result = himpc(*args, f"paths.root={path}")
+        assert result.exit_code == 0, result.stdout + result.stderr
     return path
 
 
@@ -65,6 +80,18 @@ def test_circle_himpc_acceptance(root: Path) -> None:
     status = metrics["solver_status"]["secondary"]
     assert status["failed"] == 0 and status["converged"] >= 0.9 * metrics["n_steps"]
     assert np.isfinite(metrics["err_norm_mean_all_mm"])
+
+
+@pytest.mark.slow
+def test_square_himpc_acceptance_on_the_default_model(default_root: Path) -> None:
+    """The 20 mm square from home on the default model: the budgets above, and this
+    model's own (measured 2026-12-22: every secondary solve converged, mean error 0.44 mm
+    over the error window, 0.83 mm over the run, largest true torque 1.28 N·m)."""
+    metrics, steps = run(default_root, "path=square")
+    check_run(metrics, steps)
+    assert metrics["solver_status"]["secondary"]["failed"] == 0
+    assert metrics["fallbacks"] <= DEFAULT_MODEL_FALLBACKS, metrics["solver_status"]
+    assert metrics["err_norm_mean_mm"] <= DEFAULT_MODEL_ERROR_MM
 
 
 @pytest.mark.slow
