@@ -32,7 +32,9 @@ SX matrix ``casadi.jacobian`` gives (tested) but far cheaper to build and evalua
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -209,8 +211,10 @@ class HorizonMPC:
         return [((1 + m) * tau - t + rho) / self.tau_max,
                 ((1 + m) * tau + t - rho) / self.tau_max]
 
-    def tightening(self, std, fmin=np.minimum):
-        """t = min(cσ_τ, κ τ_M) [N·m]: the 3σ tightening, at most the fraction κ
+    def tightening(self, std: np.ndarray | ca.SX,
+                   fmin: Callable[[Any, Any], Any] = np.minimum) -> np.ndarray | ca.SX:
+        """t = min(cσ_τ, κ τ_M) [N·m] from σ_τ [N·m] ((N, n) numeric, ``fmin`` np.minimum;
+        (n, 1) SX, ``fmin`` ca.fmin): the 3σ tightening, at most the fraction κ
         (``tightening_cap``) of the bound. Where cσ_τ exceeds the bound itself the model
         knows nothing of the torque and no plan meets the tightened bound without slack,
         which then softens the bound on the predicted torque as well (measured on a rough
@@ -308,7 +312,8 @@ class HorizonMPC:
 
     def slack_needed(self, torque: np.ndarray, torque_std: np.ndarray) -> np.ndarray:
         """Slack ρ that the tightened bounds need at torques Γ̃ and σ_τ (N, n) [N·m]:
-        (1+m)|Γ̃| + cσ_τ − τ_M (≤ 0 where a bound holds without one), (N, n) [N·m]."""
+        (1+m)|Γ̃| + t − τ_M, t = ``tightening(σ_τ)`` (≤ 0 where a bound holds without one),
+        (N, n) [N·m]."""
         m = self.cfg.torque_model_margin
         return (1 + m) * np.abs(torque) + self.tightening(torque_std) - self.tau_max
 
