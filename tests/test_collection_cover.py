@@ -21,6 +21,7 @@ from himpc_cli.collection.cover import (
     resample_by_length,
 )
 from himpc_cli.config.collection import CoverCollectionConfig
+from himpc_cli.config.path_group import load_path_configs
 from himpc_cli.hydra_bridge import compose_config, split_hydra
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import IKSettings
@@ -29,6 +30,11 @@ from himpc_cli.store import ArtifactStore
 
 runner = CliRunner()
 SMOKE = CoverCollectionConfig(n_samples=360, sample_period=0.2, pilot_iterations=2)
+
+
+def configs(cfg: CoverCollectionConfig) -> dict:
+    """The path configs of ``cfg.paths`` from the packaged ``path`` group."""
+    return load_path_configs(cfg.paths, "collection.paths", searchpath=[])
 
 
 def collect(root: Path, *overrides: str) -> tuple[int, str]:
@@ -61,7 +67,7 @@ def test_yaml_equals_schema_defaults() -> None:
 
 
 def test_plan_covers_every_path_within_bounds(robot: RobotModel) -> None:
-    passes = cover_passes(SMOKE, robot, IKSettings())
+    passes = cover_passes(SMOKE, configs(SMOKE), robot, IKSettings())
     assert [p.path for p in passes] == ["circle"] * 3 + ["square"] * 3 + ["circle10"] * 3
     assert sum(len(p.references) + p.from_home for p in passes) == SMOKE.n_samples
     assert [p.from_home > 0 for p in passes if p.excitation < 0] == [False, True, True]
@@ -79,7 +85,7 @@ def test_plan_covers_every_path_within_bounds(robot: RobotModel) -> None:
 
 def test_excitation_keeps_the_approximate_tip_and_moves_the_posture(robot: RobotModel) -> None:
     cfg = dataclasses.replace(SMOKE, paths=["circle"])
-    passes = cover_passes(cfg, robot, IKSettings())
+    passes = cover_passes(cfg, configs(cfg), robot, IKSettings())
     postures, sigma, _ = pass_postures(robot, cfg, IKSettings(), passes)
     fk, _ = robot.approx.casadi_functions
     for p, q in zip(passes, postures, strict=True):
@@ -97,7 +103,7 @@ def test_too_fast_steps_are_bridged_never_commanded(robot: RobotModel) -> None:
     """A pass sampled too fast for the velocity bounds gets unrecorded bridges; no
     command of the run exceeds a bound (the backend would reject it)."""
     cfg = dataclasses.replace(SMOKE, paths=["circle"], n_samples=40)
-    passes = cover_passes(cfg, robot, IKSettings())
+    passes = cover_passes(cfg, configs(cfg), robot, IKSettings())
     postures, sigma, excitation = pass_postures(robot, cfg, IKSettings(), passes)
     fast = dataclasses.replace(cfg, sample_period=0.002)
     plan = plan_cover(robot, fast, passes, postures, sigma, excitation)
@@ -119,7 +125,7 @@ def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) 
     tips = frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy()
     # every point of the 15 mm circle is within 3 mm of a true tip of the data (the
     # default circles collection: 11 mm with all-positive link-length errors)
-    circle = resample_by_length(path_shape("circle"), 200)
+    circle = resample_by_length(path_shape(configs(SMOKE)["circle"]), 200)
     assert nearest_distances(circle, tips).max() < 3.0e-3
     assert manifest["path_coverage"]["circle"]["max_mm"] < 3.0
     assert set(manifest["path_coverage"]) == {"circle", "square", "circle10"}
@@ -128,7 +134,7 @@ def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) 
 def test_same_config_same_plan(robot: RobotModel) -> None:
     runs = []
     for _ in range(2):
-        passes = cover_passes(SMOKE, robot, IKSettings())
+        passes = cover_passes(SMOKE, configs(SMOKE), robot, IKSettings())
         runs.append(pass_postures(robot, SMOKE, IKSettings(), passes)[0])
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, b)
@@ -144,9 +150,10 @@ def test_same_config_same_id(smoke: tuple[Path, pd.DataFrame, dict], tmp_path: P
 
 
 def test_path_coverage_measures_distance() -> None:
-    circle = resample_by_length(path_shape("circle"), 500)
+    paths = load_path_configs(["circle"], "paths", searchpath=[])
+    circle = resample_by_length(path_shape(paths["circle"]), 500)
     lifted = circle + np.array([0.0, 0.0, 0.002])
-    result = path_coverage(lifted, np.array([0.0, 0.0, 0.05]), names=("circle",))
+    result = path_coverage(lifted, np.array([0.0, 0.0, 0.05]), paths)
     assert result["circle"]["mean_mm"] == pytest.approx(2.0, abs=0.005)
     assert 2.0 <= result["circle"]["max_mm"] < 2.01
 
@@ -185,3 +192,49 @@ def test_pilot_correction_accepts_better_steps_and_backs_off_worse(robot: RobotM
     np.testing.assert_array_equal(correction.best[1], theta[1])
     step_back = robot.approx.tip_positions(second[1:]) - robot.approx.tip_positions(theta[1:])
     np.testing.assert_allclose(step_back, -0.5 * miss[1:], atol=1e-4)
+
+
+def _user_path(folder: Path, name: str, vertices: list[list[float]]) -> Path:
+    (folder / "path").mkdir(parents=True, exist_ok=True)
+    corners = ", ".join(f"[{x}, {y}]" for x, y in vertices)
+    (folder / "path" / f"{name}.yaml").write_text(
+        "defaults:\n  - path_schema\n  - _self_\n\nshape: polygon\n"
+        f"vertices: [{corners}]\nz: 0.045\nduration: 40.0\nstart: on_path\n")
+    return folder
+
+
+def test_cover_takes_a_user_path_from_config_dir(tmp_path: Path) -> None:
+    """A path config of the user's own (``--config-dir``) is covered like a preset, its
+    coverage reported by collect, and a same-named path of another shape is another
+    dataset."""
+    pentagon = [[0.008, 0.0], [0.0025, 0.0076], [-0.0065, 0.0047], [-0.0065, -0.0047],
+                [0.0025, -0.0076]]
+    first = _user_path(tmp_path / "conf_a", "my_shape", pentagon)
+    root = tmp_path / "store"
+    code, output = collect(root, "--config-dir", str(first), "collection.paths=[my_shape]")
+    assert code == 0, output
+    assert "path my_shape: reference to the nearest true tip" in output
+    dataset_id = output.strip().splitlines()[-1]
+    frame, manifest = ArtifactStore(root).load_dataset(dataset_id)
+    assert set(manifest["path_coverage"]) == {"my_shape"}
+    assert manifest["path_coverage"]["my_shape"]["max_mm"] < 3.0
+    assert manifest["covered_paths"]["my_shape"]["vertices"][0][:2] == pentagon[0]
+    assert {p["name"].split()[0] for p in manifest["cover"]["passes"]} == {"my_shape"}
+    triangle = [[0.008, 0.0], [-0.004, 0.007], [-0.004, -0.007]]
+    second = _user_path(tmp_path / "conf_b", "my_shape", triangle)
+    code, output = collect(root, "--config-dir", str(second), "collection.paths=[my_shape]")
+    assert code == 0, output
+    assert "already exists" not in output
+    assert output.strip().splitlines()[-1] != dataset_id
+
+
+def test_unknown_or_bad_cover_path_stores_nothing(tmp_path: Path) -> None:
+    bad = _user_path(tmp_path / "conf", "flat", [[0.01, 0.0], [0.0, 0.01]])  # 2 corners
+    for overrides, culprit in ((["collection.paths=[circle,star]"], "collection.paths[1]"),
+                               (["--config-dir", str(bad), "collection.paths=[flat]"],
+                                "collection.paths[0] (flat)")):
+        code, output = collect(tmp_path / "store", *overrides)
+        assert code == 2, output
+        lines = [line for line in output.splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and culprit in lines[0] and "Traceback" not in output
+        assert not (tmp_path / "store" / "datasets").exists()

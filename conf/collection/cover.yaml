@@ -18,7 +18,7 @@ z_amplitude: 0.003               # unused by cover
 z_periods_per_circle: 5.0        # unused by cover
 approach_duration: 3.0           # unused by cover (moves between passes: transition_speed)
 test_fraction: 0.3               # point-wise share of the test split [-]
-paths: [circle, square, circle10]   # PATH_PRESETS covered (home-start: also the way from home)
+paths: [circle, square, circle10]   # path configs covered, any that track takes (home-start: also the way from home)
 home_share: 0.15                 # home-start paths: share of the coverage pass on the way from home [-]
 coverage_share: 0.4              # share of n_samples on the posture-optimal passes [-]
 excitation_passes: 2             # self-motion passes per path [-]

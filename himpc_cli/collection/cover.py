@@ -3,7 +3,8 @@ commands and self-motion excitation (option ``collection=cover``,
 ``CoverCollectionConfig``).
 
 Passes
-    For every covered path (a preset of ``PATH_PRESETS``) the reference points R follow
+    For every covered path (any option of the ``path`` config group, the user's own
+    included: ``config/path_group.py``) the reference points R follow
     the path's shape, spaced half by arc length and half by the posture change of the
     approximate IK (so a pass slows down where the posture turns fast). Each path is run
     once on the posture-optimal IK postures (coverage pass, solved from home like the
@@ -52,7 +53,7 @@ import numpy as np
 
 from himpc_cli.collection.circles import Segment, quintic
 from himpc_cli.config.collection import CoverCollectionConfig
-from himpc_cli.control.config import PATH_PRESETS
+from himpc_cli.control.config import PathConfig
 from himpc_cli.control.paths import ReferencePath, approach_commands
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
@@ -80,7 +81,7 @@ class Pass:
     name: str
     """Human-readable name (progress and error messages)."""
     path: str
-    """The covered path preset."""
+    """Name of the covered path (its ``path`` config option)."""
     references: np.ndarray
     """Reference points R the TRUE tip should follow [m], shape (N, 3)."""
     excitation: int
@@ -101,21 +102,19 @@ def resample_by_length(points: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.interp(where, arc, points[:, i]) for i in range(3)])
 
 
-def path_shape(name: str, n_fine: int = 2001) -> np.ndarray:
-    """The geometric shape of preset ``name``: P_d(τ) on a fine τ grid [m] (n_fine, 3)."""
-    if name not in PATH_PRESETS:
-        raise UserError(f"collection.paths: unknown path {name!r} "
-                        f"(known: {', '.join(sorted(PATH_PRESETS))})")
-    path = ReferencePath(PATH_PRESETS[name])
+def path_shape(path_cfg: PathConfig, n_fine: int = 2001) -> np.ndarray:
+    """The geometric shape of a path: P_d(τ) on a fine τ grid [m] (n_fine, 3)."""
+    path = ReferencePath(path_cfg)
     return path.position(np.linspace(0.0, path.duration, n_fine))
 
 
-def way_from_home(name: str, home_tip: np.ndarray, n_fine: int = 400) -> np.ndarray | None:
+def way_from_home(path_cfg: PathConfig, home_tip: np.ndarray,
+                  n_fine: int = 400) -> np.ndarray | None:
     """The straight way from the home tip (3,) [m] to the first point of a home-start
     path [m] (n_fine, 3) (used to measure coverage); None for a path started on it."""
-    if PATH_PRESETS[name].start != "home":
+    if path_cfg.start != "home":
         return None
-    first = path_shape(name, 2)[0]
+    first = path_shape(path_cfg, 2)[0]
     return home_tip + np.linspace(0.0, 1.0, n_fine)[:, None] * (first - home_tip)
 
 
@@ -157,26 +156,27 @@ def retimed_references(shape: np.ndarray, n: int, robot: RobotModel,
     return np.column_stack([np.interp(grid, where, fine[:, i]) for i in range(3)])
 
 
-def cover_passes(cfg: CoverCollectionConfig, robot: RobotModel,
+def cover_passes(cfg: CoverCollectionConfig, paths: dict[str, PathConfig], robot: RobotModel,
                  ik_settings: IKSettings) -> list[Pass]:
-    """The recorded passes in the order they run: per path, the coverage pass (for a
-    home-start path preceded by its way from home), then its excitation passes, which
-    run the path backwards, forwards, ... (each starts where the previous ended).
-    ``trajectory`` numbers them 0, 1, ... in that order."""
+    """The recorded passes in the order they run: per path of ``cfg.paths`` (its config
+    in ``paths``, by name), the coverage pass (for a home-start path preceded by its way
+    from home), then its excitation passes, which run the path backwards, forwards, ...
+    (each starts where the previous ended). ``trajectory`` numbers them 0, 1, ... in that
+    order."""
     per_path_cover, per_pass_excite = budget(cfg)
     ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
     passes: list[Pass] = []
     for p, name in enumerate(cfg.paths):
-        shape = path_shape(name)
+        from_home = paths[name].start == "home"
+        shape = path_shape(paths[name])
         fine_plan: dict[int, np.ndarray] = {}
         counts = [per_path_cover[p]] + [per_pass_excite[p * cfg.excitation_passes + k]
                                         for k in range(cfg.excitation_passes)]
         for k, count in enumerate(counts):
             n_home = 0
-            if k == 0 and PATH_PRESETS[name].start == "home":
+            if k == 0 and from_home:
                 n_home = int(round(cfg.home_share * count))
-            if count - n_home < 2 or (PATH_PRESETS[name].start == "home" and k == 0
-                                      and n_home < 2):
+            if count - n_home < 2 or (from_home and k == 0 and n_home < 2):
                 raise UserError(f"collection.n_samples: {cfg.n_samples} samples leave "
                                 f"{count} for a pass of path {name}; too few")
             label = "coverage" if k == 0 else f"self-motion {k}"
@@ -437,18 +437,18 @@ def nearest_distances(points: np.ndarray, cloud: np.ndarray, chunk: int = 256) -
     return out
 
 
-def path_coverage(tips: np.ndarray, home_tip: np.ndarray,
-                  names: tuple[str, ...] = ("circle", "square", "circle10"),
+def path_coverage(tips: np.ndarray, home_tip: np.ndarray, paths: dict[str, PathConfig],
                   n_points: int = 400) -> dict[str, dict[str, float]]:
-    """How well the tips (K, 3) [m] of a dataset cover the paper's paths: mean and max
-    distance [mm] from ``n_points`` reference points of each path (uniform in arc length)
-    to the nearest tip, and for home-start paths the same for the way from ``home_tip``."""
+    """How well the tips (K, 3) [m] of a dataset cover each path of ``paths`` (by name):
+    mean and max distance [mm] from ``n_points`` reference points of the path (uniform in
+    arc length) to the nearest tip, and for home-start paths the same for the way from
+    ``home_tip`` (3,) [m]."""
     out: dict[str, dict[str, float]] = {}
-    for name in names:
-        points = resample_by_length(path_shape(name), n_points)
+    for name, path_cfg in paths.items():
+        points = resample_by_length(path_shape(path_cfg), n_points)
         dist = nearest_distances(points, tips) * 1e3
         entry = {"mean_mm": float(dist.mean()), "max_mm": float(dist.max())}
-        home = way_from_home(name, np.asarray(home_tip, float))
+        home = way_from_home(path_cfg, np.asarray(home_tip, float))
         if home is not None:
             hd = nearest_distances(resample_by_length(home, n_points // 4), tips) * 1e3
             entry |= {"from_home_mean_mm": float(hd.mean()), "from_home_max_mm": float(hd.max())}

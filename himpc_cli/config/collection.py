@@ -60,8 +60,8 @@ class CoverCollectionConfig(CollectionConfig):
     n_samples: int = 6000
     """Recorded samples in total, split over the passes (see the class docstring) [-]."""
     paths: list[str] = field(default_factory=lambda: ["circle", "square", "circle10"])
-    """Tracking paths to cover: names of ``PATH_PRESETS`` (``circle``, ``square``,
-    ``circle10``)."""
+    """Tracking paths to cover: names of ``path`` config options, as ``track`` takes them
+    (``circle``, ``square``, ``polygon``, ..., or the user's own from ``--config-dir``)."""
     home_share: float = 0.15
     """Home-start paths: share of the coverage pass's samples recorded on the way from
     home, a quintic in motor space from θ = 0 to the pass's first posture [-]."""

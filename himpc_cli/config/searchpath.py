@@ -69,3 +69,15 @@ def with_config_dirs(config_dirs: Sequence[Path] | None, overrides: Sequence[str
         return list(rest)
     quoted = ",".join(f"'{e}'" for e in entries)
     return [f"{SEARCHPATH_KEY}=[{quoted}]", *rest]
+
+
+def job_searchpath_overrides() -> list[str]:
+    """The running Hydra job's ``hydra.searchpath`` (user config folders, ``--config-dir``)
+    as one override, so configs composed inside a stage find the user's yamls too; empty
+    outside a Hydra job or without user folders."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized() or not HydraConfig.get().searchpath:
+        return []
+    entries = ",".join(f"'{entry}'" for entry in HydraConfig.get().searchpath)
+    return [f"{SEARCHPATH_KEY}=[{entries}]"]

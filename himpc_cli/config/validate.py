@@ -212,16 +212,17 @@ def check_collection(collection: Any, time_step: float | None) -> None:
 
 
 def check_cover(collection: Any) -> None:
-    """Cover collection: known paths, shares in [0, 1], non-negative counts and amplitude,
-    two excitation periods, transition speed in (0, 1]."""
-    from himpc_cli.control.config import PATH_PRESETS
-
+    """Cover collection: path names given once each, shares in [0, 1], non-negative
+    counts and amplitude, two excitation periods, transition speed in (0, 1]. The names
+    are looked up in the ``path`` config group when the stage starts
+    (``config/path_group.py``: the search path is the running job's)."""
     if not collection.paths:
         _fail("collection.paths", "needs at least one path")
     for i, name in enumerate(collection.paths):
-        if name not in PATH_PRESETS:
-            _fail(f"collection.paths[{i}]", f"unknown path {name!r} "
-                                            f"(known: {', '.join(sorted(PATH_PRESETS))})")
+        if not isinstance(name, str) or not name.strip() or "=" in name or "/" in name:
+            _fail(f"collection.paths[{i}]", f"must be the name of a path config, got {name!r}")
+        if name in collection.paths[:i]:
+            _fail(f"collection.paths[{i}]", f"path {name!r} is listed twice")
     for name in ("home_share", "coverage_share", "excitation_ramp"):
         value = _finite(f"collection.{name}", getattr(collection, name))
         if not 0.0 <= value <= (0.5 if name == "excitation_ramp" else 1.0):

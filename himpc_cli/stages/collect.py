@@ -29,6 +29,8 @@ from himpc_cli.collection.cover import (
 from himpc_cli.collection.hysteresis import add_direction_columns
 from himpc_cli.collection.split import assign_split
 from himpc_cli.config.collection import CirclesXYCollectionConfig, CoverCollectionConfig
+from himpc_cli.config.path_group import PAPER_PATHS, load_path_configs, path_identities
+from himpc_cli.control.config import PathConfig
 from himpc_cli.errors import UserError
 from himpc_cli.robot.ik import IKSettings, PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
@@ -134,13 +136,14 @@ def _miss_mm(tips: np.ndarray, references: np.ndarray) -> dict[str, float]:
 
 
 def collect_cover(robot: RobotModel, collection: CoverCollectionConfig,
-                  ik_settings: IKSettings, backend: Backend,
+                  paths: dict[str, PathConfig], ik_settings: IKSettings, backend: Backend,
                   approach_duration: float = 0.0) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """The cover collection (``himpc_cli/collection/cover.py``): pilot passes that correct
-    the commands from the measured tip, then the recorded run. Returns the samples and a
-    record of the corrections (measured miss per run [mm] and how many samples' last step
-    was rejected, true miss of the data [mm]), the excitation and the budget."""
-    passes = cover_passes(collection, robot, ik_settings)
+    """The cover collection (``himpc_cli/collection/cover.py``) of ``paths`` (the configs
+    of ``collection.paths``, by name): pilot passes that correct the commands from the
+    measured tip, then the recorded run. Returns the samples and a record of the
+    corrections (measured miss per run [mm] and how many samples' last step was rejected,
+    true miss of the data [mm]), the excitation and the budget."""
+    passes = cover_passes(collection, paths, robot, ik_settings)
     references = np.vstack([p.references for p in passes])
     counts = np.cumsum([len(p.references) for p in passes])[:-1]
     postures, sigma, excitation = pass_postures(robot, collection, ik_settings, passes)
@@ -181,7 +184,16 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Collect a dataset for the composed ``collect`` config; returns its id."""
     store = store or ArtifactStore(cfg.paths.root)
     config_dict = OmegaConf.to_container(cfg, resolve=True)
-    dataset_id = store.dataset_id_for(config_dict)
+    collection = _as_object(cfg.collection)
+    covered = isinstance(collection, CoverCollectionConfig)
+    # the covered paths by content: a user's path config of the same name but another
+    # shape must not reuse this dataset
+    paths = load_path_configs(collection.paths if covered else PAPER_PATHS,
+                              "collection.paths")
+    identity = dict(config_dict)
+    if covered:
+        identity["covered_paths"] = path_identities(paths)
+    dataset_id = store.dataset_id_for(identity)
     if store.exists("datasets", dataset_id):
         store.load_dataset(dataset_id)  # verifies checksums before it is reused
         print(f"dataset {dataset_id} already exists for this config; reusing it")
@@ -189,13 +201,13 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         return dataset_id
     store.require_writable("datasets", dataset_id)  # before minutes of simulation
     robot = RobotModel(_as_object(cfg.robot))
-    collection = _as_object(cfg.collection)
     cover: dict[str, Any] | None = None
-    if isinstance(collection, CoverCollectionConfig):
+    if covered:
         backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
                                int(cfg.seed))
         try:
-            frame, cover = collect_cover(robot, collection, _as_object(cfg.ik), backend)
+            frame, cover = collect_cover(robot, collection, paths, _as_object(cfg.ik),
+                                         backend)
         finally:
             backend.close()
     else:
@@ -226,11 +238,12 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "approx_model_error": summary,
         "path_coverage": path_coverage(
             frame[[f"p_true_{a}" for a in AXES]].to_numpy(),
-            np.asarray(robot.true.tip_positions(np.zeros(robot.n_motors))).ravel()),
+            np.asarray(robot.true.tip_positions(np.zeros(robot.n_motors))).ravel(), paths),
         "config": config_dict,
     }
     if cover is not None:
         manifest["cover"] = cover
+        manifest["covered_paths"] = identity["covered_paths"]
     store.write_dataset(dataset_id, frame, manifest)
     print(f"approximate-model tip error along the collection: mean {summary['mean_mm']:.2f} "
           f"mm, max {summary['max_mm']:.2f} mm")

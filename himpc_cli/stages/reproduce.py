@@ -38,6 +38,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from himpc_cli.comparison.gather import find_run_for_config
 from himpc_cli.config.schema import CONF_DIR
+from himpc_cli.config.searchpath import job_searchpath_overrides
 from himpc_cli.errors import UserError
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
@@ -58,7 +59,7 @@ def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
 
     try:
         if GlobalHydra.instance().is_initialized():
-            overrides = [*_user_searchpath(), *overrides]
+            overrides = [*job_searchpath_overrides(), *overrides]
             cfg = compose(config_name=config_name, overrides=list(overrides))
         else:
             with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -71,17 +72,6 @@ def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
     except UserError as exc:
         raise UserError(f"{config_name}: {exc}") from None
     return cfg
-
-
-def _user_searchpath() -> list[str]:
-    """The running job's ``hydra.searchpath`` (user config folders, ``--config-dir``) as an
-    override, so the stages composed here find the user's yamls too."""
-    from hydra.core.hydra_config import HydraConfig
-
-    if not HydraConfig.initialized() or not HydraConfig.get().searchpath:
-        return []
-    entries = ",".join(f"'{entry}'" for entry in HydraConfig.get().searchpath)
-    return [f"hydra.searchpath=[{entries}]"]
 
 
 @dataclass
