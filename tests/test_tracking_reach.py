@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from himpc_cli.control import PathConfig, make_path
 from himpc_cli.control.models import analytic_models
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
-from himpc_cli.tracking.reach import learned_reach, true_reach
+from himpc_cli.tracking.reach import learned_reach, roll_along, true_reach
 from himpc_cli.tracking.setup import check_workspace
 
 
@@ -83,3 +84,37 @@ def test_home_posture_rolls_the_straight_tool_so_the_datas_bend_points_at_the_pa
         rolls.append(theta[0])
     assert abs(rolls[0] - rolls[1]) > 10.0, rolls  # a different branch, not a nudge
     assert np.all(home_posture(square, robot, models, "zero") == 0.0)
+
+
+def _turns_csv(folder, turns: float, radius: float = 0.012, z: float = 0.045):
+    """A waypoints CSV circling the shaft axis ``turns`` times (t [s], x, y, z [m])."""
+    phase = np.linspace(0.0, 2.0 * np.pi * turns, int(80 * turns) + 1)
+    rows = "\n".join(f"{10.0 * p / (2 * np.pi):.6f},{radius * np.cos(p):.6f},"
+                     f"{radius * np.sin(p):.6f},{z:.6f}" for p in phase)
+    path = folder / f"turns{turns:g}.csv"
+    path.write_text("t,x,y,z\n" + rows + "\n")
+    return str(path)
+
+
+def test_roll_check_finds_the_bound_of_a_two_turn_path(tmp_path) -> None:
+    """Two shaft turns need 2 × 188.5 rad of roll (gear 30), beyond its ±280 rad: the
+    roll estimate reaches the bound within the second turn; one turn stays clear."""
+    robot = RobotModel(RobotConfig())
+    shares = {}
+    for turns in (1.0, 2.0):
+        path = make_path(PathConfig(shape="waypoints", file=_turns_csv(tmp_path, turns),
+                                    duration=30.0 * turns))
+        theta0 = check_workspace(path, robot, 0.5)
+        report = roll_along(path, robot, theta0)
+        assert report is not None
+        span = report.roll.max() - report.roll.min()
+        assert span == pytest.approx(turns * 2 * np.pi * robot.cfg.transmission.roll_gear_ratio,
+                                     rel=1e-3)
+        shares[turns] = report.share_max()
+        hit = report.first_near_bound(0.98)
+        assert (hit is None) == (turns == 1.0)
+        if hit is not None:
+            assert 30.0 < hit < path.duration  # within the second turn
+    assert shares[2.0] >= 1.0 > 0.98 > shares[1.0]
+    fixed = RobotModel(RobotConfig(active_motors=[1, 2, 3, 4]))
+    assert "roll" in fixed.motor_names or roll_along(path, fixed, theta0[1:]) is None

@@ -20,7 +20,7 @@ import numpy as np
 
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.paths import ReferencePath
-from himpc_cli.robot.model import MotorKinematics
+from himpc_cli.robot.model import MotorKinematics, RobotModel
 
 TipJacobian = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 """θ (n,) [rad] -> (tip position (3,) [m], its motor Jacobian (3, n) [m/rad])."""
@@ -101,3 +101,58 @@ def reach_along(path: ReferencePath, tip_jacobian: TipJacobian, bound: np.ndarra
                     break
         gaps[i] = float(np.linalg.norm(err))
     return ReachReport(times, gaps)
+
+
+@dataclass
+class RollReport:
+    """The roll motor's position a path needs when the tool follows its circling about
+    the shaft axis by rolling (as the MPCs do; the only other way round is to bend the
+    tool through the axis)."""
+
+    times: np.ndarray
+    """Path times τ (K,) [s]."""
+    roll: np.ndarray
+    """Roll motor position θ_roll(τ) = θ_roll,start + Δφ(τ) / k (K,) [rad]: Δφ the
+    unwrapped angle of P_d(τ) about the shaft axis since τ = 0, k = ∂φ_tip/∂θ_roll the
+    tip's turn per roll motor radian (1 / gear ratio, signed)."""
+    bound: float
+    """The roll motor's position bound θ_M [rad]."""
+
+    def share_max(self) -> float:
+        """max |θ_roll| / θ_M along the path [-]."""
+        return float(np.max(np.abs(self.roll)) / self.bound)
+
+    def first_near_bound(self, share: float) -> float | None:
+        """The first path time [s] where |θ_roll| reaches ``share`` of θ_M, None if never."""
+        over = np.flatnonzero(np.abs(self.roll) >= share * self.bound)
+        return float(self.times[over[0]]) if over.size else None
+
+
+def roll_along(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
+               n_points: int = 4000) -> RollReport | None:
+    """``RollReport`` of ``path`` from ``theta_start`` (n,) [rad] on a fine grid of
+    ``n_points`` path times (fine enough to unwrap the angle); None for a robot whose roll
+    is not an active motor or whose start tip lies on the axis. k comes from the
+    approximate model at the start posture (the roll turns the whole tool about the axis,
+    so k does not depend on the posture)."""
+    names = list(robot.motor_names)
+    if "roll" not in names:
+        return None
+    i = names.index("roll")
+    fk = robot.approx.casadi_functions[0]
+
+    def azimuth(theta: np.ndarray) -> float:
+        tip = np.asarray(fk(theta)).ravel()
+        return float(np.arctan2(tip[1], tip[0]))
+
+    nudge = np.zeros(robot.n_motors)
+    nudge[i] = 1e-3 * robot.position_bounds[i]
+    turned = float(np.angle(np.exp(1j * (azimuth(theta_start + nudge)
+                                         - azimuth(theta_start)))))
+    if turned == 0.0:
+        return None
+    times = np.linspace(0.0, path.duration, n_points)
+    xy = path.position(times)[:, :2]
+    phase = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
+    roll = theta_start[i] + (phase - phase[0]) * nudge[i] / turned
+    return RollReport(times, roll, float(robot.position_bounds[i]))
