@@ -31,8 +31,9 @@ drives:
   gear_ratio: [1.0]              # motor revolutions per revolution of θ (1 entry or n)
   rated_torque: []               # 0x6076 [N·m], whole mN·m (1 entry or n); empty: the torque bounds
   heartbeat_period: 0.05         # written to 0x1017 [s]
-  heartbeat_timeout: 0.25        # older heartbeat: drive silent [s]
-  pdo_timeout: 0.1               # wait for the TPDOs after a SYNC [s]
+  heartbeat_timeout: 0.25        # older heartbeat: drive silent [s] (a host stall restarts the age)
+  pdo_timeout: 0.1               # TPDOs due this long after a SYNC [s]; later: late (warning, the step waits)
+  pdo_miss_limit: 3              # no TPDO within pdo_miss_limit × pdo_timeout: drive silent [-]
   sdo_timeout: 0.3               # [s]
   bringup_timeout: 2.0           # [s]
 tracker:
@@ -57,4 +58,7 @@ faults:                          # emulator fault injection (emulated time [s]; 
   emcy_code: 8976                # 0x2310 continuous over-current
   tracker_dropout_at: null
   tracker_out_of_volume_at: null
-log_dir: null                    # session logs; null: the Hydra run directory
+  late_motor: null               # this drive answers one SYNC late (heartbeat goes on)
+  late_at: null                  # the first SYNC at or after this time [s]
+  late_by: 0.0                   # by this much [s]
+log_dir: null                    # session logs; null: <paths.root>/logs/<stage>-<UTC time>-<pid>/ (kept on failure)

@@ -11,17 +11,38 @@ state machine to Operation Enabled (``canopen.BaseNode402``, over SDO) and start
 One control period (``step``): the command is checked against the position and velocity
 bounds BEFORE anything is sent (``CommandRejected``), converted to counts and sent by
 RPDO (pp: a new set-point edge), then (in real time: at the period's boundary) one SYNC;
-every drive's TPDOs and the tracker frame must arrive within ``pdo_timeout``. What
-arrives is the observation at the period's end: θ, θ̇, τ converted to SI, the tip from
-the tracker. There is no ground truth on hardware: ``tip_true``/``tau_true`` are the
+every drive's TPDOs and the tracker frame are due within ``pdo_timeout``. What arrives
+is the observation at the period's end: θ, θ̇, τ converted to SI, the tip from the
+tracker. There is no ground truth on hardware: ``tip_true``/``tau_true`` are the
 measured values.
 
-Safety: a monitor thread watches the heartbeats and EMCYs; a silent drive (no TPDO or
-heartbeat within its timeout), an EMCY, a drive out of Operation Enabled, a missing or
-out-of-volume tracker frame, Ctrl-C or SIGTERM stop the run: quick stop to every drive
-at once (RPDO controlword 0x0002 holding the last target, then a SYNC that applies it),
-the reason in the session log, and ``HardwareFault`` (a one-line ``UserError``) or
-``KeyboardInterrupt`` from the next backend call.
+A slow host or bus is told from a dead drive by two rules:
+
+* late replies: a step never returns a reply older than its own SYNC. Replies that come
+  after ``pdo_timeout`` are late: the step waits on for them, up to
+  ``pdo_miss_limit`` × ``pdo_timeout`` after the SYNC, and the session log records a
+  ``late_pdo`` warning (which drives, how late); a drive with no reply by then is
+  silent (a fault). ``pdo_miss_limit: 1`` makes any late reply a fault.
+* heartbeats: a drive is dead when its own heartbeat is older than
+  ``heartbeat_timeout`` (the monitor thread, between steps too). The age counts only
+  time the host ran: when the monitor itself wakes more than ``heartbeat_period`` late
+  (the host stalled, so heartbeats queued during the stall are still unread), the ages
+  start again from that moment and the log records a ``host_stall`` warning.
+
+A drive that stops sending (no heartbeat, no TPDO) is therefore stopped within
+``heartbeat_timeout`` or ``pdo_miss_limit`` × ``pdo_timeout``, whichever comes first.
+
+Safety: a monitor thread watches the heartbeats and EMCYs; a silent drive (the rules
+above), an EMCY, a drive out of Operation Enabled, a missing or out-of-volume tracker
+frame, Ctrl-C or SIGTERM stop the run: quick stop to every drive at once (RPDO
+controlword 0x0002 holding the last target, then a SYNC that applies it), the reason in
+the session log, and ``HardwareFault`` (a one-line ``UserError`` naming the session
+log) or ``KeyboardInterrupt`` from the next backend call.
+
+The session log (``sessionlog.py``) goes to ``backend.log_dir``, else to the folder the
+stage names (``log_dir`` argument: ``<paths.root>/logs/<stage>-<UTC time>-<pid>/``,
+``session_log_dir``), else to ``himpc_hardware_logs`` in the system temp directory; it
+is never removed.
 """
 
 from __future__ import annotations
@@ -75,21 +96,28 @@ def _session_stem() -> str:
     return f"hw-{stamp}-{os.getpid()}-{_session_counter}"
 
 
-def _default_log_dir() -> Path:
-    try:
-        from hydra.core.hydra_config import HydraConfig
+LOGS = "logs"
+"""Folder under the store root holding the session-log folders of the stages."""
 
-        return Path(HydraConfig.get().runtime.output_dir)
-    except (ImportError, ValueError):
-        return Path(tempfile.gettempdir()) / "himpc_hardware_logs"
+
+def session_log_dir(root: Path, stage: str) -> Path:
+    """``<root>/logs/<stage>-<UTC time>-<pid>/``: where a stage's hardware sessions log
+    when ``backend.log_dir`` is null (created by the session that writes in it)."""
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Path(root) / LOGS / f"{stage}-{stamp}-{os.getpid()}"
+
+
+def _default_log_dir() -> Path:
+    return Path(tempfile.gettempdir()) / "himpc_hardware_logs"
 
 
 class HardwareBackend:
     """The robot on a CAN bus (see the module docstring); ``emulate`` starts the emulator
-    in-process on the same bus first."""
+    in-process on the same bus first. ``log_dir``: the session log's folder when
+    ``cfg.log_dir`` is null (module docstring)."""
 
     def __init__(self, robot: RobotModel, cfg: HardwareBackendConfig, noise: NoiseConfig,
-                 seed: int) -> None:
+                 seed: int, log_dir: Path | None = None) -> None:
         check_drives(cfg.drives)
         if cfg.tracker.kind not in ("emulated", "ndi"):
             raise UserError(f"backend.tracker.kind: must be 'emulated' or 'ndi', got "
@@ -127,8 +155,10 @@ class HardwareBackend:
         self.tracker: Tracker | None = None
         self.drives: list[Any] = []
         self.quick_stop_latency: float | None = None
-        log_dir = Path(cfg.log_dir) if cfg.log_dir else _default_log_dir()
-        self.log = SessionLog(log_dir, _session_stem())
+        self._late_cycles = 0
+        self._late: list[int] = []
+        folder = Path(cfg.log_dir) if cfg.log_dir else (log_dir or _default_log_dir())
+        self.log = SessionLog(folder, _session_stem())
         self._old_handlers: dict[int, Any] = {}
         self._monitor_stop = threading.Event()
         self._wake = threading.Event()
@@ -137,6 +167,11 @@ class HardwareBackend:
         self._monitor: threading.Thread | None = None
         try:
             self._open(noise, seed)
+        except UserError as exc:
+            self.close()
+            if isinstance(exc, HardwareFault):
+                raise
+            raise UserError(f"{exc}; log {self.log.path}") from None
         except BaseException:
             self.close()
             raise
@@ -277,19 +312,28 @@ class HardwareBackend:
         self._monitor.start()
 
     def _watch(self) -> None:
-        timeout = self.cfg.drives.heartbeat_timeout
+        drives = self.cfg.drives
+        timeout = drives.heartbeat_timeout
+        previous = resumed = time.monotonic()
         while not self._monitor_stop.is_set():
-            self._wake.wait(min(0.005, self.cfg.drives.heartbeat_period))
+            self._wake.wait(min(0.005, drives.heartbeat_period))
             self._wake.clear()
             if self._pending is not None:
                 self._trip(self._pending)
             if self._signal is not None:
                 self._trip(f"interrupted ({self._signal})", kind="interrupt")
             now = time.monotonic()
+            if now - previous > drives.heartbeat_period and self._fault is None:
+                resumed = now  # the host stalled: its unread heartbeats are no evidence
+                self.log.event(self._time, "host_stall",
+                               f"the safety monitor woke {(now - previous) * 1e3:.0f} ms "
+                               f"late (a stalled host); heartbeat ages count from now")
+            previous = now
             for k, last in enumerate(self._heartbeats):
-                if now - last > timeout:
+                age = now - max(last, resumed)
+                if age > timeout:
                     self._trip(f"{self._name(k)} silent: no heartbeat for "
-                               f"{(now - last) * 1e3:.0f} ms (timeout {timeout * 1e3:.0f} ms)")
+                               f"{age * 1e3:.0f} ms (timeout {timeout * 1e3:.0f} ms)")
 
     def _install_signals(self) -> None:
         if threading.current_thread() is not threading.main_thread():
@@ -434,22 +478,11 @@ class HardwareBackend:
             sent = self._sync()
         if self._next_sync is not None:
             self._next_sync += period
-        deadline = sent + self.cfg.drives.pdo_timeout
-        for k, node in enumerate(self.drives):
-            with node.tpdo[1].receive_condition:
-                while not all(node.tpdo_fresh) and self._fault is None:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0.0:
-                        break
-                    node.tpdo[1].receive_condition.wait(remaining)
-            self._raise_if_stopped()
-            if not all(node.tpdo_fresh):
-                self._trip(f"{self._name(k)} silent: no TPDO within "
-                           f"{self.cfg.drives.pdo_timeout * 1e3:.0f} ms of the SYNC")
-                self._raise_if_stopped()
-        frame = self.tracker.read(deadline)
-        frame, tracker_problem = self._usable_frame(frame, period)
+        limit = self._await_replies(sent)
+        frame = self.tracker.read(limit)
         cycle_time = time.monotonic() - sent
+        self._note_late(cycle_time)
+        frame, tracker_problem = self._usable_frame(frame, period)
         self._cycle_times.append(cycle_time)
         status = np.array([node.tpdo[1][0].raw for node in self.drives])
         positions = np.array([node.tpdo[1][1].raw for node in self.drives])
@@ -471,6 +504,52 @@ class HardwareBackend:
         self._raise_if_stopped()
         self._last = obs
         return obs
+
+    def _wait_fresh(self, node: Any, deadline: float) -> bool:
+        """Wait until both TPDOs of ``node`` arrived, ``deadline`` passed or the run was
+        stopped; whether they arrived."""
+        with node.tpdo[1].receive_condition:
+            while not all(node.tpdo_fresh) and self._fault is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                node.tpdo[1].receive_condition.wait(remaining)
+            return all(node.tpdo_fresh)
+
+    def _await_replies(self, sent: float) -> float:
+        """Every drive's TPDOs for the SYNC sent at ``sent`` (module docstring: due after
+        ``pdo_timeout``, late up to ``pdo_miss_limit`` windows, then silent: trip);
+        returns the monotonic time limit of this cycle's replies."""
+        drives = self.cfg.drives
+        due = sent + drives.pdo_timeout
+        limit = sent + drives.pdo_timeout * drives.pdo_miss_limit
+        self._late = []
+        for k, node in enumerate(self.drives):
+            if not self._wait_fresh(node, due):
+                self._late.append(k)
+                self._wait_fresh(node, limit)
+            self._raise_if_stopped()
+            if not all(node.tpdo_fresh):
+                self._trip(f"{self._name(k)} silent: no TPDO within "
+                           f"{(limit - sent) * 1e3:.0f} ms of the SYNC "
+                           f"(backend.drives.pdo_miss_limit {drives.pdo_miss_limit} × "
+                           f"pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms)")
+                self._raise_if_stopped()
+        return limit
+
+    def _note_late(self, cycle_time: float) -> None:
+        """A ``late_pdo`` warning in the session log for a cycle whose replies came after
+        ``pdo_timeout`` (``self._late``: the drives that missed it; none: the tracker)."""
+        drives = self.cfg.drives
+        if cycle_time <= drives.pdo_timeout:
+            return
+        self._late_cycles += 1
+        who = ", ".join(self._name(k) for k in self._late) or "the tracker"
+        self.log.event(self._time, "late_pdo",
+                       f"late replies ({who}): complete {cycle_time * 1e3:.0f} ms after the "
+                       f"SYNC (due within pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms, "
+                       f"silent after {drives.pdo_miss_limit * drives.pdo_timeout * 1e3:.0f}"
+                       f" ms); the step waited for them: a slow host or bus, not a fault")
 
     def _usable_frame(self, frame: TrackerFrame, period: float
                       ) -> tuple[TrackerFrame, str | None]:
@@ -554,8 +633,10 @@ class HardwareBackend:
 
     def timing(self) -> dict[str, float]:
         """Bring-up time and SYNC timing figures [s]: cycle (SYNC → last reply) mean and
-        max, SYNC interval mean, std and max deviation from the period (real time)."""
-        out: dict[str, float] = {"bring_up": getattr(self, "bring_up_time", float("nan"))}
+        max, SYNC interval mean, std and max deviation from the period (real time); and
+        the number of cycles with late replies (``late_cycles``)."""
+        out: dict[str, float] = {"bring_up": getattr(self, "bring_up_time", float("nan")),
+                                 "late_cycles": float(self._late_cycles)}
         if self._cycle_times:
             cycles = np.asarray(self._cycle_times)
             out.update(cycle_mean=float(cycles.mean()), cycle_max=float(cycles.max()),

@@ -70,10 +70,21 @@ class DrivesConfig:
     heartbeat_period: float = 0.05
     """Producer heartbeat time written to each drive's 0x1017 at bring-up [s]."""
     heartbeat_timeout: float = 0.25
-    """A drive whose last heartbeat is older than this is silent: quick stop [s]."""
+    """A drive whose last heartbeat is older than this is silent: quick stop [s]. The age
+    counts only time the host itself ran: after a stall of the host (its safety monitor
+    woke more than ``heartbeat_period`` late) every drive's age starts again from the
+    end of the stall, as heartbeats queued during it are still to be read."""
     pdo_timeout: float = 0.1
-    """Longest wait for every drive's TPDOs after a SYNC before the drive counts as
-    silent [s]."""
+    """Time within which every drive's TPDOs are due after a SYNC [s]. A reply later than
+    this is late (a slow host or bus): the step waits on for it (its observation is
+    always the reply to its own SYNC) and the session log records a ``late_pdo`` warning;
+    it is no fault."""
+    pdo_miss_limit: int = 3
+    """In how many consecutive ``pdo_timeout`` windows after a SYNC a drive must answer
+    it [-]: a reply in the first window is on time, in a later one late (a warning);
+    none within ``pdo_miss_limit`` × ``pdo_timeout``: the drive is silent, quick stop.
+    1: a reply after ``pdo_timeout`` already stops the run. A drive that stops
+    altogether is usually caught sooner by its heartbeat (``heartbeat_timeout``)."""
     sdo_timeout: float = 0.3
     """SDO response timeout during bring-up [s]."""
     bringup_timeout: float = 2.0
@@ -133,6 +144,13 @@ class FaultsConfig:
     """From then on the emulated tracker reports its frames as missing [s]."""
     tracker_out_of_volume_at: float | None = None
     """From then on the emulated tracker reports the tip as out of volume [s]."""
+    late_motor: int | None = None
+    """The drive of this motor answers one SYNC late (its heartbeat goes on): a slow bus
+    or host, not a dead drive."""
+    late_at: float | None = None
+    """The first SYNC at or after this time is the one answered late [s]."""
+    late_by: float = 0.0
+    """How late that drive's TPDOs (and the tracker frame after them) come [s]."""
 
 
 @dataclass
@@ -169,6 +187,9 @@ class HardwareBackendConfig(DartRealBackendConfig):
     faults: FaultsConfig = field(default_factory=FaultsConfig)
     """Faults the in-process emulator injects (``emulate: true`` only)."""
     log_dir: str | None = None
-    """Where each hardware session writes its MCAP log (commands, readings, events, the
-    fault that stopped it); ``null``: the Hydra run's output directory
-    (``<paths.root>/hydra/runs/<time>/``), outside Hydra the system temp directory."""
+    """Where each hardware session writes its MCAP log ``hw-<UTC time>-<pid>-<n>.mcap``
+    (commands, readings, events, the fault that stopped it); ``null``: a folder of its
+    own in the store, ``<paths.root>/logs/<stage>-<UTC time>-<pid>/``, created when the
+    session starts and kept whether the command succeeds or fails (every fault and
+    interrupt message names the file); outside a stage the system temp directory's
+    ``himpc_hardware_logs``."""

@@ -23,13 +23,16 @@ between, as a 5 Hz tracker polled faster would.
 
 Faults (``FaultsConfig``) are injected at emulated times: a silent drive (stops its
 heartbeat and answers nothing), an EMCY (the drive enters FAULT), a tracker dropout or
-an out-of-volume tip.
+an out-of-volume tip, and one late reply (a drive's TPDOs of one SYNC, and the tracker
+frame after them, held back by ``late_by`` seconds of wall time while its heartbeat goes
+on: a slow host or bus, not a dead drive).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -188,13 +191,19 @@ class EmulatedDrive:
         self.node.nmt.stop_heartbeat()
         self.node.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
 
-    def publish(self, position: int, velocity: int, torque: int) -> None:
-        """Store the actual values and, when started, transmit every enabled TPDO."""
+    def publish(self, position: int, velocity: int, torque: int, send: bool = True) -> None:
+        """Store the actual values and, when started (and ``send``), transmit every
+        enabled TPDO."""
         self.position = position
         self._store(0x6064, position)
         self._store(0x606C, velocity)
         self._store(0x6077, torque)
         self._store(0x6041, self.statusword())
+        if send:
+            self.transmit()
+
+    def transmit(self) -> None:
+        """Send the TPDOs with the stored values (nothing when silent or not started)."""
         if self.silent or self.node.nmt.state != "OPERATIONAL":
             return
         transmit_tpdos(self.node)
@@ -248,6 +257,7 @@ class EmulatedRobot:
         self.tracker = canopen.LocalNode(cfg.tracker.node_id,
                                          odefs.tracker_dictionary(cfg.tracker.node_id))
         self.errors: list[str] = []
+        self._late_done = False
 
     @property
     def nodes(self) -> list[Any]:
@@ -283,13 +293,28 @@ class EmulatedRobot:
         if data[1] in (0, self.tracker.id):
             self.tracker.tpdo.read()
 
-    def _publish_drives(self, theta_target: np.ndarray) -> None:
+    def _publish_drives(self, theta_target: np.ndarray, late: int | None = None) -> None:
+        """Every drive's actual values, its TPDOs sent at once except those of ``late``
+        (sent after ``faults.late_by`` seconds)."""
         obs = self.last
         positions = self.units.to_counts(obs.theta)
         velocities = self.units.to_counts(obs.theta_dot)
         torques = self.units.torque_to_units(obs.tau)
         for k, drive in enumerate(self.drives):
-            drive.publish(int(positions[k]), int(velocities[k]), int(torques[k]))
+            drive.publish(int(positions[k]), int(velocities[k]), int(torques[k]),
+                          send=k != late)
+        if late is not None:
+            time.sleep(max(0.0, float(self.cfg.faults.late_by)))
+            self.drives[late].transmit()
+
+    def _late_drive(self) -> int | None:
+        """The drive whose reply to this SYNC comes late (``faults.late_*``, once)."""
+        faults = self.cfg.faults
+        if (self._late_done or faults.late_motor is None or faults.late_at is None
+                or self.time < faults.late_at):
+            return None
+        self._late_done = True
+        return int(faults.late_motor)
 
     def _inject_faults(self) -> None:
         faults = self.cfg.faults
@@ -334,7 +359,7 @@ class EmulatedRobot:
             self.last = self.dart.step(previous, period)
         self.time += period
         self.cycles += 1
-        self._publish_drives(theta)
+        self._publish_drives(theta, self._late_drive())
         self._publish_tracker()
 
     def _publish_tracker(self) -> None:

@@ -8,7 +8,8 @@ Channels (JSON, one JSON schema each; ``log_time`` = wall clock in ns):
   (``tip`` [m] or null, ``tracker_status``, ``tracker_time`` [s], ``quality`` [m],
   ``frame_number``) and ``cycle_time`` [s], the wall time from SYNC to the last reply;
 * ``/hw/events``: ``kind`` (bring_up, command_rejected, fault, quick_stop, interrupt,
-  overrun, close) and ``message``.
+  overrun, close; the warnings late_pdo and host_stall, no faults: ``backend.py``) and
+  ``message``.
 
 The file is finished (summary and footer) by ``close``, which the backend calls on every
 exit, a fault or Ctrl-C included, so the log is complete up to the stop. The metadata

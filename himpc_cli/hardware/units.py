@@ -83,7 +83,8 @@ def node_ids(cfg: DrivesConfig, n: int) -> list[int]:
 
 
 def check_drives(cfg: DrivesConfig) -> None:
-    """The mode and the timeouts; raises ``UserError`` naming the field."""
+    """The mode, the timeouts and the PDO miss limit; raises ``UserError`` naming the
+    field."""
     if cfg.mode not in ("csp", "pp"):
         raise UserError(f"backend.drives.mode: must be 'csp' or 'pp', got '{cfg.mode}'")
     for name in ("heartbeat_period", "heartbeat_timeout", "pdo_timeout", "sdo_timeout",
@@ -92,6 +93,11 @@ def check_drives(cfg: DrivesConfig) -> None:
         if not (math.isfinite(value) and value > 0.0):
             raise UserError(f"backend.drives.{name}: must be a positive number of seconds, "
                             f"got {value!r}")
+    limit = cfg.pdo_miss_limit
+    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+        raise UserError(f"backend.drives.pdo_miss_limit: must be a whole number >= 1 (how "
+                        f"many pdo_timeout windows a drive has to answer a SYNC in), got "
+                        f"{limit!r}")
     if cfg.heartbeat_timeout <= cfg.heartbeat_period:
         raise UserError(f"backend.drives.heartbeat_timeout: must exceed heartbeat_period "
                         f"({cfg.heartbeat_period:g} s), got {cfg.heartbeat_timeout:g} s")
