@@ -174,7 +174,7 @@ def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> N
     again = track(root)
     assert again.exit_code == 0, again.stderr
     assert last_line(again) == folder.name
-    assert "reusing it" in again.stdout and "Table II(a)" in again.stdout
+    assert "exists: reused (nothing computed)" in again.stdout and "Table II(a)" in again.stdout
     assert (folder / "log.mcap").stat().st_mtime_ns == before
     # a setting the chosen kind does not use does not change the id
     assert last_line(track(root, "controller.pinv.damping=0.1")) == folder.name

@@ -4,7 +4,10 @@ The approximate model's inverse kinematics turns every tip target into motor com
 (paper IV-A-1: "the approximated initial model provides the motor commands"); the backend
 executes them one command period at a time and its observations become the samples. All
 targets are solved before the backend moves, so an unreachable target stops the stage
-before anything is simulated or written.
+before anything is simulated or written. A dataset that exists for the config is
+verified and reused before anything is planned or run. On ``backend=hardware`` the
+session log goes to ``<paths.root>/logs/collect-<UTC time>-<pid>/`` (``backend.log_dir``
+if set) and stays there, a failed collect's too; the fault message names it.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from himpc_cli.backends.base import Backend, Observation
-from himpc_cli.backends.factory import make_backend
+from himpc_cli.backends.factory import backend_session
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
 from himpc_cli.collection.cover import (
     PilotCorrection,
@@ -203,25 +206,19 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     robot = RobotModel(_as_object(cfg.robot))
     cover: dict[str, Any] | None = None
     if covered:
-        backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
-                               int(cfg.seed))
-        try:
+        with backend_session(_as_object(cfg.backend), robot, _as_object(cfg.noise),
+                             int(cfg.seed), store.root, "collect") as backend:
             frame, cover = collect_cover(robot, collection, paths, _as_object(cfg.ik),
                                          backend)
-        finally:
-            backend.close()
     else:
         segments = collection_segments(collection)
         axes = tuple(getattr(collection, "controlled_axes", (0, 1, 2)))
         plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period,
                               axes)
-        backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise),
-                               int(cfg.seed))
-        try:
+        with backend_session(_as_object(cfg.backend), robot, _as_object(cfg.noise),
+                             int(cfg.seed), store.root, "collect") as backend:
             frame = simulate(robot, backend, segments, plans, collection.sample_period,
                              collection.approach_duration)
-        finally:
-            backend.close()
     if isinstance(collection, CirclesXYCollectionConfig):
         frame = add_direction_columns(frame, robot.n_motors)
     frame.insert(2, "split", assign_split(len(frame), collection.test_fraction, int(cfg.seed)))

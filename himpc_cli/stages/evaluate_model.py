@@ -6,6 +6,11 @@ splits as CSV, Markdown and LaTeX; the same tables against the noiseless truth a
 uncorrected approximate model; the test-set NLL and ±1/2/3σ coverage; a calibration plot
 and a predicted-vs-measured plot; and ``metrics.json`` with every number.
 
+An evaluation that exists for the request (its id: the model, the dataset and every
+option that changes a result, ``evaluation_identity``) is found before any test runs,
+verified and reused: its calibration targets are printed and nothing is computed or
+written (so it works on a read-only store).
+
 Beside Table I, for every posterior of the kinematic model (mean-field, Laplace where the
 model has it), three tests of σ_P off the data (issue 8 §2): the held-out curve
 (``heldout``, ``evaluation/heldout.py``), self-motion scans (``selfmotion``,
@@ -381,6 +386,18 @@ def _check_requests(opts: EvaluateModelStageConfig, model: LearnedModel, frame: 
     return held, robot, stored_runs
 
 
+def _reused(store: ArtifactStore, eval_id: str) -> str:
+    """The stored evaluation ``eval_id``, verified, reported and reused (nothing is
+    computed or written); returns its id."""
+    manifest = store.verify(KIND, eval_id)
+    folder = store.path(KIND, eval_id)
+    if "targets.md" in manifest.get("files", {}):  # checked by verify
+        print((folder / "targets.md").read_text(encoding="utf-8").rstrip())
+    print(f"evaluation {eval_id} exists: reused (nothing computed): {folder}")
+    print(eval_id)
+    return eval_id
+
+
 def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Evaluate ``cfg.model`` on its dataset (or ``cfg.dataset``); returns the evaluation id."""
     opts = _options(cfg)
@@ -399,8 +416,9 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     run_ids = [r.run_id for r in stored_runs]
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
-    if not store.exists(KIND, eval_id):
-        store.require_writable(KIND, eval_id)  # before the tests
+    if store.exists(KIND, eval_id):
+        return _reused(store, eval_id)
+    store.require_writable(KIND, eval_id)  # before the tests
     out = _Outputs()
     own = data_manifest["id"] == model.dataset_id
     train_frame = frame if own else store.load_dataset(model.dataset_id)[0]

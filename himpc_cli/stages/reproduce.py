@@ -44,7 +44,7 @@ from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
 from himpc_cli.store.faults import write_problem
 
-REUSE_MARKERS = ("already exists", "reusing it")
+REUSE_MARKERS = ("already exists", "reusing it", "reused (nothing computed)")
 
 
 def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:

@@ -8,7 +8,8 @@ drives the controller of the held direction (``tracking/direction.py``; the metr
 count its ``direction_switches``).
 Writes the immutable artifact ``<paths.root>/runs/run-<id>/`` (id from the model id and
 the resolved controller — only the settings its kind uses —, path, backend, run settings
-and seed; an existing run is verified and reused):
+and seed; an existing run is found before anything is built or run, verified and
+reused: "run <id> exists: reused (nothing computed)"):
 
 * ``log.mcap``: one message per control step per channel (``tracking/runlog.py``);
 * ``config.yaml``: the resolved stage config;
@@ -18,7 +19,9 @@ and seed; an existing run is verified and reused):
 * ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style);
 * ``hardware_session.mcap`` (``backend=hardware`` only): the backend's session log (every
   SYNC cycle's drive and tracker readings, the bring-up, a safety stop and its quick stop),
-  finished when the backend closed.
+  finished when the backend closed; a copy of the session's own log, which stays in
+  ``<paths.root>/logs/track-<UTC time>-<pid>/`` (``backend.log_dir`` if set), so a
+  run that is not stored (Ctrl-C, an error) keeps its log there too.
 
 A path with a point the approximate model cannot reach within the motor bounds stops the
 stage before anything runs (``run.workspace_check_step``), and so does a store that cannot
@@ -63,7 +66,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from himpc_cli.backends.factory import make_backend
+from himpc_cli.backends.factory import backend_session
 from himpc_cli.control import make_path
 from himpc_cli.control.config import PathConfig
 from himpc_cli.control.models import ControlModels
@@ -242,7 +245,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         if metrics.get("fault"):
             console.print(f"the stored run was stopped by a fault; `himpc store move-aside "
                           f"{run_id} --root {store.root}` lets this command run it again")
-        print(f"run {run_id} already exists for this config and model; reusing it")
+        print(f"run {run_id} exists: reused (nothing computed)")
         print(run_id)
         return objective(metrics)
     store.require_writable(KIND, run_id)  # before the closed loop
@@ -265,16 +268,10 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                                   simulated=str(cfg.backend.kind) == "dart")
     if path.cfg.start == "home":
         theta_start = home_posture(path, robot, models, settings.home_roll)
-    try:
-        backend = make_backend(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
-                               int(cfg.seed))
-    except ValueError as exc:
-        raise UserError(f"backend: {exc}") from None
-    try:
+    with backend_session(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
+                         int(cfg.seed), store.root, "track") as backend:
         record = run_track_loop(backend, controller, models, path, theta_start, settings,
                                 console)
-    finally:
-        backend.close()
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)

@@ -7,7 +7,9 @@ After VI training every network also gets its linearised Laplace / GGN posterior
 mean (``bnn/laplace.py``, fitted on the same rows), so the artifact holds both posteriors
 (unless ``bnn.laplace.enabled=false``); ``bnn.posterior`` records which one the model uses
 by default. ``hidden_candidates`` choose the architecture (``bnn/selection.py``),
-``train.val_split``/``train.refit`` how the validation part is drawn and used."""
+``train.val_split``/``train.refit`` how the validation part is drawn and used. A model
+that exists for the config and dataset (its id: the ``bnn`` config, the dataset id, the
+seed and ``drop_nonfinite``) is found before any training, verified and reused."""
 
 from __future__ import annotations
 
@@ -117,7 +119,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     model_id = content_id(KIND, identity)
     if store.exists(KIND, model_id):
         store.verify(KIND, model_id)
-        print(f"model {model_id} already exists for this config and dataset; reusing it")
+        print(f"model {model_id} exists: reused (nothing computed)")
         print(model_id)
         return model_id
     store.require_writable(KIND, model_id)  # before the training
