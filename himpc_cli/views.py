@@ -80,9 +80,13 @@ def _number(value: Any) -> str:
 
 
 def _read_json(folder: Path, name: str) -> dict[str, Any]:
+    """A small JSON file of the artifact ``folder``, read through the store's checks
+    (``read_artifact_file``); {} if it is not there or unreadable."""
+    from himpc_cli.store.artifacts import read_artifact_file
+
     try:
-        return json.loads((folder / name).read_text())
-    except (OSError, ValueError):
+        return json.loads(read_artifact_file(folder, name))
+    except (UserError, ValueError):
         return {}
 
 

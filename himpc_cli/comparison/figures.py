@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo, controller_label  # noqa: E402
 from himpc_cli.comparison.runlog import TrackSeries, read_track_series  # noqa: E402
 from himpc_cli.report.png import figure_png  # noqa: E402
+from himpc_cli.store.artifacts import read_artifact_file  # noqa: E402
 
 MM = 1e3
 AXES = ("x", "y", "z")
@@ -46,7 +47,7 @@ def _png(fig: plt.Figure) -> bytes:
 
 
 def _series(run: RunInfo) -> TrackSeries:
-    return read_track_series(run.folder / "log.mcap")
+    return read_track_series(read_artifact_file(run.folder, "log.mcap", run.manifest))
 
 
 def _last(runs: list[RunInfo], role: str, key: str) -> RunInfo | None:

@@ -224,8 +224,8 @@ def load_run(store: ArtifactStore, ref: str) -> RunInfo:
         if name not in manifest.get("files", {}):
             raise UserError(f"run {run_id}: {name} missing from its manifest (not a track run?)")
     try:
-        metrics = json.loads((folder / "metrics.json").read_text())
-        config = yaml.safe_load((folder / "config.yaml").read_text()) or {}
+        metrics = json.loads(store.read_file(KIND, run_id, "metrics.json", manifest))
+        config = yaml.safe_load(store.read_file(KIND, run_id, "config.yaml", manifest)) or {}
     except (OSError, ValueError, yaml.YAMLError) as exc:
         raise UserError(f"run {run_id}: unreadable metrics.json/config.yaml: "
                         f"{str(exc).splitlines()[0]}") from None
@@ -328,8 +328,8 @@ def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
         if "error" in m:
             continue
         try:
-            stored = yaml.safe_load((store.path(KIND, m["id"]) / "config.yaml").read_text())
-        except (OSError, yaml.YAMLError):
+            stored = yaml.safe_load(store.read_file(KIND, str(m["id"]), "config.yaml", m))
+        except (UserError, yaml.YAMLError):
             continue
         try:
             if canonical_json(_comparable(stored)) == target:

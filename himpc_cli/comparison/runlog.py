@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,18 +41,20 @@ def _point(value: dict | None) -> list[float]:
     return [np.nan if value.get(a) is None else float(value[a]) for a in AXES]
 
 
-def read_track_series(path: Path) -> TrackSeries:
-    """The tracking-phase series of one run log (UserError if unreadable)."""
+def read_track_series(path: Path | bytes) -> TrackSeries:
+    """The tracking-phase series of one run log, a file or its bytes (as
+    ``ArtifactStore.read_file`` gives them); UserError if unreadable."""
     steps: dict[int, dict[str, dict]] = {}
     try:
-        with open(path, "rb") as f:
+        with (io.BytesIO(path) if isinstance(path, bytes) else open(path, "rb")) as f:
             for _schema, channel, message in make_reader(f).iter_messages(topics=list(TOPICS)):
                 msg = json.loads(message.data)
                 if msg.get("phase") != "track":
                     continue
                 steps.setdefault(int(msg["step"]), {})[channel.topic] = msg
     except (OSError, McapError, ValueError, KeyError) as exc:
-        raise UserError(f"{path}: unreadable run log: {str(exc).splitlines()[0]}") from None
+        where = "run log" if isinstance(path, bytes) else path
+        raise UserError(f"{where}: unreadable run log: {str(exc).splitlines()[0]}") from None
     rows = [steps[k] for k in sorted(steps) if all(t in steps[k] for t in TOPICS)]
 
     def col(topic: str, key: str) -> np.ndarray:

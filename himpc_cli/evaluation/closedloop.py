@@ -64,7 +64,7 @@ def load_stored_run(store: ArtifactStore, run_id: str, robot_name: str,
                         f"trained on robot '{robot_name}'")
     if "log.mcap" not in manifest.get("files", {}):
         raise UserError(f"runs: run {run_id} has no log.mcap (not a track run?)")
-    series = read_track_series(store.path(KIND, run_id) / "log.mcap")
+    series = read_track_series(store.read_file(KIND, run_id, "log.mcap", manifest))
     good = np.all(np.isfinite(series.theta), axis=1) & np.all(np.isfinite(series.tip), axis=1)
     if series.theta.ndim != 2 or series.theta.shape[1] != n_motors or good.sum() < 3:
         raise UserError(f"runs: run {run_id} has no usable tracking steps with {n_motors} "

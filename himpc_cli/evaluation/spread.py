@@ -20,7 +20,7 @@ ROW_KEYS = {"Test set": "rmse_test", "All data": "rmse_all", "Evaluation set": "
 def _load(store: ArtifactStore, ref: str, group: str) -> dict[str, Any]:
     eval_id = store.resolve("evaluations", ref)
     manifest = store.verify("evaluations", eval_id)
-    metrics = json.loads((store.path("evaluations", eval_id) / "metrics.json").read_text())
+    metrics = json.loads(store.read_file("evaluations", eval_id, "metrics.json", manifest))
     if group not in metrics:
         raise UserError(f"evaluation {eval_id} has no {group} group")
     model_id = manifest["lineage"]["model"]

@@ -19,6 +19,7 @@ from himpc_cli.bnn import TrainedBNN
 from himpc_cli.errors import UserError
 from himpc_cli.models.columns import GroupColumns
 from himpc_cli.store import ArtifactStore
+from himpc_cli.store.lineage import check_use
 
 KIND = "models"
 GROUPS = ("kinematic", "dynamic")
@@ -71,15 +72,18 @@ def write_model(store: ArtifactStore, model_id: str, groups: dict[str, LearnedGr
 
 def load_model(store: ArtifactStore, ref: str) -> LearnedModel:
     """The verified model ``ref`` (id, unique prefix or ``latest``); UserError naming the
-    file for a missing, corrupt or inconsistent artifact."""
+    file for a missing, corrupt or inconsistent artifact, and naming the link when its
+    dataset is missing or disagrees with it (robot, columns: ``store.lineage``)."""
     model_id = store.resolve(KIND, ref)
     manifest = store.verify(KIND, model_id)
+    check_use(store, KIND, manifest)
     folder = store.path(KIND, model_id)
     groups: dict[str, LearnedGroup] = {}
     for name, meta in manifest.get("groups", {}).items():
         path = folder / f"{name}.npz"
+        weights = store.read_file(KIND, model_id, f"{name}.npz", manifest)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with np.load(io.BytesIO(weights), allow_pickle=False) as data:
                 arrays = {key: data[key] for key in data.files}
             bnn = TrainedBNN.from_state(arrays, meta["bnn"])
             columns = GroupColumns(**meta["columns"])

@@ -90,9 +90,9 @@ def _evaluation(store: ArtifactStore, model: str, dataset: str,
     if not found:
         return None
     eval_id = str(found[-1]["id"])
-    store.verify("evaluations", eval_id)
+    manifest = store.verify("evaluations", eval_id)
     try:
-        metrics = json.loads((store.path("evaluations", eval_id) / "metrics.json").read_text())
+        metrics = json.loads(store.read_file("evaluations", eval_id, "metrics.json", manifest))
     except (OSError, ValueError) as exc:
         raise UserError(f"evaluation {eval_id}: unreadable metrics.json: {exc}") from None
     return eval_id, metrics

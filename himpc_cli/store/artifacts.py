@@ -17,6 +17,14 @@ artifact that exists is never rewritten: writing an existing id verifies it and 
 
 Loading never modifies anything; it verifies every file against the manifest and raises
 ``UserError`` naming the id, file or manifest that is missing, unparsable or corrupt.
+
+Containment: an artifact is a real folder of plain, regular files. Every read goes through
+the folder opened with ``O_NOFOLLOW | O_DIRECTORY`` and each file is ``lstat``-ed and
+then opened relative to it with ``O_NOFOLLOW`` (``O_NONBLOCK``, so a fifo cannot block),
+and must be a regular file both times. A manifest naming a file with a directory part,
+``..``, an absolute path or a hidden name, an artifact folder that is a symlink, and any
+entry of the folder that is a symlink, a folder or a special file (fifo, socket, device),
+listed or not, is damage: nothing outside the folder is ever opened.
 """
 
 from __future__ import annotations
@@ -33,8 +41,9 @@ import platform
 import secrets
 import shutil
 import socket
+import stat
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,6 +71,118 @@ VERSIONED_PACKAGES = ("himpc", "numpy", "pandas", "torch", "casadi", "dartpy", "
 
 FileSource = bytes | Callable[[Path], None]
 """Content of one artifact file: the bytes, or a writer called with the target path."""
+_DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
+"""Flags opening an artifact folder: a symlink fails (ELOOP), so does a non-folder."""
+_FILE_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+"""Flags opening a file inside an artifact folder (no symlink; a fifo does not block)."""
+
+
+class UnsafeEntry(Exception):
+    """An entry of an artifact folder that must not be read (``str``: why)."""
+
+
+def name_problem(name: object) -> str | None:
+    """Why ``name`` cannot name a file inside an artifact folder (a plain, visible file
+    name: no directory part, not ``.``/``..``, not absolute), or None if it can."""
+    if not isinstance(name, str) or not name:
+        return "is not a file name"
+    if "/" in name or "\\" in name or "\0" in name or name in (".", ".."):
+        return "points outside the artifact folder (a plain file name is required)"
+    if name.startswith("."):
+        return "is a hidden name (artifacts hold no hidden files)"
+    return None
+
+
+def mode_problem(mode: int) -> str | None:
+    """Why an entry of this ``st_mode`` must not be in an artifact folder, or None for a
+    regular file."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISLNK(mode):
+        return "is a symlink (an artifact holds regular files only)"
+    if stat.S_ISDIR(mode):
+        return "is a folder (an artifact holds regular files only)"
+    what = ("a fifo" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+    return f"is {what} (an artifact holds regular files only)"
+
+
+@contextlib.contextmanager
+def open_folder(folder: Path) -> Iterator[int]:
+    """A descriptor of the artifact folder ``folder``, which must be a real folder (not a
+    symlink). ``FileNotFoundError`` if it is gone, ``UnsafeEntry`` if it is a symlink or
+    not a folder, other ``OSError`` as raised."""
+    try:
+        fd = os.open(folder, _DIR_FLAGS)
+    except OSError as exc:
+        if exc.errno not in (errno.ELOOP, errno.ENOTDIR):
+            raise
+        try:
+            mode = os.lstat(folder).st_mode
+        except OSError:
+            raise exc from None
+        if stat.S_ISDIR(mode):
+            raise
+        kind = "is a symlink" if stat.S_ISLNK(mode) else "is not a folder"
+        raise UnsafeEntry(f"{kind} (an artifact is a real folder of the store)") from None
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def open_member(dir_fd: int, name: str) -> int:
+    """A read descriptor of the regular file ``name`` in the folder ``dir_fd``: checked
+    with ``lstat`` before it is opened (no symlink, fifo, device, socket or folder is ever
+    opened), opened without following symlinks and checked again.
+    ``FileNotFoundError`` if missing, ``UnsafeEntry`` if not a plain regular file."""
+    problem = name_problem(name)
+    if problem is not None:
+        raise UnsafeEntry(problem)
+    problem = mode_problem(os.stat(name, dir_fd=dir_fd, follow_symlinks=False).st_mode)
+    if problem is not None:
+        raise UnsafeEntry(problem)
+    try:
+        fd = os.open(name, _FILE_FLAGS, dir_fd=dir_fd)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UnsafeEntry(mode_problem(stat.S_IFLNK) or "") from None
+        raise
+    problem = mode_problem(os.fstat(fd).st_mode)
+    if problem is not None:
+        os.close(fd)
+        raise UnsafeEntry(problem)
+    return fd
+
+
+def read_member(dir_fd: int, name: str) -> bytes:
+    """The bytes of the regular file ``name`` in the folder ``dir_fd`` (``open_member``)."""
+    with os.fdopen(open_member(dir_fd, name), "rb") as f:
+        return f.read()
+
+
+def sha256_member(dir_fd: int, name: str) -> str:
+    """Hex sha256 of the regular file ``name`` in the folder ``dir_fd`` (``open_member``)."""
+    digest = hashlib.sha256()
+    with os.fdopen(open_member(dir_fd, name), "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def folder_problems(dir_fd: int) -> list[tuple[str, str]]:
+    """(name, why) of every entry of the folder ``dir_fd`` that is not a regular file
+    (checked with ``lstat``, nothing is opened)."""
+    found = []
+    for name in sorted(os.listdir(dir_fd)):
+        try:
+            mode = os.stat(name, dir_fd=dir_fd, follow_symlinks=False).st_mode
+        except FileNotFoundError:
+            continue
+        problem = mode_problem(mode)
+        if problem is not None:
+            found.append((name, problem))
+    return found
 
 
 def to_plain(obj: Any) -> Any:
@@ -161,6 +282,15 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def read_artifact_file(folder: Path, name: str,
+                       manifest: Mapping[str, Any] | None = None) -> bytes:
+    """``ArtifactStore.read_file`` for the artifact folder ``folder``
+    (``<root>/<kind>/<id>``), for code that holds the folder rather than the store."""
+    folder = Path(folder)
+    store = ArtifactStore(folder.parent.parent)
+    return store.read_file(folder.parent.name, folder.name, name, manifest)
+
+
 class ArtifactStore:
     """Artifacts of every kind under one root directory (``paths.root``)."""
 
@@ -184,8 +314,14 @@ class ArtifactStore:
         return self.kind_dir(kind) / artifact_id
 
     def exists(self, kind: str, artifact_id: str) -> bool:
-        """Whether a complete artifact (its dir with a manifest) exists."""
-        return (self.path(kind, artifact_id) / MANIFEST).is_file()
+        """Whether a complete artifact (its dir with a manifest) exists; a symlinked
+        folder or manifest does not count (``lstat``, nothing followed)."""
+        folder = self.path(kind, artifact_id)
+        try:
+            return (stat.S_ISDIR(os.lstat(folder).st_mode)
+                    and stat.S_ISREG(os.lstat(folder / MANIFEST).st_mode))
+        except OSError:
+            return False
 
     def repair_hint(self) -> str:
         """The command that moves damaged artifacts aside (named in every damage error)."""
@@ -208,7 +344,7 @@ class ArtifactStore:
         self.check_root()
         if artifact_id is not None:
             folder = self.path(kind, artifact_id)
-            if folder.exists() and not self.exists(kind, artifact_id):
+            if os.path.lexists(folder) and not self.exists(kind, artifact_id):
                 raise self._damaged(f"{folder}: in the way of the new artifact (no "
                                     f"{MANIFEST}: an incomplete or damaged folder)")
         problem = write_problem(self.kind_dir(kind))
@@ -231,7 +367,7 @@ class ArtifactStore:
             self.verify(kind, artifact_id)
             return final
         for name in files:
-            if name == MANIFEST or not name or "/" in name or name.startswith("."):
+            if name == MANIFEST or name_problem(name) is not None:
                 raise ValueError(f"bad artifact file name {name!r}")
         self.require_writable(kind, artifact_id)
         try:
@@ -319,43 +455,114 @@ class ArtifactStore:
         return removed
 
     # ----------------------------------------------------------------- reading
-    def read_manifest(self, kind: str, artifact_id: str) -> dict[str, Any]:
-        """The parsed manifest of an artifact (files are not checked)."""
+    def _no_artifact(self, kind: str, artifact_id: str) -> UserError:
+        return UserError(f"no {kind[:-1] if kind.endswith('s') else kind} "
+                         f"'{artifact_id}' in {self.kind_dir(kind)}")
+
+    @contextlib.contextmanager
+    def _folder(self, kind: str, artifact_id: str) -> Iterator[int]:
+        """The artifact folder opened without following symlinks (``open_folder``);
+        UserError if it is missing, a symlink or not a folder."""
         folder = self.path(kind, artifact_id)
-        if not folder.is_dir():
-            raise UserError(f"no {kind[:-1] if kind.endswith('s') else kind} "
-                            f"'{artifact_id}' in {self.kind_dir(kind)}")
-        path = folder / MANIFEST
-        if not path.is_file():
-            raise self._damaged(f"{path}: manifest missing (incomplete or damaged artifact)")
         try:
-            manifest = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            with open_folder(folder) as fd:
+                yield fd
+        except FileNotFoundError:
+            raise self._no_artifact(kind, artifact_id) from None
+        except UnsafeEntry as exc:
+            if not os.path.islink(folder):  # e.g. a file named like an id
+                raise self._no_artifact(kind, artifact_id) from None
+            raise self._damaged(f"{folder}: the artifact folder {exc}") from None
+        except OSError as exc:
+            raise self._damaged(f"{folder}: unreadable: {exc.strerror or exc}") from None
+
+    def read_manifest(self, kind: str, artifact_id: str) -> dict[str, Any]:
+        """The parsed manifest of an artifact (files are not checked, only their names:
+        each must be a plain file name inside the folder, see ``name_problem``)."""
+        folder = self.path(kind, artifact_id)
+        path = folder / MANIFEST
+        with self._folder(kind, artifact_id) as fd:
+            try:
+                text = read_member(fd, MANIFEST)
+            except FileNotFoundError:
+                raise self._damaged(f"{path}: manifest missing (incomplete or damaged "
+                                    "artifact)") from None
+            except UnsafeEntry as exc:
+                raise self._damaged(f"{path}: manifest {exc}") from None
+            except OSError as exc:
+                raise self._damaged(f"{path}: manifest unreadable: {exc.strerror or exc}"
+                                    ) from None
+        try:
+            manifest = json.loads(text.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise self._damaged(f"{path}: manifest unreadable: {exc}") from None
         if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
             raise self._damaged(f"{path}: manifest malformed (no 'files' table)")
         if manifest.get("id") != artifact_id:
             raise self._damaged(f"{path}: manifest id {manifest.get('id')!r} does not match "
                                 f"the directory name '{artifact_id}'")
+        for name in manifest["files"]:
+            problem = name_problem(name) or (None if name != MANIFEST else
+                                             "is the manifest itself")
+            if problem is not None:
+                raise self._damaged(f"{path}: manifest names file {name!r}, which {problem}")
         return manifest
 
     def verify(self, kind: str, artifact_id: str) -> dict[str, Any]:
-        """Check every file against the manifest's sha256 and size; returns the manifest."""
+        """Check the artifact folder (every entry a regular file: no symlink, folder or
+        special file, listed or not) and every file against the manifest's sha256;
+        returns the manifest."""
         manifest = self.read_manifest(kind, artifact_id)
         folder = self.path(kind, artifact_id)
-        for name, entry in manifest["files"].items():
-            path = folder / name
-            if not path.is_file():
-                raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'")
-            expected = entry.get("sha256") if isinstance(entry, dict) else None
-            try:
-                actual = sha256_file(path)
-            except OSError as exc:
-                raise self._damaged(f"{path}: unreadable: {exc}") from None
-            if actual != expected:
-                raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not match "
-                                    f"the manifest's {str(expected)[:12]}…)")
+        with self._folder(kind, artifact_id) as fd:
+            for name, problem in folder_problems(fd):
+                raise self._damaged(f"{folder / name}: {problem}")
+            for name, entry in manifest["files"].items():
+                path = folder / name
+                expected = entry.get("sha256") if isinstance(entry, dict) else None
+                try:
+                    actual = sha256_member(fd, name)
+                except FileNotFoundError:
+                    raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'"
+                                        ) from None
+                except UnsafeEntry as exc:
+                    raise self._damaged(f"{path}: {exc}") from None
+                except OSError as exc:
+                    raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}"
+                                        ) from None
+                if actual != expected:
+                    raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not "
+                                        f"match the manifest's {str(expected)[:12]}…)")
         return manifest
+
+    def read_file(self, kind: str, artifact_id: str, name: str,
+                  manifest: Mapping[str, Any] | None = None) -> bytes:
+        """The bytes of file ``name`` of an artifact, read through the checked folder
+        (``open_member``: a plain regular file inside it) and checked against the
+        manifest's sha256 (``manifest``: the artifact's, read if not given). The one way
+        stages read an artifact's files."""
+        if manifest is None:
+            manifest = self.read_manifest(kind, artifact_id)
+        path = self.path(kind, artifact_id) / name
+        entry = manifest.get("files", {}).get(name)
+        if not isinstance(entry, dict):
+            raise self._damaged(f"{path}: not a file of {kind} '{artifact_id}' (its "
+                                "manifest does not list it)")
+        with self._folder(kind, artifact_id) as fd:
+            try:
+                data = read_member(fd, name)
+            except FileNotFoundError:
+                raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'"
+                                    ) from None
+            except UnsafeEntry as exc:
+                raise self._damaged(f"{path}: {exc}") from None
+            except OSError as exc:
+                raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}") from None
+        actual = hashlib.sha256(data).hexdigest()
+        if actual != entry.get("sha256"):
+            raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
+                                f"manifest's {str(entry.get('sha256'))[:12]}…)")
+        return data
 
     def list(self, kind: str) -> list[dict[str, Any]]:
         """Manifests of every complete artifact of ``kind``, oldest first by ``created``.
@@ -369,7 +576,7 @@ class ArtifactStore:
             return []
         out = []
         for folder in sorted(kind_dir.iterdir()):
-            if folder.name.startswith(".") or not folder.is_dir():
+            if folder.name.startswith(".") or not (folder.is_dir() or folder.is_symlink()):
                 continue
             try:
                 out.append(self.read_manifest(kind, folder.name))
@@ -387,7 +594,7 @@ class ArtifactStore:
                 raise UserError(f"no {kind} in {self.kind_dir(kind)} ('latest' resolves to "
                                 "nothing)")
             return str(valid[-1]["id"])
-        if self.path(kind, ref).is_dir():
+        if os.path.lexists(self.path(kind, ref)):  # a symlink too: verify names it
             return ref
         kind_dir = self.kind_dir(kind)
         matches = sorted(p.name for p in kind_dir.glob(f"{ref}*")

@@ -3,16 +3,20 @@
 ``scan`` checks every artifact of every kind in a store: its manifest (present, JSON,
 with a ``files`` table and its own id), every file against the manifest's sha256, and
 its lineage links (``lineage: {dataset, model, models, runs, evaluations}`` must name
-artifacts that exist and are intact). It also lists the leftover ``.tmp-*`` folders of
-interrupted writes. ``repair`` then
+artifacts that exist and are intact, and agree with them: ``store/lineage.py``). An
+artifact folder that is a symlink, a manifest naming a file outside its folder and an
+entry that is a symlink, folder or special file are damage (``ArtifactStore.verify``),
+as is a lineage link that disagrees with its parent (a forged or edited manifest). It
+also lists the leftover ``.tmp-*`` folders of interrupted writes. ``repair`` then
 
 * moves every damaged artifact aside to ``<root>/.damaged/<kind>/<id>-<UTC time>/`` (one
-  rename on the same file system; never deleted, listings ignore dot folders), so the
-  stage that made it can re-create it with the same command;
+  rename on the same file system, of the symlink itself for a symlinked folder; never
+  deleted, listings ignore dot folders), so the stage that made it can re-create it with
+  the same command;
 * removes leftover temp folders whose writer is gone (a live writer's folder is kept and
   reported): they are incomplete by construction, never data;
-* leaves artifacts whose only problem is a broken lineage link where they are (their
-  own files are intact; the link is reported).
+* leaves artifacts whose only problem is a broken lineage link (a parent that is missing
+  or damaged) where they are (their own files are intact; the link is reported).
 
 ``move_aside_id`` moves one named artifact aside the same way (``himpc store
 move-aside <id>``), e.g. a run stopped by a fault that should run again.
@@ -27,8 +31,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from himpc_cli.errors import UserError
-from himpc_cli.store.artifacts import MANIFEST, TMP_PREFIX, ArtifactStore
+from himpc_cli.store.artifacts import TMP_PREFIX, ArtifactStore
 from himpc_cli.store.faults import is_storage_error, storage_error
+from himpc_cli.store.lineage import links, mismatches
 
 KNOWN_KINDS = ("datasets", "models", "evaluations", "runs", "comparisons")
 """Artifact kinds the stages write (any other root folder holding a manifest counts too)."""
@@ -36,9 +41,6 @@ NOT_KINDS = frozenset({"hydra", "sweeps", "results"})
 """Root folders that hold no artifacts (Hydra's records, study results)."""
 DAMAGED_DIR = ".damaged"
 """Folder under the root that repair moves damaged artifacts to."""
-LINEAGE_KINDS = {"dataset": "datasets", "model": "models", "models": "models",
-                 "runs": "runs", "evaluations": "evaluations", "evaluation": "evaluations"}
-"""Lineage keys that name artifacts, and their kinds."""
 
 
 @dataclass(frozen=True)
@@ -69,8 +71,9 @@ def artifact_kinds(store: ArtifactStore) -> list[str]:
     for folder in sorted(store.root.iterdir()):
         if (folder.is_dir() and folder.name not in kinds and folder.name not in NOT_KINDS
                 and not folder.name.startswith(".")
-                and any((c / MANIFEST).is_file() or c.name.startswith(TMP_PREFIX)
-                        for c in folder.iterdir() if c.is_dir())):
+                and any(c.name.startswith(TMP_PREFIX)
+                        or (not c.name.startswith(".") and store.exists(folder.name, c.name))
+                        for c in folder.iterdir() if c.is_dir() and not c.is_symlink())):
             kinds.append(folder.name)
     return kinds
 
@@ -78,21 +81,6 @@ def artifact_kinds(store: ArtifactStore) -> list[str]:
 def _short(message: str) -> str:
     """A damage message without the repair hint (the table says what to do)."""
     return message.split("; damaged artifact:")[0]
-
-
-def _links(manifest: dict[str, object]) -> list[tuple[str, str]]:
-    lineage = manifest.get("lineage")
-    if not isinstance(lineage, dict):
-        return []
-    links = []
-    for key, value in lineage.items():
-        kind = LINEAGE_KINDS.get(str(key))
-        if kind is None:
-            continue
-        for ref in value if isinstance(value, list) else [value]:
-            if isinstance(ref, str) and ref:
-                links.append((kind, ref))
-    return links
 
 
 def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
@@ -105,7 +93,14 @@ def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
     checked = 0
     for kind in artifact_kinds(store):
         for folder in sorted(store.kind_dir(kind).iterdir()):
-            if not folder.is_dir():
+            if folder.is_symlink() and not folder.name.startswith("."):
+                checked += 1  # never followed: the link itself is the damage
+                damaged.add((kind, folder.name))
+                findings.append(Finding(kind, folder.name, folder, "damaged",
+                                        f"{folder}: the artifact folder is a symlink (an "
+                                        "artifact is a real folder of the store)"))
+                continue
+            if not folder.is_dir() or folder.is_symlink():
                 continue
             if folder.name.startswith(TMP_PREFIX):
                 parts = folder.name.rsplit("-", 3)
@@ -124,9 +119,17 @@ def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
             except UserError as exc:
                 damaged.add((kind, folder.name))
                 findings.append(Finding(kind, folder.name, folder, "damaged", _short(str(exc))))
+    def parent(link_kind: str, ref: str) -> dict[str, object] | None:
+        return manifests.get((link_kind, ref))
+
     for (kind, name), manifest in manifests.items():
+        forged = mismatches(kind, manifest, parent)
+        if forged:
+            findings.append(Finding(kind, name, store.path(kind, name), "damaged",
+                                    "forged or inconsistent lineage: " + "; ".join(forged)))
+            continue
         broken = []
-        for link_kind, ref in _links(manifest):
+        for link_kind, ref in links(manifest):
             if (link_kind, ref) in damaged:
                 broken.append(f"{link_kind[:-1]} {ref} is damaged")
             elif not store.exists(link_kind, ref):
@@ -150,7 +153,7 @@ def move_aside_id(store: ArtifactStore, artifact_id: str) -> tuple[str, Path]:
     """Move the artifact named ``artifact_id`` (any kind, exact id) aside, e.g. an
     incomplete run so that the same ``track`` command runs it again; returns (kind, new
     place)."""
-    kinds = [k for k in artifact_kinds(store) if store.path(k, artifact_id).is_dir()]
+    kinds = [k for k in artifact_kinds(store) if os.path.lexists(store.path(k, artifact_id))]
     if not kinds:
         raise UserError(f"no artifact '{artifact_id}' in {store.root} (give the exact id)")
     kind = kinds[0]

@@ -77,9 +77,11 @@ def npz_bytes(frame: pd.DataFrame) -> bytes:
     return buf.getvalue()
 
 
-def read_npz_frame(path: Path) -> pd.DataFrame:
-    """Inverse of ``npz_bytes`` (exact columns, dtypes and values)."""
-    with np.load(path, allow_pickle=False) as data:
+def read_npz_frame(path: Path | bytes) -> pd.DataFrame:
+    """Inverse of ``npz_bytes`` (exact columns, dtypes and values), from a file or its
+    bytes."""
+    source = io.BytesIO(path) if isinstance(path, bytes) else path
+    with np.load(source, allow_pickle=False) as data:
         columns = data["__columns__"].tolist()
         dtypes = data["__dtypes__"].tolist()
         cols = {}
@@ -124,15 +126,17 @@ def write_dataset(store: ArtifactStore, dataset_id: str, frame: pd.DataFrame,
 def load_dataset(store: ArtifactStore, ref: str,
                  source: str = "npz") -> tuple[pd.DataFrame, dict[str, Any]]:
     """Samples and manifest of dataset ``ref`` (id, unique prefix or ``latest``), after
-    verifying every file's sha256. ``source="mcap"`` decodes the MCAP recording
-    instead of the columnar copy (same result, slower). Nothing is modified."""
+    verifying every file's sha256 (and the folder: ``ArtifactStore.verify``); the samples
+    are read through ``ArtifactStore.read_file``. ``source="mcap"`` decodes the MCAP
+    recording instead of the columnar copy (same result, slower). Nothing is modified."""
     dataset_id = store.resolve(KIND, ref)
     manifest = store.verify(KIND, dataset_id)
     folder = store.path(KIND, dataset_id)
     name = SAMPLES_NPZ if source == "npz" and SAMPLES_NPZ in manifest["files"] else SAMPLES_MCAP
     path = folder / name
+    data = store.read_file(KIND, dataset_id, name, manifest)
     try:
-        frame = read_npz_frame(path) if name == SAMPLES_NPZ else read_frame_mcap(path)
+        frame = read_npz_frame(data) if name == SAMPLES_NPZ else read_frame_mcap(data)
     except Exception as exc:  # noqa: BLE001 - any unreadable stored file is bad input
         raise UserError(f"{path}: unreadable samples: {exc}") from None
     if manifest.get("columns") not in (None, [str(c) for c in frame.columns]):

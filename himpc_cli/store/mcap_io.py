@@ -23,6 +23,7 @@ them back exactly; strict JSON parsers such as Foxglove's may reject those messa
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import re
@@ -219,12 +220,17 @@ def write_frame_mcap(frame: pd.DataFrame, path: str | Path | BinaryIO,
         writer.finish()
 
 
-def read_frame_mcap(path: str | Path) -> pd.DataFrame:
-    """Rebuild the frame written by ``write_frame_mcap`` (exact columns, dtypes, values).
+def read_frame_mcap(path: str | Path | bytes) -> pd.DataFrame:
+    """Rebuild the frame written by ``write_frame_mcap`` (exact columns, dtypes, values)
+    from a file or from its bytes (as ``ArtifactStore.read_file`` gives them).
 
     Raises ``ValueError`` if the file is not such a recording.
     """
-    with open(path, "rb") as stream:
+    if isinstance(path, bytes):
+        source, path = io.BytesIO(path), "<bytes>"
+    else:
+        source = open(path, "rb")  # noqa: SIM115 - closed by the with below
+    with source as stream:
         reader = make_reader(stream)
         meta = next((m.metadata for m in reader.iter_metadata() if m.name == FRAME_METADATA),
                     None)
