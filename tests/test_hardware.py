@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -181,6 +182,104 @@ def test_fault_quick_stops_every_drive_with_a_clear_error(emulated_hardware, fau
     assert kinds.index("fault") < kinds.index("quick_stop") < kinds.index("close")
 
 
+LATE = ["backend.faults.late_motor=2", "backend.faults.late_at=0.5",
+        "backend.faults.late_by=0.2"]
+"""Drive node 3 answers one SYNC 200 ms late (pdo_timeout 100 ms), its heartbeat going on."""
+
+
+def test_one_late_reply_is_a_warning_and_the_step_waits_for_it(emulated_hardware):
+    backend = emulated_hardware(*LATE)
+    backend.reset()
+    emulator = backend.emulator
+    slowest = 0.0
+    for k in range(1, 31):
+        start = time.monotonic()
+        obs = backend.step(np.full(5, 0.01 * k), PERIOD)
+        slowest = max(slowest, time.monotonic() - start)
+        # the reply to this step's own SYNC, never an older one
+        assert np.allclose(obs.theta, emulator.last.theta, atol=backend.units.rad_per_count)
+    assert slowest >= 0.2
+    assert emulator.drive_states() == [ENABLED] * 5
+    backend.close()
+    messages, meta = read_log(backend.log.path)
+    assert meta["outcome"] == "ok" and meta["late_cycles"] == "1"
+    late = [e for e in messages["/hw/events"] if e["kind"] == "late_pdo"]
+    assert len(late) == 1 and "drive node 3 (motor 2, elbow2)" in late[0]["message"]
+    assert "not a fault" in late[0]["message"]
+    assert not [e for e in messages["/hw/events"] if e["kind"] == "fault"]
+    # one SYNC per cycle: the late step was not answered by a second SYNC
+    assert len(messages["/hw/cycle"]) == emulator.cycles
+
+
+def test_the_same_late_reply_trips_with_a_miss_limit_of_one(emulated_hardware):
+    backend = emulated_hardware(*LATE, "backend.drives.pdo_miss_limit=1")
+    backend.reset()
+    with pytest.raises(HardwareFault, match=r"drive node 3 \(motor 2, elbow2\) silent: no "
+                       r"TPDO within 100 ms .*pdo_miss_limit 1"):
+        for k in range(1, 31):
+            backend.step(np.full(5, 0.01 * k), PERIOD)
+
+
+def test_a_drive_without_tpdos_trips_after_the_miss_limit(emulated_hardware):
+    """The heartbeat timeout out of the way: the PDO rule alone stops a silent drive."""
+    backend = emulated_hardware("backend.faults.silent_motor=2", "backend.faults.silent_at=0.5",
+                                "backend.drives.heartbeat_timeout=30.0")
+    backend.reset()
+    done = 0
+    start = time.monotonic()
+    with pytest.raises(HardwareFault) as info:
+        for done in range(1, 40):
+            start = time.monotonic()
+            backend.step(np.full(5, 0.01 * done), PERIOD)
+    waited = time.monotonic() - start
+    assert "drive node 3 (motor 2, elbow2) silent: no TPDO within 300 ms" in str(info.value)
+    assert "pdo_miss_limit 3 × pdo_timeout 100 ms" in str(info.value)
+    assert 14 <= done <= 17 and 0.3 <= waited < 1.5
+    assert backend.emulator.drive_states() == [QUICK_STOP, QUICK_STOP, ENABLED, QUICK_STOP,
+                                               QUICK_STOP]
+
+
+class _StallOnce(threading.Event):
+    """The monitor's wake event; its next ``wait`` sleeps ``stall`` seconds (a host that
+    does not schedule the monitor), once."""
+
+    def __init__(self, stall: float) -> None:
+        super().__init__()
+        self.stall = stall
+
+    def wait(self, timeout: float | None = None) -> bool:
+        if self.stall:
+            time.sleep(self.stall)
+            self.stall = 0.0
+        return super().wait(timeout)
+
+
+def test_a_host_stall_is_not_taken_for_silent_drives(emulated_hardware):
+    """Heartbeats unread and the monitor asleep for 0.4 s (> heartbeat_timeout 0.25 s): the
+    drives' heartbeat ages restart after the stall, so nothing trips."""
+    backend = emulated_hardware()
+    backend.reset()
+    receive = backend._on_heartbeat
+    backend._on_heartbeat = lambda k: None  # the stalled host reads no heartbeat
+    backend._wake = _StallOnce(0.4)
+    time.sleep(0.5)
+    backend._on_heartbeat = receive
+    time.sleep(0.15)
+    backend.step(np.full(5, 0.01), PERIOD)
+    backend.close()
+    messages, meta = read_log(backend.log.path)
+    assert meta["outcome"] == "ok"
+    assert "host_stall" in [e["kind"] for e in messages["/hw/events"]]
+
+
+def test_pdo_miss_limit_is_checked():
+    for bad in ("0", "-2"):
+        cfg = composed("backend.emulate=true", f"backend.drives.pdo_miss_limit={bad}")
+        with pytest.raises(UserError, match="backend.drives.pdo_miss_limit: must be a whole "
+                                            "number >= 1"):
+            make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_quick_stops_and_interrupts(emulated_hardware, sig):
     previous = signal.getsignal(sig)
@@ -334,9 +433,11 @@ def hw_model(hw_store: tuple[Path, str]) -> Path:
     return root
 
 
-def session_logs(root: Path) -> list[Path]:
-    """Every hardware session log under the store's Hydra run records, oldest first."""
-    return sorted((root / "hydra" / "runs").glob("*/hw-*.mcap"))
+def session_logs(root: Path, stage: str = "*") -> list[Path]:
+    """Every hardware session log the stages kept in the store
+    (``<root>/logs/<stage>-<UTC time>-<pid>/``), oldest first."""
+    return sorted((root / "logs").glob(f"{stage}-*/hw-*.mcap"),
+                  key=lambda p: p.stat().st_mtime_ns)
 
 
 def test_collect_on_hardware(hw_store):
@@ -350,6 +451,74 @@ def test_collect_on_hardware(hw_store):
     messages, meta = read_log(logs[0])
     assert meta["outcome"] == "ok"
     assert sum(c["phase"] == "run" for c in messages["/hw/cycle"]) >= 300
+
+
+def logged_path(message: str, root: Path, stage: str) -> Path:
+    """The session log a fault or interrupt message names; it must lie in the store's
+    ``logs/<stage>-*/`` folder."""
+    match = re.search(r"(/\S+/hw-[^\s;]+\.mcap)", message)
+    assert match, message
+    path = Path(match.group(1))
+    assert path.parent.parent == root / "logs" and path.parent.name.startswith(f"{stage}-")
+    return path
+
+
+def test_failed_collect_keeps_its_session_log_in_the_store(tmp_path):
+    root = tmp_path / "store"
+    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
+                   "backend.faults.emcy_motor=1", "backend.faults.emcy_at=0.3",
+                   f"paths.root={root}", f"backend.bus.channel=test-cfail-{os.getpid()}")
+    line = assert_user_error(result, "EMCY from drive node 2", "quick stop sent to every drive")
+    log = logged_path(line, root, "collect")
+    messages, meta = read_log(log)
+    assert meta["outcome"].startswith("EMCY from drive node 2")
+    assert "quick_stop" in [e["kind"] for e in messages["/hw/events"]]
+    assert session_logs(root, "collect") == [log]
+    assert not (root / "datasets").exists() or not any((root / "datasets").iterdir())
+    verified = himpc("store", "verify", "--root", root)  # the logs folder is no artifact
+    assert verified.exit_code == 0 and "no problem found" in verified.stdout, verified.stdout
+
+
+def test_bring_up_error_names_the_session_log(tmp_path):
+    root = tmp_path / "store"
+    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
+                   f"paths.root={root}", f"backend.bus.channel=test-cbring-{os.getpid()}",
+                   "backend.tracker.node_id=5")
+    assert_user_error(result, "backend.tracker.node_id: 5 is a drive's id")  # before any log
+    assert not (root / "logs").exists()
+    refused = himpc("collect", "backend=hardware", "collection=smoke", f"paths.root={root}",
+                    f"backend.bus.channel=test-nobody-{os.getpid()}",
+                    "backend.drives.bringup_timeout=0.3", "backend.drives.sdo_timeout=0.1")
+    line = assert_user_error(refused, "drive node 1", "does not answer")
+    _, meta = read_log(logged_path(line, root, "collect"))
+    assert meta["outcome"] == "ok"  # no fault: nothing was running
+
+
+def test_interrupted_collect_names_its_session_log(tmp_path):
+    root = tmp_path / "store"
+    stop = threading.Event()
+
+    def interrupt_once_running() -> None:  # SIGINT 0.5 s after the session log appears
+        while not stop.wait(0.02):
+            if session_logs(root, "collect"):
+                time.sleep(0.5)
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=interrupt_once_running, daemon=True)
+    watcher.start()
+    try:
+        result = himpc("collect", "backend=hardware", "backend.emulate=true",
+                       "collection=smoke", "collection.n_samples=3000", f"paths.root={root}",
+                       f"backend.bus.channel=test-cint-{os.getpid()}")
+    finally:
+        stop.set()
+        watcher.join()
+    assert result.exit_code == 130, result.stdout + result.stderr
+    (log,) = session_logs(root, "collect")
+    assert f"note: hardware session log (interrupted): {log}" in result.stderr
+    _, meta = read_log(log)
+    assert meta["outcome"] == "interrupted (SIGINT)"
 
 
 TRACK = ["controller=himpc", "path=circle", "path.duration=6", "backend=hardware",

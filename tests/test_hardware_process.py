@@ -46,7 +46,7 @@ def test_collect_against_an_emulator_in_another_process(tmp_path: Path):
     frame, manifest = ArtifactStore(root).load_dataset(last_line(result))
     assert manifest["backend"] == "hardware" and len(frame) == 300
     assert np.all(np.isfinite(frame[[f"p_{a}" for a in "xyz"]].to_numpy()))
-    logs = sorted((root / "hydra" / "runs").glob("*/hw-*.mcap"))
+    logs = sorted((root / "logs").glob("collect-*/hw-*.mcap"))
     messages, meta = read_log(logs[-1])
     assert meta["outcome"] == "ok"
     bring_up = [e for e in messages["/hw/events"] if e["kind"] == "bring_up"]
