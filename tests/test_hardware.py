@@ -568,6 +568,8 @@ def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
     assert [e["kind"] for e in events if e["kind"] == "fault"] == ["fault"]
     messages, meta = read_log(folder / manifest["hardware_session"])
     assert meta["outcome"].startswith("EMCY from drive node 4")
+    kept = logged_path(fault["message"], root, "track")  # the session's own log stays
+    assert kept.read_bytes() == (folder / manifest["hardware_session"]).read_bytes()
     assert messages["/hw/cycle"][-1]["time"] == pytest.approx(1.5, abs=0.25)
     kinds = [e["kind"] for e in messages["/hw/events"]]
     assert kinds.index("fault") < kinds.index("quick_stop")
@@ -605,6 +607,7 @@ def test_ctrl_c_during_track(hw_model, tmp_path):
     assert set((root / "runs").glob("*")) == runs
     logs = sorted(log_dir.glob("hw-*.mcap"))
     assert len(logs) == 1
+    assert f"note: hardware session log (interrupted): {logs[0]}" in result.stderr
     messages, meta = read_log(logs[-1])
     assert meta["outcome"] == "interrupted (SIGINT)"
     kinds = [e["kind"] for e in messages["/hw/events"]]
