@@ -33,23 +33,21 @@ def make_backend(cfg: DartBackendConfig, robot: RobotModel, noise: NoiseConfig,
     raise UserError(f"backend.kind: unknown backend '{cfg.kind}' (available: dart, hardware)")
 
 
-@contextmanager
-def backend_session(cfg: DartBackendConfig, robot: RobotModel, noise: NoiseConfig, seed: int,
-                    store_root: Path, stage: str) -> Iterator[Backend]:
-    """``make_backend`` for one stage (a ``ValueError`` of the backend's construction as a
-    ``UserError``), closed on every exit. A hardware session logs to
-    ``<store_root>/logs/<stage>-<UTC time>-<pid>/`` unless ``backend.log_dir`` is set;
-    after Ctrl-C / SIGTERM a note on stderr names its log (a fault's message names it
-    already)."""
-    log_dir = None
-    if cfg.kind == "hardware":
-        from himpc_cli.hardware.backend import session_log_dir
+def stage_log_dir(cfg: DartBackendConfig, store_root: Path, stage: str) -> Path | None:
+    """The folder of a stage's hardware session log when ``backend.log_dir`` is null:
+    ``<store_root>/logs/<stage>-<UTC time>-<pid>/`` (``hardware.backend.session_log_dir``;
+    created by the session); None for the other backends."""
+    if cfg.kind != "hardware":
+        return None
+    from himpc_cli.hardware.backend import session_log_dir
 
-        log_dir = session_log_dir(store_root, stage)
-    try:
-        backend = make_backend(cfg, robot, noise, seed, log_dir)
-    except ValueError as exc:  # a setting the backend's own checks refuse
-        raise UserError(f"backend: {exc}") from None
+    return session_log_dir(store_root, stage)
+
+
+@contextmanager
+def closing_backend(backend: Backend) -> Iterator[Backend]:
+    """``backend``, closed on every exit; after Ctrl-C / SIGTERM a note on stderr names a
+    hardware session's log (a fault's message names it already)."""
     try:
         yield backend
     except KeyboardInterrupt:

@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from himpc_cli.backends.base import Backend, Observation
-from himpc_cli.backends.factory import backend_session
+from himpc_cli.backends.factory import closing_backend, make_backend, stage_log_dir
 from himpc_cli.collection.circles import Segment, collection_segments, quintic
 from himpc_cli.collection.cover import (
     PilotCorrection,
@@ -183,6 +183,17 @@ def collect_cover(robot: RobotModel, collection: CoverCollectionConfig,
     return frame, record
 
 
+def _collect_backend(cfg: DictConfig, robot: RobotModel, store: ArtifactStore) -> Backend:
+    """The configured backend; a hardware session logs to
+    ``<paths.root>/logs/collect-<UTC time>-<pid>/`` unless ``backend.log_dir`` is set."""
+    backend_cfg = _as_object(cfg.backend)
+    try:
+        return make_backend(backend_cfg, robot, _as_object(cfg.noise), int(cfg.seed),
+                            stage_log_dir(backend_cfg, store.root, "collect"))
+    except ValueError as exc:  # a setting the backend's own checks refuse
+        raise UserError(f"backend: {exc}") from None
+
+
 def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Collect a dataset for the composed ``collect`` config; returns its id."""
     store = store or ArtifactStore(cfg.paths.root)
@@ -206,8 +217,7 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     robot = RobotModel(_as_object(cfg.robot))
     cover: dict[str, Any] | None = None
     if covered:
-        with backend_session(_as_object(cfg.backend), robot, _as_object(cfg.noise),
-                             int(cfg.seed), store.root, "collect") as backend:
+        with closing_backend(_collect_backend(cfg, robot, store)) as backend:
             frame, cover = collect_cover(robot, collection, paths, _as_object(cfg.ik),
                                          backend)
     else:
@@ -215,8 +225,7 @@ def run_collect(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         axes = tuple(getattr(collection, "controlled_axes", (0, 1, 2)))
         plans = plan_commands(robot, segments, _as_object(cfg.ik), collection.sample_period,
                               axes)
-        with backend_session(_as_object(cfg.backend), robot, _as_object(cfg.noise),
-                             int(cfg.seed), store.root, "collect") as backend:
+        with closing_backend(_collect_backend(cfg, robot, store)) as backend:
             frame = simulate(robot, backend, segments, plans, collection.sample_period,
                              collection.approach_duration)
     if isinstance(collection, CirclesXYCollectionConfig):

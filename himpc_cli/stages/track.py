@@ -66,7 +66,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from himpc_cli.backends.factory import backend_session
+from himpc_cli.backends.factory import closing_backend, make_backend, stage_log_dir
 from himpc_cli.control import make_path
 from himpc_cli.control.config import PathConfig
 from himpc_cli.control.models import ControlModels
@@ -268,8 +268,13 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                                   simulated=str(cfg.backend.kind) == "dart")
     if path.cfg.start == "home":
         theta_start = home_posture(path, robot, models, settings.home_roll)
-    with backend_session(OmegaConf.to_object(cfg.backend), robot, lineage.noise,
-                         int(cfg.seed), store.root, "track") as backend:
+    backend_cfg = OmegaConf.to_object(cfg.backend)
+    try:
+        backend = make_backend(backend_cfg, robot, lineage.noise, int(cfg.seed),
+                               stage_log_dir(backend_cfg, store.root, "track"))
+    except ValueError as exc:
+        raise UserError(f"backend: {exc}") from None
+    with closing_backend(backend):
         record = run_track_loop(backend, controller, models, path, theta_start, settings,
                                 console)
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
