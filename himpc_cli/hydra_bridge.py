@@ -42,10 +42,13 @@ cannot (a sweep that only reuses artifacts of a read-only store). An explicit
 ``hydra.run.dir=`` / ``hydra.sweep.dir=`` override is used as given.
 
 SIGTERM is handled like Ctrl-C (``errors.Terminated``, a ``KeyboardInterrupt``): the
-same clean-up runs (an unfinished artifact's temp folder is removed), one line is
-printed and the command exits 143 (130 after Ctrl-C). A storage ``OSError`` that escapes
-a stage (read-only file system, permission denied, full disk, a file where a folder
-should be) is reported as one line naming the path and the cause, exit 2.
+same clean-up runs (an unfinished artifact's temp folder is removed), one line saying
+what was stored is printed (``interrupts.line``: the task reports when the stage's body
+starts and ends, and its store every artifact it stored) and the command exits 143 (130
+after Ctrl-C). A YAML error in a config file (a python tag, a syntax error) is a one-line
+``UserError`` naming the file and line (``config/yaml_errors.py``). A storage ``OSError``
+that escapes a stage (read-only file system, permission denied, full disk, a file where
+a folder should be) is reported as one line naming the path and the cause, exit 2.
 
 ``--config-dir DIR`` (or ``hydra.searchpath=[...]``) adds a user's config folder after the
 packaged tree (``config/searchpath.py``).
@@ -73,19 +76,21 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+import yaml
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
+from himpc_cli import interrupts
 from himpc_cli.config.schema import CONF_DIR
 from himpc_cli.config.searchpath import with_config_dirs
+from himpc_cli.config.yaml_errors import yaml_error_line
 from himpc_cli.errors import (
-    EXIT_INTERRUPTED,
-    EXIT_TERMINATED,
     EXIT_USER_ERROR,
     Terminated,
     UserError,
     one_line,
 )
+from himpc_cli.store import ArtifactStore
 from himpc_cli.store.faults import is_storage_error, storage_error, write_problem
 
 MAX_VALIDATED_COMBINATIONS = 16
@@ -145,6 +150,9 @@ def describe_config_error(exc: BaseException) -> str:
         OverrideParseException,
     )
 
+    for error in (exc, exc.__cause__):
+        if isinstance(error, yaml.YAMLError):
+            return yaml_error_line(error)
     if isinstance(exc, MissingConfigException):
         missing = exc.missing_cfg_file or ""
         if "/" in missing and exc.options is not None:
@@ -295,7 +303,7 @@ def compose_config(config_name: str, overrides: Sequence[str],
         with _hydra_context():
             return compose(config_name=config_name, overrides=list(overrides),
                            return_hydra_config=with_hydra)
-    except (HydraException, OmegaConfBaseException) as exc:
+    except (HydraException, OmegaConfBaseException, yaml.YAMLError) as exc:
         raise UserError(describe_config_error(exc)) from None
     except ValueError as exc:
         raise UserError(one_line(f"bad override: {exc}")) from None
@@ -356,11 +364,19 @@ def failed_result(spec: StageSpec) -> Any:
     return getattr(importlib.import_module(module_name), "FAILED_RESULT", None)
 
 
+class NotingStore(ArtifactStore):
+    """The store a stage gets: every artifact it writes (or finds already complete) is
+    reported to ``interrupts`` (an interrupt's line says what was stored)."""
+
+    def write_artifact(self, kind: str, artifact_id: str, *args: Any, **kwargs: Any) -> Path:
+        folder = super().write_artifact(kind, artifact_id, *args, **kwargs)
+        interrupts.note_stored(kind, artifact_id)
+        return folder
+
+
 def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[DictConfig], Any]:
     def task(cfg: DictConfig) -> Any:
         from hydra.core.hydra_config import HydraConfig
-
-        from himpc_cli.store import ArtifactStore
 
         runtime = HydraConfig.get()
         num = int(runtime.job.num) if multirun else 0
@@ -368,8 +384,11 @@ def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[D
         report: dict[str, Any] = {"job": num, "overrides": label}
         try:
             check_job_config(cfg)
-            store = ArtifactStore(cfg.paths.root) if "paths" in cfg else None
-            result = load_target(spec.target)(cfg, store)
+            store = NotingStore(cfg.paths.root) if "paths" in cfg else None
+            function = load_target(spec.target)
+            interrupts.stage_started(spec.name)
+            result = function(cfg, store)
+            interrupts.stage_finished(result)
             report.update(status="ok", result=None if result is None else str(result))
             return result
         except (UserError, OSError) as raised:
@@ -506,6 +525,7 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
               config_dirs: Sequence[Path] | None = None) -> int:
     """Validate, then print (``cfg_part``) or run a stage; returns the exit code.
     ``config_dirs``: user config folders added to Hydra's search path (``--config-dir``)."""
+    interrupts.begin()
     try:
         overrides = with_config_dirs(config_dirs, overrides)
         with sigterm_as_interrupt():
@@ -518,6 +538,8 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
                 return 0
             record_target, sweep_fallback = hydra_record_plan(cfg, overrides, multirun)
             shared = _store_root(cfg) if multirun and not sweep_fallback else None
+            if multirun:
+                interrupts.sweep_started(spec.name)
             reports = run_hydra(spec, overrides, multirun, record_target, sweep_fallback,
                                 shared_root=shared)
     except UserError as exc:
@@ -528,12 +550,8 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
             raise
         print(f"error: {storage_error(exc, 'storage')}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt as exc:
-        terminated = isinstance(exc, Terminated)
-        print(f"\nerror: {spec.name} {'terminated (SIGTERM)' if terminated else 'interrupted'}"
-              "; the unfinished artifact was not stored (artifacts finished before are "
-              "kept)", file=sys.stderr)
-        return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM (errors.Terminated)
+        return interrupts.report(exc)
     failed = [r for r in reports if r.get("status") != "ok"]
     if multirun:
         for r in reports:

@@ -54,6 +54,7 @@ def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
+    from yaml import YAMLError
 
     from himpc_cli.hydra_bridge import check_job_config, describe_config_error
 
@@ -64,7 +65,7 @@ def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
         else:
             with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
                 cfg = compose(config_name=config_name, overrides=list(overrides))
-    except (HydraException, OmegaConfBaseException) as exc:
+    except (HydraException, OmegaConfBaseException, YAMLError) as exc:  # YAML: file, line
         raise UserError(f"{config_name} {' '.join(overrides)}: "
                         f"{describe_config_error(exc)}") from None
     try:

@@ -49,6 +49,15 @@ def _xyz(record: RunRecord, name: str) -> np.ndarray:
     return np.reshape(record.column(name), (-1, 3)) * MM
 
 
+def _mean_text(values: np.ndarray) -> str:
+    """'0.123 mm', the mean of the finite ``values`` [mm]; 'no steps' for a run without
+    tracking steps, 'not finite' when none is finite."""
+    if values.size == 0:
+        return "no steps"
+    finite = values[np.isfinite(values)]
+    return f"{finite.mean():.3f} mm" if finite.size else "not finite"
+
+
 def path_png(record: RunRecord, kind: str, title: str) -> bytes:
     """Desired vs actual path: x-y plane and x, y, z over time."""
     t = record.column("t")
@@ -84,7 +93,7 @@ def uncertainty_png(record: RunRecord, kind: str, title: str) -> bytes:
     ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label="actual")
     ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0, label="BNN prediction P̃(θ)")
     ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
-           title=f"{title}: mean ‖σ_P‖ {np.linalg.norm(sigma, axis=1).mean():.3f} mm")
+           title=f"{title}: mean ‖σ_P‖ {_mean_text(np.linalg.norm(sigma, axis=1))}")
     ax.autoscale_view()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

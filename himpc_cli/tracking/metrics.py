@@ -360,6 +360,8 @@ def summary_table(m: dict[str, Any]) -> Table:
 
     table.rows += [
         ["outcome", "completed" if m["completed"] else "STOPPED: " + m["stop_reason"]],
+        ["tracking steps", str(m["n_steps"]) if m.get("n_steps") else
+         "no steps (no error, σ or timing to average)"],
         ["mean ‖e‖ (mm, error window)", m["err_norm_mean_mm"]],
         ["tip feedback", str(m.get("feedback", "none"))],
         ["start posture |P̃ − P_d(0)| (mm)", "–" if m.get("start_residual_mm") is None
