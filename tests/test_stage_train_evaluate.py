@@ -218,7 +218,7 @@ def test_retraining_reuses_the_model(trained):
     again = himpc("train-bnn", *TRAIN, f"paths.root={trained.root}")
     assert again.exit_code == 0, again.stderr
     assert last_line(again) == trained.model_id
-    assert "reusing" in again.stdout
+    assert f"model {trained.model_id} exists: reused (nothing computed)" in again.stdout
     assert snapshot(trained.root) == before
 
 
@@ -227,7 +227,7 @@ def test_training_is_bitwise_reproducible_across_stores(trained, collected, tmp_
     result = himpc("train-bnn", *TRAIN, f"paths.root={other}")
     assert result.exit_code == 0, result.stderr
     assert last_line(result) == trained.model_id
-    assert "reusing" not in result.stdout
+    assert "reused" not in result.stdout
     for name in ("kinematic.npz", "dynamic.npz"):
         assert (other / "models" / trained.model_id / name).read_bytes() == (
             trained.model_dir / name).read_bytes(), name
