@@ -37,8 +37,8 @@ class HimpcGroup(typer.core.TyperGroup):
 
     def invoke(self, ctx: Any) -> Any:
         """Run the command; an interrupt prints its one line and exits 130 / 143."""
-        if ctx.parent is None:  # the root group: a new command starts
-            interrupts.begin()
+        if ctx.parent is None:  # the root group: a new command starts (a stage command
+            interrupts.begin(starting=False)  # is in start-up again until its body runs)
         try:
             return super().invoke(ctx)
         except KeyboardInterrupt as exc:

@@ -38,8 +38,11 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 class Progress:
     """How far the current command got (what an interrupt line reports)."""
 
+    starting: bool = True
+    """In start-up: imports, or a stage command's composition and validation (False in
+    a command that is no stage)."""
     stage: str | None = None
-    """The stage whose body was started (None: still in start-up)."""
+    """The stage whose body was started (None: none yet)."""
     running: bool = False
     """Whether that stage's body is running (False once it returned)."""
     result: str | None = None
@@ -56,8 +59,10 @@ PROGRESS = Progress()
 """The progress of the command running in this process (``begin`` resets it)."""
 
 
-def begin() -> None:
-    """A new command starts in this process: nothing started, nothing stored."""
+def begin(starting: bool = True) -> None:
+    """A new command starts in this process: nothing started, nothing stored;
+    ``starting``: it is in start-up (False: a command that is no stage)."""
+    PROGRESS.starting = starting
     PROGRESS.stage, PROGRESS.running, PROGRESS.result = None, False, None
     PROGRESS.stored.clear()
     PROGRESS.sweep = PROGRESS.ended = False
@@ -71,7 +76,7 @@ def sweep_started(name: str) -> None:
 
 def stage_started(name: str) -> None:
     """The body of stage ``name`` starts now (the start-up is over)."""
-    PROGRESS.stage, PROGRESS.running = name, True
+    PROGRESS.stage, PROGRESS.running, PROGRESS.starting = name, True, False
 
 
 def stage_finished(result: object) -> None:
@@ -123,8 +128,9 @@ def line(exc: BaseException, progress: Progress = PROGRESS) -> str:
         return (f"{progress.stage} multirun {what}: {done}the jobs that finished keep their "
                 "artifacts, an unfinished one was not stored")
     if progress.stage is None:
-        when = "after the command ended" if progress.ended else "during start-up"
-        return f"{what}: {stored}" if stored else f"{what} {when}: nothing was stored"
+        when = (" after the command ended" if progress.ended
+                else " during start-up" if progress.starting else "")
+        return f"{what}: {stored}" if stored else f"{what}{when}: nothing was stored"
     if progress.running:
         if stored:
             return f"{progress.stage} {what}: {stored}; anything unfinished was not stored"

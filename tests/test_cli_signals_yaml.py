@@ -109,6 +109,16 @@ def test_yaml_syntax_error_names_file_and_line(tmp_path: Path, radius: str, line
     assert not root.exists()
 
 
+def test_config_yaml_is_read_with_safe_loaders_only() -> None:
+    """No unsafe yaml call in the package (OmegaConf.load and yaml.safe_load are safe)."""
+    package = Path(interrupts.__file__).parent
+    unsafe = ("yaml.load(", "unsafe_load", "full_load", "FullLoader", "UnsafeLoader",
+              "yaml.Loader")
+    hits = [f"{path.relative_to(package)}: {word}" for path in package.rglob("*.py")
+            for word in unsafe if word in path.read_text(encoding="utf-8")]
+    assert hits == []
+
+
 def test_yaml_error_line_of_a_string() -> None:
     with pytest.raises(yaml.YAMLError) as raised:
         yaml.safe_load("a: 1\nb: !!python/object/apply:os.system [ls]\n")
@@ -248,11 +258,40 @@ def test_in_process_interrupt_names_what_was_stored(runner, fake_stage,
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
 
 
+def test_interrupt_in_composition_is_start_up(monkeypatch, tmp_path: Path) -> None:
+    import himpc_cli.hydra_bridge as bridge
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bridge, "validate_stage", interrupted)
+    result = himpc("collect", f"paths.root={tmp_path / 'store'}")
+    assert result.exit_code == EXIT_INTERRUPTED
+    assert _one_line(result.stderr) == "interrupted (SIGINT) during start-up: nothing was stored"
+    assert not (tmp_path / "store").exists()
+
+
+def test_interrupt_in_a_store_command_is_one_line(monkeypatch, tmp_path: Path) -> None:
+    """Not a stage: the root command group prints the line (typer alone exits 130
+    without a word, after SIGTERM too)."""
+    import himpc_cli.views as views
+
+    def terminated(*args: object, **kwargs: object) -> None:
+        raise Terminated()
+
+    monkeypatch.setattr(views, "print_listing", terminated)
+    result = himpc("datasets", "--root", tmp_path)
+    assert result.exit_code == EXIT_TERMINATED
+    assert _one_line(result.stderr) == "terminated (SIGTERM): nothing was stored"
+
+
 @pytest.mark.parametrize(("progress", "exc", "expected"), [
     (interrupts.Progress(), KeyboardInterrupt(),
      "interrupted (SIGINT) during start-up: nothing was stored"),
     (interrupts.Progress(ended=True), Terminated(),
      "terminated (SIGTERM) after the command ended: nothing was stored"),
+    (interrupts.Progress(starting=False), Terminated(),
+     "terminated (SIGTERM): nothing was stored"),
     (interrupts.Progress(stage="track", running=True), Terminated(),
      "track terminated (SIGTERM): the unfinished artifact was not stored"),
     (interrupts.Progress(stage="collect", result="ds-1"), KeyboardInterrupt(),
