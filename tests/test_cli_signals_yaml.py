@@ -138,6 +138,12 @@ def test_unknown_command_is_one_line(args: list[str], named: str, listed: str) -
 
 
 # ------------------------------------------------------------------ signals
+def _default_sigint() -> None:
+    """SIGINT not ignored in the child (pytest may run as a shell's background job,
+    whose SIGINT is ignored and stays ignored in ``himpc``)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for_handlers(proc: subprocess.Popen[str], timeout: float = 30.0) -> None:
     """Until ``proc`` catches SIGTERM (``interrupts.install`` ran; Python alone does not
     catch it)."""
@@ -165,7 +171,7 @@ def test_signal_during_start_up_is_one_line(tmp_path: Path, sig: signal.Signals,
     root = tmp_path / "store"
     proc = subprocess.Popen([*_command(), "collect", "collection=smoke", f"paths.root={root}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=_env(), cwd=tmp_path)
+                            env=_env(), cwd=tmp_path, preexec_fn=_default_sigint)
     try:
         _wait_for_handlers(proc)
         proc.send_signal(sig)
