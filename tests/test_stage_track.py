@@ -337,7 +337,9 @@ def test_model_of_another_robot(root: Path, tmp_path: Path) -> None:
         manifest["robot"]["name"] = "other_robot"
 
     copy = _fake_model(root, tmp_path, rename)
-    assert_user_error(track(copy), "trained on robot 'other_robot'", "micro_iges")
+    # the model's robot disagrees with its dataset's: forged lineage, refused on load
+    assert_user_error(track(copy), "forged or inconsistent lineage", "not 'other_robot'",
+                      "'micro_iges'", "himpc store repair")
 
 
 def test_model_that_does_not_fit_its_robot(root: Path, tmp_path: Path) -> None:
@@ -345,7 +347,9 @@ def test_model_that_does_not_fit_its_robot(root: Path, tmp_path: Path) -> None:
         manifest["dataset_config"]["robot"]["active_motors"] = [1, 2, 3, 4]
 
     copy = _fake_model(root, tmp_path, four_motors)
-    assert_user_error(track(copy), "does not fit robot", "4 active motors")
+    # the model's dataset_config disagrees with its dataset's config: forged lineage
+    assert_user_error(track(copy), "forged or inconsistent lineage",
+                      "has another robot config than the model records")
 
 
 def test_model_without_robot_lineage(root: Path, tmp_path: Path) -> None:

@@ -43,6 +43,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore, canonical_json
+from himpc_cli.store.lineage import check_use
 
 KIND = "runs"
 ROLE_LABELS = {"circle": "Circle", "square": "Square", "circle10": "10 mm circle",
@@ -219,6 +220,7 @@ def load_run(store: ArtifactStore, ref: str) -> RunInfo:
     """Resolve ``ref`` (id, prefix, ``latest``), verify the artifact and read it."""
     run_id = store.resolve(KIND, ref)
     manifest = store.verify(KIND, run_id)
+    check_use(store, KIND, manifest)
     folder = store.path(KIND, run_id)
     for name in ("metrics.json", "config.yaml", "log.mcap"):
         if name not in manifest.get("files", {}):

@@ -22,6 +22,7 @@ from himpc_cli.evaluation.stats import PostureDistance, spearman
 from himpc_cli.evaluation.tip import TipPredictor
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
+from himpc_cli.store.lineage import check_use
 
 KIND = "runs"
 
@@ -58,6 +59,7 @@ def load_stored_run(store: ArtifactStore, run_id: str, robot_name: str,
     """The verified run ``run_id``; UserError if it is of another robot or has no usable
     tracking steps."""
     manifest = store.verify(KIND, run_id)
+    check_use(store, KIND, manifest)
     run_robot = str((manifest.get("robot") or {}).get("name", "unknown"))
     if run_robot != robot_name:
         raise UserError(f"runs: run {run_id} is of robot '{run_robot}' but the model was "

@@ -12,6 +12,7 @@ import numpy as np
 from himpc_cli.errors import UserError
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
+from himpc_cli.store.lineage import check_use
 
 ROW_KEYS = {"Test set": "rmse_test", "All data": "rmse_all", "Evaluation set": "rmse_evaluation"}
 """Which RMSE of ``metrics.json`` belongs to the rows an evaluation's calibration uses."""
@@ -20,6 +21,7 @@ ROW_KEYS = {"Test set": "rmse_test", "All data": "rmse_all", "Evaluation set": "
 def _load(store: ArtifactStore, ref: str, group: str) -> dict[str, Any]:
     eval_id = store.resolve("evaluations", ref)
     manifest = store.verify("evaluations", eval_id)
+    check_use(store, "evaluations", manifest)
     metrics = json.loads(store.read_file("evaluations", eval_id, "metrics.json", manifest))
     if group not in metrics:
         raise UserError(f"evaluation {eval_id} has no {group} group")

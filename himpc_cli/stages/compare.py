@@ -61,6 +61,7 @@ from himpc_cli.comparison.tables import (
 )
 from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore, content_id
+from himpc_cli.store.lineage import check_use
 
 KIND = "comparisons"
 ROLE_ORDER = {"circle": 0, "square": 1, "circle10": 2}
@@ -91,6 +92,7 @@ def _evaluation(store: ArtifactStore, model: str, dataset: str,
         return None
     eval_id = str(found[-1]["id"])
     manifest = store.verify("evaluations", eval_id)
+    check_use(store, "evaluations", manifest)
     try:
         metrics = json.loads(store.read_file("evaluations", eval_id, "metrics.json", manifest))
     except (OSError, ValueError) as exc:

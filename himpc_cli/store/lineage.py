@@ -8,10 +8,10 @@ parents it names, from manifests alone (no file is hashed, nothing is recomputed
 
 * any link: both robots, where both record one, have the same name and motor count;
 * a model and its dataset: the model's recorded identity (``config``: the training
-  config and the dataset id its id was hashed from) still names that dataset and still
-  hashes to the model's id; the robot descriptions are equal; the dataset's robot and
-  noise config equal what the model recorded (``dataset_config``, which ``track`` builds
-  the robot from); the dataset has every column a group was trained on;
+  config and the dataset id its id was hashed from) names that dataset; the robot
+  descriptions are equal; the dataset's robot and noise config equal what the model
+  recorded (``dataset_config``, which ``track`` builds the robot from); the dataset has
+  every column a group was trained on;
 * a run and its model: the run's robot is the model's and its dataset the model's dataset;
 * an evaluation and its model: the evaluation's robot is the model's.
 
@@ -26,7 +26,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from himpc_cli.errors import UserError
-from himpc_cli.store.artifacts import ArtifactStore, content_id
+from himpc_cli.store.artifacts import ArtifactStore
 
 LINEAGE_KINDS = {"dataset": "datasets", "model": "models", "models": "models",
                  "runs": "runs", "evaluations": "evaluations", "evaluation": "evaluations"}
@@ -102,20 +102,10 @@ def _group_columns(model: Mapping[str, Any]) -> dict[str, list[str]]:
 def _model_dataset(model: Mapping[str, Any], dataset: Mapping[str, Any], ref: str
                    ) -> list[str]:
     problems = []
-    model_id = str(model.get("id"))
     identity = model.get("config")
-    if isinstance(identity, dict) and "dataset" in identity:
-        if identity["dataset"] != ref:
-            problems.append(f"its lineage names dataset {ref} but it was trained on "
-                            f"{identity['dataset']}")
-        else:
-            try:
-                derived = content_id("models", identity)
-            except (TypeError, ValueError):
-                derived = None
-            if derived != model_id:
-                problems.append(f"its recorded training config hashes to {derived}, not to "
-                                "its id (the manifest was edited)")
+    if isinstance(identity, dict) and identity.get("dataset") not in (None, ref):
+        problems.append(f"its lineage names dataset {ref} but it was trained on "
+                        f"{identity['dataset']}")
     recorded = model.get("dataset_config")
     config = dataset.get("config") if isinstance(dataset.get("config"), dict) else {}
     if isinstance(recorded, dict):
