@@ -17,8 +17,8 @@ from himpc_cli import interrupts
 
 def main() -> None:
     """Console-script entry point."""
-    interrupts.install()
     try:
+        interrupts.install()
         from himpc_cli.commands import app
 
         app()

@@ -109,6 +109,17 @@ def test_yaml_syntax_error_names_file_and_line(tmp_path: Path, radius: str, line
     assert not root.exists()
 
 
+def test_python_tag_in_a_reproduce_step_is_a_user_error(tmp_path: Path) -> None:
+    """A study step composed inside ``reproduce`` (its own composition)."""
+    from himpc_cli.errors import UserError
+    from himpc_cli.stages.reproduce import compose_stage
+
+    folder = _config_dir(tmp_path, "evil", "!!python/name:os.system")
+    with pytest.raises(UserError, match=r"evil\.yaml, line 5: tag '!!python/name:os\.system'"):
+        compose_stage("track", [f"hydra.searchpath=['file://{folder}']", "path=evil",
+                                "model=md-000000000000"])
+
+
 def test_config_yaml_is_read_with_safe_loaders_only() -> None:
     """No unsafe yaml call in the package (OmegaConf.load and yaml.safe_load are safe)."""
     package = Path(interrupts.__file__).parent
