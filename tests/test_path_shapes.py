@@ -93,6 +93,33 @@ def test_lemniscate_is_a_closed_figure_eight() -> None:
     np.testing.assert_allclose(path.velocity(np.array([0.0, cfg.duration])), 0.0)
 
 
+# ----------------------------------------------------------------------- helix
+def test_helix_turns_and_climbs() -> None:
+    cfg = _path("path=helix")
+    path = make_path(cfg)
+    t = np.linspace(0.0, cfg.duration, 8001)
+    p = path.position(t)
+    r = np.hypot(p[:, 0] - cfg.center[0], p[:, 1] - cfg.center[1])
+    np.testing.assert_allclose(r, cfg.size, rtol=1e-12)
+    assert p[0, 2] == pytest.approx(cfg.z) and p[-1, 2] == pytest.approx(cfg.z + cfg.rise)
+    assert np.all(np.diff(p[:, 2]) >= -1e-15)  # it only climbs
+    phase = np.unwrap(np.arctan2(p[:, 1], p[:, 0]))
+    assert phase[-1] - phase[0] == pytest.approx(2 * np.pi * cfg.turns, rel=1e-9)
+    inner = t[1:-1]
+    np.testing.assert_allclose(path.velocity(inner), _fd_velocity(path, inner), atol=1e-8)
+    np.testing.assert_allclose(path.velocity(np.array([0.0, cfg.duration])), 0.0)
+
+
+@pytest.mark.parametrize("override, culprit", [("path.turns=0", "path.turns"),
+                                               ("path.rise=nan", "path.rise")])
+def test_bad_helix_keys_are_named(override: str, culprit: str) -> None:
+    from himpc_cli.config.validate import check_path
+
+    job, _ = split_hydra(compose_config("track", ["path=helix", override]))
+    with pytest.raises(UserError, match=culprit):
+        check_path(job.path)
+
+
 # ----------------------------------------------------------------------- waypoints
 @pytest.mark.parametrize("interpolation", ["cubic", "pchip", "linear"])
 def test_waypoints_pass_through_the_file(tmp_path: Path, interpolation: str) -> None:

@@ -285,7 +285,8 @@ class PathConfig:
 
     Which fields a shape uses (the others are ignored and stay out of the run id,
     ``path_identity`` in ``control/shapes.py``): ``circle``, ``square``, ``lemniscate``:
-    ``center``, ``size``, ``z``, ``start_angle``, ``direction``; ``polygon``:
+    ``center``, ``size``, ``z``, ``start_angle``, ``direction``; ``helix``: those and
+    ``turns``, ``rise``; ``polygon``:
     ``vertices``, ``side_timing``, ``z``; ``waypoints``: ``file``, ``interpolation``,
     ``length_to_m``; all: ``duration`` and ``start``."""
 
@@ -331,6 +332,10 @@ class PathConfig:
     ``linear`` (straight segments, a velocity jump at every waypoint)."""
     length_to_m: float = 1.0
     """Waypoints: factor from the file's position unit to m (0.001 for mm) [m/unit]."""
+    turns: float = 1.0
+    """Helix: turns about the centre [-] (> 0)."""
+    rise: float = 0.0
+    """Helix: climb from ``z`` over the whole path [m] (negative: down)."""
 
 
 PATH_PRESETS: dict[str, PathConfig] = {

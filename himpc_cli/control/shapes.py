@@ -1,6 +1,6 @@
-"""The path shapes beyond the paper's circle and square: ``polygon``, ``lemniscate`` and
-``waypoints`` (group ``path``, ``PathConfig``), the checks of their settings and the part
-of a path config that identifies a run.
+"""The path shapes beyond the paper's circle and square: ``polygon``, ``lemniscate``,
+``helix`` and ``waypoints`` (group ``path``, ``PathConfig``), the checks of their settings
+and the part of a path config that identifies a run.
 
 Each shape is a curve τ ↦ (P_d(τ), dP_d/dτ) on τ ∈ [0, T] [s] → [m], [m/s], evaluated on
 an array of path times already clipped to [0, T] (``ReferencePath`` holds it constant
@@ -13,6 +13,10 @@ outside and zeroes the velocity there):
 * ``lemniscate``: the figure-eight of Gerono about (c_x, c_y) at height z,
   x = c_x + a sin φ, y = c_y + a sin φ cos φ (±a in x, ±a/2 in y; a = ``size``), with
   φ(τ) = φ₀ + dir · 2π q(τ/T): one full figure-eight, at rest at both ends.
+* ``helix``: a circle of radius r = ``size`` about (c_x, c_y) climbing from ``z`` to
+  ``z + rise``, x = c_x + r cos φ, y = c_y + r sin φ, z = z_0 + rise · q(τ/T), with
+  φ(τ) = φ₀ + dir · 2π · ``turns`` · q(τ/T): several turns about the shaft axis (the roll
+  a circling path needs, ``tracking/reach.py``), at rest at both ends.
 * ``waypoints``: the rows (t_i, x_i, y_i, z_i) of a CSV file, times mapped linearly onto
   [0, T] (τ_i = T (t_i − t_0)/(t_last − t_0)), positions times ``length_to_m``, and
   interpolated by ``interpolation``: ``cubic`` (scipy ``CubicSpline`` with clamped ends,
@@ -32,7 +36,7 @@ from himpc_cli.control.config import PathConfig
 
 PAPER_SHAPES = ("circle", "square")
 """Shapes of the paper's paths (their runs go into Table II)."""
-SHAPES = (*PAPER_SHAPES, "polygon", "lemniscate", "waypoints")
+SHAPES = (*PAPER_SHAPES, "polygon", "lemniscate", "helix", "waypoints")
 """Every value ``path.shape`` accepts."""
 SIDE_TIMINGS = ("length", "equal")
 """Values of ``path.side_timing``."""
@@ -50,6 +54,8 @@ _IDENTITY_KEYS: dict[str, tuple[str, ...]] = {
                "direction"),
     "lemniscate": ("shape", "center", "size", "z", "duration", "start", "start_angle",
                    "direction"),
+    "helix": ("shape", "center", "size", "z", "duration", "start", "start_angle",
+              "direction", "turns", "rise"),
     "polygon": (*_COMMON_KEYS, "vertices", "side_timing", "z"),
     "waypoints": (*_COMMON_KEYS, "interpolation", "length_to_m"),
 }
@@ -219,9 +225,40 @@ class Waypoints:
         return np.asarray(self._spline(t)), np.asarray(self._derivative(t))
 
 
+class Helix:
+    """Circle climbing by ``rise`` over ``turns`` turns, quintic law (module docstring)."""
+
+    def __init__(self, cfg: PathConfig) -> None:
+        for key in ("turns", "rise"):
+            value = getattr(cfg, key)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                    np.isfinite(value)):
+                raise ValueError(f"path.{key}: must be a finite number, got {value!r}")
+        if cfg.turns <= 0.0:
+            raise ValueError(f"path.turns: must be > 0, got {cfg.turns!r}")
+        self.cfg = cfg
+        self.duration = float(cfg.duration)
+        self.key_times = np.array([0.0, self.duration])
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.cfg
+        q, dq = quintic(t / self.duration)
+        sweep = cfg.direction * 2.0 * np.pi * float(cfg.turns)
+        phi = cfg.start_angle + sweep * q
+        dphi = sweep * dq / self.duration
+        r, rise = float(cfg.size), float(cfg.rise)
+        pos = np.column_stack([cfg.center[0] + r * np.cos(phi), cfg.center[1] + r * np.sin(phi),
+                               float(cfg.z) + rise * q])
+        vel = np.column_stack([-r * np.sin(phi) * dphi, r * np.cos(phi) * dphi,
+                               rise * dq / self.duration])
+        return pos, vel
+
+
 def make_curve(cfg: PathConfig) -> Curve:
-    """The curve of a non-paper shape (``polygon``, ``lemniscate``, ``waypoints``)."""
-    builders = {"polygon": Polygon, "lemniscate": Lemniscate, "waypoints": Waypoints}
+    """The curve of a non-paper shape (``polygon``, ``lemniscate``, ``helix``,
+    ``waypoints``)."""
+    builders = {"polygon": Polygon, "lemniscate": Lemniscate, "helix": Helix,
+                "waypoints": Waypoints}
     if cfg.shape not in builders:
         raise ValueError(f"path.shape: must be one of {', '.join(SHAPES)}, got {cfg.shape!r}")
     return builders[cfg.shape](cfg)
