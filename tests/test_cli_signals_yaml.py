@@ -120,6 +120,42 @@ def test_python_tag_in_a_reproduce_step_is_a_user_error(tmp_path: Path) -> None:
                                 "model=md-000000000000"])
 
 
+STUDY_YAML = """\
+defaults:
+  - smoke
+  - _self_
+name: mine
+controllers: [pinv]
+tracks: [circle, evil]
+"""
+
+
+def test_python_tag_in_a_study_path_stops_reproduce_before_its_first_step(
+        tmp_path: Path) -> None:
+    """The study's own config composes (the path is only a name there); its track step
+    loads the file: checked before the collect step runs."""
+    folder = _config_dir(tmp_path, "evil", "!!python/name:os.system")
+    (folder / "experiment").mkdir()
+    (folder / "experiment" / "mine.yaml").write_text(STUDY_YAML)
+    root = tmp_path / "store"
+    result = himpc("reproduce", "--config-dir", folder, "experiment=mine",
+                   f"paths.root={root}")
+    assert_user_error(result, "track", f"{folder / 'path' / 'evil.yaml'}, line 5",
+                      "python tags are not allowed")
+    assert not root.exists()  # no dataset, no results folder, no Hydra record
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("experiment", ["smoke", "paper", "cover", "real", "real_dart",
+                                        "real_dir", "real_smoke"])
+def test_every_step_of_a_packaged_study_passes_the_up_front_check(experiment: str) -> None:
+    from himpc_cli.hydra_bridge import compose_config, split_hydra
+    from himpc_cli.stages.reproduce import check_study
+
+    job, _ = split_hydra(compose_config("reproduce", [f"experiment={experiment}"]))
+    check_study(job.experiment, ["paths.root=/nonexistent/store"])
+
+
 def test_config_yaml_is_read_with_safe_loaders_only() -> None:
     """No unsafe yaml call in the package (OmegaConf.load and yaml.safe_load are safe)."""
     package = Path(interrupts.__file__).parent

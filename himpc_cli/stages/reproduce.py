@@ -9,7 +9,8 @@ experiment's overrides plus the ids the previous stages produced (``dataset=``,
 ``controller=`` and ``path=``, then the path's ``path_overrides`` and the (path,
 controller) pair's ``controller_overrides`` (e.g. per-path MPC weights), then
 ``model=``. Each composed config goes through the same schema and semantic checks as on
-the command line. The stage functions are then called in this
+the command line; every step's config is checked this way before the first step runs
+(``check_study``, placeholder ids). The stage functions are then called in this
 process. Each stage reuses its artifact when one exists for the same config (content
 ids), so a second ``reproduce`` recomputes nothing (evaluate-model re-derives its tables
 but writes nothing new).
@@ -133,6 +134,26 @@ def track_overrides(exp: Any, path: str, controller: str, model: str) -> list[st
             f"model={model}"]
 
 
+PLACEHOLDER_DATASET = "ds-000000000000"
+PLACEHOLDER_MODEL = "md-000000000000"
+"""Stand-ins for the ids the study makes on its way, in ``check_study``."""
+
+
+def check_study(exp: Any, root: list[str]) -> None:
+    """Compose and check every step's config of the study ``exp`` up front (the dataset
+    and model it makes on the way are placeholders), so a config error, e.g. a YAML error
+    in a user's path file, stops the study before its first step runs or stores
+    anything. Raises ``UserError`` naming the stage (``compose_stage``)."""
+    compose_stage("collect", [*exp.collect, *root])
+    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *root])
+    compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}",
+                                     *root])
+    for path in exp.tracks:
+        for controller in exp.controllers:
+            compose_stage("track", [*track_overrides(exp, str(path), str(controller),
+                                                     PLACEHOLDER_MODEL), *root])
+
+
 def _study_table(steps: list[Step]) -> Table:
     table = Table("Study steps", ["step", "artifact", "wall time (s)", "reused"], digits=1)
     for step in steps:
@@ -150,6 +171,7 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     results = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
         exp.name)
     logs = results / "logs"
+    check_study(exp, root)
     store.check_root()
     problem = write_problem(logs)
     if problem is not None:
