@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 
 from himpc_cli.backends.base import CommandRejected
 from himpc_cli.backends.factory import make_backend
-from himpc_cli.errors import UserError
+from himpc_cli.errors import Terminated, UserError
 from himpc_cli.hardware.backend import HardwareBackend, HardwareFault
 from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.hardware.emulator import ENABLED, FAULT, QUICK_STOP, EmulatedRobot
@@ -288,13 +288,15 @@ def test_signal_quick_stops_and_interrupts(emulated_hardware, sig):
     timer = threading.Timer(0.3, os.kill, (os.getpid(), sig))
     timer.start()
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(KeyboardInterrupt) as raised:
             for k in range(1, 100000):
                 backend.step(np.full(5, 1e-4 * (k % 1000)), PERIOD)
                 time.sleep(0.002)
     finally:
         timer.cancel()
     backend.close()
+    # SIGTERM unwinds as Terminated, so the CLI exits 143 and names SIGTERM
+    assert isinstance(raised.value, Terminated) == (sig == signal.SIGTERM)
     assert backend.emulator.drive_states() == [QUICK_STOP] * 5
     assert signal.getsignal(sig) is previous
     messages, meta = read_log(backend.log.path)

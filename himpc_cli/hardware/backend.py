@@ -61,7 +61,7 @@ import numpy as np
 
 from himpc_cli.backends.base import CommandRejected, Observation, check_command
 from himpc_cli.backends.config import NoiseConfig
-from himpc_cli.errors import UserError
+from himpc_cli.errors import Terminated, UserError
 from himpc_cli.hardware import od as odefs
 from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.hardware.emulator import NOTIFIER_CYCLE, EmulatedRobot, interpolation_period
@@ -344,7 +344,7 @@ class HardwareBackend:
     def _on_signal(self, signum: int, frame: Any) -> None:
         self._signal = signal.Signals(signum).name
         self._wake.set()  # the monitor sends the quick stop; this thread unwinds
-        raise KeyboardInterrupt
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt
 
     def _trip(self, reason: str, kind: str = "fault") -> None:
         """Quick stop every drive now (idempotent); the next call raises."""
@@ -387,7 +387,7 @@ class HardwareBackend:
             self._trip(self._pending)
         if self._signal is not None:
             self._trip(f"interrupted ({self._signal})", kind="interrupt")
-            raise KeyboardInterrupt
+            raise Terminated() if self._signal == "SIGTERM" else KeyboardInterrupt
         if self._fault is not None:
             with self._lock:  # a quick stop in progress (monitor thread) completes first
                 pass
