@@ -9,6 +9,7 @@ import json
 import shutil
 import stat
 from pathlib import Path
+from typing import Any
 
 import pytest
 from cli_helpers import smoke_store
@@ -121,16 +122,43 @@ def test_empty_folder_and_no_runs(tmp_path: Path) -> None:
                          f"paths.root={tmp_path}"), "no such folder")
 
 
-def _copy_run(root: Path, source: str, new_id: str) -> Path:
-    target = root / "runs" / new_id
-    shutil.copytree(root / "runs" / source, target)
+def _copy_artifact(root: Path, kind: str, source: str, new_id: str,
+                   edit: Any = None) -> Path:
+    target = root / kind / new_id
+    shutil.copytree(root / kind / source, target)
     target.chmod(0o755)
     for p in target.iterdir():
         p.chmod(0o644)
     manifest = json.loads((target / "manifest.json").read_text())
     manifest["id"] = new_id
+    if edit is not None:
+        edit(manifest)
     (target / "manifest.json").write_text(json.dumps(manifest))
     return target
+
+
+def _copy_run(root: Path, source: str, new_id: str) -> Path:
+    return _copy_artifact(root, "runs", source, new_id)
+
+
+def _other_robot_run(root: Path, source: str, robot: str) -> Path:
+    """A copy of run ``source`` with its model and dataset, all of robot ``robot``: a
+    consistent lineage (``store.lineage`` finds nothing to object)."""
+    lineage = json.loads((root / "runs" / source / "manifest.json").read_text())["lineage"]
+    ds, md = "ds-0000000other", "md-0000000other"
+
+    def rename(manifest: dict[str, Any]) -> None:
+        manifest["robot"]["name"] = robot
+        if "dataset" in manifest.get("lineage", {}):
+            manifest["lineage"]["dataset"] = ds
+        if "model" in manifest.get("lineage", {}):
+            manifest["lineage"]["model"] = md
+        if "dataset" in manifest.get("config", {}):
+            manifest["config"]["dataset"] = ds
+
+    _copy_artifact(root, "datasets", lineage["dataset"], ds, rename)
+    _copy_artifact(root, "models", lineage["model"], md, rename)
+    return _copy_artifact(root, "runs", source, "run-0000000other", rename)
 
 
 def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Path) -> None:
@@ -138,12 +166,18 @@ def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Pat
     root = tmp_path / "store"
     shutil.copytree(src_root, root, ignore=shutil.ignore_patterns("sweeps", "comparisons"))
     ids = run_ids(root)
-    other = _copy_run(root, ids[0], "run-0000000other")
-    manifest = json.loads((other / "manifest.json").read_text())
-    manifest["robot"]["name"] = "micro_iges_real"
-    (other / "manifest.json").write_text(json.dumps(manifest))
+    other = _other_robot_run(root, ids[0], "micro_iges_real")
     one_line_error(himpc("compare", f"runs=[{ids[0]},{other.name}]", f"paths.root={root}"),
                    "different robots", "micro_iges_real")
+    forged = _copy_run(root, ids[0], "run-000000forged")  # robot edited, not its model's
+    manifest = json.loads((forged / "manifest.json").read_text())
+    manifest["robot"]["name"] = "micro_iges_real"
+    (forged / "manifest.json").write_text(json.dumps(manifest))
+    skipped = himpc("compare", f"runs=[{ids[0]},{ids[1]},{forged.name}]", f"paths.root={root}")
+    ok(skipped)
+    assert "forged or inconsistent lineage" in skipped.stderr and forged.name in skipped.stderr
+    one_line_error(himpc("compare", f"runs=[{ids[0]},{forged.name}]", "strict=true",
+                         f"paths.root={root}"), forged.name, "forged or inconsistent lineage")
     bad = _copy_run(root, ids[1], "run-00000000corrupt")
     (bad / "metrics.json").write_text("{}")
     result = himpc("compare", f"runs=[{ids[0]},{ids[1]},{bad.name}]", f"paths.root={root}")
