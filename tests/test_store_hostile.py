@@ -378,3 +378,45 @@ def test_forged_run_lineage_reported(tmp_path: Path) -> None:
     text = " ".join(found.stdout.split())
     assert "run-dddddddddddd" in text and "model md-cccccccccccc is of robot 'alpha'" in text
     assert f"trained on {DATASET}" in text and "1 damaged" in text
+
+
+@pytest.mark.parametrize("name", ["sub/samples.npz", "..", ".", ".hidden", "a\\b", "x\0y",
+                                  MANIFEST])
+def test_manifest_names_outside_a_plain_file_are_damage(tmp_path: Path, name: str) -> None:
+    root, store, folder, _ = dataset_store(tmp_path)
+    edit_manifest(folder, lambda m: m["files"].__setitem__(name, {"sha256": "0", "bytes": 1}))
+    with pytest.raises(UserError, match="manifest names file") as caught:
+        store.verify("datasets", DATASET)
+    assert f"himpc store repair --root {root}" in str(caught.value)
+    assert store.list("datasets")[0]["error"] == str(caught.value)
+
+
+def test_every_special_file_kind_is_named() -> None:
+    import stat
+
+    from himpc_cli.store.artifacts import mode_problem
+
+    assert mode_problem(stat.S_IFREG | 0o444) is None
+    for mode, word in ((stat.S_IFLNK, "symlink"), (stat.S_IFDIR, "folder"),
+                       (stat.S_IFIFO, "fifo"), (stat.S_IFSOCK, "socket"),
+                       (stat.S_IFCHR, "device"), (stat.S_IFBLK, "device")):
+        assert word in (mode_problem(mode | 0o644) or ""), mode
+
+
+def test_socket_and_subfolder_in_an_artifact_are_damage(tmp_path: Path) -> None:
+    import socket
+
+    root, store, folder, _ = dataset_store(tmp_path)
+    (folder / "sub").mkdir()
+    with pytest.raises(UserError, match="sub: is a folder"):
+        store.verify("datasets", DATASET)
+    (folder / "sub").rmdir()
+    cwd = os.getcwd()
+    os.chdir(folder)  # a short relative path: AF_UNIX paths are limited to 108 bytes
+    try:
+        with socket.socket(socket.AF_UNIX) as sock:
+            sock.bind("sock")
+            with pytest.raises(UserError, match="sock: is a socket"):
+                store.verify("datasets", DATASET)
+    finally:
+        os.chdir(cwd)
