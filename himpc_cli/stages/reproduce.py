@@ -26,7 +26,6 @@ returned.
 from __future__ import annotations
 
 import contextlib
-import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -211,15 +210,16 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             run_ids.append(steps[-1].result)
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
-    folder = store.path("comparisons", str(cmp_id))
-    for item in sorted(folder.iterdir()):
-        if item.name != "manifest.json" and item.is_file():
-            target = results / item.name
-            if target.exists():
-                target.chmod(0o644)
-            shutil.copyfile(item, target)
+    manifest = store.verify("comparisons", str(cmp_id))
+    files = {name: store.read_file("comparisons", str(cmp_id), name, manifest)
+             for name in sorted(manifest["files"])}
+    for name, data in files.items():
+        target = results / name
+        if target.exists():
             target.chmod(0o644)
-    body = (folder / "report.md").read_text(encoding="utf-8")
+        target.write_bytes(data)
+        target.chmod(0o644)
+    body = files["report.md"].decode("utf-8")
     title, _, rest = body.partition("\n")
     preamble = "\n".join([
         f"Study `{exp.name}` reproduced with `himpc reproduce experiment={exp.name}` in "

@@ -76,7 +76,7 @@ from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore, content_id
-from himpc_cli.tracking.config import ControllerConfig, TrackSettings
+from himpc_cli.tracking.config import ControllerConfig, TrackSettings, run_identity
 from himpc_cli.tracking.direction import (
     DirectionHeldController,
     direction_control,
@@ -91,6 +91,7 @@ from himpc_cli.tracking.metrics import (
     summary_table,
     table_ii,
 )
+from himpc_cli.tracking.prerun import data_coverage, motor_limit_check
 from himpc_cli.tracking.reach import ReachReport, learned_reach, true_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
@@ -231,7 +232,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         raise UserError(str(exc)) from None
     identity = {"model": model.model_id, "controller": controller_cfg.effective(
         plain["controller"]), "path": path_id, "backend": plain["backend"],
-        "run": plain["run"], "seed": int(cfg.seed)}
+        "run": run_identity(plain["run"]), "seed": int(cfg.seed)}
     posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
     if posterior is not None:  # only when set, so runs of the default keep their ids
         identity["posterior"] = str(posterior)
@@ -239,8 +240,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         identity["dynamic_posterior"] = str(dynamic_posterior)
     run_id = content_id(KIND, identity)
     if store.exists(KIND, run_id):
-        store.verify(KIND, run_id)
-        metrics = json.loads((store.path(KIND, run_id) / "metrics.json").read_text())
+        metrics = json.loads(store.read_file(KIND, run_id, "metrics.json",
+                                             store.verify(KIND, run_id)))
         _report(console, metrics, path_cfg)
         if metrics.get("fault"):
             console.print(f"the stored run was stopped by a fault; `himpc store move-aside "
@@ -268,6 +269,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                                   simulated=str(cfg.backend.kind) == "dart")
     if path.cfg.start == "home":
         theta_start = home_posture(path, robot, models, settings.home_roll)
+    reach_metrics.update(motor_limit_check(path, robot, theta_start, settings))
+    reach_metrics.update(data_coverage(store, model.dataset_id, path, robot))
     backend_cfg = OmegaConf.to_object(cfg.backend)
     try:
         backend = make_backend(backend_cfg, robot, lineage.noise, int(cfg.seed),
