@@ -23,6 +23,8 @@ run:
   start_iterations: 20        # ... in at most 20 corrected-target IK solves [-]
   workspace_check_step: 0.5   # IK reachability check of the path every 0.5 s [s] (0: off)
   reach_tolerance: 1.0e-4     # ... warn where the BNN-corrected model misses it by > 0.1 mm [m]
+  motor_limit_share: 0.98     # ... warn where a planned motor position passes 98 % of its bound [-] (0: off)
+  motor_limit_strict: false   # ... and stop before the run instead of warning
   home_roll: data             # home-start paths: data (the straight tool rolled so the data mean bend
                               # points at P_d(0); the tip does not move) or zero (θ = 0)
   blas_threads: 1             # numpy's BLAS threads in the closed loop (0: library default) [-]

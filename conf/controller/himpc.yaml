@@ -55,6 +55,7 @@ secondary:
     slack: [1.0e8]
     slack_linear: [1.0e9]
     variance: [1.0e10, 1.0e10, 1.0e10]
+    position_bound: [1.0e16]          # W_b [-]: motors off their position bounds (not in the paper; 0: off)
   dynamic_model: linearised
   sigma_factor: 3.0
   tightening_cap: 0.5
@@ -62,6 +63,7 @@ secondary:
   max_acceleration: 150.0
   velocity_envelope: 3.0
   velocity_envelope_floor: 2.0
+  bound_band: 0.1              # β: W_b acts on the outer 10 % of each motor's position range [-]
   linearisation_passes: 2
   solver:
     method: gn_sqp

@@ -356,7 +356,7 @@ def check_mpc(prefix: str, mpc: Any) -> None:
     for name in ("position", "variance"):
         _weight(f"{prefix}.weights.{name}", getattr(w, name), (1, 3), "x, y, z, or 1 for all")
     non_negative(f"{prefix}.weights.scaling", w.scaling)
-    for name in ("torque", "velocity", "slack", "slack_linear"):
+    for name in ("torque", "velocity", "slack", "slack_linear", "position_bound"):
         values = list(getattr(w, name))
         if not values:
             _fail(f"{prefix}.weights.{name}", "needs 1 entry or one per motor, got 0")
@@ -370,6 +370,9 @@ def check_mpc(prefix: str, mpc: Any) -> None:
         _fail(f"{prefix}.tightening_cap", f"must be in [0, 1] or null, got {mpc.tightening_cap!r}")
     for name in ("max_acceleration", "velocity_envelope", "velocity_envelope_floor"):
         non_negative(f"{prefix}.{name}", getattr(mpc, name))
+    band = _finite(f"{prefix}.bound_band", mpc.bound_band)
+    if not 0.0 < band <= 1.0:
+        _fail(f"{prefix}.bound_band", f"must be in (0, 1], got {mpc.bound_band!r}")
     solver = mpc.solver
     if solver.method not in KNOWN_SOLVERS:
         _fail(f"{prefix}.solver.method", f"unknown method {solver.method!r} "
@@ -444,7 +447,7 @@ def check_path(path: Any) -> None:
     _finite("path.start_angle", path.start_angle)
     if path.direction not in (1, -1):
         _fail("path.direction", f"must be 1 or -1, got {path.direction!r}")
-    if path.shape in ("polygon", "waypoints"):
+    if path.shape in ("polygon", "helix", "waypoints"):
         try:
             make_curve(path)
         except ValueError as exc:
@@ -466,6 +469,11 @@ def check_track(cfg: Any) -> None:
     positive_int("run.start_iterations", run.start_iterations)
     non_negative("run.workspace_check_step", run.workspace_check_step)
     non_negative("run.reach_tolerance", run.reach_tolerance)
+    share = _finite("run.motor_limit_share", run.motor_limit_share)
+    if not 0.0 <= share <= 1.0:
+        _fail("run.motor_limit_share", f"must be in [0, 1], got {run.motor_limit_share!r}")
+    if not isinstance(run.motor_limit_strict, bool):
+        _fail("run.motor_limit_strict", f"must be true or false, got {run.motor_limit_strict!r}")
     threads = run.blas_threads
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
         _fail("run.blas_threads", f"must be an integer >= 0, got {threads!r}")

@@ -61,6 +61,13 @@ class MPCWeights:
     variance: list[float] = field(default_factory=lambda: [1.0e10, 1.0e10, 1.0e10])
     """W_σP on the kinematic variance σ_P² [1/length_unit⁴] (3 entries, or 1 for all),
     secondary only: with mm, σ_P = 1 mm costs 1e10."""
+    position_bound: list[float] = field(default_factory=lambda: [1.0e16])
+    """W_b on the motor positions' approach to their bounds [-] (one per motor, or 1 for
+    all; secondary only, beyond the paper): the residual b = max(0, |θ|/θ_M − (1 − β)) / β
+    with β = ``bound_band``, 0 inside the band's edge and 1 at the bound, so the
+    redundancy trades a posture near a bound (a path circling the shaft drives the roll
+    there) for another with the same tip. At 1e16 a motor at its bound costs as much as
+    σ_P = 32 mm in one axis (read in mm). 0 turns it off (the paper's cost)."""
 
 
 @dataclass
@@ -183,6 +190,9 @@ class MPCConfig:
     at 2 rad/s against none: Hi-MPC 10 mm circle 0.89/0.21/0.10 → 0.41/0.13/0.04 mm,
     square 0.39/0.18/0.09 → 0.24/0.25/0.07 mm, largest true torque 1.50 N·m; at
     1 rad/s the 10 mm circle was 0.71/0.19/0.07 mm (Laplace σ_τ)."""
+    bound_band: float = 0.1
+    """β: the share of each motor's position range next to its bound in which the
+    secondary's ``position_bound`` cost acts [-] (in (0, 1]); below (1 − β) θ_M it is 0."""
     linearisation_passes: int = 2
     """``linearised``: stage k is linearised along the shifted previous plan; if the full
     BNN's torques along the solution still break the tightened bounds, re-linearise along

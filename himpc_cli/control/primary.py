@@ -117,6 +117,7 @@ class HorizonMPC:
         self.w_s = float(w["scaling"][0])
         self.w_t, self.w_v, self.w_rho = w["torque"], w["velocity"], w["slack"]
         self.w_rho1 = w["slack_linear"]
+        self.w_bound = w["position_bound"]
         self.linearised = cfg.dynamic_model == "linearised"
         self._warm: SQPResult | None = None
         self.last_lin = np.zeros(0)
@@ -201,6 +202,15 @@ class HorizonMPC:
     def _stage_residuals(self, tau: ca.SX, u: ca.SX, rho: ca.SX) -> list[ca.SX]:
         """√W_t Γ̃, √W_v θ̇, √W_ρ ρ (the terms both costs share)."""
         return [np.sqrt(self.w_t) * tau, np.sqrt(self.w_v) * u, np.sqrt(self.w_rho) * rho]
+
+    def _bound_residuals(self, theta: ca.SX) -> list[ca.SX]:
+        """√W_b b(θ), b = max(0, |θ|/θ_M − (1 − β)) / β per motor (``position_bound``,
+        ``bound_band``); no rows when W_b is 0, so the problem is the paper's."""
+        if not np.any(self.w_bound > 0.0):
+            return []
+        band = float(self.cfg.bound_band)
+        share = ca.fabs(theta / self.theta_max)
+        return [np.sqrt(self.w_bound) * ca.fmax(0.0, share - (1.0 - band)) / band]
 
     def _torque_rows(self, tau: ca.SX, std: ca.SX, rho: ca.SX) -> list[ca.SX]:
         """Scaled eq. 5e/5f rows with the model margin m: ((1+m)Γ̃ − t + ρ)/τ_M ≥ −1 and

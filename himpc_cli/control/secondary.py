@@ -4,6 +4,10 @@ Given the primary's plan θ*_1..θ*_N, it re-plans the controls of the same hori
 indexing and scaling as ``primary.py``) to
 
     min ½ Σ_k ‖σ_P²(θ_{k+1})‖²_{W_σP} + ‖Γ̃(θ_k, θ̇_k)‖²_{W_t} + ‖θ̇_k‖²_{W_v} + ‖ρ_k‖²_{W_ρ}
+              + ‖b(θ_{k+1})‖²_{W_b}
+
+(the last term, beyond the paper, keeps the posture off the motor position bounds:
+``_bound_residuals``)
 
 s.t. the primary's position, velocity and (3σ-tightened, ρ-softened) torque bounds and the
 task equality P̃(θ_{k+1}) = P̃(θ*_{k+1}) for k = 0..N−1 (rows scaled to mm), so that only
@@ -65,7 +69,7 @@ class SecondaryMPC(HorizonMPC):
             nxt = th + u * self.dt
             tau, std = self._torque(th, u, lin)
             r = ca.vertcat(np.sqrt(self.w_var) * self.models.tip_var_sx(nxt),
-                           *self._stage_residuals(tau, u, rho))
+                           *self._stage_residuals(tau, u, rho), *self._bound_residuals(nxt))
             g = ca.vertcat(nxt / self.theta_max, *self._torque_rows(tau, std, rho),
                            (self.models.tip_sx(nxt) - q) / TIP_UNIT)
             return r, g

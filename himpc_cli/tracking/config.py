@@ -72,6 +72,16 @@ class ControllerConfig:
         return {k: as_dict[k] for k in keys}
 
 
+CHECK_ONLY_KEYS = ("motor_limit_share", "motor_limit_strict")
+"""``run`` keys that only decide a pre-run warning and change nothing of the run: left out
+of the run id (so runs keep their ids)."""
+
+
+def run_identity(run: dict) -> dict:
+    """The part of the ``run`` settings (a plain dict) that identifies a run."""
+    return {k: v for k, v in run.items() if k not in CHECK_ONLY_KEYS}
+
+
 @dataclass
 class TrackSettings:
     """How a tracking run starts, stops and which steps the error metrics count."""
@@ -102,6 +112,13 @@ class TrackSettings:
     """... and for reach by the BNN-corrected model P̃ the MPCs plan with (``reach.py``):
     a point it misses by more than this [m] gives a warning and the run's metrics
     (``learned_reach_*``): the MPCs slow the path down there (s → 0). 0 disables it."""
+    motor_limit_share: float = 0.98
+    """... and for the motor positions along those postures: where a motor reaches this
+    share of its position bound (a path circling the shaft axis drives the roll to its
+    bound) a warning names the motor and the path time, and the run's metrics record the
+    largest share per motor (``motor_bound_share_max``) [-]. 0 disables the warning."""
+    motor_limit_strict: bool = False
+    """Make that warning an error: the stage stops before the run (exit 2)."""
     home_roll: str = "data"
     """Paths started from home: ``zero`` starts at θ = 0; ``data`` (default) starts at the
     same straight configuration rolled about the shaft (the tip does not move) so that

@@ -1,0 +1,71 @@
+"""Checks of a path made before a tracking run, beyond reach (``reach.py``): whether the
+motors stay off their position bounds along it, and how well the model's data cover it.
+
+Both only warn (or, with ``run.motor_limit_strict``, stop the stage before the run) and
+record what they found in the run's metrics; neither changes what the run does.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+
+from himpc_cli.collection.cover import path_coverage
+from himpc_cli.control.paths import ReferencePath
+from himpc_cli.errors import UserError
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.store import ArtifactStore
+from himpc_cli.tracking.config import TrackSettings
+from himpc_cli.tracking.reach import roll_along
+
+AXES = ("x", "y", "z")
+
+
+def motor_limit_check(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
+                      settings: TrackSettings) -> dict[str, float | None]:
+    """The roll a path needs from ``theta_start`` (n,) [rad] if the tool follows its
+    circling about the shaft by rolling (``roll_along``): a warning naming the path time
+    where it reaches ``run.motor_limit_share`` of its bound (a one-line ``UserError``
+    with ``run.motor_limit_strict``), and the metrics ``roll_needed_share_max`` [-] and
+    ``roll_needed_near_bound_s`` [s] (None: never). Empty when the share is 0 or the
+    robot's roll is not an active motor."""
+    share = float(settings.motor_limit_share)
+    report = roll_along(path, robot, theta_start) if share > 0.0 else None
+    if report is None:
+        return {}
+    near = report.first_near_bound(share)
+    metrics: dict[str, float | None] = {"roll_needed_share_max": report.share_max(),
+                                        "roll_needed_near_bound_s": near}
+    if near is not None:
+        message = (f"path: from τ = {near:.1f} s the roll motor would pass {share:.0%} of its "
+                   f"±{report.bound:g} rad bound if the tool followed the path's turns about "
+                   f"the shaft by rolling (up to {report.share_max():.0%}); the controllers "
+                   "must bend instead (controller.secondary.weights.position_bound)")
+        if settings.motor_limit_strict:
+            raise UserError(f"{message}; nothing was run (run.motor_limit_strict)")
+        print(f"warning: {message}", file=sys.stderr)
+    return metrics
+
+
+def data_coverage(store: ArtifactStore, dataset_id: str, path: ReferencePath,
+                  robot: RobotModel) -> dict[str, Any]:
+    """How well the model's dataset covers the path: the mean and max distance [mm] from
+    the reference to the nearest tip of the data (the true tip where the data have it,
+    else the measured one; for a home-start path also the way from home), printed, and
+    the metrics ``coverage_mean_mm``, ``coverage_max_mm`` and ``coverage_dataset``."""
+    frame, _ = store.load_dataset(dataset_id)
+    for prefix in ("p_true", "p"):
+        columns = [f"{prefix}_{a}" for a in AXES]
+        if all(c in frame.columns for c in columns):
+            break
+    else:
+        return {}
+    home_tip = np.asarray(robot.approx.tip_positions(np.zeros(robot.n_motors))).ravel()
+    entry = path_coverage(frame[columns].to_numpy(), home_tip, {"path": path.cfg})["path"]
+    print(f"path: reference to the nearest tip of the model's data ({dataset_id}): mean "
+          f"{entry['mean_mm']:.2f} mm, max {entry['max_mm']:.2f} mm")
+    return {"coverage_mean_mm": entry["mean_mm"], "coverage_max_mm": entry["max_mm"],
+            "coverage_dataset": dataset_id,
+            **{f"coverage_{k}": v for k, v in entry.items() if k.startswith("from_home")}}
