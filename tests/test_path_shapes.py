@@ -262,7 +262,8 @@ def test_compare_puts_other_paths_in_a_table_of_their_own() -> None:
     assert other.rows[1][0][0].startswith("lemniscate 12 mm")
     cells = other.rows[1][1]
     assert cells[9].ours == 3.25 and all(c.paper is None for c in cells)
-    assert cells[11].ours == pytest.approx(1.2) and cells[11].ours_mark  # beyond the bound
+    assert cells[14].ours == pytest.approx(1.2) and cells[14].ours_mark  # beyond the bound
+    assert other.rows[0][0][3] == tri.model
     assert other_paths_table(paper) is None
 
 
