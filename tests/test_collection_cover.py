@@ -230,7 +230,7 @@ def test_cover_takes_a_user_path_from_config_dir(tmp_path: Path) -> None:
 
 def test_unknown_or_bad_cover_path_stores_nothing(tmp_path: Path) -> None:
     bad = _user_path(tmp_path / "conf", "flat", [[0.01, 0.0], [0.0, 0.01]])  # 2 corners
-    for overrides, culprit in ((["collection.paths=[circle,star]"], "collection.paths[1]"),
+    for overrides, culprit in ((["collection.paths=[circle,no_such_path]"], "collection.paths[1]"),
                                (["--config-dir", str(bad), "collection.paths=[flat]"],
                                 "collection.paths[0] (flat)")):
         code, output = collect(tmp_path / "store", *overrides)
