@@ -303,6 +303,11 @@ def test_latest_selection_keeps_feedback_variants_apart(tmp_path: Path) -> None:
     from himpc_cli.store import ArtifactStore
 
     store = ArtifactStore(tmp_path)
+    robot = make_run("run-0", "himpc", "circle").manifest["robot"]
+    # the runs' parents, as lineage is checked when a run is used
+    store.write_artifact("datasets", "ds-x", {"samples.npz": b""}, {"robot": robot})
+    store.write_artifact("models", "md-x", {"weights.npz": b""},
+                         {"robot": robot, "lineage": {"dataset": "ds-x"}})
     for run_id, feedback in (("run-000000000001", None), ("run-000000000002", "tip"),
                              ("run-000000000003", "none")):
         run = make_run(run_id, "himpc", "circle", feedback=feedback)

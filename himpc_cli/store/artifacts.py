@@ -520,20 +520,25 @@ class ArtifactStore:
             for name, entry in manifest["files"].items():
                 path = folder / name
                 expected = entry.get("sha256") if isinstance(entry, dict) else None
-                try:
+                with self._member_errors(kind, artifact_id, path):
                     actual = sha256_member(fd, name)
-                except FileNotFoundError:
-                    raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'"
-                                        ) from None
-                except UnsafeEntry as exc:
-                    raise self._damaged(f"{path}: {exc}") from None
-                except OSError as exc:
-                    raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}"
-                                        ) from None
                 if actual != expected:
                     raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not "
                                         f"match the manifest's {str(expected)[:12]}…)")
         return manifest
+
+    @contextlib.contextmanager
+    def _member_errors(self, kind: str, artifact_id: str, path: Path) -> Iterator[None]:
+        """Reading file ``path`` of an artifact: a missing, unsafe or unreadable file is
+        damage (one-line ``UserError`` with the repair hint)."""
+        try:
+            yield
+        except FileNotFoundError:
+            raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'") from None
+        except UnsafeEntry as exc:
+            raise self._damaged(f"{path}: {exc}") from None
+        except OSError as exc:
+            raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}") from None
 
     def read_file(self, kind: str, artifact_id: str, name: str,
                   manifest: Mapping[str, Any] | None = None) -> bytes:
@@ -548,16 +553,9 @@ class ArtifactStore:
         if not isinstance(entry, dict):
             raise self._damaged(f"{path}: not a file of {kind} '{artifact_id}' (its "
                                 "manifest does not list it)")
-        with self._folder(kind, artifact_id) as fd:
-            try:
-                data = read_member(fd, name)
-            except FileNotFoundError:
-                raise self._damaged(f"{path}: file missing from {kind} '{artifact_id}'"
-                                    ) from None
-            except UnsafeEntry as exc:
-                raise self._damaged(f"{path}: {exc}") from None
-            except OSError as exc:
-                raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}") from None
+        with self._folder(kind, artifact_id) as fd, self._member_errors(kind, artifact_id,
+                                                                         path):
+            data = read_member(fd, name)
         actual = hashlib.sha256(data).hexdigest()
         if actual != entry.get("sha256"):
             raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
