@@ -57,12 +57,46 @@ def test_strict_track_stores_nothing(root: Path) -> None:
     assert after == before
 
 
+def test_bound_cost_is_zero_inside_the_band_and_one_at_the_bound() -> None:
+    """The secondary's ``position_bound`` rows: √W_b · max(0, |θ|/θ_M − (1 − β)) / β per
+    motor and stage; no rows at all with W_b = 0 (the paper's problem)."""
+    import casadi as ca
+
+    from himpc_cli.control.config import MPCConfig, MPCWeights, SolverConfig
+    from himpc_cli.control.models import analytic_models
+    from himpc_cli.control.secondary import SecondaryMPC
+
+    models = analytic_models(RobotModel(RobotConfig()))
+    sizes = {}
+    for w in (0.0, 4.0):
+        cfg = MPCConfig(horizon=2, weights=MPCWeights(position_bound=[w]), bound_band=0.2,
+                        solver=SolverConfig(max_iterations=5))
+        mpc = SecondaryMPC(models, cfg)
+        sizes[w] = mpc.problem.r.numel()
+        theta = ca.SX.sym("theta", mpc.n)
+        rows = mpc._bound_residuals(theta)
+        if w == 0.0:
+            assert rows == []
+            continue
+        f = ca.Function("b", [theta], rows)
+        bound = mpc.theta_max
+        share = np.array([0.5, 0.8, 0.9, -1.0, 0.95])
+        expected = 2.0 * np.maximum(0.0, np.abs(share) - 0.8) / 0.2
+        np.testing.assert_allclose(np.asarray(f(share * bound)).ravel(), expected, atol=1e-12)
+    assert sizes[4.0] == sizes[0.0] + 2 * models.n
+
+
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the bound cost breaks the torque bound on the smoke "
+                   "model (measured 18.2 N·m), so it is off by default")
 def test_bound_cost_keeps_a_two_turn_helix_within_bounds(root: Path) -> None:
-    """Hi-MPC on the smoke model: with the bound cost (the default) the roll stays below
-    98 % of its bound and no command is clamped; without it the roll runs into the bound."""
+    """Hi-MPC on the smoke model: with the bound cost the roll stays below 98 % of its
+    bound and no command is clamped; without it (the default) the roll runs into it.
+    Strict xfail: on the smoke model the cost at 1e16 drove the pitch and yaw to their
+    bounds and the true pitch torque to 18.2 N·m (bound 10), the path stalled."""
     shares = {}
-    for label, extra in (("on", []), ("off", ["controller.secondary.weights.position_bound=[0]"])):
+    for label, extra in (("on", ["controller.secondary.weights.position_bound=[1e16]"]),
+                         ("off", [])):
         result = himpc("track", *HELIX, *extra, f"paths.root={root}")
         assert result.exit_code == 0, result.stdout + result.stderr
         metrics = json.loads((root / "runs" / last_line(result) / "metrics.json").read_text())

@@ -55,7 +55,7 @@ secondary:
     slack: [1.0e8]
     slack_linear: [1.0e9]
     variance: [1.0e10, 1.0e10, 1.0e10]
-    position_bound: [1.0e16]          # W_b [-]: motors off their position bounds (not in the paper; 0: off)
+    position_bound: [0.0]             # W_b [-]: motors off their position bounds (not in the paper; 0: off)
   dynamic_model: linearised
   sigma_factor: 3.0
   tightening_cap: 0.5

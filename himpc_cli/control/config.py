@@ -61,13 +61,15 @@ class MPCWeights:
     variance: list[float] = field(default_factory=lambda: [1.0e10, 1.0e10, 1.0e10])
     """W_σP on the kinematic variance σ_P² [1/length_unit⁴] (3 entries, or 1 for all),
     secondary only: with mm, σ_P = 1 mm costs 1e10."""
-    position_bound: list[float] = field(default_factory=lambda: [1.0e16])
+    position_bound: list[float] = field(default_factory=lambda: [0.0])
     """W_b on the motor positions' approach to their bounds [-] (one per motor, or 1 for
     all; secondary only, beyond the paper): the residual b = max(0, |θ|/θ_M − (1 − β)) / β
     with β = ``bound_band``, 0 inside the band's edge and 1 at the bound, so the
     redundancy trades a posture near a bound (a path circling the shaft drives the roll
     there) for another with the same tip. At 1e16 a motor at its bound costs as much as
-    σ_P = 32 mm in one axis (read in mm). 0 turns it off (the paper's cost)."""
+    σ_P = 32 mm in one axis (read in mm). 0 (default, the paper's cost) turns it off: a
+    weight large enough to move the posture also outweighs the torque-slack penalties
+    (``slack``, ``slack_linear``), so the plan may then break a tightened torque bound."""
 
 
 @dataclass
