@@ -53,6 +53,8 @@ class Progress:
     """A multirun: its jobs may run in other processes (their artifacts are not listed)."""
     ended: bool = False
     """The command has ended (the interpreter shuts down)."""
+    session_log: str | None = None
+    """A hardware session's log that the interrupt left (named on the line)."""
 
 
 PROGRESS = Progress()
@@ -66,6 +68,7 @@ def begin(starting: bool = True) -> None:
     PROGRESS.stage, PROGRESS.running, PROGRESS.result = None, False, None
     PROGRESS.stored.clear()
     PROGRESS.sweep = PROGRESS.ended = False
+    PROGRESS.session_log = None
 
 
 def sweep_started(name: str) -> None:
@@ -90,6 +93,11 @@ def note_stored(kind: str, artifact_id: str) -> None:
     stored and complete."""
     if (kind, artifact_id) not in PROGRESS.stored:
         PROGRESS.stored.append((kind, artifact_id))
+
+
+def note_session_log(path: object) -> None:
+    """An interrupted hardware session left its log at ``path``."""
+    PROGRESS.session_log = str(path)
 
 
 def signal_name(exc: BaseException) -> str:
@@ -119,7 +127,15 @@ def _stored_text(stored: list[tuple[str, str]]) -> str:
 
 def line(exc: BaseException, progress: Progress = PROGRESS) -> str:
     """The one line an interrupt ``exc`` prints: the signal, when it came (start-up, a
-    running stage, after the stage) and what was stored."""
+    running stage, after the stage), what was stored and where an interrupted hardware
+    session's log is."""
+    text = _line(exc, progress)
+    if progress.session_log is not None:
+        text += f"; hardware session log: {progress.session_log}"
+    return text
+
+
+def _line(exc: BaseException, progress: Progress) -> str:
     sig = signal_name(exc)
     what = f"{'terminated' if sig == 'SIGTERM' else 'interrupted'} ({sig})"
     stored = _stored_text(progress.stored) if progress.stored else ""

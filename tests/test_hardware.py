@@ -518,7 +518,8 @@ def test_interrupted_collect_names_its_session_log(tmp_path):
         watcher.join()
     assert result.exit_code == 130, result.stdout + result.stderr
     (log,) = session_logs(root, "collect")
-    assert f"note: hardware session log (interrupted): {log}" in result.stderr
+    (line,) = [x for x in result.stderr.splitlines() if "interrupted (SIGINT)" in x]
+    assert line.endswith(f"hardware session log: {log}")
     _, meta = read_log(log)
     assert meta["outcome"] == "interrupted (SIGINT)"
 
@@ -609,7 +610,8 @@ def test_ctrl_c_during_track(hw_model, tmp_path):
     assert set((root / "runs").glob("*")) == runs
     logs = sorted(log_dir.glob("hw-*.mcap"))
     assert len(logs) == 1
-    assert f"note: hardware session log (interrupted): {logs[0]}" in result.stderr
+    (line,) = [x for x in result.stderr.splitlines() if "interrupted (SIGINT)" in x]
+    assert line.endswith(f"hardware session log: {logs[0]}")
     messages, meta = read_log(logs[-1])
     assert meta["outcome"] == "interrupted (SIGINT)"
     kinds = [e["kind"] for e in messages["/hw/events"]]

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from himpc_cli import interrupts
 from himpc_cli.backends.base import Backend
 from himpc_cli.backends.config import DartBackendConfig, NoiseConfig
 from himpc_cli.errors import UserError
@@ -46,15 +46,15 @@ def stage_log_dir(cfg: DartBackendConfig, store_root: Path, stage: str) -> Path 
 
 @contextmanager
 def closing_backend(backend: Backend) -> Iterator[Backend]:
-    """``backend``, closed on every exit; after Ctrl-C / SIGTERM a note on stderr names a
-    hardware session's log (a fault's message names it already)."""
+    """``backend``, closed on every exit; after Ctrl-C / SIGTERM the interrupt's line names
+    a hardware session's log (a fault's message names it already)."""
     try:
         yield backend
     except KeyboardInterrupt:
         backend.close()
         log = getattr(backend, "session_log", None)
         if log is not None:
-            print(f"note: hardware session log (interrupted): {log}", file=sys.stderr)
+            interrupts.note_session_log(log)
         raise
     finally:
         backend.close()
