@@ -280,24 +280,6 @@ def layer_shapes(sizes: Sequence[int]) -> list[tuple[int, int]]:
     return [(int(sizes[i]), int(sizes[i + 1])) for i in range(len(sizes) - 1)]
 
 
-def unflatten_casadi(w: Any, sizes: Sequence[int]) -> Layers:
-    """Split a CasADi column vector w (P, 1) into [(W (fan_in, fan_out), b (1, fan_out))].
-
-    W is read row-major (``W[i, j] = w[k + i * fan_out + j]``), matching numpy's C order.
-    """
-    out: Layers = []
-    k = 0
-    for fi, fo in layer_shapes(sizes):
-        wl = casadi.reshape(w[k : k + fi * fo], fo, fi).T
-        k += fi * fo
-        bl = casadi.reshape(w[k : k + fo], 1, fo)
-        k += fo
-        out.append((wl, bl))
-    if k != w.shape[0]:
-        raise ValueError(f"flat weight vector has {w.shape[0]} entries, architecture needs {k}")
-    return out
-
-
 def unflatten_torch(w: torch.Tensor, sizes: Sequence[int]) -> Layers:
     """Split a torch vector w (P,) into [(W (fan_in, fan_out), b (1, fan_out))] (row-major)."""
     out: Layers = []

@@ -182,12 +182,6 @@ class RunInfo:
         return str(self.manifest.get("created", ""))
 
     @property
-    def backend_key(self) -> str:
-        backend = (self.manifest.get("config") or {}).get("backend") or self.config.get(
-            "backend") or {}
-        return canonical_json(backend).decode()
-
-    @property
     def path_key(self) -> str:
         return canonical_json(self.path).decode()
 

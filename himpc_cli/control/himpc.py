@@ -122,13 +122,6 @@ class ControlDecision:
     step_time: float = float("nan")
     """Wall time of the whole step [s]."""
 
-    def as_record(self) -> dict[str, Any]:
-        """Flat dict of scalars and lists for logging."""
-        out: dict[str, Any] = {}
-        for key, value in self.__dict__.items():
-            out[key] = value.tolist() if isinstance(value, np.ndarray) else value
-        return out
-
 
 def filter_command(theta0: np.ndarray, theta_dot: np.ndarray, dt: float,
                    theta_prev: np.ndarray, position_bounds: np.ndarray,
