@@ -30,6 +30,12 @@ class MotorKinematics:
         """Tip position [m], shape (3, 1), from motor positions θ [rad], shape (n, 1)."""
         return self.chain.tip_position(self.transmission.joint_positions(theta, ops), ops)
 
+    def joint_frames(self, theta: Any, ops: MathOps = NUMPY) -> tuple[list[Any], list[Any], Any]:
+        """Rotations (3, 3) and origins (3, 1) of every joint frame in the base frame and the
+        tip position (3, 1) [m] at motor positions θ (n, 1) (``SerialKinematics.joint_frames``
+        at q(θ))."""
+        return self.chain.joint_frames(self.transmission.joint_positions(theta, ops), ops)
+
     def jacobian(self, theta: Any, ops: MathOps = NUMPY) -> Any:
         """∂P/∂θ [m/rad], shape (3, n)."""
         q = self.transmission.joint_positions(theta, ops)

@@ -83,6 +83,7 @@ from himpc_cli.tracking.direction import (
     has_direction_inputs,
 )
 from himpc_cli.tracking.figures import path_png, uncertainty_png
+from himpc_cli.tracking.foxglove import path_polyline
 from himpc_cli.tracking.loop import run_track_loop
 from himpc_cli.tracking.metrics import (
     CONTROL_LABELS,
@@ -192,7 +193,8 @@ def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> 
 
 
 def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: DictConfig,
-           metadata: dict[str, str]) -> dict[str, bytes]:
+           metadata: dict[str, str], robot: RobotModel, path: ReferencePath
+           ) -> dict[str, bytes]:
     paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"],
                       len(metrics["motors"]))
     a, b, wide = table_ii(metrics, path_cfg.shape, paper)
@@ -200,7 +202,7 @@ def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: Dict
     title = (f"{CONTROL_LABELS[kind]}, {describe_path(vars(path_cfg))}, "
              f"T = {path_cfg.duration:g} s")
     return {
-        "log.mcap": run_log_mcap(record, metadata),
+        "log.mcap": run_log_mcap(record, metadata, robot, path_polyline(path)),
         "config.yaml": OmegaConf.to_yaml(OmegaConf.create(
             OmegaConf.to_container(cfg, resolve=True))).encode(),
         "metrics.json": (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode(),
@@ -308,7 +310,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
                            "objective": objective(metrics)},
         "config": identity,
     }
-    files = _files(record, metrics, path_cfg, cfg, metadata)
+    files = _files(record, metrics, path_cfg, cfg, metadata, robot, path)
     if session_log is not None:
         files[SESSION_LOG] = Path(session_log).read_bytes()
         manifest["hardware_session"] = SESSION_LOG

@@ -119,6 +119,9 @@ class RunRecord:
     """Why the run ended, in words."""
     wall_time: float = float("nan")
     """Wall-clock duration of the loop [s]."""
+    start_utc_ns: int | None = None
+    """Wall-clock (UTC) time the loop started [ns since the epoch]; the run log's time
+    origin (None: a hand-made record, the log starts at 0)."""
     start_residual: float | None = None
     """``on_path`` paths: |P̃(θ_start) − P_d(0)| of the start posture [m] (None from home)."""
     fault: dict[str, Any] | None = None
@@ -259,7 +262,7 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
     posture of the others) and track ``path`` until τ = T, the safety cap or a fault
     (module docstring, point 5)."""
     dt = float(controller.dt)
-    record = RunRecord(duration=path.duration, dt=dt)
+    record = RunRecord(duration=path.duration, dt=dt, start_utc_ns=time.time_ns())
     start_wall = time.perf_counter()
     try:
         with _blas_threads(settings.blas_threads):

@@ -1,13 +1,16 @@
 """The MCAP log of a tracking run: one JSON message per control step on each channel.
 
-Channels (JSON encoding, one JSON schema each; ``log_time`` = backend time in ns; every
-message carries ``step``, ``phase`` (``approach`` or ``track``) and ``t``, the control
-time since tracking started [s], negative during the approach):
+``log_time`` = ``publish_time`` = the run's wall-clock start (UTC, ``RunRecord.start_utc_ns``)
++ the backend time of the step, so a viewer shows when the run happened. Channels (JSON
+encoding, one JSON schema each; every message carries ``step``, ``phase`` (``approach`` or
+``track``) and ``t``, the control time since tracking started [s], negative during the
+approach):
 
-* ``/reference``: path time ``tau`` [s], applied scaling ``s`` [-], desired tip
-  ``reference`` = P_d(τ) [m] and the MPC's first-step target ``target`` [m];
+* ``/reference``: path time ``path_time`` [s] (also as ``tau``, its older name), applied
+  scaling ``s`` [-], desired tip ``reference`` = P_d(τ) [m] and the MPC's first-step
+  target ``target`` [m];
 * ``/tip``: ``true`` (noiseless) and ``measured`` (noisy) tip [m], ``error`` = true −
-  reference [m];
+  reference [m] and its norm ``error_norm_mm`` [mm];
 * ``/prediction``: BNN tip P̃(θ) and ``sigma`` σ_P(θ) at the measured θ [m]; the plan's
   prediction at the commanded θ (``plan_tip``, ``plan_sigma``) [m]; the tip disturbance
   estimate d̂ of tip feedback (``disturbance``, null without it) [m];
@@ -19,9 +22,14 @@ time since tracking started [s], negative during the approach):
   ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status``,
   ``solve_time`` [s], ``iterations``, ``violation`` and ``kkt`` [-]; the task deviation
   of the secondary [m] and the whole step's time [s];
+* ``/motor_state``: the values of ``/motors`` and ``/torques`` keyed by motor name, each
+  field named with its unit (``theta_rad``, ``theta_dot_rad_s``, ``tau_Nm``, ...; see
+  ``MOTOR_FIELDS``);
 * ``/events``: ``kind`` (phase, start, command_rejected, safety_cap, finished, fault) and
   ``message`` (a ``fault`` message starts with its kind, e.g. ``controller_error: ...``;
-  see ``loop.py``).
+  see ``loop.py``);
+* ``/tf``, ``/scene``, ``/scene/reference``, ``/log``: Foxglove's well-known schemas for
+  its 3D and log panels (``foxglove.py``).
 
 Vectors of 3 are ``{"x", "y", "z"}`` objects, motor vectors arrays in motor order. NaN
 (no value, e.g. no plan during the approach) is written as ``null`` so strict JSON
@@ -39,6 +47,8 @@ from typing import Any
 import numpy as np
 from mcap.writer import Writer
 
+from himpc_cli.robot.model import RobotModel
+from himpc_cli.tracking import foxglove
 from himpc_cli.tracking.loop import RunRecord
 
 RUN_METADATA = "himpc.run"
@@ -47,8 +57,9 @@ POINT = {"type": "object", "properties": {a: NUM for a in "xyz"}}
 ARRAY = {"type": "array", "items": NUM}
 COMMON = {"step": {"type": "integer"}, "phase": {"type": "string"}, "t": NUM}
 CHANNELS: dict[str, dict[str, Any]] = {
-    "/reference": {"tau": NUM, "s": NUM, "reference": POINT, "target": POINT},
-    "/tip": {"true": POINT, "measured": POINT, "error": POINT},
+    "/reference": {"path_time": NUM, "tau": NUM, "s": NUM, "reference": POINT,
+                   "target": POINT},
+    "/tip": {"true": POINT, "measured": POINT, "error": POINT, "error_norm_mm": NUM},
     "/prediction": {"tip": POINT, "sigma": POINT, "plan_tip": POINT, "plan_sigma": POINT,
                     "disturbance": POINT},
     "/motors": {"theta": ARRAY, "theta_dot": ARRAY, "theta_cmd": ARRAY, "theta_dot_cmd": ARRAY,
@@ -61,6 +72,13 @@ CHANNELS: dict[str, dict[str, Any]] = {
              "tip_deviation": NUM, "step_time": NUM},
 }
 """Per-step channels and the fields of their messages (besides ``COMMON``)."""
+MOTOR_STATE = "/motor_state"
+MOTOR_FIELDS = {"theta_rad": "theta", "theta_dot_rad_s": "theta_dot",
+                "theta_cmd_rad": "theta_cmd", "theta_dot_cmd_rad_s": "theta_dot_cmd",
+                "tau_Nm": "tau_true", "tau_measured_Nm": "tau", "tau_predicted_Nm": "tau_pred",
+                "sigma_tau_Nm": "sigma_tau", "plan_tau_Nm": "plan_tau",
+                "plan_sigma_tau_Nm": "plan_sigma_tau", "slack_Nm": "slack"}
+"""``/motor_state`` fields of each motor (name with unit) and the step record key."""
 EVENTS = "/events"
 EVENT_FIELDS = {"step": {"type": "integer"}, "time": NUM, "kind": {"type": "string"},
                 "message": {"type": "string"}}
@@ -83,10 +101,13 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The messages of one step record, by channel."""
     common = {"step": int(row["step"]), "phase": row["phase"], "t": _num(row["t"])}
     msgs = {
-        "/reference": {"tau": _num(row["path_time"]), "s": _num(row["s"]),
+        "/reference": {"path_time": _num(row["path_time"]), "tau": _num(row["path_time"]),
+                       "s": _num(row["s"]),
                        "reference": _point(row["reference"]), "target": _point(row["target"])},
         "/tip": {"true": _point(row["tip_true"]), "measured": _point(row["tip"]),
-                 "error": _point(row["tip_true"] - row["reference"])},
+                 "error": _point(row["tip_true"] - row["reference"]),
+                 "error_norm_mm": _num(1e3 * np.linalg.norm(
+                     np.asarray(row["tip_true"], float) - row["reference"]))},
         "/prediction": {"tip": _point(row["pred_tip"]), "sigma": _point(row["pred_sigma"]),
                         "plan_tip": _point(row["plan_tip"]),
                         "plan_sigma": _point(row["plan_sigma"]),
@@ -116,46 +137,89 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {channel: {**common, **msg} for channel, msg in msgs.items()}
 
 
-def _schema(title: str, props: dict[str, Any]) -> bytes:
-    return json.dumps({"title": title, "type": "object", "properties": props},
-                      sort_keys=True).encode()
+def motor_state(row: dict[str, Any], names: list[str]) -> dict[str, Any]:
+    """The ``/motor_state`` message of one step record (motors in ``names`` order)."""
+    common = {"step": int(row["step"]), "phase": row["phase"], "t": _num(row["t"])}
+    values = {field: np.asarray(row[key], float).ravel() for field, key in MOTOR_FIELDS.items()}
+    return {**common, **{name: {field: _num(v[i]) for field, v in values.items()}
+                         for i, name in enumerate(names)}}
 
 
 def _ns(seconds: float) -> int:
     return max(0, int(round(seconds * 1e9)))
 
 
-def run_log_mcap(record: RunRecord, metadata: dict[str, str]) -> bytes:
+class _Log:
+    """An MCAP writer whose messages are JSON, numbered in writing order."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.ids: dict[str, int] = {}
+        self.sequence = 0
+
+    def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> None:
+        schema_id = self.writer.register_schema(schema_name, "jsonschema",
+                                                json.dumps(schema, sort_keys=True).encode())
+        self.ids[topic] = self.writer.register_channel(topic, "json", schema_id)
+
+    def write(self, topic: str, ns: int, message: dict[str, Any]) -> None:
+        self.writer.add_message(self.ids[topic], log_time=ns, publish_time=ns,
+                                sequence=self.sequence, data=json.dumps(message).encode())
+
+
+def run_log_mcap(record: RunRecord, metadata: dict[str, str], robot: RobotModel,
+                 reference_path: np.ndarray | None = None) -> bytes:
     """The MCAP bytes of ``record`` (see module docstring); ``metadata`` (str -> str) goes
-    into the ``himpc.run`` metadata record."""
+    into the ``himpc.run`` metadata record; ``robot`` gives the motor and frame names and
+    the true kinematics of ``/tf`` and ``/scene``; ``reference_path`` (M, 3) [m] is drawn
+    on ``/scene/reference`` (None: the tracking steps' references)."""
     buffer = io.BytesIO()
     writer = Writer(buffer)
     writer.start(profile="", library="himpc")
-    ids: dict[str, int] = {}
-    for channel, props in [*CHANNELS.items(), (EVENTS, EVENT_FIELDS)]:
+    log = _Log(writer)
+    names = robot.motor_names
+    motor_props = {field: NUM for field in MOTOR_FIELDS}
+    motor_schema = {**COMMON, **{name: {"type": "object", "properties": motor_props}
+                                 for name in names}}
+    for channel, props in [*CHANNELS.items(), (MOTOR_STATE, motor_schema),
+                           (EVENTS, EVENT_FIELDS)]:
         name = channel.strip("/").capitalize()
-        fields = props if channel == EVENTS else {**COMMON, **props}
-        schema = writer.register_schema(f"himpc.run.{name}", "jsonschema", _schema(name, fields))
-        ids[channel] = writer.register_channel(channel, "json", schema)
+        fields = props if channel in (EVENTS, MOTOR_STATE) else {**COMMON, **props}
+        log.channel(channel, f"himpc.run.{name}",
+                    {"title": name, "type": "object", "properties": fields})
+    for channel, schema_name in foxglove.CHANNEL_SCHEMAS.items():
+        log.channel(channel, schema_name, foxglove.SCHEMAS[schema_name])
+    origin = record.start_utc_ns or 0
     events = sorted(record.events, key=lambda e: (e["time"], e["step"]))
-    sequence = 0
+
+    def write_event(event: dict[str, Any]) -> None:
+        ns = origin + _ns(event["time"])
+        log.write(EVENTS, ns, {**event, "time": _num(event["time"])})
+        log.write(foxglove.LOG, ns, foxglove.log_message(event, ns))
+        log.sequence += 1
+
+    if reference_path is None:
+        reference_path = np.array([r["reference"] for r in record.steps
+                                   if r["phase"] == "track"], float).reshape(-1, 3)
+    if record.steps:
+        log.write(foxglove.SCENE_REFERENCE, origin + _ns(record.steps[0]["time"]),
+                  foxglove.reference_scene(reference_path, origin + _ns(record.steps[0]["time"])))
+    previous_tip = None
     for row in record.steps:
-        stamp = _ns(row["time"])
-        while events and _ns(events[0]["time"]) <= stamp:
-            event = events.pop(0)
-            writer.add_message(ids[EVENTS], log_time=_ns(event["time"]),
-                               publish_time=_ns(event["time"]), sequence=sequence,
-                               data=json.dumps({**event, "time": _num(event["time"])}).encode())
-            sequence += 1
+        stamp = origin + _ns(row["time"])
+        while events and origin + _ns(events[0]["time"]) <= stamp:
+            write_event(events.pop(0))
         for channel, msg in step_messages(row).items():
-            writer.add_message(ids[channel], log_time=stamp, publish_time=stamp,
-                               sequence=sequence, data=json.dumps(msg).encode())
-        sequence += 1
+            log.write(channel, stamp, msg)
+        log.write(MOTOR_STATE, stamp, motor_state(row, names))
+        if np.all(np.isfinite(np.asarray(row["theta"], float))):
+            log.write(foxglove.TF, stamp, foxglove.frame_transforms(robot, row["theta"], stamp))
+            log.write(foxglove.SCENE, stamp,
+                      foxglove.scene_update(robot, row, previous_tip, stamp))
+            previous_tip = np.asarray(row["tip_true"], float).ravel()
+        log.sequence += 1
     for event in events:
-        writer.add_message(ids[EVENTS], log_time=_ns(event["time"]),
-                           publish_time=_ns(event["time"]), sequence=sequence,
-                           data=json.dumps({**event, "time": _num(event["time"])}).encode())
-        sequence += 1
+        write_event(event)
     writer.add_metadata(RUN_METADATA, {k: str(v) for k, v in metadata.items()})
     writer.finish()
     return buffer.getvalue()
