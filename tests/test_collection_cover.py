@@ -114,6 +114,26 @@ def test_too_fast_steps_are_bridged_never_commanded(robot: RobotModel) -> None:
     assert plan.on_reference.sum() == sum(len(p.references) for p in passes)
 
 
+def test_recorded_bridges_add_samples_off_the_reference(robot: RobotModel) -> None:
+    """``record_bridges``: the same commands, the bridges recorded with their pass's
+    trajectory number; the reference mask marks them off the reference."""
+    cfg = dataclasses.replace(SMOKE, paths=["circle"], n_samples=40, sample_period=0.002)
+    passes = cover_passes(cfg, configs(cfg), robot, IKSettings())
+    postures, sigma, excitation = pass_postures(robot, cfg, IKSettings(), passes)
+    plain = plan_cover(robot, cfg, passes, postures, sigma, excitation)
+    kept = plan_cover(robot, dataclasses.replace(cfg, record_bridges=True), passes, postures,
+                      sigma, excitation)
+    np.testing.assert_array_equal(np.vstack(plain.plans), np.vstack(kept.plans))
+    bridges = [(s, q) for s, q in zip(kept.segments, kept.plans, strict=True)
+               if "bridge" in s.name]
+    assert bridges and all(s.recorded and s.trajectory >= 0 for s, _ in bridges)
+    recorded = sum(len(q) for s, q in zip(kept.segments, kept.plans, strict=True)
+                   if s.recorded)
+    assert kept.on_reference.size == recorded
+    assert kept.on_reference.sum() == plain.on_reference.sum()
+    assert recorded == plain.on_reference.size + sum(len(q) for _, q in bridges)
+
+
 def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
     _, frame, manifest = smoke
     assert len(frame) == 360

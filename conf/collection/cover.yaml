@@ -27,3 +27,4 @@ excitation_periods: [3.0, 4.0]   # periods of the two null-space components per 
 excitation_ramp: 0.1             # sin² ramp in/out, share of a pass [-]
 pilot_iterations: 3              # target corrections from measured pilot passes [-]
 transition_speed: 0.3            # moves between passes: peak speed / velocity bound [-]
+record_bridges: false            # also record the moves across IK branch jumps (beyond n_samples)

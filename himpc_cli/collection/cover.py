@@ -413,9 +413,13 @@ def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, passes: list[Pass]
                                            robot.velocity_bounds, cfg.transition_speed)[:-1]
                 if len(bridge):
                     _check(f"{p.name}: bridge {part}", bridge, plan[lo - 1], robot, period)
+                    recorded = cfg.record_bridges
                     segments.append(Segment(f"{p.name}: bridge {part}",
-                                            np.full((len(bridge), 3), np.nan), False, -1))
+                                            np.full((len(bridge), 3), np.nan), recorded,
+                                            p.trajectory if recorded else -1))
                     plans.append(bridge)
+                    if recorded:
+                        mask.append(np.zeros(len(bridge), bool))
             chunk = plan[lo:hi]
             previous = goal if lo == 0 else (plans[-1][-1] if part else plan[lo - 1])
             _check(p.name, chunk, previous, robot, period)

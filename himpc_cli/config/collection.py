@@ -62,6 +62,10 @@ class CoverCollectionConfig(CollectionConfig):
     paths: list[str] = field(default_factory=lambda: ["circle", "square", "circle10"])
     """Tracking paths to cover: names of ``path`` config options, as ``track`` takes them
     (``circle``, ``square``, ``polygon``, ..., or the user's own from ``--config-dir``)."""
+    record_bridges: bool = False
+    """Record the motor-space moves that bridge an IK branch jump inside a pass (on top of
+    ``n_samples``; their tips are off the reference): the data then hold the postures a
+    controller following the branch change passes through."""
     home_share: float = 0.15
     """Home-start paths: share of the coverage pass's samples recorded on the way from
     home, a quintic in motor space from θ = 0 to the pass's first posture [-]."""

@@ -235,6 +235,9 @@ def check_cover(collection: Any) -> None:
     length("collection.excitation_periods", collection.excitation_periods, 2,
            "one per null-space direction of the 5-motor tool")
     each(non_negative, "collection.excitation_periods", collection.excitation_periods)
+    if not isinstance(collection.record_bridges, bool):
+        _fail("collection.record_bridges", f"must be true or false, got "
+                                           f"{collection.record_bridges!r}")
     speed = _finite("collection.transition_speed", collection.transition_speed)
     if not 0.0 < speed <= 1.0:
         _fail("collection.transition_speed", f"must be in (0, 1], got {speed!r}")
