@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,15 +15,18 @@ import pytest
 from mcap.reader import make_reader
 
 from himpc_cli.comparison.runlog import read_track_series
+from himpc_cli.control import make_path
+from himpc_cli.control.config import PathConfig
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
-from himpc_cli.tracking.foxglove import quaternion
+from himpc_cli.tracking.foxglove import path_polyline, quaternion
 from himpc_cli.tracking.loop import RunRecord
 from himpc_cli.tracking.runlog import CHANNELS, EVENTS, MOTOR_STATE, run_log_mcap
 
 START_NS = 1_798_000_000_123_456_789
 """A wall-clock start in December 2026 [ns since the epoch]."""
 DT = 0.05
+LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json"
 
 
 @pytest.fixture(scope="module")
@@ -176,3 +180,40 @@ def test_quaternion_round_trip_in_every_branch() -> None:
                           [-axis[1], axis[0], 0]])
             rot = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
             np.testing.assert_allclose(_matrix(quaternion(rot)), rot, atol=1e-12)
+
+
+TRIANGLE = PathConfig(shape="polygon", vertices=[[0.015, 0.0], [-0.0075, 0.013],
+                                                  [-0.0075, -0.013]], z=0.045, duration=7.0)
+
+
+@pytest.mark.parametrize("cfg", ["circle", TRIANGLE], ids=["circle", "triangle"])
+def test_reference_polyline_follows_the_path(cfg: str | PathConfig) -> None:
+    path = make_path(cfg)
+    points = path_polyline(path, n=50)
+    assert points.shape[1] == 3 and len(points) >= 50
+    np.testing.assert_allclose(points[0], path.position(0.0))
+    np.testing.assert_allclose(points[-1], path.position(path.duration))
+    assert len(path.key_times) == (0 if cfg == "circle" else 4)
+    for tau in path.key_times:  # the corners are on the line
+        assert np.min(np.linalg.norm(points - path.position(tau), axis=1)) < 1e-12
+
+
+def test_layout_shows_the_log_channels(run: tuple, robot: RobotModel) -> None:
+    _, log = run
+    layout = json.loads(LAYOUT.read_text())
+    panels = layout["configById"]
+    (three_d,) = [v for k, v in panels.items() if k.startswith("3D!")]
+    assert three_d["followTf"] == "base" and set(three_d["topics"]) <= set(log)
+    (rosout,) = [v for k, v in panels.items() if k.startswith("RosOut!")]
+    assert rosout["topicToRender"] == "/log"
+    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!")
+               for p in v["paths"]]
+    assert "/tip.error_norm_mm" in plotted
+    first = json.loads(log[MOTOR_STATE][0][2].data)
+    for value in plotted:  # every plotted field is in the log
+        topic, *fields = value.split(".")
+        message = first if topic == MOTOR_STATE else json.loads(log[topic][0][2].data)
+        for field in fields:
+            message = message[field]
+    referenced = json.dumps(layout["layout"])
+    assert all(panel in referenced for panel in panels)

@@ -21,6 +21,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 from cli_helpers import assert_user_error, himpc, last_line, smoke_store
+from figure_checks import assert_figure_pair
 from mcap.reader import make_reader
 from omegaconf import OmegaConf
 from typer.testing import Result
@@ -31,13 +32,15 @@ from himpc_cli.hydra_bridge import StageSpec, compose_config, run_hydra, split_h
 from himpc_cli.stages.track import objective
 from himpc_cli.store import ArtifactStore
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
-from himpc_cli.tracking.runlog import CHANNELS, EVENTS
+from himpc_cli.tracking.foxglove import CHANNEL_SCHEMAS
+from himpc_cli.tracking.runlog import CHANNELS, EVENTS, MOTOR_STATE
 
 SHORT = ["path.duration=6"]
 """A 6 s circle: 30 to 70 tracking steps after the approach (the smoke model is rough, so
 the scaling factor slows the run down; 3 s circles hit the 3 T safety cap)."""
 FILES = {"log.mcap", "config.yaml", "metrics.json", "table_II.csv", "table_II.md",
-         "table_II.tex", "summary.md", "path.png", "uncertainty.png"}
+         "table_II.tex", "summary.md", "path.png", "uncertainty.png", "path.pdf",
+         "uncertainty.pdf"}
 POSITION_BOUNDS = np.array([280.0, 55.0, 47.0, 74.0, 74.0])
 
 
@@ -132,9 +135,9 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     assert isinstance(m["any_violation"], bool) and m["rejected_track_commands"] == 0
 
     log = read_log(folder)
-    assert set(log) == set(CHANNELS) | {EVENTS}
+    assert set(log) == set(CHANNELS) | {EVENTS, MOTOR_STATE} | set(CHANNEL_SCHEMAS)
     n = m["n_steps"] + m["n_approach_steps"]
-    for channel in CHANNELS:
+    for channel in [*CHANNELS, MOTOR_STATE, "/tf", "/scene"]:
         assert len(log[channel]) == n, channel
     phases = Counter(msg["phase"] for msg in log["/tip"])
     assert phases == {"approach": m["n_approach_steps"], "track": m["n_steps"]}
@@ -158,6 +161,7 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     for png in ("path.png", "uncertainty.png"):
         image = mpimg.imread(folder / png)
         assert image.ndim == 3 and image.shape[0] > 200
+        assert_figure_pair(folder, png.removesuffix(".png"))
     config = OmegaConf.load(folder / "config.yaml")
     assert config.controller.kind == "himpc" and config.path.duration == 6.0
     # the start posture puts the BNN-corrected tip on the first point of the path

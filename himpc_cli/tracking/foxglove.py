@@ -184,7 +184,7 @@ def scene_update(robot: RobotModel, row: dict[str, Any], previous_tip: np.ndarra
 
 def path_polyline(path: ReferencePath, n: int = 400) -> np.ndarray:
     """P_d(τ) at ``n`` path times over [0, T] and at the path's corners [m], shape (M, 3)."""
-    taus = np.union1d(np.linspace(0.0, path.duration, n), path.key_times())
+    taus = np.union1d(np.linspace(0.0, path.duration, n), path.key_times)
     return np.asarray(path.position(taus), float).reshape(-1, 3)
 
 
