@@ -7,6 +7,7 @@ Modules:
     setup    -- robot/noise from the model lineage, ControlModels, the controller
     loop     -- run_track_loop: approach + tracking at the control period -> RunRecord
     runlog   -- run_log_mcap: one message per step on /reference, /tip, ... (JSON)
+    foxglove -- the run log's Foxglove channels: /tf, /scene, /scene/reference, /log
     metrics  -- compute_metrics and the Table II tables
     figures  -- path_png (Fig. 3 style) and uncertainty_png (Fig. 4 style)
 """
