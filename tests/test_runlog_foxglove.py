@@ -95,6 +95,37 @@ def test_foxglove_schemas_are_well_known_and_json(run: tuple) -> None:
     assert set(log) == set(CHANNELS) | {EVENTS, MOTOR_STATE} | set(expected)
 
 
+def _conforms(value: Any, schema: dict[str, Any], where: str) -> None:
+    """``value`` has only fields of ``schema`` (recursively), each of its type; numbers are
+    finite (strict JSON readers refuse NaN, Foxglove's schemas have no null)."""
+    kind = schema.get("type")
+    if "properties" in schema:
+        assert isinstance(value, dict), where
+        for key, item in value.items():
+            assert key in schema["properties"], f"{where}.{key} not in the schema"
+            _conforms(item, schema["properties"][key], f"{where}.{key}")
+    elif kind == "array":
+        assert isinstance(value, list), where
+        for i, item in enumerate(value):
+            _conforms(item, schema["items"], f"{where}[{i}]")
+    elif kind == "number":
+        assert isinstance(value, float | int) and not isinstance(value, bool), where
+        assert np.isfinite(value), where
+    elif kind == "integer":
+        assert isinstance(value, int) and not isinstance(value, bool) and value >= 0, where
+    elif kind == "string":
+        assert isinstance(value, str), where
+    elif kind == "boolean":
+        assert isinstance(value, bool), where
+
+
+def test_foxglove_messages_match_their_schemas(run: tuple) -> None:
+    _, log = run
+    for topic in ("/tf", "/scene", "/scene/reference", "/log"):
+        for schema, _, message in log[topic]:
+            _conforms(json.loads(message.data), json.loads(schema.data), topic)
+
+
 def test_transforms_chain_from_base_to_tip_at_the_true_tip(run: tuple,
                                                           robot: RobotModel) -> None:
     record, log = run

@@ -57,8 +57,9 @@ POINT = {"type": "object", "properties": {a: NUM for a in "xyz"}}
 ARRAY = {"type": "array", "items": NUM}
 COMMON = {"step": {"type": "integer"}, "phase": {"type": "string"}, "t": NUM}
 CHANNELS: dict[str, dict[str, Any]] = {
-    "/reference": {"path_time": NUM, "tau": NUM, "s": NUM, "reference": POINT,
-                   "target": POINT},
+    "/reference": {"path_time": {**NUM, "description": "path time τ [s]"},
+                   "tau": {**NUM, "description": "path time τ [s] (older name of path_time)"},
+                   "s": NUM, "reference": POINT, "target": POINT},
     "/tip": {"true": POINT, "measured": POINT, "error": POINT, "error_norm_mm": NUM},
     "/prediction": {"tip": POINT, "sigma": POINT, "plan_tip": POINT, "plan_sigma": POINT,
                     "disturbance": POINT},
