@@ -10,7 +10,8 @@ the schema data is a JSON schema. The schemas here list the fields this module w
   from the true kinematics at the measured θ;
 * ``/scene``: the tool as a line through the frame origins, the σ_P ellipsoid (a sphere of
   diameter 2σ_P per axis) at the BNN's predicted tip, and one segment of the true tip's
-  trail per step (each with its own id, so the trail accumulates during playback);
+  trail per step (each with its own id, so the trail accumulates during playback; a
+  viewer that clears its scene on a seek restarts it there);
 * ``/scene/reference``: the reference path as a line strip, written once at the first step;
 * ``/log``: the run's events as ``foxglove.Log`` (fault: ERROR; rejected command and
   safety cap: WARNING; else INFO).
