@@ -396,8 +396,9 @@ def test_entry_module_is_light() -> None:
 # ------------------------------------------------------------------ a run without steps
 def test_zero_step_run_computes_without_warnings() -> None:
     from himpc_cli.control.models import Bounds
+    from himpc_cli.report.png import figure_files
     from himpc_cli.tracking.config import TrackSettings
-    from himpc_cli.tracking.figures import path_png, uncertainty_png
+    from himpc_cli.tracking.figures import path_figure, uncertainty_figure
     from himpc_cli.tracking.loop import RunRecord
     from himpc_cli.tracking.metrics import compute_metrics, summary_table
 
@@ -411,6 +412,8 @@ def test_zero_step_run_computes_without_warnings() -> None:
             assert metrics["n_steps"] == 0 and metrics["err_norm_mean_mm"] is None
             rows = {row[0]: row[1] for row in summary_table(metrics).rows}
             assert rows["tracking steps"].startswith("no steps")
-        assert path_png(record, "himpc", "t").startswith(b"\x89PNG")
-        assert uncertainty_png(record, "himpc", "t").startswith(b"\x89PNG")
+        assert figure_files("p", path_figure(record, "himpc", "t"))["p.png"].startswith(
+            b"\x89PNG")
+        assert figure_files("u", uncertainty_figure(record, "himpc", "t"))["u.pdf"].startswith(
+            b"%PDF")
 

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from cli_helpers import assert_user_error, himpc, last_line
+from figure_checks import assert_figure_pair
 
 from himpc_cli.bnn import BNNSpec, TrainConfig, TrainedBNN, TrainingCurves
 from himpc_cli.config.schema import EvaluateModelStageConfig
@@ -95,6 +96,7 @@ def test_every_test_writes_tables_figures_and_metrics(evaluated):
         assert {f"{stem}.{ext}" for ext in ("csv", "md", "tex")} <= names, stem
     for png in ("heldout_calibration.png", "selfmotion.png", "closedloop.png"):
         assert (evaluated.folder / png).read_bytes().startswith(PNG), png
+        assert_figure_pair(evaluated.folder, png.removesuffix(".png"))
     m = evaluated.metrics()
     # train-bnn fits both posteriors; every test reports each of them
     assert m["posteriors"]["available"] == ["meanfield", "laplace"]

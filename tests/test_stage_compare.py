@@ -13,6 +13,7 @@ from typing import Any
 
 import pytest
 from cli_helpers import smoke_store
+from figure_checks import assert_figure_pair
 from typer.testing import CliRunner, Result
 
 from himpc_cli.cli import app
@@ -72,8 +73,8 @@ def test_sweep_folder(sweep: tuple[Path, Path]) -> None:
             assert (out / f"{stem}.{ext}").stat().st_size > 0, (stem, ext)
         rows = list(csv.reader(io.StringIO((out / f"{stem}.csv").read_text())))
         assert len(rows) >= 2 and len({len(r) for r in rows}) == 1, stem
-    for png in ("fig3_paths.png", "fig7_errors_circle.png"):
-        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for stem in ("fig3_paths", "fig7_errors_circle"):
+        assert_figure_pair(out, stem)
     # ours beside the paper's: Table II(a) CSV has a paper column, markdown "ours (paper)"
     header = (out / "table_II_a.csv").read_text().splitlines()[0].split(",")
     assert "err_mean_x_mm" in header and "err_mean_x_mm_paper" in header
@@ -81,7 +82,7 @@ def test_sweep_folder(sweep: tuple[Path, Path]) -> None:
     assert "(0.29)" in md and "(60.00)" in md  # MPC 1 circle: paper mean |e_x|, T
     assert "trends" in (out / "report.md").read_text()
     report = (out / "report.md").read_text()
-    for link in ("fig3_paths.png", "table_V.csv"):
+    for link in ("fig3_paths.png", "fig3_paths.pdf", "table_V.csv"):
         assert f"]({link})" in report
     printed = himpc("compare", f"sweep_dir={folder}", f"paths.root={root}").stdout
     assert "Table II(a)" in printed and "Table V" in printed

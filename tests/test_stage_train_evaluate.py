@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from cli_helpers import assert_user_error, himpc, last_line
+from figure_checks import assert_figure_pair
 from typer.testing import Result
 
 from himpc_cli.store import ArtifactStore
@@ -190,6 +191,7 @@ def test_evaluate_writes_table_I_layout(trained):
         assert data.startswith(PNG_SIGNATURE), png
         image = mpimg.imread(trained.eval_dir / png)
         assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+        assert_figure_pair(trained.eval_dir, png.removesuffix(".png"))
 
 
 def test_metrics_finite_calibrated_range_and_correction_pays(trained):

@@ -1,6 +1,6 @@
 """The real-robot comparison of paper Section IV-B: Tables III and IV and Fig. 6, beside
 the paper's values (``report/paper_reference_real.py``); Table V and Fig. 7 are the
-simulation study's (``tables.table_v``, ``figures.fig7_png``), whose paper values are
+simulation study's (``tables.table_v``, ``figures.fig7_figure``), whose paper values are
 already the real robot's. Torques are shown in 10⁻³ N·m as in the paper.
 """
 
@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from himpc_cli.comparison.figures import paths_png
+from matplotlib.figure import Figure
+
+from himpc_cli.comparison.figures import paths_figure
 from himpc_cli.comparison.gather import ROLE_LABELS, RunInfo
 from himpc_cli.comparison.tables import (
     AXES,
@@ -122,9 +124,9 @@ def _backend_kind(run: RunInfo) -> str:
     return str((run.config.get("backend") or {}).get("kind", "dart"))
 
 
-def fig6_png(runs: list[RunInfo]) -> bytes | None:
+def fig6_figure(runs: list[RunInfo]) -> Figure | None:
     """Desired (black) vs actual tip with Hi-MPC (green), circle and square, in x-y."""
-    return paths_png(runs, ("himpc",), "Fig. 6 style: desired (black) vs actual tip with "
+    return paths_figure(runs, ("himpc",), "Fig. 6 style: desired (black) vs actual tip with "
                      "Hi-MPC, (emulated) real robot")
 
 

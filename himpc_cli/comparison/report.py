@@ -36,7 +36,8 @@ def report_markdown(title: str, runs: list[RunInfo],
                     tables: list[tuple[str, PairedTable]], figures: list[str],
                     preamble: str = "", note: str = TREND_NOTE,
                     weights: list[str] | None = None) -> str:
-    """The report; ``tables`` are (file stem, table), ``figures`` file names; ``note``
+    """The report; ``tables`` are (file stem, table), ``figures`` PNG file names (each
+    shown, with a link to the PDF of the same stem beside it); ``note``
     heads it and ``weights`` are its weight lines (default: against the paper's
     simulated circle, ``weights_notes``)."""
     lines = [f"# {title}", ""]
@@ -62,5 +63,7 @@ def report_markdown(title: str, runs: list[RunInfo],
             role = name.removeprefix("fig7_errors_").removesuffix(".png")
             caption = (f"Fig. 7 style: absolute tip errors per axis and path, Hi-MPC (green) "
                        f"vs pseudo-inverse (red), {ROLE_LABELS.get(role, role)}.")
-        lines += [f"![{caption or name}]({name})", "", f"*{caption or name}*", ""]
+        pdf = name.removesuffix(".png") + ".pdf"
+        lines += [f"![{caption or name}]({name})", "",
+                  f"*{caption or name}* (PDF: [{pdf}]({pdf}))", ""]
     return "\n".join(lines).rstrip() + "\n"

@@ -1,4 +1,5 @@
-"""Figures of a model evaluation: calibration curves and predicted vs measured."""
+"""Figures of a model evaluation: calibration curves and predicted vs measured (matplotlib
+figures; ``report.png.figure_files`` writes them)."""
 
 from __future__ import annotations
 
@@ -9,14 +10,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from himpc_cli.evaluation.metrics import GroupPrediction  # noqa: E402
-from himpc_cli.report.png import figure_png  # noqa: E402
 
 
-def _png(fig: plt.Figure) -> bytes:
-    return figure_png(fig, dpi=110)
-
-
-def coverage_curves_png(panels: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:
+def coverage_curves_figure(panels: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]
+                           ) -> plt.Figure:
     """One panel per title: observed vs nominal central-interval coverage per output.
     ``panels[title] = (levels (L,), observed (L, E), output labels)``."""
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4), squeeze=False)
@@ -29,18 +26,19 @@ def coverage_curves_png(panels: dict[str, tuple[np.ndarray, np.ndarray, list[str
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    return _png(fig)
+    return fig
 
 
-def calibration_png(curves: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]) -> bytes:
+def calibration_figure(curves: dict[str, tuple[np.ndarray, np.ndarray, list[str]]]
+                       ) -> plt.Figure:
     """One panel per group: observed vs nominal central-interval coverage per output.
     ``curves[group] = (levels (L,), observed (L, E), output labels)``."""
-    return coverage_curves_png({f"{name} model (test set)": curve
+    return coverage_curves_figure({f"{name} model (test set)": curve
                                 for name, curve in curves.items()})
 
 
-def predicted_vs_measured_png(preds: dict[str, tuple[GroupPrediction, list[str], float, str]]
-                              ) -> bytes:
+def predicted_vs_measured_figure(
+        preds: dict[str, tuple[GroupPrediction, list[str], float, str]]) -> plt.Figure:
     """Scatter of prediction vs measurement per output on the test set, one row per group.
     ``preds[group] = (prediction, labels, scale, unit)``."""
     n_cols = max(len(labels) for _, labels, _, _ in preds.values())
@@ -56,10 +54,10 @@ def predicted_vs_measured_png(preds: dict[str, tuple[GroupPrediction, list[str],
             lo, hi = float(min(measured.min(), mean.min())), float(max(measured.max(),
                                                                          mean.max()))
             ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
-            ax.scatter(measured, mean, s=2, alpha=0.4)
+            ax.scatter(measured, mean, s=2, alpha=0.4, rasterized=True)
             ax.set_title(f"{name}: {labels[e]}", fontsize=8)
             ax.set_xlabel(f"measured [{unit}]", fontsize=7)
             ax.set_ylabel(f"predicted [{unit}]", fontsize=7)
             ax.tick_params(labelsize=6)
     fig.tight_layout()
-    return _png(fig)
+    return fig

@@ -1,4 +1,6 @@
-"""Figures of the out-of-distribution tests of a model evaluation (mm on every axis)."""
+"""Figures of the out-of-distribution tests of a model evaluation (mm on every axis;
+matplotlib figures, ``report.png.figure_files`` writes them). The scatters are rasterised
+in the PDF (thousands of points)."""
 
 from __future__ import annotations
 
@@ -8,10 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from himpc_cli.report.png import figure_png  # noqa: E402
 
-
-def selfmotion_png(points: dict[str, dict[str, np.ndarray]], edges: list[float]) -> bytes:
+def selfmotion_figure(points: dict[str, dict[str, np.ndarray]], edges: list[float]
+                      ) -> plt.Figure:
     """Per posterior: true |error| and σ_P of every scan point vs its distance from the
     data, with the binned medians. ``points[posterior] = {distance, error_norm,
     sigma_norm}`` ((K,), metres); ``edges`` the bin edges [data stds]."""
@@ -19,8 +20,10 @@ def selfmotion_png(points: dict[str, dict[str, np.ndarray]], edges: list[float])
                              sharey=True)
     for ax, (name, p) in zip(axes[0], points.items(), strict=True):
         dist, err, sig = p["distance"], p["error_norm"] * 1e3, p["sigma_norm"] * 1e3
-        ax.scatter(dist, err, s=3, alpha=0.3, color="C3", label="|error| (points)")
-        ax.scatter(dist, sig, s=3, alpha=0.3, color="C0", label="σ_P (points)")
+        ax.scatter(dist, err, s=3, alpha=0.3, color="C3", label="|error| (points)",
+                   rasterized=True)
+        ax.scatter(dist, sig, s=3, alpha=0.3, color="C0", label="σ_P (points)",
+                   rasterized=True)
         bins = np.searchsorted(np.asarray(edges), dist, side="right") - 1
         centres, med_e, med_s = [], [], []
         for b in range(len(edges)):
@@ -37,10 +40,10 @@ def selfmotion_png(points: dict[str, dict[str, np.ndarray]], edges: list[float])
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    return figure_png(fig)
+    return fig
 
 
-def closedloop_png(points: dict[str, dict[str, dict[str, np.ndarray]]]) -> bytes:
+def closedloop_figure(points: dict[str, dict[str, dict[str, np.ndarray]]]) -> plt.Figure:
     """Per posterior: σ_P vs true |error| at every tracking step of every run (log-log),
     with σ = |error| and the band σ/|error| ∈ [0.5, 2]. ``points[posterior][run] =
     {error_norm, sigma_norm, distance}`` ((K,), metres)."""
@@ -49,7 +52,8 @@ def closedloop_png(points: dict[str, dict[str, dict[str, np.ndarray]]]) -> bytes
         lo, hi = np.inf, 0.0
         for i, (run_id, p) in enumerate(runs.items()):
             err, sig = p["error_norm"] * 1e3, p["sigma_norm"] * 1e3
-            ax.scatter(err, sig, s=4, alpha=0.5, color=f"C{i}", label=run_id)
+            ax.scatter(err, sig, s=4, alpha=0.5, color=f"C{i}", label=run_id,
+                       rasterized=True)
             lo = min(lo, float(err.min()), float(sig.min()))
             hi = max(hi, float(err.max()), float(sig.max()))
         line = np.array([max(lo, 1e-6), max(hi, 1e-5)])
@@ -61,4 +65,4 @@ def closedloop_png(points: dict[str, dict[str, dict[str, np.ndarray]]]) -> bytes
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     fig.tight_layout()
-    return figure_png(fig)
+    return fig

@@ -11,7 +11,8 @@ evaluation ids) with:
   ``other_paths`` (runs on a polygon, lemniscate or waypoints path, never in Table II),
   ``solver_status``, ``fig4_uncertainty``, ``table_V``, ``trends`` — each ``.csv`` (ours
   and ``*_paper`` columns), ``.md`` and ``.tex`` (cells ``ours (paper)``), and printed;
-* ``fig3_paths.png``, ``fig4_uncertainty.png``, ``fig7_errors_<path>.png``;
+* ``fig3_paths``, ``fig4_uncertainty``, ``fig7_errors_<path>``, each ``.png`` (300 dpi)
+  and ``.pdf``;
 * ``report.md`` (tables and figures embedded with relative links) and
   ``comparison.json`` (the runs and their roles).
 
@@ -28,10 +29,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from himpc_cli.comparison.figures import fig3_png, fig4_png, fig7_png
+from himpc_cli.comparison.figures import fig3_figure, fig4_figure, fig7_figure
 from himpc_cli.comparison.gather import (
     RunInfo,
     check_runs,
@@ -43,7 +45,7 @@ from himpc_cli.comparison.other import other_paths_table
 from himpc_cli.comparison.real import (
     REAL_FORMAT,
     REAL_NOTE,
-    fig6_png,
+    fig6_figure,
     is_real,
     real_weights_notes,
     table_iii,
@@ -60,6 +62,7 @@ from himpc_cli.comparison.tables import (
     trends_table,
 )
 from himpc_cli.errors import UserError
+from himpc_cli.report.png import figure_files
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.store.lineage import check_use
 
@@ -130,15 +133,25 @@ def build_real(runs: list[RunInfo],
     files: dict[str, bytes] = {}
     for stem, table in tables:
         files.update(table.files(stem))
-    figures: dict[str, bytes | None] = {"fig6_paths.png": fig6_png(runs)}
+    figures = {"fig6_paths": fig6_figure(runs)}
     for role in ("circle", "square"):
-        figures[f"fig7_errors_{role}.png"] = fig7_png(runs, role)
-    names = [name for name, data in figures.items() if data is not None]
-    files.update({name: data for name, data in figures.items() if data is not None})
+        figures[f"fig7_errors_{role}"] = fig7_figure(runs, role)
+    names = _write_figures(figures, files)
     files["report.md"] = report_markdown(title, runs, tables, names, note=REAL_NOTE,
                                          weights=real_weights_notes(runs)).encode()
     files["comparison.json"] = _summary(runs, evaluations, tables, names, "real")
     return files, [t for _, t in tables]
+
+
+def _write_figures(figures: dict[str, Figure | None], files: dict[str, bytes]) -> list[str]:
+    """Each figure (by file stem; None: left out) into ``files`` as PNG and PDF; returns
+    the PNG names (the report shows those and links the PDF beside each)."""
+    names = []
+    for stem, fig in figures.items():
+        written = figure_files(stem, fig)
+        files.update(written)
+        names += [name for name in written if name.endswith(".png")]
+    return names
 
 
 def _summary(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
@@ -175,12 +188,10 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     files: dict[str, bytes] = {}
     for stem, table in tables:
         files.update(table.files(stem))
-    figures: dict[str, bytes | None] = {"fig3_paths.png": fig3_png(runs),
-                                        "fig4_uncertainty.png": fig4_png(runs)}
+    figures = {"fig3_paths": fig3_figure(runs), "fig4_uncertainty": fig4_figure(runs)}
     for role in ("circle", "square", "circle10"):
-        figures[f"fig7_errors_{role}.png"] = fig7_png(runs, role)
-    names = [name for name, data in figures.items() if data is not None]
-    files.update({name: data for name, data in figures.items() if data is not None})
+        figures[f"fig7_errors_{role}"] = fig7_figure(runs, role)
+    names = _write_figures(figures, files)
     files["report.md"] = report_markdown(title, runs, tables, names).encode()
     files["comparison.json"] = _summary(runs, evaluations, tables, names, "simulation")
     return files, [t for _, t in tables]

@@ -4,7 +4,7 @@ Writes an evaluation artifact under ``<paths.root>/evaluations/<id>/`` with Tabl
 (kinematic RMSE per axis, mm) and I(b) (torque RMSE per motor, N·m) for the train and test
 splits as CSV, Markdown and LaTeX; the same tables against the noiseless truth and for the
 uncorrected approximate model; the test-set NLL and ±1/2/3σ coverage; a calibration plot
-and a predicted-vs-measured plot; and ``metrics.json`` with every number.
+and a predicted-vs-measured plot (each PNG and PDF); and ``metrics.json`` with every number.
 
 An evaluation that exists for the request (its id: the model, the dataset and every
 option that changes a result, ``evaluation_identity``) is found before any test runs,
@@ -59,12 +59,13 @@ from himpc_cli.evaluation.tip import TipPredictor, tip_predictor
 from himpc_cli.models.artifact import LearnedGroup, LearnedModel, load_model
 from himpc_cli.models.columns import check_columns_present, finite_rows, group_arrays
 from himpc_cli.report.figures_model import (
-    calibration_png,
-    coverage_curves_png,
-    predicted_vs_measured_png,
+    calibration_figure,
+    coverage_curves_figure,
+    predicted_vs_measured_figure,
 )
-from himpc_cli.report.figures_ood import closedloop_png, selfmotion_png
+from himpc_cli.report.figures_ood import closedloop_figure, selfmotion_figure
 from himpc_cli.report.paper_reference import TABLE_I
+from himpc_cli.report.png import figure_files
 from himpc_cli.report.tables import Table
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.stages.train_bnn import train_split
@@ -323,8 +324,8 @@ def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, 
                         labels)
         scale, unit = _unit(name)
         scatter[name] = (test_pred, labels, scale, unit)
-    out.files["calibration.png"] = calibration_png(curves)
-    out.files["predicted_vs_measured.png"] = predicted_vs_measured_png(scatter)
+    out.files.update(figure_files("calibration", calibration_figure(curves)))
+    out.files.update(figure_files("predicted_vs_measured", predicted_vs_measured_figure(scatter)))
     out.metrics["nonfinite_rows_dropped"] = {n: out.metrics[n]["nonfinite_rows_dropped"]
                                              for n in model.groups}
 
@@ -334,9 +335,9 @@ def _heldout_test(kin: LearnedGroup, kin_frame: pd.DataFrame, held: int, labels:
     result = run_heldout(kin, kin_frame, held, labels, laplace)
     out.timings["heldout_s"] = result.metrics["wall_seconds"]
     out.add_table(result.table, "heldout_kinematic")
-    out.files["heldout_calibration.png"] = coverage_curves_png(
+    out.files.update(figure_files("heldout_calibration", coverage_curves_figure(
         {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, labels)
-         for name, observed in result.curves.items()})
+         for name, observed in result.curves.items()})))
     return result.metrics
 
 
@@ -349,7 +350,8 @@ def _selfmotion_test(tip: TipPredictor, train_postures: np.ndarray, distance: Po
     result = evaluate_scans(scans, tip, distance, cfg, off_data)
     for name, table in result.tables.items():
         out.add_table(table, f"selfmotion_{name}")
-    out.files["selfmotion.png"] = selfmotion_png(result.points, result.metrics["bin_edges"])
+    out.files.update(figure_files("selfmotion", selfmotion_figure(
+        result.points, result.metrics["bin_edges"])))
     out.timings["selfmotion_s"] = time.perf_counter() - start
     return result.metrics
 
@@ -359,7 +361,7 @@ def _closed_loop_test(runs: list[StoredRun], tip: TipPredictor, distance: Postur
     start = time.perf_counter()
     result = evaluate_runs(runs, tip, distance, off_data, model_id)
     out.add_table(result.table, "closedloop")
-    out.files["closedloop.png"] = closedloop_png(result.points)
+    out.files.update(figure_files("closedloop", closedloop_figure(result.points)))
     out.timings["closed_loop_s"] = time.perf_counter() - start
     return result.metrics
 

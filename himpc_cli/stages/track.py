@@ -16,7 +16,7 @@ reused: "run <id> exists: reused (nothing computed)"):
 * ``metrics.json``: every metric (``tracking/metrics.py`` defines them);
 * ``table_II.csv`` (one wide row: this run, plus the paper's row when the path is the
   paper's), ``table_II.md``/``.tex`` (parts (a) and (b)), ``summary.md``;
-* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style);
+* ``path.png`` (Fig. 3 style) and ``uncertainty.png`` (Fig. 4 style), each also as PDF;
 * ``hardware_session.mcap`` (``backend=hardware`` only): the backend's session log (every
   SYNC cycle's drive and tracker readings, the bring-up, a safety stop and its quick stop),
   finished when the backend closed; a copy of the session's own log, which stays in
@@ -74,6 +74,7 @@ from himpc_cli.control.paths import ReferencePath
 from himpc_cli.control.shapes import describe_path, normalise_path, path_identity
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import load_model
+from himpc_cli.report.png import figure_files
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings, run_identity
@@ -82,7 +83,7 @@ from himpc_cli.tracking.direction import (
     direction_control,
     has_direction_inputs,
 )
-from himpc_cli.tracking.figures import path_png, uncertainty_png
+from himpc_cli.tracking.figures import path_figure, uncertainty_figure
 from himpc_cli.tracking.foxglove import path_polyline
 from himpc_cli.tracking.loop import run_track_loop
 from himpc_cli.tracking.metrics import (
@@ -210,8 +211,9 @@ def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: Dict
         "table_II.md": (a.to_markdown() + "\n" + b.to_markdown()).encode(),
         "table_II.tex": (a.to_latex() + "\n" + b.to_latex()).encode(),
         "summary.md": summary_table(metrics).to_markdown().encode(),
-        "path.png": path_png(record, kind, title),
-        "uncertainty.png": uncertainty_png(record, kind, title),
+        **figure_files("path", path_figure(record, kind, title,
+                                           int(metrics["error_window"]["first_step"]))),
+        **figure_files("uncertainty", uncertainty_figure(record, kind, title)),
     }
 
 

@@ -9,5 +9,5 @@ Modules:
     runlog   -- run_log_mcap: one message per step on /reference, /tip, ... (JSON)
     foxglove -- the run log's Foxglove channels: /tf, /scene, /scene/reference, /log
     metrics  -- compute_metrics and the Table II tables
-    figures  -- path_png (Fig. 3 style) and uncertainty_png (Fig. 4 style)
+    figures  -- path_figure (Fig. 3 style) and uncertainty_figure (Fig. 4 style)
 """
