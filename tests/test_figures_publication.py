@@ -123,6 +123,20 @@ def test_fig4_each_controller_has_its_own_range_and_every_panel_a_legend(
     plt.close(fig)
 
 
+def test_fig4_plane_is_set_by_the_path_not_a_far_prediction(
+        logs: dict[str, TrackSeries]) -> None:
+    far = series(sigma=0.05)
+    far.pred_tip = far.tip + np.array([0.08, 0.0, 0.0])  # MPC 1's BNN 80 mm off
+    runs = [run("run-p", "primary", "circle10", far, logs),
+            run("run-h", "himpc", "circle10", series(sigma=0.0001), logs)]
+    fig = cmp_figures.fig4_figure(runs)
+    plane = fig.get_axes()[0]
+    fig.canvas.draw()
+    low, high = plane.get_xlim()
+    assert high - low < 40.0  # the 10 mm circle, not out to the prediction at +80 mm
+    plt.close(fig)
+
+
 def test_band_limits() -> None:
     lines = (np.array([0.0, 10.0]),)
     # a narrow band: everything shown, not cut

@@ -7,7 +7,8 @@ matplotlib figures (``report.png.figure_files`` writes them as PNG and PDF).
 * ``fig4_figure``: the 10 mm circle from home: actual tip (full), BNN-predicted tip
   (dashed) and the ±1σ_P band, MPC 1 vs Hi-MPC, in x-y and per axis over time, one column
   of axis panels per controller with its own y-range (a band far wider than the traces
-  is cut at the axis and says so in its legend entry);
+  is cut at the axis and says so in its legend entry; in x-y, a prediction far off the
+  path is cut at the axis likewise);
 * ``fig7_figure``: |e| over time per axis and the x-y path, Hi-MPC (green) vs the
   pseudo-inverse controller (red).
 
@@ -121,6 +122,8 @@ def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
     grid = fig.add_gridspec(3, cols, width_ratios=[1.3] + [1.0] * len(chosen))
     ax = fig.add_subplot(grid[:, 0])
     approach = False
+    shown: list[np.ndarray] = []  # x-y of the desired path and the actual tips
+    predicted: list[np.ndarray] = []
     for n, (controller, run) in enumerate(chosen):
         full, s, lead = _series(run)
         color = _color(controller)
@@ -133,6 +136,8 @@ def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
         ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label=f"{label} actual")
         ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0,
                 label=f"{label} BNN P̃(θ)")
+        shown += [full.reference[:, :2] * MM, tip[:, :2]]
+        predicted.append(pred[:, :2])
         for i in range(3):
             sub = fig.add_subplot(grid[i, n + 1])
             lo, hi = pred[:, i] - sig[:, i], pred[:, i] + sig[:, i]
@@ -151,6 +156,12 @@ def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
                 sub.set_title(label, fontsize=10)
             if i == 2:
                 sub.set_xlabel("t (s)")
+    # a prediction far off the path is cut at the axis, as the bands are
+    for i, set_limits in enumerate((ax.set_xlim, ax.set_ylim)):
+        pred_i = np.concatenate([p[:, i] for p in predicted])
+        limits, _ = band_limits(tuple(v[:, i] for v in shown), pred_i, pred_i)
+        if limits is not None:
+            set_limits(*limits)
     ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
            title="10 mm circle from home (band: ±1σ_P)")
     ax.grid(alpha=0.3)
