@@ -172,6 +172,23 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
                for msg in log["/prediction"])
 
 
+def test_figures_read_the_approach_apart_from_the_log(himpc_run: tuple[Path, Result]) -> None:
+    """The comparison figures' reader gives the approach and the tracking steps of a real
+    run log apart (t ≤ 0: before the tracking); the approach ends at the path's start."""
+    from himpc_cli.comparison.runlog import read_track_series
+
+    folder, _ = himpc_run
+    m = metrics_of(folder)
+    s = read_track_series((folder / "log.mcap").read_bytes())
+    assert len(s.t) == m["n_steps"] and len(s.approach_t) == m["n_approach_steps"] > 0
+    assert np.all(s.approach_t <= 0) and np.all(np.diff(s.approach_t) > 0)
+    assert s.approach_tip.shape == (m["n_approach_steps"], 3)
+    # the approach ends where the tracking starts (one period of motion apart)
+    assert np.linalg.norm(s.approach_tip[-1] - s.tip[0]) < 0.002
+    t, tip, _ = s.lead_in(0)
+    assert len(t) == m["n_approach_steps"] + 1
+
+
 def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     folder, _ = himpc_run
     before = (folder / "log.mcap").stat().st_mtime_ns

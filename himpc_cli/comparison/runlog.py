@@ -36,7 +36,7 @@ class TrackSeries:
     theta: np.ndarray
     """Measured motor positions [rad] (rows: steps, columns: active motors)."""
     approach_t: np.ndarray
-    """Control time [s] of the approach steps (negative: before the tracking starts)."""
+    """Control time [s] of the approach steps (≤ 0: it ends as the tracking starts)."""
     approach_tip: np.ndarray
     """Noiseless tip [m] over the approach steps."""
     approach_error: np.ndarray
