@@ -9,9 +9,11 @@ from himpc_cli.report.tables import Table
 
 FIGURE_CAPTIONS = {
     "fig3_paths.png": "Fig. 3 style: desired path (black) and actual tip, MPC 1 (blue) vs "
-                      "Hi-MPC (green).",
+                      "Hi-MPC (green); the approach to the path grey dashed.",
     "fig4_uncertainty.png": "Fig. 4 style: 10 mm circle from home; actual tip (full), BNN "
-                            "prediction (dashed), ±1σ_P band; MPC 1 (blue) vs Hi-MPC (green).",
+                            "prediction (dashed), ±1σ_P band; MPC 1 (blue) vs Hi-MPC (green), "
+                            "one column each with its own y-range (a band far wider than the "
+                            "traces is cut at the axis).",
     "fig6_paths.png": "Fig. 6 style: desired path (black) and actual tip with Hi-MPC (green), "
                       "(emulated) real robot.",
 }
@@ -62,7 +64,8 @@ def report_markdown(title: str, runs: list[RunInfo],
         if caption is None and name.startswith("fig7_"):
             role = name.removeprefix("fig7_errors_").removesuffix(".png")
             caption = (f"Fig. 7 style: absolute tip errors per axis and path, Hi-MPC (green) "
-                       f"vs pseudo-inverse (red), {ROLE_LABELS.get(role, role)}.")
+                       f"vs pseudo-inverse (red), {ROLE_LABELS.get(role, role)}; the "
+                       f"approach grey dashed (its errors may leave the axis).")
         pdf = name.removesuffix(".png") + ".pdf"
         lines += [f"![{caption or name}]({name})", "",
                   f"*{caption or name}* (PDF: [{pdf}]({pdf}))", ""]
