@@ -82,7 +82,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli import interrupts
 from himpc_cli.config.schema import CONF_DIR
-from himpc_cli.config.searchpath import with_config_dirs
+from himpc_cli.config.searchpath import job_searchpath_overrides, with_config_dirs
 from himpc_cli.config.yaml_errors import yaml_error_line
 from himpc_cli.errors import (
     EXIT_USER_ERROR,
@@ -304,6 +304,27 @@ def compose_config(config_name: str, overrides: Sequence[str],
             return compose(config_name=config_name, overrides=list(overrides),
                            return_hydra_config=with_hydra)
     except (HydraException, OmegaConfBaseException, yaml.YAMLError) as exc:
+        raise UserError(describe_config_error(exc)) from None
+    except ValueError as exc:
+        raise UserError(one_line(f"bad override: {exc}")) from None
+
+
+def compose_in_job(config_name: str, overrides: Sequence[str]) -> DictConfig:
+    """The job config of ``conf/<config_name>.yaml`` with ``overrides``, composed inside
+    the running Hydra job when there is one (its search path, the user's folders
+    included, and without clearing its state, which later compositions of the job
+    need), else from the packaged tree; UserError (one line) on failure."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+
+    try:
+        if GlobalHydra.instance().is_initialized():
+            return compose(config_name=config_name,
+                           overrides=[*job_searchpath_overrides(), *overrides])
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(config_name=config_name, overrides=list(overrides))
+    except (HydraException, OmegaConfBaseException, yaml.YAMLError) as exc:  # YAML: file, line
         raise UserError(describe_config_error(exc)) from None
     except ValueError as exc:
         raise UserError(one_line(f"bad override: {exc}")) from None

@@ -258,3 +258,18 @@ def test_unknown_or_bad_cover_path_stores_nothing(tmp_path: Path) -> None:
         lines = [line for line in output.splitlines() if line.startswith("error:")]
         assert len(lines) == 1 and culprit in lines[0] and "Traceback" not in output
         assert not (tmp_path / "store" / "datasets").exists()
+
+
+def test_path_lookup_keeps_the_running_hydra_state() -> None:
+    """Looking a path up inside a running composition (a stage inside ``reproduce``)
+    keeps Hydra's global state, which the study's later steps compose with (a cleared
+    state lost the user's --config-dir for every later step)."""
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from himpc_cli.config.schema import CONF_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        assert load_path_configs(["helix"], "collection.paths")["helix"].turns == 4.0
+        assert GlobalHydra.instance().is_initialized()

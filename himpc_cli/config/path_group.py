@@ -13,7 +13,6 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from himpc_cli.config.searchpath import job_searchpath_overrides
 from himpc_cli.control.config import PathConfig
 from himpc_cli.errors import UserError
 
@@ -25,18 +24,18 @@ def load_path_config(name: str, field: str,
                      searchpath: Sequence[str] | None = None) -> PathConfig:
     """The checked ``PathConfig`` of path option ``name``.
 
-    ``searchpath``: ``hydra.searchpath`` overrides (default: the running Hydra job's, see
-    ``job_searchpath_overrides``). ``field`` names the config key in error messages, e.g.
+    ``searchpath``: ``hydra.searchpath`` overrides, added to the running Hydra job's
+    search path (``compose_in_job``; outside a job, to the packaged tree). ``field`` names
+    the config key in error messages, e.g.
     ``collection.paths[2]``. Raises a one-line ``UserError`` for an unknown name or an
     invalid path (shape keys, waypoints file)."""
     from himpc_cli.config.validate import check_path
-    from himpc_cli.hydra_bridge import compose_config
+    from himpc_cli.hydra_bridge import compose_in_job
 
-    overrides = list(job_searchpath_overrides() if searchpath is None else searchpath)
     if not isinstance(name, str) or not name.strip() or "=" in name or "/" in name:
         raise UserError(f"{field}: must be the name of a path config, got {name!r}")
     try:
-        composed = compose_config("track", [*overrides, f"path={name}"], with_hydra=False)
+        composed = compose_in_job("track", [*(searchpath or []), f"path={name}"])
     except UserError as exc:
         raise UserError(f"{field}: {exc}") from None
     try:

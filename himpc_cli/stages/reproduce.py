@@ -37,8 +37,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from himpc_cli.comparison.gather import find_run_for_config
-from himpc_cli.config.schema import CONF_DIR
-from himpc_cli.config.searchpath import job_searchpath_overrides
 from himpc_cli.errors import UserError
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
@@ -50,24 +48,12 @@ REUSE_MARKERS = ("already exists", "reusing it", "reused (nothing computed)")
 def compose_stage(config_name: str, overrides: list[str]) -> DictConfig:
     """The job config of ``conf/<config_name>.yaml`` with ``overrides``, checked like a
     command-line call (UserError naming the stage and field otherwise)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-    from yaml import YAMLError
-
-    from himpc_cli.hydra_bridge import check_job_config, describe_config_error
+    from himpc_cli.hydra_bridge import check_job_config, compose_in_job
 
     try:
-        if GlobalHydra.instance().is_initialized():
-            overrides = [*job_searchpath_overrides(), *overrides]
-            cfg = compose(config_name=config_name, overrides=list(overrides))
-        else:
-            with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-                cfg = compose(config_name=config_name, overrides=list(overrides))
-    except (HydraException, OmegaConfBaseException, YAMLError) as exc:  # YAML: file, line
-        raise UserError(f"{config_name} {' '.join(overrides)}: "
-                        f"{describe_config_error(exc)}") from None
+        cfg = compose_in_job(config_name, overrides)
+    except UserError as exc:
+        raise UserError(f"{config_name} {' '.join(overrides)}: {exc}") from None
     try:
         check_job_config(cfg)
     except UserError as exc:
