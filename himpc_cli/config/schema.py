@@ -239,6 +239,12 @@ class ExperimentConfig:
     """Extra ``track`` overrides per path option and controller option, applied after
     ``path_overrides``, e.g. ``{square: {himpc: [controller.secondary.weights.variance=
     [1e12]]}}``."""
+    seeds: list[int] | None = None
+    """Study seeds: each seeds collect, train-bnn and every track run together (``seed=S``
+    appended to their overrides). null: the stages' own seeds (one study, as configured);
+    one seed: one study, its results in ``<results>/seed-S``; two or more: one study per
+    seed, run side by side through the Hydra launcher (``hydra/launcher=...``, default
+    joblib with 2 jobs), then a cross-seed report in ``<results>``."""
 
 
 @dataclass

@@ -523,6 +523,25 @@ def check_evaluation(cfg: Any) -> None:
                 _fail(f"gp.groups[{i}]", f"unknown group {name!r} (known: kinematic, dynamic)")
 
 
+def check_seeds(seeds: Any) -> None:
+    """``experiment.seeds``: null, or distinct non-negative integers (at least one)."""
+    if seeds is None:
+        return
+    values = list(seeds)
+    if not values:
+        raise UserError("experiment.seeds: empty list (give at least one seed, or null for "
+                        "the stages' own seeds)")
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise UserError(f"experiment.seeds: {value!r} is not an integer")
+        if value < 0:
+            raise UserError(f"experiment.seeds: {value} is negative (seeds are >= 0)")
+    repeated = sorted({v for v in values if values.count(v) > 1})
+    if repeated:
+        raise UserError(f"experiment.seeds: seed {repeated[0]} given more than once "
+                        f"({values})")
+
+
 def validate_config(cfg: Any) -> None:
     """Check every known section of a stage config (a DictConfig or the schema object).
 
@@ -554,6 +573,9 @@ def validate_config(cfg: Any) -> None:
         check_track(cfg)
     if getattr(cfg, "selfmotion", None) is not None:
         check_evaluation(cfg)
+    experiment = getattr(cfg, "experiment", None)
+    if experiment is not None:
+        check_seeds(getattr(experiment, "seeds", None))
     if getattr(cfg, "columns", None) is not None and getattr(cfg, "units", None) is not None:
         from himpc_cli.config.validate_import import check_import
 

@@ -21,11 +21,19 @@ The terminal shows one progress bar for the whole study; each stage's own output
 files and ``report.md``: the study's provenance and timings, then the comparison report
 (tables and figures linked relatively). Its path is printed last; the comparison id is
 returned.
+
+Study seeds (``experiment.seeds``): with one seed S, ``seed=S`` is appended to the
+overrides of collect, train-bnn and every track run, and the results go to
+``<results>/seed-S``; with two or more, ``stages/reproduce_seeds.py`` runs one such study
+per seed through the Hydra launcher and writes the cross-seed report in ``<results>``.
+Every study writes ``study.json`` beside its report (experiment, seed, status, the
+artifact ids, the job's wall time), which the cross-seed report reads.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -109,14 +117,36 @@ def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     return result
 
 
-def track_overrides(exp: Any, path: str, controller: str, model: str) -> list[str]:
+STUDY_FILE = "study.json"
+"""The study's record beside its report (read by the cross-seed report)."""
+
+
+def study_seed(exp: Any) -> int | None:
+    """The one study seed of ``exp`` (None: ``experiment.seeds`` null); a list of two or
+    more seeds is a multi-seed study (``stages/reproduce_seeds.py``), not one seed."""
+    seeds = exp.get("seeds") if hasattr(exp, "get") else getattr(exp, "seeds", None)
+    if seeds is None:
+        return None
+    if len(seeds) != 1:
+        raise ValueError(f"study_seed: {len(seeds)} seeds; one study has one")
+    return int(seeds[0])
+
+
+def seed_overrides(seed: int | None) -> list[str]:
+    """``[seed=S]`` for a study seed, appended last so it wins; [] for None."""
+    return [] if seed is None else [f"seed={seed}"]
+
+
+def track_overrides(exp: Any, path: str, controller: str, model: str,
+                    seed: int | None = None) -> list[str]:
     """The overrides of one study track run (``exp``: the experiment config), in order:
     ``experiment.track``, ``controller=``, ``path=``, the path's ``path_overrides``, the
-    (path, controller) pair's ``controller_overrides``, ``model=`` (later ones win)."""
+    (path, controller) pair's ``controller_overrides``, ``model=``, the study ``seed=``
+    (later ones win)."""
     per_path = list((exp.path_overrides or {}).get(path) or [])
     per_pair = list(((exp.controller_overrides or {}).get(path) or {}).get(controller) or [])
     return [*exp.track, f"controller={controller}", f"path={path}", *per_path, *per_pair,
-            f"model={model}"]
+            f"model={model}", *seed_overrides(seed)]
 
 
 PLACEHOLDER_DATASET = "ds-000000000000"
@@ -124,19 +154,38 @@ PLACEHOLDER_MODEL = "md-000000000000"
 """Stand-ins for the ids the study makes on its way, in ``check_study``."""
 
 
-def check_study(exp: Any, root: list[str]) -> None:
-    """Compose and check every step's config of the study ``exp`` up front (the dataset
-    and model it makes on the way are placeholders), so a config error, e.g. a YAML error
-    in a user's path file, stops the study before its first step runs or stores
-    anything. Raises ``UserError`` naming the stage (``compose_stage``)."""
-    compose_stage("collect", [*exp.collect, *root])
-    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *root])
+def check_study(exp: Any, root: list[str], seed: int | None = None) -> None:
+    """Compose and check every step's config of the study ``exp`` (at study ``seed``) up
+    front (the dataset and model it makes on the way are placeholders), so a config
+    error, e.g. a YAML error in a user's path file, stops the study before its first step
+    runs or stores anything. Raises ``UserError`` naming the stage (``compose_stage``)."""
+    seeded = seed_overrides(seed)
+    compose_stage("collect", [*exp.collect, *seeded, *root])
+    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *seeded,
+                                *root])
     compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}",
                                      *root])
     for path in exp.tracks:
         for controller in exp.controllers:
             compose_stage("track", [*track_overrides(exp, str(path), str(controller),
-                                                     PLACEHOLDER_MODEL), *root])
+                                                     PLACEHOLDER_MODEL, seed), *root])
+
+
+def results_folder(cfg: DictConfig, store: ArtifactStore) -> Path:
+    """The study's results folder: ``results_dir`` (default
+    ``<paths.root>/results/<experiment.name>``), its ``seed-S`` subfolder for one study
+    seed S."""
+    exp = cfg.experiment
+    base = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
+        exp.name)
+    seeds = exp.get("seeds")
+    return base / f"seed-{int(seeds[0])}" if seeds is not None and len(seeds) == 1 else base
+
+
+def write_study_file(results: Path, record: dict[str, Any]) -> None:
+    """``<results>/study.json`` (``record``: experiment, seed, status, ids, wall time)."""
+    target = results / STUDY_FILE
+    target.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
 
 
 def _study_table(steps: list[Step]) -> Table:
@@ -150,18 +199,42 @@ def _study_table(steps: list[Step]) -> Table:
 def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Run the study of ``cfg.experiment``; returns the comparison id (prints the results
     folder last)."""
-    store = store or ArtifactStore(cfg.paths.root)
     exp = cfg.experiment
+    if exp.get("seeds") is not None and len(exp.seeds) > 1:
+        from himpc_cli.stages.reproduce_seeds import run_seed_study
+
+        return run_seed_study(cfg, store)
+    job_started = time.perf_counter()
+    store = store or ArtifactStore(cfg.paths.root)
+    seed = study_seed(exp)
     root = [f"paths.root={store.root}"]
-    results = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
-        exp.name)
+    results = results_folder(cfg, store)
     logs = results / "logs"
-    check_study(exp, root)
+    check_study(exp, root, seed)
     store.check_root()
     problem = write_problem(logs)
     if problem is not None:
         raise UserError(f"results_dir: cannot write the study's results: {problem}")
     logs.mkdir(parents=True, exist_ok=True)
+    (results / STUDY_FILE).unlink(missing_ok=True)
+    record: dict[str, Any] = {"experiment": str(exp.name), "seed": seed,
+                              "store": str(store.root)}
+    try:
+        cmp_id = _run_study(cfg, store, exp, seed, root, results, record)
+    except UserError as exc:
+        write_study_file(results, {**record, "status": "failed", "message": str(exc),
+                                   "wall_time_s": time.perf_counter() - job_started})
+        raise
+    write_study_file(results, {**record, "status": "ok", "comparison": cmp_id,
+                               "wall_time_s": time.perf_counter() - job_started})
+    return cmp_id
+
+
+def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None,
+               root: list[str], results: Path, record: dict[str, Any]) -> str:
+    """The steps of one study and its report in ``results``; fills ``record`` with the
+    ids made on the way; returns the comparison id."""
+    logs = results / "logs"
     console = Console(file=sys.stdout)
     tracks = [(path, controller) for path in exp.tracks for controller in exp.controllers]
     n_steps = 4 + len(tracks)
@@ -186,14 +259,20 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                           highlight=False)
             return result
 
-        dataset = run("collect", "collect", list(exp.collect))
-        model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}"])
-        run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
+        seeded = seed_overrides(seed)
+        dataset = run("collect", "collect", [*exp.collect, *seeded])
+        record["dataset"] = str(dataset)
+        model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}", *seeded])
+        record["model"] = str(model)
+        record["evaluation"] = str(run("evaluate-model", "evaluate_model",
+                                       [*exp.evaluate_model, f"model={model}"]))
         run_ids = []
+        record["runs"] = {}
         for path, controller in tracks:
             run(f"track {controller} {path}", "track",
-                track_overrides(exp, str(path), str(controller), str(model)))
+                track_overrides(exp, str(path), str(controller), str(model), seed))
             run_ids.append(steps[-1].result)
+            record["runs"][f"{controller} {path}"] = steps[-1].result
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
     manifest = store.verify("comparisons", str(cmp_id))
@@ -207,12 +286,16 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         target.chmod(0o644)
     body = files["report.md"].decode("utf-8")
     title, _, rest = body.partition("\n")
+    command = f"himpc reproduce experiment={exp.name}" + (
+        "" if seed is None else f" experiment.seeds=[{seed}]")
     preamble = "\n".join([
-        f"Study `{exp.name}` reproduced with `himpc reproduce experiment={exp.name}` in "
+        f"Study `{exp.name}`{'' if seed is None else f' at seed {seed}'} reproduced with "
+        f"`{command}` in "
         f"{total:.1f} s (artifact store `{store.root}`; comparison artifact `{cmp_id}`). "
         "Stage logs: [logs/](logs/).", "", _study_table(steps).to_markdown()])
     (results / "report.md").write_text(f"{title}\n\n{preamble}\n{rest}", encoding="utf-8")
-    console.print(f"study {exp.name}: {len(steps)} steps in {total:.1f} s; "
+    console.print(f"study {exp.name}{'' if seed is None else f' seed {seed}'}: "
+                  f"{len(steps)} steps in {total:.1f} s; "
                   f"comparison {cmp_id}")
     console.print("report:", highlight=False)
     print(results / "report.md")
