@@ -97,6 +97,7 @@ from himpc_cli.tracking.prerun import data_coverage, motor_limit_check
 from himpc_cli.tracking.reach import ReachReport, learned_reach, true_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
+    branch_posture,
     check_workspace,
     control_models,
     home_posture,
@@ -217,6 +218,28 @@ def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: Dict
     }
 
 
+def run_identity_for(cfg: DictConfig, model_id: str) -> dict[str, Any]:
+    """The content identity of the track run of ``cfg`` with model ``model_id`` (the run
+    id is ``content_id("runs", identity)``). Raises ``UserError`` for a path that cannot
+    be tracked."""
+    controller_cfg: ControllerConfig = OmegaConf.to_object(cfg.controller)
+    path_cfg: PathConfig = OmegaConf.to_object(cfg.path)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    try:
+        path_id = path_identity(path_cfg, plain["path"])
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    identity = {"model": model_id, "controller": controller_cfg.effective(
+        plain["controller"]), "path": path_id, "backend": plain["backend"],
+        "run": run_identity(plain["run"]), "seed": int(cfg.seed)}
+    posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
+    if posterior is not None:  # only when set, so runs of the default keep their ids
+        identity["posterior"] = str(posterior)
+    if dynamic_posterior is not None:
+        identity["dynamic_posterior"] = str(dynamic_posterior)
+    return identity
+
+
 def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     """Track ``cfg.path`` with ``cfg.controller`` using ``cfg.model``; returns the sweep
     objective J [mm] (``objective``; prints the run id last)."""
@@ -230,18 +253,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     settings: TrackSettings = OmegaConf.to_object(cfg.run)
     lineage = lineage_of(model)
     plain = OmegaConf.to_container(cfg, resolve=True)
-    try:
-        path_id = path_identity(path_cfg, plain["path"])
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    identity = {"model": model.model_id, "controller": controller_cfg.effective(
-        plain["controller"]), "path": path_id, "backend": plain["backend"],
-        "run": run_identity(plain["run"]), "seed": int(cfg.seed)}
+    identity = run_identity_for(cfg, model.model_id)
     posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
-    if posterior is not None:  # only when set, so runs of the default keep their ids
-        identity["posterior"] = str(posterior)
-    if dynamic_posterior is not None:
-        identity["dynamic_posterior"] = str(dynamic_posterior)
     run_id = content_id(KIND, identity)
     if store.exists(KIND, run_id):
         metrics = json.loads(store.read_file(KIND, run_id, "metrics.json",
@@ -271,7 +284,10 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
                                   simulated=str(cfg.backend.kind) == "dart")
+    branch = None
     if path.cfg.start == "home":
+        if settings.home_branch == "data":
+            branch = branch_posture(path, robot, models, theta_start, settings)
         theta_start = home_posture(path, robot, models, settings.home_roll)
     reach_metrics.update(motor_limit_check(path, robot, theta_start, settings))
     reach_metrics.update(data_coverage(store, model.dataset_id, path, robot))
@@ -283,7 +299,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         raise UserError(f"backend: {exc}") from None
     with closing_backend(backend):
         record = run_track_loop(backend, controller, models, path, theta_start, settings,
-                                console)
+                                console, branch)
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)

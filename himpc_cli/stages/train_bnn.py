@@ -108,14 +108,20 @@ def train_split(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[frame["split"] == "train"]
 
 
+def model_identity(cfg: DictConfig, dataset_id: str) -> dict[str, Any]:
+    """The content identity of the model ``cfg`` trains on dataset ``dataset_id`` (the
+    model id is ``content_id("models", identity)``)."""
+    return {"bnn": OmegaConf.to_container(cfg.bnn, resolve=True), "dataset": dataset_id,
+            "seed": int(cfg.seed), "drop_nonfinite": bool(cfg.drop_nonfinite)}
+
+
 def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     """Train the groups configured in ``cfg.bnn`` on ``cfg.dataset``; returns the model id."""
     store = store or ArtifactStore(cfg.paths.root)
     bnn_cfg: BNNConfig = OmegaConf.to_object(cfg.bnn)
     frame, data_manifest = store.load_dataset(str(cfg.dataset))
     dataset_id = data_manifest["id"]
-    identity = {"bnn": OmegaConf.to_container(cfg.bnn, resolve=True), "dataset": dataset_id,
-                "seed": int(cfg.seed), "drop_nonfinite": bool(cfg.drop_nonfinite)}
+    identity = model_identity(cfg, dataset_id)
     model_id = content_id(KIND, identity)
     if store.exists(KIND, model_id):
         store.verify(KIND, model_id)
