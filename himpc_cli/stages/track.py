@@ -97,7 +97,6 @@ from himpc_cli.tracking.prerun import data_coverage, motor_limit_check
 from himpc_cli.tracking.reach import ReachReport, learned_reach, true_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
-    branch_posture,
     check_workspace,
     control_models,
     home_posture,
@@ -284,10 +283,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
                                   simulated=str(cfg.backend.kind) == "dart")
-    branch = None
     if path.cfg.start == "home":
-        if settings.home_branch == "data":
-            branch = branch_posture(path, robot, models, theta_start, settings)
         theta_start = home_posture(path, robot, models, settings.home_roll)
     reach_metrics.update(motor_limit_check(path, robot, theta_start, settings))
     reach_metrics.update(data_coverage(store, model.dataset_id, path, robot))
@@ -299,7 +295,7 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         raise UserError(f"backend: {exc}") from None
     with closing_backend(backend):
         record = run_track_loop(backend, controller, models, path, theta_start, settings,
-                                console, branch)
+                                console)
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
