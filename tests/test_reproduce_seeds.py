@@ -276,7 +276,7 @@ def test_a_failing_seed_is_reported_and_fails_the_study(tmp_path: Path,
     monkeypatch.setattr("himpc_cli.stages.reproduce.check_study",
                         lambda exp, root, seed=None: checked.append(seed))
     monkeypatch.setattr(reproduce_seeds, "job_overrides", lambda: (
-        ["experiment=smoke", "experiment.seeds=[0,1]"], ["hydra.mode=RUN"], "basic"))
+        ["experiment=smoke", "experiment.seeds=[0,1]"], ["hydra.mode=RUN"]))
     job, _ = split_hydra(compose_config("reproduce", [
         "experiment=smoke", "experiment.seeds=[0,1]", f"paths.root={store.root}"]))
     with pytest.raises(UserError, match=r"seed 1 failed: collect: boom"):
@@ -319,3 +319,32 @@ def test_two_seed_smoke_study(tmp_path: Path) -> None:
     assert len(runs) == 9 and all(r["seeds"] == "2" for r in runs)
     sigma = list(csv.DictReader(io.StringIO((folder / "sigma_across_seeds.csv").read_text())))
     assert len(sigma) == 2 and all(float(r["median"]) > 0 for r in sigma)
+
+
+def test_one_seed_study_records_its_outcome(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    from himpc_cli.hydra_bridge import compose_config, split_hydra
+    from himpc_cli.stages import reproduce
+
+    def failing(cfg: Any, store: ArtifactStore, exp: Any, seed: int | None, root: list[str],
+                results: Path, record: dict[str, Any]) -> str:
+        record["dataset"] = "ds-000000000003"
+        raise UserError("train-bnn: boom")
+
+    monkeypatch.setattr(reproduce, "check_study", lambda exp, root, seed=None: None)
+    monkeypatch.setattr(reproduce, "_run_study", failing)
+    job, _ = split_hydra(compose_config("reproduce", [
+        "experiment=smoke", "experiment.seeds=[3]", f"paths.root={tmp_path}"]))
+    folder = tmp_path / "results" / "smoke" / "seed-3"
+    folder.mkdir(parents=True)
+    (folder / "study.json").write_text('{"status": "ok"}')
+    with pytest.raises(UserError, match="boom"):
+        reproduce.run_reproduce(job, ArtifactStore(tmp_path))
+    record = json.loads((folder / "study.json").read_text())
+    assert record["status"] == "failed" and record["message"] == "train-bnn: boom"
+    assert record["seed"] == 3 and record["dataset"] == "ds-000000000003"
+    assert record["wall_time_s"] >= 0
+    monkeypatch.setattr(reproduce, "_run_study", lambda *args: "cmp-000000000003")
+    assert reproduce.run_reproduce(job, ArtifactStore(tmp_path)) == "cmp-000000000003"
+    record = json.loads((folder / "study.json").read_text())
+    assert record["status"] == "ok" and record["comparison"] == "cmp-000000000003"

@@ -50,8 +50,8 @@ def _key(override: str) -> str:
     return override.lstrip("+~").split("=", 1)[0].strip()
 
 
-def job_overrides() -> tuple[list[str], list[str], str]:
-    """(task overrides, hydra overrides, launcher name) of the running Hydra job.
+def job_overrides() -> tuple[list[str], list[str]]:
+    """(task overrides, hydra overrides) of the running Hydra job.
 
     Raises ``UserError`` outside a Hydra job: a multi-seed study is launched from the
     command line (``himpc reproduce``), whose overrides its seed jobs repeat."""
@@ -61,8 +61,7 @@ def job_overrides() -> tuple[list[str], list[str], str]:
         raise UserError("experiment.seeds: a study of two or more seeds runs from the "
                         "command line (himpc reproduce experiment.seeds=[...])")
     runtime = HydraConfig.get()
-    return (list(runtime.overrides.task), list(runtime.overrides.hydra),
-            str(runtime.runtime.choices.get("hydra/launcher") or "basic"))
+    return list(runtime.overrides.task), list(runtime.overrides.hydra)
 
 
 def sweep_command(task: list[str], hydra: list[str], seeds: list[int],
@@ -136,7 +135,7 @@ def run_seed_study(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     store = store or ArtifactStore(cfg.paths.root)
     exp = cfg.experiment
     seeds = [int(s) for s in exp.seeds]
-    task, hydra, _ = job_overrides()
+    task, hydra = job_overrides()
     check_study(exp, [f"paths.root={store.root}"], seeds[0])
     store.check_root()
     results = results_folder(cfg, store)
