@@ -27,4 +27,6 @@ run:
   motor_limit_strict: false   # ... and stop before the run instead of warning
   home_roll: data             # home-start paths: data (the straight tool rolled so the data mean bend
                               # points at P_d(0); the tip does not move) or zero (θ = 0)
+  home_branch: data           # home-start paths: positioned first in the data's posture family at
+                              # P_d(0) (data) or moved by the controllers from straight (none)
   blas_threads: 1             # numpy's BLAS threads in the closed loop (0: library default) [-]

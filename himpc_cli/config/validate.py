@@ -482,6 +482,8 @@ def check_track(cfg: Any) -> None:
         _fail("run.blas_threads", f"must be an integer >= 0, got {threads!r}")
     if run.home_roll not in ("data", "zero"):
         _fail("run.home_roll", f"must be 'data' or 'zero', got {run.home_roll!r}")
+    if run.home_branch not in ("data", "none"):
+        _fail("run.home_branch", f"must be 'data' or 'none', got {run.home_branch!r}")
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     for key in ("posterior", "dynamic_posterior"):

@@ -93,7 +93,7 @@ from himpc_cli.tracking.metrics import (
     summary_table,
     table_ii,
 )
-from himpc_cli.tracking.prerun import data_coverage, motor_limit_check
+from himpc_cli.tracking.prerun import branch_posture, data_coverage, motor_limit_check
 from himpc_cli.tracking.reach import ReachReport, learned_reach, true_reach
 from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
@@ -283,8 +283,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
     reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
                                   simulated=str(cfg.backend.kind) == "dart")
+    positioned = None
     if path.cfg.start == "home":
         theta_start = home_posture(path, robot, models, settings.home_roll)
+        if settings.home_branch == "data":
+            positioned = branch_posture(store, model.dataset_id, path, robot, models,
+                                        settings)
+    home = theta_start
+    if positioned is not None:
+        theta_start = positioned
     reach_metrics.update(motor_limit_check(path, robot, theta_start, settings))
     reach_metrics.update(data_coverage(store, model.dataset_id, path, robot))
     backend_cfg = OmegaConf.to_object(cfg.backend)
@@ -295,13 +302,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         raise UserError(f"backend: {exc}") from None
     with closing_backend(backend):
         record = run_track_loop(backend, controller, models, path, theta_start, settings,
-                                console)
+                                console, positioned is not None)
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
     metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
                               settings, robot.motor_names)
     metrics["feedback"] = controller_cfg.feedback
     if path.cfg.start == "home":  # θ the run started from: 0, or the rolled straight tool
-        metrics["home_posture"] = [float(v) for v in theta_start]
+        metrics["home_posture"] = [float(v) for v in home]
+    if positioned is not None:  # ... and the data-family posture it was positioned at
+        metrics["home_positioned"] = [float(v) for v in positioned]
     metrics.update(reach_metrics)
     metrics["fault"] = record.fault
     if isinstance(controller, DirectionHeldController):

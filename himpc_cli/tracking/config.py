@@ -126,6 +126,15 @@ class TrackSettings:
     the singular straight posture the first moves choose the posture branch for the
     whole run, and from θ = 0 the square's first corner (10, 10) mm led into the mirror
     of the data's branch (σ_P 6-8 mm, true error 1.86/2.21/1.86 mm, measured)."""
+    home_branch: str = "data"
+    """Paths started from home: ``data`` (default, beyond the paper) positions the tool,
+    before tracking and outside the metrics like an ``on_path`` approach, at a posture of
+    the data's family at P_d(0) (``prerun.branch_posture``: the data's posture nearest
+    P_d(0) with roll headroom for the path, its learned tip moved onto P_d(0)); from the
+    singular straight posture the controllers' first moves choose the posture branch of
+    the whole run, and which branch a model favours there depends on its training seed.
+    ``none``: the paper's start, the controllers move the tool from the straight home
+    posture (``home_roll``)."""
     blas_threads: int = 1
     """Threads of the BLAS library (numpy's OpenBLAS) during the closed loop [-]; 0 leaves
     the library's default. The controllers' matrices are small (≤ 200 rows): a second

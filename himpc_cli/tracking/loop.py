@@ -257,16 +257,18 @@ def _progress(console: Console | None) -> Progress:
 
 def run_track_loop(backend: Backend, controller: Controller, models: ControlModels,
                    path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
-                   console: Console | None = None) -> RunRecord:
+                   console: Console | None = None, positioned: bool = False) -> RunRecord:
     """Approach (to ``theta_start``: the start posture of an ``on_path`` path, the home
-    posture of the others) and track ``path`` until τ = T, the safety cap or a fault
-    (module docstring, point 5)."""
+    posture of the others, or with ``positioned`` the data-family posture of P_d(0) a
+    home-started path is positioned at, ``run.home_branch``) and track ``path`` until
+    τ = T, the safety cap or a fault (module docstring, point 5)."""
     dt = float(controller.dt)
     record = RunRecord(duration=path.duration, dt=dt, start_utc_ns=time.time_ns())
     start_wall = time.perf_counter()
     try:
         with _blas_threads(settings.blas_threads):
-            _run(record, backend, controller, models, path, theta_start, settings, console)
+            _run(record, backend, controller, models, path, theta_start, settings, console,
+                 positioned)
     except RunFault as fault:
         time_s = float(getattr(backend, "time", math.nan))
         step = len(record.steps)
@@ -288,7 +290,7 @@ def _blas_threads(n: int) -> contextlib.AbstractContextManager:
 
 def _run(record: RunRecord, backend: Backend, controller: Controller, models: ControlModels,
          path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
-         console: Console | None) -> None:
+         console: Console | None, positioned: bool = False) -> None:
     """The loop of ``run_track_loop``, filling ``record``; raises ``RunFault``."""
     dt = record.dt
     try:
@@ -309,6 +311,10 @@ def _run(record: RunRecord, backend: Backend, controller: Controller, models: Co
             record.event("start", step, obs.time, "start posture: BNN-corrected tip "
                          f"{record.start_residual * 1e3:.4g} mm from the first point of "
                          "the path")
+        elif positioned:
+            record.event("phase", step, obs.time, "approach: home to the data-family "
+                         "posture of the first point, θ = "
+                         + ", ".join(f"{v:.3g}" for v in theta_start) + " rad")
         else:
             record.event("phase", step, obs.time, "approach: the straight tool rolled to "
                          "θ = " + ", ".join(f"{v:.3g}" for v in theta_start) + " rad")

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from himpc_cli.collection.cover import path_coverage
+from himpc_cli.control.models import ControlModels
 from himpc_cli.control.paths import ReferencePath
 from himpc_cli.errors import UserError
 from himpc_cli.robot.model import RobotModel
@@ -69,3 +70,76 @@ def data_coverage(store: ArtifactStore, dataset_id: str, path: ReferencePath,
     return {"coverage_mean_mm": entry["mean_mm"], "coverage_max_mm": entry["max_mm"],
             "coverage_dataset": dataset_id,
             **{f"coverage_{k}": v for k, v in entry.items() if k.startswith("from_home")}}
+
+
+BRANCH_CANDIDATES = 200
+"""Data postures nearest P_d(0) a home-started run's positioning chooses from [-]."""
+
+
+def _roll_feasible(path: ReferencePath, robot: RobotModel, candidates: np.ndarray,
+                   settings: TrackSettings) -> np.ndarray:
+    """The first of ``candidates`` (K, n) [rad] (nearest first) from which the path's
+    turns about the shaft, followed by rolling (``roll_along``), keep the roll within
+    ``run.motor_limit_share`` of its bound; failing that, the first one shifted by whole
+    shaft turns of the roll that does (the tip is the same, the roll leaves the data by
+    the shift); failing that, the nearest."""
+    share = float(settings.motor_limit_share) or 1.0
+    first = roll_along(path, robot, candidates[0])
+    if first is None:
+        return candidates[0]
+    for shift in (0, 1, -1, 2, -2):
+        for theta in candidates:
+            moved = theta.copy()
+            moved[first.motor] += shift * first.period
+            report = roll_along(path, robot, moved, n_points=400)
+            if report is not None and report.first_near_bound(share) is None:
+                return moved
+    return candidates[0]
+
+
+def branch_posture(store: ArtifactStore, dataset_id: str, path: ReferencePath,
+                   robot: RobotModel, models: ControlModels, settings: TrackSettings
+                   ) -> np.ndarray | None:
+    """The posture (n,) [rad] a home-started run is positioned at before tracking when
+    ``run.home_branch`` is ``data``: in the posture family of the model's data at P_d(0).
+
+    From the singular straight posture the controllers' first moves choose the posture
+    branch for the whole run, and which branch a model's gradient there favours is a
+    matter of its seed; this posture fixes it to the data's. It starts at the data's
+    posture whose tip (true where recorded, else measured) is nearest P_d(0) and moves
+    the learned tip P̃ onto P_d(0) by minimum-norm Gauss-Newton steps (each at most 5 % of
+    every motor's bound, inside 98 % of the bounds), so it stays in that posture's family.
+    Of the data postures nearest P_d(0) it takes the nearest from which the path's turns
+    about the shaft keep the roll inside ``run.motor_limit_share`` of its bound
+    (``_roll_feasible``).
+    None if the data have no motor or tip columns; the closest posture found if P̃ cannot
+    be put within ``settings.start_tolerance`` in ``settings.start_iterations`` steps."""
+    frame, _ = store.load_dataset(dataset_id)
+    motors = [f"theta_{i}" for i in range(robot.n_motors)]
+    if not all(c in frame.columns for c in motors):
+        return None
+    for prefix in ("p_true", "p"):
+        columns = [f"{prefix}_{a}" for a in AXES]
+        if all(c in frame.columns for c in columns):
+            break
+    else:
+        return None
+    goal = path.position(0.0)
+    distance = np.linalg.norm(frame[columns].to_numpy(float) - goal, axis=1)
+    postures = frame[motors].to_numpy(float)
+    theta = _roll_feasible(path, robot, postures[np.argsort(distance)[:BRANCH_CANDIDATES]],
+                           settings)
+    bound = 0.98 * np.asarray(robot.position_bounds, float)
+    jacobian = models.tip_jacobian_map(1)
+    best, best_miss = theta.copy(), np.inf
+    for _ in range(max(1, int(settings.start_iterations))):
+        tip, jac = jacobian(theta)
+        miss = goal - np.asarray(tip, float).ravel()
+        if np.linalg.norm(miss) < best_miss:
+            best, best_miss = theta.copy(), float(np.linalg.norm(miss))
+        if best_miss <= settings.start_tolerance:
+            break
+        step = np.linalg.pinv(np.asarray(jac, float).reshape(3, -1)) @ miss
+        step *= min(1.0, float(np.min(0.05 * bound / np.maximum(np.abs(step), 1e-300))))
+        theta = np.clip(theta + step, -bound, bound)
+    return best

@@ -117,6 +117,10 @@ class RollReport:
     tip's turn per roll motor radian (1 / gear ratio, signed)."""
     bound: float
     """The roll motor's position bound θ_M [rad]."""
+    motor: int = 0
+    """Index of the roll among the motors [-]."""
+    period: float = 0.0
+    """Roll motor travel of one turn of the tool about the shaft, 2π / |k| [rad]."""
 
     def share_max(self) -> float:
         """max |θ_roll| / θ_M along the path [-]."""
@@ -155,4 +159,5 @@ def roll_along(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
     xy = path.position(times)[:, :2]
     phase = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
     roll = theta_start[i] + (phase - phase[0]) * nudge[i] / turned
-    return RollReport(times, roll, float(robot.position_bounds[i]))
+    return RollReport(times, roll, float(robot.position_bounds[i]),
+                      i, float(abs(2.0 * np.pi * nudge[i] / turned)))
