@@ -118,3 +118,44 @@ def test_roll_check_finds_the_bound_of_a_two_turn_path(tmp_path) -> None:
     assert shares[2.0] >= 1.0 > 0.98 > shares[1.0]
     fixed = RobotModel(RobotConfig(active_motors=[1, 2, 3, 4]))
     assert "roll" in fixed.motor_names or roll_along(path, fixed, theta0[1:]) is None
+
+
+def test_home_positioning_takes_the_datas_branch_and_leaves_the_roll_room_for_the_path() -> None:
+    """``run.home_branch=data``: the posture a home-started run is positioned at has the
+    learned tip on P_d(0), the bend signs of the data's nearest posture (whichever they
+    are), and, where that posture's roll leaves no room for the path's turn about the
+    shaft, the same bends one shaft turn of the roll lower."""
+    from himpc_cli.tracking.config import TrackSettings
+    from himpc_cli.tracking.prerun import posture_in_data_family
+
+    robot = RobotModel(RobotConfig())
+    models = analytic_models(robot)
+    settings = TrackSettings()
+    fk, _ = robot.approx.casadi_functions
+    circle = make_path(PathConfig(shape="circle", size=0.010, z=0.045, duration=30.0,
+                                  start="home"))
+    goal = circle.position(0.0)
+    reach = check_workspace(circle, robot, 1.0)  # the approximate IK of P_d(0)
+    period = roll_along(circle, robot, reach).period
+    for bends in (reach[1:], -reach[1:]):  # a posture family and its mirror
+        # data: the tool rolled through two turns with these bends, scaled by 0.9-1.1
+        grid = np.linspace(-250.0, 250.0, 2001)
+        postures = np.vstack([np.column_stack([grid, np.tile(np.multiply(bends, k),
+                                                             (grid.size, 1))])
+                              for k in (0.9, 1.0, 1.1)])
+        rolls = postures[:, 0]
+        tips = robot.approx.tip_positions(postures)
+        low = posture_in_data_family(postures[rolls < 0], tips[rolls < 0], circle, robot,
+                                     models, settings)
+        np.testing.assert_allclose(models.tip_numeric(low)[0], goal, atol=1e-6)
+        assert np.all(np.sign(low[1:]) == np.sign(bends))
+        report = roll_along(circle, robot, low)
+        assert report.first_near_bound(settings.motor_limit_share) is None
+        # only postures whose roll a further turn would drive past the bound: shifted
+        high_rows = rolls > 280.0 * 0.98 - period + 1.0
+        high = posture_in_data_family(postures[high_rows], tips[high_rows], circle, robot,
+                                      models, settings)
+        assert np.all(np.sign(high[1:]) == np.sign(bends))
+        assert high[0] < postures[high_rows][:, 0].min()  # below the data's rolls
+        assert roll_along(circle, robot, high).first_near_bound(0.98) is None
+        np.testing.assert_allclose(np.asarray(fk(high)).ravel(), goal, atol=5e-4)

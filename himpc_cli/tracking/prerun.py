@@ -124,11 +124,19 @@ def branch_posture(store: ArtifactStore, dataset_id: str, path: ReferencePath,
             break
     else:
         return None
+    return posture_in_data_family(frame[motors].to_numpy(float),
+                                  frame[columns].to_numpy(float), path, robot, models,
+                                  settings)
+
+
+def posture_in_data_family(postures: np.ndarray, tips: np.ndarray, path: ReferencePath,
+                           robot: RobotModel, models: ControlModels,
+                           settings: TrackSettings) -> np.ndarray:
+    """``branch_posture`` from the data's postures (M, n) [rad] and tips (M, 3) [m]."""
     goal = path.position(0.0)
-    distance = np.linalg.norm(frame[columns].to_numpy(float) - goal, axis=1)
-    postures = frame[motors].to_numpy(float)
-    theta = _roll_feasible(path, robot, postures[np.argsort(distance)[:BRANCH_CANDIDATES]],
-                           settings)
+    distance = np.linalg.norm(np.asarray(tips, float) - goal, axis=1)
+    candidates = np.asarray(postures, float)[np.argsort(distance)[:BRANCH_CANDIDATES]]
+    theta = _roll_feasible(path, robot, candidates, settings)
     bound = 0.98 * np.asarray(robot.position_bounds, float)
     jacobian = models.tip_jacobian_map(1)
     best, best_miss = theta.copy(), np.inf
