@@ -95,12 +95,8 @@ def test_square_himpc_acceptance_on_the_default_model(default_root: Path) -> Non
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: on the square the smoke model's secondary "
-                   "drives 136 of 249 steps; the others fall back (94 at its iteration "
-                   "budget, 2 trust-region collapses, 2 failed QPs, 15 after a failed "
-                   "primary) and the mean error is 12.2 mm (the run completes; no bound "
-                   "exceeded: without the tightening cap its Laplace σ_τ of up to 100 N·m "
-                   "left every bound to slack and a true torque reached 17.6 N·m)")
 def test_square_himpc_acceptance(root: Path) -> None:
+    """The square from home on the smoke model, positioned in the data's posture family
+    first (``run.home_branch=data``): the budgets above."""
     metrics, steps = run(root, "path=square", "path.duration=25")
     check_run(metrics, steps)
