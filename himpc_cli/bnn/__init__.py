@@ -10,22 +10,46 @@ Public API:
     predict_linearised, predict_mc, Prediction    -- predictive distribution (predictive.py)
     export_casadi, CasadiBNN                      -- SX mean/variance functions (casadi_export.py)
     check_finite, check_xy                        -- input validation (validate.py)
+
+The names are imported on first use (module ``__getattr__``): ``import himpc_cli.bnn`` or
+``himpc_cli.bnn.stage_config`` (the config schema) does not import torch or CasADi, so the
+command line's ``--help``, ``info`` and listings start without them.
 """
 
-from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
-from .laplace import LaplacePosterior, fit_laplace
-from .model import TrainedBNN
-from .predictive import (
-    Prediction,
-    predict_linearised,
-    predict_linearised_torch,
-    predict_mc,
-)
-from .serialize import from_state, to_state
-from .spec import BNNSpec, TrainConfig, TrainingCurves
-from .stage_config import POSTERIORS, LaplaceSettings
-from .train import make_progress, train_bnn_group
-from .validate import check_finite, check_xy
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
+    from .laplace import LaplacePosterior, fit_laplace
+    from .model import TrainedBNN
+    from .predictive import (
+        Prediction,
+        predict_linearised,
+        predict_linearised_torch,
+        predict_mc,
+    )
+    from .serialize import from_state, to_state
+    from .spec import BNNSpec, TrainConfig, TrainingCurves
+    from .stage_config import POSTERIORS, LaplaceSettings
+    from .train import make_progress, train_bnn_group
+    from .validate import check_finite, check_xy
+
+_SOURCES = {
+    "casadi_export": ("CasadiBNN", "evaluate_casadi", "export_casadi"),
+    "laplace": ("LaplacePosterior", "fit_laplace"),
+    "model": ("TrainedBNN",),
+    "predictive": ("Prediction", "predict_linearised", "predict_linearised_torch",
+                   "predict_mc"),
+    "serialize": ("from_state", "to_state"),
+    "spec": ("BNNSpec", "TrainConfig", "TrainingCurves"),
+    "stage_config": ("POSTERIORS", "LaplaceSettings"),
+    "train": ("make_progress", "train_bnn_group"),
+    "validate": ("check_finite", "check_xy"),
+}
+_MODULE_OF = {name: module for module, names in _SOURCES.items() for name in names}
 
 __all__ = [
     "BNNSpec",
@@ -50,3 +74,18 @@ __all__ = [
     "to_state",
     "train_bnn_group",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SOURCES:  # a submodule (``himpc_cli.bnn.train``), as the eager imports set
+        return importlib.import_module(f"{__name__}.{name}")
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -35,8 +35,7 @@ from himpc_cli.evaluation.config import (
     TargetsConfig,
 )
 from himpc_cli.hardware.config import HardwareBackendConfig
-from himpc_cli.robot.config import RobotConfig
-from himpc_cli.robot.ik import IKSettings
+from himpc_cli.robot.config import IKSettings, RobotConfig
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 
 

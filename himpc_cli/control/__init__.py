@@ -11,27 +11,59 @@ Public API:
     PinvController                                                         (pinv.py)
     TipDisturbanceObserver, make_observer          -- tip feedback        (feedback.py)
     LsqProblem, GaussNewtonSQP, NlpsolSolver                               (sqp.py)
+
+The names are imported on first use (module ``__getattr__``): the config dataclasses
+(``himpc_cli.control.config``, the config schema) import without CasADi or torch.
 """
 
-from himpc_cli.control.config import (
-    FEEDBACK_KINDS,
-    PATH_PRESETS,
-    HiMPCConfig,
-    MPCConfig,
-    MPCWeights,
-    ObserverConfig,
-    PathConfig,
-    PinvConfig,
-    SolverConfig,
-)
-from himpc_cli.control.feedback import TipDisturbanceObserver, make_observer
-from himpc_cli.control.himpc import ControlDecision, ControlState, HiMPC, filter_command
-from himpc_cli.control.models import Bounds, ControlModels
-from himpc_cli.control.paths import PathProgress, ReferencePath, approach_commands, make_path
-from himpc_cli.control.pinv import PinvController
-from himpc_cli.control.primary import MPCSolution, PrimaryMPC
-from himpc_cli.control.secondary import SecondaryMPC
-from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver, SQPResult
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himpc_cli.control.config import (
+        FEEDBACK_KINDS,
+        PATH_PRESETS,
+        HiMPCConfig,
+        MPCConfig,
+        MPCWeights,
+        ObserverConfig,
+        PathConfig,
+        PinvConfig,
+        SolverConfig,
+    )
+    from himpc_cli.control.feedback import TipDisturbanceObserver, make_observer
+    from himpc_cli.control.himpc import ControlDecision, ControlState, HiMPC, filter_command
+    from himpc_cli.control.models import Bounds, ControlModels
+    from himpc_cli.control.paths import PathProgress, ReferencePath, approach_commands, make_path
+    from himpc_cli.control.pinv import PinvController
+    from himpc_cli.control.primary import MPCSolution, PrimaryMPC
+    from himpc_cli.control.secondary import SecondaryMPC
+    from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver, SQPResult
+
+_SOURCES = {
+    "config": (
+        "FEEDBACK_KINDS",
+        "PATH_PRESETS",
+        "HiMPCConfig",
+        "MPCConfig",
+        "MPCWeights",
+        "ObserverConfig",
+        "PathConfig",
+        "PinvConfig",
+        "SolverConfig",
+    ),
+    "feedback": ("TipDisturbanceObserver", "make_observer"),
+    "himpc": ("ControlDecision", "ControlState", "HiMPC", "filter_command"),
+    "models": ("Bounds", "ControlModels"),
+    "paths": ("PathProgress", "ReferencePath", "approach_commands", "make_path"),
+    "pinv": ("PinvController",),
+    "primary": ("MPCSolution", "PrimaryMPC"),
+    "secondary": ("SecondaryMPC",),
+    "sqp": ("GaussNewtonSQP", "LsqProblem", "NlpsolSolver", "SQPResult"),
+}
+_MODULE_OF = {name: module for module, names in _SOURCES.items() for name in names}
 
 __all__ = [
     "FEEDBACK_KINDS",
@@ -64,3 +96,18 @@ __all__ = [
     "make_observer",
     "make_path",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SOURCES:  # a submodule (``himpc_cli.control.sqp``), as the eager imports set
+        return importlib.import_module(f"{__name__}.{name}")
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

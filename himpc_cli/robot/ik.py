@@ -22,42 +22,16 @@ warm-started IPOPT on the 11,800 points of a collection (``scripts/bench_collect
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import casadi as ca
 import numpy as np
 
+from himpc_cli.robot.config import IKSettings
 from himpc_cli.robot.mathops import CASADI
 from himpc_cli.robot.model import MotorKinematics
 
 
 class UnreachableTargetError(ValueError):
     """A target the approximate model cannot reach within the motor bounds."""
-
-
-@dataclass
-class IKSettings:
-    """Solver settings of the posture-optimal inverse kinematics."""
-
-    posture_weights: list[float] = field(default_factory=lambda: [0.1, 1.0, 1.0, 1.0, 1.0])
-    """w_i of the posture cost, per motor of the full robot (inactive ones are ignored) [-]."""
-    tolerance: float = 1e-9
-    """Tip position residual accepted as solved [m]."""
-    position_weight: float = 1e5
-    """Weight of the tip residual against the posture cost in the LM phase [1/m]."""
-    posture_tolerance: float = 1e-9
-    """Largest relative motor change of an accepted iteration that counts as converged."""
-    max_iterations: int = 30
-    """Newton iterations on the KKT conditions per target."""
-    lm_iterations: int = 3000
-    """Levenberg-Marquardt iterations of the fallback phase (slow along the cheap roll)."""
-    max_step: float = 0.2
-    """Largest step per iteration, as a fraction of each motor's bound [-]."""
-    barrier_start: float = 0.85
-    """Share of each motor's bound beyond which a cubic barrier joins the posture cost
-    [-]: solutions further out are pushed back in (inside it the cost is unchanged)."""
-    barrier_weight: float = 1.0e3
-    """Weight b of the barrier b Σ max(0, |θ_i|/θ_M,i − barrier_start)³ [-]."""
 
 
 class PostureIK:
