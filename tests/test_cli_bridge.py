@@ -168,6 +168,7 @@ STAGE_MODULE = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_multirun_joblib_launcher(runner, tmp_path, monkeypatch):
     """The joblib launcher runs jobs in worker processes; reports still come back."""
     import typer
@@ -211,6 +212,7 @@ def test_conf_dir_found_from_package():
     assert Path(CONF_DIR).is_absolute()
 
 
+@pytest.mark.slow
 def test_real_collect_multirun_then_reuse(runner, tmp_path):
     """The real stage through the bridge: a 2-job sweep of a tiny collection writes two
     datasets; re-running one job's config reuses its dataset."""

@@ -74,6 +74,7 @@ def check_run(metrics: dict[str, Any], steps: list[dict[str, Any]]) -> None:
     assert metrics["err_norm_mean_all_mm"] <= ERROR_BOUND_MM
 
 
+@pytest.mark.slow
 def test_circle_himpc_acceptance(root: Path) -> None:
     metrics, steps = run(root, "path=circle", "path.duration=8")
     check_run(metrics, steps)

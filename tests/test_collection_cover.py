@@ -223,6 +223,7 @@ def _user_path(folder: Path, name: str, vertices: list[list[float]]) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_cover_takes_a_user_path_from_config_dir(tmp_path: Path) -> None:
     """A path config of the user's own (``--config-dir``) is covered like a preset, its
     coverage reported by collect, and a same-named path of another shape is another

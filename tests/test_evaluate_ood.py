@@ -238,6 +238,7 @@ def _linear_gaussian_store(root: Path, n: int = 4000, seed: int = 1) -> str:
     return "md-lingauss0001"
 
 
+@pytest.mark.slow
 def test_coverage_is_nominal_on_a_well_specified_model(tmp_path):
     root = tmp_path / "store"
     model_id = _linear_gaussian_store(root)

@@ -49,6 +49,7 @@ def stored(root: Path) -> list[str]:
             for p in (root / kind).glob("*-*")] if root.exists() else []
 
 
+@pytest.mark.slow
 def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     train_id = imported(tmp_path, TRAIN_CSV, "split=none")
     val_id = imported(tmp_path, VAL_CSV, "split=none")
@@ -225,6 +226,7 @@ def test_validation_part_of_whole_groups() -> None:
         split_rows(perm, cfg, np.zeros(200))
 
 
+@pytest.mark.slow
 def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     train_id = imported(tmp_path, TRAIN_CSV, "split=by_trajectory", "test_patterns=[radial]")
     models = []

@@ -61,6 +61,7 @@ def run_ids(root: Path) -> list[str]:
     return sorted(p.name for p in (root / "runs").iterdir() if not p.name.startswith("."))
 
 
+@pytest.mark.slow
 def test_sweep_folder(sweep: tuple[Path, Path]) -> None:
     root, folder = sweep
     cmp_id = ok(himpc("compare", f"sweep_dir={folder}", f"paths.root={root}"))
@@ -88,6 +89,7 @@ def test_sweep_folder(sweep: tuple[Path, Path]) -> None:
     assert "Table II(a)" in printed and "Table V" in printed
 
 
+@pytest.mark.slow
 def test_tables_are_byte_identical(sweep: tuple[Path, Path], tmp_path: Path) -> None:
     root, _ = sweep
     ids = run_ids(root)
@@ -107,6 +109,7 @@ def test_tables_are_byte_identical(sweep: tuple[Path, Path], tmp_path: Path) -> 
             assert before[name] == after[name], name
 
 
+@pytest.mark.slow
 def test_latest_per_controller_and_path(sweep: tuple[Path, Path]) -> None:
     root, _ = sweep
     cmp_id = ok(himpc("compare", f"paths.root={root}"))
@@ -162,6 +165,7 @@ def _other_robot_run(root: Path, source: str, robot: str) -> Path:
     return _copy_artifact(root, "runs", source, "run-0000000other", rename)
 
 
+@pytest.mark.slow
 def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Path) -> None:
     src_root, _ = sweep
     root = tmp_path / "store"
@@ -191,6 +195,7 @@ def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Pat
 
 @pytest.mark.parametrize("launcher", ["joblib",
                                       pytest.param("submitit_local", marks=pytest.mark.slow)])
+@pytest.mark.slow
 def test_parallel_launchers_and_compare(sweep: tuple[Path, Path], launcher: str) -> None:
     root, _ = sweep
     before = set((root / "sweeps").iterdir())
@@ -224,6 +229,7 @@ def test_optuna_sweeper_receives_the_mean_error(sweep: tuple[Path, Path]) -> Non
                                         "controller.primary.weights.torque"}
 
 
+@pytest.mark.slow
 def test_optuna_sweep_of_failing_jobs_ends_cleanly(sweep: tuple[Path, Path]) -> None:
     import yaml
 
