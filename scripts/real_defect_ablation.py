@@ -4,8 +4,9 @@ Runs Hi-MPC on the real study's circle and square (``controller=himpc_real``,
 ``path=circle_real`` / ``path=square_real``) through the CANopen emulator with the
 overrides of ``conf/experiment/real.yaml``'s track steps, once per defect variant: all
 defects on (the study), each defect off in turn (backlash; hysteresis; the drive's lag
-and deadband together; the homing offset; the tracker rate) and all off
-(``backend.defects.enabled=false``)::
+and deadband together; the homing offset; the tracker rate), the tracking run homed with
+the collection's offset (``backend.defects.session=0``: no new homing error against the
+data) and all off (``backend.defects.enabled=false``)::
 
     python scripts/real_defect_ablation.py --root /tmp/h27/store --jobs 2
 
@@ -70,6 +71,8 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("no_lag_deadband", "drive lag and deadband off",
             ("backend.defects.position_lag=0.0", f"backend.defects.position_deadband={ZEROS}")),
     Variant("no_homing", "homing offset off", (f"backend.defects.home_offset_std={ZEROS}",)),
+    Variant("same_homing", "homed as for the collection (session 0)",
+            ("backend.defects.session=0",)),
     Variant("no_tracker_rate", "tracker rate off (a frame every step)",
             ("backend.defects.tracker_rate=0.0",)),
     Variant("all_off", "all defects off", ("backend.defects.enabled=false",)),
@@ -82,7 +85,9 @@ NOTE = ("Errors of the tip as the emulated EM tracker read it (no ground truth o
         "(noise.tip_position_std = 0.3 mm of the model's dataset, noise=real) is in every "
         "variant, all off included: `himpc track` takes the noise from the model's dataset "
         "lineage and has no override for it. Δ‖e‖: change of the mean ‖e‖ from all defects on "
-        "(negative: the defect switched off was costing that much). Fallbacks: tracking steps "
+        "(negative: the defect switched off was costing that much). The model was trained on data "
+        "of the robot with every defect on (homing session 0), so switching a defect off also "
+        "moves the robot away from the one the model learned. Fallbacks: tracking steps "
         "not planned by the secondary MPC. max |τ|: the largest noiseless motor torque of any "
         "motor against its bound (10⁻³ N·m).")
 

@@ -51,6 +51,7 @@ def test_variant_overrides() -> None:
         "no_lag_deadband": [*BASE, "backend.defects.position_lag=0.0",
                             f"backend.defects.position_deadband={Z}"],
         "no_homing": [*BASE, f"backend.defects.home_offset_std={Z}"],
+        "same_homing": [item.replace("session=1", "session=0") for item in BASE],
         "no_tracker_rate": [*BASE, "backend.defects.tracker_rate=0.0"],
         # replaced in place: Hydra refuses a key given twice
         "all_off": [item.replace("defects.enabled=true", "defects.enabled=false")
