@@ -15,7 +15,8 @@ store is reused by the stage); the script then reads every run's ``metrics.json`
 writes a Markdown table and a CSV (default ``docs/real_defects.md`` and
 ``docs/real_defects.csv``): per variant and path the mean and max |e| x/y/z [mm] of the
 tip as the emulated EM tracker read it, the mean ‖e‖ and its change from all-on, the
-fallback steps and the largest |τ| against its bound.
+model's own error along the run (|P − P̃|), the fallback steps and the largest |τ|
+against its bound.
 
 The tracker's noise (``noise.tip_position_std``, 0.3 mm for ``noise=real``) cannot be
 switched off here: ``track`` takes the noise from the model's dataset lineage, not from
@@ -89,7 +90,9 @@ NOTE = ("Errors of the tip as the emulated EM tracker read it (no ground truth o
         "of the robot with every defect on (homing session 0), so switching a defect off also "
         "moves the robot away from the one the model learned. Fallbacks: tracking steps "
         "not planned by the secondary MPC. max |τ|: the largest noiseless motor torque of any "
-        "motor against its bound (10⁻³ N·m).")
+        "motor against its bound (10⁻³ N·m). model |P − P̃|: the mean error of the BNN-corrected "
+        "model at the measured θ against the tracker's reading over every tracking step "
+        "(metrics model_err_mean_mm).")
 
 
 def merge_overrides(base: Sequence[str], extra: Sequence[str]) -> list[str]:
@@ -160,6 +163,10 @@ def row_of(variant: Variant, path: str, run_id: str, metrics: dict[str, Any],
     row["delta_norm_mm"] = delta
     for axis in AXES:
         row[f"max_{axis}_mm"] = float(metrics["err_max_mm"][axis])
+    model_err = metrics.get("model_err_mean_mm") or {}
+    for axis in AXES:
+        row[f"model_{axis}_mm"] = (None if model_err.get(axis) is None
+                                   else float(model_err[axis]))
     row["fallbacks"] = int(metrics.get("fallbacks", 0))
     row["n_steps"] = int(metrics["n_steps"])
     row["tau_max_mNm"] = tau[worst] * 1e3
@@ -185,7 +192,7 @@ def build_rows(results: dict[tuple[str, str], tuple[str, dict[str, Any]]]
 
 
 COLUMNS = ("path", "defects", "run", "mean |e| x", "y", "z", "mean ‖e‖", "Δ‖e‖", "max |e| x",
-           "y", "z", "fallbacks", "max |τ| / bound")
+           "y", "z", "model |P − P̃| x", "y", "z", "fallbacks", "max |τ| / bound")
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
@@ -198,6 +205,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
         cells = [r["path"], r["label"], run,
                  *(_fmt(r[f"mean_{a}_mm"]) for a in AXES), _fmt(r["mean_norm_mm"]), delta,
                  *(_fmt(r[f"max_{a}_mm"]) for a in AXES),
+                 *(_fmt(r[f"model_{a}_mm"]) for a in AXES),
                  f"{r['fallbacks']} / {r['n_steps']}",
                  f"{r['tau_max_mNm']:.2f} / {r['tau_bound_mNm']:.1f} ({r['tau_motor']})"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -206,7 +214,8 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
 
 CSV_FIELDS = ("variant", "label", "path", "run", "completed", "mean_x_mm", "mean_y_mm",
               "mean_z_mm", "mean_norm_mm", "delta_norm_mm", "max_x_mm", "max_y_mm", "max_z_mm",
-              "fallbacks", "n_steps", "tau_max_mNm", "tau_bound_mNm", "tau_motor")
+              "model_x_mm", "model_y_mm", "model_z_mm", "fallbacks", "n_steps", "tau_max_mNm",
+              "tau_bound_mNm", "tau_motor")
 
 
 def csv_text(rows: list[dict[str, Any]]) -> str:

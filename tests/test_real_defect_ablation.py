@@ -74,6 +74,7 @@ def test_variant_composes(name: str) -> None:
 def _metrics(ex: float, norm: float, fallbacks: int, tau: list[float]) -> dict[str, Any]:
     return {"completed": fallbacks < 10, "err_mean_mm": {"x": ex, "y": 1.0, "z": 0.25},
             "err_max_mm": {"x": 2 * ex, "y": 3.0, "z": 0.5}, "err_norm_mean_mm": norm,
+            "model_err_mean_mm": {"x": ex + 0.5, "y": 1.25, "z": 0.125},
             "fallbacks": fallbacks, "n_steps": 300, "tau_max": tau,
             "torque_bound": [0.0043, 0.0043, 0.002, 0.0043],
             "motors": ["elbow1", "elbow2", "pitch", "yaw"]}
@@ -96,11 +97,14 @@ def test_table_from_metrics() -> None:
     table = ABL.markdown_table(rows).splitlines()
     assert len(table) == 5
     assert table[2] == ("| circle | all defects on (the study) | run-c1 | 2.25 | 1.00 | 0.25 | "
-                        "2.50 | – | 4.50 | 3.00 | 0.50 | 0 / 300 | 0.50 / 4.3 (elbow2) |")
+                        "2.50 | – | 4.50 | 3.00 | 0.50 | 2.75 | 1.25 | 0.12 | 0 / 300 | "
+                        "0.50 / 4.3 (elbow2) |")
     assert table[3] == ("| circle | all defects off | run-c0 | 0.50 | 1.00 | 0.25 | 1.00 | -1.50 "
-                        "| 1.00 | 3.00 | 0.50 | 0 / 300 | 0.10 / 2.0 (pitch) |")
+                        "| 1.00 | 3.00 | 0.50 | 1.00 | 1.25 | 0.12 | 0 / 300 | "
+                        "0.10 / 2.0 (pitch) |")
     assert table[4] == ("| square | backlash off | run-s2 (not completed) | 1.00 | 1.00 | 0.25 "
-                        "| 1.50 | – | 2.00 | 3.00 | 0.50 | 12 / 300 | 1.50 / 2.0 (pitch) |")
+                        "| 1.50 | – | 2.00 | 3.00 | 0.50 | 1.50 | 1.25 | 0.12 | 12 / 300 | "
+                        "1.50 / 2.0 (pitch) |")
     csv_lines = ABL.csv_text(rows).splitlines()
     assert csv_lines[0].split(",") == list(ABL.CSV_FIELDS)
     assert csv_lines[2].split(",")[:10] == ["all_off", "all defects off", "circle", "run-c0",
