@@ -36,9 +36,11 @@ of the first control period that passes a frame time and held until the next one
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+from himpc_cli.config.constraints import checked
 
 
 @dataclass
@@ -49,22 +51,24 @@ class DefectsConfig:
 
     enabled: bool = True
     """Master switch: false runs the ideal DART robot (the ``dart`` backend's physics)."""
-    backlash: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.6, 0.6, 0.6])
+    backlash: list[float] = checked(factory=lambda: [0.0, 0.6, 0.6, 0.6, 0.6], ge=0.0)
     """Total play b of each motor's gearbox and capstan [rad of motor]."""
-    hysteresis: list[float] = field(default_factory=lambda: [0.0, 0.4, 0.4, 0.4, 0.4])
+    hysteresis: list[float] = checked(factory=lambda: [0.0, 0.4, 0.4, 0.4, 0.4], ge=0.0)
     """Saturation h of the tendon-friction lag (Dahl model) [rad of motor]."""
-    hysteresis_length: list[float] = field(default_factory=lambda: [1.0, 1.5, 1.5, 1.5, 1.5])
+    hysteresis_length: list[float] = checked(factory=lambda: [1.0, 1.5, 1.5, 1.5, 1.5],
+                                             gt=0.0)
     """Motor travel κ over which the lag builds up to 1 − 1/e of h [rad], > 0."""
-    position_lag: float = 0.03
+    position_lag: float = checked(0.03, ge=0.0)
     """Time constant τ of the drives' position loop [s] (0: no lag)."""
-    position_deadband: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.1, 0.1, 0.1])
+    position_deadband: list[float] = checked(factory=lambda: [0.0, 0.1, 0.1, 0.1, 0.1],
+                                             ge=0.0)
     """Deadband δ within which the drive stops short of the command [rad]."""
-    home_offset_std: list[float] = field(default_factory=lambda: [0.0, 0.3, 0.3, 0.3, 0.3])
+    home_offset_std: list[float] = checked(factory=lambda: [0.0, 0.3, 0.3, 0.3, 0.3], ge=0.0)
     """Std of the homing offset θ_0 drawn at every reset [rad of motor]."""
-    session: int = 0
+    session: int = checked(0, ge=0)
     """Index of the homing session: θ_0 is drawn from (seed, session); give a tracking
     run another session than its collection (it was homed anew)."""
-    tracker_rate: float = 5.0
+    tracker_rate: float = checked(5.0, ge=0.0)
     """EM tracker frame rate [Hz]: the tip reading is updated at this rate and held in
     between (0: a new reading at every observation). Its noise is ``noise.tip_position_std``."""
 

@@ -19,13 +19,14 @@ from dataclasses import dataclass, field
 from hydra.core.config_store import ConfigStore
 
 from himpc_cli.backends.config import DartBackendConfig, DartRealBackendConfig, NoiseConfig
-from himpc_cli.bnn.stage_config import BNNConfig
+from himpc_cli.bnn.stage_config import POSTERIORS, BNNConfig
 from himpc_cli.config.collection import (
     CirclesXYCollectionConfig,
     CollectionConfig,
     CoverCollectionConfig,
 )
-from himpc_cli.config.import_data import ImportColumns, ImportNoise, ImportUnits
+from himpc_cli.config.constraints import checked
+from himpc_cli.config.import_data import SPLITS, ImportColumns, ImportNoise, ImportUnits
 from himpc_cli.config.sources import CONF_DIR  # noqa: F401  (re-exported; registers resolver)
 from himpc_cli.control.config import PathConfig
 from himpc_cli.evaluation.config import (
@@ -68,7 +69,7 @@ class CollectStageConfig:
     """Inverse-kinematics settings used to compute the motor commands."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Where the dataset is written (group ``paths``); not part of the dataset id."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the measurement noise and of the train/test split [-]."""
 
 
@@ -85,7 +86,7 @@ class TrainBNNStageConfig:
     """Drop rows with NaN/inf in the used columns instead of failing."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``); not part of the model id."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of initialisation, minibatch order, validation split and Flipout noise [-]."""
 
 
@@ -131,19 +132,19 @@ class ImportStageConfig:
     noise: ImportNoise = field(default_factory=ImportNoise)
     """Measurement noise std of the logged tip [m] (scalar or per axis) and torques [N·m]:
     the BNN likelihood variance β⁻¹."""
-    split: str = "random"
+    split: str = checked("random", choices=SPLITS)
     """Train/test split: ``none`` (every row; ``train-bnn`` trains on all of them,
     ``evaluate-model`` evaluates on all of them), ``random`` (point-wise,
     ``test_fraction``), ``by_trajectory`` (whole motion patterns of ``columns.pattern``:
     ``test_patterns``, or patterns drawn by the seed until ``test_fraction`` of the rows)
     or ``by_column`` (``columns.split`` says ``train``/``test``). Any split needs ≥ 1 test
     and ≥ 2 train rows."""
-    test_fraction: float = 0.3
+    test_fraction: float = checked(0.3, ge=0.0, le=1.0)
     """Share of the rows in the test split (``random``; ``by_trajectory`` without
     ``test_patterns``) [-]."""
     test_patterns: list[str] = field(default_factory=list)
     """Values of ``columns.pattern`` that form the test split (``by_trajectory``)."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the train/test split [-]."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``)."""
@@ -166,14 +167,14 @@ class TrackStageConfig:
     """The backend that executes the commands (group ``backend``)."""
     model: str = "latest"
     """Trained model (kinematic + dynamic BNN): an id, a unique id prefix, or ``latest``."""
-    posterior: str | None = "laplace"
+    posterior: str | None = checked("laplace", choices=POSTERIORS)
     """Posterior of both BNN groups the controller uses: ``meanfield``, ``laplace``, or
     ``null`` for the model's default (``bnn.posterior`` at training). Laplace by default:
     its σ_P grows off the data, the mean-field one stays at the noise floor there
     (measured, 15 mm circle: Hi-MPC mean error 0.10 / 0.03 / 0.01 mm with Laplace, 1.12 /
     0.08 / 0.03 mm with mean-field, whose posture drifts to where the model is 1.1 mm off
     with σ_P 0.1 mm). Enters the run id only when set."""
-    dynamic_posterior: str | None = None
+    dynamic_posterior: str | None = checked(None, choices=POSTERIORS)
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
     ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``: the default,
     so Laplace). The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories,
@@ -186,7 +187,7 @@ class TrackStageConfig:
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``); not part of the run id."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the backend's measurement noise [-]."""
 
 
@@ -238,7 +239,7 @@ class ExperimentConfig:
     """Extra ``track`` overrides per path option and controller option, applied after
     ``path_overrides``, e.g. ``{square: {himpc: [controller.secondary.weights.variance=
     [1e12]]}}``."""
-    seeds: list[int] | None = None
+    seeds: list[int] | None = checked(None, ge=0)
     """Study seeds: each seeds collect, train-bnn and every track run together (``seed=S``
     appended to their overrides). null: the stages' own seeds (one study, as configured);
     one seed: one study, its results in ``<results>/seed-S``; two or more: one study per
@@ -271,11 +272,11 @@ class EmulateStageConfig:
     unit factors, faults, and the DART fields of the physics."""
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     """Measurement noise of the emulated sensors (group ``noise``)."""
-    duration: float | None = None
+    duration: float | None = checked(None, gt=0.0)
     """Wall-clock time to run [s]; ``null``: until Ctrl-C."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``; Hydra's run record only)."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the emulated measurement noise [-]."""
 
 

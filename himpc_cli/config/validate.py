@@ -544,13 +544,67 @@ def check_seeds(seeds: Any) -> None:
                         f"({values})")
 
 
+def _check_entries(key: str, value: Any, constraint: Any) -> None:
+    """A scalar or (nested) list value against ``constraint`` (may be None) and the
+    finiteness every float needs."""
+    if isinstance(value, list | tuple):
+        for i, entry in enumerate(value):
+            _check_entries(f"{key}[{i}]", entry, constraint)
+        return
+    if isinstance(value, float) and not math.isfinite(value) and (
+            constraint is None or constraint.finite):
+        _fail(key, f"must be a finite number, got {value!r}")
+    if constraint is not None:
+        problem = constraint.value_error(value)
+        if problem:
+            _fail(key, problem)
+
+
+def check_declared(obj: Any, prefix: str = "") -> None:
+    """Every field of the dataclass ``obj``, recursively: the choices, ranges and list
+    lengths declared in the field's metadata (``config/constraints.py``), and finite
+    floats everywhere. ``None`` is accepted (the schema's type allows it); dict fields
+    (free override lists, keyword arguments) are not walked."""
+    import dataclasses
+
+    from himpc_cli.config.constraints import constraint_of
+
+    for f in dataclasses.fields(obj):
+        key = f"{prefix}{f.name}"
+        value = getattr(obj, f.name)
+        if value is None or isinstance(value, dict):
+            continue
+        if dataclasses.is_dataclass(value):
+            check_declared(value, f"{key}.")
+            continue
+        constraint = constraint_of(f)
+        if isinstance(value, list | tuple) and constraint is not None:
+            problem = constraint.length_error(len(value))
+            if constraint.same_length_as is not None:
+                other = getattr(obj, constraint.same_length_as)
+                if len(value) != len(other):
+                    problem = (f"needs {len(other)} entries (one per entry of "
+                               f"{prefix}{constraint.same_length_as}), got {len(value)}")
+            if problem:
+                _fail(key, problem)
+        _check_entries(key, value, constraint)
+
+
 def validate_config(cfg: Any) -> None:
-    """Check every known section of a stage config (a DictConfig or the schema object).
+    """Check every known section of a stage config (a DictConfig or the schema object),
+    then every field against its declared constraints (``check_declared``).
 
     Raises ``UserError`` naming the first offending field.
     """
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_object(cfg)
+    _validate_sections(cfg)
+    check_declared(cfg)
+
+
+def _validate_sections(cfg: Any) -> None:
+    """The specific checks of each known section (relations between fields, messages
+    that say where an expected count comes from)."""
     robot = getattr(cfg, "robot", None)
     n_joints = n_active = None
     if robot is not None:

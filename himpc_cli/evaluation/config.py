@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from himpc_cli.config.constraints import checked
 
 
 @dataclass
@@ -10,7 +12,7 @@ class HeldoutConfig:
     """Held-out-curve test: retrain the kinematic group on the train-split rows of the
     other collection circles and test on every row of one circle."""
 
-    trajectory: int | None = 2
+    trajectory: int | None = checked(2, ge=0)
     """Index (dataset column ``trajectory``) of the circle held out; ``null`` disables the
     test. The circles of ``collection=circles`` are 0, 1, 2 (radii 13, 15, 17 mm)."""
 
@@ -23,17 +25,17 @@ class SelfMotionConfig:
 
     enabled: bool = True
     """Run the test (needs the robot description of the model's lineage)."""
-    n_postures: int = 20
+    n_postures: int = checked(20, ge=1)
     """Start postures, a seeded sample of the train split [-]."""
-    length: float = 10.0
+    length: float = checked(10.0, gt=0.0)
     """Arc length of each scan direction (both are scanned), in data-std units of θ
     (θ_i / std_i of the training postures) [-]; a scan stops early at a motor bound."""
-    step: float = 0.25
+    step: float = checked(0.25, gt=0.0)
     """Arc length of one scan step, same units [-]."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the start postures and of each scan's direction in the null space [-]."""
-    bin_edges: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0,
-                                                            8.0, 12.0])
+    bin_edges: list[float] = checked(factory=lambda: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0],
+                                     min_length=1, ge=0.0)
     """Edges of the distance bins of the table [data stds]; the last bin is open-ended."""
 
 
@@ -41,7 +43,7 @@ class SelfMotionConfig:
 class TargetsConfig:
     """Where a posture counts as off the data for the σ/error target."""
 
-    off_data_distance: float = 3.0
+    off_data_distance: float = checked(3.0, ge=0.0)
     """Nearest-neighbour distance to the training postures above which a posture is off
     the data [data stds of θ]."""
 
@@ -53,16 +55,16 @@ class GPBaselineConfig:
 
     enabled: bool = True
     """Fit and report the baseline."""
-    groups: list[str] = field(default_factory=lambda: ["kinematic"])
+    groups: list[str] = checked(factory=lambda: ["kinematic"], choices=("kinematic", "dynamic"))
     """Model groups that get a baseline (``kinematic``, ``dynamic``)."""
-    max_train_rows: int = 2000
+    max_train_rows: int = checked(2000, ge=1)
     """Largest number of training rows the GP posterior is conditioned on (a seeded
     subset above it) [rows]."""
-    hyper_rows: int = 400
+    hyper_rows: int = checked(400, ge=1)
     """Training rows (a seeded subset) the hyper-parameters (length scales, amplitude,
     noise) are fitted on by maximum marginal likelihood; each optimiser step costs their
     cube [rows]."""
-    restarts: int = 0
+    restarts: int = checked(0, ge=0)
     """Extra random restarts of the marginal-likelihood optimiser [-]."""
-    seed: int = 0
+    seed: int = checked(0, ge=0)
     """Seed of the subset and of the restarts [-]."""

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from himpc_cli.config.constraints import checked
 from himpc_cli.control.config import (
+    FEEDBACK_KINDS,
     HiMPCConfig,
     MPCConfig,
     ObserverConfig,
@@ -32,18 +34,18 @@ class ControllerConfig:
     (so the paper's runs keep their ids).
     """
 
-    kind: str = "himpc"
+    kind: str = checked("himpc", choices=CONTROLLER_KINDS)
     """``himpc``, ``primary`` or ``pinv``."""
     primary: MPCConfig = field(default_factory=primary_defaults)
     """Primary (tracking) MPC, eq. 5 (N, Δt, weights, dynamic model, solver)."""
     secondary: MPCConfig = field(default_factory=secondary_defaults)
     """Secondary (uncertainty) MPC, eq. 6; horizon and dt must equal the primary's."""
-    command_margin: float = 1e-3
+    command_margin: float = checked(1e-3, ge=0.0, lt=1.0)
     """Relative margin kept inside the position and velocity bounds by the command filter
     of the MPCs and of the clipping pseudo-inverse [-]."""
     pinv: PinvConfig = field(default_factory=PinvConfig)
     """Pseudo-inverse controller: gain K [1/s], period [s], damping λ [m/rad], clipping."""
-    feedback: str = "none"
+    feedback: str = checked("none", choices=FEEDBACK_KINDS)
     """``none`` (the paper: the controller sees the learned model only) or ``tip`` (beyond
     the paper: an output-disturbance observer on the measured, noisy tip corrects the
     model's prediction, P̃ + d̂ tracks P_d; ``control/feedback.py``)."""
@@ -86,47 +88,47 @@ def run_identity(run: dict) -> dict:
 class TrackSettings:
     """How a tracking run starts, stops and which steps the error metrics count."""
 
-    approach_speed: float = 0.2
+    approach_speed: float = checked(0.2, gt=0.0, le=1.0)
     """Peak motor speed of the approach from home to the first point of an ``on_path``
     path, as a fraction of the velocity bounds [-] (the approach is not in the metrics)."""
-    max_time_factor: float = 3.0
+    max_time_factor: float = checked(3.0, ge=1.0)
     """Safety cap: the run stops after this many times T of control time [-] if the path
     time has not reached T by then (the scaling factor held the robot back)."""
-    settle_tolerance: float = 1e-3
+    settle_tolerance: float = checked(1e-3, gt=0.0)
     """Paths started from home: the error metrics start at the first step where the true
     tip is within this distance of the reference [m] ..."""
-    settle_time: float = 5.0
+    settle_time: float = checked(5.0, ge=0.0)
     """... or after this much control time [s], whichever comes first (the initial
     positioning from home is excluded, as in the paper's Tables II and V)."""
-    start_tolerance: float = 1.0e-6
+    start_tolerance: float = checked(1.0e-6, gt=0.0)
     """``on_path`` paths: the start posture is iterated until the BNN-corrected tip
     P̃(θ_start) is within this distance of P_d(0) [m] (see ``tracking/setup.py``)."""
-    start_iterations: int = 20
+    start_iterations: int = checked(20, ge=1)
     """... in at most this many Newton steps on the IK target [-]; not converged is an
     error."""
-    workspace_check_step: float = 0.5
+    workspace_check_step: float = checked(0.5, ge=0.0)
     """Before running, the reference is checked every this many seconds of path time
     for reachability by the approximate model's IK within the motor bounds [s]; an
     unreachable point stops the stage with a message (0 disables the check)."""
-    reach_tolerance: float = 1.0e-4
+    reach_tolerance: float = checked(1.0e-4, ge=0.0)
     """... and for reach by the BNN-corrected model P̃ the MPCs plan with (``reach.py``):
     a point it misses by more than this [m] gives a warning and the run's metrics
     (``learned_reach_*``): the MPCs slow the path down there (s → 0). 0 disables it."""
-    motor_limit_share: float = 0.98
+    motor_limit_share: float = checked(0.98, ge=0.0, le=1.0)
     """... and for the motor positions along those postures: where a motor reaches this
     share of its position bound (a path circling the shaft axis drives the roll to its
     bound) a warning names the motor and the path time, and the run's metrics record the
     largest share per motor (``motor_bound_share_max``) [-]. 0 disables the warning."""
     motor_limit_strict: bool = False
     """Make that warning an error: the stage stops before the run (exit 2)."""
-    home_roll: str = "data"
+    home_roll: str = checked("data", choices=("data", "zero"))
     """Paths started from home: ``zero`` starts at θ = 0; ``data`` (default) starts at the
     same straight configuration rolled about the shaft (the tip does not move) so that
     the kinematic data's mean bend points the tip at P_d(0) (``setup.home_posture``): from
     the singular straight posture the first moves choose the posture branch for the
     whole run, and from θ = 0 the square's first corner (10, 10) mm led into the mirror
     of the data's branch (σ_P 6-8 mm, true error 1.86/2.21/1.86 mm, measured)."""
-    home_branch: str = "data"
+    home_branch: str = checked("data", choices=("data", "none"))
     """Paths started from home: ``data`` (default, beyond the paper) positions the tool,
     before tracking and outside the metrics like an ``on_path`` approach, at a posture of
     the data's family at P_d(0) (``prerun.branch_posture``: the data's posture nearest
@@ -135,7 +137,7 @@ class TrackSettings:
     the whole run, and which branch a model favours there depends on its training seed.
     ``none``: the paper's start, the controllers move the tool from the straight home
     posture (``home_roll``)."""
-    blas_threads: int = 1
+    blas_threads: int = checked(1, ge=0)
     """Threads of the BLAS library (numpy's OpenBLAS) during the closed loop [-]; 0 leaves
     the library's default. The controllers' matrices are small (≤ 200 rows): a second
     thread spins beside the first and doubles the CPU time of a Hi-MPC step without
