@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from himpc_cli.config.constraints import checked
+
 SPLITS = ("none", "random", "by_trajectory", "by_column")
 """Values of ``split``: no split (all rows serve training or evaluation), point-wise at
 random, whole motion patterns (``columns.pattern``) held out, or as a column of the file
@@ -46,17 +48,17 @@ class ImportUnits:
     """Factors converting the file's units to SI, named for what they convert
     (value_SI = factor · value_file); each must be > 0."""
 
-    motor: str = "angle"
+    motor: str = checked("angle", choices=MOTOR_QUANTITIES)
     """What the motor columns hold: ``angle`` (converted by ``angle_to_rad``) or
     ``length``, e.g. tendon displacements (converted by ``length_to_m``)."""
-    angle_to_rad: float = 1.0
+    angle_to_rad: float = checked(1.0, gt=0.0)
     """Angle factor to rad (0.017453292519943295 for degrees)."""
-    length_to_m: float = 1.0
+    length_to_m: float = checked(1.0, gt=0.0)
     """Length factor to m (0.001 for millimetres): the tip, the approximate tip and
     length-valued motor columns."""
-    torque_to_nm: float = 1.0
+    torque_to_nm: float = checked(1.0, gt=0.0)
     """Torque factor to N·m (0.001 for mN·m)."""
-    time_to_s: float = 1.0
+    time_to_s: float = checked(1.0, gt=0.0)
     """Time factor to s (0.001 for ms); motor velocities are read in the motor columns'
     unit per the file's time unit."""
 
@@ -66,11 +68,11 @@ class ImportNoise:
     """Measurement noise of the logged data, SI: the BNN likelihood variance β⁻¹ (train
     with ``bnn.kinematic.learn_noise=true`` to learn it per axis instead)."""
 
-    tip_position_std: float | None = 1.0e-4
+    tip_position_std: float | None = checked(1.0e-4, gt=0.0)
     """Std of the tip measurement on every axis [m]; null: unknown (then train with
     ``learn_noise=true`` or a ``noise_std``)."""
-    tip_position_std_xyz: list[float] = field(default_factory=list)
+    tip_position_std_xyz: list[float] = checked(factory=list, lengths=(0, 3), gt=0.0)
     """Per-axis stds x, y, z [m] for an anisotropic sensor or robot; overrides the scalar
     when given (3 values)."""
-    motor_torque_std: float | None = 3.0e-2
+    motor_torque_std: float | None = checked(3.0e-2, gt=0.0)
     """Std of the torque measurement [N·m]; null: unknown."""
