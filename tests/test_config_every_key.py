@@ -326,7 +326,7 @@ def test_every_key_is_constrained_or_listed(stage: str) -> None:
             if leaf in (int, float, Any) and not has_range and key.name not in ANY_FINITE:
                 problems.append(f"{key.path} ({key.name}): a number without a declared "
                                 "range; declare it or list it in ANY_FINITE")
-    assert not problems, "\n".join(problems)
+    assert not problems, "\n".join(dict.fromkeys(problems))
 
 
 def test_listed_keys_exist() -> None:

@@ -8,7 +8,11 @@ naming the dotted field, e.g. ``collection.n_samples: must be a positive integer
 ``validate_config`` checks whichever sections a stage config has (``robot``,
 ``backend``, ``noise``, ``collection``, ``ik``, ``bnn``, ``controller`` with ``path``
 and ``run``, ``paths``, ``seed``), so later
-stages reuse it as long as they keep these section names.
+stages reuse it as long as they keep these section names. Then ``check_declared``
+walks every field of every section and applies the choices, ranges and list lengths
+declared next to the field (``config/constraints.py``), and finiteness to every float:
+a new key is checked by declaring its constraint (``tests/test_config_every_key.py``
+fails for a key that neither declares one nor is listed as free).
 """
 
 from __future__ import annotations
