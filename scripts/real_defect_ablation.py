@@ -191,8 +191,9 @@ def build_rows(results: dict[tuple[str, str], tuple[str, dict[str, Any]]]
     return rows
 
 
-COLUMNS = ("path", "defects", "run", "mean |e| x", "y", "z", "mean ‖e‖", "Δ‖e‖", "max |e| x",
-           "y", "z", "model |P − P̃| x", "y", "z", "fallbacks", "max |τ| / bound")
+COLUMNS = ("path", "defects", "run", "mean ∣e∣ x", "y", "z", "mean ‖e‖", "Δ‖e‖", "max ∣e∣ x",
+           "y", "z", "model ∣P − P̃∣ x", "y", "z", "fallbacks", "max ∣τ∣ / bound")
+"""Header cells (∣, not |: a bar would split the Markdown cell)."""
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:

@@ -96,6 +96,7 @@ def test_table_from_metrics() -> None:
     assert rows[2]["tau_max_mNm"] == pytest.approx(1.5)
     table = ABL.markdown_table(rows).splitlines()
     assert len(table) == 5
+    assert all(line.count("|") == len(ABL.COLUMNS) + 1 for line in table)
     assert table[2] == ("| circle | all defects on (the study) | run-c1 | 2.25 | 1.00 | 0.25 | "
                         "2.50 | – | 4.50 | 3.00 | 0.50 | 2.75 | 1.25 | 0.12 | 0 / 300 | "
                         "0.50 / 4.3 (elbow2) |")
