@@ -261,7 +261,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     # all on and all off first: the bracket of the ablation if it is cut short
     order = sorted(variants, key=lambda v: (v.name not in ("all_on", "all_off"), 0))
     jobs = [(v, p) for v in order for p in paths]
-    logs = root / "defect_ablation_logs"
+    # one log folder per invocation: a rerun (its runs reused) keeps the first logs
+    logs = root / "defect_ablation_logs" / dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
 
     def one(job: tuple[Variant, str]) -> tuple[tuple[str, str], str]:
         variant, path = job
