@@ -550,8 +550,10 @@ def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
     in-run fault (completed false, the fault record, the fault event on /events) with the
     session log inside the artifact, and compare flags it."""
     root = hw_model
-    result = himpc("track", *TRACK, "path.start=home", f"paths.root={root}",
-                   "backend.faults.emcy_motor=3", "backend.faults.emcy_at=1.5",
+    # from the straight posture (no positioning approach first): the EMCY lands in tracking
+    result = himpc("track", *TRACK, "path.start=home", "run.home_branch=none",
+                   f"paths.root={root}", "backend.faults.emcy_motor=3",
+                   "backend.faults.emcy_at=1.5",
                    f"backend.bus.channel=test-fault-{os.getpid()}")
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "run incomplete: stopped by a fault" in result.stdout
