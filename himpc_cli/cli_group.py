@@ -25,13 +25,22 @@ class HimpcGroup(typer.core.TyperGroup):
     def resolve_command(self, ctx: Any, args: list[str]) -> Any:
         """The command ``args[0]`` names; an unknown name is a one-line error (exit 2)."""
         name = args[0] if args else ""
-        if (name and not name.startswith("-") and not ctx.resilient_parsing
-                and self.get_command(ctx, name) is None):
-            commands = [n for n in self.list_commands(ctx)
-                        if not getattr(self.get_command(ctx, n), "hidden", False)]
+        if (
+            name
+            and not name.startswith("-")
+            and not ctx.resilient_parsing
+            and self.get_command(ctx, name) is None
+        ):
+            commands = [
+                n
+                for n in self.list_commands(ctx)
+                if not getattr(self.get_command(ctx, n), "hidden", False)
+            ]
             named = " ".join([*ctx.command_path.split()[1:], name])  # 'store frob'
-            print(f"error: no such command '{named}' (commands: {', '.join(commands)})",
-                  file=sys.stderr)
+            print(
+                f"error: no such command '{named}' (commands: {', '.join(commands)})",
+                file=sys.stderr,
+            )
             raise typer.Exit(EXIT_USER_ERROR)
         return super().resolve_command(ctx, args)
 

@@ -13,29 +13,38 @@ import typer.core
 EXAMPLES: dict[str, list[tuple[str, str]]] = {
     "collect": [
         ("himpc collect collection=smoke seed=1", "a small 200-sample dataset, seed 1"),
-        ("himpc collect collection=cover robot=micro_iges_positive",
-         "data covering the tracking paths, all-positive link-length errors"),
+        (
+            "himpc collect collection=cover robot=micro_iges_positive",
+            "data covering the tracking paths, all-positive link-length errors",
+        ),
     ],
     "import-data": [
-        ("himpc import-data file=snake_log.csv robot_name=planar_snake "
-         "'columns.motors=[m1,m2,m3]' 'columns.tip=[tip_x,tip_y,tip_z]'",
-         "your robot's logged samples as a dataset"),
+        (
+            "himpc import-data file=snake_log.csv robot_name=planar_snake "
+            "'columns.motors=[m1,m2,m3]' 'columns.tip=[tip_x,tip_y,tip_z]'",
+            "your robot's logged samples as a dataset",
+        ),
     ],
     "train-bnn": [
-        ("himpc train-bnn dataset=latest bnn=smoke seed=2", "small networks on the newest "
-                                                            "dataset"),
+        ("himpc train-bnn dataset=latest bnn=smoke seed=2", "small networks on the newest dataset"),
         ("himpc train-bnn -m seed=0,1,2", "three seeds (a sweep)"),
     ],
     "evaluate-model": [
         ("himpc evaluate-model model=latest", "Table I of the newest model on its dataset"),
     ],
     "track": [
-        ("himpc track path=triangle controller=himpc model=latest",
-         "Hi-MPC along the shipped triangle (conf/path/triangle.yaml)"),
-        ("himpc track path=lemniscate controller=primary path.duration=30",
-         "the primary MPC along a figure-eight in 30 s"),
-        ("himpc track path=polygon 'path.vertices=[[0.015,0],[0,0.012],[-0.01,-0.005]]'",
-         "your own polygon (corners [x, y] in m at path.z)"),
+        (
+            "himpc track path=triangle controller=himpc model=latest",
+            "Hi-MPC along the shipped triangle (conf/path/triangle.yaml)",
+        ),
+        (
+            "himpc track path=lemniscate controller=primary path.duration=30",
+            "the primary MPC along a figure-eight in 30 s",
+        ),
+        (
+            "himpc track path=polygon 'path.vertices=[[0.015,0],[0,0.012],[-0.01,-0.005]]'",
+            "your own polygon (corners [x, y] in m at path.z)",
+        ),
     ],
     "compare": [
         ("himpc compare", "the newest run per controller × path of the newest model"),
@@ -88,13 +97,18 @@ def print_stage_reference(name: str, config_name: str) -> None:
     except UserError as exc:
         console.print(f"(config keys unavailable: {exc})")
         return
-    table = Table(title=f"Config keys of `himpc {name}` (conf/{config_name}.yaml; set with "
-                        "key=value, ??? = required)", title_justify="left", expand=False)
+    table = Table(
+        title=f"Config keys of `himpc {name}` (conf/{config_name}.yaml; set with "
+        "key=value, ??? = required)",
+        title_justify="left",
+        expand=False,
+    )
     table.add_column("key", overflow="fold", style="bold")
     table.add_column("default", overflow="fold")
     table.add_column("unit", overflow="fold")
     table.add_column("meaning", overflow="fold")
     for key in config_keys(cfg):
-        table.add_row(*(Text(v) for v in (key.key, key.default, key.unit,
-                                          plain(first_sentence(key.doc)))))
+        table.add_row(
+            *(Text(v) for v in (key.key, key.default, key.unit, plain(first_sentence(key.doc))))
+        )
     console.print(table)

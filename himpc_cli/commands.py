@@ -25,54 +25,98 @@ app = typer.Typer(
     name="himpc",
     cls=HimpcGroup,
     help="BNN models + hierarchical MPC for a tendon-driven surgical robot: the "
-         "experiment pipeline (collect data; later train, evaluate, track, compare).",
+    "experiment pipeline (collect data; later train, evaluate, track, compare).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-register_stage(app, "collect", "collect", "himpc_cli.stages.collect:run_collect",
-               help="Drive the simulated robot along the training circles and store the "
-                    "samples as a versioned dataset; prints the dataset id.")
+register_stage(
+    app,
+    "collect",
+    "collect",
+    "himpc_cli.stages.collect:run_collect",
+    help="Drive the simulated robot along the training circles and store the "
+    "samples as a versioned dataset; prints the dataset id.",
+)
 
-register_stage(app, "train-bnn", "train_bnn", "himpc_cli.stages.train_bnn:run_train_bnn",
-               help="Train the kinematic error and dynamic BNNs (mean-field Flipout VI) on a "
-                    "dataset's train split; prints the model id.")
-register_stage(app, "evaluate-model", "evaluate_model",
-               "himpc_cli.stages.evaluate_model:run_evaluate_model",
-               help="Table I (RMSE per axis and per motor, train and test) plus NLL, "
-                    "±1/2/3σ coverage and calibration plots of a trained model.")
+register_stage(
+    app,
+    "train-bnn",
+    "train_bnn",
+    "himpc_cli.stages.train_bnn:run_train_bnn",
+    help="Train the kinematic error and dynamic BNNs (mean-field Flipout VI) on a "
+    "dataset's train split; prints the model id.",
+)
+register_stage(
+    app,
+    "evaluate-model",
+    "evaluate_model",
+    "himpc_cli.stages.evaluate_model:run_evaluate_model",
+    help="Table I (RMSE per axis and per motor, train and test) plus NLL, "
+    "±1/2/3σ coverage and calibration plots of a trained model.",
+)
 
-register_stage(app, "import-data", "import_data", "himpc_cli.stages.import_data:run_import_data",
-               help="Import your own robot's logged samples (CSV or Parquet, named columns) "
-                    "as a versioned dataset for train-bnn and evaluate-model.")
+register_stage(
+    app,
+    "import-data",
+    "import_data",
+    "himpc_cli.stages.import_data:run_import_data",
+    help="Import your own robot's logged samples (CSV or Parquet, named columns) "
+    "as a versioned dataset for train-bnn and evaluate-model.",
+)
 
-register_stage(app, "track", "track", "himpc_cli.stages.track:run_track",
-               help="Run a controller (himpc, primary, pinv) along a reference path on the "
-                    "backend in closed loop; Table II metrics, MCAP log and figures; prints "
-                    "the run id.")
+register_stage(
+    app,
+    "track",
+    "track",
+    "himpc_cli.stages.track:run_track",
+    help="Run a controller (himpc, primary, pinv) along a reference path on the "
+    "backend in closed loop; Table II metrics, MCAP log and figures; prints "
+    "the run id.",
+)
 
-register_stage(app, "compare", "compare", "himpc_cli.stages.compare:run_compare",
-               help="Tables I, II, V and the Fig. 4 comparison (ours beside the paper's) and "
-                    "Figs. 3, 4, 7 from stored runs (runs=[...], sweep_dir=..., or the latest "
-                    "per controller × path); prints the comparison id.")
-register_stage(app, "reproduce", "reproduce", "himpc_cli.stages.reproduce:run_reproduce",
-               help="The whole study in one command: collect → train-bnn → evaluate-model → "
-                    "track (circle, square, 10 mm circle × MPC 1, Hi-MPC, pinv) → compare; "
-                    "prints the report's path (experiment=paper|smoke).")
+register_stage(
+    app,
+    "compare",
+    "compare",
+    "himpc_cli.stages.compare:run_compare",
+    help="Tables I, II, V and the Fig. 4 comparison (ours beside the paper's) and "
+    "Figs. 3, 4, 7 from stored runs (runs=[...], sweep_dir=..., or the latest "
+    "per controller × path); prints the comparison id.",
+)
+register_stage(
+    app,
+    "reproduce",
+    "reproduce",
+    "himpc_cli.stages.reproduce:run_reproduce",
+    help="The whole study in one command: collect → train-bnn → evaluate-model → "
+    "track (circle, square, 10 mm circle × MPC 1, Hi-MPC, pinv) → compare; "
+    "prints the report's path (experiment=paper|smoke).",
+)
 
-register_stage(app, "emulate", "emulate", "himpc_cli.stages.emulate:run_emulate",
-               help="Play the robot's CiA 402 drives and EM tracker as CANopen nodes on "
-                    "backend.bus (the DART model behind them) until Ctrl-C, for "
-                    "backend=hardware in another process.")
+register_stage(
+    app,
+    "emulate",
+    "emulate",
+    "himpc_cli.stages.emulate:run_emulate",
+    help="Play the robot's CiA 402 drives and EM tracker as CANopen nodes on "
+    "backend.bus (the DART model behind them) until Ctrl-C, for "
+    "backend=hardware in another process.",
+)
 
 app.add_typer(store_app, name="store", cls=HimpcGroup)
 
-RootOption = Annotated[Path | None, typer.Option(
-    "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
-                   "i.e. $HIMPC_ROOT or ./data in the working directory).",
-    show_default=False)]
+RootOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--root",
+        help="Artifact store root (default: paths.root of conf/paths/default.yaml, "
+        "i.e. $HIMPC_ROOT or ./data in the working directory).",
+        show_default=False,
+    ),
+]
 
 
 def package_version() -> str:
@@ -92,9 +136,17 @@ def _version_callback(value: bool) -> None:
 
 
 @app.callback()
-def _main(version: Annotated[bool, typer.Option(
-        "--version", callback=_version_callback, is_eager=True,
-        help="Print the version and exit.")] = False) -> None:
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            callback=_version_callback,
+            is_eager=True,
+            help="Print the version and exit.",
+        ),
+    ] = False,
+) -> None:
     """BNN models + hierarchical MPC for a tendon-driven surgical robot: the experiment
     pipeline. `himpc info` shows the config search path and the artifact store."""
 
@@ -123,8 +175,9 @@ def _fail(exc: UserError) -> None:
     raise typer.Exit(EXIT_USER_ERROR)
 
 
-JsonOption = Annotated[bool, typer.Option(
-    "--json", help="Print the rows as JSON (complete, for scripts).")]
+JsonOption = Annotated[
+    bool, typer.Option("--json", help="Print the rows as JSON (complete, for scripts).")
+]
 
 
 def _listing(folder: str, root: Path | None, as_json: bool) -> None:
@@ -138,10 +191,15 @@ def _listing(folder: str, root: Path | None, as_json: bool) -> None:
 
 @app.command("info")
 def info(
-    config_dir: Annotated[list[Path] | None, typer.Option(
-        "--config-dir", metavar="DIR", show_default=False,
-        help="Also show this user config folder in the search path (as a stage would).")]
-        = None,
+    config_dir: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--config-dir",
+            metavar="DIR",
+            show_default=False,
+            help="Also show this user config folder in the search path (as a stage would).",
+        ),
+    ] = None,
     root: RootOption = None,
 ) -> None:
     """Version, where the package and its config tree are, Hydra's config search path and
@@ -157,14 +215,25 @@ def info(
         _fail(exc)
     store_root = root if root is not None else default_root()
     origin = "--root" if root is not None else default_root_origin()
-    lines = [("version", f"himpc {package_version()} (Python {sys.version.split()[0]})"),
-             ("package", Path(himpc_cli.__file__).parent),
-             ("config tree", f"{CONF.path} ({CONF.origin})")]
+    lines = [
+        ("version", f"himpc {package_version()} (Python {sys.version.split()[0]})"),
+        ("package", Path(himpc_cli.__file__).parent),
+        ("config tree", f"{CONF.path} ({CONF.origin})"),
+    ]
     for number, source in enumerate(cfg.hydra.runtime.config_sources):
-        lines.append(("search path" if number == 0 else "",
-                      f"{source.schema}://{source.path}  [{source.provider}]"))
-    lines.append(("store", f"{Path(store_root).resolve()} ({origin}; "
-                           f"{'exists' if Path(store_root).is_dir() else 'not created yet'})"))
+        lines.append(
+            (
+                "search path" if number == 0 else "",
+                f"{source.schema}://{source.path}  [{source.provider}]",
+            )
+        )
+    lines.append(
+        (
+            "store",
+            f"{Path(store_root).resolve()} ({origin}; "
+            f"{'exists' if Path(store_root).is_dir() else 'not created yet'})",
+        )
+    )
     for key, value in lines:
         print(f"{key:>12}  {value}")
 
@@ -201,12 +270,22 @@ def comparisons(root: RootOption = None, as_json: JsonOption = False) -> None:
 
 @app.command("show")
 def show(
-    ref: Annotated[str, typer.Argument(
-        help="Artifact id (ds-, md-, ev-, run-, cmp-), unique id prefix, or 'latest' (the "
-             "newest artifact; with --kind the newest of that kind).")],
-    kind: Annotated[str | None, typer.Option(
-        "--kind", "-k", help="dataset, model, evaluation, run or comparison.",
-        show_default=False)] = None,
+    ref: Annotated[
+        str,
+        typer.Argument(
+            help="Artifact id (ds-, md-, ev-, run-, cmp-), unique id prefix, or 'latest' (the "
+            "newest artifact; with --kind the newest of that kind)."
+        ),
+    ],
+    kind: Annotated[
+        str | None,
+        typer.Option(
+            "--kind",
+            "-k",
+            help="dataset, model, evaluation, run or comparison.",
+            show_default=False,
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the manifest as JSON.")] = False,
     root: RootOption = None,
 ) -> None:
@@ -235,6 +314,8 @@ def show(
         console.print(Text.assemble((f"{key:>{width}}", "bold"), f"  {value}"))
     console.print(Text.assemble((f"{'files':>{width}}", "bold"), "  (verified)"))
     for name, entry in manifest["files"].items():
-        console.print(Text(f"{'':>{width + 2}}{name}  {entry['bytes']:>10,d} B  sha256 "
-                           f"{entry['sha256'][:16]}…"))
-
+        console.print(
+            Text(
+                f"{'':>{width + 2}}{name}  {entry['bytes']:>10,d} B  sha256 {entry['sha256'][:16]}…"
+            )
+        )

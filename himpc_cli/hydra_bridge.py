@@ -158,8 +158,7 @@ def describe_config_error(exc: BaseException) -> str:
         if "/" in missing and exc.options is not None:
             group, option = missing.rsplit("/", 1)
             options = [o for o in exc.options if not o.endswith(HIDDEN_OPTION_SUFFIX)]
-            return (f"{group}: unknown option '{option}' "
-                    f"(available: {', '.join(options) or 'none'})")
+            return f"{group}: unknown option '{option}' (available: {', '.join(options) or 'none'})"
         return one_line(_first_line(exc))
     if isinstance(exc, OverrideParseException):
         return one_line(f"bad override: {_first_line(exc)}")
@@ -182,8 +181,10 @@ def describe_config_error(exc: BaseException) -> str:
             return one_line(f"{key.strip()}: {detail} (in {where}.yaml)")
         if text.startswith("Ambiguous value"):
             arg = text.split("'")[1] if "'" in text else text
-            return one_line(f"{arg}: a sweep needs -m/--multirun (for a list use "
-                            "key=[a,b]; for a string quote it: key='a,b')")
+            return one_line(
+                f"{arg}: a sweep needs -m/--multirun (for a list use "
+                "key=[a,b]; for a string quote it: key='a,b')"
+            )
         key = _full_key(exc)
         return one_line(f"{key}: {_first_line(exc)}" if key else _first_line(exc))
     if isinstance(exc, OmegaConfBaseException):
@@ -237,8 +238,11 @@ def _extra_keys(node: Any, prefix: str = "") -> list[str]:
         return []
     extra = []
     object_type = OmegaConf.get_type(node)
-    declared = ({f.name for f in dataclasses.fields(object_type)}
-                if object_type is not None and dataclasses.is_dataclass(object_type) else None)
+    declared = (
+        {f.name for f in dataclasses.fields(object_type)}
+        if object_type is not None and dataclasses.is_dataclass(object_type)
+        else None
+    )
     for key in node.keys():
         path = f"{prefix}{key}"
         if declared is not None and key not in declared:
@@ -292,8 +296,9 @@ def check_job_config(job: DictConfig, allow_missing: bool = False) -> list[str]:
     return missing
 
 
-def compose_config(config_name: str, overrides: Sequence[str],
-                   with_hydra: bool = True) -> DictConfig:
+def compose_config(
+    config_name: str, overrides: Sequence[str], with_hydra: bool = True
+) -> DictConfig:
     """Compose ``conf/<config_name>.yaml`` with ``overrides``; UserError on failure."""
     from hydra import compose
     from hydra.errors import HydraException
@@ -301,8 +306,9 @@ def compose_config(config_name: str, overrides: Sequence[str],
     _parse_overrides(overrides)
     try:
         with _hydra_context():
-            return compose(config_name=config_name, overrides=list(overrides),
-                           return_hydra_config=with_hydra)
+            return compose(
+                config_name=config_name, overrides=list(overrides), return_hydra_config=with_hydra
+            )
     except (HydraException, OmegaConfBaseException, yaml.YAMLError) as exc:
         raise UserError(describe_config_error(exc)) from None
     except ValueError as exc:
@@ -320,8 +326,9 @@ def compose_in_job(config_name: str, overrides: Sequence[str]) -> DictConfig:
 
     try:
         if GlobalHydra.instance().is_initialized():
-            return compose(config_name=config_name,
-                           overrides=[*job_searchpath_overrides(), *overrides])
+            return compose(
+                config_name=config_name, overrides=[*job_searchpath_overrides(), *overrides]
+            )
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose(config_name=config_name, overrides=list(overrides))
     except (HydraException, OmegaConfBaseException, yaml.YAMLError) as exc:  # YAML: file, line
@@ -330,8 +337,9 @@ def compose_in_job(config_name: str, overrides: Sequence[str]) -> DictConfig:
         raise UserError(one_line(f"bad override: {exc}")) from None
 
 
-def validate_stage(spec: StageSpec, overrides: Sequence[str],
-                   multirun: bool, allow_missing: bool = False) -> tuple[DictConfig, int]:
+def validate_stage(
+    spec: StageSpec, overrides: Sequence[str], multirun: bool, allow_missing: bool = False
+) -> tuple[DictConfig, int]:
     """Compose and check the config of (every validated combination of) a stage call.
 
     Returns the first combination's full config (hydra node included) and the number
@@ -346,8 +354,11 @@ def validate_stage(spec: StageSpec, overrides: Sequence[str],
         try:
             missing = check_job_config(job, allow_missing)
             if missing and first is None:
-                print(f"note: required before running: {', '.join(missing)} (???); the "
-                      "value checks that need them were skipped", file=sys.stderr)
+                print(
+                    f"note: required before running: {', '.join(missing)} (???); the "
+                    "value checks that need them were skipped",
+                    file=sys.stderr,
+                )
         except UserError as exc:
             if multirun and len(combos) > 1:
                 raise UserError(f"[{' '.join(combo)}] {exc}") from None
@@ -415,8 +426,7 @@ def _make_task(spec: StageSpec, report_dir: Path, multirun: bool) -> Callable[[D
         except (UserError, OSError) as raised:
             if isinstance(raised, OSError) and not is_storage_error(raised):
                 raise
-            exc = (storage_error(raised, "storage") if isinstance(raised, OSError)
-                   else raised)
+            exc = storage_error(raised, "storage") if isinstance(raised, OSError) else raised
             where = f"job {num} ({label or 'defaults'}): " if multirun else ""
             print(f"error: {where}{exc}", file=sys.stderr, flush=True)
             report.update(status="error", message=str(exc))
@@ -438,9 +448,14 @@ def _patched_argv(argv: list[str]) -> Iterator[None]:
         sys.argv = saved
 
 
-def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
-              record_target: Path | None = None, sweep_fallback: bool = False,
-              shared_root: str | Path | None = None) -> list[dict[str, Any]]:
+def run_hydra(
+    spec: StageSpec,
+    overrides: Sequence[str],
+    multirun: bool,
+    record_target: Path | None = None,
+    sweep_fallback: bool = False,
+    shared_root: str | Path | None = None,
+) -> list[dict[str, Any]]:
     """Run the stage through ``hydra.main``; returns the job reports (by job number).
     ``record_target`` / ``sweep_fallback``: see ``hydra_record_plan``; ``shared_root``: a
     folder the jobs' hosts share (the store root of a multirun) for the job reports;
@@ -455,15 +470,15 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
     staging: Path | None = None
     try:
         task = _make_task(spec, report_dir, multirun)
-        main = hydra.main(config_path=str(CONF_DIR), config_name=spec.config_name,
-                          version_base="1.3")(task)
+        main = hydra.main(
+            config_path=str(CONF_DIR), config_name=spec.config_name, version_base="1.3"
+        )(task)
         extra: list[str] = []
         if record_target is not None or sweep_fallback:
             staging = Path(tempfile.mkdtemp(prefix="himpc-hydra-"))
             key = "hydra.sweep.dir" if multirun else "hydra.run.dir"
             extra = [f"{key}={staging / 'record'}"]
-        argv = [f"himpc {spec.name}", *(["--multirun"] if multirun else []), *overrides,
-                *extra]
+        argv = [f"himpc {spec.name}", *(["--multirun"] if multirun else []), *overrides, *extra]
         GlobalHydra.instance().clear()
         try:
             with _patched_argv(argv), quiet_sacct():
@@ -472,8 +487,12 @@ def run_hydra(spec: StageSpec, overrides: Sequence[str], multirun: bool,
             GlobalHydra.instance().clear()
         reports = [json.loads(p.read_text()) for p in report_dir.glob("*.json")]
         reports = sorted(reports, key=lambda r: r["job"])
-        if (record_target is not None and staging is not None and reports
-                and all(r.get("status") == "ok" for r in reports)):
+        if (
+            record_target is not None
+            and staging is not None
+            and reports
+            and all(r.get("status") == "ok" for r in reports)
+        ):
             _keep_record(staging / "record", record_target)
         return reports
     finally:
@@ -491,16 +510,16 @@ def _keep_record(record: Path, target: Path) -> None:
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(str(record), str(target))
     except OSError as exc:
-        print(f"note: Hydra's run record was not kept: {storage_error(exc)}",
-              file=sys.stderr)
+        print(f"note: Hydra's run record was not kept: {storage_error(exc)}", file=sys.stderr)
 
 
 def _overridden(overrides: Sequence[str], key: str) -> bool:
     return any(o.lstrip("+~").split("=", 1)[0] == key for o in overrides)
 
 
-def hydra_record_plan(cfg: DictConfig, overrides: Sequence[str],
-                      multirun: bool) -> tuple[Path | None, bool]:
+def hydra_record_plan(
+    cfg: DictConfig, overrides: Sequence[str], multirun: bool
+) -> tuple[Path | None, bool]:
     """Where Hydra's records go (module docstring): (final folder of a single run's record,
     moved there after success; None: Hydra writes where configured), and whether a
     multirun's sweep folder goes to a temp folder because the store cannot be written."""
@@ -541,17 +560,23 @@ def _store_root(cfg: DictConfig) -> str | None:
     return None if root is None else str(root)
 
 
-def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | None = None,
-              resolve: bool = False, multirun: bool = False,
-              config_dirs: Sequence[Path] | None = None) -> int:
+def run_stage(
+    spec: StageSpec,
+    overrides: Sequence[str],
+    cfg_part: CfgPart | None = None,
+    resolve: bool = False,
+    multirun: bool = False,
+    config_dirs: Sequence[Path] | None = None,
+) -> int:
     """Validate, then print (``cfg_part``) or run a stage; returns the exit code.
     ``config_dirs``: user config folders added to Hydra's search path (``--config-dir``)."""
     interrupts.begin()
     try:
         overrides = with_config_dirs(config_dirs, overrides)
         with sigterm_as_interrupt():
-            cfg, n_jobs = validate_stage(spec, overrides, multirun,
-                                         allow_missing=cfg_part is not None)
+            cfg, n_jobs = validate_stage(
+                spec, overrides, multirun, allow_missing=cfg_part is not None
+            )
             if cfg_part is not None:
                 if multirun and n_jobs > 1:
                     print(f"# multirun of {n_jobs} jobs; the config of job 0:")
@@ -561,8 +586,9 @@ def run_stage(spec: StageSpec, overrides: Sequence[str], cfg_part: CfgPart | Non
             shared = _store_root(cfg) if multirun and not sweep_fallback else None
             if multirun:
                 interrupts.sweep_started(spec.name)
-            reports = run_hydra(spec, overrides, multirun, record_target, sweep_fallback,
-                                shared_root=shared)
+            reports = run_hydra(
+                spec, overrides, multirun, record_target, sweep_fallback, shared_root=shared
+            )
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
@@ -595,43 +621,75 @@ def config_groups() -> dict[str, list[str]]:
 
 def _epilog(spec: StageSpec) -> str:
     groups = "; ".join(f"{g}: {', '.join(o)}" for g, o in config_groups().items())
-    return (f"Overrides: key=value (the config keys below), group=option, +key=value to "
-            f"add, ~key to delete; with -m, comma lists sweep (seed=0,1,2). Primary "
-            f"config: conf/{spec.config_name}.yaml. Config groups: {groups}.")
+    return (
+        f"Overrides: key=value (the config keys below), group=option, +key=value to "
+        f"add, ~key to delete; with -m, comma lists sweep (seed=0,1,2). Primary "
+        f"config: conf/{spec.config_name}.yaml. Config groups: {groups}."
+    )
 
 
-def register_stage(app: typer.Typer, name: str, config_name: str, target: str,
-                   help: str = "") -> StageSpec:
+def register_stage(
+    app: typer.Typer, name: str, config_name: str, target: str, help: str = ""
+) -> StageSpec:
     """Add ``himpc <name> [--cfg ...] [-m] [OVERRIDES]...`` running ``target``."""
     spec = StageSpec(name=name, config_name=config_name, target=target, help=help)
 
     from himpc_cli.cli_help import stage_help_class
 
-    @app.command(name=name, help=help, epilog=_epilog(spec),
-                 cls=stage_help_class(name, config_name), context_settings={
-                     "allow_extra_args": True, "ignore_unknown_options": True})
+    @app.command(
+        name=name,
+        help=help,
+        epilog=_epilog(spec),
+        cls=stage_help_class(name, config_name),
+        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    )
     def command(
         ctx: typer.Context,
-        overrides: Annotated[list[str] | None, typer.Argument(
-            metavar="[OVERRIDES]...", show_default=False,
-            help="Hydra overrides key=value or group=option, e.g. seed=3 (the config "
-                 "keys and examples are listed below)")] = None,
-        cfg: Annotated[CfgPart | None, typer.Option(
-            "--cfg", "-c", show_default=False,
-            help="Print the composed config (job, hydra or all) and exit.")] = None,
-        resolve: Annotated[bool, typer.Option(
-            "--resolve", help="With --cfg: resolve interpolations.")] = False,
-        multirun: Annotated[bool, typer.Option(
-            "--multirun", "-m", help="Sweep: one job per combination, via Hydra's "
-            "launcher (hydra/launcher=basic|joblib|submitit_local|submitit_slurm).")] = False,
-        config_dir: Annotated[list[Path] | None, typer.Option(
-            "--config-dir", show_default=False, metavar="DIR",
-            help="A folder of your own config yamls laid out like conf/ (path/x.yaml, "
-                 "robot/y.yaml, ...), searched after the packaged ones; repeatable. Same as "
-                 "hydra.searchpath=[file://DIR].")] = None,
+        overrides: Annotated[
+            list[str] | None,
+            typer.Argument(
+                metavar="[OVERRIDES]...",
+                show_default=False,
+                help="Hydra overrides key=value or group=option, e.g. seed=3 (the config "
+                "keys and examples are listed below)",
+            ),
+        ] = None,
+        cfg: Annotated[
+            CfgPart | None,
+            typer.Option(
+                "--cfg",
+                "-c",
+                show_default=False,
+                help="Print the composed config (job, hydra or all) and exit.",
+            ),
+        ] = None,
+        resolve: Annotated[
+            bool, typer.Option("--resolve", help="With --cfg: resolve interpolations.")
+        ] = False,
+        multirun: Annotated[
+            bool,
+            typer.Option(
+                "--multirun",
+                "-m",
+                help="Sweep: one job per combination, via Hydra's "
+                "launcher (hydra/launcher=basic|joblib|submitit_local|submitit_slurm).",
+            ),
+        ] = False,
+        config_dir: Annotated[
+            list[Path] | None,
+            typer.Option(
+                "--config-dir",
+                show_default=False,
+                metavar="DIR",
+                help="A folder of your own config yamls laid out like conf/ (path/x.yaml, "
+                "robot/y.yaml, ...), searched after the packaged ones; repeatable. Same as "
+                "hydra.searchpath=[file://DIR].",
+            ),
+        ] = None,
     ) -> None:
-        code = run_stage(spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun,
-                         config_dirs=config_dir)
+        code = run_stage(
+            spec, [*(overrides or []), *ctx.args], cfg, resolve, multirun, config_dirs=config_dir
+        )
         if code:
             raise typer.Exit(code)
 

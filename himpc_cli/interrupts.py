@@ -121,7 +121,7 @@ def _stored_text(stored: list[tuple[str, str]]) -> str:
     if len(names) == 1:
         return f"{names[0]} was stored and is complete"
     if len(names) > MAX_NAMED:
-        names = [*names[:MAX_NAMED - 1], f"{len(names) - MAX_NAMED + 1} more artifacts"]
+        names = [*names[: MAX_NAMED - 1], f"{len(names) - MAX_NAMED + 1} more artifacts"]
     return f"{', '.join(names[:-1])} and {names[-1]} were stored and are complete"
 
 
@@ -141,11 +141,18 @@ def _line(exc: BaseException, progress: Progress) -> str:
     stored = _stored_text(progress.stored) if progress.stored else ""
     if progress.sweep:
         done = f"{stored}; " if stored else ""
-        return (f"{progress.stage} multirun {what}: {done}the jobs that finished keep their "
-                "artifacts, an unfinished one was not stored")
+        return (
+            f"{progress.stage} multirun {what}: {done}the jobs that finished keep their "
+            "artifacts, an unfinished one was not stored"
+        )
     if progress.stage is None:
-        when = (" after the command ended" if progress.ended
-                else " during start-up" if progress.starting else "")
+        when = (
+            " after the command ended"
+            if progress.ended
+            else " during start-up"
+            if progress.starting
+            else ""
+        )
         return f"{what}: {stored}" if stored else f"{what}{when}: nothing was stored"
     if progress.running:
         if stored:

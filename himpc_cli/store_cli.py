@@ -11,13 +11,21 @@ import typer
 
 from himpc_cli.errors import EXIT_STORE_DAMAGED, EXIT_USER_ERROR, UserError
 
-store_app = typer.Typer(name="store", no_args_is_help=True,
-                        help="Check the artifact store (checksums, manifests, lineage) and "
-                             "move damaged artifacts aside.")
+store_app = typer.Typer(
+    name="store",
+    no_args_is_help=True,
+    help="Check the artifact store (checksums, manifests, lineage) and "
+    "move damaged artifacts aside.",
+)
 
-RootOption = Annotated[Path | None, typer.Option(
-    "--root", help="Artifact store root (default: paths.root of conf/paths/default.yaml).",
-    show_default=False)]
+RootOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--root",
+        help="Artifact store root (default: paths.root of conf/paths/default.yaml).",
+        show_default=False,
+    ),
+]
 
 
 def _open(root: Path | None):  # noqa: ANN202 - ArtifactStore, imported lazily
@@ -60,14 +68,15 @@ def verify(root: RootOption = None) -> None:
     if not findings:
         print(f"store {store.root}: {checked} artifacts verified, no problem found")
         return
-    _table(f"problems in {store.root}",
-           [(f.kind, f.name, f.problem, f.reason) for f in findings])
+    _table(f"problems in {store.root}", [(f.kind, f.name, f.problem, f.reason) for f in findings])
     n_damaged = sum(f.problem == "damaged" for f in findings)
-    print(f"store {store.root}: {checked} artifacts checked, {n_damaged} damaged, "
-          f"{sum(f.problem == 'lineage' for f in findings)} with broken lineage, "
-          f"{sum(f.problem == 'temp' for f in findings)} leftover temp folders; "
-          f"`himpc store repair --root {store.root}` moves the damaged ones aside and "
-          "removes the temp folders")
+    print(
+        f"store {store.root}: {checked} artifacts checked, {n_damaged} damaged, "
+        f"{sum(f.problem == 'lineage' for f in findings)} with broken lineage, "
+        f"{sum(f.problem == 'temp' for f in findings)} leftover temp folders; "
+        f"`himpc store repair --root {store.root}` moves the damaged ones aside and "
+        "removes the temp folders"
+    )
     raise typer.Exit(EXIT_STORE_DAMAGED)
 
 
@@ -92,12 +101,16 @@ def repair(root: RootOption = None) -> None:
     if not done:
         print(f"store {store.root}: {checked} artifacts verified, nothing to repair")
         return
-    _table(f"repair of {store.root}", [(f.kind, f.name, f.problem, f"{f.reason}: {action}")
-                                       for f, action in done])
+    _table(
+        f"repair of {store.root}",
+        [(f.kind, f.name, f.problem, f"{f.reason}: {action}") for f, action in done],
+    )
     kept = [f for f, action in done if action.startswith("kept")]
-    print(f"store {store.root}: {sum(f.problem == 'damaged' for f, _ in done)} moved aside, "
-          f"{sum(a.startswith('removed') for _, a in done)} temp folders removed, "
-          f"{len(kept)} kept")
+    print(
+        f"store {store.root}: {sum(f.problem == 'damaged' for f, _ in done)} moved aside, "
+        f"{sum(a.startswith('removed') for _, a in done)} temp folders removed, "
+        f"{len(kept)} kept"
+    )
 
 
 @store_app.command("move-aside")

@@ -48,10 +48,14 @@ class _SacctOnce(logging.Filter):
             return True
         self.seen += 1
         if self.seen == 1:
-            print("note: sacct failed (SLURM accounting off?): job states come from "
-                  "submitit's result files only, so a job SLURM kills (time limit, node "
-                  "failure) is not noticed; enable accounting (slurmdbd) on a real cluster. "
-                  "Further sacct errors are not shown.", file=sys.stderr, flush=True)
+            print(
+                "note: sacct failed (SLURM accounting off?): job states come from "
+                "submitit's result files only, so a job SLURM kills (time limit, node "
+                "failure) is not noticed; enable accounting (slurmdbd) on a real cluster. "
+                "Further sacct errors are not shown.",
+                file=sys.stderr,
+                flush=True,
+            )
         return False
 
 

@@ -17,11 +17,21 @@ from typing import Any
 from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore
 
-KINDS: dict[str, str] = {"dataset": "datasets", "model": "models", "evaluation": "evaluations",
-                         "run": "runs", "comparison": "comparisons"}
+KINDS: dict[str, str] = {
+    "dataset": "datasets",
+    "model": "models",
+    "evaluation": "evaluations",
+    "run": "runs",
+    "comparison": "comparisons",
+}
 """Artifact kind name (as ``--kind`` takes it) -> store folder."""
-PREFIXES: dict[str, str] = {"ds-": "datasets", "md-": "models", "ev-": "evaluations",
-                            "run-": "runs", "cmp-": "comparisons"}
+PREFIXES: dict[str, str] = {
+    "ds-": "datasets",
+    "md-": "models",
+    "ev-": "evaluations",
+    "run-": "runs",
+    "cmp-": "comparisons",
+}
 """Id prefix -> store folder."""
 
 
@@ -44,8 +54,12 @@ def resolve_any(store: ArtifactStore, ref: str, kind: str | None = None) -> tupl
         folder = kind_folder(kind)
         return folder, store.resolve(folder, ref)
     if ref == "latest":
-        newest = [(str(m.get("created", "")), folder, str(m["id"])) for folder in KINDS.values()
-                  for m in store.list(folder) if "error" not in m]
+        newest = [
+            (str(m.get("created", "")), folder, str(m["id"]))
+            for folder in KINDS.values()
+            for m in store.list(folder)
+            if "error" not in m
+        ]
         if not newest:
             raise UserError(f"no artifacts in {store.root} ('latest' resolves to nothing)")
         _, folder, artifact = max(newest)
@@ -63,16 +77,16 @@ def resolve_any(store: ArtifactStore, ref: str, kind: str | None = None) -> tupl
         return found[0]
     if found:
         raise UserError(f"'{ref}' is ambiguous: {', '.join(i for _, i in found)} (pass --kind)")
-    raise UserError(f"no artifact '{ref}' in {store.root} (ids start with "
-                    f"{', '.join(PREFIXES)}; or 'latest')")
+    raise UserError(
+        f"no artifact '{ref}' in {store.root} (ids start with {', '.join(PREFIXES)}; or 'latest')"
+    )
 
 
 # --------------------------------------------------------------------------- show
 def _mm(values: Any) -> str:
     if not isinstance(values, dict):
         return "-"
-    return ", ".join(f"{k} {float(v):.3g}" for k, v in values.items()
-                     if isinstance(v, int | float))
+    return ", ".join(f"{k} {float(v):.3g}" for k, v in values.items() if isinstance(v, int | float))
 
 
 def _number(value: Any) -> str:
@@ -101,8 +115,10 @@ def _column_groups(columns: list[str]) -> str:
 
 def _robot(manifest: dict[str, Any]) -> str:
     robot = manifest.get("robot") or {}
-    return (f"{robot.get('name', '?')} ({robot.get('n_motors', len(robot.get('motor_names', [])))}"
-            f" motors: {', '.join(robot.get('motor_names', []))})")
+    return (
+        f"{robot.get('name', '?')} ({robot.get('n_motors', len(robot.get('motor_names', [])))}"
+        f" motors: {', '.join(robot.get('motor_names', []))})"
+    )
 
 
 def _dataset_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str, Any]]:
@@ -111,8 +127,10 @@ def _dataset_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str, An
     lines = [
         ("source", manifest.get("source")),
         ("robot", _robot(manifest)),
-        ("noise", ", ".join(f"{k}={v:g}" for k, v in noise.items()
-                            if isinstance(v, int | float)) or "-"),
+        (
+            "noise",
+            ", ".join(f"{k}={v:g}" for k, v in noise.items() if isinstance(v, int | float)) or "-",
+        ),
         ("seed", manifest.get("seed", config.get("seed"))),
         ("samples", manifest.get("n_samples")),
         ("split", ", ".join(f"{k} {v}" for k, v in (manifest.get("split") or {}).items())),
@@ -120,8 +138,13 @@ def _dataset_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str, An
     ]
     if "approx_model_error" in manifest:
         err = manifest["approx_model_error"]
-        lines.append(("model error", f"mean {err.get('mean_mm', float('nan')):.3f} mm, "
-                                     f"max {err.get('max_mm', float('nan')):.3f} mm"))
+        lines.append(
+            (
+                "model error",
+                f"mean {err.get('mean_mm', float('nan')):.3f} mm, "
+                f"max {err.get('max_mm', float('nan')):.3f} mm",
+            )
+        )
     return lines
 
 
@@ -155,10 +178,16 @@ def _evaluation_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str,
         for split in ("rmse_train", "rmse_test"):
             values = g.get(split)
             if isinstance(values, list) and len(values) == len(labels):
-                lines.append((f"{group} {split.split('_')[1]}",
-                              "RMSE " + ", ".join(f"{lab} {float(v):.3g}"
-                                                  for lab, v in zip(labels, values, strict=True))
-                              + (f" {unit}" if unit else "")))
+                lines.append(
+                    (
+                        f"{group} {split.split('_')[1]}",
+                        "RMSE "
+                        + ", ".join(
+                            f"{lab} {float(v):.3g}" for lab, v in zip(labels, values, strict=True)
+                        )
+                        + (f" {unit}" if unit else ""),
+                    )
+                )
     tables = sorted(n.removesuffix(".md") for n in manifest.get("files", {}) if n.endswith(".md"))
     lines.append(("tables", ", ".join(tables) or "-"))
     return lines
@@ -171,17 +200,25 @@ def _run_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str, Any]]:
     path = manifest.get("path") or {}
     return [
         ("robot", _robot(manifest)),
-        ("controller", f"{manifest.get('controller', '?')} (feedback "
-                       f"{manifest.get('feedback', 'none')}, posterior "
-                       f"{manifest.get('posterior', '?')})"),
-        ("path", f"{describe_path(path)}, T = {float(path.get('duration', 0.0)):g} s, from "
-                 f"{path.get('start', '?')}"),
-        ("outcome", f"{'completed' if manifest.get('completed') else 'incomplete'}: "
-                    f"{manifest.get('stop_reason', '')}"),
+        (
+            "controller",
+            f"{manifest.get('controller', '?')} (feedback "
+            f"{manifest.get('feedback', 'none')}, posterior "
+            f"{manifest.get('posterior', '?')})",
+        ),
+        (
+            "path",
+            f"{describe_path(path)}, T = {float(path.get('duration', 0.0)):g} s, from "
+            f"{path.get('start', '?')}",
+        ),
+        (
+            "outcome",
+            f"{'completed' if manifest.get('completed') else 'incomplete'}: "
+            f"{manifest.get('stop_reason', '')}",
+        ),
         ("mean |e| (mm)", _mm(metrics.get("err_mean_mm"))),
         ("max |e| (mm)", _mm(metrics.get("err_max_mm"))),
-        ("mean ‖e‖ (mm)", _number((manifest.get("primary_metric") or {}).get(
-            "err_norm_mean_mm"))),
+        ("mean ‖e‖ (mm)", _number((manifest.get("primary_metric") or {}).get("err_norm_mean_mm"))),
         ("steps", metrics.get("n_steps")),
     ]
 
@@ -198,17 +235,25 @@ def _comparison_lines(manifest: dict[str, Any], folder: Path) -> list[tuple[str,
 
 
 _LINES: dict[str, Callable[[dict[str, Any], Path], list[tuple[str, Any]]]] = {
-    "datasets": _dataset_lines, "models": _model_lines, "evaluations": _evaluation_lines,
-    "runs": _run_lines, "comparisons": _comparison_lines}
+    "datasets": _dataset_lines,
+    "models": _model_lines,
+    "evaluations": _evaluation_lines,
+    "runs": _run_lines,
+    "comparisons": _comparison_lines,
+}
 
 
-def show_lines(store: ArtifactStore, folder: str, manifest: dict[str, Any]
-               ) -> list[tuple[str, Any]]:
+def show_lines(
+    store: ArtifactStore, folder: str, manifest: dict[str, Any]
+) -> list[tuple[str, Any]]:
     """(label, value) lines of ``himpc show`` for a verified manifest of kind ``folder``."""
     path = store.path(folder, str(manifest["id"]))
-    head: list[tuple[str, Any]] = [("id", manifest.get("id")),
-                                   ("kind", folder.removesuffix("s")),
-                                   ("created", manifest.get("created")), ("folder", path)]
+    head: list[tuple[str, Any]] = [
+        ("id", manifest.get("id")),
+        ("kind", folder.removesuffix("s")),
+        ("created", manifest.get("created")),
+        ("folder", path),
+    ]
     lineage = [("lineage", json.dumps(manifest.get("lineage", {})))]
     return head + _LINES[folder](manifest, path) + lineage
 
@@ -229,19 +274,26 @@ def _dataset_row(manifest: dict[str, Any]) -> dict[str, str]:
 def _model_row(manifest: dict[str, Any]) -> dict[str, str]:
     groups = manifest.get("groups") or {}
     seconds = manifest.get("training_seconds") or {}
-    return {"id": str(manifest["id"]), "created": _created(manifest),
-            "dataset": str((manifest.get("lineage") or {}).get("dataset", "")),
-            "robot": str((manifest.get("robot") or {}).get("name", "")),
-            "groups": ", ".join(f"{n} {_group_shape(g)}" for n, g in groups.items()),
-            "training": f"{sum(float(v) for v in seconds.values()):.1f} s"}
+    return {
+        "id": str(manifest["id"]),
+        "created": _created(manifest),
+        "dataset": str((manifest.get("lineage") or {}).get("dataset", "")),
+        "robot": str((manifest.get("robot") or {}).get("name", "")),
+        "groups": ", ".join(f"{n} {_group_shape(g)}" for n, g in groups.items()),
+        "training": f"{sum(float(v) for v in seconds.values()):.1f} s",
+    }
 
 
 def _evaluation_row(manifest: dict[str, Any]) -> dict[str, str]:
     lineage = manifest.get("lineage") or {}
-    return {"id": str(manifest["id"]), "created": _created(manifest),
-            "model": str(lineage.get("model", "")), "dataset": str(lineage.get("dataset", "")),
-            "robot": str((manifest.get("robot") or {}).get("name", "")),
-            "closed-loop runs": str(len(lineage.get("runs") or []))}
+    return {
+        "id": str(manifest["id"]),
+        "created": _created(manifest),
+        "model": str(lineage.get("model", "")),
+        "dataset": str(lineage.get("dataset", "")),
+        "robot": str((manifest.get("robot") or {}).get("name", "")),
+        "closed-loop runs": str(len(lineage.get("runs") or [])),
+    }
 
 
 def _run_row(manifest: dict[str, Any]) -> dict[str, str]:
@@ -249,25 +301,35 @@ def _run_row(manifest: dict[str, Any]) -> dict[str, str]:
 
     path = manifest.get("path") or {}
     err = (manifest.get("primary_metric") or {}).get("err_norm_mean_mm")
-    return {"id": str(manifest["id"]), "created": _created(manifest),
-            "model": str((manifest.get("lineage") or {}).get("model", "")),
-            "controller": str(manifest.get("controller", "")),
-            "path": f"{describe_path(path)}, T {float(path.get('duration', 0.0)):g} s, "
-                    f"{path.get('start', '?')}",
-            "outcome": "completed" if manifest.get("completed") else "incomplete",
-            "mean ‖e‖ mm": "" if err is None else f"{float(err):.3g}"}
+    return {
+        "id": str(manifest["id"]),
+        "created": _created(manifest),
+        "model": str((manifest.get("lineage") or {}).get("model", "")),
+        "controller": str(manifest.get("controller", "")),
+        "path": f"{describe_path(path)}, T {float(path.get('duration', 0.0)):g} s, "
+        f"{path.get('start', '?')}",
+        "outcome": "completed" if manifest.get("completed") else "incomplete",
+        "mean ‖e‖ mm": "" if err is None else f"{float(err):.3g}",
+    }
 
 
 def _comparison_row(manifest: dict[str, Any]) -> dict[str, str]:
     runs = (manifest.get("lineage") or {}).get("runs") or []
-    return {"id": str(manifest["id"]), "created": _created(manifest),
-            "robot": str((manifest.get("robot") or {}).get("name", "")),
-            "runs": f"{len(runs)}: {', '.join(runs)}"}
+    return {
+        "id": str(manifest["id"]),
+        "created": _created(manifest),
+        "robot": str((manifest.get("robot") or {}).get("name", "")),
+        "runs": f"{len(runs)}: {', '.join(runs)}",
+    }
 
 
 ROWS: dict[str, Callable[[dict[str, Any]], dict[str, str]]] = {
-    "datasets": _dataset_row, "models": _model_row, "evaluations": _evaluation_row,
-    "runs": _run_row, "comparisons": _comparison_row}
+    "datasets": _dataset_row,
+    "models": _model_row,
+    "evaluations": _evaluation_row,
+    "runs": _run_row,
+    "comparisons": _comparison_row,
+}
 """Store folder -> one listing row (column -> text) per manifest."""
 
 

@@ -33,16 +33,15 @@ def ipopt_ik_seconds(robot: RobotModel, targets: np.ndarray, weights: np.ndarray
     theta = ca.SX.sym("theta", robot.n_motors)
     target = ca.SX.sym("target", 3)
     h = 0.5 * ca.sumsqr(ca.sqrt(ca.DM(weights)) * theta / ca.DM(robot.position_bounds))
-    nlp = {"x": theta, "p": target, "f": h,
-           "g": robot.approx.tip_position(theta, CASADI) - target}
-    options = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-               "ipopt.tol": 1e-12}
+    nlp = {"x": theta, "p": target, "f": h, "g": robot.approx.tip_position(theta, CASADI) - target}
+    options = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12}
     solver = ca.nlpsol("ik", "ipopt", nlp, options)
     start = np.full(robot.n_motors, 1.0)
     t0 = time.perf_counter()
     for p in targets:
-        sol = solver(x0=start, p=p, lbg=0, ubg=0, lbx=-robot.position_bounds,
-                     ubx=robot.position_bounds)
+        sol = solver(
+            x0=start, p=p, lbg=0, ubg=0, lbx=-robot.position_bounds, ubx=robot.position_bounds
+        )
         start = np.asarray(sol["x"]).ravel()
     return (time.perf_counter() - t0) / len(targets)
 
@@ -64,8 +63,9 @@ def main() -> None:
         n_points = sum(len(p) for p in plans)
         backend = make_backend(_as_object(cfg.backend), robot, _as_object(cfg.noise), 0)
         t0 = time.perf_counter()
-        frame = simulate(robot, backend, segments, plans, collection.sample_period,
-                         collection.approach_duration)
+        frame = simulate(
+            robot, backend, segments, plans, collection.sample_period, collection.approach_duration
+        )
         t_sim = time.perf_counter() - t0
         sim_seconds = backend.time
         backend.close()
@@ -75,17 +75,21 @@ def main() -> None:
         store.write_dataset("ds-benchmark", frame, {"source": "benchmark"})
         t_write = time.perf_counter() - t0
         weights = np.asarray([ik_settings.posture_weights[i] for i in robot.cfg.active_motors])
-        per_point = ipopt_ik_seconds(robot, segments[0].targets[:args.ipopt_points], weights)
+        per_point = ipopt_ik_seconds(robot, segments[0].targets[: args.ipopt_points], weights)
     total = t_ik + t_sim + t_write
     print(f"samples                 {len(frame)}  (IK points incl. blends: {n_points})")
     print(f"IK planning             {t_ik:7.2f} s  ({t_ik / n_points * 1e6:.0f} us/point)")
-    print(f"DART simulation         {t_sim:7.2f} s  ({sim_seconds:.0f} s simulated, "
-          f"{sim_seconds / t_sim:.1f}x real time)")
+    print(
+        f"DART simulation         {t_sim:7.2f} s  ({sim_seconds:.0f} s simulated, "
+        f"{sim_seconds / t_sim:.1f}x real time)"
+    )
     print(f"store write             {t_write:7.2f} s")
     print(f"total                   {total:7.2f} s  (target < 60 s)")
-    print(f"baseline: IPOPT IK      {per_point * 1e6:7.0f} us/point -> "
-          f"{per_point * n_points:.1f} s for the plan; Newton-KKT is "
-          f"{per_point * n_points / t_ik:.1f}x faster")
+    print(
+        f"baseline: IPOPT IK      {per_point * 1e6:7.0f} us/point -> "
+        f"{per_point * n_points:.1f} s for the plan; Newton-KKT is "
+        f"{per_point * n_points / t_ik:.1f}x faster"
+    )
 
 
 if __name__ == "__main__":

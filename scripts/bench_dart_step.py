@@ -38,8 +38,9 @@ def motion(n_periods: int, robot: RobotModel) -> np.ndarray:
     return ramp * wave
 
 
-def naive_period(backend: DartBackend, theta_prev: np.ndarray, theta_cmd: np.ndarray,
-                 period: float) -> np.ndarray:
+def naive_period(
+    backend: DartBackend, theta_prev: np.ndarray, theta_cmd: np.ndarray, period: float
+) -> np.ndarray:
     """One control period, done the naive way; returns the period-averaged joint torque."""
     trans, skel, world = backend.transmission, backend.skeleton, backend.world
     n_steps = int(round(period / backend.dt))
@@ -86,13 +87,19 @@ def main() -> None:
         prev = theta
     naive = time.perf_counter() - start
 
-    print(f"{args.periods} periods of {PERIOD * 1e3:.0f} ms = {n_steps} internal steps "
-          f"of {backend.dt * 1e3:g} ms")
-    print(f"DartBackend.step : {fast / n_steps * 1e6:7.1f} µs/step, "
-          f"{fast / args.periods * 1e3:6.3f} ms/period")
+    print(
+        f"{args.periods} periods of {PERIOD * 1e3:.0f} ms = {n_steps} internal steps "
+        f"of {backend.dt * 1e3:g} ms"
+    )
+    print(
+        f"DartBackend.step : {fast / n_steps * 1e6:7.1f} µs/step, "
+        f"{fast / args.periods * 1e3:6.3f} ms/period"
+    )
     print(f"bare world.step  : {bare / n_steps * 1e6:7.1f} µs/step (DART alone)")
-    print(f"naive baseline   : {naive / n_steps * 1e6:7.1f} µs/step, "
-          f"{naive / args.periods * 1e3:6.3f} ms/period")
+    print(
+        f"naive baseline   : {naive / n_steps * 1e6:7.1f} µs/step, "
+        f"{naive / args.periods * 1e3:6.3f} ms/period"
+    )
     print(f"speed-up vs naive: {naive / fast:.1f}x")
     print(f"11,500 samples at this speed: {fast / args.periods * 11500:.1f} s")
 

@@ -23,8 +23,10 @@ from himpc_cli.store.datasets import load_dataset
 def synthetic_frame(n: int, n_motors: int = 5, seed: int = 0) -> pd.DataFrame:
     """A frame with the column contract of a collected dataset, random values."""
     rng = np.random.default_rng(seed)
-    data: dict[str, object] = {"t": np.arange(n) * 0.02,
-                               "trajectory": (np.arange(n) * 3 // n).astype(np.int64)}
+    data: dict[str, object] = {
+        "t": np.arange(n) * 0.02,
+        "trajectory": (np.arange(n) * 3 // n).astype(np.int64),
+    }
     split = np.full(n, "train", dtype=object)
     split[rng.permutation(n)[: int(round(0.3 * n))]] = "test"
     data["split"] = split
@@ -60,8 +62,10 @@ def main() -> None:
     pd.testing.assert_frame_equal(via_mcap, frame, check_exact=True)
     print(f"rows {args.rows}, columns {frame.shape[1]}")
     print(f"write_dataset            {write_s:7.3f} s")
-    print(f"load_dataset (npz)       {min(loads) * 1e3:7.1f} ms best, "
-          f"{np.median(loads) * 1e3:.1f} ms median of {args.repeat}")
+    print(
+        f"load_dataset (npz)       {min(loads) * 1e3:7.1f} ms best, "
+        f"{np.median(loads) * 1e3:.1f} ms median of {args.repeat}"
+    )
     print(f"load_dataset (mcap)      {mcap_s:7.3f} s")
 
 

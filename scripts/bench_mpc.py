@@ -76,8 +76,9 @@ def record(lineage: Lineage, models: ControlModels, cfg: HiMPCConfig, steps: int
     guess = check_workspace(path, robot, 0.0)
     start, _ = start_posture(path, robot, models, guess, settings)
     obs, cmd = backend.reset(), np.zeros(robot.n_motors)
-    for c in approach_commands(obs.theta, start, dt, robot.velocity_bounds,
-                               settings.approach_speed):
+    for c in approach_commands(
+        obs.theta, start, dt, robot.velocity_bounds, settings.approach_speed
+    ):
         obs, cmd = backend.step(c, dt), c
     ctl = HiMPC(models, cfg)
     progress = PathProgress(path)
@@ -104,8 +105,14 @@ def replay(models: ControlModels, cfg: HiMPCConfig, recorded: list) -> dict:
     """Step times and outcomes of a controller replayed on the recorded steps."""
     path = make_path("circle")
     ctl = HiMPC(models, cfg)
-    out: dict = {"step": [], "primary": [], "secondary": [], "status": Counter(),
-                 "violation": [], "plans": []}
+    out: dict = {
+        "step": [],
+        "primary": [],
+        "secondary": [],
+        "status": Counter(),
+        "violation": [],
+        "plans": [],
+    }
     for state, tau in recorded:
         d = ctl.step(state, PathProgress(path, tau=tau))
         out["step"].append(d.step_time)
@@ -137,8 +144,10 @@ def interleaved(variants: dict[str, Callable[[], dict]], rounds: int) -> dict[st
 def stats(name: str, t: list[float]) -> float:
     a = np.asarray(t, float) * 1e3
     med = float(np.nanmedian(a))
-    print(f"{name:<42s} median {med:8.2f} ms   p95 {np.nanpercentile(a, 95):8.2f} ms   "
-          f"max {np.nanmax(a):8.2f} ms")
+    print(
+        f"{name:<42s} median {med:8.2f} ms   p95 {np.nanpercentile(a, 95):8.2f} ms   "
+        f"max {np.nanmax(a):8.2f} ms"
+    )
     return med
 
 
@@ -146,25 +155,43 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", default="data", help="artifact store (paths.root)")
     ap.add_argument("--model", default="latest", help="model id, unique prefix or latest")
-    ap.add_argument("--posteriors", default=str(TrackStageConfig().posterior),
-                    help="comma-separated posteriors to compare (e.g. meanfield,laplace)")
-    ap.add_argument("--dynamic-posterior", default=TrackStageConfig().dynamic_posterior,
-                    help="posterior of the dynamic group (σ_τ); default the track stage's "
-                         "(unset: each compared posterior's own)")
+    ap.add_argument(
+        "--posteriors",
+        default=str(TrackStageConfig().posterior),
+        help="comma-separated posteriors to compare (e.g. meanfield,laplace)",
+    )
+    ap.add_argument(
+        "--dynamic-posterior",
+        default=TrackStageConfig().dynamic_posterior,
+        help="posterior of the dynamic group (σ_τ); default the track stage's "
+        "(unset: each compared posterior's own)",
+    )
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--rounds", type=int, default=3,
-                    help="interleaved replays of our controller and its variants; each "
-                         "step's time is its median over the rounds")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="interleaved replays of our controller and its variants; each "
+        "step's time is its median over the rounds",
+    )
     ap.add_argument("--skip-ipopt", action="store_true")
-    ap.add_argument("--qp-solvers", default="",
-                    help="comma-separated other QP solvers of gn_sqp to replay beside the "
-                         "configured one (e.g. casadi_daqp: CasADi's daqp plugin)")
-    ap.add_argument("--blas-threads", type=int, default=TrackSettings().blas_threads,
-                    help="numpy's BLAS threads while replaying (run.blas_threads of track; "
-                         "0: the library default); the default is also replayed for the ratio")
+    ap.add_argument(
+        "--qp-solvers",
+        default="",
+        help="comma-separated other QP solvers of gn_sqp to replay beside the "
+        "configured one (e.g. casadi_daqp: CasADi's daqp plugin)",
+    )
+    ap.add_argument(
+        "--blas-threads",
+        type=int,
+        default=TrackSettings().blas_threads,
+        help="numpy's BLAS threads while replaying (run.blas_threads of track; "
+        "0: the library default); the default is also replayed for the ratio",
+    )
     args = ap.parse_args()
-    default = max((i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"),
-                  default=1)
+    default = max(
+        (i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"), default=1
+    )
     with threadpool_limits(limits=args.blas_threads or None, user_api="blas"):
         _compare(args, default)
 
@@ -177,12 +204,15 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
     dynamic = args.dynamic_posterior
     models = control_models(model, lineage.robot, posteriors[0], dynamic)
     recorded = record(lineage, models, cfg, args.steps)
-    print(f"model {model.model_id}: {len(recorded)} closed-loop steps on the 15 mm circle "
-          f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
-          f"{cfg.primary.weights.length_unit}, posteriors {posteriors[0]} (σ_P) / "
-          f"{dynamic or posteriors[0]} (σ_τ)")
+    print(
+        f"model {model.model_id}: {len(recorded)} closed-loop steps on the 15 mm circle "
+        f"(DART), N = {cfg.primary.horizon}, dt = {cfg.primary.dt} s, weights read in "
+        f"{cfg.primary.weights.length_unit}, posteriors {posteriors[0]} (σ_P) / "
+        f"{dynamic or posteriors[0]} (σ_τ)"
+    )
     variants: dict[str, Callable[[], dict]] = {"ours": lambda: replay(models, cfg, recorded)}
     if args.blas_threads and args.blas_threads != default_threads:
+
         def blas_default() -> dict:
             with threadpool_limits(limits=default_threads, user_api="blas"):
                 return replay(models, cfg, recorded)
@@ -205,33 +235,42 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
     hm = stats("Hi-MPC step (primary + secondary + log)", ours["step"])
     stats("  of which the secondary", ours["secondary"])
     viol = np.nanmax(np.asarray(ours["violation"], float))
-    print(f"secondary statuses {dict(ours['status'])}; largest task-equality / constraint "
-          f"violation {viol:.2g} (scaled, mm rows)")
+    print(
+        f"secondary statuses {dict(ours['status'])}; largest task-equality / constraint "
+        f"violation {viol:.2g} (scaled, mm rows)"
+    )
     if not args.skip_ipopt:
         ref = replay(models, ipopt_config(cfg), recorded)
         im = stats("Hi-MPC step, both MPCs by IPOPT", ref["step"])
         stats("  of which the secondary (IPOPT)", ref["secondary"])
         gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(ref["plans"])))
-        print(f"IPOPT statuses {dict(ref['status'])}; largest command difference "
-              f"{gap:.3g} rad")
-        print(f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
-              f"{hm / sm:.2f}x")
+        print(f"IPOPT statuses {dict(ref['status'])}; largest command difference {gap:.3g} rad")
+        print(
+            f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
+            f"{hm / sm:.2f}x"
+        )
     if "blas" in results:
-        om = stats(f"  Hi-MPC step (BLAS default, {default_threads} threads)",
-                   results["blas"]["step"])
+        om = stats(
+            f"  Hi-MPC step (BLAS default, {default_threads} threads)", results["blas"]["step"]
+        )
         print(f"  ratio BLAS default / {args.blas_threads} thread(s): {om / hm:.2f}x")
     for key, res in results.items():
         if key.startswith("qp:"):
             name = key[3:]
             om = stats(f"  Hi-MPC step (QPs by {name})", res["step"])
             gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(res["plans"])))
-            print(f"  ratio {name}/{cfg.primary.solver.qp_solver}: {om / hm:.2f}x; secondary "
-                  f"statuses {dict(res['status'])}; largest command difference {gap:.3g} rad")
+            print(
+                f"  ratio {name}/{cfg.primary.solver.qp_solver}: {om / hm:.2f}x; secondary "
+                f"statuses {dict(res['status'])}; largest command difference {gap:.3g} rad"
+            )
         elif key.startswith("posterior:"):
-            post = key[len("posterior:"):]
+            post = key[len("posterior:") :]
             om = stats(f"  Hi-MPC step ({post})", res["step"])
-            print(f"  ratio {post}/{posteriors[0] or 'default'}: {om / hm:.2f}x; secondary "
-                  f"statuses {dict(res['status'])}")
+            print(
+                f"  ratio {post}/{posteriors[0] or 'default'}: {om / hm:.2f}x; secondary "
+                f"statuses {dict(res['status'])}"
+            )
+
 
 if __name__ == "__main__":
     main()

@@ -39,8 +39,9 @@ print(' '.join(m for m in ('torch', 'casadi', 'dartpy') if m in sys.modules))
 
 def wall(argv: list[str], env: dict[str, str], cwd: str) -> float:
     start = time.perf_counter()
-    subprocess.run(argv, env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
+    subprocess.run(
+        argv, env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     return time.perf_counter() - start
 
 
@@ -60,7 +61,10 @@ def main() -> None:
             "himpc runs (empty store)": [py, "-c", CLI, "runs"],
             "baseline: import torch, casadi": [py, "-c", "import torch, casadi"],
             "baseline: old full import": [
-                py, "-c", "import himpc_cli.commands, himpc_cli.bnn.casadi_export"],
+                py,
+                "-c",
+                "import himpc_cli.commands, himpc_cli.bnn.casadi_export",
+            ],
         }
         for argv in commands.values():  # warm the file cache (not timed)
             wall(argv, env, tmp)
@@ -68,22 +72,27 @@ def main() -> None:
         for _ in range(args.runs):
             for name, argv in commands.items():
                 times[name].append(wall(argv, env, tmp))
-        heavy = {name: subprocess.run([py, "-c", HEAVY_CHECK, *argv[3:]], env=env, cwd=tmp,
-                                      capture_output=True, text=True).stdout.strip()
-                 for name, argv in commands.items() if name.startswith("himpc")}
+        heavy = {
+            name: subprocess.run(
+                [py, "-c", HEAVY_CHECK, *argv[3:]], env=env, cwd=tmp, capture_output=True, text=True
+            ).stdout.strip()
+            for name, argv in commands.items()
+            if name.startswith("himpc")
+        }
 
     median = {name: statistics.median(ts) for name, ts in times.items()}
-    print(f"start-up wall time, median of {args.runs} runs ({os.cpu_count()} CPUs, "
-          f"Python {sys.version.split()[0]})")
+    print(
+        f"start-up wall time, median of {args.runs} runs ({os.cpu_count()} CPUs, "
+        f"Python {sys.version.split()[0]})"
+    )
     for name, ts in times.items():
         note = ""
         if name in heavy:
             note = f"  heavy imported: {heavy[name] or 'none'}"
-        print(f"  {name:32s} {median[name]:6.2f} s  (min {min(ts):.2f}, max {max(ts):.2f})"
-              f"{note}")
+        print(f"  {name:32s} {median[name]:6.2f} s  (min {min(ts):.2f}, max {max(ts):.2f}){note}")
     for base in ("baseline: import torch, casadi", "baseline: old full import"):
         for name in ("himpc --help", "himpc info"):
-            print(f"  {base[len('baseline: '):]} / {name}: {median[base] / median[name]:.1f}x")
+            print(f"  {base[len('baseline: ') :]} / {name}: {median[base] / median[name]:.1f}x")
 
 
 if __name__ == "__main__":

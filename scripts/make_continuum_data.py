@@ -52,8 +52,7 @@ MAX_BEND = 1.0
 def tendons_for_bend(theta: np.ndarray, phi: np.ndarray, common: np.ndarray) -> np.ndarray:
     """Tendon displacements [mm] (N, 3) that bend by ``theta`` [rad] in plane ``phi``
     [rad], plus a common-mode pull ``common`` [mm] (the ideal, hysteresis-free inverse)."""
-    return (OFFSET_MM * theta[:, None] * np.cos(phi[:, None] - PHI[None, :])
-            + common[:, None])
+    return OFFSET_MM * theta[:, None] * np.cos(phi[:, None] - PHI[None, :]) + common[:, None]
 
 
 def play(commands: np.ndarray, half_width: float) -> np.ndarray:
@@ -104,17 +103,22 @@ def pattern(name: str, n: int, rng: np.random.Generator) -> np.ndarray:
     raise ValueError(f"unknown pattern {name!r}")
 
 
-def log_of(names: list[str], rows: int, seed: int, noise_mm: np.ndarray,
-           half_width: float) -> pd.DataFrame:
+def log_of(
+    names: list[str], rows: int, seed: int, noise_mm: np.ndarray, half_width: float
+) -> pd.DataFrame:
     """One log file: the patterns one after the other, each from its own start."""
     rng = np.random.default_rng(seed)
     parts = []
     for name in names:
         commands = pattern(name, rows, rng)
         tip = tip_of(play(commands, half_width)) + rng.normal(0.0, noise_mm, (rows, 3))
-        part = pd.DataFrame({"pattern": name,
-                             **{f"servo_{i + 1}_mm": commands[:, i] for i in range(3)},
-                             **{f"tip_{a}_mm": tip[:, k] for k, a in enumerate("xyz")}})
+        part = pd.DataFrame(
+            {
+                "pattern": name,
+                **{f"servo_{i + 1}_mm": commands[:, i] for i in range(3)},
+                **{f"tip_{a}_mm": tip[:, k] for k, a in enumerate("xyz")},
+            }
+        )
         parts.append(part)
     frame = pd.concat(parts, ignore_index=True)
     frame.insert(0, "time_s", np.arange(len(frame)) / RATE_HZ)
@@ -125,19 +129,31 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path, help="output directory")
     parser.add_argument("--rows-per-pattern", type=int, default=1000)
-    parser.add_argument("--validation-rows", type=int, default=None,
-                        help="rows of the rose pattern (default: rows per pattern)")
+    parser.add_argument(
+        "--validation-rows",
+        type=int,
+        default=None,
+        help="rows of the rose pattern (default: rows per pattern)",
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--noise", type=float, nargs=3, default=[3.5, 5.2, 0.35],
-                        metavar=("X", "Y", "Z"), help="tip noise std per axis [mm]")
+    parser.add_argument(
+        "--noise",
+        type=float,
+        nargs=3,
+        default=[3.5, 5.2, 0.35],
+        metavar=("X", "Y", "Z"),
+        help="tip noise std per axis [mm]",
+    )
     parser.add_argument("--play", type=float, default=0.3, help="backlash half-width [mm]")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     noise = np.asarray(args.noise)
-    train = log_of(["sweep", "circle", "radial"], args.rows_per_pattern, args.seed, noise,
-                   args.play)
-    val = log_of(["rose"], args.validation_rows or args.rows_per_pattern, args.seed + 1000,
-                 noise, args.play)
+    train = log_of(
+        ["sweep", "circle", "radial"], args.rows_per_pattern, args.seed, noise, args.play
+    )
+    val = log_of(
+        ["rose"], args.validation_rows or args.rows_per_pattern, args.seed + 1000, noise, args.play
+    )
     train.to_csv(args.out / "continuum_train.csv", index=False)
     val.to_csv(args.out / "continuum_validation.csv", index=False)
     print(f"wrote {len(train)} + {len(val)} rows to {args.out}")

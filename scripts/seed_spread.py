@@ -34,7 +34,7 @@ def main() -> int:
     store = ArtifactStore(args.root)
     refs = list(args.evaluations)
     if args.last:
-        refs += [m["id"] for m in store.list("evaluations") if "error" not in m][-args.last:]
+        refs += [m["id"] for m in store.list("evaluations") if "error" not in m][-args.last :]
     try:
         table, summary = seed_spread(store, refs, args.group)
     except UserError as exc:

@@ -50,8 +50,7 @@ def smoke_store(path: object) -> None:
         folder = tempfile.mkdtemp(prefix="himpc-smoke-")
         atexit.register(shutil.rmtree, folder, True)
         built = Path(folder) / "store"
-        for args in (["collect", "collection=smoke"],
-                     ["train-bnn", "bnn=smoke"]):
+        for args in (["collect", "collection=smoke"], ["train-bnn", "bnn=smoke"]):
             result = himpc(*args, f"paths.root={built}")
             assert result.exit_code == 0, result.stdout + result.stderr
         _SMOKE_CACHE.append(built)

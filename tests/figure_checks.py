@@ -15,9 +15,9 @@ def png_dpi(data: bytes) -> float:
     assert data.startswith(PNG_SIGNATURE), "not a PNG"
     at = len(PNG_SIGNATURE)
     while at < len(data):
-        length, kind = struct.unpack(">I4s", data[at:at + 8])
+        length, kind = struct.unpack(">I4s", data[at : at + 8])
         if kind == b"pHYs":
-            x, y, unit = struct.unpack(">IIB", data[at + 8:at + 17])
+            x, y, unit = struct.unpack(">IIB", data[at + 8 : at + 17])
             assert unit == 1 and x == y, (x, y, unit)
             return x * INCH
         if kind == b"IDAT":

@@ -81,20 +81,24 @@ def hand_gravity_torques(robot: RobotModel, q: np.ndarray) -> np.ndarray:
     return torques
 
 
-def test_gravity_torques_match_hand_computation(robot: RobotModel,
-                                                backend: DartBackend) -> None:
+def test_gravity_torques_match_hand_computation(robot: RobotModel, backend: DartBackend) -> None:
     skel = backend.skeleton
     for theta in random_thetas(robot, 30, seed=1):
         q = robot.transmission.joint_positions(theta.reshape(-1, 1)).ravel()
         skel.setPositions(q)
         skel.setVelocities(np.zeros(7))
         expected = hand_gravity_torques(robot, q)
-        np.testing.assert_allclose(skel.getCoriolisAndGravityForces(), expected,
-                                   rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+        np.testing.assert_allclose(
+            skel.getCoriolisAndGravityForces(),
+            expected,
+            rtol=1e-9,
+            atol=1e-9 * np.abs(expected).max(),
+        )
 
 
-def test_servo_holding_torque_is_the_gravity_torque(robot: RobotModel,
-                                                   backend: DartBackend) -> None:
+def test_servo_holding_torque_is_the_gravity_torque(
+    robot: RobotModel, backend: DartBackend
+) -> None:
     move_to(backend, STRONGLY_BENT)
     for _ in range(50):  # 1 s more: the servo settles in ~10 ms
         obs = backend.step(STRONGLY_BENT, PERIOD)
@@ -122,14 +126,14 @@ def test_step_satisfies_equations_of_motion(robot: RobotModel, backend: DartBack
     np.testing.assert_allclose(q1, q0 + dt * v1, rtol=0.0, atol=1e-14)
     servo = backend.kp * (q_ref - q1) + backend.kd * (v_ref - v1)
     rhs = servo - backend.joint_damping * v1
-    np.testing.assert_allclose(mass @ (v1 - v0) / dt + bias, rhs,
-                               rtol=0.0, atol=1e-10 * np.abs(rhs).max())
+    np.testing.assert_allclose(
+        mass @ (v1 - v0) / dt + bias, rhs, rtol=0.0, atol=1e-10 * np.abs(rhs).max()
+    )
 
 
 def passive_energy_error(robot_cfg: RobotConfig, time_step: float) -> float:
     """max |E(t) − E(0)| / max K(t) over a 1 s passive swing (no servo, no damping)."""
-    cfg = DartBackendConfig(time_step=time_step, servo_stiffness=[0.0] * 7,
-                            servo_damping=[0.0] * 7)
+    cfg = DartBackendConfig(time_step=time_step, servo_stiffness=[0.0] * 7, servo_damping=[0.0] * 7)
     b = DartBackend(RobotModel(robot_cfg), cfg, NoiseConfig(), seed=0)
     skel = b.skeleton
     skel.setPositions(0.1 * np.array([0.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0]))
@@ -186,8 +190,7 @@ def test_servo_tracks_moderate_motion(robot: RobotModel, backend: DartBackend) -
     assert torques.max() > 0.5
 
 
-def test_aggressive_motion_exceeds_torque_bounds(robot: RobotModel,
-                                                 backend: DartBackend) -> None:
+def test_aggressive_motion_exceeds_torque_bounds(robot: RobotModel, backend: DartBackend) -> None:
     move_to(backend, BENT)
     theta, peak = BENT.copy(), np.zeros(robot.n_motors)
     for _ in range(10):  # elbow 1 at 95 rad/s for 0.2 s
@@ -220,17 +223,23 @@ def test_noise_statistics_and_noiseless_truth(robot: RobotModel) -> None:
     np.testing.assert_array_equal(obs.tip, obs.tip_true)
     np.testing.assert_array_equal(obs.tau, obs.tau_true)
     q = quiet.skeleton.getPositions().reshape(-1, 1)
-    np.testing.assert_allclose(obs.tip_true, robot.true.chain.tip_position(q).ravel(),
-                               rtol=0.0, atol=1e-12)
-    expected = robot.transmission.motor_torques(obs.theta.reshape(-1, 1),
-                                                quiet.joint_servo_torques().reshape(-1, 1))
+    np.testing.assert_allclose(
+        obs.tip_true, robot.true.chain.tip_position(q).ravel(), rtol=0.0, atol=1e-12
+    )
+    expected = robot.transmission.motor_torques(
+        obs.theta.reshape(-1, 1), quiet.joint_servo_torques().reshape(-1, 1)
+    )
     np.testing.assert_allclose(obs.tau_true, expected.ravel(), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(obs.theta, robot.transmission.motor_positions(q).ravel(),
-                               rtol=0.0, atol=0.0)
+    np.testing.assert_allclose(
+        obs.theta, robot.transmission.motor_positions(q).ravel(), rtol=0.0, atol=0.0
+    )
     q_dot = quiet.skeleton.getVelocities().reshape(-1, 1)
     np.testing.assert_allclose(
-        obs.theta_dot, robot.transmission.motor_velocities(obs.theta, q_dot).ravel(),
-        rtol=1e-10, atol=1e-12)
+        obs.theta_dot,
+        robot.transmission.motor_velocities(obs.theta, q_dot).ravel(),
+        rtol=1e-10,
+        atol=1e-12,
+    )
     with pytest.raises(ValueError):
         obs.theta[0] = 1.0  # observations are read-only
 
@@ -258,12 +267,16 @@ def test_implements_backend_interface(backend: DartBackend) -> None:
 
 @pytest.mark.parametrize(
     ("motor", "value", "match"),
-    [(0, 281.0, "motor 0 \\(roll\\).*281.*position bounds"),
-     (2, -47.5, "motor 2 \\(elbow2\\).*-47.5.*position bounds"),
-     (3, float("nan"), "motor 3 \\(pitch\\).*nan.*not finite"),
-     (1, 3.0, "motor 1 \\(elbow1\\).*125 rad/s.*velocity bounds")])
-def test_rejected_command_does_not_move(backend: DartBackend, motor: int, value: float,
-                                        match: str) -> None:
+    [
+        (0, 281.0, "motor 0 \\(roll\\).*281.*position bounds"),
+        (2, -47.5, "motor 2 \\(elbow2\\).*-47.5.*position bounds"),
+        (3, float("nan"), "motor 3 \\(pitch\\).*nan.*not finite"),
+        (1, 3.0, "motor 1 \\(elbow1\\).*125 rad/s.*velocity bounds"),
+    ],
+)
+def test_rejected_command_does_not_move(
+    backend: DartBackend, motor: int, value: float, match: str
+) -> None:
     before = backend.step(np.array([0.0, 0.5, 0.0, 0.0, 0.0]), PERIOD)
     q_before = backend.skeleton.getPositions()
     command = np.array([0.0, 0.5, 0.0, 0.0, 0.0])

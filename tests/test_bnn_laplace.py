@@ -36,24 +36,39 @@ def _linear_bnn(w: np.ndarray, b: float, noise_var: float) -> TrainedBNN:
     spec = BNNSpec(n_in, (), 1, noise_var=noise_var)
     empty = np.zeros((0, 1))
     return TrainedBNN(
-        spec=spec, train_cfg=TrainConfig(), w_mu=[w.reshape(1, n_in, 1)],
-        w_sigma=[np.full((1, n_in, 1), 0.1)], b_mu=[np.array([[b]])],
-        b_sigma=[np.array([[0.1]])], x_mean=np.zeros(n_in), x_std=np.ones(n_in),
-        y_mean=np.zeros(1), y_std=np.ones(1), noise_var=np.array([noise_var]),
-        curves=TrainingCurves(empty, empty, empty, empty), best_epoch=np.zeros(1, int),
-        seed=0)
+        spec=spec,
+        train_cfg=TrainConfig(),
+        w_mu=[w.reshape(1, n_in, 1)],
+        w_sigma=[np.full((1, n_in, 1), 0.1)],
+        b_mu=[np.array([[b]])],
+        b_sigma=[np.array([[0.1]])],
+        x_mean=np.zeros(n_in),
+        x_std=np.ones(n_in),
+        y_mean=np.zeros(1),
+        y_std=np.ones(1),
+        noise_var=np.array([noise_var]),
+        curves=TrainingCurves(empty, empty, empty, empty),
+        best_epoch=np.zeros(1, int),
+        seed=0,
+    )
 
 
-def _blr_evidence(phi: np.ndarray, y: np.ndarray, alpha: float, beta: float
-                  ) -> tuple[float, np.ndarray, np.ndarray]:
+def _blr_evidence(
+    phi: np.ndarray, y: np.ndarray, alpha: float, beta: float
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Bayesian linear regression: (log evidence, posterior mean m_N, covariance S_N)."""
     n, p = phi.shape
     a = beta * phi.T @ phi + alpha * np.eye(p)
     s = np.linalg.inv(a)
     m = beta * s @ phi.T @ y
     e = 0.5 * beta * np.sum((y - phi @ m) ** 2) + 0.5 * alpha * m @ m
-    log_z = (0.5 * p * np.log(alpha) + 0.5 * n * np.log(beta) - e
-             - 0.5 * np.linalg.slogdet(a)[1] - 0.5 * n * np.log(2 * np.pi))
+    log_z = (
+        0.5 * p * np.log(alpha)
+        + 0.5 * n * np.log(beta)
+        - e
+        - 0.5 * np.linalg.slogdet(a)[1]
+        - 0.5 * n * np.log(2 * np.pi)
+    )
     return float(log_z), m, s
 
 
@@ -91,8 +106,12 @@ def test_evidence_fixed_point_matches_bayesian_linear_regression() -> None:
     # the analytic evidence is maximal there
     for f in (0.98, 1.02):
         assert _blr_evidence(phi, y, alpha * f, beta)[0] < log_z
-    tb = fit_laplace(_linear_bnn(m[:n_in], m[n_in], 1 / beta), x, y[:, None],
-                     LaplaceSettings(tolerance=1e-12, max_iterations=1000))
+    tb = fit_laplace(
+        _linear_bnn(m[:n_in], m[n_in], 1 / beta),
+        x,
+        y[:, None],
+        LaplaceSettings(tolerance=1e-12, max_iterations=1000),
+    )
     lap = tb.laplace
     assert lap is not None
     np.testing.assert_allclose(lap.alpha, [alpha], rtol=1e-8)
@@ -119,8 +138,9 @@ def test_closed_form_gradient_and_covariance_match_reference(fitted, data_1d) ->
         w_star = torch.as_tensor(fitted.flat_params(e)[0])
 
         def f(w, xi):
-            return mlp_forward(xi[None, :], unflatten_torch(w, fitted.spec.layer_sizes),
-                               TORCH_OPS)[0, 0]
+            return mlp_forward(xi[None, :], unflatten_torch(w, fitted.spec.layer_sizes), TORCH_OPS)[
+                0, 0
+            ]
 
         ref = torch.func.vmap(torch.func.jacrev(f), in_dims=(None, 0))(w_star, xn)
         np.testing.assert_allclose(g[e].numpy(), ref.numpy(), rtol=1e-10, atol=1e-13)
@@ -131,8 +151,12 @@ def test_closed_form_gradient_and_covariance_match_reference(fitted, data_1d) ->
         beta = 1 / fitted.noise_var_norm[e]
         j = g_all[e].numpy()
         a = beta * j.T @ j + lap.alpha[e] * np.eye(j.shape[1])
-        np.testing.assert_allclose(lap.covariance(e), np.linalg.inv(a), rtol=1e-6,
-                                   atol=1e-4 * np.abs(np.linalg.inv(a)).max())
+        np.testing.assert_allclose(
+            lap.covariance(e),
+            np.linalg.inv(a),
+            rtol=1e-6,
+            atol=1e-4 * np.abs(np.linalg.inv(a)).max(),
+        )
         assert 0 < lap.gamma[e] < j.shape[1]
         assert lap.iterations[e] >= 1
 
@@ -156,7 +180,8 @@ def test_exact_casadi_parity(fitted, scale: float) -> None:
     for xi in x[:6]:
         jt = torch.autograd.functional.jacobian(
             lambda v: predict_linearised_torch(fitted, v[None, :], "laplace")[1][0],
-            torch.as_tensor(xi)).numpy()
+            torch.as_tensor(xi),
+        ).numpy()
         err = np.max(np.abs(np.asarray(jac(xi)) - jt)) / np.max(np.abs(jt))
         assert err <= RTOL, err
     # an SX problem can call it (expands to SX)
@@ -194,15 +219,21 @@ def test_laplace_variance_grows_away_from_data() -> None:
     x = rng.uniform(-1, 1, size=(300, 1))
     y = np.sin(3 * x) + 0.05 * rng.normal(size=x.shape)
     spec = BNNSpec(1, (16,), 1, noise_var=0.05**2)
-    tb = fit_laplace(train_bnn_group(x, y, spec, TrainConfig(max_epochs=150, batch_size=64,
-                                                              progress=False), seed=0), x, y)
+    tb = fit_laplace(
+        train_bnn_group(
+            x, y, spec, TrainConfig(max_epochs=150, batch_size=64, progress=False), seed=0
+        ),
+        x,
+        y,
+    )
     dist = np.array([0.0, 0.5, 1.0, 1.5, 2.5, 4.0, 6.0])
     for side in (1.0, -1.0):
         pts = side * (1.0 + dist)[:, None]
         sig = np.sqrt(tb.predict(pts, "laplace").epistemic_var[:, 0])
         assert np.all(np.diff(sig) > 0), sig
-        inside = np.sqrt(tb.predict(np.linspace(-0.9, 0.9, 20)[:, None], "laplace")
-                         .epistemic_var).max()
+        inside = np.sqrt(
+            tb.predict(np.linspace(-0.9, 0.9, 20)[:, None], "laplace").epistemic_var
+        ).max()
         assert sig[-1] > 10 * inside
         mf = np.sqrt(tb.predict(pts, "meanfield").epistemic_var[:, 0])
         assert sig[-1] / sig[0] > mf[-1] / mf[0]
@@ -211,8 +242,9 @@ def test_laplace_variance_grows_away_from_data() -> None:
 # ------------------------------------------------------------- serialisation
 def _round_trip(tb: TrainedBNN) -> TrainedBNN:
     arrays, meta = tb.to_state()
-    return TrainedBNN.from_state({k: np.array(v) for k, v in arrays.items()},
-                                 json.loads(json.dumps(meta)))
+    return TrainedBNN.from_state(
+        {k: np.array(v) for k, v in arrays.items()}, json.loads(json.dumps(meta))
+    )
 
 
 def test_round_trip_keeps_both_posteriors(fitted) -> None:
@@ -262,8 +294,7 @@ def test_corrupt_laplace_arrays_are_rejected(fitted) -> None:
         a["laplace.alpha"][0] = -1.0
 
     assert "'laplace.alpha' must be strictly positive" in _corrupt(fitted, neg_alpha)
-    assert "missing array 'laplace.gamma'" in _corrupt(
-        fitted, lambda a, m: a.pop("laplace.gamma"))
+    assert "missing array 'laplace.gamma'" in _corrupt(fitted, lambda a, m: a.pop("laplace.gamma"))
 
     def neg_eig(a, m):
         a["laplace.ggn_eigvals"][0, 3] = -2.0
@@ -278,7 +309,8 @@ def test_corrupt_laplace_arrays_are_rejected(fitted) -> None:
 
     assert "bad default_posterior 'laplace'" in _corrupt(fitted, bad_default)
     assert "bad default_posterior 'mc'" in _corrupt(
-        fitted, lambda a, m: m.__setitem__("default_posterior", "mc"))
+        fitted, lambda a, m: m.__setitem__("default_posterior", "mc")
+    )
 
 
 # ------------------------------------------------------------------ bad input
@@ -311,27 +343,33 @@ def test_control_models_refuse_missing_laplace(fitted) -> None:
 
     old = dataclasses.replace(fitted, laplace=None)
     cols = GroupColumns(inputs=["u", "v"], targets=["a", "b"], baseline=[])
-    model = LearnedModel("md-old", {"kinematic": LearnedGroup(old, cols),
-                                    "dynamic": LearnedGroup(old, cols)})
-    with pytest.raises(UserError, match="md-old, kinematic group: posterior 'laplace' is not "
-                                        "stored"):
+    model = LearnedModel(
+        "md-old", {"kinematic": LearnedGroup(old, cols), "dynamic": LearnedGroup(old, cols)}
+    )
+    with pytest.raises(
+        UserError, match="md-old, kinematic group: posterior 'laplace' is not stored"
+    ):
         control_models(model, RobotModel(RobotConfig()), "laplace")
 
 
 def test_unknown_posterior_fails_validation(tmp_path) -> None:
     from cli_helpers import assert_user_error, himpc
 
-    assert_user_error(himpc("train-bnn", "bnn.posterior=mc", f"paths.root={tmp_path}"),
-                      "bnn.posterior", "'mc'")
-    assert_user_error(himpc("track", "posterior=mean", f"paths.root={tmp_path}"),
-                      "posterior", "'mean'")
-    assert_user_error(himpc("train-bnn", "bnn.laplace.rank=-3", f"paths.root={tmp_path}"),
-                      "bnn.laplace.rank")
+    assert_user_error(
+        himpc("train-bnn", "bnn.posterior=mc", f"paths.root={tmp_path}"), "bnn.posterior", "'mc'"
+    )
+    assert_user_error(
+        himpc("track", "posterior=mean", f"paths.root={tmp_path}"), "posterior", "'mean'"
+    )
+    assert_user_error(
+        himpc("train-bnn", "bnn.laplace.rank=-3", f"paths.root={tmp_path}"), "bnn.laplace.rank"
+    )
     assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
-                                            ("laplace", 5)])
+@pytest.mark.parametrize(
+    "posterior,rank", [("meanfield", None), ("laplace", 10**6), ("laplace", 5)]
+)
 def test_variance_gauss_newton_hessian(fitted, posterior: str, rank) -> None:
     """var_hessian_gn = 2 s² Jᵀ Σ J with J = ∂g/∂x by central differences of the weight
     gradient and Σ the posterior's covariance as a dense matrix; positive semidefinite."""
@@ -344,8 +382,7 @@ def test_variance_gauss_newton_hessian(fitted, posterior: str, rank) -> None:
         for e in range(fitted.n_networks):
             feat = feature_function(fitted, e)
             xs = xi + 1e-6 * np.vstack([np.eye(n), -np.eye(n)])
-            gs = [np.asarray(feat(((v - fitted.x_mean) / fitted.x_std)[None, :])[1])
-                  for v in xs]
+            gs = [np.asarray(feat(((v - fitted.x_mean) / fitted.x_std)[None, :])[1]) for v in xs]
             jac = np.hstack([(gs[i] - gs[n + i]) / 2e-6 for i in range(n)])
             if posterior == "meanfield":
                 sigma = np.diag(fitted.flat_params(e)[1])
@@ -356,26 +393,28 @@ def test_variance_gauss_newton_hessian(fitted, posterior: str, rank) -> None:
                 m = lap.data_factor(e, rank)
                 sigma = np.eye(lap.n_params) / lap.alpha[e] - m @ m.T
             ref = 2 * fitted.y_std[e] ** 2 * jac.T @ sigma @ jac
-            block = h[:, e * n:(e + 1) * n]
+            block = h[:, e * n : (e + 1) * n]
             np.testing.assert_allclose(block, ref, rtol=1e-5, atol=1e-8 * np.abs(ref).max())
             assert np.linalg.eigvalsh(0.5 * (block + block.T)).min() >= -1e-10 * np.abs(ref).max()
 
 
-@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
-                                            ("laplace", 5), ("laplace", 0)])
-def test_batched_variance_matches_the_per_point_function(fitted, posterior: str,
-                                                         rank) -> None:
+@pytest.mark.parametrize(
+    "posterior,rank", [("meanfield", None), ("laplace", 10**6), ("laplace", 5), ("laplace", 0)]
+)
+def test_batched_variance_matches_the_per_point_function(fitted, posterior: str, rank) -> None:
     """``var_batch`` (numeric, the covariance form in numpy) equals ``var`` at every
     point, on and far off the data, for every posterior form."""
     cas = fitted.to_casadi(posterior, rank=rank)
     for scale, n in [(0.8, 10), (6.0, 7)]:
         x = _points(fitted, scale, n, 11)
-        np.testing.assert_allclose(cas.var_batch(x.T).T, evaluate_casadi(cas.var, x),
-                                   rtol=1e-10, atol=0)
+        np.testing.assert_allclose(
+            cas.var_batch(x.T).T, evaluate_casadi(cas.var, x), rtol=1e-10, atol=0
+        )
 
 
-@pytest.mark.parametrize("posterior,rank", [("meanfield", None), ("laplace", 10**6),
-                                            ("laplace", 5)])
+@pytest.mark.parametrize(
+    "posterior,rank", [("meanfield", None), ("laplace", 10**6), ("laplace", 5)]
+)
 def test_batched_variance_derivatives_match_casadi(fitted, posterior: str, rank) -> None:
     """``var_batch.derivatives`` gives var, its x-gradient (CasADi AD of ``var``) and the
     Gauss-Newton Hessian (``var_hessian_gn``) at every point, on and off the data."""
@@ -390,13 +429,15 @@ def test_batched_variance_derivatives_match_casadi(fitted, posterior: str, rank)
         np.testing.assert_allclose(var.T, evaluate_casadi(cas.var, x), rtol=1e-10, atol=0)
         for s in range(n):
             ref_grad = np.asarray(grad(x[s]))
-            np.testing.assert_allclose(dvar[:, s, :], ref_grad, rtol=1e-8,
-                                       atol=1e-10 * np.abs(ref_grad).max())
+            np.testing.assert_allclose(
+                dvar[:, s, :], ref_grad, rtol=1e-8, atol=1e-10 * np.abs(ref_grad).max()
+            )
             ref_h = np.asarray(cas.var_hessian_gn(x[s]))
             for e in range(fitted.n_networks):
-                block = ref_h[:, e * n_in:(e + 1) * n_in]
-                np.testing.assert_allclose(hess[e, s], block, rtol=1e-8,
-                                           atol=1e-10 * np.abs(block).max())
+                block = ref_h[:, e * n_in : (e + 1) * n_in]
+                np.testing.assert_allclose(
+                    hess[e, s], block, rtol=1e-8, atol=1e-10 * np.abs(block).max()
+                )
 
 
 def test_batched_mean_hessian_matches_casadi(fitted) -> None:
@@ -405,8 +446,11 @@ def test_batched_mean_hessian_matches_casadi(fitted) -> None:
     cas = fitted.to_casadi("meanfield")
     x_sym = casadi.SX.sym("x", fitted.n_inputs)
     mean = cas.mean(x_sym)
-    hess = casadi.Function("mean_dxx", [x_sym], [casadi.vertcat(*[
-        casadi.hessian(mean[e], x_sym)[0] for e in range(fitted.n_networks)])])
+    hess = casadi.Function(
+        "mean_dxx",
+        [x_sym],
+        [casadi.vertcat(*[casadi.hessian(mean[e], x_sym)[0] for e in range(fitted.n_networks)])],
+    )
     for scale, n in [(0.8, 6), (6.0, 5)]:
         x = _points(fitted, scale, n, 23)
         got = cas.var_batch.mean_hessian(x.T)
@@ -427,10 +471,10 @@ def test_batched_mean_and_jacobian_match_casadi(fitted, posterior: str, rank) ->
     for scale, n in [(0.8, 10), (6.0, 7)]:
         x = _points(fitted, scale, n, 17)
         mean, dmean, var = cas.var_batch.mean_jacobian_var(x.T)
-        np.testing.assert_allclose(mean.T, evaluate_casadi(cas.mean, x), rtol=1e-12,
-                                   atol=1e-14)
+        np.testing.assert_allclose(mean.T, evaluate_casadi(cas.mean, x), rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(var.T, evaluate_casadi(cas.var, x), rtol=1e-10, atol=0)
         for s in range(n):
             ref = np.asarray(jac(x[s]))
-            np.testing.assert_allclose(dmean[:, s, :], ref, rtol=1e-10,
-                                       atol=1e-12 * np.abs(ref).max())
+            np.testing.assert_allclose(
+                dmean[:, s, :], ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max()
+            )

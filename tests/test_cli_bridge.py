@@ -50,18 +50,38 @@ def test_bad_input_is_one_line_exit_2(runner, fake_stage, tmp_path, overrides, f
 
 def test_real_entry_point_bad_input_no_traceback(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "himpc_cli.cli", "collect", "collection.n_samples=-3",
-         f"paths.root={tmp_path}"], capture_output=True, text=True, timeout=120)
+        [
+            sys.executable,
+            "-m",
+            "himpc_cli.cli",
+            "collect",
+            "collection.n_samples=-3",
+            f"paths.root={tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2
-    assert result.stderr.strip() == ("error: collection.n_samples: must be a positive "
-                                     "integer, got -3")
+    assert result.stderr.strip() == (
+        "error: collection.n_samples: must be a positive integer, got -3"
+    )
     assert "Traceback" not in result.stderr
 
 
 def test_cfg_job_prints_with_override_without_running(runner, fake_stage, tmp_path):
     app, stage = fake_stage
-    result = runner.invoke(app, ["collect", "--cfg", "job", "collection.n_samples=7",
-                                 "robot=micro_iges_real", f"paths.root={tmp_path}"])
+    result = runner.invoke(
+        app,
+        [
+            "collect",
+            "--cfg",
+            "job",
+            "collection.n_samples=7",
+            "robot=micro_iges_real",
+            f"paths.root={tmp_path}",
+        ],
+    )
     assert result.exit_code == 0, result.output
     cfg = yaml.safe_load(result.stdout)
     assert cfg["collection"]["n_samples"] == 7
@@ -74,16 +94,16 @@ def test_cfg_job_prints_with_override_without_running(runner, fake_stage, tmp_pa
 
 def test_cfg_resolve_and_hydra(runner, fake_stage):
     app, _ = fake_stage
-    resolved = yaml.safe_load(runner.invoke(app, ["collect", "--cfg", "job",
-                                                  "--resolve"]).stdout)
+    resolved = yaml.safe_load(runner.invoke(app, ["collect", "--cfg", "job", "--resolve"]).stdout)
     assert resolved["paths"]["root"].endswith("/data") and "${" not in resolved["paths"]["root"]
     hydra_part = yaml.safe_load(runner.invoke(app, ["collect", "--cfg", "hydra"]).stdout)
     assert hydra_part["hydra"]["run"]["dir"].startswith("${paths.root}/hydra/runs/")
     assert hydra_part["hydra"]["sweep"]["subdir"] == "${hydra.job.num}"
 
 
-def test_single_run_applies_overrides_and_keeps_cwd_clean(runner, fake_stage, tmp_path,
-                                                          monkeypatch):
+def test_single_run_applies_overrides_and_keeps_cwd_clean(
+    runner, fake_stage, tmp_path, monkeypatch
+):
     app, stage = fake_stage
     work = tmp_path / "cwd"
     work.mkdir()
@@ -118,23 +138,26 @@ def test_keyboard_interrupt_exits_130(runner, fake_stage, tmp_path):
 
 def test_multirun_basic_launcher_runs_every_job(runner, fake_stage, tmp_path):
     app, stage = fake_stage
-    result = runner.invoke(app, ["collect", "-m", "seed=1,2", "collection.n_samples=5",
-                                 f"paths.root={tmp_path}"])
+    result = runner.invoke(
+        app, ["collect", "-m", "seed=1,2", "collection.n_samples=5", f"paths.root={tmp_path}"]
+    )
     assert result.exit_code == 0, result.output
     seen = sorted((c["cfg"]["seed"], c["cfg"]["collection"]["n_samples"]) for c in stage.calls)
     assert seen == [(1, 5), (2, 5)]
     assert "2 of 2 jobs succeeded" in result.stdout
     sweeps = list((tmp_path / "sweeps").iterdir())
-    assert len(sweeps) == 1 and sorted(p.name for p in sweeps[0].iterdir() if
-                                       p.is_dir()) == ["0", "1"]
+    assert len(sweeps) == 1 and sorted(p.name for p in sweeps[0].iterdir() if p.is_dir()) == [
+        "0",
+        "1",
+    ]
 
 
 def test_multirun_failing_job_reported_rest_continue(runner, fake_stage, tmp_path):
     app, stage = fake_stage
-    stage.behaviour = lambda cfg: (UserError("boom") if cfg.collection.n_samples == 5
-                                   else None)
-    result = runner.invoke(app, ["collect", "--multirun", "collection.n_samples=5,6",
-                                 f"paths.root={tmp_path}"])
+    stage.behaviour = lambda cfg: UserError("boom") if cfg.collection.n_samples == 5 else None
+    result = runner.invoke(
+        app, ["collect", "--multirun", "collection.n_samples=5,6", f"paths.root={tmp_path}"]
+    )
     assert result.exit_code == 2
     assert len(stage.calls) == 2
     assert "error: job 0 (collection.n_samples=5" in result.stderr
@@ -144,8 +167,9 @@ def test_multirun_failing_job_reported_rest_continue(runner, fake_stage, tmp_pat
 
 def test_multirun_validates_each_combination(runner, fake_stage, tmp_path):
     app, stage = fake_stage
-    result = runner.invoke(app, ["collect", "-m", "collection.n_samples=5,-1",
-                                 f"paths.root={tmp_path}"])
+    result = runner.invoke(
+        app, ["collect", "-m", "collection.n_samples=5,-1", f"paths.root={tmp_path}"]
+    )
     assert result.exit_code == 2
     assert "collection.n_samples=-1" in result.stderr and "positive integer" in result.stderr
     assert stage.calls == []
@@ -153,8 +177,10 @@ def test_multirun_validates_each_combination(runner, fake_stage, tmp_path):
 
 def test_sweep_combinations():
     combos = sweep_combinations(["seed=1,2", "collection=smoke", "collection.radii=[0.01]"])
-    assert combos == [["seed=1", "collection=smoke", "collection.radii=[0.01]"],
-                      ["seed=2", "collection=smoke", "collection.radii=[0.01]"]]
+    assert combos == [
+        ["seed=1", "collection=smoke", "collection.radii=[0.01]"],
+        ["seed=2", "collection=smoke", "collection.radii=[0.01]"],
+    ]
 
 
 STAGE_MODULE = textwrap.dedent("""
@@ -179,14 +205,22 @@ def test_multirun_joblib_launcher(runner, tmp_path, monkeypatch):
     pkg.mkdir()
     (pkg / "himpc_joblib_stage.py").write_text(STAGE_MODULE)
     monkeypatch.syspath_prepend(str(pkg))
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(pkg), os.environ.get("PYTHONPATH",
-                                                                               "")]))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(pkg), os.environ.get("PYTHONPATH", "")]))
     app = typer.Typer()
     register_stage(app, "collect", "collect", "himpc_joblib_stage:run")
     app.command("noop")(lambda: None)
     root = tmp_path / "root"
-    result = runner.invoke(app, ["collect", "-m", "seed=1,2", "hydra/launcher=joblib",
-                                 "hydra.launcher.n_jobs=2", f"paths.root={root}"])
+    result = runner.invoke(
+        app,
+        [
+            "collect",
+            "-m",
+            "seed=1,2",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            f"paths.root={root}",
+        ],
+    )
     assert result.exit_code == 0, result.output + result.stderr
     assert "job 0 (seed=1" in result.stdout and "seed2" in result.stdout
     assert sorted(p.name.split("-")[1] for p in root.glob("job-*")) == ["1", "2"]
@@ -198,9 +232,23 @@ def test_help_lists_only_working_commands(runner):
     result = runner.invoke(app, ["--help"])
     assert result.exit_code == 0
     names = {c.name for c in app.registered_commands}
-    assert names == {"collect", "import-data", "train-bnn", "evaluate-model", "track", "compare",
-                     "reproduce", "emulate", "datasets", "models", "evaluations", "runs",
-                     "comparisons", "show", "info"}
+    assert names == {
+        "collect",
+        "import-data",
+        "train-bnn",
+        "evaluate-model",
+        "track",
+        "compare",
+        "reproduce",
+        "emulate",
+        "datasets",
+        "models",
+        "evaluations",
+        "runs",
+        "comparisons",
+        "show",
+        "info",
+    }
     for name in names:
         assert f"│ {name} " in result.stdout
 

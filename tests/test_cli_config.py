@@ -34,18 +34,23 @@ def test_default_groups_equal_schema_defaults():
 
 def test_smoke_collection():
     assert composed("collection=smoke").collection == dataclasses.replace(
-        CollectionConfig(), n_samples=300, sample_period=0.2)
+        CollectionConfig(), n_samples=300, sample_period=0.2
+    )
 
 
 def test_real_robot_changes_only_its_fields():
     real = composed("robot=micro_iges_real").robot
     expected = dataclasses.replace(
-        RobotConfig(), name="micro_iges_real", active_motors=[1, 2, 3, 4],
+        RobotConfig(),
+        name="micro_iges_real",
+        active_motors=[1, 2, 3, 4],
         motor_torque_bounds=[4.3e-3] * 5,
         link_lengths=[0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005],
         link_length_errors=[1e-3, -1e-3, 1.5e-3, -1.5e-3, 2e-3, -1.5e-3, 1.15e-3],
-        link_masses=[2e-3, 4e-4, 5e-4, 4e-4, 5e-4, 3e-4, 3e-4], link_radius=1.5e-3,
-        joint_damping=[0.01, 0.05, 0.05, 0.05, 0.05, 0.15, 0.08])
+        link_masses=[2e-3, 4e-4, 5e-4, 4e-4, 5e-4, 3e-4, 3e-4],
+        link_radius=1.5e-3,
+        joint_damping=[0.01, 0.05, 0.05, 0.05, 0.05, 0.15, 0.08],
+    )
     assert real == expected
 
 
@@ -65,4 +70,5 @@ def test_link_errors_default_alternates_the_papers_and_all_positive_is_an_option
     assert composed().robot == RobotConfig()
     positive = composed("robot=micro_iges_positive").robot
     assert positive == dataclasses.replace(
-        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3])
+        RobotConfig(), link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]
+    )

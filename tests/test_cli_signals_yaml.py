@@ -66,20 +66,24 @@ def _config_dir(tmp_path: Path, name: str, radius: str) -> Path:
     return folder
 
 
-@pytest.mark.parametrize("tag", [
-    '!!python/object/apply:os.system ["touch {marker}"]',
-    "!!python/object/new:subprocess.Popen [[touch, {marker}]]",
-    "!!python/name:os.system",
-])
-def test_python_tag_in_config_dir_is_one_line_and_runs_nothing(tmp_path: Path,
-                                                               tag: str) -> None:
+@pytest.mark.parametrize(
+    "tag",
+    [
+        '!!python/object/apply:os.system ["touch {marker}"]',
+        "!!python/object/new:subprocess.Popen [[touch, {marker}]]",
+        "!!python/name:os.system",
+    ],
+)
+def test_python_tag_in_config_dir_is_one_line_and_runs_nothing(tmp_path: Path, tag: str) -> None:
     marker = tmp_path / "code_ran"
     folder = _config_dir(tmp_path, "evil", tag.format(marker=marker))
     root = tmp_path / "store"
-    result = himpc("track", "--config-dir", folder, "path=evil", "model=md-000000000000",
-                   f"paths.root={root}")
-    line = assert_user_error(result, str(folder / "path" / "evil.yaml"), "line 5",
-                             "python tags are not allowed")
+    result = himpc(
+        "track", "--config-dir", folder, "path=evil", "model=md-000000000000", f"paths.root={root}"
+    )
+    line = assert_user_error(
+        result, str(folder / "path" / "evil.yaml"), "line 5", "python tags are not allowed"
+    )
     assert tag.split()[0].split("[")[0] in line  # the tag as written
     assert not marker.exists()
     assert not root.exists()  # refused before any work: nothing stored, no Hydra record
@@ -93,18 +97,28 @@ def test_python_tag_in_info_is_one_line(tmp_path: Path) -> None:
     assert_user_error(result, str(folder / "robot" / "evil.yaml"), "line 1", "refused")
 
 
-@pytest.mark.parametrize(("radius", "line_no", "problem"), [
-    ("[0.01, 0.02\nduration: 3", "line 6", "expected ',' or ']'"),
-    ("0.01\nradius: 0.02", "line 6", "duplicate key radius"),
-    ("0.01\n\tduration: 3", "line 6", "cannot start any token"),
-    ("a: b: c", "line 5", "mapping values are not allowed"),
-])
-def test_yaml_syntax_error_names_file_and_line(tmp_path: Path, radius: str, line_no: str,
-                                               problem: str) -> None:
+@pytest.mark.parametrize(
+    ("radius", "line_no", "problem"),
+    [
+        ("[0.01, 0.02\nduration: 3", "line 6", "expected ',' or ']'"),
+        ("0.01\nradius: 0.02", "line 6", "duplicate key radius"),
+        ("0.01\n\tduration: 3", "line 6", "cannot start any token"),
+        ("a: b: c", "line 5", "mapping values are not allowed"),
+    ],
+)
+def test_yaml_syntax_error_names_file_and_line(
+    tmp_path: Path, radius: str, line_no: str, problem: str
+) -> None:
     folder = _config_dir(tmp_path, "broken", radius)
     root = tmp_path / "store"
-    result = himpc("track", "--config-dir", folder, "path=broken", "model=md-000000000000",
-                   f"paths.root={root}")
+    result = himpc(
+        "track",
+        "--config-dir",
+        folder,
+        "path=broken",
+        "model=md-000000000000",
+        f"paths.root={root}",
+    )
     assert_user_error(result, f"{folder / 'path' / 'broken.yaml'}, {line_no}", problem)
     assert not root.exists()
 
@@ -116,8 +130,9 @@ def test_python_tag_in_a_reproduce_step_is_a_user_error(tmp_path: Path) -> None:
 
     folder = _config_dir(tmp_path, "evil", "!!python/name:os.system")
     with pytest.raises(UserError, match=r"evil\.yaml, line 5: tag '!!python/name:os\.system'"):
-        compose_stage("track", [f"hydra.searchpath=['file://{folder}']", "path=evil",
-                                "model=md-000000000000"])
+        compose_stage(
+            "track", [f"hydra.searchpath=['file://{folder}']", "path=evil", "model=md-000000000000"]
+        )
 
 
 STUDY_YAML = """\
@@ -130,24 +145,24 @@ tracks: [circle, evil]
 """
 
 
-def test_python_tag_in_a_study_path_stops_reproduce_before_its_first_step(
-        tmp_path: Path) -> None:
+def test_python_tag_in_a_study_path_stops_reproduce_before_its_first_step(tmp_path: Path) -> None:
     """The study's own config composes (the path is only a name there); its track step
     loads the file: checked before the collect step runs."""
     folder = _config_dir(tmp_path, "evil", "!!python/name:os.system")
     (folder / "experiment").mkdir()
     (folder / "experiment" / "mine.yaml").write_text(STUDY_YAML)
     root = tmp_path / "store"
-    result = himpc("reproduce", "--config-dir", folder, "experiment=mine",
-                   f"paths.root={root}")
-    assert_user_error(result, "track", f"{folder / 'path' / 'evil.yaml'}, line 5",
-                      "python tags are not allowed")
+    result = himpc("reproduce", "--config-dir", folder, "experiment=mine", f"paths.root={root}")
+    assert_user_error(
+        result, "track", f"{folder / 'path' / 'evil.yaml'}, line 5", "python tags are not allowed"
+    )
     assert not root.exists()  # no dataset, no results folder, no Hydra record
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("experiment", ["smoke", "paper", "cover", "real", "real_dart",
-                                        "real_dir", "real_smoke"])
+@pytest.mark.parametrize(
+    "experiment", ["smoke", "paper", "cover", "real", "real_dart", "real_dir", "real_smoke"]
+)
 def test_every_step_of_a_packaged_study_passes_the_up_front_check(experiment: str) -> None:
     from himpc_cli.hydra_bridge import compose_config, split_hydra
     from himpc_cli.stages.reproduce import check_study
@@ -159,10 +174,13 @@ def test_every_step_of_a_packaged_study_passes_the_up_front_check(experiment: st
 def test_config_yaml_is_read_with_safe_loaders_only() -> None:
     """No unsafe yaml call in the package (OmegaConf.load and yaml.safe_load are safe)."""
     package = Path(interrupts.__file__).parent
-    unsafe = ("yaml.load(", "unsafe_load", "full_load", "FullLoader", "UnsafeLoader",
-              "yaml.Loader")
-    hits = [f"{path.relative_to(package)}: {word}" for path in package.rglob("*.py")
-            for word in unsafe if word in path.read_text(encoding="utf-8")]
+    unsafe = ("yaml.load(", "unsafe_load", "full_load", "FullLoader", "UnsafeLoader", "yaml.Loader")
+    hits = [
+        f"{path.relative_to(package)}: {word}"
+        for path in package.rglob("*.py")
+        for word in unsafe
+        if word in path.read_text(encoding="utf-8")
+    ]
     assert hits == []
 
 
@@ -171,14 +189,18 @@ def test_yaml_error_line_of_a_string() -> None:
         yaml.safe_load("a: 1\nb: !!python/object/apply:os.system [ls]\n")
     assert yaml_error_line(raised.value) == (
         "<unicode string>, line 2: tag '!!python/object/apply:os.system' refused (python "
-        "tags are not allowed in config files: plain YAML only, nothing was run)")
+        "tags are not allowed in config files: plain YAML only, nothing was run)"
+    )
 
 
 # ------------------------------------------------------------------ unknown command
-@pytest.mark.parametrize(("args", "named", "listed"), [
-    (["frobnicate"], "frobnicate", "collect, train-bnn"),
-    (["store", "frob"], "store frob", "verify, repair"),
-])
+@pytest.mark.parametrize(
+    ("args", "named", "listed"),
+    [
+        (["frobnicate"], "frobnicate", "collect, train-bnn"),
+        (["store", "frob"], "store frob", "verify, repair"),
+    ],
+)
 def test_unknown_command_is_one_line(args: list[str], named: str, listed: str) -> None:
     line = assert_user_error(himpc(*args))
     assert line.startswith(f"error: no such command '{named}' (commands: {listed}")
@@ -198,8 +220,7 @@ def _wait_for_handlers(proc: subprocess.Popen[str], timeout: float = 30.0) -> No
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
-        fields = dict(line.split(":", 1) for line in status.read_text().splitlines()
-                      if ":" in line)
+        fields = dict(line.split(":", 1) for line in status.read_text().splitlines() if ":" in line)
         if int(fields["SigCgt"].strip(), 16) & SIGTERM_BIT:
             return
         time.sleep(0.005)
@@ -207,18 +228,28 @@ def _wait_for_handlers(proc: subprocess.Popen[str], timeout: float = 30.0) -> No
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs /proc")
-@pytest.mark.parametrize(("sig", "code", "text"), [
-    (signal.SIGINT, EXIT_INTERRUPTED, "interrupted (SIGINT)"),
-    (signal.SIGTERM, EXIT_TERMINATED, "terminated (SIGTERM)"),
-])
-def test_signal_during_start_up_is_one_line(tmp_path: Path, sig: signal.Signals, code: int,
-                                            text: str) -> None:
+@pytest.mark.parametrize(
+    ("sig", "code", "text"),
+    [
+        (signal.SIGINT, EXIT_INTERRUPTED, "interrupted (SIGINT)"),
+        (signal.SIGTERM, EXIT_TERMINATED, "terminated (SIGTERM)"),
+    ],
+)
+def test_signal_during_start_up_is_one_line(
+    tmp_path: Path, sig: signal.Signals, code: int, text: str
+) -> None:
     """The signal comes right after the entry point's first instruction, while it still
     imports torch and Hydra (seconds before the stage could store anything)."""
     root = tmp_path / "store"
-    proc = subprocess.Popen([*_command(), "collect", "collection=smoke", f"paths.root={root}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=_env(), cwd=tmp_path, preexec_fn=_default_sigint)
+    proc = subprocess.Popen(
+        [*_command(), "collect", "collection=smoke", f"paths.root={root}"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        cwd=tmp_path,
+        preexec_fn=_default_sigint,
+    )
     try:
         _wait_for_handlers(proc)
         proc.send_signal(sig)
@@ -259,24 +290,51 @@ FAKE_COLLECT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize(("when", "sig", "code", "expected"), [
-    ("stored", "SIGINT", EXIT_INTERRUPTED, "collect interrupted (SIGINT): dataset "
-     "ds-123456789abc was stored and is complete; anything unfinished was not stored"),
-    ("stored", "SIGTERM", EXIT_TERMINATED, "collect terminated (SIGTERM): dataset "
-     "ds-123456789abc was stored and is complete; anything unfinished was not stored"),
-    ("finished", "SIGTERM", EXIT_TERMINATED,
-     "terminated (SIGTERM): dataset ds-123456789abc was stored and is complete"),
-    ("ended", "SIGINT", EXIT_INTERRUPTED,
-     "interrupted (SIGINT): dataset ds-123456789abc was stored and is complete"),
-])
-def test_signal_after_an_artifact_was_stored_says_what(tmp_path: Path, when: str, sig: str,
-                                                       code: int, expected: str) -> None:
+@pytest.mark.parametrize(
+    ("when", "sig", "code", "expected"),
+    [
+        (
+            "stored",
+            "SIGINT",
+            EXIT_INTERRUPTED,
+            "collect interrupted (SIGINT): dataset "
+            "ds-123456789abc was stored and is complete; anything unfinished was not stored",
+        ),
+        (
+            "stored",
+            "SIGTERM",
+            EXIT_TERMINATED,
+            "collect terminated (SIGTERM): dataset "
+            "ds-123456789abc was stored and is complete; anything unfinished was not stored",
+        ),
+        (
+            "finished",
+            "SIGTERM",
+            EXIT_TERMINATED,
+            "terminated (SIGTERM): dataset ds-123456789abc was stored and is complete",
+        ),
+        (
+            "ended",
+            "SIGINT",
+            EXIT_INTERRUPTED,
+            "interrupted (SIGINT): dataset ds-123456789abc was stored and is complete",
+        ),
+    ],
+)
+def test_signal_after_an_artifact_was_stored_says_what(
+    tmp_path: Path, when: str, sig: str, code: int, expected: str
+) -> None:
     """The real entry point and bridge; the stage is a stand-in that stores a dataset,
     prints its id and is signalled at a fixed point (deterministic)."""
     root = tmp_path / "store"
-    proc = subprocess.run([sys.executable, "-c", FAKE_COLLECT, when, sig, str(root)],
-                          capture_output=True, text=True, env=_env(), cwd=tmp_path,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-c", FAKE_COLLECT, when, sig, str(root)],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert proc.returncode == code, (proc.stdout, proc.stderr)
     assert _one_line(proc.stderr) == expected
     assert proc.stdout.strip().splitlines()[-1] == "ds-123456789abc"
@@ -285,29 +343,32 @@ def test_signal_after_an_artifact_was_stored_says_what(tmp_path: Path, when: str
     assert leftovers == []
 
 
-def test_in_process_interrupt_names_what_was_stored(runner, fake_stage,
-                                                    tmp_path: Path) -> None:
+def test_in_process_interrupt_names_what_was_stored(runner, fake_stage, tmp_path: Path) -> None:
     """A stage that stored an artifact, then a real SIGTERM: the store the bridge hands
     the stage reported it; the next command starts afresh."""
     app, stage = fake_stage
     root = tmp_path / "store"
 
     def store_then_die(cfg: object) -> None:
-        stage.calls[-1]["store"].write_artifact("datasets", "ds-aaaaaaaaaaaa",
-                                                {"samples.txt": b"x"}, {})
+        stage.calls[-1]["store"].write_artifact(
+            "datasets", "ds-aaaaaaaaaaaa", {"samples.txt": b"x"}, {}
+        )
         os.kill(os.getpid(), signal.SIGTERM)
 
     stage.behaviour = store_then_die
     result = runner.invoke(app, ["collect", f"paths.root={root}"])
     assert result.exit_code == EXIT_TERMINATED
-    assert _one_line(result.stderr) == ("collect terminated (SIGTERM): dataset "
-                                        "ds-aaaaaaaaaaaa was stored and is complete; "
-                                        "anything unfinished was not stored")
+    assert _one_line(result.stderr) == (
+        "collect terminated (SIGTERM): dataset "
+        "ds-aaaaaaaaaaaa was stored and is complete; "
+        "anything unfinished was not stored"
+    )
     stage.behaviour = lambda cfg: KeyboardInterrupt()
     again = runner.invoke(app, ["collect", f"paths.root={root}"])
     assert again.exit_code == EXIT_INTERRUPTED
-    assert _one_line(again.stderr) == ("collect interrupted (SIGINT): the unfinished "
-                                       "artifact was not stored")
+    assert _one_line(again.stderr) == (
+        "collect interrupted (SIGINT): the unfinished artifact was not stored"
+    )
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # restored
 
 
@@ -338,33 +399,61 @@ def test_interrupt_in_a_store_command_is_one_line(monkeypatch, tmp_path: Path) -
     assert _one_line(result.stderr) == "terminated (SIGTERM): nothing was stored"
 
 
-@pytest.mark.parametrize(("progress", "exc", "expected"), [
-    (interrupts.Progress(), KeyboardInterrupt(),
-     "interrupted (SIGINT) during start-up: nothing was stored"),
-    (interrupts.Progress(ended=True), Terminated(),
-     "terminated (SIGTERM) after the command ended: nothing was stored"),
-    (interrupts.Progress(starting=False), Terminated(),
-     "terminated (SIGTERM): nothing was stored"),
-    (interrupts.Progress(stage="track", running=True), Terminated(),
-     "track terminated (SIGTERM): the unfinished artifact was not stored"),
-    (interrupts.Progress(stage="collect", result="ds-1"), KeyboardInterrupt(),
-     "interrupted (SIGINT) after collect finished (ds-1): nothing new was stored"),
-    (interrupts.Progress(stage="reproduce", running=True,
-                         stored=[("datasets", "ds-1"), ("models", "md-2")]),
-     KeyboardInterrupt(), "reproduce interrupted (SIGINT): dataset ds-1 and model md-2 "
-     "were stored and are complete; anything unfinished was not stored"),
-    (interrupts.Progress(stage="reproduce", stored=[("runs", f"run-{i}") for i in range(6)]),
-     KeyboardInterrupt(), "interrupted (SIGINT): run run-0, run run-1, run run-2 and 3 more "
-     "artifacts were stored and are complete"),
-    (interrupts.Progress(stage="track", sweep=True), Terminated(),
-     "track multirun terminated (SIGTERM): the jobs that finished keep their artifacts, "
-     "an unfinished one was not stored"),
-])
-def test_interrupt_line(progress: interrupts.Progress, exc: BaseException,
-                        expected: str) -> None:
+@pytest.mark.parametrize(
+    ("progress", "exc", "expected"),
+    [
+        (
+            interrupts.Progress(),
+            KeyboardInterrupt(),
+            "interrupted (SIGINT) during start-up: nothing was stored",
+        ),
+        (
+            interrupts.Progress(ended=True),
+            Terminated(),
+            "terminated (SIGTERM) after the command ended: nothing was stored",
+        ),
+        (
+            interrupts.Progress(starting=False),
+            Terminated(),
+            "terminated (SIGTERM): nothing was stored",
+        ),
+        (
+            interrupts.Progress(stage="track", running=True),
+            Terminated(),
+            "track terminated (SIGTERM): the unfinished artifact was not stored",
+        ),
+        (
+            interrupts.Progress(stage="collect", result="ds-1"),
+            KeyboardInterrupt(),
+            "interrupted (SIGINT) after collect finished (ds-1): nothing new was stored",
+        ),
+        (
+            interrupts.Progress(
+                stage="reproduce", running=True, stored=[("datasets", "ds-1"), ("models", "md-2")]
+            ),
+            KeyboardInterrupt(),
+            "reproduce interrupted (SIGINT): dataset ds-1 and model md-2 "
+            "were stored and are complete; anything unfinished was not stored",
+        ),
+        (
+            interrupts.Progress(stage="reproduce", stored=[("runs", f"run-{i}") for i in range(6)]),
+            KeyboardInterrupt(),
+            "interrupted (SIGINT): run run-0, run run-1, run run-2 and 3 more "
+            "artifacts were stored and are complete",
+        ),
+        (
+            interrupts.Progress(stage="track", sweep=True),
+            Terminated(),
+            "track multirun terminated (SIGTERM): the jobs that finished keep their artifacts, "
+            "an unfinished one was not stored",
+        ),
+    ],
+)
+def test_interrupt_line(progress: interrupts.Progress, exc: BaseException, expected: str) -> None:
     assert interrupts.line(exc, progress) == expected
-    assert interrupts.exit_code(exc) == (EXIT_TERMINATED if isinstance(exc, Terminated)
-                                         else EXIT_INTERRUPTED)
+    assert interrupts.exit_code(exc) == (
+        EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+    )
 
 
 def test_install_keeps_an_ignored_signal_ignored() -> None:
@@ -386,10 +475,13 @@ def test_install_keeps_an_ignored_signal_ignored() -> None:
 def test_entry_module_is_light() -> None:
     """Importing the entry point imports neither torch, Hydra nor the commands (so its
     handlers are in place before they load)."""
-    code = ("import sys, himpc_cli.cli; print(sorted(m for m in ('torch', 'hydra', "
-            "'typer', 'himpc_cli.commands') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=_env(), check=True).stdout
+    code = (
+        "import sys, himpc_cli.cli; print(sorted(m for m in ('torch', 'hydra', "
+        "'typer', 'himpc_cli.commands') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=_env(), check=True
+    ).stdout
     assert out.strip() == "[]"
 
 
@@ -407,13 +499,11 @@ def test_zero_step_run_computes_without_warnings() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for start in ("home", "on_path"):
-            metrics = compute_metrics(record, bounds, "himpc", start, TrackSettings(),
-                                      ["a", "b"])
+            metrics = compute_metrics(record, bounds, "himpc", start, TrackSettings(), ["a", "b"])
             assert metrics["n_steps"] == 0 and metrics["err_norm_mean_mm"] is None
             rows = {row[0]: row[1] for row in summary_table(metrics).rows}
             assert rows["tracking steps"].startswith("no steps")
-        assert figure_files("p", path_figure(record, "himpc", "t"))["p.png"].startswith(
-            b"\x89PNG")
+        assert figure_files("p", path_figure(record, "himpc", "t"))["p.png"].startswith(b"\x89PNG")
         assert figure_files("u", uncertainty_figure(record, "himpc", "t"))["u.pdf"].startswith(
-            b"%PDF")
-
+            b"%PDF"
+        )

@@ -58,7 +58,10 @@ def run_cli(tmp_path: Path, *commands: list[str]) -> list[dict]:
     ``tmp_path``); per command its exit code, stdout and the heavy modules loaded so far."""
     proc = subprocess.run(
         [sys.executable, "-c", _RUN.format(heavy=HEAVY), json.dumps(list(commands))],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
         env={**os.environ, "HIMPC_ROOT": str(tmp_path / "store"), "COLUMNS": "120"},
     )
     assert proc.returncode == 0, proc.stderr
@@ -72,13 +75,17 @@ def assert_light(results: list[dict]) -> None:
         assert not result["heavy"], f"`{command}` imported {', '.join(result['heavy'])}"
 
 
-@pytest.mark.parametrize("argv", [
-    ["--help"],
-    ["info"],
-    ["track", "--help"],
-    ["runs"],
-    ["datasets", "--json"],
-], ids=" ".join)
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--help"],
+        ["info"],
+        ["track", "--help"],
+        ["runs"],
+        ["datasets", "--json"],
+    ],
+    ids=" ".join,
+)
 def test_command_imports_no_heavy_library(tmp_path: Path, argv: list[str]) -> None:
     (tmp_path / "store").mkdir()
     results = run_cli(tmp_path, argv)
@@ -96,11 +103,23 @@ def test_every_help_and_listing_imports_no_heavy_library(tmp_path: Path) -> None
     """Every command's ``--help``, every listing, ``show --help`` and ``store verify`` on
     an empty store, in one interpreter: none of them loads torch, CasADi or dartpy."""
     (tmp_path / "store").mkdir()
-    results = run_cli(tmp_path, ["*"], ["--version"],
-                      *[[kind] for kind in ("datasets", "models", "evaluations", "runs",
-                                            "comparisons")],
-                      ["store", "verify"])
+    results = run_cli(
+        tmp_path,
+        ["*"],
+        ["--version"],
+        *[[kind] for kind in ("datasets", "models", "evaluations", "runs", "comparisons")],
+        ["store", "verify"],
+    )
     helped = {" ".join(r["argv"][:-1]) for r in results if r["argv"][-1] == "--help"}
-    assert {"collect", "train-bnn", "track", "reproduce", "info", "runs", "show",
-            "store", "store verify"} <= helped, helped
+    assert {
+        "collect",
+        "train-bnn",
+        "track",
+        "reproduce",
+        "info",
+        "runs",
+        "show",
+        "store",
+        "store verify",
+    } <= helped, helped
     assert_light(results)

@@ -38,8 +38,9 @@ def configs(cfg: CoverCollectionConfig) -> dict:
 
 
 def collect(root: Path, *overrides: str) -> tuple[int, str]:
-    result = runner.invoke(app, ["collect", "collection=cover_smoke", f"paths.root={root}",
-                                 *overrides])
+    result = runner.invoke(
+        app, ["collect", "collection=cover_smoke", f"paths.root={root}", *overrides]
+    )
     return result.exit_code, result.output
 
 
@@ -91,8 +92,11 @@ def test_excitation_keeps_the_approximate_tip_and_moves_the_posture(robot: Robot
     for p, q in zip(passes, postures, strict=True):
         tips = robot.approx.tip_positions(q)
         np.testing.assert_allclose(tips, p.references, atol=1e-8)
-    moved = np.abs(postures[1] - postures[0][:, :]).max(axis=0) if len(postures[1]) == len(
-        postures[0]) else None
+    moved = (
+        np.abs(postures[1] - postures[0][:, :]).max(axis=0)
+        if len(postures[1]) == len(postures[0])
+        else None
+    )
     spread_cover = np.ptp(postures[0], axis=0)
     spread_excited = np.ptp(np.vstack(postures[1:]), axis=0)
     assert moved is None or np.any(moved > 0.5 * sigma)
@@ -121,14 +125,13 @@ def test_recorded_bridges_add_samples_off_the_reference(robot: RobotModel) -> No
     passes = cover_passes(cfg, configs(cfg), robot, IKSettings())
     postures, sigma, excitation = pass_postures(robot, cfg, IKSettings(), passes)
     plain = plan_cover(robot, cfg, passes, postures, sigma, excitation)
-    kept = plan_cover(robot, dataclasses.replace(cfg, record_bridges=True), passes, postures,
-                      sigma, excitation)
+    kept = plan_cover(
+        robot, dataclasses.replace(cfg, record_bridges=True), passes, postures, sigma, excitation
+    )
     np.testing.assert_array_equal(np.vstack(plain.plans), np.vstack(kept.plans))
-    bridges = [(s, q) for s, q in zip(kept.segments, kept.plans, strict=True)
-               if "bridge" in s.name]
+    bridges = [(s, q) for s, q in zip(kept.segments, kept.plans, strict=True) if "bridge" in s.name]
     assert bridges and all(s.recorded and s.trajectory >= 0 for s, _ in bridges)
-    recorded = sum(len(q) for s, q in zip(kept.segments, kept.plans, strict=True)
-                   if s.recorded)
+    recorded = sum(len(q) for s, q in zip(kept.segments, kept.plans, strict=True) if s.recorded)
     assert kept.on_reference.size == recorded
     assert kept.on_reference.sum() == plain.on_reference.sum()
     assert recorded == plain.on_reference.size + sum(len(q) for _, q in bridges)
@@ -178,14 +181,16 @@ def test_path_coverage_measures_distance() -> None:
     assert 2.0 <= result["circle"]["max_mm"] < 2.01
 
 
-@pytest.mark.parametrize("override, field", [
-    ("collection.paths=[circle,spiral]", "collection.paths[1]"),
-    ("collection.coverage_share=1.5", "collection.coverage_share"),
-    ("collection.excitation_periods=[1.0]", "collection.excitation_periods"),
-    ("collection.pilot_iterations=-1", "collection.pilot_iterations"),
-])
-def test_bad_cover_values_are_one_line_errors(tmp_path: Path, override: str,
-                                              field: str) -> None:
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("collection.paths=[circle,spiral]", "collection.paths[1]"),
+        ("collection.coverage_share=1.5", "collection.coverage_share"),
+        ("collection.excitation_periods=[1.0]", "collection.excitation_periods"),
+        ("collection.pilot_iterations=-1", "collection.pilot_iterations"),
+    ],
+)
+def test_bad_cover_values_are_one_line_errors(tmp_path: Path, override: str, field: str) -> None:
     code, output = collect(tmp_path, override)
     assert code == 2 and field in output and "Traceback" not in output
 
@@ -219,7 +224,8 @@ def _user_path(folder: Path, name: str, vertices: list[list[float]]) -> Path:
     corners = ", ".join(f"[{x}, {y}]" for x, y in vertices)
     (folder / "path" / f"{name}.yaml").write_text(
         "defaults:\n  - path_schema\n  - _self_\n\nshape: polygon\n"
-        f"vertices: [{corners}]\nz: 0.045\nduration: 40.0\nstart: on_path\n")
+        f"vertices: [{corners}]\nz: 0.045\nduration: 40.0\nstart: on_path\n"
+    )
     return folder
 
 
@@ -228,8 +234,13 @@ def test_cover_takes_a_user_path_from_config_dir(tmp_path: Path) -> None:
     """A path config of the user's own (``--config-dir``) is covered like a preset, its
     coverage reported by collect, and a same-named path of another shape is another
     dataset."""
-    pentagon = [[0.008, 0.0], [0.0025, 0.0076], [-0.0065, 0.0047], [-0.0065, -0.0047],
-                [0.0025, -0.0076]]
+    pentagon = [
+        [0.008, 0.0],
+        [0.0025, 0.0076],
+        [-0.0065, 0.0047],
+        [-0.0065, -0.0047],
+        [0.0025, -0.0076],
+    ]
     first = _user_path(tmp_path / "conf_a", "my_shape", pentagon)
     root = tmp_path / "store"
     code, output = collect(root, "--config-dir", str(first), "collection.paths=[my_shape]")
@@ -251,9 +262,10 @@ def test_cover_takes_a_user_path_from_config_dir(tmp_path: Path) -> None:
 
 def test_unknown_or_bad_cover_path_stores_nothing(tmp_path: Path) -> None:
     bad = _user_path(tmp_path / "conf", "flat", [[0.01, 0.0], [0.0, 0.01]])  # 2 corners
-    for overrides, culprit in ((["collection.paths=[circle,no_such_path]"], "collection.paths[1]"),
-                               (["--config-dir", str(bad), "collection.paths=[flat]"],
-                                "collection.paths[0] (flat)")):
+    for overrides, culprit in (
+        (["collection.paths=[circle,no_such_path]"], "collection.paths[1]"),
+        (["--config-dir", str(bad), "collection.paths=[flat]"], "collection.paths[0] (flat)"),
+    ):
         code, output = collect(tmp_path / "store", *overrides)
         assert code == 2, output
         lines = [line for line in output.splitlines() if line.startswith("error:")]

@@ -161,8 +161,11 @@ class Key:
     def name(self) -> str:
         """``Class.field`` of the class that declares the field (a subclass option's
         inherited fields keep their base class's name)."""
-        owner = next(c for c in reversed(self.owner.__mro__)
-                     if self.field.name in getattr(c, "__annotations__", {}))
+        owner = next(
+            c
+            for c in reversed(self.owner.__mro__)
+            if self.field.name in getattr(c, "__annotations__", {})
+        )
         return f"{owner.__name__}.{self.field.name}"
 
 
@@ -176,8 +179,7 @@ def walk(node: DictConfig, prefix: str = "") -> list[Key]:
     for f in dataclasses.fields(schema):
         path = f"{prefix}{f.name}"
         child = node._get_node(f.name)
-        if isinstance(child, DictConfig) and dataclasses.is_dataclass(
-                OmegaConf.get_type(child)):
+        if isinstance(child, DictConfig) and dataclasses.is_dataclass(OmegaConf.get_type(child)):
             keys.extend(walk(child, f"{path}."))
         else:
             keys.append(Key(path, schema, f, hints[f.name], plain[f.name]))
@@ -232,8 +234,13 @@ def wrong_values(key: Key) -> list[tuple[str, Any]]:
     if c is not None and leaf in (int, float, Any):
         for what, bound in (("below the range", _below(c)), ("above the range", _above(c))):
             if bound is not None:
-                bad = int(math.floor(bound)) if leaf is int and what.startswith("below") \
-                    else int(math.ceil(bound)) if leaf is int else float(bound)
+                bad = (
+                    int(math.floor(bound))
+                    if leaf is int and what.startswith("below")
+                    else int(math.ceil(bound))
+                    if leaf is int
+                    else float(bound)
+                )
                 out.append((what, _with_entry(key, bad, depth)))
     if leaf in (float, Any):
         out.append(("not finite", _with_entry(key, float("nan"), depth)))
@@ -319,20 +326,29 @@ def test_every_key_is_constrained_or_listed(stage: str) -> None:
             leaf, _ = _leaf_type(key.hint)
             c = constraint_of(key.field)
             has_range = c is not None and any(
-                v is not None for v in (c.choices, c.ge, c.gt, c.le, c.lt))
+                v is not None for v in (c.choices, c.ge, c.gt, c.le, c.lt)
+            )
             if not wrong_values(key) and key.name not in FREE:
-                problems.append(f"{key.path} ({key.name}): no wrong value; declare its "
-                                "choices (config/constraints.py) or list it in FREE")
+                problems.append(
+                    f"{key.path} ({key.name}): no wrong value; declare its "
+                    "choices (config/constraints.py) or list it in FREE"
+                )
             if leaf in (int, float, Any) and not has_range and key.name not in ANY_FINITE:
-                problems.append(f"{key.path} ({key.name}): a number without a declared "
-                                "range; declare it or list it in ANY_FINITE")
+                problems.append(
+                    f"{key.path} ({key.name}): a number without a declared "
+                    "range; declare it or list it in ANY_FINITE"
+                )
     assert not problems, "\n".join(dict.fromkeys(problems))
 
 
 def test_listed_keys_exist() -> None:
     """FREE and ANY_FINITE name existing fields, each without a declared choice/range."""
-    seen = {key.name: key for stage in STAGE_SCHEMAS for variant in stage_variants(stage)
-            for key in walk(_composed(stage, variant))}
+    seen = {
+        key.name: key
+        for stage in STAGE_SCHEMAS
+        for variant in stage_variants(stage)
+        for key in walk(_composed(stage, variant))
+    }
     for name in (*FREE, *ANY_FINITE):
         assert name in seen, name
     for name in FREE:
@@ -362,29 +378,48 @@ def test_declared_choices_match_the_code() -> None:
 def test_globalisation_filter_is_rejected() -> None:
     """The issue's case: a typo in the secondary's globalisation fails validation."""
     job = _composed("track", [])
-    message = rejection(job, "controller.secondary.solver.globalisation", "filter",
-                        "trust_region")
+    message = rejection(job, "controller.secondary.solver.globalisation", "filter", "trust_region")
     assert message is not None
-    assert message.startswith("controller.secondary.solver.globalisation: must be one of "
-                              "line_search, trust_region, got 'filter'"), message
+    assert message.startswith(
+        "controller.secondary.solver.globalisation: must be one of "
+        "line_search, trust_region, got 'filter'"
+    ), message
 
 
 CLI_SAMPLE = [
-    ("track", ["controller.secondary.solver.globalisation=filter"],
-     "controller.secondary.solver.globalisation"),
-    ("track", ["controller.secondary.solver.trust_radius=0"],
-     "controller.secondary.solver.trust_radius"),
-    ("track", ["controller.secondary.solver.trust_radius_min=abc"],
-     "controller.secondary.solver.trust_radius_min"),
-    ("track", ["controller.primary.solver.line_search_steps=-1"],
-     "controller.primary.solver.line_search_steps"),
-    ("track", ["controller.secondary.linearisation_passes=-2"],
-     "controller.secondary.linearisation_passes"),
+    (
+        "track",
+        ["controller.secondary.solver.globalisation=filter"],
+        "controller.secondary.solver.globalisation",
+    ),
+    (
+        "track",
+        ["controller.secondary.solver.trust_radius=0"],
+        "controller.secondary.solver.trust_radius",
+    ),
+    (
+        "track",
+        ["controller.secondary.solver.trust_radius_min=abc"],
+        "controller.secondary.solver.trust_radius_min",
+    ),
+    (
+        "track",
+        ["controller.primary.solver.line_search_steps=-1"],
+        "controller.primary.solver.line_search_steps",
+    ),
+    (
+        "track",
+        ["controller.secondary.linearisation_passes=-2"],
+        "controller.secondary.linearisation_passes",
+    ),
     ("track", ["path.interpolation=spline"], "path.interpolation"),
     ("track", ["run.motor_limit_strict=maybe"], "run.motor_limit_strict"),
     ("collect", ["robot.motor_torque_bounds=[10,10,10,10]"], "robot.motor_torque_bounds"),
-    ("collect", ["collection=cover", "collection.excitation_ramp=0.7"],
-     "collection.excitation_ramp"),
+    (
+        "collect",
+        ["collection=cover", "collection.excitation_ramp=0.7"],
+        "collection.excitation_ramp",
+    ),
     ("train-bnn", ["bnn.laplace.rank_tolerance=-1"], "bnn.laplace.rank_tolerance"),
     ("evaluate-model", ["gp.groups=[kinematics]"], "gp.groups"),
     ("reproduce", ["experiment.seeds=[0,-1]"], "experiment.seeds"),
@@ -393,10 +428,12 @@ CLI_SAMPLE = [
 ]
 
 
-@pytest.mark.parametrize(("command", "overrides", "key"), CLI_SAMPLE,
-                         ids=[s[2] for s in CLI_SAMPLE])
-def test_cli_rejects_before_any_work(tmp_path: Path, command: str, overrides: list[str],
-                                     key: str) -> None:
+@pytest.mark.parametrize(
+    ("command", "overrides", "key"), CLI_SAMPLE, ids=[s[2] for s in CLI_SAMPLE]
+)
+def test_cli_rejects_before_any_work(
+    tmp_path: Path, command: str, overrides: list[str], key: str
+) -> None:
     """End to end: exit 2, one line naming the key, nothing stored under paths.root."""
     root = tmp_path / "store"
     result = himpc(command, *overrides, f"paths.root={root}")

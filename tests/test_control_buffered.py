@@ -9,8 +9,13 @@ from himpc_cli.control.buffered import BufferedFunction
 
 def test_values_match_plain_call_with_sparse_output_densified() -> None:
     x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2, 2)
-    f = ca.Function("f", [x, y], [ca.diag(x), ca.sin(x) * ca.trace(y), ca.mtimes(y, x[:2])],
-                    ["x", "y"], ["d", "s", "m"])
+    f = ca.Function(
+        "f",
+        [x, y],
+        [ca.diag(x), ca.sin(x) * ca.trace(y), ca.mtimes(y, x[:2])],
+        ["x", "y"],
+        ["d", "s", "m"],
+    )
     fb = BufferedFunction(f)
     rng = np.random.default_rng(0)
     for _ in range(3):
@@ -24,9 +29,14 @@ def test_values_match_plain_call_with_sparse_output_densified() -> None:
 
 
 def test_conic_stats_report_an_infeasible_qp() -> None:
-    qp = BufferedFunction(ca.conic("q", "daqp", {"h": ca.Sparsity.dense(2, 2),
-                                                 "a": ca.Sparsity.dense(1, 2)},
-                                   {"error_on_fail": False}))
+    qp = BufferedFunction(
+        ca.conic(
+            "q",
+            "daqp",
+            {"h": ca.Sparsity.dense(2, 2), "a": ca.Sparsity.dense(1, 2)},
+            {"error_on_fail": False},
+        )
+    )
     args = dict(h=np.eye(2), g=np.ones(2), a=np.ones((1, 2)), lbx=-np.ones(2), ubx=np.ones(2))
     x = qp(**args, lba=np.array([1.0]), uba=np.array([1.0]))[0]
     assert qp.stats()["success"]

@@ -51,19 +51,25 @@ geometry THETA_NOM and these tests' numbers were chosen for."""
 
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
-    return RobotModel(RobotConfig(link_lengths=LINK_LENGTHS_50MM,
-                                  link_length_errors=ALTERNATING_ERRORS))
+    return RobotModel(
+        RobotConfig(link_lengths=LINK_LENGTHS_50MM, link_length_errors=ALTERNATING_ERRORS)
+    )
 
 
 @pytest.fixture(scope="module")
 def models(robot: RobotModel) -> ControlModels:
-    return analytic_models(robot, tip_var_center=THETA_NOM, tip_var_gain=50.0,
-                           tip_var_scale=np.array([50.0, 5.0, 5.0, 10.0, 10.0]))
+    return analytic_models(
+        robot,
+        tip_var_center=THETA_NOM,
+        tip_var_gain=50.0,
+        tip_var_scale=np.array([50.0, 5.0, 5.0, 10.0, 10.0]),
+    )
 
 
 def controller(models: ControlModels, observer: TipDisturbanceObserver | None = None) -> HiMPC:
-    primary = MPCConfig(horizon=N, dt=DT,
-                        solver=SolverConfig(max_iterations=10, apply_unconverged=True))
+    primary = MPCConfig(
+        horizon=N, dt=DT, solver=SolverConfig(max_iterations=10, apply_unconverged=True)
+    )
     secondary = MPCConfig(horizon=N, dt=DT, solver=SolverConfig(max_iterations=30))
     return HiMPC(models, HiMPCConfig(primary=primary, secondary=secondary), observer)
 
@@ -81,10 +87,15 @@ class Loop:
         tau = self.progress.tau
         d = ctl.step(self.state, self.progress)
         b = self.models.bounds
-        check_command(d.theta_cmd, self.state.theta_cmd, DT, b.position, b.velocity,
-                      self.models.robot.motor_names)
-        self.state = ControlState(d.theta_cmd.copy(), d.theta_dot_cmd.copy(),
-                                  d.theta_cmd.copy())
+        check_command(
+            d.theta_cmd,
+            self.state.theta_cmd,
+            DT,
+            b.position,
+            b.velocity,
+            self.models.robot.motor_names,
+        )
+        self.state = ControlState(d.theta_cmd.copy(), d.theta_dot_cmd.copy(), d.theta_cmd.copy())
         self.progress.advance(d.s, DT)
         return d, tau
 
@@ -98,6 +109,7 @@ def record_primary(ctl: HiMPC, monkeypatch: pytest.MonkeyPatch) -> list:
         sol = solve(theta0, pd, *args, **kwargs)
         calls.append((np.array(pd), sol))
         return sol
+
     monkeypatch.setattr(ctl.primary, "solve", wrapped)
     return calls
 
@@ -110,8 +122,8 @@ def fail(mpc, monkeypatch: pytest.MonkeyPatch, exc: BaseException | None = None)
     def failing(*args, **kwargs):
         if exc is not None:
             raise exc
-        return dataclasses.replace(solve(*args, **kwargs), status="failed: forced",
-                                   success=False)
+        return dataclasses.replace(solve(*args, **kwargs), status="failed: forced", success=False)
+
     monkeypatch.setattr(mpc, "solve", failing)
 
 
@@ -136,9 +148,8 @@ def test_shifted_secondary_plan_uses_primary_scaling(models, monkeypatch) -> Non
         d, tau = loop.step(ctl)
         assert d.source == "shifted_plan"
         assert d.s == pytest.approx(planned[age], abs=1e-12)  # the secondary's s is 1
-        np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s),
-                                   atol=1e-15)
-    np.testing.assert_allclose(loop.progress.history[-(N - 1):], planned[1:], atol=1e-12)
+        np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s), atol=1e-15)
+    np.testing.assert_allclose(loop.progress.history[-(N - 1) :], planned[1:], atol=1e-12)
     d, _ = loop.step(ctl)
     assert d.source == "hold" and d.s == 0.0 and "no plan" in d.reason
 
@@ -148,13 +159,11 @@ def test_reference_is_the_current_step_whichever_plan(models, monkeypatch) -> No
     loop = Loop(models, duration=4.0)
     for _ in range(5):
         d, tau = loop.step(ctl)
-        np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s),
-                                   atol=1e-15)
+        np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s), atol=1e-15)
     fail(ctl.primary, monkeypatch)
     d, tau = loop.step(ctl)
     assert d.source == "shifted_plan" and 0.0 < d.s < 1.0
-    np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s),
-                               atol=1e-15)
+    np.testing.assert_allclose(d.reference, expected_reference(loop.path, tau, d.s), atol=1e-15)
 
 
 def test_raising_solvers_fall_back_in_order(models, monkeypatch) -> None:
@@ -182,11 +191,17 @@ def test_raising_solvers_fall_back_in_order(models, monkeypatch) -> None:
     assert d.source == "secondary" and not d.reason  # recovers once the solvers work
 
 
-@pytest.mark.parametrize("exc", [TypeError("bad call"), AttributeError("no such field"),
-                                 KeyError("missing"), NotImplementedError("todo")])
+@pytest.mark.parametrize(
+    "exc",
+    [
+        TypeError("bad call"),
+        AttributeError("no such field"),
+        KeyError("missing"),
+        NotImplementedError("todo"),
+    ],
+)
 @pytest.mark.parametrize("which", ["primary", "secondary"])
-def test_programming_errors_propagate(models, monkeypatch, exc: Exception,
-                                      which: str) -> None:
+def test_programming_errors_propagate(models, monkeypatch, exc: Exception, which: str) -> None:
     ctl = controller(models)
     loop = Loop(models, duration=20.0)
     fail(getattr(ctl, which), monkeypatch, exc)
@@ -207,7 +222,9 @@ def test_non_finite_plan_holds_with_reason(models, monkeypatch, broken: str) -> 
             sol = solve(*args, **kwargs)
             sol.theta_dot[0, 2] = np.nan
             return sol
+
         monkeypatch.setattr(mpc, "solve", poisoned)
+
     nan_plan(ctl.secondary)
     if broken == "both":
         nan_plan(ctl.primary)
@@ -231,8 +248,9 @@ def test_observer_converges_at_the_gain_rate() -> None:
         for step in range(30):
             est = obs.update(model_tip + d, model_tip)
             measurements = step // every + 1
-            np.testing.assert_allclose(d - est, (1 - gain) ** measurements * d, rtol=1e-9,
-                                       atol=1e-18)
+            np.testing.assert_allclose(
+                d - est, (1 - gain) ** measurements * d, rtol=1e-9, atol=1e-18
+            )
         obs.reset()
         np.testing.assert_array_equal(obs.estimate, 0.0)
 
@@ -242,8 +260,9 @@ def test_observer_gain_falls_with_the_model_spread_beyond_the_gate() -> None:
     for spread, expected in [(1e-3, gain), (4e-3, gain), (8e-3, gain / 4), (2e-2, gain / 25)]:
         std = np.array([0.6, 0.8, 0.0]) * spread  # ‖σ_P‖ = spread
         obs = TipDisturbanceObserver(ObserverConfig(gain=gain, sigma_gate=gate), dt=DT)
-        np.testing.assert_allclose(obs.update(model_tip + d, model_tip, std), expected * d,
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            obs.update(model_tip + d, model_tip, std), expected * d, rtol=1e-12
+        )
     off = TipDisturbanceObserver(ObserverConfig(gain=gain, sigma_gate=0.0), dt=DT)
     np.testing.assert_allclose(off.update(d, model_tip, np.full(3, 1.0)), gain * d)
     with pytest.raises(ValueError, match="sigma_gate"):
@@ -254,11 +273,11 @@ def test_observer_filters_measurement_noise() -> None:
     rng = np.random.default_rng(0)
     d, sigma, gain = np.array([1e-3, -2e-3, 0.5e-3]), 1e-4, 0.3
     obs = TipDisturbanceObserver(ObserverConfig(gain=gain, period=DT), dt=DT)
-    est = np.array([obs.update(d + rng.normal(0.0, sigma, 3), np.zeros(3))
-                    for _ in range(4000)])[100:]
+    est = np.array([obs.update(d + rng.normal(0.0, sigma, 3), np.zeros(3)) for _ in range(4000)])[
+        100:
+    ]
     np.testing.assert_allclose(est.mean(0), d, atol=2e-5)
-    assert est.std(0) == pytest.approx(np.full(3, sigma * np.sqrt(gain / (2 - gain))),
-                                       rel=0.15)
+    assert est.std(0) == pytest.approx(np.full(3, sigma * np.sqrt(gain / (2 - gain))), rel=0.15)
 
 
 def test_observer_settings_are_checked() -> None:
@@ -304,8 +323,9 @@ def test_without_feedback_the_tip_is_ignored(models) -> None:
 
 def test_pinv_feedback_aims_at_corrected_target(robot, models) -> None:
     d_true = np.array([0.5e-3, 0.2e-3, -0.4e-3])
-    ctl = PinvController(models, PinvConfig(gain=[2.5], dt=DT),
-                         TipDisturbanceObserver(ObserverConfig(gain=1.0), DT))
+    ctl = PinvController(
+        models, PinvConfig(gain=[2.5], dt=DT), TipDisturbanceObserver(ObserverConfig(gain=1.0), DT)
+    )
     plain = PinvController(models, PinvConfig(gain=[2.5], dt=DT))
     prog = PathProgress(make_path(PathConfig(duration=20.0)))
     theta = THETA_NOM.copy()
@@ -331,8 +351,9 @@ def run_pinv(models: ControlModels, cfg: PinvConfig, steps: int) -> tuple[list, 
         d = ctl.step(ControlState(theta.copy(), np.zeros(models.n), theta.copy()), prog)
         decisions.append(d)
         try:
-            theta = check_command(d.theta_cmd, theta, DT, b.position, b.velocity,
-                                  models.robot.motor_names)
+            theta = check_command(
+                d.theta_cmd, theta, DT, b.position, b.velocity, models.robot.motor_names
+            )
         except CommandRejected:
             rejected += 1
         prog.advance(d.s, DT)
@@ -373,7 +394,8 @@ def test_start_posture_puts_the_corrected_tip_on_the_path(robot, capsys) -> None
     assert residual < 5e-5 and residual <= TrackSettings().start_tolerance
     assert np.all(np.abs(theta) <= robot.position_bounds)
     # not converged within the iterations: the closest posture, with a warning
-    theta1, residual1 = start_posture(path, robot, models, theta_app,
-                                      TrackSettings(start_iterations=1, start_tolerance=1e-12))
+    theta1, residual1 = start_posture(
+        path, robot, models, theta_app, TrackSettings(start_iterations=1, start_tolerance=1e-12)
+    )
     assert residual1 > 1e-12 and residual1 >= residual
     assert capsys.readouterr().err.startswith("warning: start posture")

@@ -39,14 +39,17 @@ N = 6
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
     # a 50 mm tool (the default's first segment is 9 mm): the geometry THETA_NOM is for
-    return RobotModel(RobotConfig(link_lengths=[0.003, 0.008, 0.010, 0.008, 0.010, 0.006,
-                                                0.005]))
+    return RobotModel(RobotConfig(link_lengths=[0.003, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]))
 
 
 @pytest.fixture(scope="module")
 def models(robot: RobotModel):
-    return analytic_models(robot, tip_var_center=THETA_NOM, tip_var_gain=50.0,
-                           tip_var_scale=np.array([50.0, 5.0, 5.0, 10.0, 10.0]))
+    return analytic_models(
+        robot,
+        tip_var_center=THETA_NOM,
+        tip_var_gain=50.0,
+        tip_var_scale=np.array([50.0, 5.0, 5.0, 10.0, 10.0]),
+    )
 
 
 def cfg(**kw) -> MPCConfig:
@@ -57,8 +60,7 @@ def cfg(**kw) -> MPCConfig:
     solver = kw.pop("solver", SolverConfig(max_iterations=10))
     weights = kw.pop("weights", MPCWeights(length_unit="m", slack_linear=[0.0]))
     margin = kw.pop("torque_model_margin", 0.0)
-    return MPCConfig(horizon=N, solver=solver, weights=weights, torque_model_margin=margin,
-                     **kw)
+    return MPCConfig(horizon=N, solver=solver, weights=weights, torque_model_margin=margin, **kw)
 
 
 def static_target(robot: RobotModel, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +80,7 @@ def test_problem_is_pure_sx_and_parametric(models) -> None:
     # the residual depends on the state and the reference parameters
     jac = ca.jacobian(pr.r, pr.p)
     dep = np.asarray(ca.DM(jac.sparsity(), 1)).any(axis=0)
-    assert dep[:n].all() and dep[n:n + 6 * N].all()
+    assert dep[:n].all() and dep[n : n + 6 * N].all()
     # the stage-wise chain-rule Jacobians equal CasADi's
     rng = np.random.default_rng(0)
     x = rng.uniform(-0.05, 0.05, pr.nx)
@@ -135,9 +137,14 @@ def test_exact_slack_penalty_keeps_bounds_at_mm_weights(robot, slack_linear: flo
     bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
     models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds)
     weights = MPCWeights(slack_linear=[slack_linear])  # length_unit mm (the default)
-    mpc = PrimaryMPC(models, cfg(dynamic_model="full", weights=weights,
-                                 solver=SolverConfig(max_iterations=30,
-                                                     apply_unconverged=True)))
+    mpc = PrimaryMPC(
+        models,
+        cfg(
+            dynamic_model="full",
+            weights=weights,
+            solver=SolverConfig(max_iterations=30, apply_unconverged=True),
+        ),
+    )
     pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))
     sol = mpc.solve(THETA_NOM, pd, dpd, np.zeros(5))
     assert sol.success, sol.status
@@ -154,9 +161,13 @@ def test_secondary_keeps_task_and_reduces_variance(robot, models) -> None:
     from himpc_cli.control import MPCWeights
 
     prim = PrimaryMPC(models, cfg())
-    sec = SecondaryMPC(models, cfg(solver=SolverConfig(max_iterations=30),
-                                   weights=MPCWeights(length_unit="m", variance=1e13,
-                                                      slack_linear=[0.0])))
+    sec = SecondaryMPC(
+        models,
+        cfg(
+            solver=SolverConfig(max_iterations=30),
+            weights=MPCWeights(length_unit="m", variance=1e13, slack_linear=[0.0]),
+        ),
+    )
     theta0 = THETA_NOM + np.array([0.0, 1.5, -1.0, 2.0, -2.0])  # away from low variance
     pd, dpd = static_target(robot, np.array([2.0, 1.5, -1.0, 2.0, -2.0]))
     p_sol = prim.solve(theta0, pd, dpd, np.zeros(5))
@@ -180,8 +191,9 @@ def test_nlpsol_solver_reaches_same_optimum(robot, models) -> None:
 
 def failed(mpc) -> SQPResult:
     n = mpc.problem.nx
-    return SQPResult(np.zeros(n), np.zeros(n), np.zeros(mpc.problem.ng), "failed: forced", 1,
-                     np.nan, np.inf, 0.0)
+    return SQPResult(
+        np.zeros(n), np.zeros(n), np.zeros(mpc.problem.ng), "failed: forced", 1, np.nan, np.inf, 0.0
+    )
 
 
 def test_fallback_chain(robot, models, monkeypatch) -> None:
@@ -213,19 +225,21 @@ def test_fallback_chain(robot, models, monkeypatch) -> None:
         prev = state.theta_cmd.copy()
         apply(d)
     assert sources[: N - 1] == ["shifted_plan"] * (N - 1)
-    assert sources[N - 1:] == ["hold", "hold"]
+    assert sources[N - 1 :] == ["hold", "hold"]
     np.testing.assert_array_equal(state.theta_cmd, prev)  # hold = previous command
     assert d.s == 0.0
 
 
 def test_command_filter_projects_onto_bounds() -> None:
     pos, vel = np.array([1.0, 1.0]), np.array([2.0, 2.0])
-    cmd, clamped = filter_command(np.array([0.9, 0.0]), np.array([5.0, -50.0]), 0.1,
-                                  np.array([0.9, 0.0]), pos, vel, 0.0)
+    cmd, clamped = filter_command(
+        np.array([0.9, 0.0]), np.array([5.0, -50.0]), 0.1, np.array([0.9, 0.0]), pos, vel, 0.0
+    )
     np.testing.assert_allclose(cmd, [1.0, -0.2])
     assert clamped
-    cmd, clamped = filter_command(np.zeros(2), np.array([1.0, -1.0]), 0.1, np.zeros(2),
-                                  pos, vel, 0.0)
+    cmd, clamped = filter_command(
+        np.zeros(2), np.array([1.0, -1.0]), 0.1, np.zeros(2), pos, vel, 0.0
+    )
     np.testing.assert_allclose(cmd, [0.1, -0.1])
     assert not clamped
 
@@ -254,14 +268,16 @@ def trained_groups(robot):
     tau = 0.2 * theta_dot + 0.01 * rng.normal(size=(200, 5))
     tc = TrainConfig(max_epochs=5, batch_size=64, progress=False, min_train_samples=20)
     kin = train_bnn_group(theta, p_err, BNNSpec(5, (8,), 3, noise_var=1e-8), tc, seed=0)
-    dyn = train_bnn_group(np.hstack([theta, theta_dot]), tau,
-                          BNNSpec(10, (8, 4), 5, noise_var=1e-4), tc, seed=0)
+    dyn = train_bnn_group(
+        np.hstack([theta, theta_dot]), tau, BNNSpec(10, (8, 4), 5, noise_var=1e-4), tc, seed=0
+    )
     return fit_laplace(kin, theta, p_err), fit_laplace(dyn, np.hstack([theta, theta_dot]), tau)
 
 
 @pytest.mark.parametrize("posterior", ["meanfield", "laplace"])
-def test_secondary_numeric_variance_rows_equal_the_sx_rows(robot, trained_groups,
-                                                           posterior: str) -> None:
+def test_secondary_numeric_variance_rows_equal_the_sx_rows(
+    robot, trained_groups, posterior: str
+) -> None:
     """With a trained BNN the Gauss-Newton solver takes the secondary's σ_P² rows from the
     batched numeric form: they, their Jacobian, and the QP data built from them equal the
     SX problem's (the one IPOPT solves), at a point off the primary's plan."""
@@ -275,13 +291,15 @@ def test_secondary_numeric_variance_rows_equal_the_sx_rows(robot, trained_groups
     rng = np.random.default_rng(1)
     x = np.concatenate([0.05 * rng.standard_normal(N * 5), np.full(N * 5, 0.01)])
     lin = mpc.linearisation_params(THETA_NOM, np.zeros(5))
-    p = mpc.parameters(THETA_NOM, np.tile(robot.approx.tip_positions(THETA_NOM[None])[0],
-                                          (N, 1)), lin)
+    p = mpc.parameters(
+        THETA_NOM, np.tile(robot.approx.tip_positions(THETA_NOM[None])[0], (N, 1)), lin
+    )
     full = ca.Function("full", [pr.x, pr.p], [pr.r, pr.jr])
     r_sx, jr_sx = (np.asarray(a) for a in full(x, p))
     rows, jac = pr.numeric.evaluate(x, p, True)
-    np.testing.assert_allclose(rows, r_sx.ravel()[pr.numeric.rows], rtol=1e-9,
-                               atol=1e-12 * np.abs(rows).max())
+    np.testing.assert_allclose(
+        rows, r_sx.ravel()[pr.numeric.rows], rtol=1e-9, atol=1e-12 * np.abs(rows).max()
+    )
     ref_jac = jr_sx[pr.numeric.rows]
     np.testing.assert_allclose(jac, ref_jac, rtol=1e-7, atol=1e-9 * np.abs(ref_jac).max())
     h, grad, _, _, f = mpc.solver._qp_data(x, p)
@@ -316,8 +334,7 @@ def test_linearise_along_reuses_a_recent_linearisation(robot, trained_groups) ->
 
     models = ControlModels(robot, *trained_groups, posterior="meanfield")
     rng = np.random.default_rng(2)
-    x = np.vstack([THETA_NOM[:, None] + rng.normal(size=(5, N)),
-                   rng.normal(size=(5, N))])
+    x = np.vstack([THETA_NOM[:, None] + rng.normal(size=(5, N)), rng.normal(size=(5, N))])
     first = models.linearise_along(x)
     first[0][:] = np.nan  # a caller's edit must not reach the kept result
     again = models.linearise_along(x.copy())
@@ -346,8 +363,9 @@ def test_numeric_horizon_maps_equal_the_sx_functions(robot, trained_groups, post
     for a, b in zip(along, ref, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
     got = models.evaluate_plan(theta, theta_dot)
-    want = [np.asarray(a).T for a in models.stage_eval.map(N)(theta[:-1].T, theta_dot.T,
-                                                              theta[1:].T)]
+    want = [
+        np.asarray(a).T for a in models.stage_eval.map(N)(theta[:-1].T, theta_dot.T, theta[1:].T)
+    ]
     for a, b in zip(got, want, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
     # the tip and its Jacobian, and the task equality's curvature λᵀ∇²P̃, against SX
@@ -355,8 +373,9 @@ def test_numeric_horizon_maps_equal_the_sx_functions(robot, trained_groups, post
     tip = models.tip_sx(th_sym)
     ref_tip = ca.Function("ref_tip", [th_sym], [tip, ca.jacobian(tip, th_sym)]).map(N)
     lam = rng.normal(size=(3, N))
-    ref_hess = ca.Function("ref_hess", [th_sym, lam_sym],
-                           [ca.hessian(ca.dot(lam_sym, tip), th_sym)[0]]).map(N)
+    ref_hess = ca.Function(
+        "ref_hess", [th_sym, lam_sym], [ca.hessian(ca.dot(lam_sym, tip), th_sym)[0]]
+    ).map(N)
     posts = theta[1:].T
     for a, b in zip(models.tip_jacobian_map(N)(posts), ref_tip(posts), strict=True):
         np.testing.assert_allclose(a, np.asarray(b), rtol=1e-9, atol=1e-15)
@@ -376,13 +395,20 @@ def test_secondary_keeps_the_primarys_slacks(robot) -> None:
 
     c, sigma, tau_max = 0.5, 0.1, 1.0
     bounds = Bounds(robot.position_bounds, robot.velocity_bounds, np.full(5, tau_max))
-    models = analytic_models(robot, torque_damping=c, torque_std=sigma, bounds=bounds,
-                             tip_var_center=THETA_NOM, tip_var_gain=50.0)
+    models = analytic_models(
+        robot,
+        torque_damping=c,
+        torque_std=sigma,
+        bounds=bounds,
+        tip_var_center=THETA_NOM,
+        tip_var_gain=50.0,
+    )
     weights = MPCWeights(slack_linear=[0.0])  # the soft bound gives way (see above)
     solver = SolverConfig(max_iterations=30, apply_unconverged=True)
     prim = PrimaryMPC(models, cfg(dynamic_model="full", weights=weights, solver=solver))
-    sec = SecondaryMPC(models, cfg(dynamic_model="full", weights=weights,
-                                   solver=SolverConfig(max_iterations=30)))
+    sec = SecondaryMPC(
+        models, cfg(dynamic_model="full", weights=weights, solver=SolverConfig(max_iterations=30))
+    )
     pd, dpd = static_target(robot, np.array([60.0, 0.0, 0.0, 0.0, 0.0]))
     p_sol = prim.solve(THETA_NOM, pd, dpd, np.zeros(5))
     assert p_sol.success and np.max(p_sol.rho) > 1e-3
@@ -399,8 +425,8 @@ def test_secondary_keeps_the_primarys_slacks(robot) -> None:
     unit = RHO_UNIT * tau_max
     held = p_sol.rho.ravel() / unit
     for lbx, ubx in boxes:  # every start's slack box is the primary's slack
-        np.testing.assert_allclose(lbx[N * 5:], held, atol=2e-9)
-        np.testing.assert_allclose(ubx[N * 5:], held, atol=2e-9)
+        np.testing.assert_allclose(lbx[N * 5 :], held, atol=2e-9)
+        np.testing.assert_allclose(ubx[N * 5 :], held, atol=2e-9)
     np.testing.assert_allclose(s_sol.rho, p_sol.rho, atol=2e-9 * unit)
 
 
@@ -422,19 +448,18 @@ def test_relinearised_pass_holds_the_slacks_its_start_needs(robot) -> None:
     start = replace(p_sol, torque=torque, torque_std=std)
     lbx, ubx = sec.velocity_box(None)
     held = np.full(N * 5, 50.0)  # 0.05 N·m held by the primary everywhere
-    lbx[N * 5:] = ubx[N * 5:] = held
+    lbx[N * 5 :] = ubx[N * 5 :] = held
     lbx0, ubx0 = lbx.copy(), ubx.copy()
     lo, hi = sec._slacks_for_start(start, lbx, ubx)
     needed = ((1 + margin) * np.abs(torque) + 3.0 * std - tau_max) / (RHO_UNIT * tau_max)
     expected = np.maximum(held, needed.ravel())
-    np.testing.assert_allclose(lo[N * 5:], expected, rtol=1e-12)
-    np.testing.assert_allclose(hi[N * 5:], expected, rtol=1e-12)
+    np.testing.assert_allclose(lo[N * 5 :], expected, rtol=1e-12)
+    np.testing.assert_allclose(hi[N * 5 :], expected, rtol=1e-12)
     assert expected[2 * 5 + 1] == pytest.approx((1.25 * 0.9 + 0.3 - 1.0) / RHO_UNIT)
     assert np.count_nonzero(expected > held) == 2
-    np.testing.assert_array_equal(lo[:N * 5], lbx0[:N * 5])
-    np.testing.assert_array_equal(hi[:N * 5], ubx0[:N * 5])
+    np.testing.assert_array_equal(lo[: N * 5], lbx0[: N * 5])
+    np.testing.assert_array_equal(hi[: N * 5], ubx0[: N * 5])
     np.testing.assert_array_equal(lbx, lbx0)  # the caller's box is not changed
-
 
 
 def test_shifted_plan_that_breaks_a_torque_bound_is_no_start(robot) -> None:
@@ -447,9 +472,9 @@ def test_shifted_plan_that_breaks_a_torque_bound_is_no_start(robot) -> None:
     sec = SecondaryMPC(models, cfg())
     held = np.zeros(N * 5)
     slow = np.zeros(2 * N * 5)
-    slow[:N * 5] = 1.0 / models.bounds.velocity[0]  # 1 rad/s: |Γ̃| + 3σ = 0.8 N·m
+    slow[: N * 5] = 1.0 / models.bounds.velocity[0]  # 1 rad/s: |Γ̃| + 3σ = 0.8 N·m
     lin = sec._feasible_torque_linearisation(THETA_NOM, slow, held)
-    u = slow[:N * 5].reshape(N, 5) * sec.vel_max
+    u = slow[: N * 5].reshape(N, 5) * sec.vel_max
     np.testing.assert_array_equal(lin, sec.linearisation_along(*sec._plan_points(THETA_NOM, u)))
     fast = slow.copy()
     fast[3 * 5 + 2] = 2.0 / models.bounds.velocity[2]  # stage 3, motor 2: 1.0 + 0.3 N·m

@@ -31,8 +31,7 @@ def test_square_corners_and_sides() -> None:
     path = make_path("square")
     assert path.cfg.start == "home"
     corners = path.position(np.array([0.0, 18.75, 37.5, 56.25, 75.0]))
-    expected = np.array([[0.01, 0.01], [-0.01, 0.01], [-0.01, -0.01], [0.01, -0.01],
-                         [0.01, 0.01]])
+    expected = np.array([[0.01, 0.01], [-0.01, 0.01], [-0.01, -0.01], [0.01, -0.01], [0.01, 0.01]])
     np.testing.assert_allclose(corners[:, :2], expected, atol=1e-12)
     np.testing.assert_allclose(corners[:, 2], 0.05)
     side = path.position(np.linspace(0.0, 18.75, 50))

@@ -31,9 +31,16 @@ def _scaled_qp(scale: float, seed: int) -> tuple[LsqProblem, np.ndarray, np.ndar
     chol = np.linalg.cholesky(h)
     # ½‖Lᵀx + L⁻¹∇f‖² has Hessian H and gradient ∇f at x = 0
     r = ca.mtimes(ca.DM(chol.T), x) + ca.DM(np.linalg.solve(chol, grad))
-    problem = LsqProblem(x, p, r, ca.mtimes(ca.DM(a), x), -0.05 * np.ones(nx),
-                         0.05 * np.ones(nx), np.r_[np.zeros(neq), -np.ones(nin)],
-                         np.r_[np.zeros(neq), np.ones(nin)])
+    problem = LsqProblem(
+        x,
+        p,
+        r,
+        ca.mtimes(ca.DM(a), x),
+        -0.05 * np.ones(nx),
+        0.05 * np.ones(nx),
+        np.r_[np.zeros(neq), -np.ones(nin)],
+        np.r_[np.zeros(neq), np.ones(nin)],
+    )
     return problem, h, grad
 
 
@@ -47,17 +54,35 @@ def test_qp_step_meets_its_constraints_at_any_objective_scale(scale: float) -> N
     x = np.zeros(problem.nx)
     g = np.zeros(problem.ng)
     jg = np.asarray(ca.Function("a", [problem.x], [ca.jacobian(problem.g, problem.x)])(x))
-    d, lam_g, _, ok, status = solver._qp_step(x, h, grad, g, jg, problem.lbx, problem.ubx,
-                                              np.zeros(problem.nx), np.zeros(problem.ng),
-                                              np.inf)
+    d, lam_g, _, ok, status = solver._qp_step(
+        x,
+        h,
+        grad,
+        g,
+        jg,
+        problem.lbx,
+        problem.ubx,
+        np.zeros(problem.nx),
+        np.zeros(problem.ng),
+        np.inf,
+    )
     assert ok, status
     lin = jg @ d
     assert np.max(np.abs(lin[:10])) < 1e-9
     assert np.all(lin[10:] <= 1 + 1e-9) and np.all(lin[10:] >= -1 - 1e-9)
     unit, _, _ = _scaled_qp(1.0, seed=3)
     d_unit, *_ = GaussNewtonSQP(unit, SolverConfig())._qp_step(
-        x, h / scale, grad / scale, g, jg, unit.lbx, unit.ubx, np.zeros(unit.nx),
-        np.zeros(unit.ng), np.inf)
+        x,
+        h / scale,
+        grad / scale,
+        g,
+        jg,
+        unit.lbx,
+        unit.ubx,
+        np.zeros(unit.nx),
+        np.zeros(unit.ng),
+        np.inf,
+    )
     np.testing.assert_allclose(d, d_unit, atol=1e-7)
     # the KKT stationarity of the returned multipliers holds in the original scale
     assert np.all(np.isfinite(lam_g))
@@ -82,15 +107,17 @@ def test_fixed_variables_leave_the_qp_with_the_same_step_and_multipliers() -> No
     assert ok, status
     full = GaussNewtonSQP(problem, SolverConfig(qp_solver="qrqp"))
     assert not full.qp.variable_size
-    d_ref, lam_g_ref, lam_x_ref, ok_ref, _ = full._qp_step(x, h, grad, g, jg, lbx, ubx, *zeros,
-                                                           np.inf)
+    d_ref, lam_g_ref, lam_x_ref, ok_ref, _ = full._qp_step(
+        x, h, grad, g, jg, lbx, ubx, *zeros, np.inf
+    )
     assert ok_ref
     np.testing.assert_allclose(d[fixed], 0.01, atol=1e-12)
     np.testing.assert_allclose(d, d_ref, atol=1e-8)
     np.testing.assert_allclose(lam_g, lam_g_ref, atol=1e-6 * np.abs(lam_g_ref).max())
     np.testing.assert_allclose(lam_x, lam_x_ref, atol=1e-6 * np.abs(lam_x_ref).max())
-    np.testing.assert_allclose(h @ d + grad + jg.T @ lam_g + lam_x, 0.0,
-                               atol=1e-6 * np.abs(grad).max())
+    np.testing.assert_allclose(
+        h @ d + grad + jg.T @ lam_g + lam_x, 0.0, atol=1e-6 * np.abs(grad).max()
+    )
 
 
 def _curved_problem() -> LsqProblem:
@@ -107,8 +134,17 @@ def _curved_problem() -> LsqProblem:
         # what Gauss-Newton drops: r₁ ∇²r₁ = 2 w ‖x − c‖² I, and λ ∇²g = 2 λ I
         return (2.0 * w * float(np.sum((xv - c) ** 2)) + 2.0 * float(lam[0])) * np.eye(2)
 
-    return LsqProblem(x, p, r, ca.vertcat(g), -2 * np.ones(2), 2 * np.ones(2),
-                      np.zeros(1), np.zeros(1), curvature=curvature)
+    return LsqProblem(
+        x,
+        p,
+        r,
+        ca.vertcat(g),
+        -2 * np.ones(2),
+        2 * np.ones(2),
+        np.zeros(1),
+        np.zeros(1),
+        curvature=curvature,
+    )
 
 
 def test_trust_region_converges_on_a_curved_equality() -> None:
@@ -127,7 +163,8 @@ def test_unknown_globalisation_is_an_error() -> None:
     problem = _curved_problem()
     with pytest.raises(ValueError, match="globalisation"):
         GaussNewtonSQP(problem, SolverConfig(globalisation="filter")).solve(
-            np.array([1.0, 0.0]), np.zeros(2))
+            np.array([1.0, 0.0]), np.zeros(2)
+        )
 
 
 @pytest.fixture(scope="module")
@@ -147,14 +184,14 @@ def test_secondary_restore_meets_the_tip_targets(models) -> None:
     theta, _, _ = sec._plan_from_x(theta0, x)
     targets = np.array([models.tip_numeric(t)[0] for t in theta[1:]])
     moved = x.copy()
-    moved[:N * n] += 0.002 * rng.standard_normal(N * n)  # ~0.04 rad per stage
+    moved[: N * n] += 0.002 * rng.standard_normal(N * n)  # ~0.04 rad per stage
     p = sec.parameters(theta0, targets, np.zeros(sec.problem.n_params - n - 3 * N))
     restored = sec._restore(moved, p)
     assert restored is not None
     theta_r, _, _ = sec._plan_from_x(theta0, restored)
     tips = np.array([models.tip_numeric(t)[0] for t in theta_r[1:]])
     assert np.max(np.abs(tips - targets)) <= 1e-13
-    assert np.array_equal(restored[N * n:], moved[N * n:])
+    assert np.array_equal(restored[N * n :], moved[N * n :])
 
 
 def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None:
@@ -163,16 +200,16 @@ def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None
     n = models.n
     mean = np.linspace(-0.5, 0.5, n)
     std = np.linspace(1.0, 2.0, n)
-    dyn = dataclasses.replace(models.dyn, input_mean=np.r_[np.zeros(n), mean],
-                              input_std=np.r_[np.ones(n), std])
+    dyn = dataclasses.replace(
+        models.dyn, input_mean=np.r_[np.zeros(n), mean], input_std=np.r_[np.ones(n), std]
+    )
     with_data = ControlModels(models.robot, models.kin, dyn)
-    mpc = PrimaryMPC(with_data, MPCConfig(horizon=3, velocity_envelope=2.0,
-                                          max_acceleration=10.0))
+    mpc = PrimaryMPC(with_data, MPCConfig(horizon=3, velocity_envelope=2.0, max_acceleration=10.0))
     N = mpc.N
     lo_env, hi_env = (mean - 2 * std) / mpc.vel_max, (mean + 2 * std) / mpc.vel_max
     measured = mean + np.r_[10.0, 0.0, 0.0, 0.0, -10.0] * std
     lbx, ubx = mpc.velocity_box(measured)
-    v_lo, v_hi = lbx[:N * n].reshape(N, n), ubx[:N * n].reshape(N, n)
+    v_lo, v_hi = lbx[: N * n].reshape(N, n), ubx[: N * n].reshape(N, n)
     np.testing.assert_allclose(v_lo[1:], np.tile(lo_env, (N - 1, 1)))
     np.testing.assert_allclose(v_hi[1:], np.tile(hi_env, (N - 1, 1)))
     accel = mpc.cfg.max_acceleration * mpc.dt
@@ -181,7 +218,7 @@ def test_velocity_box_keeps_the_data_envelope_and_brakes_into_it(models) -> None
     assert v_lo[0, 2] == pytest.approx(max(lo_env[2], (measured[2] - accel) / mpc.vel_max[2]))
     # no input statistics (or k = 0): the velocity bounds alone
     lbx_off, ubx_off = PrimaryMPC(models, MPCConfig(horizon=3)).velocity_box(None)
-    assert np.all(lbx_off[:N * n] == -1.0) and np.all(ubx_off[:N * n] == 1.0)
+    assert np.all(lbx_off[: N * n] == -1.0) and np.all(ubx_off[: N * n] == 1.0)
 
 
 def test_velocity_envelope_is_at_least_its_floor_wide(models) -> None:
@@ -190,20 +227,27 @@ def test_velocity_envelope_is_at_least_its_floor_wide(models) -> None:
     n = models.n
     mean = np.linspace(-0.2, 0.2, n)
     std = np.array([0.1, 0.2, 1.0, 3.0, 0.05])[:n]
-    dyn = dataclasses.replace(models.dyn, input_mean=np.r_[np.zeros(n), mean],
-                              input_std=np.r_[np.ones(n), std])
+    dyn = dataclasses.replace(
+        models.dyn, input_mean=np.r_[np.zeros(n), mean], input_std=np.r_[np.ones(n), std]
+    )
     with_data = ControlModels(models.robot, models.kin, dyn)
     lo, hi = with_data.velocity_envelope(3.0, 1.5)
     half = np.where(3.0 * std > 1.5, 3.0 * std, 1.5)
     np.testing.assert_allclose(lo, mean - half)
     np.testing.assert_allclose(hi, mean + half)
     assert with_data.velocity_envelope(0.0, 1.5) is None
-    mpc = PrimaryMPC(with_data, MPCConfig(horizon=3, velocity_envelope=3.0,
-                                          velocity_envelope_floor=1.5, max_acceleration=0.0))
+    mpc = PrimaryMPC(
+        with_data,
+        MPCConfig(
+            horizon=3, velocity_envelope=3.0, velocity_envelope_floor=1.5, max_acceleration=0.0
+        ),
+    )
     lbx, ubx = mpc.velocity_box(None)
     N = mpc.N
-    np.testing.assert_allclose(ubx[:N * n].reshape(N, n) * mpc.vel_max,
-                               np.tile(np.minimum(mean + half, mpc.vel_max), (N, 1)))
+    np.testing.assert_allclose(
+        ubx[: N * n].reshape(N, n) * mpc.vel_max,
+        np.tile(np.minimum(mean + half, mpc.vel_max), (N, 1)),
+    )
 
 
 def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> None:
@@ -226,8 +270,18 @@ def test_qp_retried_with_a_band_on_the_equalities_when_the_solver_fails() -> Non
             return (*out[:3], False, "daqp -1")
 
     solver.qp = FailsOnExactEqualities()
-    d, _, _, ok, status = solver._qp_step(x, h, grad, g, jg, problem.lbx, problem.ubx,
-                                          np.zeros(problem.nx), np.zeros(problem.ng), np.inf)
+    d, _, _, ok, status = solver._qp_step(
+        x,
+        h,
+        grad,
+        g,
+        jg,
+        problem.lbx,
+        problem.ubx,
+        np.zeros(problem.nx),
+        np.zeros(problem.ng),
+        np.inf,
+    )
     assert ok, status
     assert len(calls) == 2  # the cold call, then the banded one
     rows = calls[1]["uba"][:10] - calls[1]["lba"][:10]
@@ -258,13 +312,22 @@ def _cubic_equality_problem() -> LsqProblem:
     x = (1, 0)."""
     x = ca.SX.sym("x", 2)
     p = ca.SX.sym("p", 0)
-    return LsqProblem(x, p, x, ca.vertcat(x[0] ** 3 - 1.0), -2 * np.ones(2), 2 * np.ones(2),
-                      np.zeros(1), np.zeros(1))
+    return LsqProblem(
+        x,
+        p,
+        x,
+        ca.vertcat(x[0] ** 3 - 1.0),
+        -2 * np.ones(2),
+        2 * np.ones(2),
+        np.zeros(1),
+        np.zeros(1),
+    )
 
 
 @pytest.mark.parametrize("globalisation", ["line_search", "trust_region"])
 def test_infeasible_qp_takes_the_elastic_step_and_reaches_the_feasible_solution(
-        globalisation: str) -> None:
+    globalisation: str,
+) -> None:
     """A QP with no step that meets its linearised constraints within the bounds is solved
     in elastic mode (ℓ1 slacks on the violated rows): the step goes as far toward
     feasibility as the bounds allow, and the SQP then converges to the solution instead
@@ -274,11 +337,13 @@ def test_infeasible_qp_takes_the_elastic_step_and_reaches_the_feasible_solution(
     solver = GaussNewtonSQP(problem, cfg)
     x0 = np.array([0.1, 0.5])
     h, grad, g, jg, _ = solver._qp_data(x0, np.zeros(0))
-    d, _, _, ok, status = solver._qp_step(x0, h, grad, g, jg, problem.lbx, problem.ubx,
-                                          np.zeros(2), np.zeros(1), np.inf)
+    d, _, _, ok, status = solver._qp_step(
+        x0, h, grad, g, jg, problem.lbx, problem.ubx, np.zeros(2), np.zeros(1), np.inf
+    )
     assert not ok and "daqp" in status  # the plain QP has no step
-    d, _, _, ok, status = solver._qp_step(x0, h, grad, g, jg, problem.lbx, problem.ubx,
-                                          np.zeros(2), np.zeros(1), np.inf, elastic=True)
+    d, _, _, ok, status = solver._qp_step(
+        x0, h, grad, g, jg, problem.lbx, problem.ubx, np.zeros(2), np.zeros(1), np.inf, elastic=True
+    )
     assert ok and status.startswith("elastic"), status
     np.testing.assert_allclose(x0[0] + d[0], 2.0, atol=1e-6)  # to the bound, toward x₀³ = 1
     res = solver.solve(x0, np.zeros(0))
@@ -292,13 +357,32 @@ def test_elastic_qp_keeps_the_rows_that_hold() -> None:
     x = ca.SX.sym("x", 2)
     # x₀³ = 1 (infeasible linearisation from x₀ = 0.1 within the bounds) and x₁ ≤ x₀ − 0.5
     g = ca.vertcat(x[0] ** 3 - 1.0, x[1] - x[0])
-    problem = LsqProblem(x, ca.SX.sym("p", 0), x, g, -2 * np.ones(2), 2 * np.ones(2),
-                         np.array([0.0, -np.inf]), np.array([0.0, -0.05]))
+    problem = LsqProblem(
+        x,
+        ca.SX.sym("p", 0),
+        x,
+        g,
+        -2 * np.ones(2),
+        2 * np.ones(2),
+        np.array([0.0, -np.inf]),
+        np.array([0.0, -0.05]),
+    )
     solver = GaussNewtonSQP(problem, SolverConfig())
     x0 = np.array([0.1, -1.0])
     h, grad, gv, jg, _ = solver._qp_data(x0, np.zeros(0))
-    d, _, _, ok, status = solver._qp_step(x0, h, grad, gv, jg, problem.lbx, problem.ubx,
-                                          np.zeros(2), np.zeros(2), np.inf, elastic=True)
+    d, _, _, ok, status = solver._qp_step(
+        x0,
+        h,
+        grad,
+        gv,
+        jg,
+        problem.lbx,
+        problem.ubx,
+        np.zeros(2),
+        np.zeros(2),
+        np.inf,
+        elastic=True,
+    )
     assert ok, status
     assert gv[1] + jg[1] @ d <= -0.05 + 1e-9
 
@@ -311,19 +395,22 @@ def test_extra_iterations_run_only_while_the_iterate_is_infeasible() -> None:
     x0 = np.array([0.1, 0.5])
     plain = GaussNewtonSQP(problem, SolverConfig(max_iterations=1)).solve(x0, np.zeros(0))
     assert plain.status == "max_iter" and plain.violation > 1e-6
-    cfg = SolverConfig(max_iterations=1, extra_iterations_infeasible=50, kkt_tolerance=0.0,
-                       step_tolerance=0.0)
+    cfg = SolverConfig(
+        max_iterations=1, extra_iterations_infeasible=50, kkt_tolerance=0.0, step_tolerance=0.0
+    )
     solver = GaussNewtonSQP(problem, cfg)
     res = solver.solve(x0, np.zeros(0))
     assert res.status == "max_iter" and res.violation <= 1e-6 and res.iterations > 1
-    same = GaussNewtonSQP(problem, dataclasses.replace(
-        cfg, max_iterations=res.iterations, extra_iterations_infeasible=0)).solve(
-        x0, np.zeros(0))
+    same = GaussNewtonSQP(
+        problem,
+        dataclasses.replace(cfg, max_iterations=res.iterations, extra_iterations_infeasible=0),
+    ).solve(x0, np.zeros(0))
     np.testing.assert_array_equal(res.x, same.x)
     assert same.iterations == res.iterations
-    shorter = GaussNewtonSQP(problem, dataclasses.replace(
-        cfg, max_iterations=res.iterations - 1, extra_iterations_infeasible=0)).solve(
-        x0, np.zeros(0))
+    shorter = GaussNewtonSQP(
+        problem,
+        dataclasses.replace(cfg, max_iterations=res.iterations - 1, extra_iterations_infeasible=0),
+    ).solve(x0, np.zeros(0))
     assert shorter.violation > 1e-6  # it stopped at the first feasible iterate
     budgeted = solver.solve(x0, np.zeros(0), max_iterations=1)
     np.testing.assert_array_equal(budgeted.x, plain.x)

@@ -53,8 +53,9 @@ def test_fix_inputs_is_the_group_at_the_held_direction():
         blocks = np.asarray(fixed.var_hessian_gn(theta))
         assert blocks.shape == (N, 3 * N)
         for e in range(3):
-            np.testing.assert_allclose(blocks[:, e * N:(e + 1) * N],
-                                       full[:N, e * 2 * N:e * 2 * N + N])
+            np.testing.assert_allclose(
+                blocks[:, e * N : (e + 1) * N], full[:N, e * 2 * N : e * 2 * N + N]
+            )
     # the θ-Jacobian of the fixed mean is the full one's θ columns
     th = ca.SX.sym("t", N)
     jac = ca.Function("j", [th], [ca.jacobian(fixed.mean(th), th)])
@@ -65,8 +66,17 @@ def test_fix_inputs_is_the_group_at_the_held_direction():
 
 
 def test_direction_rule_without_and_with_travel():
-    commands = np.array([[0.0, 0.0], [0.1, -0.1], [0.2, -0.1], [0.15, -0.35], [0.15, -0.2],
-                         [-0.2, -0.25], [-0.1, 0.3]])
+    commands = np.array(
+        [
+            [0.0, 0.0],
+            [0.1, -0.1],
+            [0.2, -0.1],
+            [0.15, -0.35],
+            [0.15, -0.2],
+            [-0.2, -0.25],
+            [-0.1, 0.3],
+        ]
+    )
     plain = DirectionTracker(N, travel=0.0)
     online = np.array([plain.update(c) for c in commands])
     np.testing.assert_array_equal(online[1:], command_directions(commands)[1:])
@@ -107,8 +117,7 @@ def test_the_controller_of_the_held_direction_steps_and_is_reset_when_switched_t
     models = DirectionModels(build, N)
     controller = DirectionHeldController(models, FakeController)
     controller.reset()
-    states = [np.array(c) for c in ([0.1, 0.1], [0.2, 0.2], [-0.2, 0.3], [-0.3, 0.4],
-                                    [0.2, 0.5])]
+    states = [np.array(c) for c in ([0.1, 0.1], [0.2, 0.2], [-0.2, 0.3], [-0.3, 0.4], [0.2, 0.5])]
     keys = [controller.step(SimpleNamespace(theta_cmd=c), None) for c in states]
     assert keys == [(1.0, 1.0), (1.0, 1.0), (-1.0, 1.0), (-1.0, 1.0), (1.0, 1.0)]
     assert controller.switches == 2 and sorted(set(built)) == [(-1.0, 1.0), (1.0, 1.0)]

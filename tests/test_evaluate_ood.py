@@ -63,9 +63,13 @@ def ok(result) -> str:
 
 
 def snapshot(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for kind in ("datasets", "models", "runs", "evaluations") if (root / kind).is_dir()
-            for p in sorted((root / kind).rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for kind in ("datasets", "models", "runs", "evaluations")
+        if (root / kind).is_dir()
+        for p in sorted((root / kind).rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +77,9 @@ def evaluated(tmp_path_factory) -> Evaluated:
     root = tmp_path_factory.mktemp("ood") / "store"
     dataset_id = ok(himpc("collect", "collection=smoke", f"paths.root={root}"))
     model_id = ok(himpc("train-bnn", *TRAIN, f"paths.root={root}"))
-    run_id = ok(himpc("track", "controller=pinv", "path=circle", "path.duration=3",
-                      f"paths.root={root}"))
+    run_id = ok(
+        himpc("track", "controller=pinv", "path=circle", "path.duration=3", f"paths.root={root}")
+    )
     result = himpc("evaluate-model", *SM_SMALL, "runs=[latest]", f"paths.root={root}")
     return Evaluated(root, dataset_id, model_id, run_id, ok(result), result.stdout)
 
@@ -91,8 +96,14 @@ def private(evaluated, tmp_path) -> Evaluated:
 # --------------------------------------------------------------------------- outputs
 def test_every_test_writes_tables_figures_and_metrics(evaluated):
     names = {p.name for p in evaluated.folder.iterdir()}
-    for stem in ("heldout_kinematic", "selfmotion_meanfield", "closedloop", "targets",
-                 "posteriors_kinematic", "table_I_kinematic"):
+    for stem in (
+        "heldout_kinematic",
+        "selfmotion_meanfield",
+        "closedloop",
+        "targets",
+        "posteriors_kinematic",
+        "table_I_kinematic",
+    ):
         assert {f"{stem}.{ext}" for ext in ("csv", "md", "tex")} <= names, stem
     for png in ("heldout_calibration.png", "selfmotion.png", "closedloop.png"):
         assert (evaluated.folder / png).read_bytes().startswith(PNG), png
@@ -183,12 +194,10 @@ def numpy_predictive(npz: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_rmse_and_coverage_recomputed_independently(evaluated):
     model_dir = evaluated.root / "models" / evaluated.model_id
-    cols = json.loads((model_dir / "manifest.json").read_text())["groups"]["kinematic"][
-        "columns"]
+    cols = json.loads((model_dir / "manifest.json").read_text())["groups"]["kinematic"]["columns"]
     frame, _ = ArtifactStore(evaluated.root).load_dataset(evaluated.dataset_id)
     test = frame[frame["split"] == "test"]
-    mean, var = numpy_predictive(model_dir / "kinematic.npz",
-                                 test[cols["inputs"]].to_numpy(float))
+    mean, var = numpy_predictive(model_dir / "kinematic.npz", test[cols["inputs"]].to_numpy(float))
     pred = mean + test[cols["baseline"]].to_numpy(float)
     err = test[cols["targets"]].to_numpy(float) - pred
     rmse_mm = np.sqrt(np.mean(err**2, axis=0)) * 1e3
@@ -220,21 +229,51 @@ def _linear_gaussian_store(root: Path, n: int = 4000, seed: int = 1) -> str:
     w = w_mu[None, :, :, 0] + w_sigma[None, :, :, 0] * rng.normal(size=(n, n_out, n_in))
     b = b_mu[None, :, 0] + b_sigma[None, :, 0] * rng.normal(size=(n, n_out))
     y = np.einsum("noi,ni->no", w, x) + b + np.sqrt(noise_var) * rng.normal(size=(n, n_out))
-    frame = pd.DataFrame({"u_0": x[:, 0], "u_1": x[:, 1], "p_x": y[:, 0], "p_y": y[:, 1],
-                          "p_z": y[:, 2], "split": np.where(np.arange(n) % 2, "test",
-                                                            "train").astype(object)})
+    frame = pd.DataFrame(
+        {
+            "u_0": x[:, 0],
+            "u_1": x[:, 1],
+            "p_x": y[:, 0],
+            "p_y": y[:, 1],
+            "p_z": y[:, 2],
+            "split": np.where(np.arange(n) % 2, "test", "train").astype(object),
+        }
+    )
     store = ArtifactStore(root)
     robot = {"name": "linear_gaussian"}
     store.write_dataset("ds-lingauss0001", frame, {"robot": robot})
-    spec = BNNSpec(n_inputs=n_in, hidden=(), n_networks=n_out, noise_var=tuple(noise_var),
-                   input_names=("u_0", "u_1"), output_names=("p_x", "p_y", "p_z"))
+    spec = BNNSpec(
+        n_inputs=n_in,
+        hidden=(),
+        n_networks=n_out,
+        noise_var=tuple(noise_var),
+        input_names=("u_0", "u_1"),
+        output_names=("p_x", "p_y", "p_z"),
+    )
     curves = TrainingCurves(*(np.zeros((1, n_out)) for _ in TrainingCurves.NAMES))
-    bnn = TrainedBNN(spec, TrainConfig(), [w_mu], [w_sigma], [b_mu], [b_sigma],
-                     np.zeros(n_in), np.ones(n_in), np.zeros(n_out), np.ones(n_out),
-                     noise_var, curves, np.zeros(n_out), 0)
+    bnn = TrainedBNN(
+        spec,
+        TrainConfig(),
+        [w_mu],
+        [w_sigma],
+        [b_mu],
+        [b_sigma],
+        np.zeros(n_in),
+        np.ones(n_in),
+        np.zeros(n_out),
+        np.ones(n_out),
+        noise_var,
+        curves,
+        np.zeros(n_out),
+        0,
+    )
     columns = GroupColumns(["u_0", "u_1"], ["p_x", "p_y", "p_z"], [])
-    write_model(store, "md-lingauss0001", {"kinematic": LearnedGroup(bnn, columns)},
-                {"lineage": {"dataset": "ds-lingauss0001"}, "robot": robot})
+    write_model(
+        store,
+        "md-lingauss0001",
+        {"kinematic": LearnedGroup(bnn, columns)},
+        {"lineage": {"dataset": "ds-lingauss0001"}, "robot": robot},
+    )
     return "md-lingauss0001"
 
 
@@ -319,19 +358,26 @@ def test_distance_and_spearman():
 def test_targets_hold_or_not_as_measured():
     cov = {f"{k}sigma": [c] * 3 for k, c in ((1, 0.68), (2, 0.95), (3, 0.997))}
     cov |= {f"{k}sigma_nominal": [2 * NormalDist().cdf(k) - 1] * 3 for k in (1, 2, 3)}
-    indist = {"meanfield": {"rmse_test": [0.1, 0.1, 0.1], "coverage_test": cov},
-              "laplace": {"rmse_test": [0.1, 0.2, 0.1], "coverage_test": cov}}
-    held = {"posteriors": {"meanfield": {"coverage": {"2sigma": [0.95, 0.91, 0.9]}},
-                           "laplace": {"coverage": {"2sigma": [0.95, 0.89, 0.99]}}}}
-    sm = {"posteriors": {"meanfield": {"spearman_sigma_error_median": 0.5,
-                                       "ratio_median_off_data": 0.04},
-                         "laplace": {"spearman_sigma_error_median": 0.85,
-                                     "ratio_median_off_data": 1.5}}}
+    indist = {
+        "meanfield": {"rmse_test": [0.1, 0.1, 0.1], "coverage_test": cov},
+        "laplace": {"rmse_test": [0.1, 0.2, 0.1], "coverage_test": cov},
+    }
+    held = {
+        "posteriors": {
+            "meanfield": {"coverage": {"2sigma": [0.95, 0.91, 0.9]}},
+            "laplace": {"coverage": {"2sigma": [0.95, 0.89, 0.99]}},
+        }
+    }
+    sm = {
+        "posteriors": {
+            "meanfield": {"spearman_sigma_error_median": 0.5, "ratio_median_off_data": 0.04},
+            "laplace": {"spearman_sigma_error_median": 0.85, "ratio_median_off_data": 1.5},
+        }
+    }
     rows = evaluate_targets(["meanfield", "laplace"], indist, held, sm, None)
 
     def holds(posterior: str, prefix: str) -> bool | None:
-        (row,) = [r for r in rows if r["posterior"] == posterior
-                  and r["target"].startswith(prefix)]
+        (row,) = [r for r in rows if r["posterior"] == posterior and r["target"].startswith(prefix)]
         return row["holds"]
 
     assert holds("meanfield", "held-out curve") is True
@@ -360,15 +406,15 @@ def test_dataset_without_trajectory_is_a_one_line_error(private):
     store.write_dataset("ds-notraj000001", frame.drop(columns=["trajectory"]), keep)
     before = snapshot(private.root)
     result = himpc("evaluate-model", "dataset=ds-notraj000001", f"paths.root={private.root}")
-    assert_user_error(result, "heldout.trajectory=2", "ds-notraj000001", "'trajectory'",
-                      "heldout.trajectory=null")
+    assert_user_error(
+        result, "heldout.trajectory=2", "ds-notraj000001", "'trajectory'", "heldout.trajectory=null"
+    )
     assert snapshot(private.root) == before
 
 
 def test_missing_run_and_run_of_another_robot(private):
     before = snapshot(private.root)
-    result = himpc("evaluate-model", *FAST, "runs=[run-000000000000]",
-                   f"paths.root={private.root}")
+    result = himpc("evaluate-model", *FAST, "runs=[run-000000000000]", f"paths.root={private.root}")
     assert_user_error(result, "runs:", "run-000000000000")
     store = ArtifactStore(private.root)
     manifest = store.verify("runs", private.run_id)
@@ -378,18 +424,24 @@ def test_missing_run_and_run_of_another_robot(private):
     extra["robot"] = {**extra["robot"], "name": "other_arm"}
     store.write_artifact("runs", "run-otherarm0001", files, extra)
     before = snapshot(private.root)
-    result = himpc("evaluate-model", *FAST, f"runs=[{private.run_id},run-otherarm0001]",
-                   f"paths.root={private.root}")
+    result = himpc(
+        "evaluate-model",
+        *FAST,
+        f"runs=[{private.run_id},run-otherarm0001]",
+        f"paths.root={private.root}",
+    )
     assert_user_error(result, "run-otherarm0001", "'other_arm'", "'micro_iges'")
     assert snapshot(private.root) == before
 
 
 def test_bad_option_values_name_the_field(private):
-    for override, field in (("selfmotion.n_postures=0", "selfmotion.n_postures"),
-                            ("selfmotion.step=-1", "selfmotion.step"),
-                            ("selfmotion.bin_edges=[0,2,1]", "selfmotion.bin_edges"),
-                            ("heldout.trajectory=-1", "heldout.trajectory"),
-                            ("targets.off_data_distance=-2", "targets.off_data_distance")):
+    for override, field in (
+        ("selfmotion.n_postures=0", "selfmotion.n_postures"),
+        ("selfmotion.step=-1", "selfmotion.step"),
+        ("selfmotion.bin_edges=[0,2,1]", "selfmotion.bin_edges"),
+        ("heldout.trajectory=-1", "heldout.trajectory"),
+        ("targets.off_data_distance=-2", "targets.off_data_distance"),
+    ):
         result = himpc("evaluate-model", override, f"paths.root={private.root}")
         assert_user_error(result, field)
 
@@ -397,12 +449,22 @@ def test_bad_option_values_name_the_field(private):
 def test_evaluation_id_depends_on_the_options(evaluated, private):
     def eval_id(held: int | None = 2, runs: tuple[str, ...] = (), **selfmotion) -> str:
         opts = EvaluateModelStageConfig(selfmotion=SelfMotionConfig(**selfmotion))
-        return content_id("evaluations", evaluation_identity("md-1", "ds-1", held, opts,
-                                                             list(runs)))
+        return content_id(
+            "evaluations", evaluation_identity("md-1", "ds-1", held, opts, list(runs))
+        )
 
-    variants = [eval_id(), eval_id(held=None), eval_id(held=1), eval_id(runs=("run-a",)),
-                eval_id(runs=("run-a", "run-b")), eval_id(enabled=False), eval_id(length=5.0),
-                eval_id(seed=1), eval_id(n_postures=3), eval_id(bin_edges=[0.0, 1.0])]
+    variants = [
+        eval_id(),
+        eval_id(held=None),
+        eval_id(held=1),
+        eval_id(runs=("run-a",)),
+        eval_id(runs=("run-a", "run-b")),
+        eval_id(enabled=False),
+        eval_id(length=5.0),
+        eval_id(seed=1),
+        eval_id(n_postures=3),
+        eval_id(bin_edges=[0.0, 1.0]),
+    ]
     assert len(set(variants)) == len(variants)
     # a disabled test's settings do not matter; the same request gives the same id
     assert eval_id(enabled=False, seed=4) == eval_id(enabled=False) and eval_id() == eval_id()
@@ -421,8 +483,7 @@ def test_nonfinite_rows_are_counted_and_warned(private):
     frame.loc[test_rows[5], "theta_1"] = np.inf
     keep = {k: v for k, v in manifest.items() if k in ("robot", "noise", "config", "lineage")}
     store.write_dataset("ds-nanrows00001", frame, keep)
-    result = himpc("evaluate-model", "dataset=ds-nanrows00001", *FAST,
-                   f"paths.root={private.root}")
+    result = himpc("evaluate-model", "dataset=ds-nanrows00001", *FAST, f"paths.root={private.root}")
     eval_id = ok(result)
     warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
     assert any("kinematic" in w and "dropped 3 of" in w for w in warnings), result.stderr

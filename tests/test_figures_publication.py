@@ -29,8 +29,13 @@ def circle(n: int, radius: float, z: float = 0.05) -> np.ndarray:
     return np.column_stack([radius * np.cos(a), radius * np.sin(a), np.full(n, z)])
 
 
-def series(n: int = 60, sigma: float = 0.001, lag: float = 0.0002, n_approach: int = 5,
-           start: np.ndarray | None = None) -> TrackSeries:
+def series(
+    n: int = 60,
+    sigma: float = 0.001,
+    lag: float = 0.0002,
+    n_approach: int = 5,
+    start: np.ndarray | None = None,
+) -> TrackSeries:
     """A circle tracked with a small lag; the tip starts at ``start`` (home) and reaches
     the path over the first tracking steps; ``n_approach`` approach steps before it."""
     ref = circle(n, 0.005)
@@ -40,24 +45,39 @@ def series(n: int = 60, sigma: float = 0.001, lag: float = 0.0002, n_approach: i
         tip = (1 - blend) * start + blend * tip
     home = np.array([0.0, 0.0, 0.06])
     approach = home + np.linspace(0.0, 1.0, n_approach)[:, None] * (ref[0] - home)
-    return TrackSeries(t=np.arange(n) * DT, reference=ref, tip=tip, error=tip - ref,
-                       pred_tip=tip + 0.0001, pred_sigma=np.full((n, 3), sigma),
-                       theta=np.zeros((n, 5)), approach_t=(np.arange(n_approach) - n_approach)
-                       * DT, approach_tip=approach, approach_error=approach - ref[0])
+    return TrackSeries(
+        t=np.arange(n) * DT,
+        reference=ref,
+        tip=tip,
+        error=tip - ref,
+        pred_tip=tip + 0.0001,
+        pred_sigma=np.full((n, 3), sigma),
+        theta=np.zeros((n, 5)),
+        approach_t=(np.arange(n_approach) - n_approach) * DT,
+        approach_tip=approach,
+        approach_error=approach - ref[0],
+    )
 
 
 @pytest.fixture
 def logs(monkeypatch: pytest.MonkeyPatch) -> dict[str, TrackSeries]:
     """Run id -> the series its log reads as (the comparison figures read no file)."""
     by_run: dict[str, TrackSeries] = {}
-    monkeypatch.setattr(cmp_figures, "read_artifact_file",
-                        lambda folder, name, manifest: folder.name.encode())
+    monkeypatch.setattr(
+        cmp_figures, "read_artifact_file", lambda folder, name, manifest: folder.name.encode()
+    )
     monkeypatch.setattr(cmp_figures, "read_track_series", lambda data: by_run[data.decode()])
     return by_run
 
 
-def run(run_id: str, controller: str, role: str, s: TrackSeries, by_run: dict[str, Any],
-        first_step: int = 0) -> RunInfo:
+def run(
+    run_id: str,
+    controller: str,
+    role: str,
+    s: TrackSeries,
+    by_run: dict[str, Any],
+    first_step: int = 0,
+) -> RunInfo:
     info = make_run(run_id, controller, role, error_window={"first_step": first_step})
     info.folder = info.folder.with_name(run_id)
     by_run[run_id] = s
@@ -98,10 +118,13 @@ def test_report_links_the_pdf_beside_each_png() -> None:
 
 # ----------------------------------------------------------------------- Fig. 4
 def test_fig4_each_controller_has_its_own_range_and_every_panel_a_legend(
-        logs: dict[str, TrackSeries]) -> None:
+    logs: dict[str, TrackSeries],
+) -> None:
     # MPC 1's band is ±50 mm, Hi-MPC's ±0.1 mm around a 10 mm circle
-    runs = [run("run-p", "primary", "circle10", series(sigma=0.05), logs),
-            run("run-h", "himpc", "circle10", series(sigma=0.0001), logs)]
+    runs = [
+        run("run-p", "primary", "circle10", series(sigma=0.05), logs),
+        run("run-h", "himpc", "circle10", series(sigma=0.0001), logs),
+    ]
     fig = cmp_figures.fig4_figure(runs)
     assert fig is not None
     axes = fig.get_axes()
@@ -123,12 +146,13 @@ def test_fig4_each_controller_has_its_own_range_and_every_panel_a_legend(
     plt.close(fig)
 
 
-def test_fig4_plane_is_set_by_the_path_not_a_far_prediction(
-        logs: dict[str, TrackSeries]) -> None:
+def test_fig4_plane_is_set_by_the_path_not_a_far_prediction(logs: dict[str, TrackSeries]) -> None:
     far = series(sigma=0.05)
     far.pred_tip = far.tip + np.array([0.08, 0.0, 0.0])  # MPC 1's BNN 80 mm off
-    runs = [run("run-p", "primary", "circle10", far, logs),
-            run("run-h", "himpc", "circle10", series(sigma=0.0001), logs)]
+    runs = [
+        run("run-p", "primary", "circle10", far, logs),
+        run("run-h", "himpc", "circle10", series(sigma=0.0001), logs),
+    ]
     fig = cmp_figures.fig4_figure(runs)
     plane = fig.get_axes()[0]
     fig.canvas.draw()
@@ -166,11 +190,11 @@ def test_series_split_at_the_error_window() -> None:
 
 def test_fig3_and_fig7_draw_the_approach_apart(logs: dict[str, TrackSeries]) -> None:
     home = np.array([0.0, 0.0, 0.06])
-    runs = [run("run-c-p", "primary", "circle", series(), logs),
-            run("run-s-h", "himpc", "square", series(start=home, n_approach=0), logs,
-                first_step=10),
-            run("run-s-pi", "pinv", "square", series(start=home, n_approach=0), logs,
-                first_step=10)]
+    runs = [
+        run("run-c-p", "primary", "circle", series(), logs),
+        run("run-s-h", "himpc", "square", series(start=home, n_approach=0), logs, first_step=10),
+        run("run-s-pi", "pinv", "square", series(start=home, n_approach=0), logs, first_step=10),
+    ]
     fig3 = cmp_figures.fig3_figure(runs)
     circle_ax, square_ax = fig3.get_axes()
     for ax in (circle_ax, square_ax):
@@ -191,8 +215,9 @@ def test_fig3_and_fig7_draw_the_approach_apart(logs: dict[str, TrackSeries]) -> 
         labels = line_labels(ax)
         assert "approach" in labels
         # the approach's large errors do not set the error panels' range
-        tracked = max(np.max(line.get_ydata()) for line in ax.get_lines()
-                      if line.get_label() != "approach")
+        tracked = max(
+            np.max(line.get_ydata()) for line in ax.get_lines() if line.get_label() != "approach"
+        )
         fig7.canvas.draw()
         assert ax.get_ylim()[1] < 1.1 * tracked
     plt.close(fig7)
@@ -200,10 +225,14 @@ def test_fig3_and_fig7_draw_the_approach_apart(logs: dict[str, TrackSeries]) -> 
 
 def test_run_path_figure_draws_the_approach_apart() -> None:
     s = series(n=30, n_approach=4, start=np.array([0.0, 0.0, 0.06]))
-    steps = [{"phase": "approach", "t": t, "reference": s.reference[0], "tip_true": tip}
-             for t, tip in zip(s.approach_t, s.approach_tip, strict=True)]
-    steps += [{"phase": "track", "t": t, "reference": r, "tip_true": tip}
-              for t, r, tip in zip(s.t, s.reference, s.tip, strict=True)]
+    steps = [
+        {"phase": "approach", "t": t, "reference": s.reference[0], "tip_true": tip}
+        for t, tip in zip(s.approach_t, s.approach_tip, strict=True)
+    ]
+    steps += [
+        {"phase": "track", "t": t, "reference": r, "tip_true": tip}
+        for t, r, tip in zip(s.t, s.reference, s.tip, strict=True)
+    ]
     record = RunRecord(duration=3.0, dt=DT, steps=steps)
     fig = path_figure(record, "himpc", "title", first=10)
     xy, *time_panels = fig.get_axes()

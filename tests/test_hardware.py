@@ -48,8 +48,12 @@ def emulated_hardware(tmp_path: Path) -> Iterator[Callable[..., HardwareBackend]
     made: list[HardwareBackend] = []
 
     def make(*overrides: str) -> HardwareBackend:
-        cfg = composed("backend.emulate=true", f"backend.log_dir={tmp_path}",
-                       f"backend.bus.channel=test-{os.getpid()}-{next(_channels)}", *overrides)
+        cfg = composed(
+            "backend.emulate=true",
+            f"backend.log_dir={tmp_path}",
+            f"backend.bus.channel=test-{os.getpid()}-{next(_channels)}",
+            *overrides,
+        )
         backend = make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
         made.append(backend)
         return backend
@@ -109,9 +113,11 @@ def test_bring_up_units_and_log(emulated_hardware):
 
 
 def test_profile_position_mode_and_unit_factors(emulated_hardware):
-    backend = emulated_hardware("backend.drives.mode=pp",
-                                "backend.drives.counts_per_revolution=[4096.0]",
-                                "backend.drives.gear_ratio=[10.0, 10.0, 20.0, 1.0, 1.0]")
+    backend = emulated_hardware(
+        "backend.drives.mode=pp",
+        "backend.drives.counts_per_revolution=[4096.0]",
+        "backend.drives.gear_ratio=[10.0, 10.0, 20.0, 1.0, 1.0]",
+    )
     emulator = backend.emulator
     assert [d.value(0x6061) for d in emulator.drives] == [1] * 5
     backend.reset()
@@ -140,13 +146,19 @@ def test_out_of_bounds_refused_before_the_bus(emulated_hardware):
 
 
 FAULTS = {
-    "silent": (["backend.faults.silent_motor=2", "backend.faults.silent_at=0.5"],
-               "drive node 3 (motor 2, elbow2) silent"),
-    "emcy": (["backend.faults.emcy_motor=1", "backend.faults.emcy_at=0.5"],
-             "EMCY from drive node 2 (motor 1, elbow1): code 0x2310"),
+    "silent": (
+        ["backend.faults.silent_motor=2", "backend.faults.silent_at=0.5"],
+        "drive node 3 (motor 2, elbow2) silent",
+    ),
+    "emcy": (
+        ["backend.faults.emcy_motor=1", "backend.faults.emcy_at=0.5"],
+        "EMCY from drive node 2 (motor 1, elbow1): code 0x2310",
+    ),
     "dropout": (["backend.faults.tracker_dropout_at=0.5"], "tracker frame missing"),
-    "out_of_volume": (["backend.faults.tracker_out_of_volume_at=0.5"],
-                      "tracker frame out of volume"),
+    "out_of_volume": (
+        ["backend.faults.tracker_out_of_volume_at=0.5"],
+        "tracker frame out of volume",
+    ),
 }
 
 
@@ -164,8 +176,10 @@ def test_fault_quick_stops_every_drive_with_a_clear_error(emulated_hardware, fau
     assert message in text and "quick stop" in text and "\n" not in text
     assert 14 <= done <= 17  # 0.5 s of robot time: 0.2 s of reset, then 20 ms periods
     states = emulator.drive_states()
-    expected = {"silent": [QUICK_STOP, QUICK_STOP, ENABLED, QUICK_STOP, QUICK_STOP],
-                "emcy": [QUICK_STOP, FAULT, QUICK_STOP, QUICK_STOP, QUICK_STOP]}
+    expected = {
+        "silent": [QUICK_STOP, QUICK_STOP, ENABLED, QUICK_STOP, QUICK_STOP],
+        "emcy": [QUICK_STOP, FAULT, QUICK_STOP, QUICK_STOP, QUICK_STOP],
+    }
     assert states == expected.get(fault, [QUICK_STOP] * 5)
     assert backend.quick_stop_latency < PERIOD
     with pytest.raises(HardwareFault):  # stays stopped
@@ -182,8 +196,7 @@ def test_fault_quick_stops_every_drive_with_a_clear_error(emulated_hardware, fau
     assert kinds.index("fault") < kinds.index("quick_stop") < kinds.index("close")
 
 
-LATE = ["backend.faults.late_motor=2", "backend.faults.late_at=0.5",
-        "backend.faults.late_by=0.2"]
+LATE = ["backend.faults.late_motor=2", "backend.faults.late_at=0.5", "backend.faults.late_by=0.2"]
 """Drive node 3 answers one SYNC 200 ms late (pdo_timeout 100 ms), its heartbeat going on."""
 
 
@@ -214,16 +227,22 @@ def test_one_late_reply_is_a_warning_and_the_step_waits_for_it(emulated_hardware
 def test_the_same_late_reply_trips_with_a_miss_limit_of_one(emulated_hardware):
     backend = emulated_hardware(*LATE, "backend.drives.pdo_miss_limit=1")
     backend.reset()
-    with pytest.raises(HardwareFault, match=r"drive node 3 \(motor 2, elbow2\) silent: no "
-                       r"TPDO within 100 ms .*pdo_miss_limit 1"):
+    with pytest.raises(
+        HardwareFault,
+        match=r"drive node 3 \(motor 2, elbow2\) silent: no "
+        r"TPDO within 100 ms .*pdo_miss_limit 1",
+    ):
         for k in range(1, 31):
             backend.step(np.full(5, 0.01 * k), PERIOD)
 
 
 def test_a_drive_without_tpdos_trips_after_the_miss_limit(emulated_hardware):
     """The heartbeat timeout out of the way: the PDO rule alone stops a silent drive."""
-    backend = emulated_hardware("backend.faults.silent_motor=2", "backend.faults.silent_at=0.5",
-                                "backend.drives.heartbeat_timeout=30.0")
+    backend = emulated_hardware(
+        "backend.faults.silent_motor=2",
+        "backend.faults.silent_at=0.5",
+        "backend.drives.heartbeat_timeout=30.0",
+    )
     backend.reset()
     done = 0
     start = time.monotonic()
@@ -235,8 +254,13 @@ def test_a_drive_without_tpdos_trips_after_the_miss_limit(emulated_hardware):
     assert "drive node 3 (motor 2, elbow2) silent: no TPDO within 300 ms" in str(info.value)
     assert "pdo_miss_limit 3 × pdo_timeout 100 ms" in str(info.value)
     assert 14 <= done <= 17 and 0.3 <= waited < 1.5
-    assert backend.emulator.drive_states() == [QUICK_STOP, QUICK_STOP, ENABLED, QUICK_STOP,
-                                               QUICK_STOP]
+    assert backend.emulator.drive_states() == [
+        QUICK_STOP,
+        QUICK_STOP,
+        ENABLED,
+        QUICK_STOP,
+        QUICK_STOP,
+    ]
 
 
 class _StallOnce(threading.Event):
@@ -275,8 +299,9 @@ def test_a_host_stall_is_not_taken_for_silent_drives(emulated_hardware):
 def test_pdo_miss_limit_is_checked():
     for bad in ("0", "-2"):
         cfg = composed("backend.emulate=true", f"backend.drives.pdo_miss_limit={bad}")
-        with pytest.raises(UserError, match="backend.drives.pdo_miss_limit: must be a whole "
-                                            "number >= 1"):
+        with pytest.raises(
+            UserError, match="backend.drives.pdo_miss_limit: must be a whole number >= 1"
+        ):
             make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
 
 
@@ -348,13 +373,14 @@ def test_ndi_tracker_adapter(monkeypatch):
     tip = np.eye(4)
     tip[:3, 3] = [100.0, 10.0, 50.0]  # 10 mm along the reference's x, 50 mm up
     lost = np.full((4, 4), np.nan)
-    FakeAurora.frames = [([reference, tip], [7, 7], [0.1, 0.2]),
-                         ([reference, tip], [7, 7], [0.1, 0.2]),
-                         ([reference, lost], [8, 8], [0.1, 0.0]),
-                         ([reference, tip], [9, 9], [0.1, 5.0])]
+    FakeAurora.frames = [
+        ([reference, tip], [7, 7], [0.1, 0.2]),
+        ([reference, tip], [7, 7], [0.1, 0.2]),
+        ([reference, lost], [8, 8], [0.1, 0.0]),
+        ([reference, tip], [9, 9], [0.1, 5.0]),
+    ]
     base = [1.0, 0, 0, 0.001, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]
-    tracker = NDITracker(TrackerConfig(kind="ndi", port="/dev/ttyUSB7",
-                                       base_from_reference=base))
+    tracker = NDITracker(TrackerConfig(kind="ndi", port="/dev/ttyUSB7", base_from_reference=base))
     assert tracker._device.settings == {"tracker type": "aurora", "serial port": "/dev/ttyUSB7"}
     first = tracker.read(0.0)
     assert first.ok and first.quality == pytest.approx(2e-4) and first.frame_number == 7
@@ -381,8 +407,11 @@ def test_standalone_emulator_and_bring_up_errors(tmp_path):
         host.step(np.full(5, 0.01), PERIOD)
         assert emulator.cycles >= 3 and emulator.drive_states() == [ENABLED] * 5
         host.close()
-        wrong = composed(f"backend.bus.channel={channel}", f"backend.log_dir={tmp_path}",
-                         "backend.drives.rated_torque=[5.0]")
+        wrong = composed(
+            f"backend.bus.channel={channel}",
+            f"backend.log_dir={tmp_path}",
+            "backend.drives.rated_torque=[5.0]",
+        )
         with pytest.raises(UserError, match="rated_torque: drive node 1 .* reports 10 N·m"):
             HardwareBackend(robot, wrong.backend, cfg.noise, 0)
         ids = composed(f"backend.bus.channel={channel}", "backend.drives.node_ids=[1, 2]")
@@ -393,8 +422,12 @@ def test_standalone_emulator_and_bring_up_errors(tmp_path):
             HardwareBackend(robot, milli.backend, cfg.noise, 0)
     finally:
         emulator.close()
-    empty = composed("backend.bus.channel=test-nobody", f"backend.log_dir={tmp_path}",
-                     "backend.drives.bringup_timeout=0.3", "backend.drives.sdo_timeout=0.1")
+    empty = composed(
+        "backend.bus.channel=test-nobody",
+        f"backend.log_dir={tmp_path}",
+        "backend.drives.bringup_timeout=0.3",
+        "backend.drives.sdo_timeout=0.1",
+    )
     with pytest.raises(UserError, match="drive node 1 .* does not answer on virtual/test-nobody"):
         HardwareBackend(robot, empty.backend, cfg.noise, 0)
 
@@ -406,12 +439,18 @@ def test_config_defaults_and_yaml_agree():
 
 
 def test_emulate_command_runs_and_refuses_the_dart_backend(tmp_path):
-    result = himpc("emulate", "duration=0.2", f"paths.root={tmp_path}",
-                   f"backend.bus.channel=test-cli-{os.getpid()}")
+    result = himpc(
+        "emulate",
+        "duration=0.2",
+        f"paths.root={tmp_path}",
+        f"backend.bus.channel=test-cli-{os.getpid()}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "emulating 5 CiA 402 drives (node ids [1, 2, 3, 4, 5])" in result.stdout
-    assert_user_error(himpc("emulate", "backend=dart", "duration=0.2",
-                            f"paths.root={tmp_path}"), "backend=hardware")
+    assert_user_error(
+        himpc("emulate", "backend=dart", "duration=0.2", f"paths.root={tmp_path}"),
+        "backend=hardware",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -419,9 +458,14 @@ def hw_store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """A store with a smoke dataset collected on the emulated hardware (robot with the
     default alternating link-length errors, as the other smoke stores)."""
     root = tmp_path_factory.mktemp("hardware") / "store"
-    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
-                   f"paths.root={root}",
-                   f"backend.bus.channel=test-collect-{os.getpid()}")
+    result = himpc(
+        "collect",
+        "backend=hardware",
+        "backend.emulate=true",
+        "collection=smoke",
+        f"paths.root={root}",
+        f"backend.bus.channel=test-collect-{os.getpid()}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     return root, last_line(result)
 
@@ -438,8 +482,7 @@ def hw_model(hw_store: tuple[Path, str]) -> Path:
 def session_logs(root: Path, stage: str = "*") -> list[Path]:
     """Every hardware session log the stages kept in the store
     (``<root>/logs/<stage>-<UTC time>-<pid>/``), oldest first."""
-    return sorted((root / "logs").glob(f"{stage}-*/hw-*.mcap"),
-                  key=lambda p: p.stat().st_mtime_ns)
+    return sorted((root / "logs").glob(f"{stage}-*/hw-*.mcap"), key=lambda p: p.stat().st_mtime_ns)
 
 
 def test_collect_on_hardware(hw_store):
@@ -467,9 +510,16 @@ def logged_path(message: str, root: Path, stage: str) -> Path:
 
 def test_failed_collect_keeps_its_session_log_in_the_store(tmp_path):
     root = tmp_path / "store"
-    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
-                   "backend.faults.emcy_motor=1", "backend.faults.emcy_at=0.3",
-                   f"paths.root={root}", f"backend.bus.channel=test-cfail-{os.getpid()}")
+    result = himpc(
+        "collect",
+        "backend=hardware",
+        "backend.emulate=true",
+        "collection=smoke",
+        "backend.faults.emcy_motor=1",
+        "backend.faults.emcy_at=0.3",
+        f"paths.root={root}",
+        f"backend.bus.channel=test-cfail-{os.getpid()}",
+    )
     line = assert_user_error(result, "EMCY from drive node 2", "quick stop sent to every drive")
     log = logged_path(line, root, "collect")
     messages, meta = read_log(log)
@@ -483,14 +533,26 @@ def test_failed_collect_keeps_its_session_log_in_the_store(tmp_path):
 
 def test_bring_up_error_names_the_session_log(tmp_path):
     root = tmp_path / "store"
-    result = himpc("collect", "backend=hardware", "backend.emulate=true", "collection=smoke",
-                   f"paths.root={root}", f"backend.bus.channel=test-cbring-{os.getpid()}",
-                   "backend.tracker.node_id=5")
+    result = himpc(
+        "collect",
+        "backend=hardware",
+        "backend.emulate=true",
+        "collection=smoke",
+        f"paths.root={root}",
+        f"backend.bus.channel=test-cbring-{os.getpid()}",
+        "backend.tracker.node_id=5",
+    )
     assert_user_error(result, "backend.tracker.node_id: 5 is a drive's id")  # before any log
     assert not (root / "logs").exists()
-    refused = himpc("collect", "backend=hardware", "collection=smoke", f"paths.root={root}",
-                    f"backend.bus.channel=test-nobody-{os.getpid()}",
-                    "backend.drives.bringup_timeout=0.3", "backend.drives.sdo_timeout=0.1")
+    refused = himpc(
+        "collect",
+        "backend=hardware",
+        "collection=smoke",
+        f"paths.root={root}",
+        f"backend.bus.channel=test-nobody-{os.getpid()}",
+        "backend.drives.bringup_timeout=0.3",
+        "backend.drives.sdo_timeout=0.1",
+    )
     line = assert_user_error(refused, "drive node 1", "does not answer")
     _, meta = read_log(logged_path(line, root, "collect"))
     assert meta["outcome"] == "ok"  # no fault: nothing was running
@@ -510,9 +572,15 @@ def test_interrupted_collect_names_its_session_log(tmp_path):
     watcher = threading.Thread(target=interrupt_once_running, daemon=True)
     watcher.start()
     try:
-        result = himpc("collect", "backend=hardware", "backend.emulate=true",
-                       "collection=smoke", "collection.n_samples=3000", f"paths.root={root}",
-                       f"backend.bus.channel=test-cint-{os.getpid()}")
+        result = himpc(
+            "collect",
+            "backend=hardware",
+            "backend.emulate=true",
+            "collection=smoke",
+            "collection.n_samples=3000",
+            f"paths.root={root}",
+            f"backend.bus.channel=test-cint-{os.getpid()}",
+        )
     finally:
         stop.set()
         watcher.join()
@@ -524,16 +592,22 @@ def test_interrupted_collect_names_its_session_log(tmp_path):
     assert meta["outcome"] == "interrupted (SIGINT)"
 
 
-TRACK = ["controller=himpc", "path=circle", "path.duration=6", "backend=hardware",
-         "backend.emulate=true"]
+TRACK = [
+    "controller=himpc",
+    "path=circle",
+    "path.duration=6",
+    "backend=hardware",
+    "backend.emulate=true",
+]
 
 
 @pytest.mark.slow
 def test_himpc_track_on_hardware(hw_model):
     root = hw_model
     before = len(session_logs(root))
-    result = himpc("track", *TRACK, f"paths.root={root}",
-                   f"backend.bus.channel=test-track-{os.getpid()}")
+    result = himpc(
+        "track", *TRACK, f"paths.root={root}", f"backend.bus.channel=test-track-{os.getpid()}"
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     metrics = json.loads((root / "runs" / last_line(result) / "metrics.json").read_text())
     assert metrics["completed"] and metrics["controller"] == "himpc"
@@ -551,10 +625,16 @@ def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
     session log inside the artifact, and compare flags it."""
     root = hw_model
     # from the straight posture (no positioning approach first): the EMCY lands in tracking
-    result = himpc("track", *TRACK, "path.start=home", "run.home_branch=none",
-                   f"paths.root={root}", "backend.faults.emcy_motor=3",
-                   "backend.faults.emcy_at=1.5",
-                   f"backend.bus.channel=test-fault-{os.getpid()}")
+    result = himpc(
+        "track",
+        *TRACK,
+        "path.start=home",
+        "run.home_branch=none",
+        f"paths.root={root}",
+        "backend.faults.emcy_motor=3",
+        "backend.faults.emcy_at=1.5",
+        f"backend.bus.channel=test-fault-{os.getpid()}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "run incomplete: stopped by a fault" in result.stdout
     run_id = last_line(result)
@@ -568,8 +648,9 @@ def test_fault_during_track_is_stored_as_a_stopped_run(hw_model):
     assert "quick stop sent to every drive" in fault["message"]
     assert fault["time"] == pytest.approx(1.5, abs=0.25) and metrics["n_steps"] >= 5
     with open(folder / "log.mcap", "rb") as f:
-        events = [json.loads(m.data) for _, c, m in make_reader(f).iter_messages()
-                  if c.topic == "/events"]
+        events = [
+            json.loads(m.data) for _, c, m in make_reader(f).iter_messages() if c.topic == "/events"
+        ]
     assert [e["kind"] for e in events if e["kind"] == "fault"] == ["fault"]
     messages, meta = read_log(folder / manifest["hardware_session"])
     assert meta["outcome"].startswith("EMCY from drive node 4")
@@ -601,9 +682,14 @@ def test_ctrl_c_during_track(hw_model, tmp_path):
     watcher = threading.Thread(target=interrupt_once_running, daemon=True)
     watcher.start()
     try:
-        result = himpc("track", *TRACK, "path.duration=600", f"paths.root={root}",
-                       f"backend.log_dir={log_dir}",
-                       f"backend.bus.channel=test-int-{os.getpid()}")
+        result = himpc(
+            "track",
+            *TRACK,
+            "path.duration=600",
+            f"paths.root={root}",
+            f"backend.log_dir={log_dir}",
+            f"backend.bus.channel=test-int-{os.getpid()}",
+        )
     finally:
         stop.set()
         watcher.join()

@@ -23,8 +23,9 @@ from himpc_cli.hydra_bridge import compose_config, split_hydra
 from himpc_cli.robot.model import RobotModel
 
 REAL = ["robot=micro_iges_real", "collection=real", "noise=real"]
-COMMANDS = [np.array([1.0, -0.5, 0.3, 0.2]) * 0.05 * k for k in range(1, 13)] + \
-    [np.array([0.6, -0.2, 0.1, 0.1]) - 0.04 * k for k in range(12)]
+COMMANDS = [np.array([1.0, -0.5, 0.3, 0.2]) * 0.05 * k for k in range(1, 13)] + [
+    np.array([0.6, -0.2, 0.1, 0.1]) - 0.04 * k for k in range(12)
+]
 """Motor commands [rad]: out and back again, so that the play and the lag reverse."""
 
 
@@ -40,11 +41,15 @@ def hardware(tmp_path: Path) -> Iterator[Any]:
     made: list[HardwareBackend] = []
 
     def make(*overrides: str) -> tuple[HardwareBackend, Any]:
-        cfg = composed("backend=hardware", "backend.emulate=true",
-                       "backend.defects.enabled=true", f"backend.log_dir={tmp_path}",
-                       f"backend.bus.channel=defects-{os.getpid()}-{len(made)}",
-                       "backend.drives.heartbeat_timeout=2.0",  # not under test: load-proof
-                       *overrides)
+        cfg = composed(
+            "backend=hardware",
+            "backend.emulate=true",
+            "backend.defects.enabled=true",
+            f"backend.log_dir={tmp_path}",
+            f"backend.bus.channel=defects-{os.getpid()}-{len(made)}",
+            "backend.drives.heartbeat_timeout=2.0",  # not under test: load-proof
+            *overrides,
+        )
         backend = make_backend(cfg.backend, RobotModel(cfg.robot), cfg.noise, 0)
         made.append(backend)
         return backend, cfg
@@ -77,8 +82,9 @@ def test_emulated_drives_and_tracker_play_the_dart_real_robot(hardware):
         np.testing.assert_allclose(obs.tau, ref.tau, atol=torque)
         np.testing.assert_allclose(obs.tip, ref.tip, atol=1e-7)  # 0.1 µm tracker units
         # same homing offset and physics; the commands differ by their rounding to counts
-        np.testing.assert_allclose(backend.emulator.dart.observe().tip_true, ref.tip_true,
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            backend.emulator.dart.observe().tip_true, ref.tip_true, atol=1e-6
+        )
     # the defects act: the motors stop short of the commands (deadband), and the play,
     # the lag and the homing offset move the tip away from the ideal robot's
     assert np.max(np.abs(obs.theta - COMMANDS[-1])) > 0.05
@@ -109,9 +115,15 @@ def test_slow_tracker_frames_are_held_up_to_their_age(hardware):
         strict.step(np.full(4, 0.02), 0.1)
 
 
-@pytest.mark.parametrize("experiment, kind, defects", [
-    ("real", "hardware", True), ("real_smoke", "hardware", True), ("real_dir", "hardware", True),
-    ("real_dart", "dart", True)])
+@pytest.mark.parametrize(
+    "experiment, kind, defects",
+    [
+        ("real", "hardware", True),
+        ("real_smoke", "hardware", True),
+        ("real_dir", "hardware", True),
+        ("real_dart", "dart", True),
+    ],
+)
 def test_real_experiments_compose_on_their_backend(experiment, kind, defects):
     """experiment=real runs IV-B through the CANopen emulator with the defects (real_dart
     on the DART backend directly): its collect and track overrides compose to that."""
@@ -120,8 +132,11 @@ def test_real_experiments_compose_on_their_backend(experiment, kind, defects):
     job, _ = split_hydra(compose_config("reproduce", [f"experiment={experiment}"]))
     study = OmegaConf.to_object(job).experiment
     collect = OmegaConf.to_object(compose_stage("collect", study.collect))
-    track = OmegaConf.to_object(compose_stage("track", [*study.track, "controller=himpc_real",
-                                                        "path=circle_real", "model=md-x"]))
+    track = OmegaConf.to_object(
+        compose_stage(
+            "track", [*study.track, "controller=himpc_real", "path=circle_real", "model=md-x"]
+        )
+    )
     for backend in (collect.backend, track.backend):
         assert backend.kind == kind and backend.defects.enabled is defects
         assert getattr(backend, "emulate", True)

@@ -24,20 +24,40 @@ GROUP = "239.74.163.2"
 @pytest.mark.slow
 def test_collect_against_an_emulator_in_another_process(tmp_path: Path):
     port = 20000 + os.getpid() % 20000
-    bus = ["backend.bus.interface=udp_multicast", f"backend.bus.channel={GROUP}",
-           f"+backend.bus.options.port={port}"]
+    bus = [
+        "backend.bus.interface=udp_multicast",
+        f"backend.bus.channel={GROUP}",
+        f"+backend.bus.options.port={port}",
+    ]
     root = tmp_path / "store"
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "himpc_cli.cli", "emulate", *bus, "duration=300",
-         f"paths.root={root}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+        [
+            sys.executable,
+            "-m",
+            "himpc_cli.cli",
+            "emulate",
+            *bus,
+            "duration=300",
+            f"paths.root={root}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
     try:
         ready, _, _ = select.select([emulator.stdout], [], [], 60.0)
         line = emulator.stdout.readline() if ready else ""
         assert line.startswith("emulating 5 CiA 402 drives"), (line, emulator.poll())
         assert f"udp_multicast/{GROUP}" in line
-        result = himpc("collect", "backend=hardware", *bus, "backend.realtime=false",
-                       "collection=smoke", f"paths.root={root}")
+        result = himpc(
+            "collect",
+            "backend=hardware",
+            *bus,
+            "backend.realtime=false",
+            "collection=smoke",
+            f"paths.root={root}",
+        )
         assert result.exit_code == 0, result.stdout + result.stderr
     finally:
         emulator.send_signal(signal.SIGTERM)  # (SIGINT: ignored in a background job's child)

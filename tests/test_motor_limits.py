@@ -33,8 +33,7 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_two_turns_warn_and_strict_stops(capsys: pytest.CaptureFixture[str]) -> None:
     robot = RobotModel(RobotConfig())
     for turns, warned in ((2.0, True), (0.5, False)):
-        path = make_path(PathConfig(shape="helix", size=0.012, z=0.044, turns=turns,
-                                    duration=60.0))
+        path = make_path(PathConfig(shape="helix", size=0.012, z=0.044, turns=turns, duration=60.0))
         theta0 = check_workspace(path, robot, 1.0)
         metrics = motor_limit_check(path, robot, theta0, TrackSettings())
         err = capsys.readouterr().err
@@ -42,8 +41,12 @@ def test_two_turns_warn_and_strict_stops(capsys: pytest.CaptureFixture[str]) -> 
         assert (metrics["roll_needed_near_bound_s"] is not None) == warned
         assert (metrics["roll_needed_share_max"] >= 0.98) == warned
     with pytest.raises(UserError, match="run.motor_limit_strict"):
-        motor_limit_check(make_path(PathConfig(shape="helix", turns=2.0)), robot, theta0,
-                          TrackSettings(motor_limit_strict=True))
+        motor_limit_check(
+            make_path(PathConfig(shape="helix", turns=2.0)),
+            robot,
+            theta0,
+            TrackSettings(motor_limit_strict=True),
+        )
     assert motor_limit_check(path, robot, theta0, TrackSettings(motor_limit_share=0.0)) == {}
 
 
@@ -69,8 +72,12 @@ def test_bound_cost_is_zero_inside_the_band_and_one_at_the_bound() -> None:
     models = analytic_models(RobotModel(RobotConfig()))
     sizes = {}
     for w in (0.0, 4.0):
-        cfg = MPCConfig(horizon=2, weights=MPCWeights(position_bound=[w]), bound_band=0.2,
-                        solver=SolverConfig(max_iterations=5))
+        cfg = MPCConfig(
+            horizon=2,
+            weights=MPCWeights(position_bound=[w]),
+            bound_band=0.2,
+            solver=SolverConfig(max_iterations=5),
+        )
         mpc = SecondaryMPC(models, cfg)
         sizes[w] = mpc.problem.r.numel()
         theta = ca.SX.sym("theta", mpc.n)
@@ -87,16 +94,21 @@ def test_bound_cost_is_zero_inside_the_band_and_one_at_the_bound() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the bound cost breaks the torque bound on the smoke "
-                   "model (measured 18.2 N·m), so it is off by default")
+@pytest.mark.xfail(
+    strict=True,
+    reason="the bound cost breaks the torque bound on the smoke "
+    "model (measured 18.2 N·m), so it is off by default",
+)
 def test_bound_cost_keeps_a_two_turn_helix_within_bounds(root: Path) -> None:
     """Hi-MPC on the smoke model: with the bound cost the roll stays below 98 % of its
     bound and no command is clamped; without it (the default) the roll runs into it.
     Strict xfail: on the smoke model the cost at 1e16 drove the pitch and yaw to their
     bounds and the true pitch torque to 18.2 N·m (bound 10), the path stalled."""
     shares = {}
-    for label, extra in (("on", ["controller.secondary.weights.position_bound=[1e16]"]),
-                         ("off", [])):
+    for label, extra in (
+        ("on", ["controller.secondary.weights.position_bound=[1e16]"]),
+        ("off", []),
+    ):
         result = himpc("track", *HELIX, *extra, f"paths.root={root}")
         assert result.exit_code == 0, result.stdout + result.stderr
         metrics = json.loads((root / "runs" / last_line(result) / "metrics.json").read_text())

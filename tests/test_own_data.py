@@ -21,10 +21,16 @@ runner = CliRunner()
 DATA = Path(__file__).parent / "data"
 TRAIN_CSV = DATA / "continuum_train.csv"  # scripts/make_continuum_data.py --rows-per-pattern 150
 VAL_CSV = DATA / "continuum_validation.csv"
-MAP = ["robot_name=sim_continuum", "columns.motors=[servo_1_mm,servo_2_mm,servo_3_mm]",
-       "columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]", "columns.time=time_s",
-       "columns.pattern=pattern", "units.motor=length", "units.length_to_m=0.001",
-       "noise.tip_position_std_xyz=[3.5e-3,5.2e-3,3.5e-4]"]
+MAP = [
+    "robot_name=sim_continuum",
+    "columns.motors=[servo_1_mm,servo_2_mm,servo_3_mm]",
+    "columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]",
+    "columns.time=time_s",
+    "columns.pattern=pattern",
+    "units.motor=length",
+    "units.length_to_m=0.001",
+    "noise.tip_position_std_xyz=[3.5e-3,5.2e-3,3.5e-4]",
+]
 FAST = ["bnn=smoke", "bnn.train.max_epochs=30", "bnn.train.lr_decay_epochs=30"]
 NO_OOD = ["heldout.trajectory=null", "selfmotion.enabled=false", "gp.max_train_rows=150"]
 
@@ -45,8 +51,15 @@ def imported(root: Path, file: Path, *extra: str) -> str:
 
 
 def stored(root: Path) -> list[str]:
-    return [p.name for kind in ("datasets", "models", "evaluations")
-            for p in (root / kind).glob("*-*")] if root.exists() else []
+    return (
+        [
+            p.name
+            for kind in ("datasets", "models", "evaluations")
+            for p in (root / kind).glob("*-*")
+        ]
+        if root.exists()
+        else []
+    )
 
 
 @pytest.mark.slow
@@ -62,8 +75,13 @@ def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     np.testing.assert_allclose(frame["servo_1_mm"], frame["theta_0"])
     np.testing.assert_allclose(frame["tip_z_mm"], pd.read_csv(TRAIN_CSV)["tip_z_mm"] * 1e-3)
     # the file's own names in the input regex (quoted, as the shell needs)
-    code, out = invoke("train-bnn", f"paths.root={tmp_path}", f"dataset={train_id}", *FAST,
-                       "bnn.kinematic.inputs=['servo_.*']")
+    code, out = invoke(
+        "train-bnn",
+        f"paths.root={tmp_path}",
+        f"dataset={train_id}",
+        *FAST,
+        "bnn.kinematic.inputs=['servo_.*']",
+    )
     assert code == 0, out
     assert "stopped at the 30-epoch cap" in out  # too short on purpose: the warning
     model = json.loads((tmp_path / "models" / last_id(out) / "manifest.json").read_text())
@@ -72,8 +90,7 @@ def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     noise = np.sqrt(kin["bnn"]["spec"]["noise_var"])  # per axis from the dataset, in m
     np.testing.assert_allclose(noise, [3.5e-3, 5.2e-3, 3.5e-4])
     assert model["warnings"] and model["epochs_run"]["kinematic"] == 30
-    code, out = invoke("evaluate-model", f"paths.root={tmp_path}", f"dataset={val_id}",
-                       *NO_OOD)
+    code, out = invoke("evaluate-model", f"paths.root={tmp_path}", f"dataset={val_id}", *NO_OOD)
     assert code == 0, out
     folder = tmp_path / "evaluations" / last_id(out)
     table = pd.read_csv(folder / "table_I_kinematic.csv")
@@ -91,12 +108,16 @@ def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     assert table.iloc[:, 0].tolist() == ["All data"]
 
 
-@pytest.mark.parametrize("extra, test_patterns", [
-    (["split=by_trajectory", "test_patterns=[radial]"], {"radial"}),
-    (["split=by_trajectory", "test_fraction=0.3", "seed=4"], None),
-])
-def test_split_by_trajectory(tmp_path: Path, extra: list[str],
-                             test_patterns: set[str] | None) -> None:
+@pytest.mark.parametrize(
+    "extra, test_patterns",
+    [
+        (["split=by_trajectory", "test_patterns=[radial]"], {"radial"}),
+        (["split=by_trajectory", "test_fraction=0.3", "seed=4"], None),
+    ],
+)
+def test_split_by_trajectory(
+    tmp_path: Path, extra: list[str], test_patterns: set[str] | None
+) -> None:
     frame, _ = ArtifactStore(tmp_path).load_dataset(imported(tmp_path, TRAIN_CSV, *extra))
     test = set(frame.loc[frame["split"] == "test", "pattern"])
     train = set(frame.loc[frame["split"] == "train", "pattern"])
@@ -111,17 +132,20 @@ def test_split_by_column_and_random(tmp_path: Path) -> None:
     path = tmp_path / "with_role.csv"
     table.to_csv(path, index=False)
     frame, _ = ArtifactStore(tmp_path).load_dataset(
-        imported(tmp_path, path, "split=by_column", "columns.split=role"))
+        imported(tmp_path, path, "split=by_column", "columns.split=role")
+    )
     assert (frame["split"] == np.where(table["role"] == "Test", "test", "train")).all()
     frame, _ = ArtifactStore(tmp_path).load_dataset(
-        imported(tmp_path, TRAIN_CSV, "split=random", "test_fraction=0.2"))
+        imported(tmp_path, TRAIN_CSV, "split=random", "test_fraction=0.2")
+    )
     assert (frame["split"] == "test").sum() == 90
 
 
 def test_unmatched_regex_lists_the_columns(tmp_path: Path) -> None:
     imported(tmp_path, TRAIN_CSV, "split=none")
-    code, out = invoke("train-bnn", f"paths.root={tmp_path}", *FAST,
-                       "bnn.kinematic.inputs=['motor_.*']")
+    code, out = invoke(
+        "train-bnn", f"paths.root={tmp_path}", *FAST, "bnn.kinematic.inputs=['motor_.*']"
+    )
     assert code == 2 and "bnn.kinematic.inputs: no column of the dataset matches" in out
     assert "servo_1_mm" in out and "theta_0" in out
 
@@ -129,8 +153,9 @@ def test_unmatched_regex_lists_the_columns(tmp_path: Path) -> None:
 def test_leakage_is_refused(tmp_path: Path) -> None:
     imported(tmp_path, TRAIN_CSV, "split=none")
     before = stored(tmp_path)
-    code, out = invoke("train-bnn", f"paths.root={tmp_path}", *FAST,
-                       "bnn.kinematic.inputs=['servo_.*','tip_x_mm']")
+    code, out = invoke(
+        "train-bnn", f"paths.root={tmp_path}", *FAST, "bnn.kinematic.inputs=['servo_.*','tip_x_mm']"
+    )
     assert code == 2, out
     assert "'tip_x_mm' (= 'p_x') also used as target (leakage)" in out
     assert stored(tmp_path) == before
@@ -155,14 +180,22 @@ BAD = [
     (["units.angle_to_rad=-1"], "units.angle_to_rad: a unit factor must be"),
     (["units.torque_to_nm=0"], "units.torque_to_nm: a unit factor must be"),
     (["units.motor=degree"], "units.motor: 'degree' is not one of angle, length"),
-    (["columns.tip=[tip_x_mm,servo_1_mm,tip_z_mm]"],
-     "columns.motors and columns.tip: column 'servo_1_mm' is mapped twice"),
-    (["columns.motors=[servo_1_mm,servo_1_mm,servo_3_mm]"],
-     "columns.motors: column 'servo_1_mm' is mapped twice"),
-    (["split=by_trajectory", "test_patterns=[sweep,circle,radial]"],
-     "gives 450 test and 0 train rows; a split needs ≥ 1 test and ≥ 2 train rows"),
-    (["split=by_trajectory", "test_patterns=[rose]"],
-     "test_patterns: no pattern(s) rose in column 'pattern'"),
+    (
+        ["columns.tip=[tip_x_mm,servo_1_mm,tip_z_mm]"],
+        "columns.motors and columns.tip: column 'servo_1_mm' is mapped twice",
+    ),
+    (
+        ["columns.motors=[servo_1_mm,servo_1_mm,servo_3_mm]"],
+        "columns.motors: column 'servo_1_mm' is mapped twice",
+    ),
+    (
+        ["split=by_trajectory", "test_patterns=[sweep,circle,radial]"],
+        "gives 450 test and 0 train rows; a split needs ≥ 1 test and ≥ 2 train rows",
+    ),
+    (
+        ["split=by_trajectory", "test_patterns=[rose]"],
+        "test_patterns: no pattern(s) rose in column 'pattern'",
+    ),
     (["split=random", "test_fraction=1.0"], "test_fraction: must be in (0, 1)"),
     (["split=by_column"], "split=by_column: name the column holding train/test"),
     (["noise.tip_position_std_xyz=[1e-3,2e-3]"], "noise.tip_position_std_xyz: needs 3"),
@@ -172,25 +205,32 @@ BAD = [
 
 @pytest.mark.parametrize("extra, message", BAD)
 def test_bad_import_config(tmp_path: Path, extra: list[str], message: str) -> None:
-    code, out = invoke("import-data", f"file={TRAIN_CSV}", f"paths.root={tmp_path}", *MAP,
-                       *extra)
+    code, out = invoke("import-data", f"file={TRAIN_CSV}", f"paths.root={tmp_path}", *MAP, *extra)
     assert code == 2, out
     assert message in out and "Traceback" not in out
     assert len(out.strip().splitlines()) == 1
     assert stored(tmp_path) == []
 
 
-@pytest.mark.parametrize("make, extra, message", [
-    (_with_duplicate_header, [], "dup.csv has duplicate column header(s) 'tip_y_mm' "
-                                 "(columns 7, 8)"),
-    (lambda p: p, [], "is a directory; give the CSV or Parquet file in it"),
-    (_tiny, ["split=random", "test_fraction=0.5"],
-     "gives 2 test and 1 train rows; a split needs ≥ 1 test and ≥ 2 train rows"),
-])
+@pytest.mark.parametrize(
+    "make, extra, message",
+    [
+        (
+            _with_duplicate_header,
+            [],
+            "dup.csv has duplicate column header(s) 'tip_y_mm' (columns 7, 8)",
+        ),
+        (lambda p: p, [], "is a directory; give the CSV or Parquet file in it"),
+        (
+            _tiny,
+            ["split=random", "test_fraction=0.5"],
+            "gives 2 test and 1 train rows; a split needs ≥ 1 test and ≥ 2 train rows",
+        ),
+    ],
+)
 def test_bad_import_file(tmp_path: Path, make, extra: list[str], message: str) -> None:
     root = tmp_path / "store"
-    code, out = invoke("import-data", f"file={make(tmp_path)}", f"paths.root={root}", *MAP,
-                       *extra)
+    code, out = invoke("import-data", f"file={make(tmp_path)}", f"paths.root={root}", *MAP, *extra)
     assert code == 2, out
     assert message in out and "Traceback" not in out
     assert stored(root) == []
@@ -201,13 +241,13 @@ def test_lr_schedule_does_not_depend_on_max_epochs() -> None:
     x = rng.normal(size=(200, 2))
     y = np.sin(x[:, :1]) + 0.05 * rng.normal(size=(200, 1))
     spec = BNNSpec(2, (8,), 1, noise_var=0.05**2)
-    cfg = TrainConfig(max_epochs=8, batch_size=64, patience=100, progress=False,
-                      lr_decay_epochs=5)
+    cfg = TrainConfig(max_epochs=8, batch_size=64, patience=100, progress=False, lr_decay_epochs=5)
     short = train_bnn_group(x, y, spec, cfg)
     long = train_bnn_group(x, y, spec, dataclasses.replace(cfg, max_epochs=16))
     np.testing.assert_array_equal(short.curves.train_nll, long.curves.train_nll[:8])
-    stretched = train_bnn_group(x, y, spec, dataclasses.replace(cfg, max_epochs=16,
-                                                                lr_decay_epochs=None))
+    stretched = train_bnn_group(
+        x, y, spec, dataclasses.replace(cfg, max_epochs=16, lr_decay_epochs=None)
+    )
     assert not np.array_equal(short.curves.train_nll[2:8], stretched.curves.train_nll[2:8])
     assert short.info["hit_epoch_cap"] and long.info["hit_epoch_cap"]
 
@@ -231,10 +271,17 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     train_id = imported(tmp_path, TRAIN_CSV, "split=by_trajectory", "test_patterns=[radial]")
     models = []
     for seed in (0, 1):
-        code, out = invoke("train-bnn", f"paths.root={tmp_path}", f"dataset={train_id}",
-                           *FAST, "bnn.kinematic.hidden_candidates=[[4],[16,16]]",
-                           "bnn.kinematic.learn_noise=true", "bnn.train.val_split=by_trajectory",
-                           "bnn.train.refit=true", f"seed={seed}")
+        code, out = invoke(
+            "train-bnn",
+            f"paths.root={tmp_path}",
+            f"dataset={train_id}",
+            *FAST,
+            "bnn.kinematic.hidden_candidates=[[4],[16,16]]",
+            "bnn.kinematic.learn_noise=true",
+            "bnn.train.val_split=by_trajectory",
+            "bnn.train.refit=true",
+            f"seed={seed}",
+        )
         assert code == 0, out
         assert "kinematic architecture by val NLL" in out
         models.append(last_id(out))
@@ -247,12 +294,18 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     assert spec["hidden"] == sel["chosen"]
     # refit: the noise found on the held-out pattern, fixed, weights from every row
     assert not spec["learn_noise"]
-    np.testing.assert_allclose(np.sqrt(spec["noise_var"]),
-                               manifest["refit"]["kinematic"]["noise_std"])
+    np.testing.assert_allclose(
+        np.sqrt(spec["noise_var"]), manifest["refit"]["kinematic"]["noise_std"]
+    )
     evals = []
     for model in models:
-        code, out = invoke("evaluate-model", f"paths.root={tmp_path}", f"model={model}",
-                           *NO_OOD, "gp.enabled=false")
+        code, out = invoke(
+            "evaluate-model",
+            f"paths.root={tmp_path}",
+            f"model={model}",
+            *NO_OOD,
+            "gp.enabled=false",
+        )
         assert code == 0, out
         evals.append(last_id(out))
     table, summary = seed_spread(ArtifactStore(tmp_path), evals)
@@ -262,10 +315,13 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     assert table.rows[-1][0] == "±2σ coverage min"
 
 
-@pytest.mark.parametrize("stage, key, schema", [
-    ("train_bnn", "bnn", "himpc_cli.bnn.stage_config:BNNConfig"),
-    ("evaluate_model", "gp", "himpc_cli.evaluation.config:GPBaselineConfig"),
-])
+@pytest.mark.parametrize(
+    "stage, key, schema",
+    [
+        ("train_bnn", "bnn", "himpc_cli.bnn.stage_config:BNNConfig"),
+        ("evaluate_model", "gp", "himpc_cli.evaluation.config:GPBaselineConfig"),
+    ],
+)
 def test_yaml_restates_the_schema_defaults(stage: str, key: str, schema: str) -> None:
     import importlib
 

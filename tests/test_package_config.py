@@ -63,8 +63,10 @@ def _editable_install_of_this_checkout() -> bool:
     # every "himpc" distribution on the path (a source tree's egg-info has no direct_url)
     for dist in distributions(name="himpc"):
         info = json.loads(dist.read_text("direct_url.json") or "{}")
-        if (info.get("dir_info", {}).get("editable", False)
-                and Path(info.get("url", "").removeprefix("file://")).resolve() == REPO):
+        if (
+            info.get("dir_info", {}).get("editable", False)
+            and Path(info.get("url", "").removeprefix("file://")).resolve() == REPO
+        ):
             return True
     return False
 
@@ -83,25 +85,40 @@ def test_wheel_layout_finds_himpc_conf(tmp_path: Path) -> None:
     """Laid out as a wheel installs it (``himpc_cli`` and ``himpc_conf`` side by side, no
     ``conf/``), the package finds ``himpc_conf`` and composes a stage from any directory."""
     site = tmp_path / "site"
-    shutil.copytree(REPO / "himpc_cli", site / "himpc_cli",
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(REPO / "conf", site / "himpc_conf",
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(
+        REPO / "himpc_cli", site / "himpc_cli", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    shutil.copytree(
+        REPO / "conf", site / "himpc_conf", ignore=shutil.ignore_patterns("__pycache__")
+    )
     work = tmp_path / "elsewhere"
     work.mkdir()
-    code = ("from himpc_cli.config.sources import CONF; print(CONF.origin, CONF.path)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=work, capture_output=True, text=True,
-                         env=_clean_env(PYTHONPATH=str(site)), timeout=60, check=True)
+    code = "from himpc_cli.config.sources import CONF; print(CONF.origin, CONF.path)"
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        env=_clean_env(PYTHONPATH=str(site)),
+        timeout=60,
+        check=True,
+    )
     assert out.stdout.split() == ["package", str(site / "himpc_conf")]
-    cfg = subprocess.run([sys.executable, "-m", "himpc_cli.cli", "collect", "--cfg", "job",
-                          "--resolve"], cwd=work, capture_output=True, text=True,
-                         env=_clean_env(PYTHONPATH=str(site)), timeout=120)
+    cfg = subprocess.run(
+        [sys.executable, "-m", "himpc_cli.cli", "collect", "--cfg", "job", "--resolve"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        env=_clean_env(PYTHONPATH=str(site)),
+        timeout=120,
+    )
     assert cfg.returncode == 0, cfg.stderr
     assert f"root: {work / 'data'}" in cfg.stdout
 
 
-def test_default_store_is_cwd_data_or_himpc_root(tmp_path: Path,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_default_store_is_cwd_data_or_himpc_root(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.delenv("HIMPC_ROOT", raising=False)
     monkeypatch.chdir(tmp_path)
     for expected in (tmp_path / "data", tmp_path / "elsewhere" / "store"):
@@ -138,14 +155,19 @@ def test_user_path_via_config_dir_and_searchpath(user_conf: Path) -> None:
     assert f"file://{user_conf}  [hydra.searchpath in command-line]" in info.stdout
     # without the folder the option does not exist; a missing folder is named
     assert_user_error(himpc("track", "path=circle12", "--cfg", "job"), "path", "circle12")
-    assert_user_error(himpc("track", "--config-dir", user_conf / "nope", "--cfg", "job"),
-                      "--config-dir", "nope")
-    assert_user_error(himpc("track", "hydra.searchpath=[/no/such/dir]", "--cfg", "job"),
-                      "hydra.searchpath", "/no/such/dir")
+    assert_user_error(
+        himpc("track", "--config-dir", user_conf / "nope", "--cfg", "job"), "--config-dir", "nope"
+    )
+    assert_user_error(
+        himpc("track", "hydra.searchpath=[/no/such/dir]", "--cfg", "job"),
+        "hydra.searchpath",
+        "/no/such/dir",
+    )
     # a wrong value in the user's yaml is reported like one in the package's
     (user_conf / "path" / "bad.yaml").write_text(USER_PATH.replace("size: 0.012", "size: big"))
-    assert_user_error(himpc("track", "--config-dir", user_conf, "path=bad", "--cfg", "job"),
-                      "path.size")
+    assert_user_error(
+        himpc("track", "--config-dir", user_conf, "path=bad", "--cfg", "job"), "path.size"
+    )
 
 
 def test_user_config_reaches_multirun_jobs(fake_stage, runner, tmp_path: Path) -> None:
@@ -156,8 +178,18 @@ def test_user_config_reaches_multirun_jobs(fake_stage, runner, tmp_path: Path) -
     folder.mkdir(parents=True)
     (folder / "tiny.yaml").write_text("defaults:\n  - smoke\n  - _self_\n\nn_samples: 42\n")
     root = tmp_path / "store"
-    result = runner.invoke(app, ["collect", "-m", "--config-dir", str(tmp_path / "my-conf"),
-                                 "collection=tiny", "seed=1,2", f"paths.root={root}"])
+    result = runner.invoke(
+        app,
+        [
+            "collect",
+            "-m",
+            "--config-dir",
+            str(tmp_path / "my-conf"),
+            "collection=tiny",
+            "seed=1,2",
+            f"paths.root={root}",
+        ],
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "fake-42-1" in result.stdout and "fake-42-2" in result.stdout
     assert [c["cfg"]["collection"]["n_samples"] for c in stage.calls] == [42, 42]

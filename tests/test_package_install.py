@@ -52,12 +52,16 @@ def test_wheel_and_sdist_hold_the_config_tree(installed: WheelEnv) -> None:
     with tarfile.open(installed.sdist) as sdist:
         members = {m.name.split("/", 1)[1] for m in sdist.getmembers() if "/" in m.name}
     assert {f"conf/{y}" for y in yamls} <= members
-    assert {"setup.py", "pyproject.toml", "README.md", "tests/test_package_install.py",
-            "scripts/slurm_cluster.sh"} <= members
+    assert {
+        "setup.py",
+        "pyproject.toml",
+        "README.md",
+        "tests/test_package_install.py",
+        "scripts/slurm_cluster.sh",
+    } <= members
 
 
-def test_smoke_reproduction_from_outside_the_checkout(installed: WheelEnv,
-                                                      tmp_path: Path) -> None:
+def test_smoke_reproduction_from_outside_the_checkout(installed: WheelEnv, tmp_path: Path) -> None:
     work = tmp_path / "work"
     work.mkdir()
     version = installed.run("--version", cwd=work)
@@ -87,8 +91,9 @@ def test_smoke_reproduction_from_outside_the_checkout(installed: WheelEnv,
     run_id = track.stdout.strip().splitlines()[-1]
     config = (work / "data" / "runs" / run_id / "config.yaml").read_text()
     assert "size: 0.012" in config and "z: 0.046" in config
-    mine = installed.run("reproduce", "--config-dir", "my-conf", "experiment=smoke_circle12",
-                         cwd=work)
+    mine = installed.run(
+        "reproduce", "--config-dir", "my-conf", "experiment=smoke_circle12", cwd=work
+    )
     assert mine.returncode == 0, mine.stdout[-3000:] + mine.stderr[-3000:]
     assert "track pinv circle12" in mine.stdout
     assert (work / "data" / "results" / "smoke_circle12" / "report.md").is_file()

@@ -49,8 +49,7 @@ def test_triangle_config_visits_its_corners_at_rest() -> None:
     path = make_path(cfg)
     corners = np.array([[*v, cfg.z] for v in cfg.vertices])
     np.testing.assert_allclose(path.key_times, [0, 20, 40, 60], atol=1e-6)  # equal sides
-    np.testing.assert_allclose(path.position(path.key_times), [*corners, corners[0]],
-                               atol=1e-12)
+    np.testing.assert_allclose(path.position(path.key_times), [*corners, corners[0]], atol=1e-12)
     np.testing.assert_allclose(path.velocity(path.key_times), 0.0, atol=1e-12)
     t = np.linspace(0.3, 59.7, 97)
     np.testing.assert_allclose(path.velocity(t), _fd_velocity(path, t), atol=1e-8)
@@ -65,8 +64,9 @@ def test_polygon_side_timing_and_3d_vertices() -> None:
     by_length = make_path(PathConfig(shape="polygon", vertices=verts, duration=12.0))
     sides = np.array([0.03, math.hypot(0.03, 0.01, 0.005), math.hypot(0.01, 0.005)])
     np.testing.assert_allclose(np.diff(by_length.key_times), 12.0 * sides / sides.sum())
-    equal = make_path(PathConfig(shape="polygon", vertices=verts, duration=12.0,
-                                 side_timing="equal"))
+    equal = make_path(
+        PathConfig(shape="polygon", vertices=verts, duration=12.0, side_timing="equal")
+    )
     np.testing.assert_allclose(equal.key_times, [0, 4, 8, 12])
     np.testing.assert_allclose(equal.position(8.0), [0.0, 0.01, 0.05])
     assert equal.position(2.0)[2] == pytest.approx(0.045)  # 2-D vertices at path.z
@@ -110,8 +110,9 @@ def test_helix_turns_and_climbs() -> None:
     np.testing.assert_allclose(path.velocity(np.array([0.0, cfg.duration])), 0.0)
 
 
-@pytest.mark.parametrize("override, culprit", [("path.turns=0", "path.turns"),
-                                               ("path.rise=nan", "path.rise")])
+@pytest.mark.parametrize(
+    "override, culprit", [("path.turns=0", "path.turns"), ("path.rise=nan", "path.rise")]
+)
 def test_bad_helix_keys_are_named(override: str, culprit: str) -> None:
     from himpc_cli.config.validate import check_path
 
@@ -124,13 +125,20 @@ def test_bad_helix_keys_are_named(override: str, culprit: str) -> None:
 @pytest.mark.parametrize("interpolation", ["cubic", "pchip", "linear"])
 def test_waypoints_pass_through_the_file(tmp_path: Path, interpolation: str) -> None:
     file = _csv(tmp_path, "t,x,y,z\n5,10,0,45\n7,5,5,46\n10,0,8,45\n15,10,0,45\n")
-    cfg = PathConfig(shape="waypoints", file=str(file), interpolation=interpolation,
-                     length_to_m=0.001, duration=20.0)
+    cfg = PathConfig(
+        shape="waypoints",
+        file=str(file),
+        interpolation=interpolation,
+        length_to_m=0.001,
+        duration=20.0,
+    )
     path = make_path(cfg)
     np.testing.assert_allclose(path.key_times, [0, 4, 10, 20])  # (t - 5) * 20 / 10
-    np.testing.assert_allclose(path.position(path.key_times),
-                               np.array([[10, 0, 45], [5, 5, 46], [0, 8, 45], [10, 0, 45]])
-                               * 1e-3, atol=1e-15)
+    np.testing.assert_allclose(
+        path.position(path.key_times),
+        np.array([[10, 0, 45], [5, 5, 46], [0, 8, 45], [10, 0, 45]]) * 1e-3,
+        atol=1e-15,
+    )
     t = np.array([1.0, 6.0, 13.0, 17.0])
     np.testing.assert_allclose(path.velocity(t), _fd_velocity(path, t), atol=1e-8)
     if interpolation == "cubic":  # clamped: at rest at both ends
@@ -145,13 +153,16 @@ def test_shipped_waypoints_config(tmp_path: Path) -> None:
     np.testing.assert_allclose(path.position(0.0), [0.015, 0.0, 0.045])
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("t,x,y\n0,1,2\n1,2,3\n", "has no column(s) z (it has: t, x, y"),
-    ("t,x,y,z\n0,1,2,3\n", "needs at least 2 waypoints"),
-    ("t,x,y,z\n0,1,2,3\n2,1,2,3\n2,1,2,4\n", "row 3: times must increase strictly"),
-    ("t,x,y,z\n0,1,2,3\n1,a,2,3\n", "non-numeric values"),
-    ("t,x,y,z\n0,1,2,3\n1,,2,3\n", "row 2: empty or non-finite"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("t,x,y\n0,1,2\n1,2,3\n", "has no column(s) z (it has: t, x, y"),
+        ("t,x,y,z\n0,1,2,3\n", "needs at least 2 waypoints"),
+        ("t,x,y,z\n0,1,2,3\n2,1,2,3\n2,1,2,4\n", "row 3: times must increase strictly"),
+        ("t,x,y,z\n0,1,2,3\n1,a,2,3\n", "non-numeric values"),
+        ("t,x,y,z\n0,1,2,3\n1,,2,3\n", "row 2: empty or non-finite"),
+    ],
+)
 def test_bad_waypoint_files(tmp_path: Path, text: str, message: str) -> None:
     file = _csv(tmp_path, text)
     with pytest.raises(UserError, match="^path.file: ") as err:
@@ -159,18 +170,21 @@ def test_bad_waypoint_files(tmp_path: Path, text: str, message: str) -> None:
     assert message in str(err.value) and "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize(("overrides", "field"), [
-    (["path.shape=hexagon"], "path.shape"),
-    (["path=polygon", "path.vertices=[[0.01,0],[0,0.01]]"], "path.vertices"),
-    (["path=polygon", "path.vertices=[[0.01,0],[0,0.01],[0,0,0,1]]"], "path.vertices[2]"),
-    (["path=polygon", "path.vertices=[[0.01,0],[0.01,0],[0,0.01]]"], "path.vertices[1]"),
-    (["path=polygon", "path.side_timing=fast"], "path.side_timing"),
-    (["path=waypoints", "path.interpolation=spline9"], "path.interpolation"),
-    (["path=waypoints", "path.length_to_m=0"], "path.length_to_m"),
-    (["path=waypoints", "path.file=null"], "path.file"),
-    (["path=waypoints", "path.file=/nonexistent/wp.csv"], "path.file"),
-    (["path=waypoints", "path.file=/tmp"], "path.file"),
-])
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        (["path.shape=hexagon"], "path.shape"),
+        (["path=polygon", "path.vertices=[[0.01,0],[0,0.01]]"], "path.vertices"),
+        (["path=polygon", "path.vertices=[[0.01,0],[0,0.01],[0,0,0,1]]"], "path.vertices[2]"),
+        (["path=polygon", "path.vertices=[[0.01,0],[0.01,0],[0,0.01]]"], "path.vertices[1]"),
+        (["path=polygon", "path.side_timing=fast"], "path.side_timing"),
+        (["path=waypoints", "path.interpolation=spline9"], "path.interpolation"),
+        (["path=waypoints", "path.length_to_m=0"], "path.length_to_m"),
+        (["path=waypoints", "path.file=null"], "path.file"),
+        (["path=waypoints", "path.file=/nonexistent/wp.csv"], "path.file"),
+        (["path=waypoints", "path.file=/tmp"], "path.file"),
+    ],
+)
 def test_bad_path_config_is_one_line_error(overrides: list[str], field: str) -> None:
     with pytest.raises(UserError) as err:
         validate_stage(TRACK, overrides, False)
@@ -178,8 +192,7 @@ def test_bad_path_config_is_one_line_error(overrides: list[str], field: str) -> 
 
 
 def test_bad_path_through_the_cli_stores_nothing(tmp_path: Path) -> None:
-    result = himpc("track", "path=polygon", "path.vertices=[[0.01,0]]",
-                   f"paths.root={tmp_path}")
+    result = himpc("track", "path=polygon", "path.vertices=[[0.01,0]]", f"paths.root={tmp_path}")
     assert_user_error(result, "path.vertices: a polygon needs at least 3 vertices, got 1")
     assert not (tmp_path / "runs").exists()
 
@@ -192,19 +205,29 @@ def test_unreachable_point_is_named_before_the_run() -> None:
 
     # a 50 mm tool with all-positive link-length errors (the approximate tool 69.3 mm
     # long): a figure-eight about the tool axis has its crossing out of reach at z = 45 mm
-    robot = RobotModel(dataclasses.replace(
-        RobotConfig(), link_lengths=[3e-3, 8e-3, 10e-3, 8e-3, 10e-3, 6e-3, 5e-3],
-        link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3]))
-    cfg = dataclasses.replace(_path("path=lemniscate"), center=[0.0, 0.0], size=0.015,
-                              start_angle=math.pi / 2, duration=10.0)
+    robot = RobotModel(
+        dataclasses.replace(
+            RobotConfig(),
+            link_lengths=[3e-3, 8e-3, 10e-3, 8e-3, 10e-3, 6e-3, 5e-3],
+            link_length_errors=[2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3],
+        )
+    )
+    cfg = dataclasses.replace(
+        _path("path=lemniscate"),
+        center=[0.0, 0.0],
+        size=0.015,
+        start_angle=math.pi / 2,
+        duration=10.0,
+    )
     with pytest.raises(UserError) as err:
         check_workspace(make_path(cfg), robot, 0.5)
     text = str(err.value)
     assert text.startswith("path: the point at τ = ") and "mm, is outside the workspace" in text
     assert "\n" not in text and "nothing was run" in text
     # the shipped one is reachable, corners of the triangle too (for the default robot too)
-    for name, model in [(n, r) for n in ("lemniscate", "triangle")
-                        for r in (robot, RobotModel(RobotConfig()))]:
+    for name, model in [
+        (n, r) for n in ("lemniscate", "triangle") for r in (robot, RobotModel(RobotConfig()))
+    ]:
         cfg = dataclasses.replace(_path(f"path={name}"), duration=10.0)
         theta = check_workspace(make_path(cfg), model, 1.0)
         assert theta.shape == (5,)
@@ -248,11 +271,19 @@ def test_stored_run_config_matches_a_job_config_with_new_keys() -> None:
 def test_compare_puts_other_paths_in_a_table_of_their_own() -> None:
     paper = [make_run("run-c1", "himpc", "circle"), make_run("run-s1", "primary", "square")]
     tri = make_run("run-t1", "himpc", "circle")
-    tri.manifest["path"] = {"shape": "polygon", "vertices": [[0, 0], [1, 0], [0, 1]],
-                            "duration": 60.0, "start": "on_path"}
+    tri.manifest["path"] = {
+        "shape": "polygon",
+        "vertices": [[0, 0], [1, 0], [0, 1]],
+        "duration": 60.0,
+        "start": "on_path",
+    }
     fig8 = make_run("run-l1", "primary", "circle", err_norm=3.25, tau=12.0)
-    fig8.manifest["path"] = {"shape": "lemniscate", "size": 0.012, "duration": 60.0,
-                             "start": "on_path"}
+    fig8.manifest["path"] = {
+        "shape": "lemniscate",
+        "size": 0.012,
+        "duration": 60.0,
+        "start": "on_path",
+    }
     assert [path_role(r.path) for r in (tri, fig8)] == ["other", "other"]
     a, _ = table_ii([*paper, tri, fig8])
     assert [row[0][2] for row in a.rows] == ["run-c1", "run-s1"]

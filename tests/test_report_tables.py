@@ -13,20 +13,27 @@ AWKWARD = [0.1 + 0.2, 1.0 / 3.0, 1e-300, -2.5e17, 123456.789012345678, 5e-324]
 
 
 def make_table() -> Table:
-    return Table("RMSE (mm) of p_x at 5% noise", ["", "x", "y", "z"],
-                 rows=[["Train set", 1.23456, 0.5, None],
-                       ["±1σ coverage", 0.6827, 1.0, 0.0]],
-                 note="RMSE in mm")
+    return Table(
+        "RMSE (mm) of p_x at 5% noise",
+        ["", "x", "y", "z"],
+        rows=[["Train set", 1.23456, 0.5, None], ["±1σ coverage", 0.6827, 1.0, 0.0]],
+        note="RMSE in mm",
+    )
 
 
 def test_csv_round_trip_is_exact():
-    table = Table("t", ["", "a", "b", "c", "d", "e", "f"],
-                  rows=[["floats", *AWKWARD], ["mixed", 3, None, "text, with comma", -0.0,
-                                               float("inf"), 2.0]])
+    table = Table(
+        "t",
+        ["", "a", "b", "c", "d", "e", "f"],
+        rows=[
+            ["floats", *AWKWARD],
+            ["mixed", 3, None, "text, with comma", -0.0, float("inf"), 2.0],
+        ],
+    )
     text = table.to_csv()
     rows = list(csv.reader(io.StringIO(text)))
     assert rows[0] == ["", "a", "b", "c", "d", "e", "f"]
-    assert [float(v) for v in rows[1][1:]] == AWKWARD          # repr: no digit lost
+    assert [float(v) for v in rows[1][1:]] == AWKWARD  # repr: no digit lost
     assert rows[1][1:] == [repr(v) for v in AWKWARD]
     assert rows[2] == ["mixed", "3", "", "text, with comma", "-0.0", "inf", "2.0"]
     assert text.endswith("\n") and "\r" not in text
@@ -48,7 +55,8 @@ def test_markdown_layout():
         "| Train set | 1.235 | 0.500 | – |\n"
         "| ±1σ coverage | 0.683 | 1.000 | 0.000 |\n"
         "\n"
-        "RMSE in mm\n")
+        "RMSE in mm\n"
+    )
 
 
 def test_markdown_without_note_has_no_trailing_blank_line():
@@ -70,7 +78,8 @@ def test_latex_escaping_and_layout():
         "$\\pm$1$\\sigma$ coverage & 0.683 & 1.000 & 0.000 \\\\\n"
         "\\hline\n"
         "\\end{tabular}\n"
-        "\\end{table}\n")
+        "\\end{table}\n"
+    )
     for raw in ("σ", "±", "–"):
         assert raw not in tex
 
@@ -88,8 +97,8 @@ def test_none_cells_render_as_en_dash_everywhere():
     table = Table("t", ["", "v"], rows=[["r", None]])
     assert table.cell(None) == "–"
     assert "| r | – |" in table.to_markdown()
-    assert "r & -- \\\\" in table.to_latex()               # LaTeX's en dash
-    assert table.to_csv().splitlines()[1] == "r,"          # empty in the data file
+    assert "r & -- \\\\" in table.to_latex()  # LaTeX's en dash
+    assert table.to_csv().splitlines()[1] == "r,"  # empty in the data file
     console = Console(record=True, width=60, color_system=None)
     console.print(table.to_rich())
     assert "–" in console.export_text()
@@ -99,16 +108,23 @@ def test_rich_table_has_title_header_and_cells():
     console = Console(record=True, width=100, color_system=None)
     console.print(make_table().to_rich())
     text = console.export_text()
-    for part in ("RMSE (mm) of p_x at 5% noise", "Train set", "1.235", "±1σ coverage",
-                 "RMSE in mm"):
+    for part in (
+        "RMSE (mm) of p_x at 5% noise",
+        "Train set",
+        "1.235",
+        "±1σ coverage",
+        "RMSE in mm",
+    ):
         assert part in text
 
 
 def test_output_is_byte_stable(tmp_path):
-    first, second = make_table().files("table_I_kinematic"), make_table().files(
-        "table_I_kinematic")
-    assert sorted(first) == ["table_I_kinematic.csv", "table_I_kinematic.md",
-                             "table_I_kinematic.tex"]
+    first, second = make_table().files("table_I_kinematic"), make_table().files("table_I_kinematic")
+    assert sorted(first) == [
+        "table_I_kinematic.csv",
+        "table_I_kinematic.md",
+        "table_I_kinematic.tex",
+    ]
     assert first == second
     table = make_table()
     assert table.files("s") == table.files("s")

@@ -14,10 +14,22 @@ from typer.testing import CliRunner
 
 from himpc_cli.cli import app
 
-TABLES = ("table_I_kinematic", "table_I_dynamic", "table_II_a", "table_II_b",
-          "fig4_uncertainty", "table_V", "trends")
-FIGURES = ("fig3_paths.png", "fig4_uncertainty.png", "fig7_errors_circle.png",
-           "fig7_errors_square.png", "fig7_errors_circle10.png")
+TABLES = (
+    "table_I_kinematic",
+    "table_I_dynamic",
+    "table_II_a",
+    "table_II_b",
+    "fig4_uncertainty",
+    "table_V",
+    "trends",
+)
+FIGURES = (
+    "fig3_paths.png",
+    "fig4_uncertainty.png",
+    "fig7_errors_circle.png",
+    "fig7_errors_square.png",
+    "fig7_errors_circle10.png",
+)
 
 
 @pytest.mark.slow
@@ -51,8 +63,11 @@ def test_smoke_study(tmp_path: Path) -> None:
     again = CliRunner().invoke(app, ["reproduce", "experiment=smoke", f"paths.root={root}"])
     assert again.exit_code == 0, again.stdout + again.stderr
     assert len(list((root / "runs").iterdir())) == 9
-    steps = [line for line in report.read_text().splitlines()
-             if line.startswith(("| collect", "| train-bnn", "| track"))]
+    steps = [
+        line
+        for line in report.read_text().splitlines()
+        if line.startswith(("| collect", "| train-bnn", "| track"))
+    ]
     assert len(steps) == 11 and all(line.endswith("| yes |") for line in steps), steps
 
 
@@ -76,18 +91,31 @@ def test_track_overrides_per_path_and_controller() -> None:
     from himpc_cli.config.schema import ExperimentConfig
     from himpc_cli.stages.reproduce import compose_stage, track_overrides
 
-    exp = OmegaConf.structured(ExperimentConfig(
-        track=["run.settle_time=1.0"],
-        path_overrides={"square": ["controller.primary.weights.scaling=5.0"]},
-        controller_overrides={"square": {"himpc": ["controller.primary.weights.scaling=7.0"]}}))
+    exp = OmegaConf.structured(
+        ExperimentConfig(
+            track=["run.settle_time=1.0"],
+            path_overrides={"square": ["controller.primary.weights.scaling=5.0"]},
+            controller_overrides={"square": {"himpc": ["controller.primary.weights.scaling=7.0"]}},
+        )
+    )
     assert track_overrides(exp, "square", "himpc", "md-1") == [
-        "run.settle_time=1.0", "controller=himpc", "path=square",
-        "controller.primary.weights.scaling=5.0", "controller.primary.weights.scaling=7.0",
-        "model=md-1"]
+        "run.settle_time=1.0",
+        "controller=himpc",
+        "path=square",
+        "controller.primary.weights.scaling=5.0",
+        "controller.primary.weights.scaling=7.0",
+        "model=md-1",
+    ]
     assert track_overrides(exp, "square", "primary", "md-1")[3:] == [
-        "controller.primary.weights.scaling=5.0", "model=md-1"]
+        "controller.primary.weights.scaling=5.0",
+        "model=md-1",
+    ]
     assert track_overrides(exp, "circle", "himpc", "md-1") == [
-        "run.settle_time=1.0", "controller=himpc", "path=circle", "model=md-1"]
+        "run.settle_time=1.0",
+        "controller=himpc",
+        "path=circle",
+        "model=md-1",
+    ]
     # the later override wins in the composed config
     cfg = compose_stage("track", track_overrides(exp, "square", "himpc", "latest"))
     assert cfg.controller.primary.weights.scaling == 7.0 and cfg.path.shape == "square"

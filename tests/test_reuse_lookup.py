@@ -23,8 +23,10 @@ TRACK = ["path.duration=6"]
 
 def tree(root: Path) -> dict[str, str]:
     """Every path under ``root`` with the sha256 of the files (folders: '')."""
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            if p.is_file() else "" for p in root.rglob("*")}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else ""
+        for p in root.rglob("*")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +46,7 @@ def evaluated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
 @pytest.fixture
 def no_compute(monkeypatch: pytest.MonkeyPatch) -> None:
     """evaluate-model and train-bnn fail the test if they start computing."""
+
     def fail(*args: object, **kwargs: object) -> None:
         raise AssertionError("the stage computed before looking the artifact up")
 
@@ -63,19 +66,20 @@ def read_only(evaluated: tuple[Path, str]) -> Iterator[tuple[Path, str]]:
         subprocess.run(["chmod", "-R", "u+w", str(root)], check=True)
 
 
-def test_evaluate_model_again_is_a_lookup(evaluated: tuple[Path, str],
-                                          no_compute: None) -> None:
+def test_evaluate_model_again_is_a_lookup(evaluated: tuple[Path, str], no_compute: None) -> None:
     root, eval_id = evaluated
     before = tree(root)
     again = himpc("evaluate-model", *FAST, f"paths.root={root}")
     assert again.exit_code == 0, again.stdout + again.stderr
     assert last_line(again) == eval_id
-    assert (f"evaluation {eval_id} exists: reused (nothing computed): "
-            f"{root / 'evaluations' / eval_id}") in again.stdout
+    assert (
+        f"evaluation {eval_id} exists: reused (nothing computed): {root / 'evaluations' / eval_id}"
+    ) in again.stdout
     assert "evaluation written" not in again.stdout
     assert "Calibration targets" in again.stdout  # the stored targets table, printed
-    assert {k: v for k, v in tree(root).items() if not k.startswith("hydra")} == \
-        {k: v for k, v in before.items() if not k.startswith("hydra")}
+    assert {k: v for k, v in tree(root).items() if not k.startswith("hydra")} == {
+        k: v for k, v in before.items() if not k.startswith("hydra")
+    }
 
 
 def test_reuse_on_a_read_only_store(read_only: tuple[Path, str], no_compute: None) -> None:
@@ -94,8 +98,14 @@ def test_reuse_on_a_read_only_store(read_only: tuple[Path, str], no_compute: Non
 
 
 def test_new_evaluation_on_a_read_only_store_is_refused_before_computing(
-        read_only: tuple[Path, str], no_compute: None) -> None:
+    read_only: tuple[Path, str], no_compute: None
+) -> None:
     root, _ = read_only
-    refused = himpc("evaluate-model", "heldout.trajectory=null", "selfmotion.enabled=false",
-                    "gp.enabled=true", f"paths.root={root}")
+    refused = himpc(
+        "evaluate-model",
+        "heldout.trajectory=null",
+        "selfmotion.enabled=false",
+        "gp.enabled=true",
+        f"paths.root={root}",
+    )
     assert_user_error(refused, "cannot write evaluations", str(root))

@@ -17,15 +17,22 @@ def robot() -> RobotModel:
 
 def circle(radius: float, z: float, z_amp: float = 0.0, n: int = 400) -> np.ndarray:
     phi = np.linspace(0.0, 2 * np.pi, n)
-    return np.column_stack([radius * np.cos(phi), radius * np.sin(phi),
-                            z + z_amp * np.sin(4 * phi)])
+    return np.column_stack(
+        [radius * np.cos(phi), radius * np.sin(phi), z + z_amp * np.sin(4 * phi)]
+    )
 
 
 def square(side: float, z: float, n_side: int = 100) -> np.ndarray:
     h = side / 2
     s = np.linspace(-h, h, n_side)
-    pts = np.vstack([np.column_stack([s, -h + 0 * s]), np.column_stack([h + 0 * s, s]),
-                     np.column_stack([-s, h + 0 * s]), np.column_stack([-h + 0 * s, -s])])
+    pts = np.vstack(
+        [
+            np.column_stack([s, -h + 0 * s]),
+            np.column_stack([h + 0 * s, s]),
+            np.column_stack([-s, h + 0 * s]),
+            np.column_stack([-h + 0 * s, -s]),
+        ]
+    )
     return np.column_stack([pts, np.full(len(pts), z)])
 
 
@@ -57,15 +64,20 @@ def test_unreachable_target_names_the_point(robot: RobotModel) -> None:
         ik.solve_path(far, np.zeros(robot.n_motors), far_start=True)
 
 
-@pytest.mark.parametrize("errors, low, high", [
-    ([2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3], 10e-3, 15e-3),    # micro_iges_positive
-    ([2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3], 2e-3, 4e-3),  # micro_iges (default)
-])
-def test_approximate_model_error_is_millimetre_scale(errors: list[float], low: float,
-                                                     high: float) -> None:
+@pytest.mark.parametrize(
+    "errors, low, high",
+    [
+        ([2e-3, 2e-3, 3e-3, 3e-3, 4e-3, 3e-3, 2.3e-3], 10e-3, 15e-3),  # micro_iges_positive
+        ([2e-3, -2e-3, 3e-3, -3e-3, 4e-3, -3e-3, 2.3e-3], 2e-3, 4e-3),  # micro_iges (default)
+    ],
+)
+def test_approximate_model_error_is_millimetre_scale(
+    errors: list[float], low: float, high: float
+) -> None:
     robot = RobotModel(RobotConfig(link_length_errors=errors))
     ik = PostureIK(robot.approx, robot.position_bounds)
     thetas = ik.solve_path(PATHS["training circle 15 mm"], np.zeros(robot.n_motors), far_start=True)
-    err = np.linalg.norm(robot.true.tip_positions(thetas) - robot.approx.tip_positions(thetas),
-                         axis=1)
+    err = np.linalg.norm(
+        robot.true.tip_positions(thetas) - robot.approx.tip_positions(thetas), axis=1
+    )
     assert low < err.mean() < high

@@ -94,19 +94,24 @@ def test_motor_jacobian_matches_casadi_ad_and_finite_differences(robot: RobotMod
         for j in range(robot.n_motors):
             d = np.zeros_like(col)
             d[j] = eps
-            fd[:, j] = ((robot.approx.tip_position(col + d)
-                         - robot.approx.tip_position(col - d)) / (2 * eps)).ravel()
+            fd[:, j] = (
+                (robot.approx.tip_position(col + d) - robot.approx.tip_position(col - d))
+                / (2 * eps)
+            ).ravel()
         np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-12)
 
 
 def test_home_is_straight_and_models_differ_by_the_length_errors(robot: RobotModel) -> None:
     home = np.zeros((robot.n_motors, 1))
     cfg = robot.cfg
-    np.testing.assert_allclose(robot.true.tip_position(home).ravel(),
-                               [0, 0, sum(cfg.link_lengths)], atol=1e-15)
-    np.testing.assert_allclose(robot.approx.tip_position(home).ravel(),
-                               [0, 0, sum(cfg.link_lengths) + sum(cfg.link_length_errors)],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        robot.true.tip_position(home).ravel(), [0, 0, sum(cfg.link_lengths)], atol=1e-15
+    )
+    np.testing.assert_allclose(
+        robot.approx.tip_position(home).ravel(),
+        [0, 0, sum(cfg.link_lengths) + sum(cfg.link_length_errors)],
+        atol=1e-15,
+    )
 
 
 def test_batched_tip_positions(robot: RobotModel) -> None:

@@ -83,8 +83,11 @@ class NaNModels:
     def tip(self, theta: Any) -> Any:
         p, var, jac = self.inner.tip(theta)
         if self._bad():
-            return (np.full(np.shape(p), np.nan), np.full(np.shape(var), np.nan),
-                    np.full(np.shape(jac), np.nan))
+            return (
+                np.full(np.shape(p), np.nan),
+                np.full(np.shape(var), np.nan),
+                np.full(np.shape(jac), np.nan),
+            )
         return p, var, jac
 
     def tip_numeric(self, theta: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -124,20 +127,30 @@ class FaultyBackend:
         return obs
 
 
-def inject(monkeypatch: pytest.MonkeyPatch, controller: str | None = None,
-           models: bool = False, backend: str | None = None) -> None:
+def inject(
+    monkeypatch: pytest.MonkeyPatch,
+    controller: str | None = None,
+    models: bool = False,
+    backend: str | None = None,
+) -> None:
     counter = Counter()
     real_controller, real_models = track_stage.make_controller, track_stage.control_models
     real_backend = track_stage.make_backend
-    monkeypatch.setattr(track_stage, "make_controller", lambda cfg, m: CountingController(
-        real_controller(cfg, m), counter, controller))
+    monkeypatch.setattr(
+        track_stage,
+        "make_controller",
+        lambda cfg, m: CountingController(real_controller(cfg, m), counter, controller),
+    )
     if models:
-        monkeypatch.setattr(track_stage, "control_models",
-                            lambda *a, **k: NaNModels(real_models(*a, **k), counter))
+        monkeypatch.setattr(
+            track_stage, "control_models", lambda *a, **k: NaNModels(real_models(*a, **k), counter)
+        )
     if backend:
-        monkeypatch.setattr(track_stage, "make_backend",
-                            lambda *a, **k: FaultyBackend(real_backend(*a, **k), counter,
-                                                          backend))
+        monkeypatch.setattr(
+            track_stage,
+            "make_backend",
+            lambda *a, **k: FaultyBackend(real_backend(*a, **k), counter, backend),
+        )
 
 
 def events(folder: Path) -> tuple[list[dict[str, Any]], int]:
@@ -158,8 +171,7 @@ CASES = {
     "model_nan": (dict(models=True), "nonfinite_model", K + MAX_FAULT_STEPS),
     "solver_raises": (dict(controller="raise"), "controller_error", K),
     "backend_raises": (dict(backend="raise"), "backend_error", K),
-    "nan_command": (dict(controller="nan_command"), "nonfinite_command",
-                    K + MAX_FAULT_STEPS - 1),
+    "nan_command": (dict(controller="nan_command"), "nonfinite_command", K + MAX_FAULT_STEPS - 1),
     "rejection_storm": (dict(backend="reject"), "command_rejected", K + MAX_FAULT_STEPS - 1),
 }
 
@@ -170,10 +182,12 @@ SLOW_CASES = ("nan_command", "rejection_storm")
 """Cases beyond the three the issue names (model NaN, solver, backend): in ``-m slow``."""
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES
-                                  else c for c in CASES])
-def test_fault_is_stored_as_incomplete_run(root: Path, monkeypatch: pytest.MonkeyPatch,
-                                           case: str) -> None:
+@pytest.mark.parametrize(
+    "case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES else c for c in CASES]
+)
+def test_fault_is_stored_as_incomplete_run(
+    root: Path, monkeypatch: pytest.MonkeyPatch, case: str
+) -> None:
     kwargs, kind, n_steps = CASES[case]
     inject(monkeypatch, **kwargs)
     result = himpc("track", *SHORT, f"paths.root={root}", f"seed={len(case)}")
@@ -216,8 +230,7 @@ class ArtifactCheck:
         return True
 
 
-def test_ctrl_c_during_track_stores_nothing(root: Path, monkeypatch: pytest.MonkeyPatch
-                                            ) -> None:
+def test_ctrl_c_during_track_stores_nothing(root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     inject(monkeypatch, controller="interrupt")
     before = sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []
     result = himpc("track", *SHORT, f"paths.root={root}", "seed=77")
@@ -251,16 +264,21 @@ def test_compare_marks_fault_runs(root: Path, monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.undo()
     clean = himpc("track", *SHORT, f"paths.root={root}", "seed=101")
     assert clean.exit_code == 0, clean.stdout + clean.stderr
-    result = himpc("compare", f"runs=[{faulty},{last_line(clean)}]", f"paths.root={root}",
-                   "evaluate_missing=false")
+    result = himpc(
+        "compare",
+        f"runs=[{faulty},{last_line(clean)}]",
+        f"paths.root={root}",
+        "evaluate_missing=false",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     report = (root / "comparisons" / last_line(result) / "report.md").read_text()
     row = next(line for line in report.splitlines() if faulty in line and "|" in line)
     assert "stopped by a fault at step" in row and "controller_error" in row
 
 
-def test_fault_at_the_first_tracking_step_is_stored(root: Path,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_fault_at_the_first_tracking_step_is_stored(
+    root: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A run with no tracking step before the fault: its metrics have no per-axis means
     (null), and the summary must still be written."""
     monkeypatch.setattr(sys.modules[__name__], "K", 0)

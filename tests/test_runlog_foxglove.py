@@ -40,20 +40,48 @@ def _row(robot: RobotModel, i: int, theta: np.ndarray, n_approach: int) -> dict[
     tip = np.asarray(robot.true.tip_position(theta.reshape(-1, 1))).ravel()
     zero3, zero_n = np.zeros(3), np.zeros(n)
     return {
-        "step": i, "phase": "approach" if i < n_approach else "track", "time": DT * (i + 1),
-        "t": DT * (i + 1 - n_approach), "path_time": max(0.0, DT * (i + 1 - n_approach)),
-        "s": 1.0, "rejected": False, "reference": tip + 1e-3, "tip_true": tip,
-        "tip": tip, "pred_tip": tip + 2e-4, "pred_sigma": np.array([1e-4, 2e-4, 3e-4]),
-        "theta": theta, "theta_dot": np.full(n, 0.1), "theta_cmd": theta,
-        "theta_dot_cmd": zero_n, "tau_true": np.arange(n, dtype=float), "tau": zero_n,
-        "tau_pred": zero_n, "sigma_tau": np.full(n, 0.1), "target": zero3,
-        "plan_tip": np.full(3, np.nan), "plan_sigma": np.full(3, np.nan), "plan_tau": zero_n,
-        "plan_sigma_tau": zero_n, "slack": zero_n, "source": "secondary", "clamped": False,
-        "reason": "", "primary_status": "converged", "primary_time": 0.01,
-        "primary_iterations": 2, "primary_violation": 0.0, "primary_kkt": 0.0,
-        "secondary_status": "converged", "secondary_time": 0.01, "secondary_iterations": 1,
-        "secondary_violation": 0.0, "secondary_kkt": 0.0, "disturbance": np.full(3, np.nan),
-        "tip_deviation": 0.0, "step_time": 0.02,
+        "step": i,
+        "phase": "approach" if i < n_approach else "track",
+        "time": DT * (i + 1),
+        "t": DT * (i + 1 - n_approach),
+        "path_time": max(0.0, DT * (i + 1 - n_approach)),
+        "s": 1.0,
+        "rejected": False,
+        "reference": tip + 1e-3,
+        "tip_true": tip,
+        "tip": tip,
+        "pred_tip": tip + 2e-4,
+        "pred_sigma": np.array([1e-4, 2e-4, 3e-4]),
+        "theta": theta,
+        "theta_dot": np.full(n, 0.1),
+        "theta_cmd": theta,
+        "theta_dot_cmd": zero_n,
+        "tau_true": np.arange(n, dtype=float),
+        "tau": zero_n,
+        "tau_pred": zero_n,
+        "sigma_tau": np.full(n, 0.1),
+        "target": zero3,
+        "plan_tip": np.full(3, np.nan),
+        "plan_sigma": np.full(3, np.nan),
+        "plan_tau": zero_n,
+        "plan_sigma_tau": zero_n,
+        "slack": zero_n,
+        "source": "secondary",
+        "clamped": False,
+        "reason": "",
+        "primary_status": "converged",
+        "primary_time": 0.01,
+        "primary_iterations": 2,
+        "primary_violation": 0.0,
+        "primary_kkt": 0.0,
+        "secondary_status": "converged",
+        "secondary_time": 0.01,
+        "secondary_iterations": 1,
+        "secondary_violation": 0.0,
+        "secondary_kkt": 0.0,
+        "disturbance": np.full(3, np.nan),
+        "tip_deviation": 0.0,
+        "step_time": 0.02,
     }
 
 
@@ -61,10 +89,17 @@ def _row(robot: RobotModel, i: int, theta: np.ndarray, n_approach: int) -> dict[
 def run(robot: RobotModel) -> tuple[RunRecord, dict[str, list[tuple[Any, Any, dict]]]]:
     rng = np.random.default_rng(3)
     bounds = robot.position_bounds
-    steps = [_row(robot, i, rng.uniform(-0.8, 0.8, robot.n_motors) * bounds, 2)
-             for i in range(8)]
-    record = RunRecord(duration=0.3, dt=DT, steps=steps, completed=True, t_act=0.3,
-                       stop_reason="test", wall_time=1.0, start_utc_ns=START_NS)
+    steps = [_row(robot, i, rng.uniform(-0.8, 0.8, robot.n_motors) * bounds, 2) for i in range(8)]
+    record = RunRecord(
+        duration=0.3,
+        dt=DT,
+        steps=steps,
+        completed=True,
+        t_act=0.3,
+        stop_reason="test",
+        wall_time=1.0,
+        start_utc_ns=START_NS,
+    )
     record.event("phase", 0, 0.0, "approach")
     record.event("command_rejected", 3, DT * 4, "too fast")
     record.event("finished", 7, DT * 8, "done")
@@ -77,15 +112,23 @@ def run(robot: RobotModel) -> tuple[RunRecord, dict[str, list[tuple[Any, Any, di
 
 def _matrix(q: dict[str, float]) -> np.ndarray:
     x, y, z, w = (q[a] for a in "xyzw")
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_foxglove_schemas_are_well_known_and_json(run: tuple) -> None:
     _, log = run
-    expected = {"/tf": "foxglove.FrameTransforms", "/scene": "foxglove.SceneUpdate",
-                "/scene/reference": "foxglove.SceneUpdate", "/log": "foxglove.Log"}
+    expected = {
+        "/tf": "foxglove.FrameTransforms",
+        "/scene": "foxglove.SceneUpdate",
+        "/scene/reference": "foxglove.SceneUpdate",
+        "/log": "foxglove.Log",
+    }
     for topic, name in expected.items():
         schema, channel, message = log[topic][0]
         assert schema.name == name and schema.encoding == "jsonschema", topic
@@ -126,8 +169,7 @@ def test_foxglove_messages_match_their_schemas(run: tuple) -> None:
             _conforms(json.loads(message.data), json.loads(schema.data), topic)
 
 
-def test_transforms_chain_from_base_to_tip_at_the_true_tip(run: tuple,
-                                                          robot: RobotModel) -> None:
+def test_transforms_chain_from_base_to_tip_at_the_true_tip(run: tuple, robot: RobotModel) -> None:
     record, log = run
     assert len(log["/tf"]) == len(record.steps)
     for (_, _, message), row in zip(log["/tf"], record.steps, strict=True):
@@ -160,7 +202,8 @@ def test_log_times_are_the_run_start_plus_the_step_time(run: tuple) -> None:
     ts = [json.loads(m.data)["t"] for _, _, m in log["/tip"]]
     assert ts == pytest.approx([r["t"] for r in record.steps])
     assert [m.log_time for _, _, m in log["/log"]] == [
-        START_NS + round(e["time"] * 1e9) for e in record.events]
+        START_NS + round(e["time"] * 1e9) for e in record.events
+    ]
 
 
 def test_scene_log_and_named_motors(run: tuple, robot: RobotModel) -> None:
@@ -174,8 +217,9 @@ def test_scene_log_and_named_motors(run: tuple, robot: RobotModel) -> None:
     assert {e["id"] for e in second} == {"tool", "sigma_P", "trail/1"}
     tool = next(e for e in first if e["id"] == "tool")["lines"][0]["points"]
     assert len(tool) == len(robot.cfg.joint_names) + 2
-    np.testing.assert_allclose([tool[-1][a] for a in "xyz"], record.steps[0]["tip_true"],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        [tool[-1][a] for a in "xyz"], record.steps[0]["tip_true"], atol=1e-12
+    )
     sphere = next(e for e in first if e["id"] == "sigma_P")["spheres"][0]
     np.testing.assert_allclose([sphere["size"][a] for a in "xyz"], [2e-4, 4e-4, 6e-4])
     levels = [json.loads(m.data)["level"] for _, _, m in log["/log"]]
@@ -207,14 +251,17 @@ def test_quaternion_round_trip_in_every_branch() -> None:
         for _ in range(4):
             axis = rng.normal(size=3)
             axis /= np.linalg.norm(axis)
-            k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]],
-                          [-axis[1], axis[0], 0]])
+            k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
             rot = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
             np.testing.assert_allclose(_matrix(quaternion(rot)), rot, atol=1e-12)
 
 
-TRIANGLE = PathConfig(shape="polygon", vertices=[[0.015, 0.0], [-0.0075, 0.013],
-                                                  [-0.0075, -0.013]], z=0.045, duration=7.0)
+TRIANGLE = PathConfig(
+    shape="polygon",
+    vertices=[[0.015, 0.0], [-0.0075, 0.013], [-0.0075, -0.013]],
+    z=0.045,
+    duration=7.0,
+)
 
 
 @pytest.mark.parametrize("cfg", ["circle", TRIANGLE], ids=["circle", "triangle"])
@@ -237,8 +284,7 @@ def test_layout_shows_the_log_channels(run: tuple, robot: RobotModel) -> None:
     assert three_d["followTf"] == "base" and set(three_d["topics"]) <= set(log)
     (rosout,) = [v for k, v in panels.items() if k.startswith("RosOut!")]
     assert rosout["topicToRender"] == "/log"
-    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!")
-               for p in v["paths"]]
+    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]]
     assert "/tip.error_norm_mm" in plotted
     first = json.loads(log[MOTOR_STATE][0][2].data)
     for value in plotted:  # every plotted field is in the log

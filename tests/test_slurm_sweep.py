@@ -26,11 +26,13 @@ PARTITION = "himpctest"
 def _why_not() -> str | None:
     if os.geteuid() != 0:
         return "needs root (munged --force, slurmd)"
-    missing = [p for p in ("slurmctld", "slurmd", "munged", "sbatch", "sinfo")
-               if shutil.which(p) is None]
+    missing = [
+        p for p in ("slurmctld", "slurmd", "munged", "sbatch", "sinfo") if shutil.which(p) is None
+    ]
     if missing:
-        return (f"SLURM not installed ({', '.join(missing)} missing): "
-                "scripts/slurm_cluster.sh install")
+        return (
+            f"SLURM not installed ({', '.join(missing)} missing): scripts/slurm_cluster.sh install"
+        )
     return None
 
 
@@ -53,17 +55,23 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]
     reason = _why_not()
     if reason:
         pytest.skip(reason)
-    env = {**os.environ, "HIMPC_SLURM_DIR": str(tmp_path_factory.mktemp("slurm")),
-           "HIMPC_SLURM_PARTITION": PARTITION, "HIMPC_SLURM_PORT": str(_free_port_pair())}
+    env = {
+        **os.environ,
+        "HIMPC_SLURM_DIR": str(tmp_path_factory.mktemp("slurm")),
+        "HIMPC_SLURM_PARTITION": PARTITION,
+        "HIMPC_SLURM_PORT": str(_free_port_pair()),
+    }
     env.pop("SLURM_CONF", None)
-    up = subprocess.run(["bash", str(SCRIPT), "up"], env=env, capture_output=True, text=True,
-                        timeout=180)
+    up = subprocess.run(
+        ["bash", str(SCRIPT), "up"], env=env, capture_output=True, text=True, timeout=180
+    )
     try:
         assert up.returncode == 0, up.stdout + up.stderr
         yield {"SLURM_CONF": f"{env['HIMPC_SLURM_DIR']}/slurm.conf"}
     finally:
-        down = subprocess.run(["bash", str(SCRIPT), "down"], env=env, capture_output=True,
-                              text=True, timeout=120)
+        down = subprocess.run(
+            ["bash", str(SCRIPT), "down"], env=env, capture_output=True, text=True, timeout=120
+        )
         assert down.returncode == 0, down.stdout + down.stderr
         for name in ("munged", "slurmctld", "slurmd"):
             assert not Path(env["HIMPC_SLURM_DIR"], f"{name}.pid").exists()
@@ -76,20 +84,29 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> WheelEnv:
     return wheel_env(tmp_path_factory)
 
 
-def test_track_sweep_on_slurm_then_compare(cluster: dict[str, str], installed: WheelEnv,
-                                           tmp_path: Path) -> None:
+def test_track_sweep_on_slurm_then_compare(
+    cluster: dict[str, str], installed: WheelEnv, tmp_path: Path
+) -> None:
     work = tmp_path / "work"
     work.mkdir()
-    for args in (["collect", "collection=smoke"],
-                 ["train-bnn", "bnn=smoke"]):
+    for args in (["collect", "collection=smoke"], ["train-bnn", "bnn=smoke"]):
         result = installed.run(*args, cwd=work)
         assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     sweep_dir = work / "sweep"
     sweep = installed.run(
-        "track", "-m", "hydra/launcher=submitit_slurm", f"hydra.launcher.partition={PARTITION}",
-        "hydra.launcher.cpus_per_task=1", "hydra.launcher.timeout_min=15",
-        f"hydra.sweep.dir={sweep_dir}", "controller=primary,pinv", "path.duration=4",
-        cwd=work, timeout=900, **cluster)
+        "track",
+        "-m",
+        "hydra/launcher=submitit_slurm",
+        f"hydra.launcher.partition={PARTITION}",
+        "hydra.launcher.cpus_per_task=1",
+        "hydra.launcher.timeout_min=15",
+        f"hydra.sweep.dir={sweep_dir}",
+        "controller=primary,pinv",
+        "path.duration=4",
+        cwd=work,
+        timeout=900,
+        **cluster,
+    )
     assert sweep.returncode == 0, sweep.stdout[-3000:] + sweep.stderr[-3000:]
     assert "track: 2 of 2 jobs succeeded" in sweep.stdout
     # the jobs ran under SLURM: submitit's per-job folders with SLURM job ids and results
@@ -103,7 +120,6 @@ def test_track_sweep_on_slurm_then_compare(cluster: dict[str, str], installed: W
     compare = installed.run("compare", f"sweep_dir={sweep_dir}", cwd=work, timeout=600)
     assert compare.returncode == 0, compare.stdout[-3000:] + compare.stderr[-3000:]
     cmp_id = compare.stdout.strip().splitlines()[-1]
-    summary = json.loads((work / "data" / "comparisons" / cmp_id / "comparison.json")
-                         .read_text())
+    summary = json.loads((work / "data" / "comparisons" / cmp_id / "comparison.json").read_text())
     assert sorted(r["id"] for r in summary["runs"]) == runs
     assert {r["controller"] for r in summary["runs"]} == {"primary", "pinv"}

@@ -16,8 +16,7 @@ runner = CliRunner()
 
 
 def collect(root: Path, *overrides: str) -> tuple[int, str]:
-    result = runner.invoke(app, ["collect", "collection=smoke", f"paths.root={root}",
-                                 *overrides])
+    result = runner.invoke(app, ["collect", "collection=smoke", f"paths.root={root}", *overrides])
     return result.exit_code, result.output
 
 
@@ -35,16 +34,27 @@ def test_dataset_content(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
     assert len(frame) == 300
     assert set(frame["trajectory"]) == {0, 1, 2}
     assert (frame["split"] == "test").sum() == 90
-    for col in ["t", "theta_cmd_0", "theta_4", "theta_dot_2", "tau_3", "tau_true_1",
-                "p_app_x", "p_y", "p_true_z"]:
+    for col in [
+        "t",
+        "theta_cmd_0",
+        "theta_4",
+        "theta_dot_2",
+        "tau_3",
+        "tau_true_1",
+        "p_app_x",
+        "p_y",
+        "p_true_z",
+    ]:
         assert col in frame.columns and np.isfinite(frame[col]).all()
     # the commands place the approximate model's tip on the circles
     radius = np.hypot(frame["p_app_x"], frame["p_app_y"])
     for k, r in enumerate([0.013, 0.015, 0.017]):
         np.testing.assert_allclose(radius[frame["trajectory"] == k], r, atol=2e-4)
     # measured = true + noise of the configured size
-    noise = (frame[["p_x", "p_y", "p_z"]].to_numpy()
-             - frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy())
+    noise = (
+        frame[["p_x", "p_y", "p_z"]].to_numpy()
+        - frame[["p_true_x", "p_true_y", "p_true_z"]].to_numpy()
+    )
     assert 0.7e-4 < noise.std() < 1.3e-4
     err = manifest["approx_model_error"]
     assert 1.0 < err["mean_mm"] < 10.0  # the default alternating link-length errors: ~3.2 mm
@@ -54,8 +64,9 @@ def test_dataset_content(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
     assert frame[[f"tau_true_{i}" for i in range(5)]].abs().to_numpy().max() < 10.0
 
 
-def test_same_config_same_id_and_data(smoke: tuple[Path, pd.DataFrame, dict],
-                                      tmp_path: Path) -> None:
+def test_same_config_same_id_and_data(
+    smoke: tuple[Path, pd.DataFrame, dict], tmp_path: Path
+) -> None:
     root, frame, manifest = smoke
     code, output = collect(root)
     assert code == 0 and "reusing" in output

@@ -19,8 +19,7 @@ from typer.testing import CliRunner, Result
 from himpc_cli.cli import app
 
 RUNNER = CliRunner()
-TABLES = ("table_I_kinematic", "table_I_dynamic", "table_II_a", "table_II_b", "table_V",
-          "trends")
+TABLES = ("table_I_kinematic", "table_I_dynamic", "table_II_a", "table_II_b", "table_V", "trends")
 
 
 def himpc(*args: str) -> Result:
@@ -34,8 +33,7 @@ def ok(result: Result) -> str:
 
 def one_line_error(result: Result, *parts: str) -> str:
     assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
-    lines = [line for line in result.stderr.strip().splitlines()
-             if not line.startswith("warning:")]
+    lines = [line for line in result.stderr.strip().splitlines() if not line.startswith("warning:")]
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
     for part in parts:
         assert part in lines[0], (part, lines[0])
@@ -49,8 +47,14 @@ def sweep(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("compare") / "store"
     smoke_store(root)
     ok(himpc("evaluate-model", f"paths.root={root}"))
-    result = himpc("track", "-m", "controller=primary,himpc,pinv", "path=circle",
-                   "path.duration=4", f"paths.root={root}")
+    result = himpc(
+        "track",
+        "-m",
+        "controller=primary,himpc,pinv",
+        "path=circle",
+        "path.duration=4",
+        f"paths.root={root}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "3 of 3 jobs succeeded" in result.stdout
     (folder,) = (root / "sweeps").iterdir()
@@ -119,15 +123,18 @@ def test_latest_per_controller_and_path(sweep: tuple[Path, Path]) -> None:
 
 def test_empty_folder_and_no_runs(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
-    one_line_error(himpc("compare", f"sweep_dir={tmp_path / 'empty'}",
-                         f"paths.root={tmp_path}"), "no Hydra job folders")
+    one_line_error(
+        himpc("compare", f"sweep_dir={tmp_path / 'empty'}", f"paths.root={tmp_path}"),
+        "no Hydra job folders",
+    )
     one_line_error(himpc("compare", f"paths.root={tmp_path}"), "no runs")
-    one_line_error(himpc("compare", f"sweep_dir={tmp_path / 'nope'}",
-                         f"paths.root={tmp_path}"), "no such folder")
+    one_line_error(
+        himpc("compare", f"sweep_dir={tmp_path / 'nope'}", f"paths.root={tmp_path}"),
+        "no such folder",
+    )
 
 
-def _copy_artifact(root: Path, kind: str, source: str, new_id: str,
-                   edit: Any = None) -> Path:
+def _copy_artifact(root: Path, kind: str, source: str, new_id: str, edit: Any = None) -> Path:
     target = root / kind / new_id
     shutil.copytree(root / kind / source, target)
     target.chmod(0o755)
@@ -172,8 +179,11 @@ def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Pat
     shutil.copytree(src_root, root, ignore=shutil.ignore_patterns("sweeps", "comparisons"))
     ids = run_ids(root)
     other = _other_robot_run(root, ids[0], "micro_iges_real")
-    one_line_error(himpc("compare", f"runs=[{ids[0]},{other.name}]", f"paths.root={root}"),
-                   "different robots", "micro_iges_real")
+    one_line_error(
+        himpc("compare", f"runs=[{ids[0]},{other.name}]", f"paths.root={root}"),
+        "different robots",
+        "micro_iges_real",
+    )
     forged = _copy_run(root, ids[0], "run-000000forged")  # robot edited, not its model's
     manifest = json.loads((forged / "manifest.json").read_text())
     manifest["robot"]["name"] = "micro_iges_real"
@@ -181,26 +191,39 @@ def test_mixed_robots_and_corrupted_runs(sweep: tuple[Path, Path], tmp_path: Pat
     skipped = himpc("compare", f"runs=[{ids[0]},{ids[1]},{forged.name}]", f"paths.root={root}")
     ok(skipped)
     assert "forged or inconsistent lineage" in skipped.stderr and forged.name in skipped.stderr
-    one_line_error(himpc("compare", f"runs=[{ids[0]},{forged.name}]", "strict=true",
-                         f"paths.root={root}"), forged.name, "forged or inconsistent lineage")
+    one_line_error(
+        himpc("compare", f"runs=[{ids[0]},{forged.name}]", "strict=true", f"paths.root={root}"),
+        forged.name,
+        "forged or inconsistent lineage",
+    )
     bad = _copy_run(root, ids[1], "run-00000000corrupt")
     (bad / "metrics.json").write_text("{}")
     result = himpc("compare", f"runs=[{ids[0]},{ids[1]},{bad.name}]", f"paths.root={root}")
     ok(result)
     assert "warning: skipped" in result.stderr and bad.name in result.stderr
     one_line_error(himpc("compare", f"runs=[{bad.name}]", f"paths.root={root}"), bad.name)
-    one_line_error(himpc("compare", f"runs=[{ids[0]},{bad.name}]", "strict=true",
-                         f"paths.root={root}"), bad.name)
+    one_line_error(
+        himpc("compare", f"runs=[{ids[0]},{bad.name}]", "strict=true", f"paths.root={root}"),
+        bad.name,
+    )
 
 
-@pytest.mark.parametrize("launcher", ["joblib",
-                                      pytest.param("submitit_local", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "launcher", ["joblib", pytest.param("submitit_local", marks=pytest.mark.slow)]
+)
 @pytest.mark.slow
 def test_parallel_launchers_and_compare(sweep: tuple[Path, Path], launcher: str) -> None:
     root, _ = sweep
     before = set((root / "sweeps").iterdir())
-    result = himpc("track", "-m", f"hydra/launcher={launcher}", "controller=primary,pinv",
-                   "path=circle", "path.duration=3", f"paths.root={root}")
+    result = himpc(
+        "track",
+        "-m",
+        f"hydra/launcher={launcher}",
+        "controller=primary,pinv",
+        "path=circle",
+        "path.duration=3",
+        f"paths.root={root}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     assert "2 of 2 jobs succeeded" in result.stdout
     (folder,) = set((root / "sweeps").iterdir()) - before
@@ -216,17 +239,28 @@ def test_optuna_sweeper_receives_the_mean_error(sweep: tuple[Path, Path]) -> Non
 
     root, _ = sweep
     before = set((root / "sweeps").iterdir())
-    result = himpc("track", "-m", "+sweep=optuna_weights", "hydra.sweeper.n_trials=2",
-                   "path.duration=3", f"paths.root={root}")
+    result = himpc(
+        "track",
+        "-m",
+        "+sweep=optuna_weights",
+        "hydra.sweeper.n_trials=2",
+        "path.duration=3",
+        f"paths.root={root}",
+    )
     assert result.exit_code == 0, result.stdout + result.stderr
     (folder,) = set((root / "sweeps").iterdir()) - before
     best = yaml.safe_load((folder / "optimization_results.yaml").read_text())
-    values = [float(line.rsplit(": ", 1)[1]) for line in result.stdout.splitlines()
-              if line.startswith("job ")]
+    values = [
+        float(line.rsplit(": ", 1)[1])
+        for line in result.stdout.splitlines()
+        if line.startswith("job ")
+    ]
     assert len(values) == 2 and best["best_value"] == pytest.approx(min(values))
-    assert set(best["best_params"]) == {"controller.primary.weights.scaling",
-                                        "controller.primary.weights.velocity",
-                                        "controller.primary.weights.torque"}
+    assert set(best["best_params"]) == {
+        "controller.primary.weights.scaling",
+        "controller.primary.weights.velocity",
+        "controller.primary.weights.torque",
+    }
 
 
 @pytest.mark.slow
@@ -239,8 +273,14 @@ def test_optuna_sweep_of_failing_jobs_ends_cleanly(sweep: tuple[Path, Path]) -> 
     before = set((root / "sweeps").iterdir())
     # every trial fails before running (unreachable path): each returns FAILED_RESULT, so
     # the sweeper finishes (no "No trials are completed yet" traceback), the CLI exits 2
-    result = himpc("track", "-m", "+sweep=optuna_weights", "hydra.sweeper.n_trials=2",
-                   "path.size=0.05", f"paths.root={root}")
+    result = himpc(
+        "track",
+        "-m",
+        "+sweep=optuna_weights",
+        "hydra.sweeper.n_trials=2",
+        "path.size=0.05",
+        f"paths.root={root}",
+    )
     assert result.exit_code == 2, result.stdout + result.stderr
     assert "Traceback" not in result.stdout + result.stderr
     assert "0 of 2 jobs succeeded" in result.stdout
@@ -253,5 +293,7 @@ def test_failed_result_of_each_stage() -> None:
     from himpc_cli.hydra_bridge import StageSpec, failed_result
 
     assert failed_result(StageSpec("track", "track", "himpc_cli.stages.track:run_track")) == 1e9
-    assert failed_result(StageSpec("compare", "compare",
-                                   "himpc_cli.stages.compare:run_compare")) is None
+    assert (
+        failed_result(StageSpec("compare", "compare", "himpc_cli.stages.compare:run_compare"))
+        is None
+    )

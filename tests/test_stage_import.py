@@ -19,8 +19,9 @@ def planar_snake_log(path: Path, n: int = 400, seed: int = 1) -> None:
     """A 3-tendon planar continuum-like robot logged in mm and degrees, with torques."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) * 0.05
-    motors = np.column_stack([30 * np.sin(0.3 * t), 20 * np.sin(0.5 * t + 1),
-                              25 * np.cos(0.4 * t)])  # degrees
+    motors = np.column_stack(
+        [30 * np.sin(0.3 * t), 20 * np.sin(0.5 * t + 1), 25 * np.cos(0.4 * t)]
+    )  # degrees
     q = np.deg2rad(motors) * 0.5
     angles = np.cumsum(q, axis=1)
     x = 20 * np.sin(angles).sum(axis=1)
@@ -28,18 +29,34 @@ def planar_snake_log(path: Path, n: int = 400, seed: int = 1) -> None:
     y = 2.0 * np.sin(angles[:, 2])
     tip = np.column_stack([x, y, z]) + rng.normal(0.0, 0.1, (n, 3))  # mm
     torque = 5.0 * np.sin(q) + rng.normal(0, 0.05, (n, 3))  # mN·m
-    frame = pd.DataFrame({"time_s": t, "m1_deg": motors[:, 0], "m2_deg": motors[:, 1],
-                          "m3_deg": motors[:, 2], "tip_x_mm": tip[:, 0], "tip_y_mm": tip[:, 1],
-                          "tip_z_mm": tip[:, 2], "tau1": torque[:, 0], "tau2": torque[:, 1],
-                          "tau3": torque[:, 2]})
+    frame = pd.DataFrame(
+        {
+            "time_s": t,
+            "m1_deg": motors[:, 0],
+            "m2_deg": motors[:, 1],
+            "m3_deg": motors[:, 2],
+            "tip_x_mm": tip[:, 0],
+            "tip_y_mm": tip[:, 1],
+            "tip_z_mm": tip[:, 2],
+            "tau1": torque[:, 0],
+            "tau2": torque[:, 1],
+            "tau3": torque[:, 2],
+        }
+    )
     frame.to_csv(path, index=False)
 
 
 IMPORT_ARGS = [
-    "robot_name=planar_snake", "columns.motors=[m1_deg,m2_deg,m3_deg]",
-    "columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]", "columns.torques=[tau1,tau2,tau3]",
-    "columns.time=time_s", "units.angle_to_rad=0.017453292519943295", "units.length_to_m=0.001",
-    "units.torque_to_nm=0.001", "noise.tip_position_std=1e-4", "noise.motor_torque_std=5e-5",
+    "robot_name=planar_snake",
+    "columns.motors=[m1_deg,m2_deg,m3_deg]",
+    "columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]",
+    "columns.torques=[tau1,tau2,tau3]",
+    "columns.time=time_s",
+    "units.angle_to_rad=0.017453292519943295",
+    "units.length_to_m=0.001",
+    "units.torque_to_nm=0.001",
+    "noise.tip_position_std=1e-4",
+    "noise.motor_torque_std=5e-5",
 ]
 
 
@@ -72,8 +89,9 @@ def test_import_train_evaluate_user_csv(user_csv: Path, tmp_path: Path) -> None:
     assert result.exit_code == 2 and "heldout.trajectory=null" in result.output
     result = runner.invoke(app, ["evaluate-model", root, "heldout.trajectory=null"])
     assert result.exit_code == 2 and "selfmotion.enabled=true" in result.output
-    result = runner.invoke(app, ["evaluate-model", root, "heldout.trajectory=null",
-                                 "selfmotion.enabled=false"])
+    result = runner.invoke(
+        app, ["evaluate-model", root, "heldout.trajectory=null", "selfmotion.enabled=false"]
+    )
     assert result.exit_code == 0, result.output
     eval_id = result.output.strip().splitlines()[-1]
     table = pd.read_csv(tmp_path / "evaluations" / eval_id / "table_I_kinematic.csv")
@@ -93,11 +111,16 @@ def test_reimport_reuses_the_dataset(user_csv: Path, tmp_path: Path) -> None:
     assert first.output.strip().splitlines()[-1] == second.output.strip().splitlines()[-1]
 
 
-@pytest.mark.parametrize("override, message", [
-    ("columns.motors=[m1_deg,m2_deg,nope]",
-     "columns.motors: snake_log.csv has no column(s) nope"),
-    ("columns.tip=[tip_x_mm,tip_y_mm]", "columns.tip: needs the 3 tip position columns"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "columns.motors=[m1_deg,m2_deg,nope]",
+            "columns.motors: snake_log.csv has no column(s) nope",
+        ),
+        ("columns.tip=[tip_x_mm,tip_y_mm]", "columns.tip: needs the 3 tip position columns"),
+    ],
+)
 def test_bad_column_mapping(user_csv: Path, tmp_path: Path, override: str, message: str) -> None:
     args = ["import-data", f"file={user_csv}", f"paths.root={tmp_path}", *IMPORT_ARGS, override]
     result = runner.invoke(app, args)
@@ -108,14 +131,17 @@ def test_bad_column_mapping(user_csv: Path, tmp_path: Path, override: str, messa
 
 
 def test_missing_file_and_nan(tmp_path: Path, user_csv: Path) -> None:
-    missing = runner.invoke(app, ["import-data", f"file={tmp_path / 'none.csv'}",
-                                  f"paths.root={tmp_path}", *IMPORT_ARGS])
+    missing = runner.invoke(
+        app,
+        ["import-data", f"file={tmp_path / 'none.csv'}", f"paths.root={tmp_path}", *IMPORT_ARGS],
+    )
     assert missing.exit_code == 2 and "no such file" in missing.output
     frame = pd.read_csv(user_csv)
     frame.loc[[3, 7], "tip_y_mm"] = np.nan
     bad = tmp_path / "bad.csv"
     frame.to_csv(bad, index=False)
-    result = runner.invoke(app, ["import-data", f"file={bad}", f"paths.root={tmp_path}",
-                                 *IMPORT_ARGS])
+    result = runner.invoke(
+        app, ["import-data", f"file={bad}", f"paths.root={tmp_path}", *IMPORT_ARGS]
+    )
     assert result.exit_code == 2
     assert "column 'tip_y_mm' of bad.csv has NaN/inf values (first rows [3, 7])" in result.output

@@ -38,16 +38,20 @@ from himpc_cli.tracking.runlog import CHANNELS, EVENTS, MOTOR_STATE
 SHORT = ["path.duration=6"]
 """A 6 s circle: 30 to 70 tracking steps after the approach (the smoke model is rough, so
 the scaling factor slows the run down; 3 s circles hit the 3 T safety cap)."""
-FILES = {"log.mcap", "config.yaml", "metrics.json", "table_II.csv", "table_II.md",
-         "table_II.tex", "summary.md", "path.png", "uncertainty.png", "path.pdf",
-         "uncertainty.pdf"}
+FILES = {
+    "log.mcap",
+    "config.yaml",
+    "metrics.json",
+    "table_II.csv",
+    "table_II.md",
+    "table_II.tex",
+    "summary.md",
+    "path.png",
+    "uncertainty.png",
+    "path.pdf",
+    "uncertainty.pdf",
+}
 POSITION_BOUNDS = np.array([280.0, 55.0, 47.0, 74.0, 74.0])
-
-
-
-
-
-
 
 
 @pytest.fixture(scope="module")
@@ -127,9 +131,13 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     # every tracking step is counted once per MPC, in some status class
     for mpc in ("primary", "secondary"):
         c = m["solver_status"][mpc]
-        assert c["steps"] == m["n_steps"] == sum(
-            c[k] for k in ("converged", "max_iter", "line_search", "failed", "skipped",
-                           "other"))
+        assert (
+            c["steps"]
+            == m["n_steps"]
+            == sum(
+                c[k] for k in ("converged", "max_iter", "line_search", "failed", "skipped", "other")
+            )
+        )
     assert sum(m["sources"].values()) == m["n_steps"]
     assert m["fallbacks"] == m["n_steps"] - m["sources"].get("secondary", 0)
     assert isinstance(m["any_violation"], bool) and m["rejected_track_commands"] == 0
@@ -148,7 +156,11 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     assert set(log["/tip"][0]["true"]) == {"x", "y", "z"}
     assert len(log["/motors"][0]["theta"]) == 5
     assert {m["source"] for m in log["/mpc"] if m["phase"] == "track"} <= {
-        "secondary", "primary", "shifted_plan", "hold"}
+        "secondary",
+        "primary",
+        "shifted_plan",
+        "hold",
+    }
     with open(folder / "log.mcap", "rb") as f:
         meta = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
     assert meta["himpc.run"]["run"] == folder.name
@@ -168,8 +180,7 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     assert m["start_residual_mm"] < 0.05
     assert "start" in kinds
     # no tip feedback by default: no disturbance estimate
-    assert all(all(v is None for v in msg["disturbance"].values())
-               for msg in log["/prediction"])
+    assert all(all(v is None for v in msg["disturbance"].values()) for msg in log["/prediction"])
 
 
 def test_figures_read_the_approach_apart_from_the_log(himpc_run: tuple[Path, Result]) -> None:
@@ -248,16 +259,27 @@ def test_tip_feedback_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     assert m["feedback"] == "tip" and metrics_of(himpc_run[0])["feedback"] == "none"
     assert json.loads((folder / "manifest.json").read_text())["feedback"] == "tip"
     log = read_log(folder)
-    est = np.array([[msg["disturbance"][a] for a in "xyz"] for msg in log["/prediction"]
-                    if msg["phase"] == "track"], dtype=float)
+    est = np.array(
+        [
+            [msg["disturbance"][a] for a in "xyz"]
+            for msg in log["/prediction"]
+            if msg["phase"] == "track"
+        ],
+        dtype=float,
+    )
     assert np.all(np.isfinite(est)) and np.abs(est).max() > 0.0
-    assert all(v is None for msg in log["/prediction"] if msg["phase"] == "approach"
-               for v in msg["disturbance"].values())
+    assert all(
+        v is None
+        for msg in log["/prediction"]
+        if msg["phase"] == "approach"
+        for v in msg["disturbance"].values()
+    )
 
 
 @pytest.mark.slow
-def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path,
-                                             himpc_run: tuple[Path, Result]) -> None:
+def test_run_is_reproducible_in_another_store(
+    root: Path, tmp_path: Path, himpc_run: tuple[Path, Result]
+) -> None:
     """The module's Hi-MPC run repeated from scratch in a fresh store with the same dataset
     and model: the same id, identical metrics (but the wall-clock timings) and identical
     logged commands."""
@@ -275,34 +297,49 @@ def test_run_is_reproducible_in_another_store(root: Path, tmp_path: Path,
 
 
 # ----------------------------------------------------------------------- bad input
-@pytest.mark.parametrize(("overrides", "parts"), [
-    (["controller=nope"], ["controller: unknown option 'nope'", "himpc"]),
-    (["path=oval"], ["path: unknown option 'oval'", "circle10"]),
-    (["controller.primary.weights.position=[1,2]"],
-     ["controller.primary.weights.position", "needs 1 or 3 entries"]),
-    (["controller.secondary.weights.torque=[1,2]"],
-     ["controller.secondary.weights.torque", "needs 1 or 5 entries"]),
-    (["controller.pinv.gain=[1,2]", "controller=pinv"], ["controller.pinv.gain"]),
-    (["controller.secondary.horizon=5"], ["controller.secondary.horizon", "must equal"]),
-    (["controller.primary.velocity_envelope_floor=-1"],
-     ["controller.primary.velocity_envelope_floor", "must be >= 0"]),
-    (["controller.secondary.velocity_envelope=-3"],
-     ["controller.secondary.velocity_envelope", "must be >= 0"]),
-    (["controller.secondary.tightening_cap=2"],
-     ["controller.secondary.tightening_cap", "must be in [0, 1]"]),
-    (["controller.primary.solver.extra_iterations_infeasible=-1"],
-     ["controller.primary.solver.extra_iterations_infeasible", "integer >= 0"]),
-    (["controller.primary.max_acceleration=nan"],
-     ["controller.primary.max_acceleration"]),
-    (["controller.feedback=camera"], ["controller.feedback", "none, tip"]),
-    (["controller.feedback=tip", "controller.observer.period=0.3"],
-     ["controller.observer.period", "multiple of the control period"]),
-    (["controller.feedback=tip", "controller.observer.gain=0"], ["controller.observer.gain"]),
-    (["path.size=0.05"], ["path:", "outside the workspace", "nothing was run"]),
-    (["model=md-000000000000"], ["no model 'md-000000000000'"]),
-])
-def test_bad_input_is_one_line_error(root: Path, overrides: list[str],
-                                     parts: list[str]) -> None:
+@pytest.mark.parametrize(
+    ("overrides", "parts"),
+    [
+        (["controller=nope"], ["controller: unknown option 'nope'", "himpc"]),
+        (["path=oval"], ["path: unknown option 'oval'", "circle10"]),
+        (
+            ["controller.primary.weights.position=[1,2]"],
+            ["controller.primary.weights.position", "needs 1 or 3 entries"],
+        ),
+        (
+            ["controller.secondary.weights.torque=[1,2]"],
+            ["controller.secondary.weights.torque", "needs 1 or 5 entries"],
+        ),
+        (["controller.pinv.gain=[1,2]", "controller=pinv"], ["controller.pinv.gain"]),
+        (["controller.secondary.horizon=5"], ["controller.secondary.horizon", "must equal"]),
+        (
+            ["controller.primary.velocity_envelope_floor=-1"],
+            ["controller.primary.velocity_envelope_floor", "must be >= 0"],
+        ),
+        (
+            ["controller.secondary.velocity_envelope=-3"],
+            ["controller.secondary.velocity_envelope", "must be >= 0"],
+        ),
+        (
+            ["controller.secondary.tightening_cap=2"],
+            ["controller.secondary.tightening_cap", "must be in [0, 1]"],
+        ),
+        (
+            ["controller.primary.solver.extra_iterations_infeasible=-1"],
+            ["controller.primary.solver.extra_iterations_infeasible", "integer >= 0"],
+        ),
+        (["controller.primary.max_acceleration=nan"], ["controller.primary.max_acceleration"]),
+        (["controller.feedback=camera"], ["controller.feedback", "none, tip"]),
+        (
+            ["controller.feedback=tip", "controller.observer.period=0.3"],
+            ["controller.observer.period", "multiple of the control period"],
+        ),
+        (["controller.feedback=tip", "controller.observer.gain=0"], ["controller.observer.gain"]),
+        (["path.size=0.05"], ["path:", "outside the workspace", "nothing was run"]),
+        (["model=md-000000000000"], ["no model 'md-000000000000'"]),
+    ],
+)
+def test_bad_input_is_one_line_error(root: Path, overrides: list[str], parts: list[str]) -> None:
     runs = sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []
     assert_user_error(track(root, *overrides), *parts)
     assert (sorted((root / "runs").iterdir()) if (root / "runs").is_dir() else []) == runs
@@ -317,8 +354,9 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
     model_id = store.resolve("models", "latest")
     folder = store.path("models", model_id)
     manifest = json.loads((folder / "manifest.json").read_text())
-    files = {name: (folder / name).read_bytes() for name in manifest["files"]
-             if name != f"{drop}.npz"}
+    files = {
+        name: (folder / name).read_bytes() for name in manifest["files"] if name != f"{drop}.npz"
+    }
     if drop:
         manifest["groups"].pop(drop)
     edit(manifest)
@@ -359,8 +397,13 @@ def test_model_of_another_robot(root: Path, tmp_path: Path) -> None:
 
     copy = _fake_model(root, tmp_path, rename)
     # the model's robot disagrees with its dataset's: forged lineage, refused on load
-    assert_user_error(track(copy), "forged or inconsistent lineage", "not 'other_robot'",
-                      "'micro_iges'", "himpc store repair")
+    assert_user_error(
+        track(copy),
+        "forged or inconsistent lineage",
+        "not 'other_robot'",
+        "'micro_iges'",
+        "himpc store repair",
+    )
 
 
 def test_model_that_does_not_fit_its_robot(root: Path, tmp_path: Path) -> None:
@@ -369,8 +412,11 @@ def test_model_that_does_not_fit_its_robot(root: Path, tmp_path: Path) -> None:
 
     copy = _fake_model(root, tmp_path, four_motors)
     # the model's dataset_config disagrees with its dataset's config: forged lineage
-    assert_user_error(track(copy), "forged or inconsistent lineage",
-                      "has another robot config than the model records")
+    assert_user_error(
+        track(copy),
+        "forged or inconsistent lineage",
+        "has another robot config than the model records",
+    )
 
 
 def test_model_without_robot_lineage(root: Path, tmp_path: Path) -> None:

@@ -34,16 +34,22 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 AXES = ["x", "y", "z"]
 MOTORS = ["Roll", "Elbow 1", "Elbow 2", "Pitch", "Yaw"]
 STORED_KINDS = ("datasets", "models", "evaluations")
-COMPUTED_MANIFEST_KEYS = ("id", "kind", "schema_version", "created", "files", "software",
-                          "data_file", "data_sha256", "n_samples", "split", "columns",
-                          "dtypes", "duration_s")
+COMPUTED_MANIFEST_KEYS = (
+    "id",
+    "kind",
+    "schema_version",
+    "created",
+    "files",
+    "software",
+    "data_file",
+    "data_sha256",
+    "n_samples",
+    "split",
+    "columns",
+    "dtypes",
+    "duration_s",
+)
 """Manifest keys the store computes; everything else is copied into derived datasets."""
-
-
-
-
-
-
 
 
 def snapshot(root: Path) -> dict[str, tuple[str, int, int]]:
@@ -54,13 +60,16 @@ def snapshot(root: Path) -> dict[str, tuple[str, int, int]]:
             if path.is_file():
                 stat = path.stat()
                 out[str(path.relative_to(root))] = (
-                    hashlib.sha256(path.read_bytes()).hexdigest(), stat.st_size,
-                    stat.st_mtime_ns)
+                    hashlib.sha256(path.read_bytes()).hexdigest(),
+                    stat.st_size,
+                    stat.st_mtime_ns,
+                )
     return out
 
 
-def derive_dataset(root: Path, source_id: str, new_id: str, frame: pd.DataFrame,
-                   **changes: Any) -> str:
+def derive_dataset(
+    root: Path, source_id: str, new_id: str, frame: pd.DataFrame, **changes: Any
+) -> str:
     """Write ``frame`` as dataset ``new_id`` with the manifest fields of ``source_id``
     (``changes`` override top-level fields)."""
     store = ArtifactStore(root)
@@ -101,8 +110,7 @@ def collected(tmp_path_factory) -> tuple[Path, str]:
     root = tmp_path_factory.mktemp("collected")
     # the default alternating link-length errors: with the all-positive set (13 mm,
     # azimuth-dependent) a smoke-size BNN does not beat the approximate model on x and y
-    result = himpc("collect", "collection=smoke",
-                   f"paths.root={root}")
+    result = himpc("collect", "collection=smoke", f"paths.root={root}")
     assert result.exit_code == 0, result.stdout + result.stderr
     dataset_id = last_line(result)
     assert re.fullmatch(r"ds-[0-9a-f]{12}", dataset_id)
@@ -125,8 +133,7 @@ def trained(collected, tmp_path_factory) -> Trained:
 def trained_copy(trained, tmp_path) -> Trained:
     """A private copy of the trained store (dataset + model), to damage or extend."""
     root = copy_store(trained.root, tmp_path / "store", ("datasets", "models"))
-    return Trained(root, trained.dataset_id, trained.model_id, "", trained.train,
-                   trained.evaluate)
+    return Trained(root, trained.dataset_id, trained.model_id, "", trained.train, trained.evaluate)
 
 
 # --------------------------------------------------------------------------- end to end
@@ -153,17 +160,24 @@ def test_evaluate_writes_table_I_layout(trained):
     out = trained.evaluate.stdout
     assert "Table I(a)" in out and "Table I(b)" in out and str(trained.eval_dir) in out
     names = {p.name for p in trained.eval_dir.iterdir()}
-    stems = ["table_I_kinematic", "table_I_dynamic", "calibration_kinematic",
-             "calibration_dynamic", "approx_model_rmse_kinematic"]
+    stems = [
+        "table_I_kinematic",
+        "table_I_dynamic",
+        "calibration_kinematic",
+        "calibration_dynamic",
+        "approx_model_rmse_kinematic",
+    ]
     expected = {f"{s}.{ext}" for s in stems for ext in ("csv", "md", "tex")}
     expected |= {"metrics.json", "calibration.png", "predicted_vs_measured.png"}
     assert expected <= names, expected - names
     ArtifactStore(trained.root).verify("evaluations", trained.eval_id)
 
     metrics = json.loads((trained.eval_dir / "metrics.json").read_text())
-    for stem, labels, group in (("table_I_kinematic", AXES, "kinematic"),
-                                ("table_I_dynamic", MOTORS, "dynamic"),
-                                ("approx_model_rmse_kinematic", AXES, "kinematic")):
+    for stem, labels, group in (
+        ("table_I_kinematic", AXES, "kinematic"),
+        ("table_I_dynamic", MOTORS, "dynamic"),
+        ("approx_model_rmse_kinematic", AXES, "kinematic"),
+    ):
         table = pd.read_csv(trained.eval_dir / f"{stem}.csv", index_col=0)
         assert list(table.columns) == labels, stem
         paper_rows = ["Train set (paper)", "Test set (paper)"] if "table_I" in stem else []
@@ -196,8 +210,16 @@ def test_evaluate_writes_table_I_layout(trained):
 
 def test_metrics_finite_calibrated_range_and_correction_pays(trained):
     metrics = json.loads((trained.eval_dir / "metrics.json").read_text())
-    assert {"kinematic", "dynamic", "heldout", "selfmotion", "closed_loop", "targets",
-            "posteriors", "nonfinite_rows_dropped"} <= set(metrics)
+    assert {
+        "kinematic",
+        "dynamic",
+        "heldout",
+        "selfmotion",
+        "closed_loop",
+        "targets",
+        "posteriors",
+        "nonfinite_rows_dropped",
+    } <= set(metrics)
     for group, n in (("kinematic", 3), ("dynamic", 5)):
         m = metrics[group]
         for key in ("rmse_train", "rmse_test", "nll_test", "noise_std"):
@@ -232,7 +254,8 @@ def test_training_is_bitwise_reproducible_across_stores(trained, collected, tmp_
     assert "reused" not in result.stdout
     for name in ("kinematic.npz", "dynamic.npz"):
         assert (other / "models" / trained.model_id / name).read_bytes() == (
-            trained.model_dir / name).read_bytes(), name
+            trained.model_dir / name
+        ).read_bytes(), name
 
 
 # --------------------------------------------------------------------------- bad data
@@ -253,8 +276,9 @@ def test_nan_in_a_used_column_names_column_and_rows(collected, tmp_path):
     assert [int(r) for r in rows.group(1).split(",")] == bad, line
     assert snapshot(root) == before
 
-    ok = himpc("train-bnn", "bnn=smoke", f"dataset={nan_id}", "drop_nonfinite=true",
-               f"paths.root={root}")
+    ok = himpc(
+        "train-bnn", "bnn=smoke", f"dataset={nan_id}", "drop_nonfinite=true", f"paths.root={root}"
+    )
     assert ok.exit_code == 0, ok.stderr
     model = ArtifactStore(root).verify("models", last_line(ok))
     assert model["lineage"]["dataset"] == nan_id
@@ -277,8 +301,13 @@ def test_failed_laplace_fit_is_one_line_and_stores_nothing(collected, tmp_path):
     base, _ = collected
     root = copy_store(base, tmp_path / "store")
     before = snapshot(root)
-    result = himpc("train-bnn", "bnn=smoke", "bnn.laplace.max_iterations=1",
-                   "bnn.laplace.tolerance=1e-15", f"paths.root={root}")
+    result = himpc(
+        "train-bnn",
+        "bnn=smoke",
+        "bnn.laplace.max_iterations=1",
+        "bnn.laplace.tolerance=1e-15",
+        f"paths.root={root}",
+    )
     assert_user_error(result, "bnn.kinematic", "laplace fit of network", "did not converge")
     assert snapshot(root) == before
     assert not (root / "models").exists()
@@ -312,8 +341,10 @@ def test_unreadable_weight_file_with_matching_checksum_is_named(trained_copy):
     weights.write_bytes(data)
     manifest_path = folder / "manifest.json"
     manifest = json.loads(manifest_path.read_text())
-    manifest["files"]["kinematic.npz"] = {"sha256": hashlib.sha256(data).hexdigest(),
-                                          "bytes": len(data)}
+    manifest["files"]["kinematic.npz"] = {
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+    }
     manifest_path.chmod(0o644)
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     result = himpc("evaluate-model", f"model={model_id}", f"paths.root={root}")
@@ -340,11 +371,11 @@ def test_dataset_of_another_robot_is_refused(trained_copy):
     store = ArtifactStore(root)
     frame, manifest = store.load_dataset(trained_copy.dataset_id)
     robot = {**manifest["robot"], "name": "other_arm"}
-    other = derive_dataset(root, trained_copy.dataset_id, "ds-other0000001", frame,
-                           robot=robot)
+    other = derive_dataset(root, trained_copy.dataset_id, "ds-other0000001", frame, robot=robot)
     before = snapshot(root)
-    result = himpc("evaluate-model", f"model={trained_copy.model_id}", f"dataset={other}",
-                   f"paths.root={root}")
+    result = himpc(
+        "evaluate-model", f"model={trained_copy.model_id}", f"dataset={other}", f"paths.root={root}"
+    )
     assert_user_error(result, "'other_arm'", "'micro_iges'", other, trained_copy.model_id)
     assert snapshot(root) == before
 
@@ -352,10 +383,12 @@ def test_dataset_of_another_robot_is_refused(trained_copy):
 def test_dataset_missing_a_trained_column_is_refused(trained_copy):
     root = trained_copy.root
     frame, _ = ArtifactStore(root).load_dataset(trained_copy.dataset_id)
-    fewer = derive_dataset(root, trained_copy.dataset_id, "ds-nocol00000001",
-                           frame.drop(columns=["theta_4"]))
-    result = himpc("evaluate-model", f"model={trained_copy.model_id}", f"dataset={fewer}",
-                   f"paths.root={root}")
+    fewer = derive_dataset(
+        root, trained_copy.dataset_id, "ds-nocol00000001", frame.drop(columns=["theta_4"])
+    )
+    result = himpc(
+        "evaluate-model", f"model={trained_copy.model_id}", f"dataset={fewer}", f"paths.root={root}"
+    )
     assert_user_error(result, "theta_4", trained_copy.model_id)
 
 
@@ -396,8 +429,11 @@ def test_bnn_validator_accepts_shipped_configs_and_disabled_group():
     from himpc_cli.config.validate import validate_config
     from himpc_cli.hydra_bridge import compose_config, split_hydra
 
-    for overrides in ([], ["bnn=smoke"], ["bnn=micro_iges_real"],
-                      ["bnn.dynamic.targets=[]", "bnn.kinematic.noise_std=0.001",
-                       "bnn.kinematic.hidden=[]"]):
+    for overrides in (
+        [],
+        ["bnn=smoke"],
+        ["bnn=micro_iges_real"],
+        ["bnn.dynamic.targets=[]", "bnn.kinematic.noise_std=0.001", "bnn.kinematic.hidden=[]"],
+    ):
         job, _ = split_hydra(compose_config("train_bnn", overrides))
         validate_config(job)

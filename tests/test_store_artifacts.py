@@ -20,13 +20,17 @@ from himpc_cli.store.artifacts import MANIFEST, TMP_PREFIX, sha256_file
 
 def snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
     """Bytes and mtime (ns) of every file below ``folder``."""
-    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_write_then_verify(store):
-    path = store.write_artifact("models", "md-1", {"a.bin": b"abc", "b.txt": lambda p:
-                                                    p.write_text("hello")}, {"note": 1})
+    path = store.write_artifact(
+        "models", "md-1", {"a.bin": b"abc", "b.txt": lambda p: p.write_text("hello")}, {"note": 1}
+    )
     assert path == store.root / "models" / "md-1"
     manifest = store.verify("models", "md-1")
     assert manifest["id"] == "md-1" and manifest["kind"] == "models" and manifest["note"] == 1
@@ -62,8 +66,9 @@ KILLED_WRITER = textwrap.dedent("""
 
 
 def test_killed_writer_leaves_only_stale_tmp_which_is_cleaned(store):
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(store.root)],
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_WRITER, str(store.root)], stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout.readline().strip() == "writing"
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)

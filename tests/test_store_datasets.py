@@ -52,14 +52,19 @@ def test_mcap_readable_by_mcap_reader(tmp_path, frame):
 
 def test_mcap_generic_columns(tmp_path):
     n = 50
-    frame = pd.DataFrame({
-        "t": np.linspace(0.0, 1.0, n),
-        "q_0": np.arange(n, dtype=np.float32) / 3, "q_1": np.ones(n),
-        "p_x": np.zeros(n), "p_y": np.ones(n), "p_z": np.full(n, 0.5),
-        "flag": np.arange(n) % 2 == 0,
-        "count": np.arange(n, dtype=np.int32),
-        "label": pd.array([f"s{i}" for i in range(n)], dtype="str"),
-    })
+    frame = pd.DataFrame(
+        {
+            "t": np.linspace(0.0, 1.0, n),
+            "q_0": np.arange(n, dtype=np.float32) / 3,
+            "q_1": np.ones(n),
+            "p_x": np.zeros(n),
+            "p_y": np.ones(n),
+            "p_z": np.full(n, 0.5),
+            "flag": np.arange(n) % 2 == 0,
+            "count": np.arange(n, dtype=np.int32),
+            "label": pd.array([f"s{i}" for i in range(n)], dtype="str"),
+        }
+    )
     path = tmp_path / "g.mcap"
     write_frame_mcap(frame, path)
     pd.testing.assert_frame_equal(read_frame_mcap(path), frame, check_exact=True)
@@ -84,12 +89,16 @@ def test_dataset_id_from_config_without_paths():
 
 def test_write_and_load_dataset(store, frame):
     ds = dataset_id_for({"seed": 0})
-    path = store.write_dataset(ds, frame, {"source": "synthetic", "seed": 0,
-                                           "robot": {"name": "micro_iges", "n_motors": 5}})
+    path = store.write_dataset(
+        ds,
+        frame,
+        {"source": "synthetic", "seed": 0, "robot": {"name": "micro_iges", "n_motors": 5}},
+    )
     loaded, manifest = store.load_dataset(ds)
     pd.testing.assert_frame_equal(loaded, frame, check_exact=True)
     via_mcap, _ = __import__("himpc_cli.store.datasets", fromlist=["x"]).load_dataset(
-        store, ds, source="mcap")
+        store, ds, source="mcap"
+    )
     pd.testing.assert_frame_equal(via_mcap, frame, check_exact=True)
     assert manifest["n_samples"] == len(frame)
     assert manifest["split"] == {"train": 210, "test": 90}
@@ -135,17 +144,24 @@ def test_cli_datasets_and_show(runner, store, frame):
 
     empty = runner.invoke(app, ["datasets", "--root", str(store.root)])
     assert empty.exit_code == 0 and "no datasets" in empty.stdout
-    store.write_dataset("ds-abc123abc123", frame, {
-        "source": "simulation", "seed": 4, "robot": {"name": "micro_iges", "n_motors": 5,
-                                                     "motor_names": ["a"] * 5},
-        "noise": {"tip_position_std": 1e-4, "motor_torque_std": 0.03},
-        "config": {"collection": {"radii": [0.013, 0.015]}, "seed": 4}})
+    store.write_dataset(
+        "ds-abc123abc123",
+        frame,
+        {
+            "source": "simulation",
+            "seed": 4,
+            "robot": {"name": "micro_iges", "n_motors": 5, "motor_names": ["a"] * 5},
+            "noise": {"tip_position_std": 1e-4, "motor_torque_std": 0.03},
+            "config": {"collection": {"radii": [0.013, 0.015]}, "seed": 4},
+        },
+    )
     listed = runner.invoke(app, ["datasets", "--root", str(store.root)], env={"COLUMNS": "200"})
     assert listed.exit_code == 0, listed.output
     assert "ds-abc123abc123" in listed.stdout and "micro_iges" in listed.stdout
     assert "r=13/15 mm" in listed.stdout
-    shown = runner.invoke(app, ["show", "latest", "--root", str(store.root)],
-                          env={"COLUMNS": "200"})
+    shown = runner.invoke(
+        app, ["show", "latest", "--root", str(store.root)], env={"COLUMNS": "200"}
+    )
     assert shown.exit_code == 0, shown.output
     assert "theta_cmd_{0..4}" in shown.stdout and "train 210, test 90" in shown.stdout
     as_json = runner.invoke(app, ["show", "ds-abc", "--json", "--root", str(store.root)])

@@ -58,6 +58,7 @@ def tree(root: Path) -> set[str]:
 @pytest.fixture
 def no_compute(monkeypatch: pytest.MonkeyPatch) -> None:
     """The collect stage fails the test if it starts simulating."""
+
     def fail(*args: object, **kwargs: object) -> None:
         raise AssertionError("the stage computed before checking the store")
 
@@ -75,8 +76,9 @@ def read_only(tmp_path: Path) -> Iterator[tuple[Path, str]]:
         subprocess.run(["chmod", "-R", "u+w", str(root)], check=True)
 
 
-def test_read_only_store_reuses_and_refuses_new(read_only: tuple[Path, str],
-                                               no_compute: None) -> None:
+def test_read_only_store_reuses_and_refuses_new(
+    read_only: tuple[Path, str], no_compute: None
+) -> None:
     root, dataset_id = read_only
     before = tree(root)
     reused = himpc("collect", *SMOKE, f"paths.root={root}")
@@ -89,7 +91,8 @@ def test_read_only_store_reuses_and_refuses_new(read_only: tuple[Path, str],
 
 @pytest.mark.slow
 def test_multirun_on_a_read_only_store_keeps_its_sweep_record_out(
-        runner, fake_stage, read_only: tuple[Path, str]) -> None:
+    runner, fake_stage, read_only: tuple[Path, str]
+) -> None:
     app, stage = fake_stage
     root, _ = read_only
     before = tree(root)
@@ -101,29 +104,33 @@ def test_multirun_on_a_read_only_store_keeps_its_sweep_record_out(
 def test_root_that_is_a_file(tmp_path: Path, no_compute: None) -> None:
     file = tmp_path / "file"
     file.write_text("x")
-    assert_user_error(himpc("collect", *SMOKE, f"paths.root={file}"), str(file),
-                      "is a file, not a folder")
+    assert_user_error(
+        himpc("collect", *SMOKE, f"paths.root={file}"), str(file), "is a file, not a folder"
+    )
     assert_user_error(himpc("datasets", "--root", file), str(file), "not a folder")
     assert_user_error(himpc("store", "verify", "--root", file), str(file), "not a folder")
 
 
 def test_failing_command_creates_no_store(tmp_path: Path) -> None:
     root = tmp_path / "new" / "store"
-    assert_user_error(himpc("train-bnn", "dataset=ds-000000000000", f"paths.root={root}"),
-                      "ds-000000000000")
+    assert_user_error(
+        himpc("train-bnn", "dataset=ds-000000000000", f"paths.root={root}"), "ds-000000000000"
+    )
     assert not (tmp_path / "new").exists()
 
 
 def test_damaged_artifact_names_folder_and_fix_then_repair_recreates(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     root = tmp_path / "store"
     store, dataset_id = synthetic_store(root)
     folder = store.path("datasets", dataset_id)
     (folder / "manifest.json").unlink()
     calls: list[int] = []
     real_plan = collect_stage.plan_commands
-    monkeypatch.setattr(collect_stage, "plan_commands",
-                        lambda *a, **k: calls.append(1) or real_plan(*a, **k))
+    monkeypatch.setattr(
+        collect_stage, "plan_commands", lambda *a, **k: calls.append(1) or real_plan(*a, **k)
+    )
     blocked = himpc("collect", *SMOKE, f"paths.root={root}")
     assert_user_error(blocked, str(folder), f"himpc store repair --root {root}")
     assert calls == []  # refused before any work
@@ -144,8 +151,9 @@ def test_corrupt_file_blocks_reuse_with_fix(tmp_path: Path, no_compute: None) ->
     npz = store.path("datasets", dataset_id) / "samples.npz"
     npz.chmod(0o644)
     npz.write_bytes(npz.read_bytes()[:100])
-    assert_user_error(himpc("collect", *SMOKE, f"paths.root={root}"), str(npz), "corrupt",
-                      "himpc store repair")
+    assert_user_error(
+        himpc("collect", *SMOKE, f"paths.root={root}"), str(npz), "corrupt", "himpc store repair"
+    )
 
 
 def test_store_verify_and_repair(tmp_path: Path) -> None:
@@ -154,10 +162,18 @@ def test_store_verify_and_repair(tmp_path: Path) -> None:
     frame = make_frame(40)
     for name in ("ds-aaaaaaaaaaaa", "ds-bbbbbbbbbbbb", "ds-cccccccccccc"):
         store.write_dataset(name, frame, {"source": "simulation"})
-    store.write_artifact("models", "md-dddddddddddd", {"w.bin": b"\0" * 8},
-                         {"lineage": {"dataset": "ds-bbbbbbbbbbbb"}})
-    store.write_artifact("models", "md-eeeeeeeeeeee", {"w.bin": b"\1" * 8},
-                         {"lineage": {"dataset": "ds-000000000000"}})
+    store.write_artifact(
+        "models",
+        "md-dddddddddddd",
+        {"w.bin": b"\0" * 8},
+        {"lineage": {"dataset": "ds-bbbbbbbbbbbb"}},
+    )
+    store.write_artifact(
+        "models",
+        "md-eeeeeeeeeeee",
+        {"w.bin": b"\1" * 8},
+        {"lineage": {"dataset": "ds-000000000000"}},
+    )
     (store.path("datasets", "ds-aaaaaaaaaaaa") / "manifest.json").unlink()
     npz = store.path("datasets", "ds-bbbbbbbbbbbb") / "samples.npz"
     npz.chmod(0o644)
@@ -205,8 +221,9 @@ def test_sigterm_is_handled_like_ctrl_c(runner, fake_stage, tmp_path: Path) -> N
             path.write_bytes(b"half")
             os.kill(os.getpid(), signal.SIGTERM)
 
-        ArtifactStore(store_root).write_artifact("datasets", "ds-123456789abc",
-                                                 {"samples.npz": writer}, {})
+        ArtifactStore(store_root).write_artifact(
+            "datasets", "ds-123456789abc", {"samples.npz": writer}, {}
+        )
 
     stage.behaviour = write_then_die
     result = runner.invoke(app, ["collect", f"paths.root={store_root}"])
@@ -219,8 +236,11 @@ def test_sigterm_is_handled_like_ctrl_c(runner, fake_stage, tmp_path: Path) -> N
 
 
 def test_config_error_keeps_its_cause() -> None:
-    line = assert_user_error(himpc("track", "model=md-000000000000", "+robot=micro_iges"),
-                             "robot", "Key 'robot' not in 'TrackStageConfig'")
+    line = assert_user_error(
+        himpc("track", "model=md-000000000000", "+robot=micro_iges"),
+        "robot",
+        "Key 'robot' not in 'TrackStageConfig'",
+    )
     assert not line.rstrip().endswith(":")
 
 
@@ -262,26 +282,55 @@ PROBE_CODE = textwrap.dedent("""
 def namespace_env(tmp_path: Path) -> dict[str, str]:
     if shutil.which("unshare") is None or shutil.which("mount") is None:
         pytest.skip("no unshare/mount on this machine: the EROFS/ENOSPC tests need them")
-    probe = subprocess.run(["unshare", "-m", "sh", "-c", "mount --make-rprivate / && "
-                            f"mount -t tmpfs -o size=64k tmpfs {tmp_path}"],
-                           capture_output=True, text=True)
+    probe = subprocess.run(
+        [
+            "unshare",
+            "-m",
+            "sh",
+            "-c",
+            f"mount --make-rprivate / && mount -t tmpfs -o size=64k tmpfs {tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if probe.returncode != 0:
-        pytest.skip("a private mount namespace is not allowed here (unshare -m + mount "
-                    f"need CAP_SYS_ADMIN): {probe.stderr.strip()}")
+        pytest.skip(
+            "a private mount namespace is not allowed here (unshare -m + mount "
+            f"need CAP_SYS_ADMIN): {probe.stderr.strip()}"
+        )
     dirs = {k: tmp_path / k.lower() for k in ("SRC", "RO", "FULL", "SMALL")}
     for d in dirs.values():
         d.mkdir()
-    return {**os.environ, **{k: str(v) for k, v in dirs.items()},
-            "PYTHON": sys.executable, "PYTHONPATH": str(REPO)}
+    return {
+        **os.environ,
+        **{k: str(v) for k, v in dirs.items()},
+        "PYTHON": sys.executable,
+        "PYTHONPATH": str(REPO),
+    }
 
 
 def test_kernel_storage_faults_in_a_private_mount_namespace(tmp_path: Path) -> None:
     env = namespace_env(tmp_path)
     _, dataset_id = synthetic_store(Path(env["SRC"]))
     env["CODE"] = PROBE_CODE
-    result = subprocess.run(["unshare", "-m", "sh", "-c", NAMESPACE_SCRIPT, "sh",
-                             env["RO"], env["FULL"], env["SMALL"], dataset_id],
-                            capture_output=True, text=True, env=env, timeout=120)
+    result = subprocess.run(
+        [
+            "unshare",
+            "-m",
+            "sh",
+            "-c",
+            NAMESPACE_SCRIPT,
+            "sh",
+            env["RO"],
+            env["FULL"],
+            env["SMALL"],
+            dataset_id,
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     out = json.loads(result.stdout.strip().splitlines()[-1])
     assert "read-only file system" in out["ro_check"] and env["RO"] in out["ro_check"]
@@ -308,8 +357,13 @@ def test_cli_on_a_read_only_mount(tmp_path: Path) -> None:
             print(r.returncode, r.stdout.strip().splitlines()[-1] if r.stdout.strip() else "",
                   "|", r.stderr.strip().replace("\\n", " "))
     """)
-    result = subprocess.run(["unshare", "-m", "sh", "-c", NAMESPACE_SCRIPT, "sh",
-                             env["RO"]], capture_output=True, text=True, env=env, timeout=300)
+    result = subprocess.run(
+        ["unshare", "-m", "sh", "-c", NAMESPACE_SCRIPT, "sh", env["RO"]],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     reuse, refused = result.stdout.strip().splitlines()[-2:]
     assert reuse.startswith(f"0 {dataset_id}"), reuse

@@ -83,9 +83,15 @@ def dataset_store(tmp_path: Path) -> tuple[Path, ArtifactStore, Path, Path]:
     """(root, store, dataset folder, outside folder holding outside.txt)."""
     root = tmp_path / "store"
     store = ArtifactStore(root)
-    store.write_dataset(DATASET, make_frame(40), {
-        "source": "simulation", "robot": ROBOT,
-        "config": {"robot": {"name": "alpha"}, "noise": NOISE}})
+    store.write_dataset(
+        DATASET,
+        make_frame(40),
+        {
+            "source": "simulation",
+            "robot": ROBOT,
+            "config": {"robot": {"name": "alpha"}, "noise": NOISE},
+        },
+    )
     outside = tmp_path / "outside"
     outside.mkdir()
     (outside / "outside.txt").write_bytes(b"secret outside the store\n")
@@ -150,9 +156,15 @@ def listed_fifo(tmp_path: Path) -> Hostile:
     return Hostile(root, store, "datasets", DATASET, "samples.mcap", outside)
 
 
-CASES = {"traversal": traversal, "absolute": absolute, "symlinked_file": symlinked_file,
-         "symlinked_folder": symlinked_folder, "extra_symlink": extra_symlink,
-         "extra_fifo": extra_fifo, "listed_fifo": listed_fifo}
+CASES = {
+    "traversal": traversal,
+    "absolute": absolute,
+    "symlinked_file": symlinked_file,
+    "symlinked_folder": symlinked_folder,
+    "extra_symlink": extra_symlink,
+    "extra_fifo": extra_fifo,
+    "listed_fifo": listed_fifo,
+}
 
 
 class OpenSpy:
@@ -217,8 +229,9 @@ def test_load_refuses_on_one_line(hostile: Hostile) -> None:
 
 
 @pytest.mark.timeout(60)
-def test_commands_refuse_and_read_nothing_outside(hostile: Hostile,
-                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+def test_commands_refuse_and_read_nothing_outside(
+    hostile: Hostile, monkeypatch: pytest.MonkeyPatch
+) -> None:
     spy = OpenSpy(hostile.outside)
     spy.install(monkeypatch)
     trained = himpc("train-bnn", f"dataset={hostile.artifact}", f"paths.root={hostile.root}")
@@ -239,8 +252,9 @@ def test_commands_refuse_and_read_nothing_outside(hostile: Hostile,
 
 @pytest.mark.timeout(60)
 def test_repair_moves_it_aside(hostile: Hostile) -> None:
-    outside_before = {p: p.read_bytes() for p in hostile.outside.rglob("*")
-                      if p.is_file() and not p.is_symlink()}
+    outside_before = {
+        p: p.read_bytes() for p in hostile.outside.rglob("*") if p.is_file() and not p.is_symlink()
+    }
     repaired = himpc("store", "repair", "--root", hostile.root)
     assert repaired.exit_code == 0, repaired.stdout + repaired.stderr
     assert "1 moved aside" in " ".join(repaired.stdout.split())
@@ -266,8 +280,7 @@ def test_written_file_names_must_stay_inside(store: ArtifactStore) -> None:
     for name in ("../x", "/tmp/x", "a/b", "..", ".hidden", "a\\b", ""):
         with pytest.raises(ValueError, match="bad artifact file name"):
             store.write_artifact("datasets", "ds-cccccccccccc", {name: b"x"}, {})
-    assert not store.kind_dir("datasets").exists() or not any(
-        store.kind_dir("datasets").iterdir())
+    assert not store.kind_dir("datasets").exists() or not any(store.kind_dir("datasets").iterdir())
 
 
 # --------------------------------------------------------------------------- lineage
@@ -276,22 +289,46 @@ def _linear_model(store: ArtifactStore, dataset: str, robot: dict, n_motors: int
     lineage, robot, dataset_config and the identity its id is hashed from."""
     n_in, n_out = n_motors, 3
     rng = np.random.default_rng(0)
-    spec = BNNSpec(n_inputs=n_in, hidden=(), n_networks=n_out, noise_var=(1e-4,) * n_out,
-                   input_names=tuple(f"theta_{i}" for i in range(n_in)),
-                   output_names=("p_x", "p_y", "p_z"))
+    spec = BNNSpec(
+        n_inputs=n_in,
+        hidden=(),
+        n_networks=n_out,
+        noise_var=(1e-4,) * n_out,
+        input_names=tuple(f"theta_{i}" for i in range(n_in)),
+        output_names=("p_x", "p_y", "p_z"),
+    )
     curves = TrainingCurves(*(np.zeros((1, n_out)) for _ in TrainingCurves.NAMES))
-    bnn = TrainedBNN(spec, TrainConfig(), [rng.normal(size=(n_out, n_in, 1))],
-                     [np.full((n_out, n_in, 1), 0.1)], [np.zeros((n_out, 1))],
-                     [np.full((n_out, 1), 0.1)], np.zeros(n_in), np.ones(n_in),
-                     np.zeros(n_out), np.ones(n_out), np.full(n_out, 1e-4), curves,
-                     np.zeros(n_out), 0)
+    bnn = TrainedBNN(
+        spec,
+        TrainConfig(),
+        [rng.normal(size=(n_out, n_in, 1))],
+        [np.full((n_out, n_in, 1), 0.1)],
+        [np.zeros((n_out, 1))],
+        [np.full((n_out, 1), 0.1)],
+        np.zeros(n_in),
+        np.ones(n_in),
+        np.zeros(n_out),
+        np.ones(n_out),
+        np.full(n_out, 1e-4),
+        curves,
+        np.zeros(n_out),
+        0,
+    )
     columns = GroupColumns([f"theta_{i}" for i in range(n_in)], ["p_x", "p_y", "p_z"], [])
     identity = {"bnn": {"hidden": []}, "dataset": dataset, "seed": 0, "drop_nonfinite": False}
     model_id = content_id("models", identity)
     data_config = store.read_manifest("datasets", dataset)["config"]
-    write_model(store, model_id, {"kinematic": LearnedGroup(bnn, columns)}, {
-        "lineage": {"dataset": dataset}, "robot": robot, "config": identity,
-        "dataset_config": {k: data_config.get(k) for k in ("robot", "noise")}})
+    write_model(
+        store,
+        model_id,
+        {"kinematic": LearnedGroup(bnn, columns)},
+        {
+            "lineage": {"dataset": dataset},
+            "robot": robot,
+            "config": identity,
+            "dataset_config": {k: data_config.get(k) for k in ("robot", "noise")},
+        },
+    )
     return model_id
 
 
@@ -301,17 +338,30 @@ def forged(tmp_path: Path) -> Iterator[tuple[Path, ArtifactStore, str]]:
     dataset of robot beta."""
     root = tmp_path / "store"
     store = ArtifactStore(root)
-    store.write_dataset(DATASET, make_frame(40, n_motors=5), {
-        "source": "simulation", "robot": ROBOT,
-        "config": {"robot": {"name": "alpha"}, "noise": NOISE}})
-    store.write_dataset(OTHER_DATASET, make_frame(40, n_motors=4, seed=1), {
-        "source": "simulation", "robot": OTHER_ROBOT,
-        "config": {"robot": {"name": "beta"}, "noise": NOISE}})
+    store.write_dataset(
+        DATASET,
+        make_frame(40, n_motors=5),
+        {
+            "source": "simulation",
+            "robot": ROBOT,
+            "config": {"robot": {"name": "alpha"}, "noise": NOISE},
+        },
+    )
+    store.write_dataset(
+        OTHER_DATASET,
+        make_frame(40, n_motors=4, seed=1),
+        {
+            "source": "simulation",
+            "robot": OTHER_ROBOT,
+            "config": {"robot": {"name": "beta"}, "noise": NOISE},
+        },
+    )
     model_id = _linear_model(store, DATASET, ROBOT, 5)
     assert load_model(store, model_id).dataset_id == DATASET  # intact: loads
     assert himpc("store", "verify", "--root", root).exit_code == 0
-    edit_manifest(store.path("models", model_id),
-                  lambda m: m["lineage"].__setitem__("dataset", OTHER_DATASET))
+    edit_manifest(
+        store.path("models", model_id), lambda m: m["lineage"].__setitem__("dataset", OTHER_DATASET)
+    )
     yield root, store, model_id
     for path in tmp_path.rglob("*"):
         path.chmod(0o755 if path.is_dir() else 0o644)
@@ -326,8 +376,9 @@ def test_forged_lineage_refused_when_used(forged: tuple[Path, ArtifactStore, str
     assert "robot 'beta' (4 motors), not 'alpha' (5 motors)" in message, message
     assert "theta_4" in message and f"trained on {DATASET}" in message
     tracked = himpc("track", f"model={model_id}", f"paths.root={root}")
-    assert_user_error(tracked, model_id, "forged or inconsistent lineage", "'beta'",
-                      "himpc store repair")
+    assert_user_error(
+        tracked, model_id, "forged or inconsistent lineage", "'beta'", "himpc store repair"
+    )
     assert not store.kind_dir("runs").exists()  # nothing ran, nothing recorded
     evaluated = himpc("evaluate-model", f"model={model_id}", f"paths.root={root}")
     assert_user_error(evaluated, model_id, "forged or inconsistent lineage")
@@ -352,12 +403,18 @@ def test_forged_lineage_verify_and_repair(forged: tuple[Path, ArtifactStore, str
 def test_model_of_a_missing_dataset_is_refused_when_used(tmp_path: Path) -> None:
     root = tmp_path / "store"
     store = ArtifactStore(root)
-    store.write_dataset(DATASET, make_frame(40), {"source": "simulation", "robot": ROBOT,
-                                                  "config": {"robot": {"name": "alpha"}}})
+    store.write_dataset(
+        DATASET,
+        make_frame(40),
+        {"source": "simulation", "robot": ROBOT, "config": {"robot": {"name": "alpha"}}},
+    )
     model_id = _linear_model(store, DATASET, ROBOT, 5)
     shutil.rmtree(store.path("datasets", DATASET))
-    assert_user_error(himpc("track", f"model={model_id}", f"paths.root={root}"), model_id,
-                      f"dataset {DATASET} is not in {root / 'datasets'}")
+    assert_user_error(
+        himpc("track", f"model={model_id}", f"paths.root={root}"),
+        model_id,
+        f"dataset {DATASET} is not in {root / 'datasets'}",
+    )
     found = himpc("store", "verify", "--root", root)  # a broken link: reported, kept
     assert found.exit_code == EXIT_STORE_DAMAGED
     assert f"dataset {DATASET} is missing" in " ".join(found.stdout.split())
@@ -368,11 +425,18 @@ def test_forged_run_lineage_reported(tmp_path: Path) -> None:
     root = tmp_path / "store"
     store = ArtifactStore(root)
     store.write_dataset(DATASET, make_frame(40), {"source": "simulation", "robot": ROBOT})
-    store.write_artifact("models", "md-cccccccccccc", {"w.bin": b"w"},
-                         {"lineage": {"dataset": DATASET}, "robot": ROBOT})
-    store.write_artifact("runs", "run-dddddddddddd", {"metrics.json": b"{}"},
-                         {"lineage": {"model": "md-cccccccccccc", "dataset": OTHER_DATASET},
-                          "robot": OTHER_ROBOT})
+    store.write_artifact(
+        "models",
+        "md-cccccccccccc",
+        {"w.bin": b"w"},
+        {"lineage": {"dataset": DATASET}, "robot": ROBOT},
+    )
+    store.write_artifact(
+        "runs",
+        "run-dddddddddddd",
+        {"metrics.json": b"{}"},
+        {"lineage": {"model": "md-cccccccccccc", "dataset": OTHER_DATASET}, "robot": OTHER_ROBOT},
+    )
     found = himpc("store", "verify", "--root", root)
     assert found.exit_code == EXIT_STORE_DAMAGED
     text = " ".join(found.stdout.split())
@@ -380,8 +444,9 @@ def test_forged_run_lineage_reported(tmp_path: Path) -> None:
     assert f"trained on {DATASET}" in text and "1 damaged" in text
 
 
-@pytest.mark.parametrize("name", ["sub/samples.npz", "..", ".", ".hidden", "a\\b", "x\0y",
-                                  MANIFEST])
+@pytest.mark.parametrize(
+    "name", ["sub/samples.npz", "..", ".", ".hidden", "a\\b", "x\0y", MANIFEST]
+)
 def test_manifest_names_outside_a_plain_file_are_damage(tmp_path: Path, name: str) -> None:
     root, store, folder, _ = dataset_store(tmp_path)
     edit_manifest(folder, lambda m: m["files"].__setitem__(name, {"sha256": "0", "bytes": 1}))
@@ -397,9 +462,14 @@ def test_every_special_file_kind_is_named() -> None:
     from himpc_cli.store.artifacts import mode_problem
 
     assert mode_problem(stat.S_IFREG | 0o444) is None
-    for mode, word in ((stat.S_IFLNK, "symlink"), (stat.S_IFDIR, "folder"),
-                       (stat.S_IFIFO, "fifo"), (stat.S_IFSOCK, "socket"),
-                       (stat.S_IFCHR, "device"), (stat.S_IFBLK, "device")):
+    for mode, word in (
+        (stat.S_IFLNK, "symlink"),
+        (stat.S_IFDIR, "folder"),
+        (stat.S_IFIFO, "fifo"),
+        (stat.S_IFSOCK, "socket"),
+        (stat.S_IFCHR, "device"),
+        (stat.S_IFBLK, "device"),
+    ):
         assert word in (mode_problem(mode | 0o644) or ""), mode
 
 

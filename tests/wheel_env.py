@@ -37,17 +37,27 @@ class WheelEnv:
 
     def env(self, **extra: str) -> dict[str, str]:
         """The environment for its commands: no PYTHONPATH/HIMPC_ROOT, the venv first."""
-        env = {k: v for k, v in os.environ.items()
-               if k not in ("PYTHONPATH", "HIMPC_ROOT", "VIRTUAL_ENV")}
+        env = {
+            k: v
+            for k, v in os.environ.items()
+            if k not in ("PYTHONPATH", "HIMPC_ROOT", "VIRTUAL_ENV")
+        }
         env["PATH"] = f"{self.venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
         env.update(extra)
         return env
 
-    def run(self, *args: object, cwd: Path, timeout: float = 900,
-            **env: str) -> subprocess.CompletedProcess[str]:
+    def run(
+        self, *args: object, cwd: Path, timeout: float = 900, **env: str
+    ) -> subprocess.CompletedProcess[str]:
         """``himpc ARGS...`` in ``cwd``."""
-        return subprocess.run([str(self.himpc), *map(str, args)], cwd=cwd, text=True,
-                              capture_output=True, env=self.env(**env), timeout=timeout)
+        return subprocess.run(
+            [str(self.himpc), *map(str, args)],
+            cwd=cwd,
+            text=True,
+            capture_output=True,
+            env=self.env(**env),
+            timeout=timeout,
+        )
 
 
 def _check(cmd: list[str], **kwargs: object) -> None:
@@ -66,8 +76,11 @@ def wheel_env(factory: pytest.TempPathFactory) -> WheelEnv:
         venv = base / "venv"
         _check([sys.executable, "-m", "venv", str(venv)], timeout=300)
         (wheel,) = dist.glob("himpc-*.whl")
-        _check([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", TORCH, str(wheel)],
-               timeout=1200, env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+        _check(
+            [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", TORCH, str(wheel)],
+            timeout=1200,
+            env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+        )
         done.write_text("ok")
     (wheel,) = (base / "dist").glob("himpc-*.whl")
     (sdist,) = (base / "dist").glob("himpc-*.tar.gz")

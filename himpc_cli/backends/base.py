@@ -85,9 +85,14 @@ class Backend(Protocol):
         ...
 
 
-def check_command(theta_cmd: np.ndarray, theta_prev: np.ndarray, period: float,
-                  position_bounds: np.ndarray, velocity_bounds: np.ndarray,
-                  motor_names: list[str]) -> np.ndarray:
+def check_command(
+    theta_cmd: np.ndarray,
+    theta_prev: np.ndarray,
+    period: float,
+    position_bounds: np.ndarray,
+    velocity_bounds: np.ndarray,
+    motor_names: list[str],
+) -> np.ndarray:
     """Validate a motor command against the bounds; return it as a float array (n,).
 
     ``theta_prev`` (n,) is the previous command [rad], ``period`` [s], the bounds (n,) are
@@ -101,23 +106,30 @@ def check_command(theta_cmd: np.ndarray, theta_prev: np.ndarray, period: float,
     if theta.shape != (n,):
         theta = theta.reshape(-1)
         if theta.shape != (n,):
-            raise ValueError(f"motor command must have {n} entries, got shape "
-                             f"{np.shape(theta_cmd)}")
+            raise ValueError(
+                f"motor command must have {n} entries, got shape {np.shape(theta_cmd)}"
+            )
     speeds = (theta - theta_prev) / period
-    if (np.all(np.isfinite(theta)) and np.all(np.abs(theta) <= position_bounds)
-            and np.all(np.abs(speeds) <= velocity_bounds * (1.0 + 1e-9))):
+    if (
+        np.all(np.isfinite(theta))
+        and np.all(np.abs(theta) <= position_bounds)
+        and np.all(np.abs(speeds) <= velocity_bounds * (1.0 + 1e-9))
+    ):
         return theta.copy()
     for i, name in enumerate(motor_names):
         value = theta[i]
         if not np.isfinite(value):
             raise CommandRejected(f"motor {i} ({name}): command {value} is not finite")
         if abs(value) > position_bounds[i]:
-            raise CommandRejected(f"motor {i} ({name}): command {value:.6g} rad is outside "
-                                  f"the position bounds ±{position_bounds[i]:.6g} rad")
+            raise CommandRejected(
+                f"motor {i} ({name}): command {value:.6g} rad is outside "
+                f"the position bounds ±{position_bounds[i]:.6g} rad"
+            )
         speed = (value - theta_prev[i]) / period
         if abs(speed) > velocity_bounds[i] * (1.0 + 1e-9):
             raise CommandRejected(
                 f"motor {i} ({name}): command {value:.6g} rad from {theta_prev[i]:.6g} rad in "
                 f"{period:.6g} s needs {speed:.6g} rad/s, beyond the velocity bounds "
-                f"±{velocity_bounds[i]:.6g} rad/s")
+                f"±{velocity_bounds[i]:.6g} rad/s"
+            )
     raise AssertionError("unreachable: some bound was violated")

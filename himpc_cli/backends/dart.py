@@ -109,7 +109,8 @@ def _joint_transform(row: DHRow) -> dart.math.Isometry3:
     ca, sa = np.cos(row.alpha), np.sin(row.alpha)
     cd, sd = np.cos(row.theta_offset), np.sin(row.theta_offset)
     rot = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]]) @ np.array(
-        [[cd, -sd, 0.0], [sd, cd, 0.0], [0.0, 0.0, 1.0]])
+        [[cd, -sd, 0.0], [sd, cd, 0.0], [0.0, 0.0, 1.0]]
+    )
     matrix = np.eye(4)
     matrix[:3, :3] = rot
     matrix[:3, 3] = np.array([row.a, 0.0, 0.0]) + rot[:, 2] * row.d
@@ -118,8 +119,9 @@ def _joint_transform(row: DHRow) -> dart.math.Isometry3:
     return transform
 
 
-def build_skeleton(robot: RobotModel, joint_names: list[str] | None = None
-                   ) -> tuple[dart.dynamics.Skeleton, list[dart.dynamics.BodyNode]]:
+def build_skeleton(
+    robot: RobotModel, joint_names: list[str] | None = None
+) -> tuple[dart.dynamics.Skeleton, list[dart.dynamics.BodyNode]]:
     """The true robot as a fixed-base Skeleton (no springs, no damping yet) and its 7
     bodies, base to tip. See the module docstring for the geometry."""
     cfg = robot.cfg
@@ -135,7 +137,8 @@ def build_skeleton(robot: RobotModel, joint_names: list[str] | None = None
         props.mAxis = np.array([0.0, 0.0, 1.0])
         props.mT_ParentBodyToJoint = _joint_transform(row)
         joint, body = skel.createRevoluteJointAndBodyNodePair(
-            parent, props, dart.dynamics.BodyNodeProperties())
+            parent, props, dart.dynamics.BodyNodeProperties()
+        )
         body.setName(f"link{i}_{names[i]}")
         body.setInertia(dart.dynamics.Inertia(spec.mass, spec.com, spec.inertia))
         parent = body
@@ -152,17 +155,24 @@ class DartBackend:
     ``seed`` (noise generator seed). ``world`` and ``skeleton`` are exposed for tests.
     """
 
-    def __init__(self, robot: RobotModel, cfg: DartBackendConfig, noise: NoiseConfig,
-                 seed: int) -> None:
+    def __init__(
+        self, robot: RobotModel, cfg: DartBackendConfig, noise: NoiseConfig, seed: int
+    ) -> None:
         if not 0.0 < cfg.time_step <= 1.0e-3:
             raise ValueError(f"backend.time_step must be in (0, 1e-3] s, got {cfg.time_step}")
         kp = np.asarray(cfg.servo_stiffness, dtype=float)
         kd = np.asarray(cfg.servo_damping, dtype=float)
         damping = np.asarray(robot.cfg.joint_damping, dtype=float)
-        for name, values in (("backend.servo_stiffness", kp), ("backend.servo_damping", kd),
-                             ("robot.joint_damping", damping)):
-            if values.shape != (N_JOINTS,) or np.any(values < 0.0) or not np.all(
-                    np.isfinite(values)):
+        for name, values in (
+            ("backend.servo_stiffness", kp),
+            ("backend.servo_damping", kd),
+            ("robot.joint_damping", damping),
+        ):
+            if (
+                values.shape != (N_JOINTS,)
+                or np.any(values < 0.0)
+                or not np.all(np.isfinite(values))
+            ):
                 raise ValueError(f"{name} needs {N_JOINTS} finite non-negative entries")
         if noise.tip_position_std < 0.0 or noise.motor_torque_std < 0.0:
             raise ValueError("noise standard deviations must be non-negative")
@@ -197,8 +207,11 @@ class DartBackend:
         self.tip_frame_time = 0.0
         """Backend time [s] of the newest tip reading."""
         defects: DefectsConfig | None = getattr(cfg, "defects", None)
-        self.defects = (MotorDefects(defects, list(robot.cfg.active_motors), seed)
-                        if defects is not None and defects.active() else None)
+        self.defects = (
+            MotorDefects(defects, list(robot.cfg.active_motors), seed)
+            if defects is not None and defects.active()
+            else None
+        )
         self.reset()
 
     # ------------------------------------------------------------------ interface
@@ -241,12 +254,14 @@ class DartBackend:
         """Run one control period toward ``theta_cmd`` [rad] (n,); see the module docstring.
         ``period`` must be a whole number of internal time steps."""
         self._check_open()
-        theta = check_command(theta_cmd, self._theta_ref, period, self._pos_bounds,
-                              self._vel_bounds, self._names)
+        theta = check_command(
+            theta_cmd, self._theta_ref, period, self._pos_bounds, self._vel_bounds, self._names
+        )
         n_steps = int(round(period / self.dt))
         if n_steps < 1 or abs(n_steps * self.dt - period) > 1e-9 * max(1.0, period):
-            raise ValueError(f"control period {period} s is not a whole number of "
-                             f"time steps of {self.dt} s")
+            raise ValueError(
+                f"control period {period} s is not a whole number of time steps of {self.dt} s"
+            )
         if self.defects is not None:
             return self._step_with_defects(theta, n_steps)
         q_start = self._q_ref

@@ -55,13 +55,11 @@ class DefectsConfig:
     """Total play b of each motor's gearbox and capstan [rad of motor]."""
     hysteresis: list[float] = checked(factory=lambda: [0.0, 0.4, 0.4, 0.4, 0.4], ge=0.0)
     """Saturation h of the tendon-friction lag (Dahl model) [rad of motor]."""
-    hysteresis_length: list[float] = checked(factory=lambda: [1.0, 1.5, 1.5, 1.5, 1.5],
-                                             gt=0.0)
+    hysteresis_length: list[float] = checked(factory=lambda: [1.0, 1.5, 1.5, 1.5, 1.5], gt=0.0)
     """Motor travel κ over which the lag builds up to 1 − 1/e of h [rad], > 0."""
     position_lag: float = checked(0.03, ge=0.0)
     """Time constant τ of the drives' position loop [s] (0: no lag)."""
-    position_deadband: list[float] = checked(factory=lambda: [0.0, 0.1, 0.1, 0.1, 0.1],
-                                             ge=0.0)
+    position_deadband: list[float] = checked(factory=lambda: [0.0, 0.1, 0.1, 0.1, 0.1], ge=0.0)
     """Deadband δ within which the drive stops short of the command [rad]."""
     home_offset_std: list[float] = checked(factory=lambda: [0.0, 0.3, 0.3, 0.3, 0.3], ge=0.0)
     """Std of the homing offset θ_0 drawn at every reset [rad of motor]."""
@@ -75,15 +73,26 @@ class DefectsConfig:
     def active(self) -> bool:
         """Whether any defect acts."""
         return bool(self.enabled) and (
-            any(v > 0 for v in (*self.backlash, *self.hysteresis, *self.position_deadband,
-                                *self.home_offset_std))
-            or self.position_lag > 0 or self.tracker_rate > 0)
+            any(
+                v > 0
+                for v in (
+                    *self.backlash,
+                    *self.hysteresis,
+                    *self.position_deadband,
+                    *self.home_offset_std,
+                )
+            )
+            or self.position_lag > 0
+            or self.tracker_rate > 0
+        )
 
 
 def _pick(values: list[float], active: list[int], name: str) -> np.ndarray:
     if len(values) <= max(active):
-        raise ValueError(f"backend.defects.{name} needs one entry per motor of the robot "
-                         f"({max(active) + 1}), got {len(values)}")
+        raise ValueError(
+            f"backend.defects.{name} needs one entry per motor of the robot "
+            f"({max(active) + 1}), got {len(values)}"
+        )
     out = np.asarray([values[i] for i in active], dtype=float)
     if np.any(out < 0.0) or not np.all(np.isfinite(out)):
         raise ValueError(f"backend.defects.{name} must be finite and non-negative")
@@ -133,14 +142,16 @@ class MotorDefects:
         for k, r in enumerate(reference):
             error = r - motor
             moving = np.abs(error) > self.deadband
-            motor = motor + np.where(moving, alpha * (error - np.sign(error) * self.deadband),
-                                     0.0)
+            motor = motor + np.where(moving, alpha * (error - np.sign(error) * self.deadband), 0.0)
             new_play = np.minimum(np.maximum(play, motor - half), motor + half)
             delta = new_play - play
             sign = np.sign(delta)
-            lag = np.where(delta != 0.0, sign * self.hysteresis
-                           + (lag - sign * self.hysteresis) * np.exp(-np.abs(delta)
-                                                                     / self.length), lag)
+            lag = np.where(
+                delta != 0.0,
+                sign * self.hysteresis
+                + (lag - sign * self.hysteresis) * np.exp(-np.abs(delta) / self.length),
+                lag,
+            )
             play = new_play
             out[k] = play - lag + self.offset
         self.motor_velocity = (motor - start) / (dt * len(reference))

@@ -13,8 +13,13 @@ from himpc_cli.errors import UserError
 from himpc_cli.robot.model import RobotModel
 
 
-def make_backend(cfg: DartBackendConfig, robot: RobotModel, noise: NoiseConfig,
-                 seed: int, log_dir: Path | None = None) -> Backend:
+def make_backend(
+    cfg: DartBackendConfig,
+    robot: RobotModel,
+    noise: NoiseConfig,
+    seed: int,
+    log_dir: Path | None = None,
+) -> Backend:
     """The backend named by ``cfg.kind``, reset to the home configuration. ``log_dir``:
     the hardware session log's folder when ``backend.log_dir`` is null
     (``hardware.backend.session_log_dir``)."""
@@ -27,8 +32,10 @@ def make_backend(cfg: DartBackendConfig, robot: RobotModel, noise: NoiseConfig,
         from himpc_cli.hardware.config import HardwareBackendConfig
 
         if not isinstance(cfg, HardwareBackendConfig):
-            raise UserError("backend.kind: 'hardware' needs the hardware backend's settings: "
-                            "select them with backend=hardware")
+            raise UserError(
+                "backend.kind: 'hardware' needs the hardware backend's settings: "
+                "select them with backend=hardware"
+            )
         return HardwareBackend(robot, cfg, noise, seed, log_dir)
     raise UserError(f"backend.kind: unknown backend '{cfg.kind}' (available: dart, hardware)")
 

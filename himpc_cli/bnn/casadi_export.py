@@ -71,8 +71,10 @@ class CasadiBNN:
 
 
 def _layers_dm(trained: TrainedBNN, e: int) -> list[tuple[casadi.DM, casadi.DM]]:
-    return [(casadi.DM(w[e]), casadi.DM(b[e][None, :]))
-            for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
+    return [
+        (casadi.DM(w[e]), casadi.DM(b[e][None, :]))
+        for w, b in zip(trained.w_mu, trained.b_mu, strict=True)
+    ]
 
 
 def _normalised(trained: TrainedBNN, x: casadi.SX | casadi.MX) -> casadi.SX | casadi.MX:
@@ -86,8 +88,9 @@ def network_sx(trained: TrainedBNN, e: int, xn: casadi.SX) -> tuple[casadi.SX, c
     return y, covariance_form(trained, e, "meanfield", None)(g, g)
 
 
-def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | None,
-                    numeric: bool = False):
+def covariance_form(
+    trained: TrainedBNN, e: int, posterior: str, rank: int | None, numeric: bool = False
+):
     """q(A, B) = Aᵀ Σ_e B for (P, k) matrices A, B (SX or MX; numpy arrays with
     ``numeric``): network e's weight covariance, mean-field diag(σ_w²), Laplace exact
     F Fᵀ or its truncated rank-r upper bound α⁻¹I − M_r M_rᵀ (normalised units). The
@@ -99,8 +102,9 @@ def covariance_form(trained: TrainedBNN, e: int, posterior: str, rank: int | Non
             s2c = np.asarray(s2, float)[:, None]
             return lambda a, b: (a * s2c).T @ b
         s2 = casadi.DM(s2)
-        return lambda a, b: casadi.mtimes((a * s2).T, b) if a.size2() > 1 else \
-            casadi.mtimes(s2.T, a * b)
+        return lambda a, b: (
+            casadi.mtimes((a * s2).T, b) if a.size2() > 1 else casadi.mtimes(s2.T, a * b)
+        )
     lap = trained.laplace
     if lap is None:
         raise ValueError("posterior 'laplace' cannot be exported: this model has no Laplace fit")
@@ -130,8 +134,9 @@ def laplace_epistemic(trained: TrainedBNN, e: int, g: casadi.MX, rank: int | Non
     return covariance_form(trained, e, "laplace", rank)(g, g)
 
 
-def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
-                        rank: int | None) -> casadi.Function:
+def variance_hessian_gn(
+    trained: TrainedBNN, prefix: str, posterior: str, rank: int | None
+) -> casadi.Function:
     """The ``CasadiBNN.var_hessian_gn`` Function of a group (physical x)."""
     xm = casadi.MX.sym("x", trained.n_inputs)
     xnm = _normalised(trained, xm)
@@ -141,8 +146,9 @@ def variance_hessian_gn(trained: TrainedBNN, prefix: str, posterior: str,
         jac = casadi.jacobian(g, xm)  # (P, n_in), through the normalisation
         q = covariance_form(trained, e, posterior, rank)
         blocks.append(2.0 * float(trained.y_std[e]) ** 2 * q(jac, jac))
-    return casadi.Function(f"{prefix}_var_hessian_gn", [xm], [casadi.horzcat(*blocks)],
-                           ["x"], ["H"])
+    return casadi.Function(
+        f"{prefix}_var_hessian_gn", [xm], [casadi.horzcat(*blocks)], ["x"], ["H"]
+    )
 
 
 class BatchedVariance:
@@ -158,12 +164,16 @@ class BatchedVariance:
     def __init__(self, trained: TrainedBNN, posterior: str, rank: int | None) -> None:
         self._trained = trained
         self._features = [feature_function(trained, e) for e in range(trained.n_networks)]
-        self._forms = [covariance_form(trained, e, posterior, rank, numeric=True)
-                       for e in range(trained.n_networks)]
+        self._forms = [
+            covariance_form(trained, e, posterior, rank, numeric=True)
+            for e in range(trained.n_networks)
+        ]
         self._noise = np.asarray(trained.noise_var, float)
         self._scale = np.asarray(trained.y_std, float) ** 2
-        self._layers = [(np.asarray(w, float), np.asarray(b, float)[:, None, :])
-                        for w, b in zip(trained.w_mu, trained.b_mu, strict=True)]
+        self._layers = [
+            (np.asarray(w, float), np.asarray(b, float)[:, None, :])
+            for w, b in zip(trained.w_mu, trained.b_mu, strict=True)
+        ]
         self._x_mean = np.asarray(trained.x_mean, float)[:, None]
         self._x_std = np.asarray(trained.x_std, float)[:, None]
         self._y_mean = np.asarray(trained.y_mean, float)[:, None]
@@ -189,8 +199,7 @@ class BatchedVariance:
 
     def _epistemic(self, g: np.ndarray) -> np.ndarray:
         """Diagonal of q_e(G_e, G_e) per network, g (E, S, P) -> (E, S) [normalised]."""
-        return np.stack([np.diag(q(ge.T, ge.T)) for q, ge in zip(self._forms, g,
-                                                                  strict=True)])
+        return np.stack([np.diag(q(ge.T, ge.T)) for q, ge in zip(self._forms, g, strict=True)])
 
     def mean_jacobian_var(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At S points X (n_in, S): (mean (E, S), ∂mean/∂x (E, S, n_in), var (E, S))."""
@@ -250,13 +259,14 @@ def _functions(prefix: str, x: casadi.SX | casadi.MX, mean: list, var: list) -> 
     return CasadiBNN(
         mean=casadi.Function(f"{prefix}_mean", [x], [m], ["x"], ["mean"], opts),
         var=casadi.Function(f"{prefix}_var", [x], [v], ["x"], ["var"], opts),
-        mean_var=casadi.Function(f"{prefix}_mean_var", [x], [m, v], ["x"], ["mean", "var"],
-                                 opts),
+        mean_var=casadi.Function(f"{prefix}_mean_var", [x], [m, v], ["x"], ["mean", "var"], opts),
     )
 
 
 def export_casadi(
-    trained: TrainedBNN, prefix: str = "bnn", posterior: str = "meanfield",
+    trained: TrainedBNN,
+    prefix: str = "bnn",
+    posterior: str = "meanfield",
     rank: int | None = None,
 ) -> CasadiBNN:
     """Build the mean/variance Functions (normalisation folded in) for a group.

@@ -203,8 +203,9 @@ def mlp_forward(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops) -> Any:
     return h
 
 
-def forward_sweep(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
-                  ) -> tuple[list[Any], list[Any]]:
+def forward_sweep(
+    x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
+) -> tuple[list[Any], list[Any]]:
     """The forward pass with what a backward sweep needs: (h_0..h_{L−1} layer inputs,
     z_1..z_L pre-activations), shapes as in :func:`mlp_forward`."""
     h, hs, zs = x, [x], []
@@ -218,9 +219,7 @@ def forward_sweep(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
     return hs, zs
 
 
-def mlp_output_and_gradient(
-    x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops
-) -> tuple[Any, Any]:
+def mlp_output_and_gradient(x: Any, layers: Sequence[tuple[Any, Any]], ops: Ops) -> tuple[Any, Any]:
     """(y, g = dy/dw at the given weights) in closed form, g in the flat order of w.
 
     Shapes: torch / numpy x (..., B, n_in) -> y (..., B, 1), g (..., B, P); CasADi
@@ -246,8 +245,7 @@ def mlp_output_gradients(
     return zs[-1], ops.concat(blocks), ops.matmul_t(delta, layers[0][0])
 
 
-def mlp_input_hessian(x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarray]]
-                      ) -> np.ndarray:
+def mlp_input_hessian(x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """∂²y/∂x² (E, B, n_in, n_in) of the MLP at x (E, B, n_in), numpy (``NUMPY_OPS``
     layout), in the normalised input units: the backward sweep of
     :func:`mlp_output_gradients` differentiated along the n_in input directions (forward
@@ -269,8 +267,10 @@ def mlp_input_hessian(x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarr
         w_t = np.swapaxes(layers[i][0], -1, -2)  # (E, fan_out, fan_in)
         back, back_dot = delta @ w_t, delta_dot @ w_t[:, None]
         z = zs[i - 1]
-        delta_dot = (back_dot * ops.act_grad(z)[..., None, :]
-                     + (back * ops.act_grad2(z))[..., None, :] * z_dots[i - 1])
+        delta_dot = (
+            back_dot * ops.act_grad(z)[..., None, :]
+            + (back * ops.act_grad2(z))[..., None, :] * z_dots[i - 1]
+        )
         delta = back * ops.act_grad(z)
     return delta_dot @ np.swapaxes(layers[0][0], -1, -2)[:, None]
 

@@ -126,8 +126,9 @@ class LaplacePosterior:
 
 def _check_settings(cfg: LaplaceSettings) -> None:
     if not (cfg.prior_precision_init > 0 and math.isfinite(cfg.prior_precision_init)):
-        raise ValueError(f"laplace.prior_precision_init must be > 0, got "
-                         f"{cfg.prior_precision_init!r}")
+        raise ValueError(
+            f"laplace.prior_precision_init must be > 0, got {cfg.prior_precision_init!r}"
+        )
     if int(cfg.max_iterations) < 1:
         raise ValueError(f"laplace.max_iterations must be >= 1, got {cfg.max_iterations!r}")
     if not cfg.tolerance > 0:
@@ -174,13 +175,17 @@ def evidence_fixed_point(
         gamma = float(np.sum(lam / (lam + alpha)))
         new = gamma / w2
         if not (math.isfinite(new) and new > 0):
-            raise ValueError(f"{what}: evidence fixed point gave alpha = {new!r} "
-                             f"(gamma = {gamma:.3g}, ||w*||^2 = {w2:.3g})")
+            raise ValueError(
+                f"{what}: evidence fixed point gave alpha = {new!r} "
+                f"(gamma = {gamma:.3g}, ||w*||^2 = {w2:.3g})"
+            )
         if abs(new - alpha) <= cfg.tolerance * alpha:
             return new, float(np.sum(lam / (lam + new))), it
         alpha = new
-    raise ValueError(f"{what}: evidence fixed point did not converge in {cfg.max_iterations} "
-                     f"iterations (alpha = {alpha:.4g}); raise laplace.max_iterations")
+    raise ValueError(
+        f"{what}: evidence fixed point did not converge in {cfg.max_iterations} "
+        f"iterations (alpha = {alpha:.4g}); raise laplace.max_iterations"
+    )
 
 
 def truncation_curves(proj: np.ndarray, lam: np.ndarray, alpha: float) -> np.ndarray:
@@ -192,8 +197,9 @@ def truncation_curves(proj: np.ndarray, lam: np.ndarray, alpha: float) -> np.nda
     s = 1.0 / (lam + alpha)
     exact = (proj**2 * s).sum(-1)
     c = proj**2 * (1.0 / alpha - s)
-    tail = np.concatenate([np.cumsum(c[:, ::-1], axis=1)[:, ::-1], np.zeros((c.shape[0], 1))],
-                          axis=1)
+    tail = np.concatenate(
+        [np.cumsum(c[:, ::-1], axis=1)[:, ::-1], np.zeros((c.shape[0], 1))], axis=1
+    )
     return tail / exact[:, None]
 
 
@@ -269,17 +275,24 @@ def fit_laplace(
         lam, vec = lam[::-1].copy(), vec[:, ::-1].copy()
         floor = cfg.eig_rtol * max(float(lam[0]), 0.0)
         if lam[-1] < -floor:
-            raise ValueError(f"{what}: beta J^T J is not positive semi-definite (eigenvalue "
-                             f"{lam[-1]:.3g}, largest {lam[0]:.3g})")
+            raise ValueError(
+                f"{what}: beta J^T J is not positive semi-definite (eigenvalue "
+                f"{lam[-1]:.3g}, largest {lam[0]:.3g})"
+            )
         lam = np.where(lam <= floor, 0.0, lam)
         w_star, _ = trained.flat_params(e)
         w2 = float(w_star @ w_star)
         if not w2 > 0:
             raise ValueError(f"{what}: the trained mean is all zeros")
         alpha, gamma, it = evidence_fixed_point(lam, w2, cfg, what)
-        log_z = (-0.5 * beta[e] * float(sse[e]) - 0.5 * alpha * w2 + 0.5 * n_par * math.log(alpha)
-                 + 0.5 * n_data * math.log(beta[e]) - 0.5 * float(np.sum(np.log(lam + alpha)))
-                 - 0.5 * n_data * math.log(2.0 * math.pi))
+        log_z = (
+            -0.5 * beta[e] * float(sse[e])
+            - 0.5 * alpha * w2
+            + 0.5 * n_par * math.log(alpha)
+            + 0.5 * n_data * math.log(beta[e])
+            - 0.5 * float(np.sum(np.log(lam + alpha)))
+            - 0.5 * n_data * math.log(2.0 * math.pi)
+        )
         if not math.isfinite(log_z):
             raise ValueError(f"{what}: log evidence is not finite")
         out["alpha"][e], out["gamma"][e], out["log_evidence"][e] = alpha, gamma, log_z
@@ -288,25 +301,42 @@ def fit_laplace(
 
     # truncation error of the rank-r form at training and off-data inputs
     points = _check_points(xa, trained.x_std)
-    curves = {name: np.stack([truncation_curves(p, eigvals[e], out["alpha"][e])
-                              for e, p in enumerate(_projections(trained, pts, eigvecs))])
-              for name, pts in points.items()}  # name -> (E, B, P + 1)
+    curves = {
+        name: np.stack(
+            [
+                truncation_curves(p, eigvals[e], out["alpha"][e])
+                for e, p in enumerate(_projections(trained, pts, eigvecs))
+            ]
+        )
+        for name, pts in points.items()
+    }  # name -> (E, B, P + 1)
     worst = np.max(np.stack([c.max(axis=1) for c in curves.values()]), axis=0)  # (E, P + 1)
     ranks = np.array([_pick_rank(cfg, worst[e], n_par) for e in range(n_net)], dtype=np.int64)
     grid = [r for r in REPORT_RANKS if r < n_par] + [n_par]
     report = {
         "form": "alpha^-1 I - U_r D_r U_r^T (upper bound)",
-        "max_rel_err_epistemic": {name: [float(c[e, :, ranks[e]].max()) for e in range(n_net)]
-                                  for name, c in curves.items()},
-        "max_rel_err_vs_rank": {str(r): [float(worst[e, r]) for e in range(n_net)]
-                                for r in grid},
+        "max_rel_err_epistemic": {
+            name: [float(c[e, :, ranks[e]].max()) for e in range(n_net)]
+            for name, c in curves.items()
+        },
+        "max_rel_err_vs_rank": {str(r): [float(worst[e, r]) for e in range(n_net)] for r in grid},
         "check_points": {name: int(p.shape[0]) for name, p in points.items()},
     }
-    post = LaplacePosterior(alpha=out["alpha"], gamma=out["gamma"],
-                            log_evidence=out["log_evidence"], iterations=iters, rank=ranks,
-                            ggn_eigvals=eigvals, eigvecs=eigvecs, n_data=int(n_data),
-                            report=report)
+    post = LaplacePosterior(
+        alpha=out["alpha"],
+        gamma=out["gamma"],
+        log_evidence=out["log_evidence"],
+        iterations=iters,
+        rank=ranks,
+        ggn_eigvals=eigvals,
+        eigvecs=eigvecs,
+        n_data=int(n_data),
+        report=report,
+    )
     info = dict(trained.info)
-    info["laplace"] = {**post.summary(), "truncation": report,
-                       "fit_seconds": float(time.perf_counter() - t0)}
+    info["laplace"] = {
+        **post.summary(),
+        "truncation": report,
+        "fit_seconds": float(time.perf_counter() - t0),
+    }
     return dataclasses.replace(trained, laplace=post, info=info)

@@ -105,8 +105,10 @@ class TrainedBNN:
         if name not in ("meanfield", "laplace"):
             raise ValueError(f"unknown posterior {name!r} (known: meanfield, laplace)")
         if name not in self.posteriors:
-            raise ValueError(f"posterior {name!r} is not stored in this model (it has "
-                             f"{', '.join(self.posteriors)}; retrain with train-bnn)")
+            raise ValueError(
+                f"posterior {name!r} is not stored in this model (it has "
+                f"{', '.join(self.posteriors)}; retrain with train-bnn)"
+            )
         return name
 
     # ----------------------------------------------------------- prediction

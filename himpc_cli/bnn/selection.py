@@ -36,10 +36,14 @@ class Candidate:
 
     def summary(self) -> dict[str, Any]:
         """JSON-able record for the model manifest."""
-        return {"hidden": list(self.hidden), "score": self.score, "val_nll": self.val_nll,
-                "log_evidence": self.log_evidence,
-                "epochs_run": self.bnn.info.get("epochs_run"),
-                "best_epoch": [int(v) for v in self.bnn.best_epoch]}
+        return {
+            "hidden": list(self.hidden),
+            "score": self.score,
+            "val_nll": self.val_nll,
+            "log_evidence": self.log_evidence,
+            "epochs_run": self.bnn.info.get("epochs_run"),
+            "best_epoch": [int(v) for v in self.bnn.best_epoch],
+        }
 
 
 def validation_nll(bnn: TrainedBNN, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -50,9 +54,15 @@ def validation_nll(bnn: TrainedBNN, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def select_architecture(
-    x: np.ndarray, y: np.ndarray, spec: BNNSpec, candidates: list[tuple[int, ...]],
-    train_cfg: TrainConfig, seed: int, select_by: str,
-    train: Callable[[BNNSpec], TrainedBNN], laplace: Callable[[TrainedBNN], TrainedBNN],
+    x: np.ndarray,
+    y: np.ndarray,
+    spec: BNNSpec,
+    candidates: list[tuple[int, ...]],
+    train_cfg: TrainConfig,
+    seed: int,
+    select_by: str,
+    train: Callable[[BNNSpec], TrainedBNN],
+    laplace: Callable[[TrainedBNN], TrainedBNN],
     groups: np.ndarray | None = None,
 ) -> tuple[Candidate, list[Candidate]]:
     """Train every candidate (``train(spec)``) and return the best and all, in the given

@@ -98,8 +98,15 @@ def expected_shapes(
     return shapes
 
 
-_POSITIVE = ("w_sigma", "b_sigma", "norm.x_std", "norm.y_std", "noise_var", "laplace.alpha",
-             "laplace.iterations")
+_POSITIVE = (
+    "w_sigma",
+    "b_sigma",
+    "norm.x_std",
+    "norm.y_std",
+    "noise_var",
+    "laplace.alpha",
+    "laplace.iterations",
+)
 _NON_NEGATIVE = ("laplace.gamma", "laplace.rank", "laplace.ggn_eigvals")
 _INTEGER = ("laplace.iterations", "laplace.rank")
 
@@ -131,9 +138,11 @@ def from_state(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> TrainedBN
     if ver >= 2:
         default_posterior = _meta_field(meta, "default_posterior")
         lap_meta = _meta_field(meta, "laplace")
-        if lap_meta is not None and not (isinstance(lap_meta, dict)
-                                         and isinstance(lap_meta.get("n_data"), int)
-                                         and isinstance(lap_meta.get("report", {}), dict)):
+        if lap_meta is not None and not (
+            isinstance(lap_meta, dict)
+            and isinstance(lap_meta.get("n_data"), int)
+            and isinstance(lap_meta.get("report", {}), dict)
+        ):
             raise ValueError("BNN artifact metadata: bad 'laplace' entry")
     try:
         spec = BNNSpec.from_dict(_meta_field(meta, "spec"))
@@ -206,8 +215,9 @@ def _laplace(checked: dict[str, np.ndarray], lap_meta: dict[str, Any]) -> Laplac
     eye = np.eye(vecs.shape[1])
     for e in range(vecs.shape[0]):
         if np.max(np.abs(vecs[e].T @ vecs[e] - eye)) > ORTHONORMAL_TOL:
-            raise ValueError(f"BNN artifact: array 'laplace.eigvecs' of network {e} is not "
-                             "orthonormal")
+            raise ValueError(
+                f"BNN artifact: array 'laplace.eigvecs' of network {e} is not orthonormal"
+            )
     return LaplacePosterior(
         alpha=checked["laplace.alpha"],
         gamma=checked["laplace.gamma"],

@@ -198,8 +198,9 @@ class TrainConfig:
         if not (self.lr > 0 and self.lr_final > 0):
             raise ValueError("TrainConfig.lr and lr_final must be > 0")
         if self.lr_decay_epochs is not None and self.lr_decay_epochs < 1:
-            raise ValueError(f"TrainConfig.lr_decay_epochs must be >= 1, got "
-                             f"{self.lr_decay_epochs}")
+            raise ValueError(
+                f"TrainConfig.lr_decay_epochs must be >= 1, got {self.lr_decay_epochs}"
+            )
         if self.patience < 1 or self.eval_every < 1:
             raise ValueError("TrainConfig.patience and eval_every must be >= 1")
 

@@ -132,13 +132,26 @@ class LaplaceSettings:
 class BNNConfig:
     """The kinematic error model and the dynamic model of the robot."""
 
-    kinematic: NetworkGroupConfig = field(default_factory=lambda: NetworkGroupConfig(
-        inputs=[r"theta_\d+"], targets=[r"p_[xyz]"], baseline=[r"p_app_[xyz]"],
-        hidden=[20], noise_key="tip_position_std"))
+    kinematic: NetworkGroupConfig = field(
+        default_factory=lambda: NetworkGroupConfig(
+            inputs=[r"theta_\d+"],
+            targets=[r"p_[xyz]"],
+            baseline=[r"p_app_[xyz]"],
+            hidden=[20],
+            noise_key="tip_position_std",
+        )
+    )
     """θ → P_err: one 1×20 network per Cartesian axis (paper IV-A-1)."""
-    dynamic: NetworkGroupConfig = field(default_factory=lambda: NetworkGroupConfig(
-        inputs=[r"theta_\d+", r"theta_dot_\d+"], targets=[r"tau_\d+"], baseline=[],
-        hidden=[20, 10], noise_key="motor_torque_std", required=False))
+    dynamic: NetworkGroupConfig = field(
+        default_factory=lambda: NetworkGroupConfig(
+            inputs=[r"theta_\d+", r"theta_dot_\d+"],
+            targets=[r"tau_\d+"],
+            baseline=[],
+            hidden=[20, 10],
+            noise_key="motor_torque_std",
+            required=False,
+        )
+    )
     """[θ, θ̇] → τ: one 20-10 network per motor torque (paper IV-A-1)."""
     train: TrainSettings = field(default_factory=TrainSettings)
     """Training settings."""

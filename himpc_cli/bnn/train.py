@@ -89,8 +89,9 @@ def _metrics_text(names: list[str], rmse: np.ndarray, floor: np.ndarray | None) 
     )
 
 
-def split_rows(perm: np.ndarray, cfg: TrainConfig, groups: np.ndarray | None
-               ) -> tuple[np.ndarray, np.ndarray]:
+def split_rows(
+    perm: np.ndarray, cfg: TrainConfig, groups: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
     """(train rows, validation rows) of the early-stopping split from the seeded row
     permutation: its last ``val_fraction`` of rows, or with ``groups`` (a label per row,
     e.g. the motion pattern) whole groups, taken in the order the permutation first meets
@@ -103,8 +104,9 @@ def split_rows(perm: np.ndarray, cfg: TrainConfig, groups: np.ndarray | None
     labels = np.asarray(groups)[perm]
     order = list(dict.fromkeys(labels.tolist()))
     if len(order) < 2:
-        raise ValueError(f"a validation split by group needs at least 2 groups, the data has "
-                         f"{len(order)}")
+        raise ValueError(
+            f"a validation split by group needs at least 2 groups, the data has {len(order)}"
+        )
     chosen: set[Any] = set()
     for label in order[:-1]:
         if np.isin(labels, list(chosen)).sum() >= cfg.val_fraction * n:
@@ -112,14 +114,17 @@ def split_rows(perm: np.ndarray, cfg: TrainConfig, groups: np.ndarray | None
         chosen.add(label)
     val = np.isin(labels, list(chosen))
     if val.sum() < cfg.min_val_samples or (~val).sum() < cfg.min_train_samples:
-        raise ValueError(f"the validation split by group leaves {int((~val).sum())} train and "
-                         f"{int(val.sum())} validation rows (need {cfg.min_train_samples} and "
-                         f"{cfg.min_val_samples})")
+        raise ValueError(
+            f"the validation split by group leaves {int((~val).sum())} train and "
+            f"{int(val.sum())} validation rows (need {cfg.min_train_samples} and "
+            f"{cfg.min_val_samples})"
+        )
     return perm[~val], perm[val]
 
 
-def validation_indices(n_rows: int, cfg: TrainConfig, seed: int,
-                       groups: np.ndarray | None = None) -> np.ndarray:
+def validation_indices(
+    n_rows: int, cfg: TrainConfig, seed: int, groups: np.ndarray | None = None
+) -> np.ndarray:
     """Rows of ``x`` that :func:`train_bnn_group` holds out for early stopping (the same
     seeded permutation its generator draws first)."""
     perm = torch.randperm(n_rows, generator=torch.Generator().manual_seed(int(seed)))
@@ -164,8 +169,9 @@ def train_bnn_group(
     if groups is None:
         split_sizes(xa.shape[0], cfg)
     elif np.asarray(groups).shape != (xa.shape[0],):
-        raise ValueError(f"groups needs one label per row ({xa.shape[0]}), got shape "
-                         f"{np.asarray(groups).shape}")
+        raise ValueError(
+            f"groups needs one label per row ({xa.shape[0]}), got shape {np.asarray(groups).shape}"
+        )
     if progress is None and cfg.progress:
         with make_progress() as own:
             return _train(xa, ya, spec, cfg, seed, own, name, groups)
@@ -328,7 +334,8 @@ def _train(
             "best_val_rmse": [float(v) for v in best_rmse],
             # networks that had not met the patience rule when training ended
             "still_improving": [bool(v) for v in since_best < cfg.patience],
-            "hit_epoch_cap": bool(epoch + 1 == cfg.max_epochs
-                                  and not (since_best >= cfg.patience).all()),
+            "hit_epoch_cap": bool(
+                epoch + 1 == cfg.max_epochs and not (since_best >= cfg.patience).all()
+            ),
         },
     )

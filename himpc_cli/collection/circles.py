@@ -64,6 +64,7 @@ def collection_segments(cfg: CollectionConfig) -> list[Segment]:
             s = quintic(np.arange(1, n_blend + 1) / n_blend)[:, None]
             segments.append(Segment(f"blend {k - 1}->{k}", start + s * (end - start), False, -1))
         radius_mm = cfg.radii[k] * 1e3
-        segments.append(Segment(f"circle {k} (r = {radius_mm:g} mm)", circle(cfg, k, count),
-                                True, k))
+        segments.append(
+            Segment(f"circle {k} (r = {radius_mm:g} mm)", circle(cfg, k, count), True, k)
+        )
     return segments

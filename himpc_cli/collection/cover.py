@@ -108,8 +108,9 @@ def path_shape(path_cfg: PathConfig, n_fine: int = 2001) -> np.ndarray:
     return path.position(np.linspace(0.0, path.duration, n_fine))
 
 
-def way_from_home(path_cfg: PathConfig, home_tip: np.ndarray,
-                  n_fine: int = 400) -> np.ndarray | None:
+def way_from_home(
+    path_cfg: PathConfig, home_tip: np.ndarray, n_fine: int = 400
+) -> np.ndarray | None:
     """The straight way from the home tip (3,) [m] to the first point of a home-start
     path [m] (n_fine, 3) (used to measure coverage); None for a path started on it."""
     if path_cfg.start != "home":
@@ -121,8 +122,9 @@ def way_from_home(path_cfg: PathConfig, home_tip: np.ndarray,
 def budget(cfg: CoverCollectionConfig) -> tuple[list[int], list[int]]:
     """Recorded samples per path of the coverage passes and of each excitation pass."""
     n_paths = len(cfg.paths)
-    n_cover = int(round(cfg.coverage_share * cfg.n_samples)) if cfg.excitation_passes else (
-        cfg.n_samples)
+    n_cover = (
+        int(round(cfg.coverage_share * cfg.n_samples)) if cfg.excitation_passes else (cfg.n_samples)
+    )
     n_excite = cfg.n_samples - n_cover
 
     def split(total: int, parts: int) -> list[int]:
@@ -130,13 +132,13 @@ def budget(cfg: CoverCollectionConfig) -> tuple[list[int], list[int]]:
         return [base + (1 if k < extra else 0) for k in range(parts)]
 
     per_path_cover = split(n_cover, n_paths)
-    per_pass_excite = split(n_excite, n_paths * cfg.excitation_passes) if (
-        cfg.excitation_passes) else []
+    per_pass_excite = (
+        split(n_excite, n_paths * cfg.excitation_passes) if (cfg.excitation_passes) else []
+    )
     return per_path_cover, per_pass_excite
 
 
-def retimed_references(shape: np.ndarray, n: int, robot: RobotModel,
-                       ik: PostureIK) -> np.ndarray:
+def retimed_references(shape: np.ndarray, n: int, robot: RobotModel, ik: PostureIK) -> np.ndarray:
     """``n`` reference points [m] (n, 3) along ``shape``, spaced half by arc length and
     half by the posture change of the uncorrected posture-optimal IK (largest motor step
     over its velocity bound), so a pass slows down where the posture turns fast (e.g.
@@ -145,19 +147,26 @@ def retimed_references(shape: np.ndarray, n: int, robot: RobotModel,
     try:
         theta = ik.solve_path(fine, np.zeros(robot.n_motors), far_start=True)
     except UnreachableTargetError as exc:
-        raise UserError(f"collection: path point unreachable by the approximate model "
-                        f"within the motor bounds: {exc}") from None
+        raise UserError(
+            f"collection: path point unreachable by the approximate model "
+            f"within the motor bounds: {exc}"
+        ) from None
     length_steps = np.linalg.norm(np.diff(fine, axis=0), axis=1)
     posture_steps = np.max(np.abs(np.diff(theta, axis=0)) / robot.velocity_bounds, axis=1)
-    weight = (0.5 * length_steps / length_steps.sum()
-              + 0.5 * posture_steps / max(posture_steps.sum(), 1e-300))
+    weight = 0.5 * length_steps / length_steps.sum() + 0.5 * posture_steps / max(
+        posture_steps.sum(), 1e-300
+    )
     where = np.concatenate([[0.0], np.cumsum(weight)])
     grid = np.linspace(0.0, where[-1], n)
     return np.column_stack([np.interp(grid, where, fine[:, i]) for i in range(3)])
 
 
-def cover_passes(cfg: CoverCollectionConfig, paths: dict[str, PathConfig], robot: RobotModel,
-                 ik_settings: IKSettings) -> list[Pass]:
+def cover_passes(
+    cfg: CoverCollectionConfig,
+    paths: dict[str, PathConfig],
+    robot: RobotModel,
+    ik_settings: IKSettings,
+) -> list[Pass]:
     """The recorded passes in the order they run: per path of ``cfg.paths`` (its config
     in ``paths``, by name), the coverage pass (for a home-start path preceded by its way
     from home), then its excitation passes, which run the path backwards, forwards, ...
@@ -170,21 +179,32 @@ def cover_passes(cfg: CoverCollectionConfig, paths: dict[str, PathConfig], robot
         from_home = paths[name].start == "home"
         shape = path_shape(paths[name])
         fine_plan: dict[int, np.ndarray] = {}
-        counts = [per_path_cover[p]] + [per_pass_excite[p * cfg.excitation_passes + k]
-                                        for k in range(cfg.excitation_passes)]
+        counts = [per_path_cover[p]] + [
+            per_pass_excite[p * cfg.excitation_passes + k] for k in range(cfg.excitation_passes)
+        ]
         for k, count in enumerate(counts):
             n_home = 0
             if k == 0 and from_home:
                 n_home = int(round(cfg.home_share * count))
             if count - n_home < 2 or (from_home and k == 0 and n_home < 2):
-                raise UserError(f"collection.n_samples: {cfg.n_samples} samples leave "
-                                f"{count} for a pass of path {name}; too few")
+                raise UserError(
+                    f"collection.n_samples: {cfg.n_samples} samples leave "
+                    f"{count} for a pass of path {name}; too few"
+                )
             label = "coverage" if k == 0 else f"self-motion {k}"
             if count - n_home not in fine_plan:
                 fine_plan[count - n_home] = retimed_references(shape, count - n_home, robot, ik)
             refs = fine_plan[count - n_home]
-            passes.append(Pass(f"{name} {label}", name, refs if k % 2 == 0 else refs[::-1],
-                               k - 1, len(passes), n_home))
+            passes.append(
+                Pass(
+                    f"{name} {label}",
+                    name,
+                    refs if k % 2 == 0 else refs[::-1],
+                    k - 1,
+                    len(passes),
+                    n_home,
+                )
+            )
     return passes
 
 
@@ -214,9 +234,12 @@ class SelfMotion:
         n_points = len(nominal)
         s = (np.arange(n_points) + 0.5) / n_points
         phase = 2.0 * np.pi * k / max(cfg.excitation_passes, 1)
-        freqs = np.asarray(cfg.excitation_periods[:self.dim], float)
-        coeff = cfg.excitation_amplitude * sin2_window(s, cfg.excitation_ramp)[:, None] * (
-            np.sin(2.0 * np.pi * freqs[None, :] * s[:, None] + phase))
+        freqs = np.asarray(cfg.excitation_periods[: self.dim], float)
+        coeff = (
+            cfg.excitation_amplitude
+            * sin2_window(s, cfg.excitation_ramp)[:, None]
+            * (np.sin(2.0 * np.pi * freqs[None, :] * s[:, None] + phase))
+        )
         out = np.empty_like(nominal)
         basis = None
         for i, theta in enumerate(nominal):
@@ -244,9 +267,11 @@ class SelfMotion:
             jac_u = np.asarray(self.jac(theta)) * self.sigma[None, :]
             step = self.sigma * np.linalg.lstsq(jac_u, error, rcond=None)[0]
             theta = theta + step / max(1.0, float(np.max(np.abs(step) / self.max_step)))
-        raise UnreachableTargetError("the self-motion posture could not be projected back onto "
-                                     f"the target (residual {np.linalg.norm(error) * 1e3:.3g} "
-                                     "mm); lower collection.excitation_amplitude")
+        raise UnreachableTargetError(
+            "the self-motion posture could not be projected back onto "
+            f"the target (residual {np.linalg.norm(error) * 1e3:.3g} "
+            "mm); lower collection.excitation_amplitude"
+        )
 
 
 @dataclass
@@ -266,32 +291,40 @@ class CoverPlan:
     a way from home."""
 
 
-def _check(name: str, commands: np.ndarray, previous: np.ndarray, robot: RobotModel,
-           period: float) -> None:
+def _check(
+    name: str, commands: np.ndarray, previous: np.ndarray, robot: RobotModel, period: float
+) -> None:
     """Every command within ±θ_M and every step within ±θ̇_M (UserError otherwise)."""
     over = np.abs(commands) / robot.position_bounds
     if np.any(over > 1.0):
         k, i = np.unravel_index(np.argmax(over), over.shape)
-        raise UserError(f"collection {name}: point {k} needs motor {i} at "
-                        f"{commands[k, i]:.1f} rad beyond ±{robot.position_bounds[i]:g} rad; "
-                        "lower collection.excitation_amplitude")
+        raise UserError(
+            f"collection {name}: point {k} needs motor {i} at "
+            f"{commands[k, i]:.1f} rad beyond ±{robot.position_bounds[i]:g} rad; "
+            "lower collection.excitation_amplitude"
+        )
     speeds = np.abs(np.diff(np.vstack([previous, commands]), axis=0)) / period
     if np.any(speeds > robot.velocity_bounds):
         k, i = np.unravel_index(np.argmax(speeds / robot.velocity_bounds), speeds.shape)
-        raise UserError(f"collection {name}: point {k} needs motor {i} at {speeds[k, i]:.1f} "
-                        f"rad/s, beyond ±{robot.velocity_bounds[i]:g} rad/s; add samples, "
-                        "lengthen collection.sample_period or lower the excitation")
+        raise UserError(
+            f"collection {name}: point {k} needs motor {i} at {speeds[k, i]:.1f} "
+            f"rad/s, beyond ±{robot.velocity_bounds[i]:g} rad/s; add samples, "
+            "lengthen collection.sample_period or lower the excitation"
+        )
 
 
-def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSettings,
-                  passes: list[Pass]) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+def pass_postures(
+    robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IKSettings, passes: list[Pass]
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Uncorrected motor positions of every pass [rad] (N, n): the approximate IK of the
     reference points (coverage passes from home, excitation passes continuing from the
     previous pass) with the self-motion excitation added and projected back; also σ (n,)
     and the largest |δθ|/σ per motor (n,)."""
     if cfg.excitation_passes and robot.n_motors <= 3:
-        raise UserError(f"collection.excitation_passes: a robot with {robot.n_motors} active "
-                        "motors has no self-motions; set it to 0")
+        raise UserError(
+            f"collection.excitation_passes: a robot with {robot.n_motors} active "
+            "motors has no self-motions; set it to 0"
+        )
     ik = PostureIK(robot.approx, robot.position_bounds, ik_settings, robot.cfg.active_motors)
     nominal: list[np.ndarray] = []
     for p in passes:
@@ -299,8 +332,10 @@ def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IK
         try:
             nominal.append(ik.solve_path(p.references, start, far_start=p.excitation < 0))
         except UnreachableTargetError as exc:
-            raise UserError(f"collection {p.name}: target unreachable by the approximate "
-                            f"model within the motor bounds: {exc}") from None
+            raise UserError(
+                f"collection {p.name}: target unreachable by the approximate "
+                f"model within the motor bounds: {exc}"
+            ) from None
     coverage = np.vstack([q for p, q in zip(passes, nominal, strict=True) if p.excitation < 0])
     sigma = np.maximum(coverage.std(axis=0), 1e-3 * robot.position_bounds)
     motion = SelfMotion(robot, sigma, cfg)
@@ -311,8 +346,12 @@ def pass_postures(robot: RobotModel, cfg: CoverCollectionConfig, ik_settings: IK
             delta = motion.offsets(plan, p.excitation)
             excitation = np.maximum(excitation, np.max(np.abs(delta), axis=0) / sigma)
             try:
-                plan = np.array([motion.project(q + d, t)
-                                 for q, d, t in zip(plan, delta, p.references, strict=True)])
+                plan = np.array(
+                    [
+                        motion.project(q + d, t)
+                        for q, d, t in zip(plan, delta, p.references, strict=True)
+                    ]
+                )
             except UnreachableTargetError as exc:
                 raise UserError(f"collection {p.name}: {exc}") from None
         out.append(plan)
@@ -340,8 +379,9 @@ class PilotCorrection:
         self.rejected = 0
         """Samples whose last step was rejected."""
 
-    def next_postures(self, postures: list[np.ndarray],
-                      misses: list[np.ndarray]) -> list[np.ndarray]:
+    def next_postures(
+        self, postures: list[np.ndarray], misses: list[np.ndarray]
+    ) -> list[np.ndarray]:
         """Postures of the next run (per pass, (N, n) [rad]) from those just run and their
         measured misses (per pass, (N, 3) [m])."""
         theta, miss = np.vstack(postures), np.vstack(misses)
@@ -351,9 +391,11 @@ class PilotCorrection:
             old = self.best_miss
             accept = np.linalg.norm(miss, axis=1) < np.linalg.norm(old, axis=1)
             ratio = np.einsum("ij,ij->i", old - miss, old) / np.maximum(
-                np.einsum("ij,ij->i", old, old), 1e-18)
-            self.gain = np.where(accept, np.clip(self.gain / np.maximum(ratio, 1e-9), 0.25, 4.0),
-                                 0.5 * self.gain)
+                np.einsum("ij,ij->i", old, old), 1e-18
+            )
+            self.gain = np.where(
+                accept, np.clip(self.gain / np.maximum(ratio, 1e-9), 0.25, 4.0), 0.5 * self.gain
+            )
             self.best = np.where(accept[:, None], theta, self.best)
             self.best_miss = np.where(accept[:, None], miss, old)
             self.rejected = int((~accept).sum())
@@ -368,8 +410,9 @@ class PilotCorrection:
         return np.split(out, np.cumsum([len(p) for p in postures])[:-1])
 
 
-def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
-            period: float) -> list[tuple[int, int]]:
+def _chunks(
+    plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray, period: float
+) -> list[tuple[int, int]]:
     """Index ranges [lo, hi) of ``plan`` (N, n) between steps beyond ``JUMP_SPEED`` of
     the velocity bounds (IK branch jumps, bridged by unrecorded moves)."""
     speeds = np.abs(np.diff(np.vstack([start, plan]), axis=0)) / period
@@ -379,9 +422,14 @@ def _chunks(plan: np.ndarray, start: np.ndarray, velocity_bounds: np.ndarray,
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
-def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, passes: list[Pass],
-               postures: list[np.ndarray], sigma: np.ndarray,
-               excitation: np.ndarray) -> CoverPlan:
+def plan_cover(
+    robot: RobotModel,
+    cfg: CoverCollectionConfig,
+    passes: list[Pass],
+    postures: list[np.ndarray],
+    sigma: np.ndarray,
+    excitation: np.ndarray,
+) -> CoverPlan:
     """The commands of one backend run from the pass postures (N, n) [rad]: unrecorded
     quintic moves between passes and across IK branch jumps, the recorded way from home
     of home-start paths; every command checked against the bounds (nothing moves)."""
@@ -392,8 +440,7 @@ def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, passes: list[Pass]
     theta = np.zeros(robot.n_motors)
     for p, plan in zip(passes, postures, strict=True):
         goal = np.zeros_like(theta) if p.from_home else plan[0]
-        move = approach_commands(theta, goal, period, robot.velocity_bounds,
-                                 cfg.transition_speed)
+        move = approach_commands(theta, goal, period, robot.velocity_bounds, cfg.transition_speed)
         hold = np.repeat(goal[None, :], int(round(SETTLE_STEPS_TIME / period)), axis=0)
         move = np.vstack([move, hold])
         _check(f"move to {p.name}", move, theta, robot, period)
@@ -402,21 +449,30 @@ def plan_cover(robot: RobotModel, cfg: CoverCollectionConfig, passes: list[Pass]
         if p.from_home:
             way = quintic(np.arange(1, p.from_home + 1) / p.from_home)[:, None] * plan[0]
             _check(f"{p.name}: way from home", way, goal, robot, period)
-            segments.append(Segment(f"{p.name}: way from home", np.full((len(way), 3), np.nan),
-                                    True, p.trajectory))
+            segments.append(
+                Segment(
+                    f"{p.name}: way from home", np.full((len(way), 3), np.nan), True, p.trajectory
+                )
+            )
             plans.append(way)
             mask.append(np.zeros(len(way), bool))
             goal = way[-1]
         for part, (lo, hi) in enumerate(_chunks(plan, goal, robot.velocity_bounds, period)):
             if part:  # an IK branch jump between plan[lo - 1] and plan[lo]: bridge it
-                bridge = approach_commands(plan[lo - 1], plan[lo], period,
-                                           robot.velocity_bounds, cfg.transition_speed)[:-1]
+                bridge = approach_commands(
+                    plan[lo - 1], plan[lo], period, robot.velocity_bounds, cfg.transition_speed
+                )[:-1]
                 if len(bridge):
                     _check(f"{p.name}: bridge {part}", bridge, plan[lo - 1], robot, period)
                     recorded = cfg.record_bridges
-                    segments.append(Segment(f"{p.name}: bridge {part}",
-                                            np.full((len(bridge), 3), np.nan), recorded,
-                                            p.trajectory if recorded else -1))
+                    segments.append(
+                        Segment(
+                            f"{p.name}: bridge {part}",
+                            np.full((len(bridge), 3), np.nan),
+                            recorded,
+                            p.trajectory if recorded else -1,
+                        )
+                    )
                     plans.append(bridge)
                     if recorded:
                         mask.append(np.zeros(len(bridge), bool))
@@ -435,14 +491,15 @@ def nearest_distances(points: np.ndarray, cloud: np.ndarray, chunk: int = 256) -
     (K, 3), shape (M,)."""
     out = np.empty(len(points))
     for start in range(0, len(points), chunk):
-        block = points[start:start + chunk]
+        block = points[start : start + chunk]
         d2 = ((block[:, None, :] - cloud[None, :, :]) ** 2).sum(axis=2)
-        out[start:start + chunk] = np.sqrt(d2.min(axis=1))
+        out[start : start + chunk] = np.sqrt(d2.min(axis=1))
     return out
 
 
-def path_coverage(tips: np.ndarray, home_tip: np.ndarray, paths: dict[str, PathConfig],
-                  n_points: int = 400) -> dict[str, dict[str, float]]:
+def path_coverage(
+    tips: np.ndarray, home_tip: np.ndarray, paths: dict[str, PathConfig], n_points: int = 400
+) -> dict[str, dict[str, float]]:
     """How well the tips (K, 3) [m] of a dataset cover each path of ``paths`` (by name):
     mean and max distance [mm] from ``n_points`` reference points of the path (uniform in
     arc length) to the nearest tip, and for home-start paths the same for the way from

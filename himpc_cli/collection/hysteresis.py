@@ -18,8 +18,9 @@ TOLERANCE = 1e-9
 """Command steps at most this large [rad] keep the previous direction."""
 
 
-def command_directions(commands: np.ndarray, initial: np.ndarray | None = None,
-                       tolerance: float = TOLERANCE) -> np.ndarray:
+def command_directions(
+    commands: np.ndarray, initial: np.ndarray | None = None, tolerance: float = TOLERANCE
+) -> np.ndarray:
     """d (N, n) ∈ {−1, +1} of the commands (N, n) [rad]: the sign of each motor's last
     move, held through standstills; ``initial`` (n,) the direction before the first
     command (default +1)."""

@@ -15,8 +15,10 @@ MIN_TRAIN_ROWS = 2
 def check_split_sizes(n_test: int, n_train: int, what: str) -> None:
     """UserError stating the rule (≥ 1 test and ≥ 2 train rows) if a split breaks it."""
     if n_test < MIN_TEST_ROWS or n_train < MIN_TRAIN_ROWS:
-        raise UserError(f"{what} gives {n_test} test and {n_train} train rows; a split needs "
-                        f"≥ {MIN_TEST_ROWS} test and ≥ {MIN_TRAIN_ROWS} train rows")
+        raise UserError(
+            f"{what} gives {n_test} test and {n_train} train rows; a split needs "
+            f"≥ {MIN_TEST_ROWS} test and ≥ {MIN_TRAIN_ROWS} train rows"
+        )
 
 
 def assign_split(n: int, test_fraction: float, seed: int, field: str = "collection") -> np.ndarray:

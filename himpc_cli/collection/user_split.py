@@ -26,8 +26,10 @@ def _by_trajectory(patterns: pd.Series, cfg: Any) -> np.ndarray:
     if wanted:
         unknown = [p for p in wanted if p not in present]
         if unknown:
-            raise UserError(f"test_patterns: no pattern(s) {', '.join(unknown)} in column "
-                            f"'{cfg.columns.pattern}' (it has: {', '.join(present)})")
+            raise UserError(
+                f"test_patterns: no pattern(s) {', '.join(unknown)} in column "
+                f"'{cfg.columns.pattern}' (it has: {', '.join(present)})"
+            )
         test = set(wanted)
     else:
         if not 0.0 < float(cfg.test_fraction) < 1.0:
@@ -40,9 +42,11 @@ def _by_trajectory(patterns: pd.Series, cfg: Any) -> np.ndarray:
             test.add(present[k])
             n_test += int((names == present[k]).sum())
     labels = np.where(np.isin(names, list(test)), "test", "train").astype(object)
-    check_split_sizes(int((labels == "test").sum()), int((labels == "train").sum()),
-                      f"split=by_trajectory with test patterns {sorted(test)} of "
-                      f"{', '.join(present)}")
+    check_split_sizes(
+        int((labels == "test").sum()),
+        int((labels == "train").sum()),
+        f"split=by_trajectory with test patterns {sorted(test)} of {', '.join(present)}",
+    )
     return labels
 
 
@@ -50,10 +54,15 @@ def _by_column(values: pd.Series, column: str) -> np.ndarray:
     labels = values.astype(str).str.strip().str.lower().to_numpy()
     bad = sorted(set(labels.tolist()) - {"train", "test"})
     if bad:
-        raise UserError(f"columns.split: column '{column}' holds {', '.join(bad[:5])}; "
-                        "only train and test are allowed")
-    check_split_sizes(int((labels == "test").sum()), int((labels == "train").sum()),
-                      f"split=by_column (column '{column}')")
+        raise UserError(
+            f"columns.split: column '{column}' holds {', '.join(bad[:5])}; "
+            "only train and test are allowed"
+        )
+    check_split_sizes(
+        int((labels == "test").sum()),
+        int((labels == "train").sum()),
+        f"split=by_column (column '{column}')",
+    )
     return labels.astype(object)
 
 
@@ -62,13 +71,14 @@ def user_split(table: pd.DataFrame, cfg: Any) -> np.ndarray | None:
     if cfg.split == "none":
         return None
     if cfg.split == "random":
-        return assign_split(len(table), float(cfg.test_fraction), int(cfg.seed),
-                            "split=random")
+        return assign_split(len(table), float(cfg.test_fraction), int(cfg.seed), "split=random")
     field = "pattern" if cfg.split == "by_trajectory" else "split"
     column = str(getattr(cfg.columns, field))
     if column not in table.columns:
-        raise UserError(f"columns.{field}: the file has no column {column} (it has: "
-                        f"{', '.join(map(str, table.columns))})")
+        raise UserError(
+            f"columns.{field}: the file has no column {column} (it has: "
+            f"{', '.join(map(str, table.columns))})"
+        )
     if cfg.split == "by_trajectory":
         return _by_trajectory(table[column], cfg)
     return _by_column(table[column], column)

@@ -33,8 +33,13 @@ from himpc_cli.tracking.figures import APPROACH_STYLE, band_limits  # noqa: E402
 
 MM = 1e3
 AXES = ("x", "y", "z")
-COLOR = {"himpc": "tab:green", "primary": "tab:blue", "pinv": "tab:red",
-         "himpc+tip": "tab:olive", "primary+tip": "tab:cyan"}
+COLOR = {
+    "himpc": "tab:green",
+    "primary": "tab:blue",
+    "pinv": "tab:red",
+    "himpc+tip": "tab:olive",
+    "primary+tip": "tab:cyan",
+}
 """Line colour per controller key (a feedback variant has its own; others: grey)."""
 
 
@@ -45,8 +50,9 @@ def _color(key: str) -> str:
 def _keys(runs: list[RunInfo], kinds: tuple[str, ...]) -> list[str]:
     """The controller keys of ``kinds`` among ``runs``: plain kinds first, then variants."""
     present = {r.key for r in runs}
-    return ([k for k in kinds if k in present]
-            + sorted(k for k in present if k.partition("+")[0] in kinds and "+" in k))
+    return [k for k in kinds if k in present] + sorted(
+        k for k in present if k.partition("+")[0] in kinds and "+" in k
+    )
 
 
 def _series(run: RunInfo) -> tuple[TrackSeries, TrackSeries, tuple[np.ndarray, ...]]:
@@ -62,8 +68,9 @@ def _approach_xy(ax: plt.Axes, tip: np.ndarray, labelled: bool) -> bool:
     on it."""
     if len(tip) < 2:
         return labelled
-    ax.plot(tip[:, 0] * MM, tip[:, 1] * MM, **APPROACH_STYLE,
-            label=None if labelled else "approach")
+    ax.plot(
+        tip[:, 0] * MM, tip[:, 1] * MM, **APPROACH_STYLE, label=None if labelled else "approach"
+    )
     return True
 
 
@@ -72,8 +79,9 @@ def _last(runs: list[RunInfo], role: str, key: str) -> RunInfo | None:
     return picked[-1] if picked else None
 
 
-def paths_figure(runs: list[RunInfo], controllers: tuple[str, ...], title: str
-                 ) -> plt.Figure | None:
+def paths_figure(
+    runs: list[RunInfo], controllers: tuple[str, ...], title: str
+) -> plt.Figure | None:
     """Desired (black) vs actual tip in x-y of ``controllers`` on the circle and the square
     (one panel each, the paths present); None without any such run."""
     keys = _keys(runs, controllers)
@@ -89,12 +97,22 @@ def paths_figure(runs: list[RunInfo], controllers: tuple[str, ...], title: str
                 continue
             full, s, lead = _series(run)
             if not drawn_ref:
-                ax.plot(full.reference[:, 0] * MM, full.reference[:, 1] * MM, "k-", lw=1.6,
-                        label="desired")
+                ax.plot(
+                    full.reference[:, 0] * MM,
+                    full.reference[:, 1] * MM,
+                    "k-",
+                    lw=1.6,
+                    label="desired",
+                )
                 drawn_ref = True
             approach = _approach_xy(ax, lead[1], approach)
-            ax.plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=_color(controller), lw=1.2,
-                    label=controller_label(controller))
+            ax.plot(
+                s.tip[:, 0] * MM,
+                s.tip[:, 1] * MM,
+                color=_color(controller),
+                lw=1.2,
+                label=controller_label(controller),
+            )
         ax.set(xlabel="x (mm)", ylabel="y (mm)", title=ROLE_LABELS[role], aspect="equal")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -105,8 +123,9 @@ def paths_figure(runs: list[RunInfo], controllers: tuple[str, ...], title: str
 
 def fig3_figure(runs: list[RunInfo]) -> plt.Figure | None:
     """Desired vs actual paths, MPC 1 vs Hi-MPC (circle and square)."""
-    return paths_figure(runs, ("primary", "himpc"),
-                     "Fig. 3 style: desired (black) vs actual tip, MPC 1 vs Hi-MPC")
+    return paths_figure(
+        runs, ("primary", "himpc"), "Fig. 3 style: desired (black) vs actual tip, MPC 1 vs Hi-MPC"
+    )
 
 
 def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
@@ -130,20 +149,27 @@ def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
         label = controller_label(controller)
         tip, pred, sig, ref = s.tip * MM, s.pred_tip * MM, s.pred_sigma * MM, s.reference * MM
         if n == 0:
-            ax.plot(full.reference[:, 0] * MM, full.reference[:, 1] * MM, "k-", lw=1.4,
-                    label="desired")
+            ax.plot(
+                full.reference[:, 0] * MM, full.reference[:, 1] * MM, "k-", lw=1.4, label="desired"
+            )
         approach = _approach_xy(ax, lead[1], approach)
         ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label=f"{label} actual")
-        ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0,
-                label=f"{label} BNN P̃(θ)")
+        ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0, label=f"{label} BNN P̃(θ)")
         shown += [full.reference[:, :2] * MM, tip[:, :2]]
         predicted.append(pred[:, :2])
         for i in range(3):
             sub = fig.add_subplot(grid[i, n + 1])
             lo, hi = pred[:, i] - sig[:, i], pred[:, i] + sig[:, i]
             limits, cut = band_limits((ref[:, i], tip[:, i], pred[:, i]), lo, hi)
-            sub.fill_between(s.t, lo, hi, color=color, alpha=0.25, lw=0,
-                             label="±1σ_P" + (" (cut at the axis)" if cut else ""))
+            sub.fill_between(
+                s.t,
+                lo,
+                hi,
+                color=color,
+                alpha=0.25,
+                lw=0,
+                label="±1σ_P" + (" (cut at the axis)" if cut else ""),
+            )
             sub.plot(s.t, ref[:, i], "k-", lw=1.0, label="desired")
             sub.plot(s.t, tip[:, i], color=color, lw=1.0, label="actual")
             sub.plot(s.t, pred[:, i], "--", color=color, lw=0.9, label="BNN P̃(θ)")
@@ -162,8 +188,12 @@ def fig4_figure(runs: list[RunInfo]) -> plt.Figure | None:
         limits, _ = band_limits(tuple(v[:, i] for v in shown), pred_i, pred_i)
         if limits is not None:
             set_limits(*limits)
-    ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
-           title="10 mm circle from home (band: ±1σ_P)")
+    ax.set(
+        xlabel="x (mm)",
+        ylabel="y (mm)",
+        aspect="equal",
+        title="10 mm circle from home (band: ±1σ_P)",
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.suptitle("Fig. 4 style: actual (full), BNN prediction (dashed), ±1σ_P (shaded)")
@@ -187,17 +217,27 @@ def fig7_figure(runs: list[RunInfo], role: str) -> plt.Figure | None:
         err = np.abs(s.error) * MM
         for i in range(3):
             if len(lead_t) > 1:
-                subs[i].plot(lead_t, np.abs(lead_err[:, i]) * MM, **APPROACH_STYLE,
-                             label=None if approach else "approach")
+                subs[i].plot(
+                    lead_t,
+                    np.abs(lead_err[:, i]) * MM,
+                    **APPROACH_STYLE,
+                    label=None if approach else "approach",
+                )
             subs[i].plot(s.t, err[:, i], color=color, lw=1.0, label=controller_label(controller))
             finite = err[np.isfinite(err[:, i]), i]
             top[i] = max(top[i], float(finite.max()) if finite.size else 0.0)
         if n == 0:
-            subs[3].plot(full.reference[:, 0] * MM, full.reference[:, 1] * MM, "k-", lw=1.4,
-                         label="desired")
+            subs[3].plot(
+                full.reference[:, 0] * MM, full.reference[:, 1] * MM, "k-", lw=1.4, label="desired"
+            )
         approach = _approach_xy(subs[3], lead_tip, approach)
-        subs[3].plot(s.tip[:, 0] * MM, s.tip[:, 1] * MM, color=color, lw=1.1,
-                     label=controller_label(controller))
+        subs[3].plot(
+            s.tip[:, 0] * MM,
+            s.tip[:, 1] * MM,
+            color=color,
+            lw=1.1,
+            label=controller_label(controller),
+        )
     for i in range(3):
         if top[i] > 0:  # the tracking's errors set the range, not the approach's
             subs[i].set_ylim(0.0, 1.08 * top[i])
@@ -207,7 +247,9 @@ def fig7_figure(runs: list[RunInfo], role: str) -> plt.Figure | None:
     subs[3].set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal")
     subs[3].grid(alpha=0.3)
     subs[3].legend(fontsize=8)
-    fig.suptitle(f"Fig. 7 style: absolute tip errors and path, Hi-MPC vs pseudo-inverse "
-                 f"({ROLE_LABELS[role]})")
+    fig.suptitle(
+        f"Fig. 7 style: absolute tip errors and path, Hi-MPC vs pseudo-inverse "
+        f"({ROLE_LABELS[role]})"
+    )
     fig.tight_layout()
     return fig

@@ -46,8 +46,12 @@ from himpc_cli.store import ArtifactStore, canonical_json
 from himpc_cli.store.lineage import check_use
 
 KIND = "runs"
-ROLE_LABELS = {"circle": "Circle", "square": "Square", "circle10": "10 mm circle",
-               "other": "Other path"}
+ROLE_LABELS = {
+    "circle": "Circle",
+    "square": "Square",
+    "circle10": "10 mm circle",
+    "other": "Other path",
+}
 CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 FEEDBACK_LABELS = {"tip": "tip feedback"}
 MOSTLY_REJECTED = 0.5
@@ -87,8 +91,7 @@ class RunInfo:
         """``controller.feedback`` of the resolved config (else the manifest's; ``none``)."""
         value = (self.config.get("controller") or {}).get("feedback")
         if value is None:
-            value = (((self.manifest.get("config") or {}).get("controller")) or {}).get(
-                "feedback")
+            value = (((self.manifest.get("config") or {}).get("controller")) or {}).get("feedback")
         return "none" if value is None else str(value)
 
     @property
@@ -140,16 +143,14 @@ class RunInfo:
             out.append("no tracking step")
         fault = self.metrics.get("fault") or self.manifest.get("fault")
         if fault:
-            out.append(f"stopped by a fault at step {fault.get('step')}: "
-                       f"{fault.get('kind')}")
+            out.append(f"stopped by a fault at step {fault.get('step')}: {fault.get('kind')}")
         elif not self.metrics.get("completed", True):
             out.append("stopped at the cap")
         for key, what in (("true", "the simulated tool's"), ("learned", "the learned model's")):
             miss = self.metrics.get(f"{key}_reach_first_miss_s")
             if miss is not None:
                 gap = self.metrics.get(f"{key}_reach_gap_max_mm", float("nan"))
-                out.append(f"path beyond {what} reach from τ = {miss:.1f} s "
-                           f"(up to {gap:.1f} mm)")
+                out.append(f"path beyond {what} reach from τ = {miss:.1f} s (up to {gap:.1f} mm)")
         fallbacks = self.metrics.get("fallbacks")
         if fallbacks:
             out.append(f"{fallbacks} fallback steps")
@@ -193,8 +194,7 @@ class RunInfo:
         home = self.metrics.get("home_posture")
         if start == "home" and home and any(float(v) != 0.0 for v in home):
             start += " rolled to θ = (" + ", ".join(f"{float(v):.3g}" for v in home) + ") rad"
-        return (f"{describe_path(p)}, T = {float(p.get('duration', 0.0)):g} s, "
-                f"from {start}")
+        return f"{describe_path(p)}, T = {float(p.get('duration', 0.0)):g} s, from {start}"
 
 
 def path_role(path: dict[str, Any]) -> str:
@@ -223,16 +223,18 @@ def load_run(store: ArtifactStore, ref: str) -> RunInfo:
         metrics = json.loads(store.read_file(KIND, run_id, "metrics.json", manifest))
         config = yaml.safe_load(store.read_file(KIND, run_id, "config.yaml", manifest)) or {}
     except (OSError, ValueError, yaml.YAMLError) as exc:
-        raise UserError(f"run {run_id}: unreadable metrics.json/config.yaml: "
-                        f"{str(exc).splitlines()[0]}") from None
+        raise UserError(
+            f"run {run_id}: unreadable metrics.json/config.yaml: {str(exc).splitlines()[0]}"
+        ) from None
     for key in ("controller", "err_mean_mm", "err_max_mm", "vel_max", "tau_max"):
         if key not in metrics:
             raise UserError(f"run {run_id}: metrics.json has no '{key}'")
     return RunInfo(run_id, folder, manifest, metrics, config)
 
 
-def _load_many(store: ArtifactStore, refs: Iterable[str], warnings: list[str],
-               strict: bool) -> list[RunInfo]:
+def _load_many(
+    store: ArtifactStore, refs: Iterable[str], warnings: list[str], strict: bool
+) -> list[RunInfo]:
     refs = list(refs)
     runs, errors = [], []
     for ref in refs:
@@ -241,20 +243,23 @@ def _load_many(store: ArtifactStore, refs: Iterable[str], warnings: list[str],
         except UserError as exc:
             errors.append(f"run {ref}: {exc}" if ref not in str(exc) else str(exc))
     if errors and (strict or not runs):
-        raise UserError(errors[0] + (f" (and {len(errors) - 1} more bad runs)"
-                                     if len(errors) > 1 else ""))
+        raise UserError(
+            errors[0] + (f" (and {len(errors) - 1} more bad runs)" if len(errors) > 1 else "")
+        )
     warnings += [f"skipped: {e}" for e in errors]
     return runs
 
 
-def gather_ids(store: ArtifactStore, refs: list[str], warnings: list[str],
-               strict: bool = False) -> list[RunInfo]:
+def gather_ids(
+    store: ArtifactStore, refs: list[str], warnings: list[str], strict: bool = False
+) -> list[RunInfo]:
     """The runs named by ``refs`` (ids, prefixes)."""
     return _load_many(store, refs, warnings, strict)
 
 
-def gather_latest(store: ArtifactStore, warnings: list[str],
-                  model: str | None = None) -> list[RunInfo]:
+def gather_latest(
+    store: ArtifactStore, warnings: list[str], model: str | None = None
+) -> list[RunInfo]:
     """The newest run per controller key (kind and feedback variant) × path × backend, of
     one model: ``model`` if given, else the model of the newest run in the store."""
     manifests = store.list(KIND)
@@ -262,8 +267,10 @@ def gather_latest(store: ArtifactStore, warnings: list[str],
     warnings += [f"skipped: run {m['id']}: {m['error']}" for m in broken]
     manifests = [m for m in manifests if "error" not in m]
     if not manifests:
-        raise UserError(f"no runs in {store.kind_dir(KIND)}: run `himpc track` first "
-                        "(or pass runs=[...] or sweep_dir=...)")
+        raise UserError(
+            f"no runs in {store.kind_dir(KIND)}: run `himpc track` first "
+            "(or pass runs=[...] or sweep_dir=...)"
+        )
     if model is None:
         model = (manifests[-1].get("lineage") or {}).get("model")
     else:
@@ -275,9 +282,11 @@ def gather_latest(store: ArtifactStore, warnings: list[str],
     for m in mine:  # oldest first: later ones win
         cfg = m.get("config") or {}
         feedback = (cfg.get("controller") or {}).get("feedback")
-        key = (controller_key(str(m.get("controller")), feedback),
-               canonical_json(m.get("path") or {}).decode(),
-               canonical_json(cfg.get("backend") or {}).decode())
+        key = (
+            controller_key(str(m.get("controller")), feedback),
+            canonical_json(m.get("path") or {}).decode(),
+            canonical_json(cfg.get("backend") or {}).decode(),
+        )
         latest[key] = str(m["id"])
     return _load_many(store, latest.values(), warnings, strict=False)
 
@@ -294,8 +303,9 @@ def _resolved_job_config(path: Path) -> dict[str, Any] | None:
 
 def _parse_created(text: str) -> float:
     try:
-        return dt.datetime.strptime(text, "%Y-%m-%dT%H:%M:%S.%fZ").replace(
-            tzinfo=dt.UTC).timestamp()
+        return (
+            dt.datetime.strptime(text, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=dt.UTC).timestamp()
+        )
     except ValueError:
         return 0.0
 
@@ -314,8 +324,9 @@ def _comparable(config: Any) -> Any:
     return {**config, "path": normalise_path(config["path"])}
 
 
-def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
-                        started: float | None = None) -> str | None:
+def find_run_for_config(
+    store: ArtifactStore, config: dict[str, Any], started: float | None = None
+) -> str | None:
     """The id of the run whose stored ``config.yaml`` equals ``config`` (resolved), see
     the module docstring for the choice among several."""
     target = canonical_json(_comparable(config))
@@ -345,8 +356,9 @@ def find_run_for_config(store: ArtifactStore, config: dict[str, Any],
 def job_dirs(sweep_dir: Path) -> list[Path]:
     """Job folders under a sweep folder: every folder holding ``.hydra/config.yaml``."""
     found = {p.parent.parent for p in sweep_dir.rglob(".hydra/config.yaml")}
-    return sorted(found, key=lambda p: (len(p.parts), [int(s) if s.isdigit() else s
-                                                       for s in p.parts]))
+    return sorted(
+        found, key=lambda p: (len(p.parts), [int(s) if s.isdigit() else s for s in p.parts])
+    )
 
 
 def gather_sweep(sweep_dir: Path, warnings: list[str]) -> tuple[list[RunInfo], ArtifactStore]:
@@ -356,8 +368,10 @@ def gather_sweep(sweep_dir: Path, warnings: list[str]) -> tuple[list[RunInfo], A
         raise UserError(f"sweep_dir {sweep_dir}: no such folder")
     jobs = job_dirs(sweep_dir)
     if not jobs:
-        raise UserError(f"sweep_dir {sweep_dir}: no Hydra job folders (no */.hydra/config.yaml)"
-                        " — is this the output folder of a `himpc track -m ...` sweep?")
+        raise UserError(
+            f"sweep_dir {sweep_dir}: no Hydra job folders (no */.hydra/config.yaml)"
+            " — is this the output folder of a `himpc track -m ...` sweep?"
+        )
     stores: dict[str, ArtifactStore] = {}
     found: list[tuple[ArtifactStore, str]] = []
     for job in jobs:
@@ -378,16 +392,22 @@ def gather_sweep(sweep_dir: Path, warnings: list[str]) -> tuple[list[RunInfo], A
         started = (job / ".hydra" / "config.yaml").stat().st_mtime
         run_id = find_run_for_config(store, cfg, started)
         if run_id is None:
-            warnings.append(f"skipped: job {label}: no run artifact for its config in "
-                            f"{store.kind_dir(KIND)} (the job failed or is still running)")
+            warnings.append(
+                f"skipped: job {label}: no run artifact for its config in "
+                f"{store.kind_dir(KIND)} (the job failed or is still running)"
+            )
             continue
         found.append((store, run_id))
     if not found:
-        raise UserError(f"sweep_dir {sweep_dir}: none of its {len(jobs)} jobs has a run "
-                        "artifact (did the jobs fail?)")
+        raise UserError(
+            f"sweep_dir {sweep_dir}: none of its {len(jobs)} jobs has a run "
+            "artifact (did the jobs fail?)"
+        )
     if len(stores) > 1:
-        raise UserError(f"sweep_dir {sweep_dir}: jobs use different stores "
-                        f"({', '.join(sorted(stores))}); compare the runs of one store")
+        raise UserError(
+            f"sweep_dir {sweep_dir}: jobs use different stores "
+            f"({', '.join(sorted(stores))}); compare the runs of one store"
+        )
     store = found[0][0]
     runs = _load_many(store, dict.fromkeys(r for _, r in found), warnings, strict=False)
     return runs, store
@@ -399,6 +419,8 @@ def check_runs(runs: list[RunInfo]) -> None:
     for run in runs:
         robots.setdefault(run.robot, []).append(run.run_id)
     if len(robots) > 1:
-        parts = "; ".join(f"{robot}: {', '.join(ids[:3])}{' …' if len(ids) > 3 else ''}"
-                          for robot, ids in sorted(robots.items()))
+        parts = "; ".join(
+            f"{robot}: {', '.join(ids[:3])}{' …' if len(ids) > 3 else ''}"
+            for robot, ids in sorted(robots.items())
+        )
         raise UserError(f"runs of different robots ({parts}); compare runs of one robot")

@@ -31,10 +31,12 @@ from himpc_cli.report.paper_reference_real import (
     TABLE_IV_BOUNDS,
 )
 
-REAL_NOTE = ("Each cell: ours (paper). Ours: the emulated real robot (DART with the "
-             "defects of backend=dart_real, directly or through the CANopen emulator of "
-             "backend=hardware); the paper's: the authors' Micro-IGES. Compare trends and "
-             "magnitudes, not identical numbers.")
+REAL_NOTE = (
+    "Each cell: ours (paper). Ours: the emulated real robot (DART with the "
+    "defects of backend=dart_real, directly or through the CANopen emulator of "
+    "backend=hardware); the paper's: the authors' Micro-IGES. Compare trends and "
+    "magnitudes, not identical numbers."
+)
 KNM = 1e3
 """N·m → 10⁻³ N·m."""
 REAL_FORMAT = 2
@@ -50,25 +52,38 @@ def table_iii(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, Pair
     """Table III(a) kinematic RMSE per axis (mm), III(b) torque RMSE per motor (10⁻³ N·m),
     train and test, from an evaluation's ``metrics.json``."""
     out = []
-    for name, letter, unit, scale in (("kinematic", "a", "mm", 1.0),
-                                      ("dynamic", "b", "10⁻³ N·m", KNM)):
+    for name, letter, unit, scale in (
+        ("kinematic", "a", "mm", 1.0),
+        ("dynamic", "b", "10⁻³ N·m", KNM),
+    ):
         group = evaluation.get(name)
         if not group:
             continue
         labels = list(group.get("labels", []))
-        table = PairedTable(f"Table III({letter}): RMSE ({unit}) of the BNN {name} model on "
-                            f"the (emulated) real robot (model {model_id})", [""], labels,
-                            digits=3, note=REAL_NOTE,
-                            csv_names=[f"rmse_{label.lower().replace(' ', '')}"
-                                       for label in labels])
+        table = PairedTable(
+            f"Table III({letter}): RMSE ({unit}) of the BNN {name} model on "
+            f"the (emulated) real robot (model {model_id})",
+            [""],
+            labels,
+            digits=3,
+            note=REAL_NOTE,
+            csv_names=[f"rmse_{label.lower().replace(' ', '')}" for label in labels],
+        )
         paper = TABLE_III[name]
         for split, key in (("Train set", "rmse_train"), ("Test set", "rmse_test")):
             ours = group.get(key)
             if ours is None:
                 continue
             ref = paper.get(split, {})
-            table.rows.append(([split], [Value(float(v) * scale, _f(ref.get(label)))
-                                         for v, label in zip(ours, labels, strict=True)]))
+            table.rows.append(
+                (
+                    [split],
+                    [
+                        Value(float(v) * scale, _f(ref.get(label)))
+                        for v, label in zip(ours, labels, strict=True)
+                    ],
+                )
+            )
         out.append((f"table_III_{name}", table))
     return out
 
@@ -76,22 +91,41 @@ def table_iii(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, Pair
 def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
     """Table IV(a) times, scaling and tip errors, IV(b) max |θ̇| and max |τ| (10⁻³ N·m), of
     the Hi-MPC runs (and variants, no paper value) on the circle and the square."""
-    chosen = [(role, r) for role in ("circle", "square") for k in _keys(runs, ("himpc",))
-              for r in _pick(runs, role, k)]
+    chosen = [
+        (role, r)
+        for role in ("circle", "square")
+        for k in _keys(runs, ("himpc",))
+        for r in _pick(runs, role, k)
+    ]
     if not chosen:
         return None
     head = ["Shape", "Control", "Run", "Flags"]
-    a = PairedTable("Table IV(a): execution time, scaling and tip errors (mm), Hi-MPC",
-                    head, ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x",
-                           "y", "z"], note=REAL_NOTE,
-                    csv_names=["T_s", "T_act_s", "s_mean", *[f"err_mean_{x}_mm" for x in AXES],
-                               *[f"err_max_{x}_mm" for x in AXES]])
+    a = PairedTable(
+        "Table IV(a): execution time, scaling and tip errors (mm), Hi-MPC",
+        head,
+        ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
+        note=REAL_NOTE,
+        csv_names=[
+            "T_s",
+            "T_act_s",
+            "s_mean",
+            *[f"err_mean_{x}_mm" for x in AXES],
+            *[f"err_max_{x}_mm" for x in AXES],
+        ],
+    )
     motors = _motor_labels(chosen[0][1])
-    b = PairedTable("Table IV(b): max |θ̇| (rad/s) and max |τ| (10⁻³ N·m) per motor; * beyond "
-                    "the bound", head, ["θ̇ bound", *motors, "τ bound", *motors],
-                    note=REAL_NOTE,
-                    csv_names=["vel_bound", *[f"vel_max_{m}" for m in motors], "tau_bound",
-                               *[f"tau_max_{m}_mNm" for m in motors]])
+    b = PairedTable(
+        "Table IV(b): max |θ̇| (rad/s) and max |τ| (10⁻³ N·m) per motor; * beyond the bound",
+        head,
+        ["θ̇ bound", *motors, "τ bound", *motors],
+        note=REAL_NOTE,
+        csv_names=[
+            "vel_bound",
+            *[f"vel_max_{m}" for m in motors],
+            "tau_bound",
+            *[f"tau_max_{m}_mNm" for m in motors],
+        ],
+    )
     for role, run in chosen:
         m = run.metrics
         paper = TABLE_IV.get(role, {}) if run.key == "himpc" else {}
@@ -99,23 +133,38 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         a.rows.append((labels, execution_cells(m, paper)))
         vb, tb = m["velocity_bound"], m["torque_bound"]
         pv, pt = paper.get("vel_max", {}), paper.get("tau_max", {})
-        vel = [Value(float(v), _f(pv.get(label)), v > bound)
-               for v, bound, label in zip(m["vel_max"], vb, motors, strict=True)]
-        tau = [Value(float(v) * KNM, _f(pt.get(label)), v > bound)
-               for v, bound, label in zip(m["tau_max"], tb, motors, strict=True)]
-        b.rows.append((labels, [
-            Value(f"±{max(vb):g}", f"±{TABLE_IV_BOUNDS['velocity']:g}" if paper else None),
-            *vel,
-            Value(f"±{max(tb) * KNM:g}",
-                  f"±{TABLE_IV_BOUNDS['torque'] * KNM:g}" if paper else None),
-            *tau]))
+        vel = [
+            Value(float(v), _f(pv.get(label)), v > bound)
+            for v, bound, label in zip(m["vel_max"], vb, motors, strict=True)
+        ]
+        tau = [
+            Value(float(v) * KNM, _f(pt.get(label)), v > bound)
+            for v, bound, label in zip(m["tau_max"], tb, motors, strict=True)
+        ]
+        b.rows.append(
+            (
+                labels,
+                [
+                    Value(f"±{max(vb):g}", f"±{TABLE_IV_BOUNDS['velocity']:g}" if paper else None),
+                    *vel,
+                    Value(
+                        f"±{max(tb) * KNM:g}",
+                        f"±{TABLE_IV_BOUNDS['torque'] * KNM:g}" if paper else None,
+                    ),
+                    *tau,
+                ],
+            )
+        )
     kinds = {_backend_kind(run) for _, run in chosen}
-    measured = ("the true tip" if kinds == {"dart"} else "the tip as the EM tracker read it"
-                if kinds == {"hardware"} else "the true tip (DART), the tracker's reading "
-                "(hardware)")
+    measured = (
+        "the true tip"
+        if kinds == {"dart"}
+        else "the tip as the EM tracker read it"
+        if kinds == {"hardware"}
+        else "the true tip (DART), the tracker's reading (hardware)"
+    )
     a.note += f" Errors of {measured} over the error window (initial positioning excluded)."
-    b.note += (" Measured motor velocities and noiseless motor torques over every tracking "
-               "step.")
+    b.note += " Measured motor velocities and noiseless motor torques over every tracking step."
     return a, b
 
 
@@ -126,8 +175,11 @@ def _backend_kind(run: RunInfo) -> str:
 
 def fig6_figure(runs: list[RunInfo]) -> Figure | None:
     """Desired (black) vs actual tip with Hi-MPC (green), circle and square, in x-y."""
-    return paths_figure(runs, ("himpc",), "Fig. 6 style: desired (black) vs actual tip with "
-                     "Hi-MPC, (emulated) real robot")
+    return paths_figure(
+        runs,
+        ("himpc",),
+        "Fig. 6 style: desired (black) vs actual tip with Hi-MPC, (emulated) real robot",
+    )
 
 
 def real_weights_notes(runs: list[RunInfo]) -> list[str]:
@@ -144,13 +196,16 @@ def real_weights_notes(runs: list[RunInfo]) -> list[str]:
             for name, value in REAL_WEIGHTS.items():
                 got = weights.get(name)
                 values = got if isinstance(got, list | tuple) else [got]
-                if got is None or any(v is None or abs(float(v) - value) > 1e-9 * value
-                                      for v in values):
+                if got is None or any(
+                    v is None or abs(float(v) - value) > 1e-9 * value for v in values
+                ):
                     diff.add(name)
         if diff:
             own.append(f"{run.run_id} ({ROLE_LABELS[run.role]}: {', '.join(sorted(diff))})")
-    lines = [f"The paper's real-robot weights, both paths (IV-B-2): {paper} (multiples of "
-             "the identity, positions in mm)."]
+    lines = [
+        f"The paper's real-robot weights, both paths (IV-B-2): {paper} (multiples of "
+        "the identity, positions in mm)."
+    ]
     if own:
         lines.append("Runs with other weights (differing in): " + "; ".join(own) + ".")
     return lines

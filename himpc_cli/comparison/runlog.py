@@ -48,19 +48,28 @@ class TrackSeries:
         of the error window): the approach steps, then the tracking steps up to and
         including ``first`` (so the trace joins the tracking's)."""
         end = min(first + 1, len(self.t)) if first > 0 or len(self.approach_t) else 0
-        return (np.concatenate([self.approach_t, self.t[:end]]),
-                np.concatenate([self.approach_tip, self.tip[:end]]),
-                np.concatenate([self.approach_error, self.error[:end]]))
+        return (
+            np.concatenate([self.approach_t, self.t[:end]]),
+            np.concatenate([self.approach_tip, self.tip[:end]]),
+            np.concatenate([self.approach_error, self.error[:end]]),
+        )
 
     def tracking(self, first: int) -> TrackSeries:
         """The series from tracking step ``first`` on (no approach)."""
         first = min(max(first, 0), len(self.t))
         empty = np.zeros((0, 3))
-        return TrackSeries(t=self.t[first:], reference=self.reference[first:],
-                           tip=self.tip[first:], error=self.error[first:],
-                           pred_tip=self.pred_tip[first:], pred_sigma=self.pred_sigma[first:],
-                           theta=self.theta[first:], approach_t=np.zeros(0),
-                           approach_tip=empty, approach_error=empty)
+        return TrackSeries(
+            t=self.t[first:],
+            reference=self.reference[first:],
+            tip=self.tip[first:],
+            error=self.error[first:],
+            pred_tip=self.pred_tip[first:],
+            pred_sigma=self.pred_sigma[first:],
+            theta=self.theta[first:],
+            approach_t=np.zeros(0),
+            approach_tip=empty,
+            approach_error=empty,
+        )
 
 
 def _point(value: dict | None) -> list[float]:
@@ -74,7 +83,7 @@ def read_track_series(path: Path | bytes) -> TrackSeries:
     steps: dict[int, dict[str, dict]] = {}
     approach: dict[int, dict] = {}
     try:
-        with (io.BytesIO(path) if isinstance(path, bytes) else open(path, "rb")) as f:
+        with io.BytesIO(path) if isinstance(path, bytes) else open(path, "rb") as f:
             for _schema, channel, message in make_reader(f).iter_messages(topics=list(TOPICS)):
                 msg = json.loads(message.data)
                 if msg.get("phase") == "approach" and channel.topic == "/tip":
@@ -92,14 +101,18 @@ def read_track_series(path: Path | bytes) -> TrackSeries:
 
     t = np.array([float(r["/tip"]["t"]) for r in rows], float)
     lead = [approach[k] for k in sorted(approach)]
-    return TrackSeries(t=t, reference=col("/reference", "reference"), tip=col("/tip", "true"),
-                       error=col("/tip", "error"), pred_tip=col("/prediction", "tip"),
-                       pred_sigma=col("/prediction", "sigma"), theta=_motors(rows),
-                       approach_t=np.array([float(m["t"]) for m in lead], float),
-                       approach_tip=np.array([_point(m.get("true")) for m in lead],
-                                             float).reshape(-1, 3),
-                       approach_error=np.array([_point(m.get("error")) for m in lead],
-                                               float).reshape(-1, 3))
+    return TrackSeries(
+        t=t,
+        reference=col("/reference", "reference"),
+        tip=col("/tip", "true"),
+        error=col("/tip", "error"),
+        pred_tip=col("/prediction", "tip"),
+        pred_sigma=col("/prediction", "sigma"),
+        theta=_motors(rows),
+        approach_t=np.array([float(m["t"]) for m in lead], float),
+        approach_tip=np.array([_point(m.get("true")) for m in lead], float).reshape(-1, 3),
+        approach_error=np.array([_point(m.get("error")) for m in lead], float).reshape(-1, 3),
+    )
 
 
 def _motors(rows: list[dict[str, dict]]) -> np.ndarray:

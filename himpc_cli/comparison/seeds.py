@@ -34,8 +34,10 @@ from himpc_cli.store import ArtifactStore
 AXES = ("x", "y", "z")
 SIGMA_RATIO_ROW = "ratio MPC 1 / Hi-MPC"
 """The ``Control`` cell of ``fig4_uncertainty.csv``'s ratio row."""
-SIGMA_COLUMNS = {"sigma_p_norm_mean_mm": "mean ‖σ_P‖ ratio MPC 1 / Hi-MPC",
-                 "sigma_tau_norm_mean_Nm": "mean ‖σ_τ‖ ratio MPC 1 / Hi-MPC"}
+SIGMA_COLUMNS = {
+    "sigma_p_norm_mean_mm": "mean ‖σ_P‖ ratio MPC 1 / Hi-MPC",
+    "sigma_tau_norm_mean_Nm": "mean ‖σ_τ‖ ratio MPC 1 / Hi-MPC",
+}
 """``fig4_uncertainty.csv`` columns of the ratios and their labels."""
 
 
@@ -85,18 +87,24 @@ def load_seed(store: ArtifactStore, seed: int, study: dict[str, Any] | None) -> 
     """The ``SeedResult`` of ``seed`` from its ``study.json`` record (None: the job left
     none, it failed before writing it) and, when it succeeded, its comparison artifact."""
     if study is None:
-        return SeedResult(seed, "failed", message="the job wrote no study.json (see the "
-                                                  "launcher's output above)")
+        return SeedResult(
+            seed, "failed", message="the job wrote no study.json (see the launcher's output above)"
+        )
     if study.get("status") != "ok":
-        return SeedResult(seed, "failed", wall_time_s=study.get("wall_time_s"),
-                          message=str(study.get("message", "failed")))
+        return SeedResult(
+            seed,
+            "failed",
+            wall_time_s=study.get("wall_time_s"),
+            message=str(study.get("message", "failed")),
+        )
     cmp_id = str(study["comparison"])
     manifest = store.verify("comparisons", cmp_id)
     result = SeedResult(seed, "ok", comparison=cmp_id, wall_time_s=study.get("wall_time_s"))
     for name in sorted(manifest["files"]):
         if name.endswith(".csv"):
-            header, rows = parse_csv(store.read_file("comparisons", cmp_id, name,
-                                                     manifest).decode("utf-8"))
+            header, rows = parse_csv(
+                store.read_file("comparisons", cmp_id, name, manifest).decode("utf-8")
+            )
             result.tables[name.removesuffix(".csv")] = rows
             result.headers[name.removesuffix(".csv")] = header
     content = json.loads(store.read_file("comparisons", cmp_id, "comparison.json", manifest))
@@ -118,15 +126,21 @@ class Spread:
     n: int
 
 
-def spread_of(values: Sequence[float], worst: Callable[[Sequence[float]], float] = max,
-              ) -> Spread | None:
+def spread_of(
+    values: Sequence[float],
+    worst: Callable[[Sequence[float]], float] = max,
+) -> Spread | None:
     """``Spread`` of ``values`` (None if empty); ``worst``: max (errors) or min (ratios
     that should be large)."""
     if not values:
         return None
     finite = [v for v in values if math.isfinite(v)]
-    return Spread(statistics.median(values), worst(values),
-                  (max(finite) - min(finite)) if finite else math.nan, len(values))
+    return Spread(
+        statistics.median(values),
+        worst(values),
+        (max(finite) - min(finite)) if finite else math.nan,
+        len(values),
+    )
 
 
 def _fmt(value: float, digits: int) -> str:
@@ -152,10 +166,11 @@ def _csv_number(value: float | None) -> float | str | None:
 
 # --------------------------------------------------------------------------- tables
 RUN_QUANTITIES: tuple[tuple[str, str, Callable[[dict[str, Any]], float | None]], ...] = (
-    *((f"err_mean_{a}_mm", f"mean ∣e∣ {a} (mm)",
-       (lambda m, a=a: m["err_mean_mm"][a])) for a in AXES),
-    *((f"err_max_{a}_mm", f"max ∣e∣ {a} (mm)",
-       (lambda m, a=a: m["err_max_mm"][a])) for a in AXES),
+    *(
+        (f"err_mean_{a}_mm", f"mean ∣e∣ {a} (mm)", (lambda m, a=a: m["err_mean_mm"][a]))
+        for a in AXES
+    ),
+    *((f"err_max_{a}_mm", f"max ∣e∣ {a} (mm)", (lambda m, a=a: m["err_max_mm"][a])) for a in AXES),
     ("T_act_s", "T_act (s)", lambda m: math.inf if m.get("T_act") is None else m["T_act"]),
     ("fallbacks", "fallbacks", lambda m: m.get("fallbacks", 0)),
 )
@@ -178,14 +193,23 @@ def runs_across_seeds(results: Sequence[SeedResult]) -> tuple[Table, Table]:
     each ``RUN_QUANTITIES`` entry as ``median / worst / spread`` (CSV: one column each),
     the seeds counted and how many runs completed."""
     quantities = RUN_QUANTITIES
-    md = Table("Runs across seeds: median / worst / spread (max − min) over the seeds",
-               ["Path", "Control", "seeds", "completed", *(q[1] for q in quantities)],
-               note="Worst: the largest error, T_act and fallback count (a run stopped at "
-                    "the safety cap: T_act 'stopped'); T_act's spread is over the completed "
-                    "runs.")
-    flat = Table("Runs across seeds", ["path", "control", "seeds", "completed",
-                                       *(f"{q[0]}_{s}" for q in quantities
-                                         for s in ("median", "worst", "spread"))])
+    md = Table(
+        "Runs across seeds: median / worst / spread (max − min) over the seeds",
+        ["Path", "Control", "seeds", "completed", *(q[1] for q in quantities)],
+        note="Worst: the largest error, T_act and fallback count (a run stopped at "
+        "the safety cap: T_act 'stopped'); T_act's spread is over the completed "
+        "runs.",
+    )
+    flat = Table(
+        "Runs across seeds",
+        [
+            "path",
+            "control",
+            "seeds",
+            "completed",
+            *(f"{q[0]}_{s}" for q in quantities for s in ("median", "worst", "spread")),
+        ],
+    )
     for (role, controller), runs in _run_groups(results).items():
         completed = sum(1 for _, r in runs if r.metrics.get("completed", True))
         labels = [ROLE_LABELS.get(role, role), CONTROL_LABELS.get(controller, controller)]
@@ -194,8 +218,11 @@ def runs_across_seeds(results: Sequence[SeedResult]) -> tuple[Table, Table]:
             numbers = [float(v) for _, r in runs if (v := get(r.metrics)) is not None]
             s = spread_of(numbers)
             cells.append(spread_cell(s))
-            values += ([None] * 3 if s is None else
-                       [_csv_number(s.median), _csv_number(s.worst), _csv_number(s.spread)])
+            values += (
+                [None] * 3
+                if s is None
+                else [_csv_number(s.median), _csv_number(s.worst), _csv_number(s.spread)]
+            )
         md.rows.append([*labels, str(len(runs)), f"{completed} of {len(runs)}", *cells])
         flat.rows.append([*labels, len(runs), completed, *values])
     return md, flat
@@ -206,14 +233,21 @@ def sigma_across_seeds(results: Sequence[SeedResult]) -> Table:
     least) and spread, and at how many seeds the ratio is > 1 (Hi-MPC the less
     uncertain, the paper's claim)."""
     ok = [r for r in results if r.ok]
-    table = Table("10 mm circle: σ ratios MPC 1 / Hi-MPC across seeds (Fig. 4)",
-                  ["ratio", *(f"seed {r.seed}" for r in ok), "median", "worst", "spread",
-                   "> 1 at"])
+    table = Table(
+        "10 mm circle: σ ratios MPC 1 / Hi-MPC across seeds (Fig. 4)",
+        ["ratio", *(f"seed {r.seed}" for r in ok), "median", "worst", "spread", "> 1 at"],
+    )
     for column, label in SIGMA_COLUMNS.items():
         per_seed: list[float | None] = []
         for result in ok:
-            row = next((r for r in result.tables.get("fig4_uncertainty", [])
-                        if r.get("Control") == SIGMA_RATIO_ROW), None)
+            row = next(
+                (
+                    r
+                    for r in result.tables.get("fig4_uncertainty", [])
+                    if r.get("Control") == SIGMA_RATIO_ROW
+                ),
+                None,
+            )
             text = (row or {}).get(column, "")
             per_seed.append(float(text) if text not in ("", None) else None)
         numbers = [v for v in per_seed if v is not None]
@@ -221,8 +255,9 @@ def sigma_across_seeds(results: Sequence[SeedResult]) -> Table:
         if s is None:
             continue
         above = sum(1 for v in numbers if v > 1.0)
-        table.rows.append([label, *per_seed, s.median, s.worst, s.spread,
-                           f"{above} of {len(numbers)} seeds"])
+        table.rows.append(
+            [label, *per_seed, s.median, s.worst, s.spread, f"{above} of {len(numbers)} seeds"]
+        )
     return table
 
 
@@ -236,23 +271,37 @@ def verdict(holds: str) -> bool | None:
 def trends_across_seeds(results: Sequence[SeedResult]) -> Table:
     """Each trend claim of ``trends.csv`` as "holds at k of K seeds" (K: the seeds that
     judged it), with the seeds where it does not and the paper's verdict."""
-    table = Table("Trends across seeds", ["Claim", "Paper source", "holds", "not at seeds",
-                                          "paper"])
+    table = Table(
+        "Trends across seeds", ["Claim", "Paper source", "holds", "not at seeds", "paper"]
+    )
     claims: dict[str, dict[str, Any]] = {}
     for result in results:
         if not result.ok:
             continue
         for row in result.tables.get("trends", []):
-            entry = claims.setdefault(row["Claim"], {"source": row.get("Paper source", ""),
-                                                     "paper": row.get("holds_paper", ""),
-                                                     "yes": [], "no": []})
+            entry = claims.setdefault(
+                row["Claim"],
+                {
+                    "source": row.get("Paper source", ""),
+                    "paper": row.get("holds_paper", ""),
+                    "yes": [],
+                    "no": [],
+                },
+            )
             judged = verdict(row.get("holds", ""))
             if judged is not None:
                 entry["yes" if judged else "no"].append(result.seed)
     for claim, entry in claims.items():
         k, n = len(entry["yes"]), len(entry["yes"]) + len(entry["no"])
-        table.rows.append([claim, entry["source"], f"holds at {k} of {n} seeds",
-                           ", ".join(map(str, entry["no"])) or "–", entry["paper"]])
+        table.rows.append(
+            [
+                claim,
+                entry["source"],
+                f"holds at {k} of {n} seeds",
+                ", ".join(map(str, entry["no"])) or "–",
+                entry["paper"],
+            ]
+        )
     return table
 
 
@@ -282,65 +331,101 @@ def jobs_table(results: Sequence[SeedResult], study_seconds: float) -> tuple[Tab
     """(One row per seed job: status, comparison, job wall time [s]; a line with the
     study's wall time, the sum of the job times and their ratio, the speed-up of the
     launch over running the jobs one after another)."""
-    table = Table("Seed jobs", ["seed", "status", "comparison", "job wall time (s)"],
-                  digits=1)
+    table = Table("Seed jobs", ["seed", "status", "comparison", "job wall time (s)"], digits=1)
     for r in results:
         status = "ok" if r.ok else f"FAILED: {r.message}"
         table.rows.append([str(r.seed), status, r.comparison or "–", r.wall_time_s])
     times = [r.wall_time_s for r in results if r.wall_time_s is not None]
     total = sum(times)
     ratio = f"{total / study_seconds:.2f}×" if study_seconds > 0 and times else "–"
-    line = (f"Study wall time {study_seconds:.1f} s; sum of the job wall times "
-            f"{total:.1f} s; speed-up (sum / study) {ratio}.")
+    line = (
+        f"Study wall time {study_seconds:.1f} s; sum of the job wall times "
+        f"{total:.1f} s; speed-up (sum / study) {ratio}."
+    )
     return table, line
 
 
-def report_markdown(name: str, results: Sequence[SeedResult], study_seconds: float,
-                    command: str, launcher: str, store_root: str) -> str:
+def report_markdown(
+    name: str,
+    results: Sequence[SeedResult],
+    study_seconds: float,
+    command: str,
+    launcher: str,
+    store_root: str,
+) -> str:
     """The cross-seed ``report.md``: how the study ran, the seed jobs and their wall
     times, the tables across seeds (files beside it) and links to each seed's report."""
     seeds = [r.seed for r in results]
     failed = [r for r in results if not r.ok]
     runs_md, _ = runs_across_seeds(results)
     jobs, jobs_line = jobs_table(results, study_seconds)
-    lines = [f"# Study `{name}` across {len(seeds)} seeds", "",
-             f"Seeds {', '.join(map(str, seeds))}: one study per seed (the seed seeds "
-             f"collect, train-bnn and every track run), run side by side through the Hydra "
-             f"launcher `{launcher}` with `{command}` (artifact store `{store_root}`). Each "
-             "seed's own report: "
-             + ", ".join(f"[seed {s}](seed-{s}/report.md)" for s in seeds) + ".", ""]
+    lines = [
+        f"# Study `{name}` across {len(seeds)} seeds",
+        "",
+        f"Seeds {', '.join(map(str, seeds))}: one study per seed (the seed seeds "
+        f"collect, train-bnn and every track run), run side by side through the Hydra "
+        f"launcher `{launcher}` with `{command}` (artifact store `{store_root}`). Each "
+        "seed's own report: " + ", ".join(f"[seed {s}](seed-{s}/report.md)" for s in seeds) + ".",
+        "",
+    ]
     if failed:
-        lines += ["**Failed seeds** (left out of every table below): "
-                  + "; ".join(f"seed {r.seed}: {r.message}" for r in failed), ""]
-    lines += ["## Wall time", "", jobs.to_markdown(), jobs_line, "",
-              "## Tables across seeds", "",
-              "Each cell: median / worst / spread (max − min) over the seeds that "
-              "completed their study.", "", runs_md.to_markdown(),
-              "Files: [runs_across_seeds.csv](runs_across_seeds.csv) (one column per "
-              "statistic)", "", sigma_across_seeds(results).to_markdown(),
-              "Files: [sigma_across_seeds.csv](sigma_across_seeds.csv)", "",
-              trends_across_seeds(results).to_markdown(),
-              "Files: [trends_across_seeds.csv](trends_across_seeds.csv)", "",
-              "## Per-seed rows", "",
-              "Every table of the seeds' comparisons, all seeds' rows in one CSV with a "
-              "`seed` column: "
-              + ", ".join(f"[{stem}_seeds.csv]({stem}_seeds.csv)"
-                          for stem in table_stems(results)) + "."]
+        lines += [
+            "**Failed seeds** (left out of every table below): "
+            + "; ".join(f"seed {r.seed}: {r.message}" for r in failed),
+            "",
+        ]
+    lines += [
+        "## Wall time",
+        "",
+        jobs.to_markdown(),
+        jobs_line,
+        "",
+        "## Tables across seeds",
+        "",
+        "Each cell: median / worst / spread (max − min) over the seeds that completed their study.",
+        "",
+        runs_md.to_markdown(),
+        "Files: [runs_across_seeds.csv](runs_across_seeds.csv) (one column per statistic)",
+        "",
+        sigma_across_seeds(results).to_markdown(),
+        "Files: [sigma_across_seeds.csv](sigma_across_seeds.csv)",
+        "",
+        trends_across_seeds(results).to_markdown(),
+        "Files: [trends_across_seeds.csv](trends_across_seeds.csv)",
+        "",
+        "## Per-seed rows",
+        "",
+        "Every table of the seeds' comparisons, all seeds' rows in one CSV with a "
+        "`seed` column: "
+        + ", ".join(f"[{stem}_seeds.csv]({stem}_seeds.csv)" for stem in table_stems(results))
+        + ".",
+    ]
     return "\n".join(lines).rstrip() + "\n"
 
 
-def report_files(name: str, results: Sequence[SeedResult], study_seconds: float,
-                 command: str, launcher: str, store_root: str) -> dict[str, bytes]:
+def report_files(
+    name: str,
+    results: Sequence[SeedResult],
+    study_seconds: float,
+    command: str,
+    launcher: str,
+    store_root: str,
+) -> dict[str, bytes]:
     """Every file of the cross-seed report: ``report.md``, the three tables across seeds
     (CSV and Markdown) and ``<stem>_seeds.csv`` per comparison table."""
     _, runs_csv = runs_across_seeds(results)
     runs_md, _ = runs_across_seeds(results)
-    files = {"report.md": report_markdown(name, results, study_seconds, command, launcher,
-                                          store_root).encode(),
-             "runs_across_seeds.csv": runs_csv.to_csv().encode(),
-             "runs_across_seeds.md": runs_md.to_markdown().encode()}
-    for stem, table in (("sigma_across_seeds", sigma_across_seeds(results)),
-                        ("trends_across_seeds", trends_across_seeds(results))):
+    files = {
+        "report.md": report_markdown(
+            name, results, study_seconds, command, launcher, store_root
+        ).encode(),
+        "runs_across_seeds.csv": runs_csv.to_csv().encode(),
+        "runs_across_seeds.md": runs_md.to_markdown().encode(),
+    }
+    for stem, table in (
+        ("sigma_across_seeds", sigma_across_seeds(results)),
+        ("trends_across_seeds", trends_across_seeds(results)),
+    ):
         files[f"{stem}.csv"] = table.to_csv().encode()
         files[f"{stem}.md"] = table.to_markdown().encode()
     for stem in table_stems(results):

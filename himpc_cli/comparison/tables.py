@@ -32,17 +32,34 @@ from himpc_cli.report.paper_reference import (
 from himpc_cli.report.tables import Table
 from himpc_cli.tracking.metrics import group_messages
 
-__all__ = ["CONTROL_LABELS", "PairedTable", "Value", "fig4_table", "solver_table", "table_i",
-           "table_ii", "table_v", "trends_table", "weights_notes"]
+__all__ = [
+    "CONTROL_LABELS",
+    "PairedTable",
+    "Value",
+    "fig4_table",
+    "solver_table",
+    "table_i",
+    "table_ii",
+    "table_v",
+    "trends_table",
+    "weights_notes",
+]
 
 AXES = ("x", "y", "z")
-MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
-                "yaw": "Yaw"}
+MOTOR_LABELS = {
+    "roll": "Roll",
+    "elbow1": "Elbow 1",
+    "elbow2": "Elbow 2",
+    "pitch": "Pitch",
+    "yaw": "Yaw",
+}
 PAPER_BOUNDS = TABLE_II_BOUNDS
 PAPER_PATHS = {"circle": (0.015, 60.0), "square": (0.020, 75.0), "circle10": (0.010, None)}
-TREND_NOTE = ("Each cell: ours (paper). The paper's numbers are from the authors' V-REP "
-              "simulation (Table V: their real robot), not this DART model: compare trends "
-              "(who wins, which bounds hold, ratios), not identical numbers.")
+TREND_NOTE = (
+    "Each cell: ours (paper). The paper's numbers are from the authors' V-REP "
+    "simulation (Table V: their real robot), not this DART model: compare trends "
+    "(who wins, which bounds hold, ratios), not identical numbers."
+)
 
 
 @dataclass
@@ -82,8 +99,9 @@ class PairedTable:
             cells: list[str | float | None] = list(labels)
             for v in values:
                 ours = self._fmt(v.ours, v.ours_mark)
-                cells.append(ours if v.paper is None else
-                             f"{ours} ({self._fmt(v.paper, v.paper_mark)})")
+                cells.append(
+                    ours if v.paper is None else f"{ours} ({self._fmt(v.paper, v.paper_mark)})"
+                )
             table.rows.append(cells)
         return table
 
@@ -101,17 +119,20 @@ class PairedTable:
             for v in values:
                 cells += [v.ours, v.paper]
             if marks:
-                cells += [" ".join(n for n, v in zip(names, values, strict=True) if v.ours_mark),
-                          " ".join(n for n, v in zip(names, values, strict=True)
-                                   if v.paper_mark)]
+                cells += [
+                    " ".join(n for n, v in zip(names, values, strict=True) if v.ours_mark),
+                    " ".join(n for n, v in zip(names, values, strict=True) if v.paper_mark),
+                ]
             table.rows.append(cells)
         return table
 
     def files(self, stem: str) -> dict[str, bytes]:
         shown = self.display()
-        return {f"{stem}.csv": self.csv_table().to_csv().encode(),
-                f"{stem}.md": shown.to_markdown().encode(),
-                f"{stem}.tex": shown.to_latex().encode()}
+        return {
+            f"{stem}.csv": self.csv_table().to_csv().encode(),
+            f"{stem}.md": shown.to_markdown().encode(),
+            f"{stem}.tex": shown.to_latex().encode(),
+        }
 
 
 def _f(value: Any) -> float | None:
@@ -124,12 +145,15 @@ def _path_note(runs: list[RunInfo]) -> str:
         size, duration = PAPER_PATHS.get(run.role, (None, None))
         p = run.path
         if (size is not None and abs(float(p.get("size", 0)) - size) > 1e-9) or (
-                duration is not None and abs(float(p.get("duration", 0)) - duration) > 1e-9):
+            duration is not None and abs(float(p.get("duration", 0)) - duration) > 1e-9
+        ):
             differing.append(f"{run.run_id} ({run.path_label()})")
     if not differing:
         return ""
-    return (" Paths differing from the paper's (size or T), so their paper values are "
-            "those of the paper's path: " + "; ".join(differing) + ".")
+    return (
+        " Paths differing from the paper's (size or T), so their paper values are "
+        "those of the paper's path: " + "; ".join(differing) + "."
+    )
 
 
 # ----------------------------------------------------------------- Table I
@@ -143,19 +167,32 @@ def table_i(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, Paired
             continue
         labels = list(group.get("labels", []))
         what = "kinematic model" if name == "kinematic" else "dynamic model"
-        table = PairedTable(f"Table I({letter}): RMSE ({unit}) of the BNN {what} (model "
-                            f"{model_id})", [""], labels, digits=3,
-                            csv_names=[f"rmse_{label.lower().replace(' ', '')}"
-                                       for label in labels])
+        table = PairedTable(
+            f"Table I({letter}): RMSE ({unit}) of the BNN {what} (model {model_id})",
+            [""],
+            labels,
+            digits=3,
+            csv_names=[f"rmse_{label.lower().replace(' ', '')}" for label in labels],
+        )
         paper = TABLE_I.get(name, {})
-        for split, key in (("Train set", "rmse_train"), ("Test set", "rmse_test"),
-                           ("All data", "rmse_all")):
+        for split, key in (
+            ("Train set", "rmse_train"),
+            ("Test set", "rmse_test"),
+            ("All data", "rmse_all"),
+        ):
             ours = group.get(key)
             if ours is None:
                 continue
             ref = paper.get(split, {})
-            table.rows.append(([split], [Value(float(v), _f(ref.get(label)))
-                                         for v, label in zip(ours, labels, strict=True)]))
+            table.rows.append(
+                (
+                    [split],
+                    [
+                        Value(float(v), _f(ref.get(label)))
+                        for v, label in zip(ours, labels, strict=True)
+                    ],
+                )
+            )
         out.append((f"table_I_{name}", table))
     return out
 
@@ -189,33 +226,50 @@ def execution_cells(m: dict[str, Any], paper: dict[str, Any]) -> list[Value]:
     """T, T_act, s̄, mean and max |e| per axis of a run's metrics ``m`` beside the paper's
     row ``paper`` (Tables II(a) and IV(a))."""
     pm, px = paper.get("err_mean", {}), paper.get("err_max", {})
-    return [Value(_f(m.get("T")), _f(paper.get("T"))),
-            Value(_f(m.get("T_act")) if m.get("T_act") is not None else "stopped",
-                  _f(paper.get("T_act"))),
-            Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
-            *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
-            *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES]]
+    return [
+        Value(_f(m.get("T")), _f(paper.get("T"))),
+        Value(
+            _f(m.get("T_act")) if m.get("T_act") is not None else "stopped", _f(paper.get("T_act"))
+        ),
+        Value(_f(m.get("s_mean")), _f(paper.get("s_mean"))),
+        *[Value(_f(m["err_mean_mm"].get(x)), _f(pm.get(x))) for x in AXES],
+        *[Value(_f(m["err_max_mm"].get(x)), _f(px.get(x))) for x in AXES],
+    ]
 
 
 def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
     """Table II(a) and II(b): MPC 1 vs Hi-MPC (and their feedback variants, no paper
     value) on the circle and the square."""
     keys = _keys(runs, ("primary", "himpc"))
-    chosen = [(role, r) for role in ("circle", "square") for k in keys
-              for r in _pick(runs, role, k)]
+    chosen = [
+        (role, r) for role in ("circle", "square") for k in keys for r in _pick(runs, role, k)
+    ]
     if not chosen:
         return None
-    a = PairedTable("Table II(a): execution time, scaling and tip errors (mm)",
-                    ["Shape", "Control", "Run", "Flags"],
-                    ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
-                    csv_names=["T_s", "T_act_s", "s_mean", *[f"err_mean_{a}_mm" for a in AXES],
-                               *[f"err_max_{a}_mm" for a in AXES]])
+    a = PairedTable(
+        "Table II(a): execution time, scaling and tip errors (mm)",
+        ["Shape", "Control", "Run", "Flags"],
+        ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
+        csv_names=[
+            "T_s",
+            "T_act_s",
+            "s_mean",
+            *[f"err_mean_{a}_mm" for a in AXES],
+            *[f"err_max_{a}_mm" for a in AXES],
+        ],
+    )
     motors = _motor_labels(chosen[0][1])
-    b = PairedTable("Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond "
-                    "the bound", ["Shape", "Control", "Run", "Flags"],
-                    ["θ̇ bound", *motors, "τ bound", *motors],
-                    csv_names=["vel_bound", *[f"vel_max_{m}" for m in motors], "tau_bound",
-                               *[f"tau_max_{m}" for m in motors]])
+    b = PairedTable(
+        "Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond the bound",
+        ["Shape", "Control", "Run", "Flags"],
+        ["θ̇ bound", *motors, "τ bound", *motors],
+        csv_names=[
+            "vel_bound",
+            *[f"vel_max_{m}" for m in motors],
+            "tau_bound",
+            *[f"tau_max_{m}" for m in motors],
+        ],
+    )
     for role, run in chosen:
         m = run.metrics
         paper = TABLE_II.get((role, run.key), {})
@@ -223,22 +277,42 @@ def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         a.rows.append((labels, execution_cells(m, paper)))
         vb, tb = m["velocity_bound"], m["torque_bound"]
         pv, pt = paper.get("vel_max", {}), paper.get("tau_max", {})
-        vel = [Value(float(v), _f(pv.get(label)), v > bound,
-                     (pv.get(label) or 0.0) > PAPER_BOUNDS["velocity"])
-               for v, bound, label in zip(m["vel_max"], vb, motors, strict=True)]
-        tau = [Value(float(v), _f(pt.get(label)), v > bound,
-                     (pt.get(label) or 0.0) > PAPER_BOUNDS["torque"])
-               for v, bound, label in zip(m["tau_max"], tb, motors, strict=True)]
-        b.rows.append((labels, [
-            Value(f"±{max(vb):g}", f"±{PAPER_BOUNDS['velocity']:g}" if paper else None),
-            *vel,
-            Value(f"±{max(tb):g}", f"±{PAPER_BOUNDS['torque']:g}" if paper else None),
-            *tau]))
+        vel = [
+            Value(
+                float(v),
+                _f(pv.get(label)),
+                v > bound,
+                (pv.get(label) or 0.0) > PAPER_BOUNDS["velocity"],
+            )
+            for v, bound, label in zip(m["vel_max"], vb, motors, strict=True)
+        ]
+        tau = [
+            Value(
+                float(v),
+                _f(pt.get(label)),
+                v > bound,
+                (pt.get(label) or 0.0) > PAPER_BOUNDS["torque"],
+            )
+            for v, bound, label in zip(m["tau_max"], tb, motors, strict=True)
+        ]
+        b.rows.append(
+            (
+                labels,
+                [
+                    Value(f"±{max(vb):g}", f"±{PAPER_BOUNDS['velocity']:g}" if paper else None),
+                    *vel,
+                    Value(f"±{max(tb):g}", f"±{PAPER_BOUNDS['torque']:g}" if paper else None),
+                    *tau,
+                ],
+            )
+        )
     note = _path_note([r for _, r in chosen])
     a.note += " Errors over the error window (initial positioning excluded)." + note
-    b.note += (" Measured velocities and noiseless motor torques over every tracking step "
-               "(initial positioning included); solver failures and fallbacks: the solver "
-               "status table." + note)
+    b.note += (
+        " Measured velocities and noiseless motor torques over every tracking step "
+        "(initial positioning included); solver failures and fallbacks: the solver "
+        "status table." + note
+    )
     return a, b
 
 
@@ -257,10 +331,14 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
         names += [f"{mpc}_{c}" for c in STATUS_COLUMNS]
     values += ["fallbacks", "clamped", "rejected"]
     names += ["fallbacks", "clamped", "rejected"]
-    table = PairedTable("Solver status: tracking steps by MPC status class, fallbacks, "
-                        "clamped and backend-rejected commands",
-                        ["Path", "Control", "Run", "Flags"], values, digits=0,
-                        csv_names=names)
+    table = PairedTable(
+        "Solver status: tracking steps by MPC status class, fallbacks, "
+        "clamped and backend-rejected commands",
+        ["Path", "Control", "Run", "Flags"],
+        values,
+        digits=0,
+        csv_names=names,
+    )
     details = []
     for run in runs:
         m = run.metrics
@@ -277,25 +355,33 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
                 for what, key in (("failed", "failure_messages"), ("other", "other_statuses")):
                     texts = group_messages(c.get(key) or {})
                     if texts:
-                        details.append(f"{run.run_id} {mpc} {what}: " + "; ".join(
-                            f"{n}× '{t}'" for t, n in texts.items()))
+                        details.append(
+                            f"{run.run_id} {mpc} {what}: "
+                            + "; ".join(f"{n}× '{t}'" for t, n in texts.items())
+                        )
                 viol = c.get("max_iter_violation")
                 if viol and viol.get("n"):
-                    details.append(f"{run.run_id} {mpc} max_iter steps: constraint violation "
-                                   f"max {viol['max']:.3g}, median {viol['median']:.3g}")
+                    details.append(
+                        f"{run.run_id} {mpc} max_iter steps: constraint violation "
+                        f"max {viol['max']:.3g}, median {viol['median']:.3g}"
+                    )
         rejected = run.n_rejected
-        cells += [Value(_int(m.get("fallbacks"))), Value(_int(m.get("clamped"))),
-                  Value("?" if rejected is None else int(rejected))]
-        table.rows.append(([ROLE_LABELS[run.role], run.label, run.run_id, _flags(run)],
-                           cells))
-    table.note = ("Counts over the tracking steps. Status classes: converged; max_iter "
-                  "(iteration limit, not converged); line search (exhausted); failed "
-                  "(solver text below, decimals shown as …; metrics.json keeps each text); "
-                  "skipped (secondary skipped after a failed primary); "
-                  "other (any unknown status, text below). Fallbacks: steps not driven by "
-                  "the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: the "
-                  "primary's). '–': the controller has no such MPC; '?': not recorded by "
-                  "this run." + (" " + " ".join(d + "." for d in details) if details else ""))
+        cells += [
+            Value(_int(m.get("fallbacks"))),
+            Value(_int(m.get("clamped"))),
+            Value("?" if rejected is None else int(rejected)),
+        ]
+        table.rows.append(([ROLE_LABELS[run.role], run.label, run.run_id, _flags(run)], cells))
+    table.note = (
+        "Counts over the tracking steps. Status classes: converged; max_iter "
+        "(iteration limit, not converged); line search (exhausted); failed "
+        "(solver text below, decimals shown as …; metrics.json keeps each text); "
+        "skipped (secondary skipped after a failed primary); "
+        "other (any unknown status, text below). Fallbacks: steps not driven by "
+        "the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: the "
+        "primary's). '–': the controller has no such MPC; '?': not recorded by "
+        "this run." + (" " + " ".join(d + "." for d in details) if details else "")
+    )
     return table
 
 
@@ -310,33 +396,61 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
     chosen = [r for k in keys for r in _pick(runs, "circle10", k)]
     if not chosen:
         return None
-    table = PairedTable("Fig. 4 comparison: BNN uncertainty along the 10 mm circle",
-                        ["Control", "Run", "Flags"],
-                        ["mean σ_P x (mm)", "y", "z", "mean ‖σ_P‖ (mm)", "mean ‖σ_τ‖ (N·m)",
-                         "mean ‖e‖ (mm)"], digits=3,
-                        csv_names=["sigma_p_mean_x_mm", "sigma_p_mean_y_mm",
-                                   "sigma_p_mean_z_mm", "sigma_p_norm_mean_mm",
-                                   "sigma_tau_norm_mean_Nm", "err_norm_mean_mm"])
+    table = PairedTable(
+        "Fig. 4 comparison: BNN uncertainty along the 10 mm circle",
+        ["Control", "Run", "Flags"],
+        ["mean σ_P x (mm)", "y", "z", "mean ‖σ_P‖ (mm)", "mean ‖σ_τ‖ (N·m)", "mean ‖e‖ (mm)"],
+        digits=3,
+        csv_names=[
+            "sigma_p_mean_x_mm",
+            "sigma_p_mean_y_mm",
+            "sigma_p_mean_z_mm",
+            "sigma_p_norm_mean_mm",
+            "sigma_tau_norm_mean_Nm",
+            "err_norm_mean_mm",
+        ],
+    )
     for run in chosen:
         m = run.metrics
         sp = m.get("sigma_p_mean_mm", {})
-        table.rows.append(([run.label, run.run_id, _flags(run)], [
-            *[Value(_f(sp.get(x))) for x in AXES], Value(_f(m.get("sigma_p_norm_mean_mm"))),
-            Value(_f(m.get("sigma_tau_norm_mean")),
-                  _f(FIG4_SIGMA_TAU_MEAN_NORM.get(run.key))),
-            Value(_f(m.get("err_norm_mean_mm")))]))
+        table.rows.append(
+            (
+                [run.label, run.run_id, _flags(run)],
+                [
+                    *[Value(_f(sp.get(x))) for x in AXES],
+                    Value(_f(m.get("sigma_p_norm_mean_mm"))),
+                    Value(
+                        _f(m.get("sigma_tau_norm_mean")), _f(FIG4_SIGMA_TAU_MEAN_NORM.get(run.key))
+                    ),
+                    Value(_f(m.get("err_norm_mean_mm"))),
+                ],
+            )
+        )
     prim, him = _pick(chosen, "circle10", "primary"), _pick(chosen, "circle10", "himpc")
     if prim and him:
+
         def ratio(key: str) -> float | None:
             a, b = prim[-1].metrics.get(key), him[-1].metrics.get(key)
             return None if a is None or not b else float(a) / float(b)
 
         paper_ratio = FIG4_SIGMA_TAU_MEAN_NORM["primary"] / FIG4_SIGMA_TAU_MEAN_NORM["himpc"]
-        table.rows.append((["ratio MPC 1 / Hi-MPC", "", ""], [
-            Value(None), Value(None), Value(None), Value(ratio("sigma_p_norm_mean_mm")),
-            Value(ratio("sigma_tau_norm_mean"), paper_ratio), Value(ratio("err_norm_mean_mm"))]))
-    table.note += (" Paper: only the mean ‖σ_τ‖ is published (Sec. IV-A-2 text). Means over "
-                   "every tracking step." + _path_note(chosen))
+        table.rows.append(
+            (
+                ["ratio MPC 1 / Hi-MPC", "", ""],
+                [
+                    Value(None),
+                    Value(None),
+                    Value(None),
+                    Value(ratio("sigma_p_norm_mean_mm")),
+                    Value(ratio("sigma_tau_norm_mean"), paper_ratio),
+                    Value(ratio("err_norm_mean_mm")),
+                ],
+            )
+        )
+    table.note += (
+        " Paper: only the mean ‖σ_τ‖ is published (Sec. IV-A-2 text). Means over "
+        "every tracking step." + _path_note(chosen)
+    )
     return table
 
 
@@ -344,30 +458,47 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
 def table_v(runs: list[RunInfo]) -> PairedTable | None:
     """Hi-MPC (and variants) vs the pseudo-inverse controller: mean and max |e| per axis."""
     keys = _keys(runs, ("pinv", "himpc"))
-    chosen = [(role, r) for role in ("circle", "square", "circle10")
-              for k in keys for r in _pick(runs, role, k)]
+    chosen = [
+        (role, r)
+        for role in ("circle", "square", "circle10")
+        for k in keys
+        for r in _pick(runs, role, k)
+    ]
     if not chosen:
         return None
-    table = PairedTable("Table V: tip errors (mm), Hi-MPC vs the classical pseudo-inverse "
-                        "controller, initial positioning excluded",
-                        ["Path", "Control", "Run", "Flags"],
-                        ["∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
-                        csv_names=[*[f"err_mean_{a}_mm" for a in AXES],
-                                   *[f"err_max_{a}_mm" for a in AXES]])
+    table = PairedTable(
+        "Table V: tip errors (mm), Hi-MPC vs the classical pseudo-inverse "
+        "controller, initial positioning excluded",
+        ["Path", "Control", "Run", "Flags"],
+        ["∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
+        csv_names=[*[f"err_mean_{a}_mm" for a in AXES], *[f"err_max_{a}_mm" for a in AXES]],
+    )
     for role, run in chosen:
         m = run.metrics
         paper = TABLE_V.get(run.key, {})
         label = "Classical" if run.key == "pinv" else run.label
-        table.rows.append(([ROLE_LABELS[role], label, run.run_id, _flags(run)], [
-            *[Value(_f(m["err_mean_mm"].get(x)), _f(paper.get("err_mean", {}).get(x)))
-              for x in AXES],
-            *[Value(_f(m["err_max_mm"].get(x)), _f(paper.get("err_max", {}).get(x)))
-              for x in AXES]]))
-    table.note += (" The paper's Table V is from the REAL robot (the paper never ran the "
-                   "pseudo-inverse in simulation; its path is not named); its values stand "
-                   "beside every path here for scale only. Errors over each run's error "
-                   "window; a run flagged 'rejected N of M commands' held its previous "
-                   "command for those steps.")
+        table.rows.append(
+            (
+                [ROLE_LABELS[role], label, run.run_id, _flags(run)],
+                [
+                    *[
+                        Value(_f(m["err_mean_mm"].get(x)), _f(paper.get("err_mean", {}).get(x)))
+                        for x in AXES
+                    ],
+                    *[
+                        Value(_f(m["err_max_mm"].get(x)), _f(paper.get("err_max", {}).get(x)))
+                        for x in AXES
+                    ],
+                ],
+            )
+        )
+    table.note += (
+        " The paper's Table V is from the REAL robot (the paper never ran the "
+        "pseudo-inverse in simulation; its path is not named); its values stand "
+        "beside every path here for scale only. Errors over each run's error "
+        "window; a run flagged 'rejected N of M commands' held its previous "
+        "command for those steps."
+    )
     return table
 
 
@@ -393,9 +524,11 @@ def _judge(runs: list[RunInfo | None], test: Callable[[], Verdict]) -> str:
     verdict = test()
     if isinstance(verdict, str):
         return f"unknown ({verdict})"
-    caveats = [f"{r.run_id} stopped " + ("by a fault" if r.metrics.get("fault") else
-                                         "at the cap")
-               for r in present if not r.metrics.get("completed", True)]
+    caveats = [
+        f"{r.run_id} stopped " + ("by a fault" if r.metrics.get("fault") else "at the cap")
+        for r in present
+        if not r.metrics.get("completed", True)
+    ]
     return ("yes" if verdict else "no") + (f" ({'; '.join(caveats)})" if caveats else "")
 
 
@@ -415,8 +548,7 @@ def _max_err(run: RunInfo) -> float | None:
     return max(values) if values else None
 
 
-def _less(a: RunInfo, b: RunInfo, value: Callable[[RunInfo], float | None], what: str
-          ) -> Verdict:
+def _less(a: RunInfo, b: RunInfo, value: Callable[[RunInfo], float | None], what: str) -> Verdict:
     """value(a) < value(b), or why it is unknown."""
     va, vb = value(a), value(b)
     missing = [r.run_id for r, v in ((a, va), (b, vb)) if v is None]
@@ -439,8 +571,9 @@ def _axes_less(a: RunInfo, b: RunInfo) -> Verdict:
 
 def _paper_violates(role: str, controller: str) -> bool:
     row = TABLE_II[(role, controller)]
-    return (any(v > PAPER_BOUNDS["velocity"] for v in row["vel_max"].values())
-            or any(v > PAPER_BOUNDS["torque"] for v in row["tau_max"].values()))
+    return any(v > PAPER_BOUNDS["velocity"] for v in row["vel_max"].values()) or any(
+        v > PAPER_BOUNDS["torque"] for v in row["tau_max"].values()
+    )
 
 
 # the measured figures behind each claim (ours, paper), so that a claim that does not hold
@@ -458,8 +591,9 @@ def _bound_figures(run: RunInfo | None) -> str | None:
     if not tau or not vel:
         return "no tau_max / vel_max"
     tb, vb = m.get("torque_bound") or [None], m.get("velocity_bound") or [None]
-    text = (f"max ∣τ∣ {max(tau):.2f} of ±{max(tb):g} N·m, max ∣θ̇∣ {max(vel):.1f} of "
-            f"±{max(vb):g} rad/s")
+    text = (
+        f"max ∣τ∣ {max(tau):.2f} of ±{max(tb):g} N·m, max ∣θ̇∣ {max(vel):.1f} of ±{max(vb):g} rad/s"
+    )
     steps = m.get("violation_steps") or {}
     bad = {kind: int(n) for kind, n in steps.items() if n} if isinstance(steps, dict) else {}
     return text + "".join(f", {n} steps beyond the {kind} bound" for kind, n in bad.items())
@@ -467,12 +601,13 @@ def _bound_figures(run: RunInfo | None) -> str | None:
 
 def _paper_bound_figures(role: str, controller: str) -> str:
     row = TABLE_II[(role, controller)]
-    return (f"max ∣τ∣ {max(row['tau_max'].values()):.2f} of ±{PAPER_BOUNDS['torque']:g}, "
-            f"max ∣θ̇∣ {max(row['vel_max'].values()):.1f} of ±{PAPER_BOUNDS['velocity']:g}")
+    return (
+        f"max ∣τ∣ {max(row['tau_max'].values()):.2f} of ±{PAPER_BOUNDS['torque']:g}, "
+        f"max ∣θ̇∣ {max(row['vel_max'].values()):.1f} of ±{PAPER_BOUNDS['velocity']:g}"
+    )
 
 
-def _pair(a: float | None, b: float | None, unit: str, ratio: bool = False,
-          digits: int = 2) -> str:
+def _pair(a: float | None, b: float | None, unit: str, ratio: bool = False, digits: int = 2) -> str:
     def fmt(v: float | None) -> str:
         return "–" if v is None else f"{float(v):.{digits}f}"
 
@@ -493,9 +628,11 @@ def _mean_figures(p: RunInfo | None, h: RunInfo | None) -> str | None:
     if p is None or h is None:
         return None
     pm, hm = p.metrics, h.metrics
-    return (f"∣e∣ {_axes(pm, 'err_mean_mm')} vs {_axes(hm, 'err_mean_mm')} mm; BNN error "
-            f"{_axes(pm, 'model_err_mean_mm')} vs {_axes(hm, 'model_err_mean_mm')} mm; mean "
-            f"‖σ_P‖ {_pair(pm.get('sigma_p_norm_mean_mm'), hm.get('sigma_p_norm_mean_mm'), 'mm')}")
+    return (
+        f"∣e∣ {_axes(pm, 'err_mean_mm')} vs {_axes(hm, 'err_mean_mm')} mm; BNN error "
+        f"{_axes(pm, 'model_err_mean_mm')} vs {_axes(hm, 'model_err_mean_mm')} mm; mean "
+        f"‖σ_P‖ {_pair(pm.get('sigma_p_norm_mean_mm'), hm.get('sigma_p_norm_mean_mm'), 'mm')}"
+    )
 
 
 def trends_table(runs: list[RunInfo]) -> PairedTable | None:
@@ -503,6 +640,7 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
     feedback variant never stands in for Hi-MPC). Paper cells are derived from the
     published values where there are numbers, and are ``n/a`` where the paper has no such
     experiment."""
+
     def get(role: str, key: str) -> RunInfo | None:
         picked = _pick(runs, role, key)
         return picked[-1] if picked else None
@@ -514,78 +652,153 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
     for role in ("circle", "square"):
         p, h = get(role, "primary"), get(role, "himpc")
         name = ROLE_LABELS[role]
-        rows.append((f"{name}: Hi-MPC keeps every bound", "Table II(b)",
-                     _judge([h], lambda h=h: _keeps_bounds(h)),
-                     yn(not _paper_violates(role, "himpc")), _bound_figures(h),
-                     _paper_bound_figures(role, "himpc")))
-        rows.append((f"{name}: MPC 1 violates a bound", "Table II(b)",
-                     _judge([p], lambda p=p: _violates(p)),
-                     yn(_paper_violates(role, "primary")), _bound_figures(p),
-                     _paper_bound_figures(role, "primary")))
-        paper_max = (max(TABLE_II[(role, "himpc")]["err_max"].values())
-                     < max(TABLE_II[(role, "primary")]["err_max"].values()))
-        rows.append((f"{name}: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣", "Table II(a)",
-                     _judge([h, p], lambda h=h, p=p: _less(h, p, _max_err, "max error")),
-                     yn(paper_max),
-                     None if h is None or p is None else
-                     _pair(_max_err(h), _max_err(p), "mm"),
-                     _pair(max(TABLE_II[(role, "himpc")]["err_max"].values()),
-                           max(TABLE_II[(role, "primary")]["err_max"].values()), "mm")))
+        rows.append(
+            (
+                f"{name}: Hi-MPC keeps every bound",
+                "Table II(b)",
+                _judge([h], lambda h=h: _keeps_bounds(h)),
+                yn(not _paper_violates(role, "himpc")),
+                _bound_figures(h),
+                _paper_bound_figures(role, "himpc"),
+            )
+        )
+        rows.append(
+            (
+                f"{name}: MPC 1 violates a bound",
+                "Table II(b)",
+                _judge([p], lambda p=p: _violates(p)),
+                yn(_paper_violates(role, "primary")),
+                _bound_figures(p),
+                _paper_bound_figures(role, "primary"),
+            )
+        )
+        paper_max = max(TABLE_II[(role, "himpc")]["err_max"].values()) < max(
+            TABLE_II[(role, "primary")]["err_max"].values()
+        )
+        rows.append(
+            (
+                f"{name}: Hi-MPC max ∣e∣ < MPC 1 max ∣e∣",
+                "Table II(a)",
+                _judge([h, p], lambda h=h, p=p: _less(h, p, _max_err, "max error")),
+                yn(paper_max),
+                None if h is None or p is None else _pair(_max_err(h), _max_err(p), "mm"),
+                _pair(
+                    max(TABLE_II[(role, "himpc")]["err_max"].values()),
+                    max(TABLE_II[(role, "primary")]["err_max"].values()),
+                    "mm",
+                ),
+            )
+        )
     p, h = get("circle", "primary"), get("circle", "himpc")
-    paper_mean = all(TABLE_II[("circle", "primary")]["err_mean"][x]
-                     < TABLE_II[("circle", "himpc")]["err_mean"][x] for x in AXES)
-    rows.append(("Circle: MPC 1 mean ∣e∣ < Hi-MPC on every axis",
-                 "Table II(a), Sec. IV-A-2 text",
-                 _judge([p, h], lambda p=p, h=h: _axes_less(p, h)), yn(paper_mean),
-                 _mean_figures(p, h),
-                 "∣e∣ " + " vs ".join("/".join(_mm(TABLE_II[("circle", c)]["err_mean"][x])
-                                              for x in AXES) for c in ("primary", "himpc"))
-                 + " mm"))
+    paper_mean = all(
+        TABLE_II[("circle", "primary")]["err_mean"][x]
+        < TABLE_II[("circle", "himpc")]["err_mean"][x]
+        for x in AXES
+    )
+    rows.append(
+        (
+            "Circle: MPC 1 mean ∣e∣ < Hi-MPC on every axis",
+            "Table II(a), Sec. IV-A-2 text",
+            _judge([p, h], lambda p=p, h=h: _axes_less(p, h)),
+            yn(paper_mean),
+            _mean_figures(p, h),
+            "∣e∣ "
+            + " vs ".join(
+                "/".join(_mm(TABLE_II[("circle", c)]["err_mean"][x]) for x in AXES)
+                for c in ("primary", "himpc")
+            )
+            + " mm",
+        )
+    )
     p10, h10 = get("circle10", "primary"), get("circle10", "himpc")
-    rows.append(("10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1", "Sec. IV-A-2 text",
-                 _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_tau_norm_mean"),
-                                                  "mean ‖σ_τ‖")),
-                 yn(FIG4_SIGMA_TAU_MEAN_NORM["himpc"] < FIG4_SIGMA_TAU_MEAN_NORM["primary"]),
-                 None if h10 is None or p10 is None else
-                 _pair(h10.metrics.get("sigma_tau_norm_mean"),
-                       p10.metrics.get("sigma_tau_norm_mean"), "N·m", ratio=True, digits=3),
-                 _pair(FIG4_SIGMA_TAU_MEAN_NORM["himpc"], FIG4_SIGMA_TAU_MEAN_NORM["primary"],
-                       "N·m", ratio=True)))
-    rows.append(("10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1", "Sec. IV-A-2 text, Fig. 4 "
-                 "(qualitative)",
-                 _judge([h10, p10], lambda: _less(h10, p10, _metric("sigma_p_norm_mean_mm"),
-                                                  "mean ‖σ_P‖")),
-                 yn(FIG4_SIGMA_P_LOWER_WITH_HIMPC),
-                 None if h10 is None or p10 is None else
-                 _pair(h10.metrics.get("sigma_p_norm_mean_mm"),
-                       p10.metrics.get("sigma_p_norm_mean_mm"), "mm", ratio=True), None))
+    rows.append(
+        (
+            "10 mm circle: Hi-MPC mean ‖σ_τ‖ < MPC 1",
+            "Sec. IV-A-2 text",
+            _judge(
+                [h10, p10], lambda: _less(h10, p10, _metric("sigma_tau_norm_mean"), "mean ‖σ_τ‖")
+            ),
+            yn(FIG4_SIGMA_TAU_MEAN_NORM["himpc"] < FIG4_SIGMA_TAU_MEAN_NORM["primary"]),
+            None
+            if h10 is None or p10 is None
+            else _pair(
+                h10.metrics.get("sigma_tau_norm_mean"),
+                p10.metrics.get("sigma_tau_norm_mean"),
+                "N·m",
+                ratio=True,
+                digits=3,
+            ),
+            _pair(
+                FIG4_SIGMA_TAU_MEAN_NORM["himpc"],
+                FIG4_SIGMA_TAU_MEAN_NORM["primary"],
+                "N·m",
+                ratio=True,
+            ),
+        )
+    )
+    rows.append(
+        (
+            "10 mm circle: Hi-MPC mean ‖σ_P‖ < MPC 1",
+            "Sec. IV-A-2 text, Fig. 4 (qualitative)",
+            _judge(
+                [h10, p10], lambda: _less(h10, p10, _metric("sigma_p_norm_mean_mm"), "mean ‖σ_P‖")
+            ),
+            yn(FIG4_SIGMA_P_LOWER_WITH_HIMPC),
+            None
+            if h10 is None or p10 is None
+            else _pair(
+                h10.metrics.get("sigma_p_norm_mean_mm"),
+                p10.metrics.get("sigma_p_norm_mean_mm"),
+                "mm",
+                ratio=True,
+            ),
+            None,
+        )
+    )
     for role in ("circle", "square", "circle10"):
         pi, h = get(role, "pinv"), get(role, "himpc")
         if pi is None and h is None:
             continue
-        rows.append((f"{ROLE_LABELS[role]}: Hi-MPC mean ‖e‖ < pseudo-inverse",
-                     "Table V (real robot only)",
-                     _judge([h, pi], lambda h=h, pi=pi: _less(h, pi, _metric(
-                         "err_norm_mean_mm"), "mean error")), TABLE_V_NA,
-                     None if h is None or pi is None else
-                     _pair(h.metrics.get("err_norm_mean_mm"),
-                           pi.metrics.get("err_norm_mean_mm"), "mm"), None))
-    table = PairedTable("Trends: the paper's claims on our runs", ["Claim", "Paper source"],
-                        ["holds", "measured (Hi-MPC vs MPC 1 / pseudo-inverse)"],
-                        csv_names=["holds", "measured"])
-    table.rows = [([claim, source], [Value(ours, paper), Value(figures, paper_figures)])
-                  for claim, source, ours, paper, figures, paper_figures in rows]
-    table.note = ("Each cell: ours (paper). The paper's column is derived from its tables "
-                  "and text (Tables II, V; Sec. IV-A-2); 'n/a (real robot, Table V)': the "
-                  "paper compared Hi-MPC with the pseudo-inverse only on its real robot, "
-                  "never in simulation. Ours: '–' a run is missing; 'unknown (...)' the runs "
-                  "lack the metric; 'excluded: ...' a run had more than half of its "
-                  "tracking commands rejected by the backend, so it is no result (never "
-                  "counted as a win); runs stopped at the safety cap are named. Plain "
-                  "controllers only (feedback variants are in Tables II and V). 'measured': "
-                  "the figures that decide each claim, Hi-MPC first, then MPC 1 (or the "
-                  "pseudo-inverse); for 'MPC 1 mean ∣e∣' MPC 1 first, with each run's mean "
-                  "BNN error (P̃ − true tip) and ‖σ_P‖ along its postures.")
+        rows.append(
+            (
+                f"{ROLE_LABELS[role]}: Hi-MPC mean ‖e‖ < pseudo-inverse",
+                "Table V (real robot only)",
+                _judge(
+                    [h, pi],
+                    lambda h=h, pi=pi: _less(h, pi, _metric("err_norm_mean_mm"), "mean error"),
+                ),
+                TABLE_V_NA,
+                None
+                if h is None or pi is None
+                else _pair(
+                    h.metrics.get("err_norm_mean_mm"), pi.metrics.get("err_norm_mean_mm"), "mm"
+                ),
+                None,
+            )
+        )
+    table = PairedTable(
+        "Trends: the paper's claims on our runs",
+        ["Claim", "Paper source"],
+        ["holds", "measured (Hi-MPC vs MPC 1 / pseudo-inverse)"],
+        csv_names=["holds", "measured"],
+    )
+    table.rows = [
+        ([claim, source], [Value(ours, paper), Value(figures, paper_figures)])
+        for claim, source, ours, paper, figures, paper_figures in rows
+    ]
+    table.note = (
+        "Each cell: ours (paper). The paper's column is derived from its tables "
+        "and text (Tables II, V; Sec. IV-A-2); 'n/a (real robot, Table V)': the "
+        "paper compared Hi-MPC with the pseudo-inverse only on its real robot, "
+        "never in simulation. Ours: '–' a run is missing; 'unknown (...)' the runs "
+        "lack the metric; 'excluded: ...' a run had more than half of its "
+        "tracking commands rejected by the backend, so it is no result (never "
+        "counted as a win); runs stopped at the safety cap are named. Plain "
+        "controllers only (feedback variants are in Tables II and V). 'measured': "
+        "the figures that decide each claim, Hi-MPC first, then MPC 1 (or the "
+        "pseudo-inverse); for 'MPC 1 mean ∣e∣' MPC 1 first, with each run's mean "
+        "BNN error (P̃ − true tip) and ‖σ_P‖ along its postures."
+    )
     return table
 
 
@@ -596,8 +809,9 @@ def _weight_diff(weights: dict[str, Any]) -> list[str]:
     for name, paper in CIRCLE_WEIGHTS.items():
         value = weights.get(name)
         values = value if isinstance(value, list | tuple) else [value]
-        if value is None or any(v is None or abs(float(v) - paper) > 1e-9 * abs(paper)
-                                for v in values):
+        if value is None or any(
+            v is None or abs(float(v) - paper) > 1e-9 * abs(paper) for v in values
+        ):
             differ.append(name)
     return differ
 
@@ -617,22 +831,33 @@ def weights_notes(runs: list[RunInfo]) -> list[str]:
         diff = sorted({d for m in mpcs for d in _weight_diff(ctrl[m]["weights"])})
         (own if diff else same).append((run, diff))
     paper = ", ".join(f"W_{k} = {v:g}" for k, v in CIRCLE_WEIGHTS.items())
-    lines = [f"The paper tuned the MPC weights by hand for each test, the same for MPC 1 and "
-             f"Hi-MPC, and published only the circle's ({paper}; each a multiple of the "
-             "identity); for the square and the 10 mm circle it says only that they are "
-             "\"in the same order of magnitude\"."]
+    lines = [
+        f"The paper tuned the MPC weights by hand for each test, the same for MPC 1 and "
+        f"Hi-MPC, and published only the circle's ({paper}; each a multiple of the "
+        "identity); for the square and the 10 mm circle it says only that they are "
+        '"in the same order of magnitude".'
+    ]
     borrowed = [r for r, _ in same if r.role in ("square", "circle10")]
     if borrowed:
-        lines.append("These square and 10 mm circle runs use the circle's published weights, "
-                     "not the paper's (unpublished) per-test ones: " + ", ".join(
-                         f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label})" for r in borrowed)
-                     + ". Per-path weights: the experiment's `path_overrides` / "
-                     "`controller_overrides` (conf/experiment/paper.yaml).")
+        lines.append(
+            "These square and 10 mm circle runs use the circle's published weights, "
+            "not the paper's (unpublished) per-test ones: "
+            + ", ".join(f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label})" for r in borrowed)
+            + ". Per-path weights: the experiment's `path_overrides` / "
+            "`controller_overrides` (conf/experiment/paper.yaml)."
+        )
     if own:
-        lines.append("Runs with their own weights (differing from the circle's in): " + ", ".join(
-            f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label}: {', '.join(d)})"
-            for r, d in own) + ".")
+        lines.append(
+            "Runs with their own weights (differing from the circle's in): "
+            + ", ".join(
+                f"{r.run_id} ({ROLE_LABELS[r.role]}, {r.label}: {', '.join(d)})" for r, d in own
+            )
+            + "."
+        )
     if unknown:
-        lines.append("Runs whose config records no MPC weights: " + ", ".join(
-            r.run_id for r in unknown) + ".")
+        lines.append(
+            "Runs whose config records no MPC weights: "
+            + ", ".join(r.run_id for r in unknown)
+            + "."
+        )
     return lines if len(lines) > 1 else []

@@ -54,8 +54,10 @@ class Constraint:
         low = self.gt if self.gt is not None else self.ge
         high = self.lt if self.lt is not None else self.le
         if low is not None and high is not None:
-            return (f"in {'(' if self.gt is not None else '['}{low:g}, {high:g}"
-                    f"{')' if self.lt is not None else ']'}")
+            return (
+                f"in {'(' if self.gt is not None else '['}{low:g}, {high:g}"
+                f"{')' if self.lt is not None else ']'}"
+            )
         if low is not None:
             return f"{'>' if self.gt is not None else '>='} {low:g}"
         if high is not None:
@@ -65,16 +67,17 @@ class Constraint:
     def value_error(self, value: Any) -> str | None:
         """Why ``value`` (a scalar) breaks this constraint, or None."""
         if self.choices is not None and value not in self.choices:
-            return (f"must be one of {', '.join(str(c) for c in self.choices)}, "
-                    f"got {value!r}")
+            return f"must be one of {', '.join(str(c) for c in self.choices)}, got {value!r}"
         if isinstance(value, bool) or not isinstance(value, int | float):
             return None
         if isinstance(value, float) and math.isnan(value):
             return None  # reported as not finite
-        if ((self.ge is not None and not value >= self.ge)
-                or (self.gt is not None and not value > self.gt)
-                or (self.le is not None and not value <= self.le)
-                or (self.lt is not None and not value < self.lt)):
+        if (
+            (self.ge is not None and not value >= self.ge)
+            or (self.gt is not None and not value > self.gt)
+            or (self.le is not None and not value <= self.le)
+            or (self.lt is not None and not value < self.lt)
+        ):
             return f"must be {self.range_text()}, got {value!r}"
         return None
 

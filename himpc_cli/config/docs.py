@@ -37,9 +37,13 @@ def field_docs(cls: type) -> dict[str, str]:
             continue
         body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
         for node, after in zip(body, body[1:], strict=False):
-            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                    and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
-                    and isinstance(after.value.value, str)):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
                 docs[node.target.id] = " ".join(after.value.value.split())
     return docs
 
@@ -62,8 +66,13 @@ def first_sentence(doc: str) -> str:
     for i, char in enumerate(doc):
         depth += char in "([{"
         depth -= char in ")]}"
-        if (char == "." and depth <= 0 and (i + 1 == len(doc) or doc[i + 1] == " ")
-                and doc[max(i - 1, 0)] != "." and i >= 3):  # not an ellipsis "..."
+        if (
+            char == "."
+            and depth <= 0
+            and (i + 1 == len(doc) or doc[i + 1] == " ")
+            and doc[max(i - 1, 0)] != "."
+            and i >= 3
+        ):  # not an ellipsis "..."
             return doc[: i + 1]
     return doc
 
@@ -100,18 +109,19 @@ def config_keys(cfg: DictConfig, prefix: str = "") -> list[KeyDoc]:
     an empty doc). Dicts and lists typed as fields are leaves."""
     out: list[KeyDoc] = []
     schema = OmegaConf.get_type(cfg)
-    docs = field_docs(schema) if schema is not None and dataclasses.is_dataclass(schema) \
-        else {}
+    docs = field_docs(schema) if schema is not None and dataclasses.is_dataclass(schema) else {}
     for key in cfg.keys():
         name = f"{prefix}{key}"
         if OmegaConf.is_missing(cfg, key):
-            out.append(KeyDoc(name, "???", unit_of(docs.get(str(key), "")),
-                              docs.get(str(key), "")))
+            out.append(KeyDoc(name, "???", unit_of(docs.get(str(key), "")), docs.get(str(key), "")))
             continue
         node = cfg._get_node(key)
         child_type = OmegaConf.get_type(node) if isinstance(node, DictConfig) else None
-        if isinstance(node, DictConfig) and child_type is not None \
-                and dataclasses.is_dataclass(child_type):
+        if (
+            isinstance(node, DictConfig)
+            and child_type is not None
+            and dataclasses.is_dataclass(child_type)
+        ):
             out.extend(config_keys(node, f"{name}."))
             continue
         doc = docs.get(str(key), "")

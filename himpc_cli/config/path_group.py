@@ -20,8 +20,7 @@ PAPER_PATHS = ("circle", "square", "circle10")
 """The paper's tracking paths (options of the ``path`` group)."""
 
 
-def load_path_config(name: str, field: str,
-                     searchpath: Sequence[str] | None = None) -> PathConfig:
+def load_path_config(name: str, field: str, searchpath: Sequence[str] | None = None) -> PathConfig:
     """The checked ``PathConfig`` of path option ``name``.
 
     ``searchpath``: ``hydra.searchpath`` overrides, added to the running Hydra job's
@@ -46,11 +45,13 @@ def load_path_config(name: str, field: str,
     return path
 
 
-def load_path_configs(names: Sequence[str], field: str,
-                      searchpath: Sequence[str] | None = None) -> dict[str, PathConfig]:
+def load_path_configs(
+    names: Sequence[str], field: str, searchpath: Sequence[str] | None = None
+) -> dict[str, PathConfig]:
     """``load_path_config`` of every name, by name in order (``field[i]`` in messages)."""
-    return {name: load_path_config(name, f"{field}[{i}]", searchpath)
-            for i, name in enumerate(names)}
+    return {
+        name: load_path_config(name, f"{field}[{i}]", searchpath) for i, name in enumerate(names)
+    }
 
 
 def path_identities(paths: dict[str, PathConfig]) -> dict[str, dict[str, Any]]:

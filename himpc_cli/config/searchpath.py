@@ -21,7 +21,7 @@ SEARCHPATH_KEY = "hydra.searchpath"
 def _entry_dir(entry: str) -> Path | None:
     """The local folder a search-path entry names (None for ``pkg://``/other schemes)."""
     if entry.startswith("file://"):
-        return Path(entry[len("file://"):])
+        return Path(entry[len("file://") :])
     if "://" in entry:
         return None
     return Path(entry)
@@ -42,8 +42,10 @@ def _searchpath_value(text: str) -> list[str]:
     except Exception as exc:  # grammar errors
         raise UserError(f"bad override '{text}': {str(exc).strip().splitlines()[0]}") from None
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise UserError(f"{SEARCHPATH_KEY}: must be a list of folders, e.g. "
-                        f"{SEARCHPATH_KEY}=[file:///home/me/himpc_conf]")
+        raise UserError(
+            f"{SEARCHPATH_KEY}: must be a list of folders, e.g. "
+            f"{SEARCHPATH_KEY}=[file:///home/me/himpc_conf]"
+        )
     return value
 
 

@@ -53,8 +53,10 @@ def find_conf() -> ConfSource:
     except ModuleNotFoundError:
         packaged = None
     if packaged is None or not (packaged / _MARKER).is_file():
-        raise RuntimeError(f"himpc's config tree was not found: no {checkout} and no "
-                           f"installed package '{CONF_PACKAGE}' (reinstall himpc)")
+        raise RuntimeError(
+            f"himpc's config tree was not found: no {checkout} and no "
+            f"installed package '{CONF_PACKAGE}' (reinstall himpc)"
+        )
     return ConfSource(packaged.resolve(), "package")
 
 

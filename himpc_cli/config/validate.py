@@ -83,19 +83,27 @@ def check_robot(robot: Any) -> None:
         values = getattr(robot, name)
         length(f"robot.{name}", values, n_motors, "one per motor in robot.motor_names")
         each(positive, f"robot.{name}", values)
-    for name in ("dh_alpha", "dh_theta_offset", "link_lengths", "link_length_errors",
-                 "link_masses", "joint_damping"):
-        length(f"robot.{name}", getattr(robot, name), n_joints,
-               "one per joint in robot.joint_names")
+    for name in (
+        "dh_alpha",
+        "dh_theta_offset",
+        "link_lengths",
+        "link_length_errors",
+        "link_masses",
+        "joint_damping",
+    ):
+        length(
+            f"robot.{name}", getattr(robot, name), n_joints, "one per joint in robot.joint_names"
+        )
     each(_finite, "robot.dh_alpha", robot.dh_alpha)
     each(_finite, "robot.dh_theta_offset", robot.dh_theta_offset)
     each(positive, "robot.link_lengths", robot.link_lengths)
     each(_finite, "robot.link_length_errors", robot.link_length_errors)
-    for i, (true, err) in enumerate(zip(robot.link_lengths, robot.link_length_errors,
-                                        strict=True)):
+    for i, (true, err) in enumerate(zip(robot.link_lengths, robot.link_length_errors, strict=True)):
         if true + err <= 0.0:
-            _fail(f"robot.link_length_errors[{i}]",
-                  f"makes the approximate link length {true + err!r} m <= 0")
+            _fail(
+                f"robot.link_length_errors[{i}]",
+                f"makes the approximate link length {true + err!r} m <= 0",
+            )
     each(positive, "robot.link_masses", robot.link_masses)
     each(non_negative, "robot.joint_damping", robot.joint_damping)
     positive("robot.link_radius", robot.link_radius)
@@ -120,27 +128,45 @@ def _check_transmission(tr: Any, n_motors: int, n_joints: int) -> None:
     length("robot.transmission.gear_ratio", tr.gear_ratio, n_motors, "one per motor")
     each(positive, "robot.transmission.gear_ratio", tr.gear_ratio)
     n_tendons = n_joints - 1
-    length("robot.transmission.tendon_motor", tr.tendon_motor, n_tendons,
-           "one per joint after the roll")
-    length("robot.transmission.capstan_coupling", tr.capstan_coupling, n_tendons,
-           "one per joint after the roll")
+    length(
+        "robot.transmission.tendon_motor",
+        tr.tendon_motor,
+        n_tendons,
+        "one per joint after the roll",
+    )
+    length(
+        "robot.transmission.capstan_coupling",
+        tr.capstan_coupling,
+        n_tendons,
+        "one per joint after the roll",
+    )
     each(positive, "robot.transmission.capstan_coupling", tr.capstan_coupling)
     for i, m in enumerate(tr.tendon_motor):
         if not 1 <= m < n_motors:
-            _fail(f"robot.transmission.tendon_motor[{i}]",
-                  f"motor {m} is not a tendon motor (1..{n_motors - 1})")
+            _fail(
+                f"robot.transmission.tendon_motor[{i}]",
+                f"motor {m} is not a tendon motor (1..{n_motors - 1})",
+            )
         positive(f"robot.transmission.capstan_radius[{m}]", tr.capstan_radius[m])
-    length("robot.transmission.tendon_offsets", tr.tendon_offsets, n_tendons,
-           "a square matrix, one row per joint after the roll")
+    length(
+        "robot.transmission.tendon_offsets",
+        tr.tendon_offsets,
+        n_tendons,
+        "a square matrix, one row per joint after the roll",
+    )
     for k, row in enumerate(tr.tendon_offsets):
         length(f"robot.transmission.tendon_offsets[{k}]", row, n_tendons, "one per tendon joint")
         each(non_negative, f"robot.transmission.tendon_offsets[{k}]", row)
         if row[k] <= 0.0:
-            _fail(f"robot.transmission.tendon_offsets[{k}][{k}]",
-                  "the diagonal (a tendon's own joint) must be > 0")
-        if any(v != 0.0 for v in row[k + 1:]):
-            _fail(f"robot.transmission.tendon_offsets[{k}]",
-                  "must be lower-triangular (a tendon does not cross distal joints)")
+            _fail(
+                f"robot.transmission.tendon_offsets[{k}][{k}]",
+                "the diagonal (a tendon's own joint) must be > 0",
+            )
+        if any(v != 0.0 for v in row[k + 1 :]):
+            _fail(
+                f"robot.transmission.tendon_offsets[{k}]",
+                "must be lower-triangular (a tendon does not cross distal joints)",
+            )
 
 
 def check_backend(backend: Any, n_joints: int | None) -> None:
@@ -150,8 +176,10 @@ def check_backend(backend: Any, n_joints: int | None) -> None:
     if hasattr(backend, "time_step"):
         positive("backend.time_step", backend.time_step)
         if backend.time_step > MAX_TIME_STEP:
-            _fail("backend.time_step", f"must be at most {MAX_TIME_STEP:g} s, "
-                                       f"got {backend.time_step!r}")
+            _fail(
+                "backend.time_step",
+                f"must be at most {MAX_TIME_STEP:g} s, got {backend.time_step!r}",
+            )
     for name in ("servo_stiffness", "servo_damping"):
         if hasattr(backend, name):
             values = getattr(backend, name)
@@ -165,8 +193,13 @@ def check_backend(backend: Any, n_joints: int | None) -> None:
 def _check_defects(defects: Any) -> None:
     """Defects of ``backend=dart_real``: one non-negative size per motor of the robot,
     positive hysteresis lengths, non-negative lag and tracker rate."""
-    for name in ("backlash", "hysteresis", "hysteresis_length", "position_deadband",
-                 "home_offset_std"):
+    for name in (
+        "backlash",
+        "hysteresis",
+        "hysteresis_length",
+        "position_deadband",
+        "home_offset_std",
+    ):
         values = getattr(defects, name)
         length(f"backend.defects.{name}", values, 5, "one per motor of the robot")
         each(non_negative, f"backend.defects.{name}", values)
@@ -187,19 +220,26 @@ def check_noise(noise: Any) -> None:
 def check_collection(collection: Any, time_step: float | None) -> None:
     """Collection: positive counts, periods and radii; test fraction in (0, 1)."""
     if collection.source not in KNOWN_SOURCES:
-        _fail("collection.source", f"unknown source {collection.source!r} "
-                                   f"(known: {', '.join(KNOWN_SOURCES)})")
+        _fail(
+            "collection.source",
+            f"unknown source {collection.source!r} (known: {', '.join(KNOWN_SOURCES)})",
+        )
     positive_int("collection.n_samples", collection.n_samples)
     positive("collection.sample_period", collection.sample_period)
     if time_step is not None and collection.sample_period < time_step:
-        _fail("collection.sample_period", f"must be >= backend.time_step ({time_step:g} s), "
-                                          f"got {collection.sample_period!r}")
+        _fail(
+            "collection.sample_period",
+            f"must be >= backend.time_step ({time_step:g} s), got {collection.sample_period!r}",
+        )
     if not collection.radii:
         _fail("collection.radii", "needs at least one circle")
     each(positive, "collection.radii", collection.radii)
     if collection.n_samples < len(collection.radii):
-        _fail("collection.n_samples", f"must be at least one per circle "
-                                      f"({len(collection.radii)}), got {collection.n_samples}")
+        _fail(
+            "collection.n_samples",
+            f"must be at least one per circle "
+            f"({len(collection.radii)}), got {collection.n_samples}",
+        )
     length("collection.center", collection.center, 3, "a 3-D point [m]")
     each(_finite, "collection.center", collection.center)
     non_negative("collection.z_amplitude", collection.z_amplitude)
@@ -209,10 +249,12 @@ def check_collection(collection: Any, time_step: float | None) -> None:
     if not 0.0 < fraction < 1.0:
         _fail("collection.test_fraction", f"must be in (0, 1), got {collection.test_fraction!r}")
     axes = getattr(collection, "controlled_axes", None)
-    if axes is not None and (not axes or list(axes) != sorted(set(axes))
-                             or not all(0 <= a <= 2 for a in axes)):
-        _fail("collection.controlled_axes", f"must be increasing tip axes in 0..2, got "
-                                            f"{list(axes)}")
+    if axes is not None and (
+        not axes or list(axes) != sorted(set(axes)) or not all(0 <= a <= 2 for a in axes)
+    ):
+        _fail(
+            "collection.controlled_axes", f"must be increasing tip axes in 0..2, got {list(axes)}"
+        )
 
 
 def check_cover(collection: Any) -> None:
@@ -236,12 +278,17 @@ def check_cover(collection: Any) -> None:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(f"collection.{name}", f"must be an integer >= 0, got {value!r}")
     non_negative("collection.excitation_amplitude", collection.excitation_amplitude)
-    length("collection.excitation_periods", collection.excitation_periods, 2,
-           "one per null-space direction of the 5-motor tool")
+    length(
+        "collection.excitation_periods",
+        collection.excitation_periods,
+        2,
+        "one per null-space direction of the 5-motor tool",
+    )
     each(non_negative, "collection.excitation_periods", collection.excitation_periods)
     if not isinstance(collection.record_bridges, bool):
-        _fail("collection.record_bridges", f"must be true or false, got "
-                                           f"{collection.record_bridges!r}")
+        _fail(
+            "collection.record_bridges", f"must be true or false, got {collection.record_bridges!r}"
+        )
     speed = _finite("collection.transition_speed", collection.transition_speed)
     if not 0.0 < speed <= 1.0:
         _fail("collection.transition_speed", f"must be in (0, 1], got {speed!r}")
@@ -250,8 +297,11 @@ def check_cover(collection: Any) -> None:
 def check_ik(ik: Any, n_active: int | None) -> None:
     """IK settings: one positive posture weight per active motor, positive tolerances."""
     if n_active is not None and len(ik.posture_weights) < n_active:
-        _fail("ik.posture_weights", f"needs at least {n_active} entries "
-                                    f"(one per active motor), got {len(ik.posture_weights)}")
+        _fail(
+            "ik.posture_weights",
+            f"needs at least {n_active} entries "
+            f"(one per active motor), got {len(ik.posture_weights)}",
+        )
     each(positive, "ik.posture_weights", ik.posture_weights)
     positive("ik.tolerance", ik.tolerance)
     positive("ik.position_weight", ik.position_weight)
@@ -310,31 +360,37 @@ def check_bnn(bnn: Any) -> None:
     from himpc_cli.bnn.stage_config import SELECTION_SCORES, VAL_SPLITS
 
     if train.val_split not in VAL_SPLITS:
-        _fail("bnn.train.val_split", f"unknown split {train.val_split!r} "
-                                     f"(known: {', '.join(VAL_SPLITS)})")
+        _fail(
+            "bnn.train.val_split",
+            f"unknown split {train.val_split!r} (known: {', '.join(VAL_SPLITS)})",
+        )
 
     if train.select_by not in SELECTION_SCORES:
-        _fail("bnn.train.select_by", f"unknown score {train.select_by!r} "
-                                     f"(known: {', '.join(SELECTION_SCORES)})")
+        _fail(
+            "bnn.train.select_by",
+            f"unknown score {train.select_by!r} (known: {', '.join(SELECTION_SCORES)})",
+        )
     from himpc_cli.bnn.stage_config import POSTERIORS
 
     if bnn.posterior not in POSTERIORS:
-        _fail("bnn.posterior", f"unknown posterior {bnn.posterior!r} "
-                               f"(known: {', '.join(POSTERIORS)})")
+        _fail(
+            "bnn.posterior", f"unknown posterior {bnn.posterior!r} (known: {', '.join(POSTERIORS)})"
+        )
     lap = bnn.laplace
     if not lap.enabled and bnn.train.select_by == "evidence":
-        _fail("bnn.train.select_by", "'evidence' needs the Laplace fit "
-                                     "(bnn.laplace.enabled=true)")
+        _fail("bnn.train.select_by", "'evidence' needs the Laplace fit (bnn.laplace.enabled=true)")
     if not lap.enabled and bnn.posterior != "meanfield":
-        _fail("bnn.posterior", f"{bnn.posterior!r} needs the Laplace fit "
-                               "(bnn.laplace.enabled=true)")
+        _fail(
+            "bnn.posterior", f"{bnn.posterior!r} needs the Laplace fit (bnn.laplace.enabled=true)"
+        )
     positive("bnn.laplace.prior_precision_init", lap.prior_precision_init)
     positive_int("bnn.laplace.max_iterations", lap.max_iterations)
     positive("bnn.laplace.tolerance", lap.tolerance)
     if not 0.0 <= _finite("bnn.laplace.eig_rtol", lap.eig_rtol) < 1.0:
         _fail("bnn.laplace.eig_rtol", f"must be in [0, 1), got {lap.eig_rtol!r}")
-    if lap.rank is not None and (isinstance(lap.rank, bool) or not isinstance(lap.rank, int)
-                                 or lap.rank < 0):
+    if lap.rank is not None and (
+        isinstance(lap.rank, bool) or not isinstance(lap.rank, int) or lap.rank < 0
+    ):
         _fail("bnn.laplace.rank", f"must be an integer >= 0 or null, got {lap.rank!r}")
     positive("bnn.laplace.rank_tolerance", lap.rank_tolerance)
 
@@ -369,8 +425,9 @@ def check_mpc(prefix: str, mpc: Any) -> None:
             _fail(f"{prefix}.weights.{name}", "needs 1 entry or one per motor, got 0")
         each(non_negative, f"{prefix}.weights.{name}", values)
     if mpc.dynamic_model not in ("full", "linearised"):
-        _fail(f"{prefix}.dynamic_model",
-              f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}")
+        _fail(
+            f"{prefix}.dynamic_model", f"must be 'full' or 'linearised', got {mpc.dynamic_model!r}"
+        )
     non_negative(f"{prefix}.sigma_factor", mpc.sigma_factor)
     non_negative(f"{prefix}.torque_model_margin", mpc.torque_model_margin)
     if mpc.tightening_cap is not None and not 0.0 <= mpc.tightening_cap <= 1.0:
@@ -382,16 +439,22 @@ def check_mpc(prefix: str, mpc: Any) -> None:
         _fail(f"{prefix}.bound_band", f"must be in (0, 1], got {mpc.bound_band!r}")
     solver = mpc.solver
     if solver.method not in KNOWN_SOLVERS:
-        _fail(f"{prefix}.solver.method", f"unknown method {solver.method!r} "
-                                         f"(known: {', '.join(KNOWN_SOLVERS)})")
+        _fail(
+            f"{prefix}.solver.method",
+            f"unknown method {solver.method!r} (known: {', '.join(KNOWN_SOLVERS)})",
+        )
     if solver.qp_solver not in KNOWN_QP_SOLVERS:
-        _fail(f"{prefix}.solver.qp_solver", f"unknown QP solver {solver.qp_solver!r} "
-                                            f"(known: {', '.join(KNOWN_QP_SOLVERS)})")
+        _fail(
+            f"{prefix}.solver.qp_solver",
+            f"unknown QP solver {solver.qp_solver!r} (known: {', '.join(KNOWN_QP_SOLVERS)})",
+        )
     positive_int(f"{prefix}.solver.max_iterations", solver.max_iterations)
     extra = solver.extra_iterations_infeasible
     if isinstance(extra, bool) or not isinstance(extra, int) or extra < 0:
-        _fail(f"{prefix}.solver.extra_iterations_infeasible",
-              f"must be an integer >= 0, got {extra!r}")
+        _fail(
+            f"{prefix}.solver.extra_iterations_infeasible",
+            f"must be an integer >= 0, got {extra!r}",
+        )
     for name in ("step_tolerance", "kkt_tolerance", "constraint_tolerance"):
         positive(f"{prefix}.solver.{name}", getattr(solver, name))
 
@@ -401,16 +464,20 @@ def check_controller(controller: Any) -> None:
     from himpc_cli.tracking.config import CONTROLLER_KINDS
 
     if controller.kind not in CONTROLLER_KINDS:
-        _fail("controller.kind", f"unknown controller {controller.kind!r} "
-                                 f"(known: {', '.join(CONTROLLER_KINDS)})")
+        _fail(
+            "controller.kind",
+            f"unknown controller {controller.kind!r} (known: {', '.join(CONTROLLER_KINDS)})",
+        )
     from himpc_cli.control.config import FEEDBACK_KINDS
 
     non_negative("controller.command_margin", controller.command_margin)
     if controller.command_margin >= 1.0:
         _fail("controller.command_margin", f"must be < 1, got {controller.command_margin!r}")
     if controller.feedback not in FEEDBACK_KINDS:
-        _fail("controller.feedback", f"must be one of {', '.join(FEEDBACK_KINDS)}, got "
-                                     f"{controller.feedback!r}")
+        _fail(
+            "controller.feedback",
+            f"must be one of {', '.join(FEEDBACK_KINDS)}, got {controller.feedback!r}",
+        )
     if controller.feedback != "none":
         gain = _finite("controller.observer.gain", controller.observer.gain)
         if not 0.0 < gain <= 1.0:
@@ -419,17 +486,23 @@ def check_controller(controller: Any) -> None:
         dt = controller.pinv.dt if controller.kind == "pinv" else controller.primary.dt
         ratio = controller.observer.period / dt if dt > 0 else math.nan
         if not (round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * max(1.0, ratio)):
-            _fail("controller.observer.period", f"must be a positive multiple of the control "
-                  f"period {dt!r} s, got {controller.observer.period!r}")
+            _fail(
+                "controller.observer.period",
+                f"must be a positive multiple of the control "
+                f"period {dt!r} s, got {controller.observer.period!r}",
+            )
     if controller.kind in ("himpc", "primary"):
         check_mpc("controller.primary", controller.primary)
     if controller.kind == "himpc":
         check_mpc("controller.secondary", controller.secondary)
         for key in ("horizon", "dt"):
             if getattr(controller.secondary, key) != getattr(controller.primary, key):
-                _fail(f"controller.secondary.{key}", "must equal controller.primary."
-                      f"{key} ({getattr(controller.primary, key)!r}), got "
-                      f"{getattr(controller.secondary, key)!r}")
+                _fail(
+                    f"controller.secondary.{key}",
+                    "must equal controller.primary."
+                    f"{key} ({getattr(controller.primary, key)!r}), got "
+                    f"{getattr(controller.secondary, key)!r}",
+                )
     if controller.kind == "pinv":
         _weight("controller.pinv.gain", controller.pinv.gain, (1, 3), "x, y, z, or 1 for all")
         positive("controller.pinv.dt", controller.pinv.dt)
@@ -510,10 +583,12 @@ def check_evaluation(cfg: Any) -> None:
     if isinstance(sm.seed, bool) or sm.seed < 0:
         _fail("selfmotion.seed", f"must be an integer >= 0, got {sm.seed!r}")
     each(non_negative, "selfmotion.bin_edges", sm.bin_edges)
-    if not sm.bin_edges or any(b <= a for a, b in zip(sm.bin_edges, sm.bin_edges[1:],
-                                                      strict=False)):
-        _fail("selfmotion.bin_edges", f"must be a non-empty increasing list, got "
-                                      f"{list(sm.bin_edges)}")
+    if not sm.bin_edges or any(
+        b <= a for a, b in zip(sm.bin_edges, sm.bin_edges[1:], strict=False)
+    ):
+        _fail(
+            "selfmotion.bin_edges", f"must be a non-empty increasing list, got {list(sm.bin_edges)}"
+        )
     non_negative("targets.off_data_distance", cfg.targets.off_data_distance)
     for i, ref in enumerate(cfg.runs):
         if not str(ref).strip():
@@ -535,8 +610,10 @@ def check_seeds(seeds: Any) -> None:
         return
     values = list(seeds)
     if not values:
-        raise UserError("experiment.seeds: empty list (give at least one seed, or null for "
-                        "the stages' own seeds)")
+        raise UserError(
+            "experiment.seeds: empty list (give at least one seed, or null for "
+            "the stages' own seeds)"
+        )
     for value in values:
         if isinstance(value, bool) or not isinstance(value, int):
             raise UserError(f"experiment.seeds: {value!r} is not an integer")
@@ -544,8 +621,7 @@ def check_seeds(seeds: Any) -> None:
             raise UserError(f"experiment.seeds: {value} is negative (seeds are >= 0)")
     repeated = sorted({v for v in values if values.count(v) > 1})
     if repeated:
-        raise UserError(f"experiment.seeds: seed {repeated[0]} given more than once "
-                        f"({values})")
+        raise UserError(f"experiment.seeds: seed {repeated[0]} given more than once ({values})")
 
 
 def _check_entries(key: str, value: Any, constraint: Any) -> None:
@@ -555,8 +631,11 @@ def _check_entries(key: str, value: Any, constraint: Any) -> None:
         for i, entry in enumerate(value):
             _check_entries(f"{key}[{i}]", entry, constraint)
         return
-    if isinstance(value, float) and not math.isfinite(value) and (
-            constraint is None or constraint.finite):
+    if (
+        isinstance(value, float)
+        and not math.isfinite(value)
+        and (constraint is None or constraint.finite)
+    ):
         _fail(key, f"must be a finite number, got {value!r}")
     if constraint is not None:
         problem = constraint.value_error(value)
@@ -587,8 +666,10 @@ def check_declared(obj: Any, prefix: str = "") -> None:
             if constraint.same_length_as is not None:
                 other = getattr(obj, constraint.same_length_as)
                 if len(value) != len(other):
-                    problem = (f"needs {len(other)} entries (one per entry of "
-                               f"{prefix}{constraint.same_length_as}), got {len(value)}")
+                    problem = (
+                        f"needs {len(other)} entries (one per entry of "
+                        f"{prefix}{constraint.same_length_as}), got {len(value)}"
+                    )
             if problem:
                 _fail(key, problem)
         _check_entries(key, value, constraint)
@@ -654,9 +735,12 @@ def _check_transmission_map(robot: Any) -> None:
     try:
         transmission = Transmission(robot)
         worst = transmission.max_sine_over_bounds(
-            [robot.motor_position_bounds[i] for i in robot.active_motors])
+            [robot.motor_position_bounds[i] for i in robot.active_motors]
+        )
     except (ValueError, IndexError, ZeroDivisionError) as exc:
         raise UserError(f"robot.transmission: {exc}") from None
     if not worst < 1.0:
-        _fail("robot.motor_position_bounds",
-              f"exceed the range of the tendon transmission (max |Mθ| = {worst:.3g} >= 1)")
+        _fail(
+            "robot.motor_position_bounds",
+            f"exceed the range of the tendon transmission (max |Mθ| = {worst:.3g} >= 1)",
+        )

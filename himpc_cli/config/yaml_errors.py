@@ -36,15 +36,20 @@ def yaml_error_line(exc: yaml.YAMLError) -> str:
     unknown = _UNKNOWN_TAG.search(problem)
     if unknown:
         tag = unknown.group(1)
-        shown = "!!" + tag[len(YAML_TAG_PREFIX):] if tag.startswith(YAML_TAG_PREFIX) else tag
+        shown = "!!" + tag[len(YAML_TAG_PREFIX) :] if tag.startswith(YAML_TAG_PREFIX) else tag
         kind = "python tags are" if shown.startswith("!!python/") else "tags are"
-        return one_line(f"{_where(mark)}: tag '{shown}' refused ({kind} not allowed in "
-                        "config files: plain YAML only, nothing was run)")
+        return one_line(
+            f"{_where(mark)}: tag '{shown}' refused ({kind} not allowed in "
+            "config files: plain YAML only, nothing was run)"
+        )
     context = getattr(exc, "context", None)
     context_mark = getattr(exc, "context_mark", None)
     detail = ""
     if context:
-        at = (f" at line {context_mark.line + 1}" if context_mark is not None
-              and context_mark.line != mark.line else "")
+        at = (
+            f" at line {context_mark.line + 1}"
+            if context_mark is not None and context_mark.line != mark.line
+            else ""
+        )
         detail = f" ({context}{at})"
     return one_line(f"{_where(mark)}: YAML error: {problem}{detail}")

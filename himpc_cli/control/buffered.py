@@ -29,8 +29,9 @@ class BufferedFunction:
         if not all(f.sparsity_out(i).is_dense() for i in range(f.n_out())):
             ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
             outs = f.call(ins)
-            f = ca.Function(f.name() + "_dense", ins, [ca.densify(o) for o in outs],
-                            f.name_in(), f.name_out())
+            f = ca.Function(
+                f.name() + "_dense", ins, [ca.densify(o) for o in outs], f.name_in(), f.name_out()
+            )
         self.function = f
         self.names_in = list(f.name_in())
         self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
@@ -55,8 +56,9 @@ class BufferedFunction:
             arr[:] = np.ravel(value, order="F")
         self._trigger()
         if self._buffer.ret() != 0:
-            raise RuntimeError(f"{self.function.name()}: evaluation failed "
-                               f"(return flag {self._buffer.ret()})")
+            raise RuntimeError(
+                f"{self.function.name()}: evaluation failed (return flag {self._buffer.ret()})"
+            )
         return self._views
 
     def stats(self) -> dict:

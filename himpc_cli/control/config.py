@@ -43,8 +43,7 @@ class MPCWeights:
     length_unit: str = checked("mm", choices=("mm", "m"))
     """Length unit the position and variance weights are read in: ``mm`` (the paper's
     reading, default) or ``m`` (SI)."""
-    position: list[float] = checked(factory=lambda: [1.0e7, 1.0e7, 1.0e7], lengths=(1, 3),
-                                    ge=0.0)
+    position: list[float] = checked(factory=lambda: [1.0e7, 1.0e7, 1.0e7], lengths=(1, 3), ge=0.0)
     """W_P on the tip tracking error [1/length_unit²] (3 entries, or 1 for all): with mm,
     1 mm of error costs 1e7."""
     scaling: float = checked(1.0e1, ge=0.0)
@@ -61,8 +60,9 @@ class MPCWeights:
     0.1 N·m excess as cheap as 0.3 mm of tracking error, so the soft bounds would give
     way; with W_ρ1 above the bounds' multipliers the slack stays 0 whenever the bounds can
     be met. 0 restores the paper's cost."""
-    variance: list[float] = checked(factory=lambda: [1.0e10, 1.0e10, 1.0e10], lengths=(1, 3),
-                                    ge=0.0)
+    variance: list[float] = checked(
+        factory=lambda: [1.0e10, 1.0e10, 1.0e10], lengths=(1, 3), ge=0.0
+    )
     """W_σP on the kinematic variance σ_P² [1/length_unit⁴] (3 entries, or 1 for all),
     secondary only: with mm, σ_P = 1 mm costs 1e10."""
     position_bound: list[float] = checked(factory=lambda: [0.0], min_length=1, ge=0.0)
@@ -212,8 +212,9 @@ def primary_defaults() -> MPCConfig:
     iterations, up to 2 more while the iterate is infeasible (its tip-space part
     converges in 2-3 Gauss-Newton steps; more iterations only creep along the
     self-motions the secondary optimises anyway)."""
-    return MPCConfig(solver=SolverConfig(max_iterations=2, extra_iterations_infeasible=2,
-                                         apply_unconverged=True))
+    return MPCConfig(
+        solver=SolverConfig(max_iterations=2, extra_iterations_infeasible=2, apply_unconverged=True)
+    )
 
 
 def secondary_defaults() -> MPCConfig:
@@ -306,8 +307,9 @@ class PathConfig:
     ``vertices``, ``side_timing``, ``z``; ``waypoints``: ``file``, ``interpolation``,
     ``length_to_m``; all: ``duration`` and ``start``."""
 
-    shape: str = checked("circle", choices=("circle", "square", "polygon", "lemniscate",
-                                            "helix", "waypoints"))
+    shape: str = checked(
+        "circle", choices=("circle", "square", "polygon", "lemniscate", "helix", "waypoints")
+    )
     """``circle`` (quintic time law on the angle), ``square`` (quintic time law on each
     side, starting at the first corner), ``polygon`` (``vertices``, quintic law per side),
     ``lemniscate`` (figure-eight of Gerono, quintic law on the phase) or ``waypoints``

@@ -43,8 +43,10 @@ class TipDisturbanceObserver:
         ratio = cfg.period / dt
         every = int(round(ratio))
         if every < 1 or abs(ratio - every) > 1e-9 * max(1.0, ratio):
-            raise ValueError(f"observer period {cfg.period:g} s must be a positive multiple "
-                             f"of the control period {dt:g} s")
+            raise ValueError(
+                f"observer period {cfg.period:g} s must be a positive multiple "
+                f"of the control period {dt:g} s"
+            )
         if not cfg.sigma_gate >= 0.0:
             raise ValueError(f"observer sigma_gate must be >= 0 [m], got {cfg.sigma_gate}")
         self.gain = float(cfg.gain)
@@ -59,8 +61,12 @@ class TipDisturbanceObserver:
         """d̂ [m] (3,)."""
         self._step = 0
 
-    def update(self, tip_measured: np.ndarray | None, tip_model: np.ndarray,
-               tip_std: np.ndarray | None = None) -> np.ndarray:
+    def update(
+        self,
+        tip_measured: np.ndarray | None,
+        tip_model: np.ndarray,
+        tip_std: np.ndarray | None = None,
+    ) -> np.ndarray:
         """One control step: if a measurement is due, fold in the residual
         P_meas − P̃(θ_meas) [m] (3,) with gain L, scaled by (g / ‖σ_P‖)² where
         ‖σ_P(θ_meas)‖ (``tip_std`` [m] (3,)) exceeds the gate g; return d̂ [m] (3,)
@@ -73,8 +79,10 @@ class TipDisturbanceObserver:
                 raise ValueError("tip feedback needs the measured tip (ControlState.tip)")
             residual = np.asarray(tip_measured, float) - np.asarray(tip_model, float)
             if residual.shape != (3,) or not np.all(np.isfinite(residual)):
-                raise ValueError(f"measured tip must be 3 finite values [m], got "
-                                 f"{np.asarray(tip_measured).tolist()}")
+                raise ValueError(
+                    f"measured tip must be 3 finite values [m], got "
+                    f"{np.asarray(tip_measured).tolist()}"
+                )
             gain = self.gain
             if self.sigma_gate > 0.0 and tip_std is not None:
                 spread = float(np.linalg.norm(tip_std))
@@ -84,10 +92,8 @@ class TipDisturbanceObserver:
         return self.estimate.copy()
 
 
-def make_observer(feedback: str, cfg: ObserverConfig, dt: float
-                  ) -> TipDisturbanceObserver | None:
+def make_observer(feedback: str, cfg: ObserverConfig, dt: float) -> TipDisturbanceObserver | None:
     """The observer of ``feedback = tip``, None for ``none``; ``ValueError`` otherwise."""
     if feedback not in FEEDBACK_KINDS:
-        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK_KINDS)}, got "
-                         f"{feedback!r}")
+        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK_KINDS)}, got {feedback!r}")
     return TipDisturbanceObserver(cfg, dt) if feedback == "tip" else None

@@ -63,9 +63,12 @@ class ControlState:
         """From a backend ``Observation`` (``theta``, ``theta_dot`` and, if it has one, the
         measured ``tip``)."""
         tip = getattr(obs, "tip", None)
-        return cls(np.asarray(obs.theta, float).copy(), np.asarray(obs.theta_dot, float).copy(),
-                   None if theta_cmd is None else np.asarray(theta_cmd, float).copy(),
-                   None if tip is None else np.asarray(tip, float).copy())
+        return cls(
+            np.asarray(obs.theta, float).copy(),
+            np.asarray(obs.theta_dot, float).copy(),
+            None if theta_cmd is None else np.asarray(theta_cmd, float).copy(),
+            None if tip is None else np.asarray(tip, float).copy(),
+        )
 
 
 @dataclass
@@ -123,9 +126,15 @@ class ControlDecision:
     """Wall time of the whole step [s]."""
 
 
-def filter_command(theta0: np.ndarray, theta_dot: np.ndarray, dt: float,
-                   theta_prev: np.ndarray, position_bounds: np.ndarray,
-                   velocity_bounds: np.ndarray, margin: float) -> tuple[np.ndarray, bool]:
+def filter_command(
+    theta0: np.ndarray,
+    theta_dot: np.ndarray,
+    dt: float,
+    theta_prev: np.ndarray,
+    position_bounds: np.ndarray,
+    velocity_bounds: np.ndarray,
+    margin: float,
+) -> tuple[np.ndarray, bool]:
     """θ_0 + θ̇ Δt projected onto |θ| ≤ (1−m) θ_M and |θ − θ_prev| ≤ (1−m) θ̇_M Δt;
     returns (θ_cmd, clamped). ``theta_prev`` must be within the position bounds."""
     raw = np.asarray(theta0, float) + np.asarray(theta_dot, float) * dt
@@ -139,8 +148,12 @@ def filter_command(theta0: np.ndarray, theta_dot: np.ndarray, dt: float,
     return cmd, bool(np.any(np.abs(cmd - raw) > 1e-12 * (1.0 + np.abs(raw))))
 
 
-SOLVER_ERRORS: tuple[type[Exception], ...] = (RuntimeError, ValueError, ArithmeticError,
-                                              np.linalg.LinAlgError)
+SOLVER_ERRORS: tuple[type[Exception], ...] = (
+    RuntimeError,
+    ValueError,
+    ArithmeticError,
+    np.linalg.LinAlgError,
+)
 """What a solve may raise and still count as a failed solve (CasADi raises RuntimeError,
 numpy LinAlgError / FloatingPointError, model checks ValueError). NotImplementedError and
 RecursionError, though RuntimeErrors, are bugs and propagate like every other type."""
@@ -161,8 +174,12 @@ class HiMPC:
     """Hierarchical MPC (``cfg.use_secondary``) or the primary MPC alone ("MPC 1"), with
     optional tip feedback (``observer``: the disturbance estimate corrects the reference)."""
 
-    def __init__(self, models: ControlModels, cfg: HiMPCConfig | None = None,
-                 observer: TipDisturbanceObserver | None = None) -> None:
+    def __init__(
+        self,
+        models: ControlModels,
+        cfg: HiMPCConfig | None = None,
+        observer: TipDisturbanceObserver | None = None,
+    ) -> None:
         self.cfg = cfg or HiMPCConfig()
         p, s = self.cfg.primary, self.cfg.secondary
         if self.cfg.use_secondary and (p.horizon != s.horizon or p.dt != s.dt):
@@ -215,24 +232,31 @@ class HiMPC:
             decision_kw.update(primary_status=prim)
             prim = None
         else:
-            decision_kw.update(primary_status=prim.status, primary_time=prim.solve_time,
-                               primary_iterations=prim.iterations,
-                               primary_violation=prim.violation, primary_kkt=prim.kkt)
+            decision_kw.update(
+                primary_status=prim.status,
+                primary_time=prim.solve_time,
+                primary_iterations=prim.iterations,
+                primary_violation=prim.violation,
+                primary_kkt=prim.kkt,
+            )
         sec = None
         if self.secondary is not None:
             if prim is not None and prim.success:
-                sec = safe_solve(self.secondary.solve, theta0, prim, state.theta_dot,
-                                 self.primary.last_lin)
+                sec = safe_solve(
+                    self.secondary.solve, theta0, prim, state.theta_dot, self.primary.last_lin
+                )
                 if isinstance(sec, str):
                     decision_kw.update(secondary_status=sec)
                     sec = None
                 else:
-                    decision_kw.update(secondary_status=sec.status,
-                                       secondary_time=sec.solve_time,
-                                       secondary_iterations=sec.iterations,
-                                       secondary_violation=sec.violation,
-                                       secondary_kkt=sec.kkt,
-                                       tip_deviation=sec.extra.get("tip_deviation", np.nan))
+                    decision_kw.update(
+                        secondary_status=sec.status,
+                        secondary_time=sec.solve_time,
+                        secondary_iterations=sec.iterations,
+                        secondary_violation=sec.violation,
+                        secondary_kkt=sec.kkt,
+                        tip_deviation=sec.extra.get("tip_deviation", np.nan),
+                    )
             else:
                 decision_kw.update(secondary_status="skipped: primary failed")
 
@@ -242,8 +266,7 @@ class HiMPC:
         elif prim is not None and prim.success:
             plan, source, age, plan_s = prim, "primary", 0, prim.s
         elif self._plan is not None and self._plan_age + 1 < self.N:
-            plan, source, age, plan_s = self._plan, "shifted_plan", self._plan_age + 1, \
-                self._plan_s
+            plan, source, age, plan_s = self._plan, "shifted_plan", self._plan_age + 1, self._plan_s
         else:
             plan, source, age, plan_s = None, "hold", 0, None
             reason = "no plan: the MPC(s) failed and no shifted plan is left"
@@ -254,22 +277,44 @@ class HiMPC:
         b = self.models.bounds
         if plan is None:
             s = 0.0
-            theta_cmd, clamped = filter_command(theta_prev, np.zeros_like(theta0), self.dt,
-                                                theta_prev, b.position, b.velocity,
-                                                self.cfg.command_margin)
+            theta_cmd, clamped = filter_command(
+                theta_prev,
+                np.zeros_like(theta0),
+                self.dt,
+                theta_prev,
+                b.position,
+                b.velocity,
+                self.cfg.command_margin,
+            )
             self._plan = None
         else:
             s = float(np.clip(plan_s[age], 0.0, 1.0))
-            theta_cmd, clamped = filter_command(theta0, plan.theta_dot[age], self.dt,
-                                                theta_prev, b.position, b.velocity,
-                                                self.cfg.command_margin)
+            theta_cmd, clamped = filter_command(
+                theta0,
+                plan.theta_dot[age],
+                self.dt,
+                theta_prev,
+                b.position,
+                b.velocity,
+                self.cfg.command_margin,
+            )
             self._plan, self._plan_s, self._plan_age = plan, np.array(plan_s, float), age
-            decision_kw.update(tip_pred=plan.tip[age], tip_std=np.sqrt(plan.tip_var[age]),
-                               torque_pred=plan.torque[age], torque_std=plan.torque_std[age],
-                               slack=plan.rho[age])
-        decision = ControlDecision(theta_cmd=theta_cmd,
-                                   theta_dot_cmd=(theta_cmd - theta_prev) / self.dt,
-                                   s=s, source=source, clamped=clamped, reason=reason,
-                                   reference=pd[0] + s * dpd[0], **decision_kw)
+            decision_kw.update(
+                tip_pred=plan.tip[age],
+                tip_std=np.sqrt(plan.tip_var[age]),
+                torque_pred=plan.torque[age],
+                torque_std=plan.torque_std[age],
+                slack=plan.rho[age],
+            )
+        decision = ControlDecision(
+            theta_cmd=theta_cmd,
+            theta_dot_cmd=(theta_cmd - theta_prev) / self.dt,
+            s=s,
+            source=source,
+            clamped=clamped,
+            reason=reason,
+            reference=pd[0] + s * dpd[0],
+            **decision_kw,
+        )
         decision.step_time = time.perf_counter() - start
         return decision

@@ -52,30 +52,41 @@ class ControlModels:
     truncation rank. ``ValueError`` if a group lacks it.
     """
 
-    def __init__(self, robot: RobotModel, kinematic: TrainedBNN | CasadiBNN,
-                 dynamic: TrainedBNN | CasadiBNN, bounds: Bounds | None = None,
-                 posterior: str | None = None, dynamic_posterior: str | None = None) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        kinematic: TrainedBNN | CasadiBNN,
+        dynamic: TrainedBNN | CasadiBNN,
+        bounds: Bounds | None = None,
+        posterior: str | None = None,
+        dynamic_posterior: str | None = None,
+    ) -> None:
         self.robot = robot
         self.n = robot.n_motors
         self.bounds = bounds or Bounds.from_robot(robot)
-        self.kin = (kinematic.to_casadi(posterior) if isinstance(kinematic, TrainedBNN)
-                    else kinematic)
+        self.kin = (
+            kinematic.to_casadi(posterior) if isinstance(kinematic, TrainedBNN) else kinematic
+        )
         dyn_posterior = posterior if dynamic_posterior is None else dynamic_posterior
-        self.dyn = (dynamic.to_casadi(dyn_posterior) if isinstance(dynamic, TrainedBNN)
-                    else dynamic)
+        self.dyn = dynamic.to_casadi(dyn_posterior) if isinstance(dynamic, TrainedBNN) else dynamic
         if self.kin.mean.size1_in(0) != self.n or self.kin.mean.size1_out(0) != 3:
-            raise ValueError(f"kinematic model must map {self.n} motor positions to 3 tip "
-                             f"errors, got {self.kin.mean.size1_in(0)} -> "
-                             f"{self.kin.mean.size1_out(0)}")
+            raise ValueError(
+                f"kinematic model must map {self.n} motor positions to 3 tip "
+                f"errors, got {self.kin.mean.size1_in(0)} -> "
+                f"{self.kin.mean.size1_out(0)}"
+            )
         if self.dyn.mean.size1_in(0) != 2 * self.n or self.dyn.mean.size1_out(0) != self.n:
-            raise ValueError(f"dynamic model must map {2 * self.n} inputs [θ, θ̇] to {self.n} "
-                             f"torques, got {self.dyn.mean.size1_in(0)} -> "
-                             f"{self.dyn.mean.size1_out(0)}")
+            raise ValueError(
+                f"dynamic model must map {2 * self.n} inputs [θ, θ̇] to {self.n} "
+                f"torques, got {self.dyn.mean.size1_in(0)} -> "
+                f"{self.dyn.mean.size1_out(0)}"
+            )
         # numeric Functions: SX for SX-only models (meanfield, analytic); MX when a group's
         # variance is an MX Function (laplace: dense factor products stay matrix nodes
         # instead of expanding to ~10^5-10^6 SX nodes)
-        sx_only = all(f.is_a("SXFunction") for f in (self.kin.mean, self.kin.var,
-                                                      self.dyn.mean, self.dyn.var))
+        sx_only = all(
+            f.is_a("SXFunction") for f in (self.kin.mean, self.kin.var, self.dyn.mean, self.dyn.var)
+        )
         self._sym = ca.SX.sym if sx_only else ca.MX.sym
         self._opts = {"cse": True} if sx_only else {}
         # MX: reverse mode differentiates each network's call once (not once per input)
@@ -101,26 +112,35 @@ class ControlModels:
         """θ (n,1) -> (P̃ (3,1) [m], σ_P² (3,1) [m²], ∂P̃/∂θ (3,n) [m/rad])."""
         th = self._sym("theta", self.n)
         p = self.tip_sx(th)
-        return ca.Function("tip_model", [th], [p, self.tip_var_sx(th), ca.jacobian(p, th)],
-                           ["theta"], ["p", "var", "J"], self._opts)
+        return ca.Function(
+            "tip_model",
+            [th],
+            [p, self.tip_var_sx(th), ca.jacobian(p, th)],
+            ["theta"],
+            ["p", "var", "J"],
+            self._opts,
+        )
 
     @cached_property
     def torque(self) -> ca.Function:
         """x = [θ; θ̇] (2n,1) -> (Γ̃ (n,1), σ_τ (n,1)) [N·m]."""
         x = self._sym("x", 2 * self.n)
-        mean, std = self.torque_sx(x[: self.n], x[self.n:])
-        return ca.Function("torque_model", [x], [mean, std], ["x"], ["tau", "std"],
-                           self._opts)
+        mean, std = self.torque_sx(x[: self.n], x[self.n :])
+        return ca.Function("torque_model", [x], [mean, std], ["x"], ["tau", "std"], self._opts)
 
     @cached_property
     def torque_linearisation(self) -> ca.Function:
         """x₀ (2n,1) -> (Γ̃(x₀) (n,1), ∂Γ̃/∂x (n,2n), σ_τ(x₀) (n,1), ∂σ_τ/∂x (n,2n))."""
         x = self._sym("x", 2 * self.n)
-        mean, std = self.torque_sx(x[: self.n], x[self.n:])
-        return ca.Function("torque_lin", [x],
-                           [mean, ca.jacobian(mean, x, self._jac), std,
-                            ca.jacobian(std, x, self._jac)],
-                           ["x"], ["tau", "dtau", "std", "dstd"], self._opts)
+        mean, std = self.torque_sx(x[: self.n], x[self.n :])
+        return ca.Function(
+            "torque_lin",
+            [x],
+            [mean, ca.jacobian(mean, x, self._jac), std, ca.jacobian(std, x, self._jac)],
+            ["x"],
+            ["tau", "dtau", "std", "dstd"],
+            self._opts,
+        )
 
     @cached_property
     def torque_linearisation_along(self) -> ca.Function:
@@ -128,10 +148,15 @@ class ControlModels:
         linearisation along a plan, where σ_τ is taken at each stage's own point (its slope
         is a second-order correction there and costs ~4× the rest to evaluate)."""
         x = ca.SX.sym("x", 2 * self.n)
-        mean, std = self.torque_sx(x[: self.n], x[self.n:])
-        return ca.Function("torque_lin_along", [x],
-                           [mean, ca.jacobian(mean, x), std, ca.SX(self.n, 2 * self.n)],
-                           ["x"], ["tau", "dtau", "std", "dstd"], {"cse": True})
+        mean, std = self.torque_sx(x[: self.n], x[self.n :])
+        return ca.Function(
+            "torque_lin_along",
+            [x],
+            [mean, ca.jacobian(mean, x), std, ca.SX(self.n, 2 * self.n)],
+            ["x"],
+            ["tau", "dtau", "std", "dstd"],
+            {"cse": True},
+        )
 
     def linearisation_map(self, n_stages: int) -> Callable[[np.ndarray], list[np.ndarray]]:
         """``torque_linearisation_along`` at ``n_stages`` points x (2n, n_stages)
@@ -144,8 +169,7 @@ class ControlModels:
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
             if self.dyn.var_batch is None:
-                cache[n_stages] = BufferedFunction(
-                    self.torque_linearisation_along.map(n_stages))
+                cache[n_stages] = BufferedFunction(self.torque_linearisation_along.map(n_stages))
             else:
                 zeros = np.zeros((self.n, 2 * self.n * n_stages))
                 batch = self.dyn.var_batch
@@ -169,15 +193,16 @@ class ControlModels:
             cache[key] = [np.array(a, float) for a in self.linearisation_map(x.shape[1])(x)]
         return [a.copy() for a in cache[key]]
 
-    def velocity_envelope(self, k: float, floor: float = 0.0
-                          ) -> tuple[np.ndarray, np.ndarray] | None:
+    def velocity_envelope(
+        self, k: float, floor: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """(lo, hi) [rad/s] (n,) each: the dynamic BNN's training velocities mean ±
         max(k std, ``floor`` [rad/s]), None if the group does not carry its input
         statistics or k <= 0."""
         mean, std = self.dyn.input_mean, self.dyn.input_std
         if k <= 0.0 or mean is None or std is None:
             return None
-        mean, std = np.asarray(mean, float)[self.n:], np.asarray(std, float)[self.n:]
+        mean, std = np.asarray(mean, float)[self.n :], np.asarray(std, float)[self.n :]
         half = np.maximum(k * std, float(floor))
         return mean - half, mean + half
 
@@ -188,8 +213,9 @@ class ControlModels:
             return self.tip_sx(theta)
         return self.robot.approx.tip_position(theta, CASADI)
 
-    def tip_jacobian_map(self, n_stages: int
-                         ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    def tip_jacobian_map(
+        self, n_stages: int
+    ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), numeric:
         the tip model without its variance, for projections onto a tip target. With the
         kinematic group's numeric batch, P_app and its Jacobian come from an SX map and
@@ -199,11 +225,15 @@ class ControlModels:
             th = ca.SX.sym("theta", self.n)
             batch = self.kin.var_batch
             p = self._symbolic_tip_part(th)
-            fn = BufferedFunction(ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)],
-                                              {"cse": True}).map(n_stages))
+            fn = BufferedFunction(
+                ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)], {"cse": True}).map(
+                    n_stages
+                )
+            )
             if batch is None:
                 cache[n_stages] = fn
             else:
+
                 def tips(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                     theta = np.asarray(theta, float).reshape(self.n, n_stages)
                     p_app, j_app = fn(theta)
@@ -215,8 +245,7 @@ class ControlModels:
                 cache[n_stages] = tips
         return cache[n_stages]
 
-    def tip_curvature_map(self, n_stages: int
-                          ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    def tip_curvature_map(self, n_stages: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """(θ (n, S), λ (3, S)) -> ∇²_θ λ_kᵀ P̃(θ_k) (S, n, n) [m/rad² per unit of λ]:
         the task equality's curvature along a horizon. With the kinematic group's numeric
         batch the BNN's part is the closed-form input Hessian in numpy beside an SX map of
@@ -227,8 +256,9 @@ class ControlModels:
             batch = self.kin.var_batch
             p = self._symbolic_tip_part(th)
             hess, _ = ca.hessian(ca.dot(lam, p), th)
-            fn = BufferedFunction(ca.Function("task_curvature", [th, lam], [hess],
-                                              {"cse": True}).map(n_stages))
+            fn = BufferedFunction(
+                ca.Function("task_curvature", [th, lam], [hess], {"cse": True}).map(n_stages)
+            )
             n = self.n
 
             def curvature(theta: np.ndarray, lam_k: np.ndarray) -> np.ndarray:
@@ -247,8 +277,9 @@ class ControlModels:
         p, var, _ = self.tip(np.asarray(theta, float))
         return np.asarray(p).ravel(), np.asarray(var).ravel()
 
-    def torque_numeric(self, theta: np.ndarray, theta_dot: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
+    def torque_numeric(
+        self, theta: np.ndarray, theta_dot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(Γ̃ (n,), σ_τ (n,)) [N·m] at (θ, θ̇)."""
         tau, std = self.torque(np.concatenate([theta, theta_dot]))
         return np.asarray(tau).ravel(), np.asarray(std).ravel()
@@ -260,8 +291,12 @@ class ControlModels:
         thd = self._sym("theta_dot", self.n)
         nxt = self._sym("theta_next", self.n)
         tau, std = self.torque_sx(th, thd)
-        return ca.Function("stage_eval", [th, thd, nxt],
-                           [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std], self._opts)
+        return ca.Function(
+            "stage_eval",
+            [th, thd, nxt],
+            [self.tip_sx(nxt), self.tip_var_sx(nxt), tau, std],
+            self._opts,
+        )
 
     def _stage_map(self, n_stages: int) -> Callable[..., list[np.ndarray]]:
         """``stage_eval`` at ``n_stages`` stages (columns), numeric. With both groups'
@@ -274,20 +309,23 @@ class ControlModels:
                 cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
             else:
                 th = ca.SX.sym("theta", self.n)
-                tips = BufferedFunction(ca.Function(
-                    "stage_tips", [th], [self.tip_sx(th)], {"cse": True}).map(n_stages))
+                tips = BufferedFunction(
+                    ca.Function("stage_tips", [th], [self.tip_sx(th)], {"cse": True}).map(n_stages)
+                )
                 kin_var, dyn = self.kin.var_batch, self.dyn.var_batch
 
-                def stages(theta: np.ndarray, theta_dot: np.ndarray, theta_next: np.ndarray
-                           ) -> list[np.ndarray]:
+                def stages(
+                    theta: np.ndarray, theta_dot: np.ndarray, theta_next: np.ndarray
+                ) -> list[np.ndarray]:
                     tau, _, var = dyn.mean_jacobian_var(np.vstack([theta, theta_dot]))
                     return [tips(theta_next)[0].copy(), kin_var(theta_next), tau, np.sqrt(var)]
 
                 cache[n_stages] = stages
         return cache[n_stages]
 
-    def evaluate_plan(self, theta: np.ndarray, theta_dot: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate_plan(
+        self, theta: np.ndarray, theta_dot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Full-BNN outputs along a plan θ_0..θ_N (N+1, n), θ̇_0..θ̇_{N−1} (N, n) ->
         P̃(θ_1..θ_N) (N,3), σ_P² (N,3), Γ̃(θ_k, θ̇_k) (N,n), σ_τ (N,n)."""
         theta = np.atleast_2d(theta)
@@ -308,15 +346,24 @@ def analytic_bnn(n_in: int, mean: ca.SX, var: ca.SX, x: ca.SX, prefix: str) -> C
     """A ``CasadiBNN`` from closed-form SX expressions of x (n_in,1) (tests, benchmarks)."""
     if x.numel() != n_in:
         raise ValueError(f"analytic model needs {n_in} inputs")
-    return CasadiBNN(mean=ca.Function(f"{prefix}_mean", [x], [mean]),
-                     var=ca.Function(f"{prefix}_var", [x], [var]),
-                     mean_var=ca.Function(f"{prefix}_mean_var", [x], [mean, var]))
+    return CasadiBNN(
+        mean=ca.Function(f"{prefix}_mean", [x], [mean]),
+        var=ca.Function(f"{prefix}_var", [x], [var]),
+        mean_var=ca.Function(f"{prefix}_mean_var", [x], [mean, var]),
+    )
 
 
-def analytic_models(robot: RobotModel, *, tip_noise_std: float = 1e-4,
-                    tip_var_center: np.ndarray | None = None, tip_var_gain: float = 0.0,
-                    tip_var_scale: np.ndarray | None = None, torque_damping: float = 0.05,
-                    torque_std: float = 0.03, bounds: Bounds | None = None) -> ControlModels:
+def analytic_models(
+    robot: RobotModel,
+    *,
+    tip_noise_std: float = 1e-4,
+    tip_var_center: np.ndarray | None = None,
+    tip_var_gain: float = 0.0,
+    tip_var_scale: np.ndarray | None = None,
+    torque_damping: float = 0.05,
+    torque_std: float = 0.03,
+    bounds: Bounds | None = None,
+) -> ControlModels:
     """Closed-form stand-ins for the two BNN groups (for tests and benchmarks):
 
     P_err = 0 (P̃ = P_app) with σ_P² = σ₀² (1 + gain ‖(θ − c) / scale‖²) per axis [m²];
@@ -327,9 +374,11 @@ def analytic_models(robot: RobotModel, *, tip_noise_std: float = 1e-4,
     c = np.zeros(n) if tip_var_center is None else np.asarray(tip_var_center, float)
     scale = robot.position_bounds if tip_var_scale is None else np.asarray(tip_var_scale, float)
     dist2 = ca.sumsqr((th - c) / scale)
-    kin = analytic_bnn(n, ca.SX.zeros(3), tip_noise_std**2 * (1 + tip_var_gain * dist2)
-                       * ca.DM.ones(3), th, "kin")
+    kin = analytic_bnn(
+        n, ca.SX.zeros(3), tip_noise_std**2 * (1 + tip_var_gain * dist2) * ca.DM.ones(3), th, "kin"
+    )
     x = ca.SX.sym("x", 2 * n)
-    dyn = analytic_bnn(2 * n, torque_damping * x[n:], torque_std**2 * ca.DM.ones(n) +
-                       0 * x[:n], x, "dyn")
+    dyn = analytic_bnn(
+        2 * n, torque_damping * x[n:], torque_std**2 * ca.DM.ones(n) + 0 * x[:n], x, "dyn"
+    )
     return ControlModels(robot, kin, dyn, bounds)

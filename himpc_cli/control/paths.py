@@ -49,8 +49,7 @@ class ReferencePath:
 
     def __init__(self, cfg: PathConfig) -> None:
         if cfg.shape not in SHAPES:
-            raise ValueError(f"path.shape must be one of {', '.join(SHAPES)}, "
-                             f"got {cfg.shape!r}")
+            raise ValueError(f"path.shape must be one of {', '.join(SHAPES)}, got {cfg.shape!r}")
         if not (cfg.size > 0.0 and cfg.duration > 0.0):
             raise ValueError("path.size and path.duration must be > 0")
         if len(cfg.center) != 2:
@@ -66,10 +65,13 @@ class ReferencePath:
         order = [(1, 1), (-1, 1), (-1, -1), (1, -1)]
         if cfg.direction < 0:
             order = [order[0], *order[:0:-1]]
-        self.corners = np.array([[self.center[0] + half * a, self.center[1] + half * b,
-                                  self.center[2]] for a, b in [*order, order[0]]])
-        self.curve: Curve | None = None if cfg.shape in ("circle", "square") else \
-            make_curve(cfg)
+        self.corners = np.array(
+            [
+                [self.center[0] + half * a, self.center[1] + half * b, self.center[2]]
+                for a, b in [*order, order[0]]
+            ]
+        )
+        self.curve: Curve | None = None if cfg.shape in ("circle", "square") else make_curve(cfg)
 
     @property
     def key_times(self) -> np.ndarray:
@@ -96,11 +98,16 @@ class ReferencePath:
             phi = self.cfg.start_angle + self.cfg.direction * 2.0 * np.pi * q
             dphi = self.cfg.direction * 2.0 * np.pi * dq / self.duration
             r = self.cfg.size
-            pos = np.column_stack([self.center[0] + r * np.cos(phi),
-                                   self.center[1] + r * np.sin(phi),
-                                   np.full_like(phi, self.center[2])])
-            vel = np.column_stack([-r * np.sin(phi) * dphi, r * np.cos(phi) * dphi,
-                                   np.zeros_like(phi)])
+            pos = np.column_stack(
+                [
+                    self.center[0] + r * np.cos(phi),
+                    self.center[1] + r * np.sin(phi),
+                    np.full_like(phi, self.center[2]),
+                ]
+            )
+            vel = np.column_stack(
+                [-r * np.sin(phi) * dphi, r * np.cos(phi) * dphi, np.zeros_like(phi)]
+            )
         else:
             side_time = self.duration / 4.0
             side = np.minimum((t // side_time).astype(int), 3)
@@ -111,8 +118,9 @@ class ReferencePath:
         vel = vel * inside[:, None]
         return (pos[0], vel[0]) if scalar else (pos, vel)
 
-    def horizon(self, tau: float, n: int, dt: float,
-                s_pred: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def horizon(
+        self, tau: float, n: int, dt: float, s_pred: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(P_d,k, ΔP_d,k) for k = 1..n, each (n, 3) [m], from path time ``tau`` [s] with
         predicted scalings ``s_pred`` (n − 1,) in [0, 1] (default ones); see module doc."""
         s = np.ones(max(n - 1, 0)) if s_pred is None else np.clip(np.asarray(s_pred), 0, 1)
@@ -142,8 +150,9 @@ class PathProgress:
         """Whether τ has reached T."""
         return self.t_act is not None
 
-    def reference(self, n: int, dt: float,
-                  s_pred: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def reference(
+        self, n: int, dt: float, s_pred: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The horizon reference (P_d,k, ΔP_d,k) (n, 3) each, at the current τ."""
         return self.path.horizon(self.tau, n, dt, s_pred)
 
@@ -170,8 +179,13 @@ def make_path(cfg: PathConfig | str) -> ReferencePath:
     return ReferencePath(cfg)
 
 
-def approach_commands(theta_start: np.ndarray, theta_goal: np.ndarray, period: float,
-                      velocity_bounds: np.ndarray, speed_fraction: float = 0.2) -> np.ndarray:
+def approach_commands(
+    theta_start: np.ndarray,
+    theta_goal: np.ndarray,
+    period: float,
+    velocity_bounds: np.ndarray,
+    speed_fraction: float = 0.2,
+) -> np.ndarray:
     """Motor commands (M, n) [rad], one per period, moving from ``theta_start`` to
     ``theta_goal`` with a quintic law at peak speeds ≤ ``speed_fraction`` of the velocity
     bounds (used to bring the robot from home to the first point of an ``on_path`` path)."""

@@ -34,9 +34,13 @@ from himpc_cli.control.paths import PathProgress
 class PinvController:
     """θ̇ = J⁺(Ṗ_d + K (P_d − d̂ − P̃)) at the measured θ (see module docstring)."""
 
-    def __init__(self, models: ControlModels, cfg: PinvConfig | None = None,
-                 observer: TipDisturbanceObserver | None = None,
-                 command_margin: float = 1e-3) -> None:
+    def __init__(
+        self,
+        models: ControlModels,
+        cfg: PinvConfig | None = None,
+        observer: TipDisturbanceObserver | None = None,
+        command_margin: float = 1e-3,
+    ) -> None:
         self.models = models
         self.cfg = cfg or PinvConfig()
         if not self.cfg.dt > 0.0 or self.cfg.damping < 0.0:
@@ -53,8 +57,9 @@ class PinvController:
         if self.observer is not None:
             self.observer.reset()
 
-    def velocity(self, theta: np.ndarray, target: np.ndarray, target_velocity: np.ndarray
-                 ) -> np.ndarray:
+    def velocity(
+        self, theta: np.ndarray, target: np.ndarray, target_velocity: np.ndarray
+    ) -> np.ndarray:
         """θ̇ [rad/s] (n,) for a tip target [m] (3,) and its velocity [m/s] (3,)."""
         p, _, jac = self.models.tip(np.asarray(theta, float))
         p, jac = np.asarray(p).ravel(), np.asarray(jac)
@@ -80,14 +85,21 @@ class PinvController:
         theta_dot = self.velocity(theta, aim, progress.path.velocity(progress.tau))
         b = self.models.bounds
         if not np.all(np.isfinite(theta_dot)):
-            return ControlDecision(theta_cmd=theta_prev.copy(),
-                                   theta_dot_cmd=np.zeros_like(theta), s=1.0, source="hold",
-                                   reason="non-finite command from the pseudo-inverse",
-                                   reference=target, primary_status="pinv",
-                                   step_time=time.perf_counter() - start, **extra)
+            return ControlDecision(
+                theta_cmd=theta_prev.copy(),
+                theta_dot_cmd=np.zeros_like(theta),
+                s=1.0,
+                source="hold",
+                reason="non-finite command from the pseudo-inverse",
+                reference=target,
+                primary_status="pinv",
+                step_time=time.perf_counter() - start,
+                **extra,
+            )
         if self.cfg.clip:
-            theta_cmd, clamped = filter_command(theta, theta_dot, self.dt, theta_prev,
-                                                b.position, b.velocity, self.command_margin)
+            theta_cmd, clamped = filter_command(
+                theta, theta_dot, self.dt, theta_prev, b.position, b.velocity, self.command_margin
+            )
         else:
             theta_cmd, clamped = theta + theta_dot * self.dt, False
         applied = (theta_cmd - theta) / self.dt if clamped else theta_dot
@@ -95,8 +107,19 @@ class PinvController:
         tau, std = self.models.torque_numeric(theta, applied)
         elapsed = time.perf_counter() - start
         velocity_cmd = (theta_cmd - theta_prev) / self.dt
-        return ControlDecision(theta_cmd=theta_cmd, theta_dot_cmd=velocity_cmd, s=1.0,
-                               source="pinv", clamped=clamped, reference=target, tip_pred=tip,
-                               tip_std=np.sqrt(var), torque_pred=tau, torque_std=std,
-                               primary_status="pinv", primary_time=elapsed, step_time=elapsed,
-                               **extra)
+        return ControlDecision(
+            theta_cmd=theta_cmd,
+            theta_dot_cmd=velocity_cmd,
+            s=1.0,
+            source="pinv",
+            clamped=clamped,
+            reference=target,
+            tip_pred=tip,
+            tip_std=np.sqrt(var),
+            torque_pred=tau,
+            torque_std=std,
+            primary_status="pinv",
+            primary_time=elapsed,
+            step_time=elapsed,
+            **extra,
+        )

@@ -90,7 +90,7 @@ def shift_blocks(vec: np.ndarray, blocks: list[tuple[int, int]]) -> np.ndarray:
     the last stage (warm start of the next step)."""
     out, pos = [], 0
     for stages, width in blocks:
-        part = vec[pos:pos + stages * width].reshape(stages, width)
+        part = vec[pos : pos + stages * width].reshape(stages, width)
         out.append(np.vstack([part[1:], part[-1:]]).ravel() if stages > 1 else part.ravel())
         pos += stages * width
     return np.concatenate(out) if out else vec.copy()
@@ -103,8 +103,10 @@ class HorizonMPC:
         if cfg.horizon < 1 or not cfg.dt > 0.0:
             raise ValueError("controller horizon must be >= 1 and dt > 0")
         if cfg.dynamic_model not in ("full", "linearised"):
-            raise ValueError(f"controller dynamic_model must be 'full' or 'linearised', got "
-                             f"{cfg.dynamic_model!r}")
+            raise ValueError(
+                f"controller dynamic_model must be 'full' or 'linearised', got "
+                f"{cfg.dynamic_model!r}"
+            )
         self.models = models
         self.cfg = cfg
         self.n = models.n
@@ -137,13 +139,14 @@ class HorizonMPC:
         envelope as hard as a_M allows."""
         lbx, ubx = self.problem.lbx.copy(), self.problem.ubx.copy()
         n, N = self.n, self.N
-        envelope = self.models.velocity_envelope(float(self.cfg.velocity_envelope),
-                                                 float(self.cfg.velocity_envelope_floor))
+        envelope = self.models.velocity_envelope(
+            float(self.cfg.velocity_envelope), float(self.cfg.velocity_envelope_floor)
+        )
         if envelope is not None:
             env_lo = np.clip(envelope[0] / self.vel_max, -1.0, 1.0)
             env_hi = np.clip(envelope[1] / self.vel_max, -1.0, 1.0)
-            lbx[:N * n] = np.maximum(lbx[:N * n], np.tile(env_lo, N))
-            ubx[:N * n] = np.minimum(ubx[:N * n], np.tile(env_hi, N))
+            lbx[: N * n] = np.maximum(lbx[: N * n], np.tile(env_lo, N))
+            ubx[: N * n] = np.minimum(ubx[: N * n], np.tile(env_hi, N))
         a = float(self.cfg.max_acceleration)
         if a > 0.0 and theta_dot0 is not None:
             td = np.asarray(theta_dot0, float)
@@ -173,20 +176,19 @@ class HorizonMPC:
     def _stage_lin(self, p_lin: ca.SX) -> list[ca.SX]:
         """The per-stage slices of the lin parameters (empty SX for the full model)."""
         size = self.lin_size if self.linearised else 0
-        return [p_lin[k * size:(k + 1) * size] for k in range(self.N)]
+        return [p_lin[k * size : (k + 1) * size] for k in range(self.N)]
 
     def _lin_split(self, p: ca.SX) -> tuple[ca.SX, ...]:
         n = self.n
         sizes = [2 * n, n, 2 * n * n, n, 2 * n * n]
         parts, pos = [], 0
         for size in sizes:
-            parts.append(p[pos:pos + size])
+            parts.append(p[pos : pos + size])
             pos += size
         x0, t0, dt0, s0, ds0 = parts
         return x0, t0, ca.reshape(dt0, n, 2 * n), s0, ca.reshape(ds0, n, 2 * n)
 
-    def _torque(self, theta: ca.SX, theta_dot: ca.SX, lin: tuple | None
-                ) -> tuple[ca.SX, ca.SX]:
+    def _torque(self, theta: ca.SX, theta_dot: ca.SX, lin: tuple | None) -> tuple[ca.SX, ca.SX]:
         if lin is None:
             return self.models.torque_sx(theta, theta_dot)
         x0, t0, dtau, s0, dstd = lin
@@ -218,11 +220,11 @@ class HorizonMPC:
         the paper's)."""
         m = self.cfg.torque_model_margin
         t = self.tightening(std, ca.fmin)
-        return [((1 + m) * tau - t + rho) / self.tau_max,
-                ((1 + m) * tau + t - rho) / self.tau_max]
+        return [((1 + m) * tau - t + rho) / self.tau_max, ((1 + m) * tau + t - rho) / self.tau_max]
 
-    def tightening(self, std: np.ndarray | ca.SX,
-                   fmin: Callable[[Any, Any], Any] = np.minimum) -> np.ndarray | ca.SX:
+    def tightening(
+        self, std: np.ndarray | ca.SX, fmin: Callable[[Any, Any], Any] = np.minimum
+    ) -> np.ndarray | ca.SX:
         """t = min(cσ_τ, κ τ_M) [N·m] from σ_τ [N·m] ((N, n) numeric, ``fmin`` np.minimum;
         (n, 1) SX, ``fmin`` ca.fmin): the 3σ tightening, at most the fraction κ
         (``tightening_cap``) of the bound. Where cσ_τ exceeds the bound itself the model
@@ -250,9 +252,17 @@ class HorizonMPC:
             outs += [ca.jacobian(e, th, rev), ca.jacobian(e, v, rev), ca.jacobian(e, w, rev)]
         return ca.Function("stage", [th, v, w, q, sh], outs, {"cse": True})
 
-    def _assemble(self, stage: ca.Function, theta0: ca.SX, v: ca.SX, w: list[ca.SX],
-                  w_index: list[list[int]], q: list[ca.SX], shared: list[ca.SX], nx: int
-                  ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    def _assemble(
+        self,
+        stage: ca.Function,
+        theta0: ca.SX,
+        v: ca.SX,
+        w: list[ca.SX],
+        w_index: list[list[int]],
+        q: list[ca.SX],
+        shared: list[ca.SX],
+        nx: int,
+    ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
         """Stack the stages along the single-shooting horizon: (r, g, ∂r/∂x, ∂g/∂x), the
         Jacobians by the chain rule ∂θ_k/∂v_j = Δt diag(θ̇_M) (j < k), which keeps the
         symbolic differentiation per stage instead of over the whole horizon."""
@@ -261,15 +271,17 @@ class HorizonMPC:
         theta = theta0
         rs, gs, jrs, jgs = [], [], [], []
         for k in range(self.N):
-            vk = v[k * n:(k + 1) * n]
+            vk = v[k * n : (k + 1) * n]
             r, g, jr_t, jr_v, jr_w, jg_t, jg_v, jg_w = stage(theta, vk, w[k], q[k], shared[k])
-            for val, jt, jv, jw, vals, jacs in ((r, jr_t, jr_v, jr_w, rs, jrs),
-                                               (g, jg_t, jg_v, jg_w, gs, jgs)):
+            for val, jt, jv, jw, vals, jacs in (
+                (r, jr_t, jr_v, jr_w, rs, jrs),
+                (g, jg_t, jg_v, jg_w, gs, jgs),
+            ):
                 jac = ca.SX(val.numel(), nx)
                 if k > 0:
                     block = ca.mtimes(jt, dtheta_dv)
                     jac[:, : k * n] = ca.repmat(block, 1, k)
-                jac[:, k * n:(k + 1) * n] = jv
+                jac[:, k * n : (k + 1) * n] = jv
                 if w_index[k]:
                     jac[:, w_index[k]] = jw
                 vals.append(val)
@@ -285,8 +297,15 @@ class HorizonMPC:
             return np.zeros(0)
         x0 = np.concatenate([theta0, theta_dot0])
         t0, dtau, s0, dstd = self.models.torque_linearisation(x0)
-        one = np.concatenate([x0, np.asarray(t0).ravel(), np.asarray(dtau).ravel("F"),
-                              np.asarray(s0).ravel(), np.asarray(dstd).ravel("F")])
+        one = np.concatenate(
+            [
+                x0,
+                np.asarray(t0).ravel(),
+                np.asarray(dtau).ravel("F"),
+                np.asarray(s0).ravel(),
+                np.asarray(dstd).ravel("F"),
+            ]
+        )
         return np.tile(one, self.N)
 
     def linearisation_along(self, theta: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
@@ -299,12 +318,18 @@ class HorizonMPC:
         t0, dtau, s0, dstd = self.models.linearise_along(x)
         n, parts = self.n, []
         for k in range(self.N):
-            parts += [x[:, k], t0[:, k], dtau[:, 2 * n * k:2 * n * (k + 1)].ravel("F"),
-                      s0[:, k], dstd[:, 2 * n * k:2 * n * (k + 1)].ravel("F")]
+            parts += [
+                x[:, k],
+                t0[:, k],
+                dtau[:, 2 * n * k : 2 * n * (k + 1)].ravel("F"),
+                s0[:, k],
+                dstd[:, 2 * n * k : 2 * n * (k + 1)].ravel("F"),
+            ]
         return np.concatenate(parts)
 
-    def _plan_points(self, theta0: np.ndarray, theta_dot: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def _plan_points(
+        self, theta0: np.ndarray, theta_dot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(θ_0..θ_{N−1}, θ̇_0..θ̇_{N−1}) of the velocity plan θ̇ (N, n) from θ_0."""
         theta = theta0 + self.dt * np.vstack([np.zeros(self.n), np.cumsum(theta_dot, 0)])
         return theta[:-1], np.asarray(theta_dot, float)
@@ -331,8 +356,9 @@ class HorizonMPC:
         """Forget the warm start."""
         self._warm = None
 
-    def _plan_from_x(self, theta0: np.ndarray, x: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _plan_from_x(
+        self, theta0: np.ndarray, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(θ (N+1, n), θ̇ (N, n), ρ (N, n)) from the decision vector."""
         N, n = self.N, self.n
         u = x[: N * n].reshape(N, n) * self.vel_max
@@ -341,7 +367,7 @@ class HorizonMPC:
         return theta, u, rho
 
     def _rho_part(self, x: np.ndarray) -> np.ndarray:
-        return x[-self.N * self.n:]
+        return x[-self.N * self.n :]
 
     def _usable(self, res: SQPResult) -> bool:
         """Whether a solve's plan may be applied: converged, or (``apply_unconverged``)
@@ -350,14 +376,30 @@ class HorizonMPC:
         the last iterate; holding instead would pose the same problem again next step)."""
         sc = self.cfg.solver
         stopped = res.status in ("max_iter", "line_search_failed")
-        return res.converged or (sc.apply_unconverged and stopped
-                                 and res.violation <= sc.constraint_tolerance)
+        return res.converged or (
+            sc.apply_unconverged and stopped and res.violation <= sc.constraint_tolerance
+        )
 
     def _solution(self, res: SQPResult, theta0: np.ndarray, s: np.ndarray) -> MPCSolution:
         theta, u, rho = self._plan_from_x(theta0, res.x)
         tip, var, tau, std = self.models.evaluate_plan(theta, u)
-        return MPCSolution(res.status, self._usable(res), res.iterations, res.solve_time, theta, u,
-                           s, rho, tip, var, tau, std, res.cost, res.violation, res.kkt)
+        return MPCSolution(
+            res.status,
+            self._usable(res),
+            res.iterations,
+            res.solve_time,
+            theta,
+            u,
+            s,
+            rho,
+            tip,
+            var,
+            tau,
+            std,
+            res.cost,
+            res.violation,
+            res.kkt,
+        )
 
 
 class PrimaryMPC(HorizonMPC):
@@ -386,30 +428,49 @@ class PrimaryMPC(HorizonMPC):
             nxt = th + u * self.dt
             err = self.models.tip_sx(nxt) - q[:3] - sk * q[3:]
             tau, std = self._torque(th, u, lin)
-            r = ca.vertcat(np.sqrt(self.w_p) * err, np.sqrt(self.w_s) * (1 - sk),
-                           *self._stage_residuals(tau, u, rho))
+            r = ca.vertcat(
+                np.sqrt(self.w_p) * err,
+                np.sqrt(self.w_s) * (1 - sk),
+                *self._stage_residuals(tau, u, rho),
+            )
             g = ca.vertcat(nxt / self.theta_max, *self._torque_rows(tau, std, rho))
             return r, g
 
         stage = self._stage_function(build, n + 1, 6, p_lin.numel() // N)
-        w = [ca.vertcat(s[k], rho_bar[k * n:(k + 1) * n]) for k in range(N)]
-        w_index = [[N * n + k, *range(N * n + N + k * n, N * n + N + (k + 1) * n)]
-                   for k in range(N)]
-        q = [ca.vertcat(pd[3 * k:3 * k + 3], dpd[3 * k:3 * k + 3]) for k in range(N)]
+        w = [ca.vertcat(s[k], rho_bar[k * n : (k + 1) * n]) for k in range(N)]
+        w_index = [
+            [N * n + k, *range(N * n + N + k * n, N * n + N + (k + 1) * n)] for k in range(N)
+        ]
+        q = [ca.vertcat(pd[3 * k : 3 * k + 3], dpd[3 * k : 3 * k + 3]) for k in range(N)]
         nx = 2 * N * n + N
-        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, self._stage_lin(p_lin),
-                                      nx)
+        r, g, jr, jg = self._assemble(stage, theta0, v, w, w_index, q, self._stage_lin(p_lin), nx)
         inf = np.inf
         lbx = np.concatenate([-np.ones(N * n), np.zeros(N), np.zeros(N * n)])
         ubx = np.concatenate([np.ones(N * n), np.ones(N), np.full(N * n, inf)])
         lbg = np.tile(np.concatenate([-np.ones(n), -np.ones(n), np.full(n, -inf)]), N)
         ubg = np.tile(np.concatenate([np.ones(n), np.full(n, inf), np.ones(n)]), N)
-        return LsqProblem(ca.vertcat(v, s, rho_bar), ca.vertcat(*p_parts), r, g,
-                          lbx, ubx, lbg, ubg, jr, jg, self._slack_penalty(N * n + N))
+        return LsqProblem(
+            ca.vertcat(v, s, rho_bar),
+            ca.vertcat(*p_parts),
+            r,
+            g,
+            lbx,
+            ubx,
+            lbg,
+            ubg,
+            jr,
+            jg,
+            self._slack_penalty(N * n + N),
+        )
 
-    def parameters(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
-                   theta_dot0: np.ndarray | None = None, lin: np.ndarray | None = None
-                   ) -> np.ndarray:
+    def parameters(
+        self,
+        theta0: np.ndarray,
+        pd: np.ndarray,
+        dpd: np.ndarray,
+        theta_dot0: np.ndarray | None = None,
+        lin: np.ndarray | None = None,
+    ) -> np.ndarray:
         """p from θ_0 (n,), P_d (N,3), ΔP_d (N,3) [m] and the lin parameters (default: every
         stage linearised at (θ_0, θ̇_0), θ̇_0 (n,) [rad/s])."""
         pd, dpd = np.asarray(pd, float), np.asarray(dpd, float)
@@ -420,8 +481,9 @@ class PrimaryMPC(HorizonMPC):
             lin = self.linearisation_params(np.asarray(theta0, float), td)
         return np.concatenate([theta0, pd.ravel(), dpd.ravel(), lin])
 
-    def initial_guess(self, u_init: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    def initial_guess(
+        self, u_init: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(x0, lam_x0, lam_g0): the shifted previous solution (primal and dual), or
         zeros / s = 1 / ρ = 0 on the first call; ``u_init`` (N, n) [rad/s] overrides the
         velocities (e.g. the applied plan of the secondary)."""
@@ -442,12 +504,17 @@ class PrimaryMPC(HorizonMPC):
         """ŝ (N−1,) for the next reference: the shifted s of the last solution."""
         if self._warm is None:
             return None
-        s = self._warm.x[self.N * self.n: self.N * self.n + self.N]
+        s = self._warm.x[self.N * self.n : self.N * self.n + self.N]
         return np.concatenate([s[1:], s[-1:]])[: self.N - 1]
 
-    def solve(self, theta0: np.ndarray, pd: np.ndarray, dpd: np.ndarray,
-              theta_dot0: np.ndarray | None = None, u_init: np.ndarray | None = None
-              ) -> MPCSolution:
+    def solve(
+        self,
+        theta0: np.ndarray,
+        pd: np.ndarray,
+        dpd: np.ndarray,
+        theta_dot0: np.ndarray | None = None,
+        u_init: np.ndarray | None = None,
+    ) -> MPCSolution:
         """Solve eq. 5 from the measured θ_0 (n,) [rad] for the reference (N,3) [m].
 
         With the linearised dynamic model, stage k is linearised along the initial guess
@@ -472,9 +539,13 @@ class PrimaryMPC(HorizonMPC):
             total_iterations += res.iterations
             if not res.status.startswith("failed"):  # warm start even unconverged iterates
                 self._warm = res
-            sol = self._solution(res, theta0, res.x[N * n: N * n + N].copy())
-            if not self.linearised or passes >= self.cfg.linearisation_passes or \
-                    res.status.startswith("failed") or not self._needs_relinearisation(sol):
+            sol = self._solution(res, theta0, res.x[N * n : N * n + N].copy())
+            if (
+                not self.linearised
+                or passes >= self.cfg.linearisation_passes
+                or res.status.startswith("failed")
+                or not self._needs_relinearisation(sol)
+            ):
                 break
             passes += 1
             lin = self.linearisation_along(*self._plan_points(theta0, sol.theta_dot))

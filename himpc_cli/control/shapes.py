@@ -48,14 +48,21 @@ WAYPOINT_COLUMNS = ("t", "x", "y", "z")
 _COMMON_KEYS = ("shape", "duration", "start")
 _IDENTITY_KEYS: dict[str, tuple[str, ...]] = {
     # the paper's shapes keep every key they always had, so their runs keep their ids
-    "circle": ("shape", "center", "size", "z", "duration", "start", "start_angle",
-               "direction"),
-    "square": ("shape", "center", "size", "z", "duration", "start", "start_angle",
-               "direction"),
-    "lemniscate": ("shape", "center", "size", "z", "duration", "start", "start_angle",
-                   "direction"),
-    "helix": ("shape", "center", "size", "z", "duration", "start", "start_angle",
-              "direction", "turns", "rise"),
+    "circle": ("shape", "center", "size", "z", "duration", "start", "start_angle", "direction"),
+    "square": ("shape", "center", "size", "z", "duration", "start", "start_angle", "direction"),
+    "lemniscate": ("shape", "center", "size", "z", "duration", "start", "start_angle", "direction"),
+    "helix": (
+        "shape",
+        "center",
+        "size",
+        "z",
+        "duration",
+        "start",
+        "start_angle",
+        "direction",
+        "turns",
+        "rise",
+    ),
     "polygon": (*_COMMON_KEYS, "vertices", "side_timing", "z"),
     "waypoints": (*_COMMON_KEYS, "interpolation", "length_to_m"),
 }
@@ -86,10 +93,13 @@ def polygon_vertices(cfg: PathConfig) -> np.ndarray:
     out = []
     for i, v in enumerate(rows):
         if len(v) not in (2, 3):
-            raise ValueError(f"path.vertices[{i}]: needs 2 ([x, y], at path.z) or 3 "
-                             f"([x, y, z]) entries [m], got {len(v)}")
-        if not all(isinstance(c, int | float) and not isinstance(c, bool)
-                   and np.isfinite(c) for c in v):
+            raise ValueError(
+                f"path.vertices[{i}]: needs 2 ([x, y], at path.z) or 3 "
+                f"([x, y, z]) entries [m], got {len(v)}"
+            )
+        if not all(
+            isinstance(c, int | float) and not isinstance(c, bool) and np.isfinite(c) for c in v
+        ):
             raise ValueError(f"path.vertices[{i}]: must be finite numbers [m], got {v}")
         out.append([float(v[0]), float(v[1]), float(v[2]) if len(v) == 3 else float(cfg.z)])
     corners = np.asarray(out)
@@ -97,8 +107,9 @@ def polygon_vertices(cfg: PathConfig) -> np.ndarray:
     for i, length in enumerate(sides):
         if length < 1e-9:
             j = (i + 1) % len(corners)
-            raise ValueError(f"path.vertices[{j}]: coincides with path.vertices[{i}] "
-                             "(a side of zero length)")
+            raise ValueError(
+                f"path.vertices[{j}]: coincides with path.vertices[{i}] (a side of zero length)"
+            )
     return corners
 
 
@@ -107,8 +118,10 @@ class Polygon:
 
     def __init__(self, cfg: PathConfig) -> None:
         if cfg.side_timing not in SIDE_TIMINGS:
-            raise ValueError(f"path.side_timing: must be one of {', '.join(SIDE_TIMINGS)}, "
-                             f"got {cfg.side_timing!r}")
+            raise ValueError(
+                f"path.side_timing: must be one of {', '.join(SIDE_TIMINGS)}, "
+                f"got {cfg.side_timing!r}"
+            )
         self.corners = polygon_vertices(cfg)
         self.ends = np.roll(self.corners, -1, axis=0)
         lengths = np.linalg.norm(self.ends - self.corners, axis=1)
@@ -119,8 +132,9 @@ class Polygon:
         self.key_times[-1] = float(cfg.duration)
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        side = np.clip(np.searchsorted(self.key_times, t, side="right") - 1, 0,
-                       len(self.side_times) - 1)
+        side = np.clip(
+            np.searchsorted(self.key_times, t, side="right") - 1, 0, len(self.side_times) - 1
+        )
         d = self.side_times[side]
         q, dq = quintic((t - self.key_times[side]) / d)
         delta = self.ends[side] - self.corners[side]
@@ -141,11 +155,16 @@ class Lemniscate:
         phi = cfg.start_angle + cfg.direction * 2.0 * np.pi * q
         dphi = cfg.direction * 2.0 * np.pi * dq / self.duration
         a = float(cfg.size)
-        pos = np.column_stack([cfg.center[0] + a * np.sin(phi),
-                               cfg.center[1] + a * np.sin(phi) * np.cos(phi),
-                               np.full_like(phi, float(cfg.z))])
-        vel = np.column_stack([a * np.cos(phi) * dphi, a * np.cos(2.0 * phi) * dphi,
-                               np.zeros_like(phi)])
+        pos = np.column_stack(
+            [
+                cfg.center[0] + a * np.sin(phi),
+                cfg.center[1] + a * np.sin(phi) * np.cos(phi),
+                np.full_like(phi, float(cfg.z)),
+            ]
+        )
+        vel = np.column_stack(
+            [a * np.cos(phi) * dphi, a * np.cos(2.0 * phi) * dphi, np.zeros_like(phi)]
+        )
         return pos, vel
 
 
@@ -173,18 +192,22 @@ def read_waypoints(cfg: PathConfig) -> tuple[np.ndarray, np.ndarray]:
     try:
         frame = pd.read_csv(path, skipinitialspace=True)
     except (ValueError, OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"path.file: {path.name} is not a readable CSV: "
-                         f"{str(exc).splitlines()[0]}") from None
+        raise ValueError(
+            f"path.file: {path.name} is not a readable CSV: {str(exc).splitlines()[0]}"
+        ) from None
     frame.columns = [str(c).strip() for c in frame.columns]
     missing = [c for c in WAYPOINT_COLUMNS if c not in frame.columns]
     if missing:
-        raise ValueError(f"path.file: {path.name} has no column(s) {', '.join(missing)} "
-                         f"(it has: {', '.join(frame.columns) or 'none'}; needs t, x, y, z)")
+        raise ValueError(
+            f"path.file: {path.name} has no column(s) {', '.join(missing)} "
+            f"(it has: {', '.join(frame.columns) or 'none'}; needs t, x, y, z)"
+        )
     try:
         values = frame[list(WAYPOINT_COLUMNS)].to_numpy(dtype=float)
     except ValueError as exc:
-        raise ValueError(f"path.file: non-numeric values in {path.name}: "
-                         f"{str(exc).splitlines()[0]}") from None
+        raise ValueError(
+            f"path.file: non-numeric values in {path.name}: {str(exc).splitlines()[0]}"
+        ) from None
     if not np.all(np.isfinite(values)):
         row = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
         raise ValueError(f"path.file: {path.name} row {row + 1}: empty or non-finite value")
@@ -194,8 +217,10 @@ def read_waypoints(cfg: PathConfig) -> tuple[np.ndarray, np.ndarray]:
     steps = np.diff(t)
     if np.any(steps <= 0.0):
         row = int(np.flatnonzero(steps <= 0.0)[0]) + 1
-        raise ValueError(f"path.file: {path.name} row {row + 1}: times must increase strictly "
-                         f"(t = {t[row - 1]:g} then {t[row]:g} s)")
+        raise ValueError(
+            f"path.file: {path.name} row {row + 1}: times must increase strictly "
+            f"(t = {t[row - 1]:g} then {t[row]:g} s)"
+        )
     return t, values[:, 1:] * float(factor)
 
 
@@ -206,8 +231,10 @@ class Waypoints:
         from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
 
         if cfg.interpolation not in INTERPOLATIONS:
-            raise ValueError(f"path.interpolation: must be one of {', '.join(INTERPOLATIONS)}, "
-                             f"got {cfg.interpolation!r}")
+            raise ValueError(
+                f"path.interpolation: must be one of {', '.join(INTERPOLATIONS)}, "
+                f"got {cfg.interpolation!r}"
+            )
         t, points = read_waypoints(cfg)
         duration = float(cfg.duration)
         self.key_times = duration * (t - t[0]) / (t[-1] - t[0])
@@ -231,8 +258,11 @@ class Helix:
     def __init__(self, cfg: PathConfig) -> None:
         for key in ("turns", "rise"):
             value = getattr(cfg, key)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not (
-                    np.isfinite(value)):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not (np.isfinite(value))
+            ):
                 raise ValueError(f"path.{key}: must be a finite number, got {value!r}")
         if cfg.turns <= 0.0:
             raise ValueError(f"path.turns: must be > 0, got {cfg.turns!r}")
@@ -247,18 +277,28 @@ class Helix:
         phi = cfg.start_angle + sweep * q
         dphi = sweep * dq / self.duration
         r, rise = float(cfg.size), float(cfg.rise)
-        pos = np.column_stack([cfg.center[0] + r * np.cos(phi), cfg.center[1] + r * np.sin(phi),
-                               float(cfg.z) + rise * q])
-        vel = np.column_stack([-r * np.sin(phi) * dphi, r * np.cos(phi) * dphi,
-                               rise * dq / self.duration])
+        pos = np.column_stack(
+            [
+                cfg.center[0] + r * np.cos(phi),
+                cfg.center[1] + r * np.sin(phi),
+                float(cfg.z) + rise * q,
+            ]
+        )
+        vel = np.column_stack(
+            [-r * np.sin(phi) * dphi, r * np.cos(phi) * dphi, rise * dq / self.duration]
+        )
         return pos, vel
 
 
 def make_curve(cfg: PathConfig) -> Curve:
     """The curve of a non-paper shape (``polygon``, ``lemniscate``, ``helix``,
     ``waypoints``)."""
-    builders = {"polygon": Polygon, "lemniscate": Lemniscate, "helix": Helix,
-                "waypoints": Waypoints}
+    builders = {
+        "polygon": Polygon,
+        "lemniscate": Lemniscate,
+        "helix": Helix,
+        "waypoints": Waypoints,
+    }
     if cfg.shape not in builders:
         raise ValueError(f"path.shape: must be one of {', '.join(SHAPES)}, got {cfg.shape!r}")
     return builders[cfg.shape](cfg)

@@ -176,10 +176,12 @@ class GaussNewtonSQP:
             keep = np.setdiff1d(np.arange(r.numel()), problem.numeric.rows).tolist()
             r, jr = r[keep], jr[keep, :]
         opts = {"cse": cfg.cse}
-        self.eval_full = ca.Function("lsq_linearise", [x, p], [r, jr, g, jg],
-                                     ["x", "p"], ["r", "Jr", "g", "Jg"], opts)
+        self.eval_full = ca.Function(
+            "lsq_linearise", [x, p], [r, jr, g, jg], ["x", "p"], ["r", "Jr", "g", "Jg"], opts
+        )
         self.eval_values = BufferedFunction(
-            ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"], opts))
+            ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"], opts)
+        )
         nx, ng = problem.nx, problem.ng
         # QP data without Python-side matrix conversions: an MX wrapper around the SX
         # Function forms H = JᵣᵀJᵣ and ∇f = Jᵣᵀr in C (sparse products).
@@ -189,10 +191,21 @@ class GaussNewtonSQP:
         self.linear = np.asarray(lin).ravel()
         # numeric data as dense numpy arrays through the zero-copy buffer (the QP solvers
         # here are dense, daqp, or take dense data)
-        self.qp_data = BufferedFunction(ca.Function(
-            "gn_qp_data", [xm, pm], [ca.mtimes(jrm.T, jrm), ca.mtimes(jrm.T, rm) + lin, gm, jgm,
-                                     0.5 * ca.dot(rm, rm) + ca.dot(lin, xm)],
-            ["x", "p"], ["H", "grad", "g", "Jg", "f"]))
+        self.qp_data = BufferedFunction(
+            ca.Function(
+                "gn_qp_data",
+                [xm, pm],
+                [
+                    ca.mtimes(jrm.T, jrm),
+                    ca.mtimes(jrm.T, rm) + lin,
+                    gm,
+                    jgm,
+                    0.5 * ca.dot(rm, rm) + ca.dot(lin, xm),
+                ],
+                ["x", "p"],
+                ["H", "grad", "g", "Jg", "f"],
+            )
+        )
         self.qp = make_qp_solver(cfg.qp_solver, nx, ng, problem.lbg == problem.ubg)
         self._equality_rows = (problem.lbg == problem.ubg).astype(float)
         """1 for each equality row of g, else 0 (ng,)."""
@@ -206,8 +219,9 @@ class GaussNewtonSQP:
             f += 0.5 * float(r_num @ r_num)
         return f, g.copy()
 
-    def _qp_data(self, x: np.ndarray, p: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    def _qp_data(
+        self, x: np.ndarray, p: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """(H = JᵣᵀJᵣ, ∇f, g, ∂g/∂x, f) at x, numeric rows included (own copies)."""
         h, grad, g, jg, f0 = (a.copy() for a in self.qp_data(x, p))
         f0 = float(f0[0])
@@ -258,9 +272,19 @@ class GaussNewtonSQP:
         f, g = self._values(x, p)
         return f + mu * self._l1_violation(g), g
 
-    def _line_search(self, x: np.ndarray, p: np.ndarray, d: np.ndarray, grad: np.ndarray,
-                     jg: np.ndarray, phi0: float, slope: float, mu: float, lbx: np.ndarray,
-                     ubx: np.ndarray) -> tuple[np.ndarray, float] | None:
+    def _line_search(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        d: np.ndarray,
+        grad: np.ndarray,
+        jg: np.ndarray,
+        phi0: float,
+        slope: float,
+        mu: float,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+    ) -> tuple[np.ndarray, float] | None:
         """Backtracking on the ℓ1 merit: the full step, its second-order correction, then
         ``line_search_steps`` halvings (Armijo 1e-4); (x_new, α) or None."""
         phi_full, g_full = self._merit(np.clip(x + d, lbx, ubx), p, mu)
@@ -271,16 +295,28 @@ class GaussNewtonSQP:
             return x_soc, 1.0
         alpha = 0.5
         for _ in range(self.cfg.line_search_steps):
-            if self._merit(np.clip(x + alpha * d, lbx, ubx), p, mu)[0] <= \
-                    phi0 + 1e-4 * alpha * slope:
+            if (
+                self._merit(np.clip(x + alpha * d, lbx, ubx), p, mu)[0]
+                <= phi0 + 1e-4 * alpha * slope
+            ):
                 return x + alpha * d, alpha
             alpha *= 0.5
         return None
 
-    def _qp_step(self, x: np.ndarray, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
-                 jg: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lam_x: np.ndarray,
-                 lam_g: np.ndarray, radius: float, elastic: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+    def _qp_step(
+        self,
+        x: np.ndarray,
+        h: np.ndarray,
+        grad: np.ndarray,
+        g: np.ndarray,
+        jg: np.ndarray,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+        lam_x: np.ndarray,
+        lam_g: np.ndarray,
+        radius: float,
+        elastic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP step d (boxed to ‖d‖∞ ≤ ``radius``; inf = no trust region) and its
         multipliers: (d, λ_g, λ_x, success, QP status); ``elastic`` see
         ``_scaled_qp_step``."""
@@ -298,8 +334,16 @@ class GaussNewtonSQP:
         grad_free = grad[free] + h[np.ix_(free, fixed)] @ d_fixed
         g_free = g + jg[:, fixed] @ d_fixed
         d_part, lam_g_qp, lam_x_part, ok, status = self._scaled_qp_step(
-            h[np.ix_(free, free)], grad_free, g_free, jg[:, free], lo[free], hi[free],
-            lam_x[free], lam_g, elastic)
+            h[np.ix_(free, free)],
+            grad_free,
+            g_free,
+            jg[:, free],
+            lo[free],
+            hi[free],
+            lam_x[free],
+            lam_g,
+            elastic,
+        )
         d = np.empty_like(x)
         d[free], d[fixed] = d_part, d_fixed
         lam_x_qp = np.zeros_like(x)
@@ -308,10 +352,18 @@ class GaussNewtonSQP:
             lam_x_qp[fixed] = -(h[fixed] @ d + grad[fixed] + jg[:, fixed].T @ lam_g_qp)
         return d, lam_g_qp, lam_x_qp, ok, status
 
-    def _scaled_qp_step(self, h: np.ndarray, grad: np.ndarray, g: np.ndarray,
-                        jg: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam_x: np.ndarray,
-                        lam_g: np.ndarray, elastic: bool = False
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+    def _scaled_qp_step(
+        self,
+        h: np.ndarray,
+        grad: np.ndarray,
+        g: np.ndarray,
+        jg: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        lam_x: np.ndarray,
+        lam_g: np.ndarray,
+        elastic: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP min ½dᵀHd + ∇fᵀd s.t. lbg ≤ g + J d ≤ ubg, lo ≤ d ≤ hi on scaled data:
         (d, λ_g, λ_x, success, status); ``elastic``: an infeasible QP is solved again in
         elastic mode (``_elastic_qp``), whose step may leave linearised rows violated."""
@@ -327,9 +379,15 @@ class GaussNewtonSQP:
         rows = np.linalg.norm(a_scaled, axis=1)
         rows[rows == 0.0] = 1.0
         lba, uba = pr.lbg - g, pr.ubg - g
-        data = {"h": h * dsc[:, None] * dsc[None, :], "g": grad * dsc,
-                "a": a_scaled / rows[:, None], "lba": lba / rows, "uba": uba / rows,
-                "lbx": lo / dsc, "ubx": hi / dsc}
+        data = {
+            "h": h * dsc[:, None] * dsc[None, :],
+            "g": grad * dsc,
+            "a": a_scaled / rows[:, None],
+            "lba": lba / rows,
+            "uba": uba / rows,
+            "lbx": lo / dsc,
+            "ubx": hi / dsc,
+        }
         y, lam_a, lam_y, success, status = self.qp(data, lam_x * dsc, lam_g * rows)
         if not success and (np.any(lam_x) or np.any(lam_g)):
             # a warm-started active set can cycle (daqp -2) where a cold start does not
@@ -342,7 +400,8 @@ class GaussNewtonSQP:
             # them to the tolerance (the check below)
             band = 0.1 * self.cfg.constraint_tolerance * self._equality_rows / rows
             y, lam_a, lam_y, success, status = self.qp(
-                {**data, "lba": data["lba"] - band, "uba": data["uba"] + band}, banded=True)
+                {**data, "lba": data["lba"] - band, "uba": data["uba"] + band}, banded=True
+            )
         if not success and elastic and self.qp.elastic:
             y, lam_a, lam_y, success, status = self._elastic_qp(data, status)
         else:
@@ -353,14 +412,18 @@ class GaussNewtonSQP:
         ok = success and bool(np.all(np.isfinite(d)))
         if ok and not elastic:
             lin = jg @ d
-            slip = max(float(np.max(lba - lin, initial=0.0)), float(np.max(lin - uba, initial=0.0)),
-                       _box_excess(d, lo, hi))
+            slip = max(
+                float(np.max(lba - lin, initial=0.0)),
+                float(np.max(lin - uba, initial=0.0)),
+                _box_excess(d, lo, hi),
+            )
             if slip > self.cfg.constraint_tolerance:
                 ok, status = False, f"step breaks its linearised constraints by {slip:.2g}"
         return d, lam_g_qp, lam_x_qp, ok, status
 
-    def _elastic_qp(self, data: QPData, status: str
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+    def _elastic_qp(
+        self, data: QPData, status: str
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """The QP in elastic mode (Sℓ1QP) after ``data`` was found infeasible: the rows
         violated at y = 0 and the equality rows get slacks t ≥ 0 at the exact-penalty
         price ``ELASTIC_PRICE`` (relative to the gradient) per unit of scaled row, so
@@ -383,19 +446,31 @@ class GaussNewtonSQP:
         h[:nv, :nv] = data["h"]
         h[nv:, nv:] = ELASTIC_CURVATURE * np.eye(nt)
         price = ELASTIC_PRICE * max(1.0, float(np.max(np.abs(data["g"]), initial=0.0)))
-        elastic = {"h": h, "g": np.concatenate([data["g"], np.full(nt, price)]),
-                   "a": np.hstack([data["a"], columns]), "lba": lba, "uba": uba,
-                   "lbx": np.concatenate([data["lbx"], np.zeros(nt)]),
-                   "ubx": np.concatenate([data["ubx"], np.full(nt, np.inf)])}
+        elastic = {
+            "h": h,
+            "g": np.concatenate([data["g"], np.full(nt, price)]),
+            "a": np.hstack([data["a"], columns]),
+            "lba": lba,
+            "uba": uba,
+            "lbx": np.concatenate([data["lbx"], np.zeros(nt)]),
+            "ubx": np.concatenate([data["ubx"], np.full(nt, np.inf)]),
+        }
         z, lam_a, lam_z, success, elastic_status = self.qp(elastic)
         if not success:
             return z[:nv], lam_a, lam_z[:nv], False, f"{status}; elastic {elastic_status}"
         return z[:nv], lam_a, lam_z[:nv], True, f"elastic after {status}"
 
-    def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
-              lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
-              trace: list | None = None, ubx: np.ndarray | None = None,
-              lbx: np.ndarray | None = None) -> SQPResult:
+    def solve(
+        self,
+        x0: np.ndarray,
+        p: np.ndarray,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        max_iterations: int | None = None,
+        trace: list | None = None,
+        ubx: np.ndarray | None = None,
+        lbx: np.ndarray | None = None,
+    ) -> SQPResult:
         """Solve from the initial guess ``x0`` (nx,) with parameters ``p`` (np,).
 
         Each iteration: QP for the step d; converged when the scaled KKT residual, the QP
@@ -431,8 +506,10 @@ class GaussNewtonSQP:
         pr, cfg = self.problem, self.cfg
         trust = cfg.globalisation == "trust_region"
         if not trust and cfg.globalisation != "line_search":
-            raise ValueError(f"solver.globalisation must be line_search or trust_region, "
-                             f"got {cfg.globalisation!r}")
+            raise ValueError(
+                f"solver.globalisation must be line_search or trust_region, "
+                f"got {cfg.globalisation!r}"
+            )
         lbx = pr.lbx if lbx is None else np.asarray(lbx, float)
         ubx = pr.ubx if ubx is None else np.asarray(ubx, float)
         x = np.clip(np.asarray(x0, dtype=float).copy(), lbx, ubx)
@@ -471,20 +548,23 @@ class GaussNewtonSQP:
                 status = "failed: non-finite model output"
                 break
             d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
-                x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius)
+                x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius
+            )
             unboxed = False
             if not ok and np.isfinite(radius) and not restoring_rejected:
                 # the boxed linearised constraints can be infeasible off the feasible set:
                 # the step of the whole box restores feasibility first
                 d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
-                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf
+                )
                 unboxed = ok
             if not ok:
                 # no step meets the linearised constraints (a violated iterate, a rank-
                 # deficient task Jacobian, a restoring step the merit rejected): the
                 # elastic step that reduces their violation within the region
                 d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
-                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius, elastic=True)
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius, elastic=True
+                )
             if not ok:
                 status = f"failed: QP {qp_status}"
                 break
@@ -494,8 +574,7 @@ class GaussNewtonSQP:
             # times μ (up to 1e17 where the variance cost is 1e16) must not make the
             # predicted merit decrease negative: measured, every such step was rejected
             # until the trust region collapsed at a KKT measure of 1.4-2.1e-6
-            viol_after = self._l1_violation(g + jg @ d) \
-                if qp_status.startswith("elastic") else 0.0
+            viol_after = self._l1_violation(g + jg @ d) if qp_status.startswith("elastic") else 0.0
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
             # H⁻¹ norm), relative to the cost: the KKT measure of this solver
@@ -504,8 +583,7 @@ class GaussNewtonSQP:
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
             step = float(np.max(np.abs(d), initial=0.0))
             binding = step >= 0.999 * radius
-            entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt,
-                     "step": step}
+            entry = {"iteration": count, "cost": f0, "violation": viol, "kkt": kkt, "step": step}
             if trust:
                 entry["radius"] = radius
             if trace is not None:
@@ -514,7 +592,8 @@ class GaussNewtonSQP:
                 # a small decrease inside a binding trust region may only mean a small
                 # region: judge stationarity on the step of the whole box
                 d_box, lam_g_box, lam_x_box, ok_box, _ = self._qp_step(
-                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf)
+                    x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, np.inf
+                )
                 if ok_box:
                     decrease_box = -float(grad @ d_box) - 0.5 * float(d_box @ (h @ d_box))
                     kkt = max(0.0, decrease_box) / max(1.0, f0)
@@ -526,8 +605,9 @@ class GaussNewtonSQP:
                         entry.update(step=step)
                     # else: not stationary, and the boxed step is tried (the whole box's
                     # step would be rejected again and again as the region shrinks)
-            if viol <= cfg.constraint_tolerance and (step <= cfg.step_tolerance or (
-                    kkt <= cfg.kkt_tolerance and not binding)):
+            if viol <= cfg.constraint_tolerance and (
+                step <= cfg.step_tolerance or (kkt <= cfg.kkt_tolerance and not binding)
+            ):
                 lam_x, lam_g, cost = lam_x_qp, lam_g_qp, f0
                 status = "converged"
                 break
@@ -539,10 +619,9 @@ class GaussNewtonSQP:
             viol1 = self._l1_violation(g)
             phi0 = f0 + mu * viol1
             if trust:
-                accepted, ratio = self._trust_region_trial(x, p, d, jg, phi0,
-                                                           max(decrease, 0.0)
-                                                           + mu * (viol1 - viol_after),
-                                                           mu, lbx, ubx)
+                accepted, ratio = self._trust_region_trial(
+                    x, p, d, jg, phi0, max(decrease, 0.0) + mu * (viol1 - viol_after), mu, lbx, ubx
+                )
                 entry["ratio"] = ratio
                 if accepted is None:
                     entry["alpha"] = 0.0
@@ -568,8 +647,9 @@ class GaussNewtonSQP:
                 x_new, alpha = searched
                 # Levenberg-Marquardt-style trust: a step that had to be cut means the
                 # model was too flat; damp the next one more, relax again after full steps
-                damping = min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping,
-                                                                            damping / 10.0)
+                damping = (
+                    min(1.0, damping * 10.0) if alpha < 1.0 else max(cfg.damping, damping / 10.0)
+                )
                 x = np.clip(x_new, lbx, ubx)
             entry["alpha"] = alpha
             lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
@@ -578,12 +658,22 @@ class GaussNewtonSQP:
         if status != "converged" and not np.isfinite(cost):
             cost, g = self._values(x, p)
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
-        return SQPResult(x, lam_x, lam_g, status, it, float(cost), float(viol),
-                         time.perf_counter() - start, kkt)
+        return SQPResult(
+            x, lam_x, lam_g, status, it, float(cost), float(viol), time.perf_counter() - start, kkt
+        )
 
-    def _trust_region_trial(self, x: np.ndarray, p: np.ndarray, d: np.ndarray,
-                            jg: np.ndarray, phi0: float, predicted: float, mu: float,
-                            lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray | None, float]:
+    def _trust_region_trial(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        d: np.ndarray,
+        jg: np.ndarray,
+        phi0: float,
+        predicted: float,
+        mu: float,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+    ) -> tuple[np.ndarray | None, float]:
         """Ratio test of the step d (then of its second-order correction): (the accepted
         point or None, actual/predicted merit decrease of the last trial)."""
         if predicted <= 0.0:
@@ -636,9 +726,13 @@ class DaqpQP:
         self._row_sense[np.asarray(equality_rows, bool)] = self._EQUALITY
         del nx  # any number of variables: the SQP passes the QP without its fixed ones
 
-    def __call__(self, data: QPData, lam_x0: np.ndarray | None = None,
-                 lam_a0: np.ndarray | None = None, banded: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+    def __call__(
+        self,
+        data: QPData,
+        lam_x0: np.ndarray | None = None,
+        lam_a0: np.ndarray | None = None,
+        banded: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """(y, λ_a, λ_y, success, status) of ``data``; ``banded``: its equality rows were
         relaxed to a band and are passed as inequalities."""
         upper = np.minimum(np.concatenate([data["ubx"], data["uba"]]), self._INF)
@@ -650,10 +744,15 @@ class DaqpQP:
         start = None
         if lam_x0 is not None and lam_a0 is not None and (np.any(lam_x0) or np.any(lam_a0)):
             start = np.concatenate([lam_x0, lam_a0])
-        y, _, flag, info = self._solve(np.ascontiguousarray(data["h"]),
-                                       np.ascontiguousarray(data["g"]),
-                                       np.ascontiguousarray(data["a"]), upper, lower,
-                                       sense, dual_start=start)
+        y, _, flag, info = self._solve(
+            np.ascontiguousarray(data["h"]),
+            np.ascontiguousarray(data["g"]),
+            np.ascontiguousarray(data["a"]),
+            upper,
+            lower,
+            sense,
+            dual_start=start,
+        )
         lam = np.asarray(info["lam"], float)
         return np.asarray(y, float), lam[nx:], lam[:nx], flag == 1, f"daqp {flag}"
 
@@ -673,28 +772,41 @@ class ConicQP:
             opts["print_iter"] = False
             opts["print_header"] = False
         elif plugin == "osqp":
-            opts["osqp"] = {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8,
-                            "polish": True, "max_iter": 20000}
+            opts["osqp"] = {
+                "verbose": False,
+                "eps_abs": 1e-8,
+                "eps_rel": 1e-8,
+                "polish": True,
+                "max_iter": 20000,
+            }
             opts["warm_start_primal"] = True
             opts["warm_start_dual"] = True
         name = "daqp" if plugin == "casadi_daqp" else plugin
         sparsity = {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(ng, nx)}
         self._qp = BufferedFunction(ca.conic("gn_qp", name, sparsity, opts))
 
-    def __call__(self, data: QPData, lam_x0: np.ndarray | None = None,
-                 lam_a0: np.ndarray | None = None, banded: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
+    def __call__(
+        self,
+        data: QPData,
+        lam_x0: np.ndarray | None = None,
+        lam_a0: np.ndarray | None = None,
+        banded: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, str]:
         """(y, λ_a, λ_y, success, status) of ``data`` (``banded`` is implied by the data)."""
         del banded
         warm = {} if lam_x0 is None else {"lam_x0": lam_x0, "lam_a0": lam_a0}
         y, _, lam_a, lam_y = (a.copy() for a in self._qp(**data, **warm))
         stats = self._qp.stats()
-        return (y, lam_a, lam_y, bool(stats.get("success", False)),
-                str(stats.get("return_status", "failed")))
+        return (
+            y,
+            lam_a,
+            lam_y,
+            bool(stats.get("success", False)),
+            str(stats.get("return_status", "failed")),
+        )
 
 
-def make_qp_solver(name: str, nx: int, ng: int, equality_rows: np.ndarray
-                   ) -> DaqpQP | ConicQP:
+def make_qp_solver(name: str, nx: int, ng: int, equality_rows: np.ndarray) -> DaqpQP | ConicQP:
     """The QP solver ``name`` (``SolverConfig.qp_solver``) for nx variables, ng rows."""
     if name == "daqp":
         return DaqpQP(nx, ng, equality_rows)
@@ -709,24 +821,50 @@ class NlpsolSolver:
         self.cfg = cfg
         opts: dict = {"error_on_fail": False}
         if cfg.method == "ipopt":
-            opts.update({"print_time": False, "ipopt": {
-                "print_level": cfg.print_level, "sb": "yes", "max_iter": 200,
-                "tol": 1e-8, "warm_start_init_point": "yes",
-                # bounds held exactly: a large linear slack penalty would turn IPOPT's
-                # default bound relaxation (1e-8) into a visible cost difference
-                "bound_relax_factor": 0.0}})
+            opts.update(
+                {
+                    "print_time": False,
+                    "ipopt": {
+                        "print_level": cfg.print_level,
+                        "sb": "yes",
+                        "max_iter": 200,
+                        "tol": 1e-8,
+                        "warm_start_init_point": "yes",
+                        # bounds held exactly: a large linear slack penalty would turn IPOPT's
+                        # default bound relaxation (1e-8) into a visible cost difference
+                        "bound_relax_factor": 0.0,
+                    },
+                }
+            )
         elif cfg.method == "sqpmethod":
-            opts.update({"print_time": False, "print_header": False, "print_iteration": False,
-                         "print_status": False, "max_iter": cfg.max_iterations,
-                         "qpsol": "qrqp", "qpsol_options": {"print_iter": False,
-                                                            "print_header": False,
-                                                            "error_on_fail": False}})
+            opts.update(
+                {
+                    "print_time": False,
+                    "print_header": False,
+                    "print_iteration": False,
+                    "print_status": False,
+                    "max_iter": cfg.max_iterations,
+                    "qpsol": "qrqp",
+                    "qpsol_options": {
+                        "print_iter": False,
+                        "print_header": False,
+                        "error_on_fail": False,
+                    },
+                }
+            )
         self.solver = ca.nlpsol("mpc_nlp", cfg.method, problem.nlp(), opts)
 
-    def solve(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray | None = None,
-              lam_g0: np.ndarray | None = None, max_iterations: int | None = None,
-              trace: list | None = None, ubx: np.ndarray | None = None,
-              lbx: np.ndarray | None = None) -> SQPResult:
+    def solve(
+        self,
+        x0: np.ndarray,
+        p: np.ndarray,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        max_iterations: int | None = None,
+        trace: list | None = None,
+        ubx: np.ndarray | None = None,
+        lbx: np.ndarray | None = None,
+    ) -> SQPResult:
         """Solve from ``x0`` with parameters ``p`` (``max_iterations`` and ``trace`` are
         ignored; ``lbx``/``ubx`` replace the variable bounds)."""
         del max_iterations, trace
@@ -746,9 +884,16 @@ class NlpsolSolver:
         viol = pr.violation(x, g)
         ok = bool(stats.get("success", False))
         status = "converged" if ok else f"failed: {stats.get('return_status', '?')}"
-        return SQPResult(x, np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
-                         status, int(stats.get("iter_count", 0)), float(sol["f"]), viol,
-                         time.perf_counter() - start)
+        return SQPResult(
+            x,
+            np.asarray(sol["lam_x"]).ravel(),
+            np.asarray(sol["lam_g"]).ravel(),
+            status,
+            int(stats.get("iter_count", 0)),
+            float(sol["f"]),
+            viol,
+            time.perf_counter() - start,
+        )
 
 
 def make_solver(problem: LsqProblem, cfg: SolverConfig) -> GaussNewtonSQP | NlpsolSolver:
@@ -757,5 +902,6 @@ def make_solver(problem: LsqProblem, cfg: SolverConfig) -> GaussNewtonSQP | Nlps
         return GaussNewtonSQP(problem, cfg)
     if cfg.method in ("sqpmethod", "ipopt"):
         return NlpsolSolver(problem, cfg)
-    raise ValueError(f"controller solver.method must be gn_sqp, sqpmethod or ipopt, "
-                     f"got {cfg.method!r}")
+    raise ValueError(
+        f"controller solver.method must be gn_sqp, sqpmethod or ipopt, got {cfg.method!r}"
+    )

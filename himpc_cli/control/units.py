@@ -21,8 +21,9 @@ LENGTH_UNITS: dict[str, float] = {"mm": 1e-3, "m": 1.0}
 def length_unit_size(unit: str) -> float:
     """Size of ``unit`` [m]; ``ValueError`` naming the known units otherwise."""
     if unit not in LENGTH_UNITS:
-        raise ValueError(f"weights.length_unit must be one of {', '.join(LENGTH_UNITS)}, "
-                         f"got {unit!r}")
+        raise ValueError(
+            f"weights.length_unit must be one of {', '.join(LENGTH_UNITS)}, got {unit!r}"
+        )
     return LENGTH_UNITS[unit]
 
 

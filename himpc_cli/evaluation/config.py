@@ -34,8 +34,9 @@ class SelfMotionConfig:
     """Arc length of one scan step, same units [-]."""
     seed: int = checked(0, ge=0)
     """Seed of the start postures and of each scan's direction in the null space [-]."""
-    bin_edges: list[float] = checked(factory=lambda: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0],
-                                     min_length=1, ge=0.0)
+    bin_edges: list[float] = checked(
+        factory=lambda: [0.0, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0], min_length=1, ge=0.0
+    )
     """Edges of the distance bins of the table [data stds]; the last bin is open-ended."""
 
 

@@ -34,9 +34,14 @@ class GPResult:
     seconds: float
 
 
-def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
-                measured_eval: np.ndarray, baseline_eval: np.ndarray | None,
-                cfg: GPBaselineConfig) -> GPResult:
+def fit_predict(
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    x_eval: np.ndarray,
+    measured_eval: np.ndarray,
+    baseline_eval: np.ndarray | None,
+    cfg: GPBaselineConfig,
+) -> GPResult:
     """Fit one GP per column of ``y_train`` (N, E) on ``x_train`` (N, d) and predict
     ``x_eval`` (M, d). ``y_train`` is what the BNN learns (targets − baseline);
     ``baseline_eval`` (M, E) is added back to the prediction, which is compared with the
@@ -50,8 +55,9 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
     if x_train.shape[0] > cfg.max_train_rows:
         keep = np.sort(rng.choice(x_train.shape[0], cfg.max_train_rows, replace=False))
         x_train, y_train = x_train[keep], y_train[keep]
-    hyper = np.sort(rng.choice(x_train.shape[0], min(cfg.hyper_rows, x_train.shape[0]),
-                               replace=False))
+    hyper = np.sort(
+        rng.choice(x_train.shape[0], min(cfg.hyper_rows, x_train.shape[0]), replace=False)
+    )
     x_mean, x_std = x_train.mean(axis=0), x_train.std(axis=0)
     x_std = np.where(x_std > 0, x_std, 1.0)
     xt, xe = (x_train - x_mean) / x_std, (x_eval - x_mean) / x_std
@@ -61,11 +67,13 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
     d = x_train.shape[1]
     for e in range(y_train.shape[1]):
         y_mean, y_std = y_train[:, e].mean(), y_train[:, e].std() or 1.0
-        kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d), (1e-2, 1e3))
-                  + WhiteKernel(1e-2, (1e-6, 1e1)))
+        kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(d), (1e-2, 1e3)) + WhiteKernel(
+            1e-2, (1e-6, 1e1)
+        )
         target = (y_train[:, e] - y_mean) / y_std
-        fitted = GaussianProcessRegressor(kernel, n_restarts_optimizer=cfg.restarts,
-                                          random_state=cfg.seed, normalize_y=False)
+        fitted = GaussianProcessRegressor(
+            kernel, n_restarts_optimizer=cfg.restarts, random_state=cfg.seed, normalize_y=False
+        )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             fitted.fit(xt[hyper], target[hyper])
@@ -79,7 +87,9 @@ def fit_predict(x_train: np.ndarray, y_train: np.ndarray, x_eval: np.ndarray,
         noise.append(float(y_std * np.sqrt(params["k2__noise_level"])))
     if baseline_eval is not None:
         mean = mean + baseline_eval
-    pred = GroupPrediction(measured=measured_eval, mean=mean, var=var, baseline=baseline_eval,
-                           truth=None)
-    return GPResult(pred, int(x_train.shape[0]), int(len(hyper)), scales, noise,
-                    time.perf_counter() - start)
+    pred = GroupPrediction(
+        measured=measured_eval, mean=mean, var=var, baseline=baseline_eval, truth=None
+    )
+    return GPResult(
+        pred, int(x_train.shape[0]), int(len(hyper)), scales, noise, time.perf_counter() - start
+    )

@@ -51,20 +51,27 @@ def check_heldout(cfg: HeldoutConfig, frame: pd.DataFrame, dataset_id: str) -> i
     if cfg.trajectory is None:
         return None
     if COLUMN not in frame.columns:
-        raise UserError(f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has no "
-                        f"'{COLUMN}' column (set heldout.trajectory=null)")
+        raise UserError(
+            f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has no "
+            f"'{COLUMN}' column (set heldout.trajectory=null)"
+        )
     circles = sorted(int(c) for c in pd.unique(frame[COLUMN]))
     if int(cfg.trajectory) not in circles:
-        raise UserError(f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has no "
-                        f"such curve (its trajectories: {', '.join(map(str, circles))})")
+        raise UserError(
+            f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has no "
+            f"such curve (its trajectories: {', '.join(map(str, circles))})"
+        )
     if len(circles) < 2:
-        raise UserError(f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has only "
-                        "one curve, nothing to train on")
+        raise UserError(
+            f"heldout.trajectory={cfg.trajectory}: dataset {dataset_id} has only "
+            "one curve, nothing to train on"
+        )
     return int(cfg.trajectory)
 
 
-def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int, labels: list[str],
-                laplace: LaplaceSettings) -> HeldoutResult:
+def run_heldout(
+    group: LearnedGroup, frame: pd.DataFrame, held: int, labels: list[str], laplace: LaplaceSettings
+) -> HeldoutResult:
     """Retrain ``group`` without circle ``held`` and evaluate every posterior on it.
 
     ``frame`` holds only finite rows of the group's columns; rows of the ``train`` split
@@ -79,30 +86,45 @@ def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int, labels: lis
     source = group.bnn
     try:
         with make_progress() as progress:
-            retrained = train_bnn_group(x, y, source.spec, source.train_cfg, seed=source.seed,
-                                        progress=progress, name=f"kinematic without {held}")
+            retrained = train_bnn_group(
+                x,
+                y,
+                source.spec,
+                source.train_cfg,
+                seed=source.seed,
+                progress=progress,
+                name=f"kinematic without {held}",
+            )
         retrained = refit_posteriors(source, retrained, x, y, laplace)
     except ValueError as exc:
         raise UserError(f"heldout.trajectory={held}: retraining failed: {exc}") from None
     train_seconds = time.perf_counter() - start
     refit = LearnedGroup(retrained, group.columns)
     others = sorted(int(c) for c in pd.unique(train_rows[COLUMN]))
-    table = Table(f"Held-out curve: kinematic model retrained on trajectories {others}, "
-                  f"tested on trajectory {held}", ["", *labels],
-                  note=f"{len(train_rows)} training rows, {len(test_rows)} test rows; RMSE "
-                       "in mm vs the measurements; NLL in nats (SI units).")
-    metrics: dict[str, Any] = {"trajectory": held, "train_trajectories": others,
-                               "n_train": len(train_rows), "n_test": len(test_rows),
-                               "posteriors": {}}
+    table = Table(
+        f"Held-out curve: kinematic model retrained on trajectories {others}, "
+        f"tested on trajectory {held}",
+        ["", *labels],
+        note=f"{len(train_rows)} training rows, {len(test_rows)} test rows; RMSE "
+        "in mm vs the measurements; NLL in nats (SI units).",
+    )
+    metrics: dict[str, Any] = {
+        "trajectory": held,
+        "train_trajectories": others,
+        "n_train": len(train_rows),
+        "n_test": len(test_rows),
+        "posteriors": {},
+    }
     curves: dict[str, np.ndarray] = {}
     for name in posterior_names(retrained):
         pred = predict_group(refit, test_rows, name)
         err = rmse(pred.mean, pred.measured) * 1e3
-        entry: dict[str, Any] = {"rmse_mm": err.tolist(),
-                                 "nll": gaussian_nll(pred).tolist(),
-                                 "coverage": sigma_coverage(pred),
-                                 "calibration_observed": coverage(pred, CALIBRATION_LEVELS)
-                                 .tolist()}
+        entry: dict[str, Any] = {
+            "rmse_mm": err.tolist(),
+            "nll": gaussian_nll(pred).tolist(),
+            "coverage": sigma_coverage(pred),
+            "calibration_observed": coverage(pred, CALIBRATION_LEVELS).tolist(),
+        }
         if pred.truth is not None:
             entry["rmse_vs_truth_mm"] = (rmse(pred.mean, pred.truth) * 1e3).tolist()
         if pred.baseline is not None:
@@ -115,11 +137,16 @@ def run_heldout(group: LearnedGroup, frame: pd.DataFrame, held: int, labels: lis
         table.rows.append([f"mean NLL ({name})", *entry["nll"]])
         for k in (1, 2, 3):
             nominal = entry["coverage"][f"{k}sigma_nominal"][0]
-            table.rows.append([f"±{k}σ coverage, nominal {nominal:.3f} ({name})",
-                               *entry["coverage"][f"{k}sigma"]])
+            table.rows.append(
+                [f"±{k}σ coverage, nominal {nominal:.3f} ({name})", *entry["coverage"][f"{k}sigma"]]
+            )
     if "rmse_approx_mm" in metrics["posteriors"].get("meanfield", {}):
-        table.rows.append(["RMSE [mm] of the approximate model",
-                           *metrics["posteriors"]["meanfield"]["rmse_approx_mm"]])
+        table.rows.append(
+            [
+                "RMSE [mm] of the approximate model",
+                *metrics["posteriors"]["meanfield"]["rmse_approx_mm"],
+            ]
+        )
     metrics["wall_seconds"] = time.perf_counter() - start
     metrics["train_seconds"] = train_seconds
     return HeldoutResult(metrics, table, curves)

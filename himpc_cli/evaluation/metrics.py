@@ -40,19 +40,25 @@ class GroupPrediction:
     truth: np.ndarray | None
 
 
-def predict_group(group: LearnedGroup, rows: pd.DataFrame,
-                  posterior: str | None = None) -> GroupPrediction:
+def predict_group(
+    group: LearnedGroup, rows: pd.DataFrame, posterior: str | None = None
+) -> GroupPrediction:
     """Run the group on ``rows`` (which hold its columns) with ``posterior`` (None: the
     group's default posterior)."""
     x, _ = group_arrays(rows, group.columns)
-    prediction = (group.bnn.predict(x) if posterior is None
-                  else predict_with(group.bnn, x, posterior))
+    prediction = (
+        group.bnn.predict(x) if posterior is None else predict_with(group.bnn, x, posterior)
+    )
     measured = rows[group.columns.targets].to_numpy(dtype=float)
-    baseline = (rows[group.columns.baseline].to_numpy(dtype=float)
-                if group.columns.baseline else None)
+    baseline = (
+        rows[group.columns.baseline].to_numpy(dtype=float) if group.columns.baseline else None
+    )
     truth_cols = [truth_column(c) for c in group.columns.targets]
-    truth = (rows[truth_cols].to_numpy(dtype=float)
-             if all(c in rows.columns for c in truth_cols) else None)
+    truth = (
+        rows[truth_cols].to_numpy(dtype=float)
+        if all(c in rows.columns for c in truth_cols)
+        else None
+    )
     offset = baseline if baseline is not None else 0.0
     return GroupPrediction(measured, prediction.mean + offset, prediction.var, baseline, truth)
 

@@ -37,15 +37,20 @@ def laplace_settings(model_manifest: dict[str, Any]) -> LaplaceSettings:
     manifest; the defaults where it records none)."""
     values = ((model_manifest.get("config") or {}).get("bnn") or {}).get("laplace") or {}
     try:
-        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(LaplaceSettings),
-                                                   values))  # type: ignore[return-value]
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(LaplaceSettings), values))  # type: ignore[return-value]
     except OmegaConfBaseException as exc:
-        raise UserError(f"model manifest: bnn.laplace does not match the schema: "
-                        f"{str(exc).splitlines()[0]}") from None
+        raise UserError(
+            f"model manifest: bnn.laplace does not match the schema: {str(exc).splitlines()[0]}"
+        ) from None
 
 
-def refit_posteriors(source: TrainedBNN, retrained: TrainedBNN, x: np.ndarray,
-                     y: np.ndarray, settings: LaplaceSettings) -> TrainedBNN:
+def refit_posteriors(
+    source: TrainedBNN,
+    retrained: TrainedBNN,
+    x: np.ndarray,
+    y: np.ndarray,
+    settings: LaplaceSettings,
+) -> TrainedBNN:
     """``retrained`` with the posteriors and default of ``source``: the Laplace posterior,
     if ``source`` has one, is fitted on the rows ``retrained`` was trained on (x physical
     inputs (N, n_in), y targets minus baseline (N, E)) with ``settings``."""

@@ -50,9 +50,15 @@ def null_basis(jacobian: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     return vt[rank:].T
 
 
-def _walk(kin: MotorKinematics, theta0: np.ndarray, direction: np.ndarray, std: np.ndarray,
-          bounds: np.ndarray, step: float, n_steps: int) -> tuple[list[np.ndarray],
-                                                                  list[float]]:
+def _walk(
+    kin: MotorKinematics,
+    theta0: np.ndarray,
+    direction: np.ndarray,
+    std: np.ndarray,
+    bounds: np.ndarray,
+    step: float,
+    n_steps: int,
+) -> tuple[list[np.ndarray], list[float]]:
     """Postures and arc lengths of one direction (the start excluded)."""
     fk, jac = kin.casadi_functions
     target = np.asarray(fk(theta0)).ravel()
@@ -71,8 +77,9 @@ def _walk(kin: MotorKinematics, theta0: np.ndarray, direction: np.ndarray, std: 
             if np.linalg.norm(resid) < TIP_TOLERANCE:
                 break
             new = new - std * (np.linalg.pinv(np.asarray(jac(new)) * std) @ resid)
-        if (np.linalg.norm(np.asarray(fk(new)).ravel() - target) >= TIP_TOLERANCE
-                or np.any(np.abs(new) > bounds)):
+        if np.linalg.norm(np.asarray(fk(new)).ravel() - target) >= TIP_TOLERANCE or np.any(
+            np.abs(new) > bounds
+        ):
             break
         arc += float(np.linalg.norm((new - theta) / std))
         d = (new - theta) / std
@@ -82,8 +89,13 @@ def _walk(kin: MotorKinematics, theta0: np.ndarray, direction: np.ndarray, std: 
     return points, arcs
 
 
-def self_motion_scans(kin: MotorKinematics, starts: np.ndarray, std: np.ndarray,
-                      bounds: np.ndarray, cfg: SelfMotionConfig) -> list[Scan]:
+def self_motion_scans(
+    kin: MotorKinematics,
+    starts: np.ndarray,
+    std: np.ndarray,
+    bounds: np.ndarray,
+    cfg: SelfMotionConfig,
+) -> list[Scan]:
     """One scan per start posture (rows of ``starts`` (S, n) [rad]); the direction in the
     null space at the start is drawn from ``cfg.seed``."""
     rng = np.random.default_rng(cfg.seed)
@@ -112,7 +124,8 @@ def sample_starts(postures: np.ndarray, n: int, seed: int) -> np.ndarray:
 
 def _bin_labels(edges: list[float]) -> list[str]:
     return [f"{a:g}–{b:g}" for a, b in zip(edges[:-1], edges[1:], strict=True)] + [
-        f"≥ {edges[-1]:g}"]
+        f"≥ {edges[-1]:g}"
+    ]
 
 
 @dataclass
@@ -125,8 +138,13 @@ class SelfMotionResult:
     """Posterior -> {distance (K,), error_norm (K,) [m], sigma_norm (K,) [m]} of all scans."""
 
 
-def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistance,
-                   cfg: SelfMotionConfig, off_data: float) -> SelfMotionResult:
+def evaluate_scans(
+    scans: list[Scan],
+    tip: TipPredictor,
+    distance: PostureDistance,
+    cfg: SelfMotionConfig,
+    off_data: float,
+) -> SelfMotionResult:
     """Error and σ_P of every posterior along the scans, binned by the distance."""
     true = tip.robot.true
     edges = [float(e) for e in cfg.bin_edges]
@@ -134,16 +152,30 @@ def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistan
     all_thetas = np.concatenate([s.thetas for s in scans])
     dist = distance(all_thetas)
     truth = true.tip_positions(all_thetas)
-    drift = float(np.max(np.linalg.norm(truth - np.repeat(
-        np.array([s.tip for s in scans]), [len(s.thetas) for s in scans], axis=0), axis=1)))
+    drift = float(
+        np.max(
+            np.linalg.norm(
+                truth
+                - np.repeat(
+                    np.array([s.tip for s in scans]), [len(s.thetas) for s in scans], axis=0
+                ),
+                axis=1,
+            )
+        )
+    )
     which = np.repeat(np.arange(len(scans)), [len(s.thetas) for s in scans])
     bins = np.searchsorted(np.asarray(edges), dist, side="right") - 1
     metrics: dict[str, Any] = {
-        "n_scans": len(scans), "n_points": int(len(all_thetas)),
+        "n_scans": len(scans),
+        "n_points": int(len(all_thetas)),
         "scan_length_data_std": [[float(s.arc[0]), float(s.arc[-1])] for s in scans],
-        "max_true_tip_drift_m": drift, "bin_edges": edges, "bin_labels": labels,
-        "distance_median": float(np.median(dist)), "distance_max": float(np.max(dist)),
-        "posteriors": {}}
+        "max_true_tip_drift_m": drift,
+        "bin_edges": edges,
+        "bin_labels": labels,
+        "distance_median": float(np.median(dist)),
+        "distance_max": float(np.max(dist)),
+        "posteriors": {},
+    }
     tables: dict[str, Table] = {}
     points: dict[str, dict[str, np.ndarray]] = {}
     for name in posterior_names(tip.group.bnn):
@@ -156,13 +188,21 @@ def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistan
             sel = which == i
             per_scan_err.append(spearman(s_norm[sel], e_norm[sel]))
             per_scan_dist.append(spearman(s_norm[sel], dist[sel]))
-        table = Table(f"Self-motion scans ({name} posterior): true error and σ_P vs the "
-                      "distance from the data",
-                      ["distance [data std]", "points", "median |error| [mm]",
-                       "median σ_P [mm]", "median σ_P/|error|", "±2σ coverage"],
-                      note=f"{len(scans)} scans along the null space of the true tip "
-                           "Jacobian (true tip fixed); error = P̃ − P_true; σ_P = predictive "
-                           "std incl. β⁻¹, norms over x, y, z; coverage pooled over axes.")
+        table = Table(
+            f"Self-motion scans ({name} posterior): true error and σ_P vs the "
+            "distance from the data",
+            [
+                "distance [data std]",
+                "points",
+                "median |error| [mm]",
+                "median σ_P [mm]",
+                "median σ_P/|error|",
+                "±2σ coverage",
+            ],
+            note=f"{len(scans)} scans along the null space of the true tip "
+            "Jacobian (true tip fixed); error = P̃ − P_true; σ_P = predictive "
+            "std incl. β⁻¹, norms over x, y, z; coverage pooled over axes.",
+        )
         binned = []
         for b, label in enumerate(labels):
             sel = bins == b
@@ -170,16 +210,26 @@ def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistan
                 binned.append({"bin": label, "n": 0})
                 continue
             cov = sigma_coverage(GroupPrediction(truth[sel], mean[sel], var[sel], None, None))
-            row = {"bin": label, "n": int(sel.sum()),
-                   "distance_median": float(np.median(dist[sel])),
-                   "error_median_mm": float(np.median(e_norm[sel]) * 1e3),
-                   "sigma_median_mm": float(np.median(s_norm[sel]) * 1e3),
-                   "ratio_median": float(np.median(s_norm[sel] / e_norm[sel])),
-                   "coverage_2sigma": float(np.mean(cov["2sigma"]))}
+            row = {
+                "bin": label,
+                "n": int(sel.sum()),
+                "distance_median": float(np.median(dist[sel])),
+                "error_median_mm": float(np.median(e_norm[sel]) * 1e3),
+                "sigma_median_mm": float(np.median(s_norm[sel]) * 1e3),
+                "ratio_median": float(np.median(s_norm[sel] / e_norm[sel])),
+                "coverage_2sigma": float(np.mean(cov["2sigma"])),
+            }
             binned.append(row)
-            table.rows.append([label, str(row["n"]), row["error_median_mm"],
-                               row["sigma_median_mm"], row["ratio_median"],
-                               row["coverage_2sigma"]])
+            table.rows.append(
+                [
+                    label,
+                    str(row["n"]),
+                    row["error_median_mm"],
+                    row["sigma_median_mm"],
+                    row["ratio_median"],
+                    row["coverage_2sigma"],
+                ]
+            )
         sigmas = [r["sigma_median_mm"] for r in binned if r["n"]]
         off = dist > off_data
         metrics["posteriors"][name] = {
@@ -190,16 +240,19 @@ def evaluate_scans(scans: list[Scan], tip: TipPredictor, distance: PostureDistan
             "spearman_sigma_distance_median": median_or_none(per_scan_dist),
             "sigma_rises_monotonically": bool(np.all(np.diff(sigmas) >= 0)),
             "n_off_data": int(off.sum()),
-            "ratio_median_off_data": (float(np.median(s_norm[off] / e_norm[off]))
-                                      if off.any() else None),
+            "ratio_median_off_data": (
+                float(np.median(s_norm[off] / e_norm[off])) if off.any() else None
+            ),
             "coverage_all": sigma_coverage(GroupPrediction(truth, mean, var, None, None)),
         }
         entry = metrics["posteriors"][name]
         rho = entry["spearman_sigma_error_median"]
-        table.note += (f" Median over scans of Spearman(σ_P, |error|): "
-                       f"{'–' if rho is None else f'{rho:.3f}'}; binned σ_P rises "
-                       "monotonically with the distance: "
-                       f"{'yes' if entry['sigma_rises_monotonically'] else 'no'}.")
+        table.note += (
+            f" Median over scans of Spearman(σ_P, |error|): "
+            f"{'–' if rho is None else f'{rho:.3f}'}; binned σ_P rises "
+            "monotonically with the distance: "
+            f"{'yes' if entry['sigma_rises_monotonically'] else 'no'}."
+        )
         tables[name] = table
         points[name] = {"distance": dist, "error_norm": e_norm, "sigma_norm": s_norm}
     return SelfMotionResult(metrics, tables, points)

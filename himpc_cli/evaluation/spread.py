@@ -29,30 +29,43 @@ def _load(store: ArtifactStore, ref: str, group: str) -> dict[str, Any]:
     seed = store.read_manifest("models", model_id).get("seed")
     m = metrics[group]
     rows = m.get("evaluated_rows", "Test set")
-    return {"id": eval_id, "model": model_id, "seed": seed,
-            "dataset": manifest["lineage"]["dataset"], "rows": rows,
-            "labels": m["labels"], "unit": m["unit"], "rmse": m[ROW_KEYS[rows]],
-            "coverage_2sigma": m["coverage_test"]["2sigma"],
-            "gp_rmse": (m.get("gp") or {}).get("rmse"),
-            "gp_coverage_2sigma": ((m.get("gp") or {}).get("coverage") or {}).get("2sigma")}
+    return {
+        "id": eval_id,
+        "model": model_id,
+        "seed": seed,
+        "dataset": manifest["lineage"]["dataset"],
+        "rows": rows,
+        "labels": m["labels"],
+        "unit": m["unit"],
+        "rmse": m[ROW_KEYS[rows]],
+        "coverage_2sigma": m["coverage_test"]["2sigma"],
+        "gp_rmse": (m.get("gp") or {}).get("rmse"),
+        "gp_coverage_2sigma": ((m.get("gp") or {}).get("coverage") or {}).get("2sigma"),
+    }
 
 
-def seed_spread(store: ArtifactStore, refs: list[str],
-                group: str = "kinematic") -> tuple[Table, dict[str, Any]]:
+def seed_spread(
+    store: ArtifactStore, refs: list[str], group: str = "kinematic"
+) -> tuple[Table, dict[str, Any]]:
     """The spread table and its numbers over the evaluations ``refs`` (≥ 2, one dataset)."""
     if len(refs) < 2:
         raise UserError("seed spread: give at least 2 evaluations")
     runs = [_load(store, r, group) for r in refs]
     datasets = {r["dataset"] for r in runs}
     if len(datasets) != 1 or len({r["rows"] for r in runs}) != 1:
-        raise UserError(f"seed spread: the evaluations are on different data "
-                        f"({', '.join(sorted(datasets))}); evaluate every model on one dataset")
+        raise UserError(
+            f"seed spread: the evaluations are on different data "
+            f"({', '.join(sorted(datasets))}); evaluate every model on one dataset"
+        )
     labels, unit = runs[0]["labels"], runs[0]["unit"]
     rmse = np.asarray([r["rmse"] for r in runs])
     cov = np.asarray([r["coverage_2sigma"] for r in runs])
-    table = Table(f"Seed-to-seed spread of the {group} model ({runs[0]['rows'].lower()} of "
-                  f"{runs[0]['dataset']}, {len(runs)} models)", ["", *labels],
-                  note=f"RMSE in {unit}; std is the sample std over the models.")
+    table = Table(
+        f"Seed-to-seed spread of the {group} model ({runs[0]['rows'].lower()} of "
+        f"{runs[0]['dataset']}, {len(runs)} models)",
+        ["", *labels],
+        note=f"RMSE in {unit}; std is the sample std over the models.",
+    )
     for r in runs:
         table.rows.append([f"RMSE seed {r['seed']} ({r['model']})", *r["rmse"]])
     table.rows.append(["RMSE mean", *rmse.mean(axis=0).tolist()])
@@ -63,10 +76,14 @@ def seed_spread(store: ArtifactStore, refs: list[str],
     if runs[0]["gp_rmse"] is not None:
         table.rows.append(["ARD GP baseline RMSE", *runs[0]["gp_rmse"]])
         table.rows.append(["ARD GP ±2σ coverage", *runs[0]["gp_coverage_2sigma"]])
-    summary = {"evaluations": runs, "labels": labels, "unit": unit,
-               "rmse_mean": rmse.mean(axis=0).tolist(),
-               "rmse_std": rmse.std(axis=0, ddof=1).tolist(),
-               "rmse_range": np.ptp(rmse, axis=0).tolist(),
-               "coverage_2sigma_mean": cov.mean(axis=0).tolist(),
-               "coverage_2sigma_min": cov.min(axis=0).tolist()}
+    summary = {
+        "evaluations": runs,
+        "labels": labels,
+        "unit": unit,
+        "rmse_mean": rmse.mean(axis=0).tolist(),
+        "rmse_std": rmse.std(axis=0, ddof=1).tolist(),
+        "rmse_range": np.ptp(rmse, axis=0).tolist(),
+        "coverage_2sigma_mean": cov.mean(axis=0).tolist(),
+        "coverage_2sigma_min": cov.min(axis=0).tolist(),
+    }
     return table, summary

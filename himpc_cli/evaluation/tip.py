@@ -41,10 +41,14 @@ def tip_predictor(group: LearnedGroup, robot: RobotModel, what: str) -> TipPredi
     motors = [f"theta_{i}" for i in range(robot.n_motors)]  # dataset columns: active motors
     targets = [f"p_{a}" for a in AXES]
     if columns.inputs != motors or columns.targets != targets:
-        raise UserError(f"{what}: the kinematic group maps {columns.inputs} -> "
-                        f"{columns.targets}, not the robot's motor positions {motors} -> "
-                        f"{targets}")
+        raise UserError(
+            f"{what}: the kinematic group maps {columns.inputs} -> "
+            f"{columns.targets}, not the robot's motor positions {motors} -> "
+            f"{targets}"
+        )
     if columns.baseline not in ([], [f"p_app_{a}" for a in AXES]):
-        raise UserError(f"{what}: unknown baseline columns {columns.baseline} of the "
-                        "kinematic group (expected the approximate model p_app_x/y/z)")
+        raise UserError(
+            f"{what}: unknown baseline columns {columns.baseline} of the "
+            "kinematic group (expected the approximate model p_app_x/y/z)"
+        )
     return TipPredictor(group, robot, bool(columns.baseline))

@@ -116,15 +116,23 @@ class HardwareBackend:
     in-process on the same bus first. ``log_dir``: the session log's folder when
     ``cfg.log_dir`` is null (module docstring)."""
 
-    def __init__(self, robot: RobotModel, cfg: HardwareBackendConfig, noise: NoiseConfig,
-                 seed: int, log_dir: Path | None = None) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        cfg: HardwareBackendConfig,
+        noise: NoiseConfig,
+        seed: int,
+        log_dir: Path | None = None,
+    ) -> None:
         check_drives(cfg.drives)
         if cfg.tracker.kind not in ("emulated", "ndi"):
-            raise UserError(f"backend.tracker.kind: must be 'emulated' or 'ndi', got "
-                            f"'{cfg.tracker.kind}'")
+            raise UserError(
+                f"backend.tracker.kind: must be 'emulated' or 'ndi', got '{cfg.tracker.kind}'"
+            )
         if not cfg.tracker.max_frame_age >= 0.0:
-            raise UserError(f"backend.tracker.max_frame_age: must be >= 0 s, got "
-                            f"{cfg.tracker.max_frame_age!r}")
+            raise UserError(
+                f"backend.tracker.max_frame_age: must be >= 0 s, got {cfg.tracker.max_frame_age!r}"
+            )
         if not 0.0 < cfg.home_speed <= 1.0:
             raise UserError(f"backend.home_speed: must be in (0, 1], got {cfg.home_speed!r}")
         self.cfg = cfg
@@ -192,8 +200,9 @@ class HardwareBackend:
         try:
             self.network.connect(**bus.kwargs())
         except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
-            raise UserError(f"backend.bus: cannot open {bus.interface} channel "
-                            f"'{bus.channel}': {exc}") from None
+            raise UserError(
+                f"backend.bus: cannot open {bus.interface} channel '{bus.channel}': {exc}"
+            ) from None
         for k, node_id in enumerate(self.node_ids):
             self.drives.append(self._bring_up(k, node_id))
         if self.cfg.tracker.kind == "emulated":
@@ -205,9 +214,13 @@ class HardwareBackend:
         self._install_signals()
         elapsed = time.monotonic() - start
         self.bring_up_time = elapsed
-        self.log.event(0.0, "bring_up", f"{len(self.drives)} drives (node ids "
-                       f"{self.node_ids}) in Operation Enabled, mode {self.cfg.drives.mode}, "
-                       f"on {bus.interface}/{bus.channel} in {elapsed * 1e3:.1f} ms")
+        self.log.event(
+            0.0,
+            "bring_up",
+            f"{len(self.drives)} drives (node ids "
+            f"{self.node_ids}) in Operation Enabled, mode {self.cfg.drives.mode}, "
+            f"on {bus.interface}/{bus.channel} in {elapsed * 1e3:.1f} ms",
+        )
 
     def _name(self, k: int) -> str:
         return f"drive node {self.node_ids[k]} (motor {k}, {self._names[k]})"
@@ -220,8 +233,11 @@ class HardwareBackend:
         node = BaseNode402(node_id, odefs.drive_dictionary(node_id))
         node.sdo.RESPONSE_TIMEOUT = drives.sdo_timeout
         node.sdo.MAX_RETRIES = 1  # one attempt: the bring-up loop retries until its deadline
-        for attr in ("TIMEOUT_SWITCH_STATE_FINAL", "TIMEOUT_SWITCH_STATE_SINGLE",
-                     "TIMEOUT_SWITCH_OP_MODE"):
+        for attr in (
+            "TIMEOUT_SWITCH_STATE_FINAL",
+            "TIMEOUT_SWITCH_STATE_SINGLE",
+            "TIMEOUT_SWITCH_OP_MODE",
+        ):
             setattr(node, attr, drives.bringup_timeout)
         self.network.add_node(node)
         node.setup_402_state_machine(read_pdos=False)  # state machine over SDO in bring-up
@@ -232,18 +248,24 @@ class HardwareBackend:
                 break
             except SdoError:
                 if time.monotonic() > deadline:
-                    raise UserError(f"backend: {self._name(k)} does not answer on "
-                                    f"{self.cfg.bus.interface}/{self.cfg.bus.channel} "
-                                    f"(check backend.drives.node_ids and the bus)") from None
+                    raise UserError(
+                        f"backend: {self._name(k)} does not answer on "
+                        f"{self.cfg.bus.interface}/{self.cfg.bus.channel} "
+                        f"(check backend.drives.node_ids and the bus)"
+                    ) from None
         try:
             if device_type & 0xFFFF != 402:
-                raise UserError(f"backend: {self._name(k)} is not a CiA 402 drive (device "
-                                f"type 0x{device_type:08X})")
+                raise UserError(
+                    f"backend: {self._name(k)} is not a CiA 402 drive (device "
+                    f"type 0x{device_type:08X})"
+                )
             rated = node.sdo[0x6076].raw * 1e-3
             expected = float(self.units.rated_torque[k])
             if not np.isclose(rated, expected, rtol=1e-3, atol=1e-6):
-                raise UserError(f"backend.drives.rated_torque: {self._name(k)} reports "
-                                f"{rated:g} N·m (0x6076), the config says {expected:g} N·m")
+                raise UserError(
+                    f"backend.drives.rated_torque: {self._name(k)} reports "
+                    f"{rated:g} N·m (0x6076), the config says {expected:g} N·m"
+                )
             node.sdo[0x1017].raw = int(round(drives.heartbeat_period * 1e3))
             node.nmt.add_heartbeat_callback(lambda _state, k=k: self._on_heartbeat(k))
             node.emcy.add_callback(lambda err, k=k: self._on_emcy(k, err))
@@ -251,8 +273,7 @@ class HardwareBackend:
             mode = odefs.MODE_CSP if drives.mode == "csp" else odefs.MODE_PP
             node.sdo[0x6060].raw = mode
             if node.sdo[0x6061].raw != mode:
-                raise UserError(f"backend.drives.mode: {self._name(k)} refuses mode "
-                                f"{drives.mode}")
+                raise UserError(f"backend.drives.mode: {self._name(k)} refuses mode {drives.mode}")
             vbound = self.robot.velocity_bounds[k] / self.units.rad_per_count[k]
             node.sdo[0x6081].raw = int(np.ceil(vbound))
             actual = node.sdo[0x6064].raw
@@ -264,8 +285,9 @@ class HardwareBackend:
         except SdoError as exc:
             raise UserError(f"backend: bring-up of {self._name(k)} failed: {exc}") from None
         except RuntimeError as exc:  # BaseNode402's state-change timeout
-            raise UserError(f"backend: {self._name(k)} did not reach Operation Enabled: "
-                            f"{exc}") from None
+            raise UserError(
+                f"backend: {self._name(k)} did not reach Operation Enabled: {exc}"
+            ) from None
         return node
 
     @staticmethod
@@ -300,15 +322,16 @@ class HardwareBackend:
     def _on_emcy(self, k: int, err: Any) -> None:
         # bus thread: the monitor trips (the quick stop waits for replies on this thread)
         if err.code & 0xFF00 and self._pending is None:
-            self._pending = (f"EMCY from {self._name(k)}: code 0x{err.code:04X} "
-                             f"({err.get_desc() or 'no description'})")
+            self._pending = (
+                f"EMCY from {self._name(k)}: code 0x{err.code:04X} "
+                f"({err.get_desc() or 'no description'})"
+            )
             self._wake.set()
 
     def _start_monitor(self) -> None:
         now = time.monotonic()
         self._heartbeats = [now] * len(self.drives)
-        self._monitor = threading.Thread(target=self._watch, name="himpc-hw-monitor",
-                                         daemon=True)
+        self._monitor = threading.Thread(target=self._watch, name="himpc-hw-monitor", daemon=True)
         self._monitor.start()
 
     def _watch(self) -> None:
@@ -325,15 +348,20 @@ class HardwareBackend:
             now = time.monotonic()
             if now - previous > drives.heartbeat_period and self._fault is None:
                 resumed = now  # the host stalled: its unread heartbeats are no evidence
-                self.log.event(self._time, "host_stall",
-                               f"the safety monitor woke {(now - previous) * 1e3:.0f} ms "
-                               f"late (a stalled host); heartbeat ages count from now")
+                self.log.event(
+                    self._time,
+                    "host_stall",
+                    f"the safety monitor woke {(now - previous) * 1e3:.0f} ms "
+                    f"late (a stalled host); heartbeat ages count from now",
+                )
             previous = now
             for k, last in enumerate(self._heartbeats):
                 age = now - max(last, resumed)
                 if age > timeout:
-                    self._trip(f"{self._name(k)} silent: no heartbeat for "
-                               f"{age * 1e3:.0f} ms (timeout {timeout * 1e3:.0f} ms)")
+                    self._trip(
+                        f"{self._name(k)} silent: no heartbeat for "
+                        f"{age * 1e3:.0f} ms (timeout {timeout * 1e3:.0f} ms)"
+                    )
 
     def _install_signals(self) -> None:
         if threading.current_thread() is not threading.main_thread():
@@ -363,15 +391,19 @@ class HardwareBackend:
             self.quick_stop_latency = time.monotonic() - detected
             confirmed = self._confirm_stop(detected + self.cfg.drives.pdo_timeout)
             self.quick_stop_confirmed = time.monotonic() - detected
-            self.log.event(self._time, "quick_stop",
-                           f"quick stop sent to {len(self.drives)} drives "
-                           f"{self.quick_stop_latency * 1e3:.2f} ms after the detection; "
-                           f"{confirmed} confirmed it (quick stop active or fault) within "
-                           f"{self.quick_stop_confirmed * 1e3:.2f} ms")
+            self.log.event(
+                self._time,
+                "quick_stop",
+                f"quick stop sent to {len(self.drives)} drives "
+                f"{self.quick_stop_latency * 1e3:.2f} ms after the detection; "
+                f"{confirmed} confirmed it (quick stop active or fault) within "
+                f"{self.quick_stop_confirmed * 1e3:.2f} ms",
+            )
 
     def _confirm_stop(self, deadline: float) -> int:
         """How many drives report Quick Stop Active or Fault by ``deadline`` (polls the
         TPDO statuswords the quick stop's SYNC brings back)."""
+
         def stopped(node: Any) -> bool:
             word = int(node.tpdo[1][0].raw)
             return word & SW_ENABLED_MASK == 0x0007 or bool(word & SW_FAULT_MASK)
@@ -391,8 +423,9 @@ class HardwareBackend:
         if self._fault is not None:
             with self._lock:  # a quick stop in progress (monitor thread) completes first
                 pass
-            raise HardwareFault(f"hardware: {self._fault}; quick stop sent to every drive; "
-                                f"log {self.log.path}")
+            raise HardwareFault(
+                f"hardware: {self._fault}; quick stop sent to every drive; log {self.log.path}"
+            )
 
     # ---- Backend protocol -------------------------------------------------------------
 
@@ -421,8 +454,9 @@ class HardwareBackend:
                 node.sdo[0x60C2][2].raw = index
                 node.sdo[0x1006].raw = int(round(period * 1e6))
             except SdoError as exc:
-                self._trip(f"{self._name(k)} did not take the control period "
-                           f"{period:g} s (0x60C2): {exc}")
+                self._trip(
+                    f"{self._name(k)} did not take the control period {period:g} s (0x60C2): {exc}"
+                )
                 self._raise_if_stopped()
         self._period = period
         self._next_sync = None
@@ -446,8 +480,11 @@ class HardwareBackend:
         now = time.monotonic()
         if self._next_sync is None or now > self._next_sync + period:
             if self._next_sync is not None:
-                self.log.event(self._time, "overrun", f"late by "
-                               f"{(now - self._next_sync) * 1e3:.1f} ms; schedule reset")
+                self.log.event(
+                    self._time,
+                    "overrun",
+                    f"late by {(now - self._next_sync) * 1e3:.1f} ms; schedule reset",
+                )
             self._next_sync = now
         else:
             time.sleep(max(0.0, self._next_sync - now))
@@ -490,11 +527,22 @@ class HardwareBackend:
         torques = np.array([node.tpdo[2][1].raw for node in self.drives])
         self._time += period
         obs = self._observation(positions, velocities, torques, frame)
-        self.log.cycle(time=self._time, phase=phase, theta_cmd=theta, counts_cmd=counts,
-                       theta=obs.theta, theta_dot=obs.theta_dot, tau=obs.tau,
-                       statusword=status, tip=frame.position, tracker_status=frame.status,
-                       tracker_time=frame.time, quality=frame.quality,
-                       frame_number=frame.frame_number, cycle_time=cycle_time)
+        self.log.cycle(
+            time=self._time,
+            phase=phase,
+            theta_cmd=theta,
+            counts_cmd=counts,
+            theta=obs.theta,
+            theta_dot=obs.theta_dot,
+            tau=obs.tau,
+            statusword=status,
+            tip=frame.position,
+            tracker_status=frame.status,
+            tracker_time=frame.time,
+            quality=frame.quality,
+            frame_number=frame.frame_number,
+            cycle_time=cycle_time,
+        )
         for k, word in enumerate(status):
             if word & SW_ENABLED_MASK != SW_ENABLED:
                 state = "FAULT" if word & SW_FAULT_MASK else f"statusword 0x{int(word):04X}"
@@ -530,10 +578,12 @@ class HardwareBackend:
                 self._wait_fresh(node, limit)
             self._raise_if_stopped()
             if not all(node.tpdo_fresh):
-                self._trip(f"{self._name(k)} silent: no TPDO within "
-                           f"{(limit - sent) * 1e3:.0f} ms of the SYNC "
-                           f"(backend.drives.pdo_miss_limit {drives.pdo_miss_limit} × "
-                           f"pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms)")
+                self._trip(
+                    f"{self._name(k)} silent: no TPDO within "
+                    f"{(limit - sent) * 1e3:.0f} ms of the SYNC "
+                    f"(backend.drives.pdo_miss_limit {drives.pdo_miss_limit} × "
+                    f"pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms)"
+                )
                 self._raise_if_stopped()
         return limit
 
@@ -545,14 +595,16 @@ class HardwareBackend:
             return
         self._late_cycles += 1
         who = ", ".join(self._name(k) for k in self._late) or "the tracker"
-        self.log.event(self._time, "late_pdo",
-                       f"late replies ({who}): complete {cycle_time * 1e3:.0f} ms after the "
-                       f"SYNC (due within pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms, "
-                       f"silent after {drives.pdo_miss_limit * drives.pdo_timeout * 1e3:.0f}"
-                       f" ms); the step waited for them: a slow host or bus, not a fault")
+        self.log.event(
+            self._time,
+            "late_pdo",
+            f"late replies ({who}): complete {cycle_time * 1e3:.0f} ms after the "
+            f"SYNC (due within pdo_timeout {drives.pdo_timeout * 1e3:.0f} ms, "
+            f"silent after {drives.pdo_miss_limit * drives.pdo_timeout * 1e3:.0f}"
+            f" ms); the step waited for them: a slow host or bus, not a fault",
+        )
 
-    def _usable_frame(self, frame: TrackerFrame, period: float
-                      ) -> tuple[TrackerFrame, str | None]:
+    def _usable_frame(self, frame: TrackerFrame, period: float) -> tuple[TrackerFrame, str | None]:
         """The frame to log and observe, and why it stops the run (None: it does not).
 
         A ``no_new_frame`` within ``tracker.max_frame_age`` of the last good frame is that
@@ -568,19 +620,32 @@ class HardwareBackend:
         limit = self.cfg.tracker.max_frame_age
         good = self._good_frame
         if good is None or self._frame_age > limit + 1e-9:
-            return frame, (f"missing: no new frame for {self._frame_age:.3g} s "
-                           f"(backend.tracker.max_frame_age {limit:g} s)")
-        return TrackerFrame(NO_NEW_FRAME, good.position, good.time, good.quality,
-                            good.frame_number), None
+            return frame, (
+                f"missing: no new frame for {self._frame_age:.3g} s "
+                f"(backend.tracker.max_frame_age {limit:g} s)"
+            )
+        return TrackerFrame(
+            NO_NEW_FRAME, good.position, good.time, good.quality, good.frame_number
+        ), None
 
-    def _observation(self, positions: np.ndarray, velocities: np.ndarray,
-                     torques: np.ndarray, frame: TrackerFrame) -> Observation:
+    def _observation(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        torques: np.ndarray,
+        frame: TrackerFrame,
+    ) -> Observation:
         theta = self.units.from_counts(positions)
         tau = self.units.torque_from_units(torques)
-        return Observation(time=self._time, theta=theta,
-                           theta_dot=self.units.from_counts(velocities), tau=tau,
-                           tau_true=tau.copy(), tip=frame.position.copy(),
-                           tip_true=frame.position.copy())
+        return Observation(
+            time=self._time,
+            theta=theta,
+            theta_dot=self.units.from_counts(velocities),
+            tau=tau,
+            tau_true=tau.copy(),
+            tip=frame.position.copy(),
+            tip_true=frame.position.copy(),
+        )
 
     def reset(self) -> Observation:
         """Move back to θ = 0 at ``home_speed`` × the velocity bounds (one period at a
@@ -595,8 +660,15 @@ class HardwareBackend:
         for _ in range(2):
             obs = self._cycle(np.zeros(self.n_motors), period, "reset")
         self._time = 0.0
-        obs = Observation(time=0.0, theta=obs.theta, theta_dot=obs.theta_dot, tau=obs.tau,
-                          tau_true=obs.tau_true, tip=obs.tip, tip_true=obs.tip_true)
+        obs = Observation(
+            time=0.0,
+            theta=obs.theta,
+            theta_dot=obs.theta_dot,
+            tau=obs.tau,
+            tau_true=obs.tau_true,
+            tip=obs.tip,
+            tip_true=obs.tip_true,
+        )
         self._last = obs
         return obs
 
@@ -607,9 +679,14 @@ class HardwareBackend:
         self._check_open()
         self._raise_if_stopped()
         try:
-            theta = check_command(theta_cmd, self._theta_cmd, period,
-                                  self.robot.position_bounds, self.robot.velocity_bounds,
-                                  self._names)
+            theta = check_command(
+                theta_cmd,
+                self._theta_cmd,
+                period,
+                self.robot.position_bounds,
+                self.robot.velocity_bounds,
+                self._names,
+            )
         except CommandRejected as exc:
             self.log.event(self._time, "command_rejected", str(exc))
             raise
@@ -635,16 +712,24 @@ class HardwareBackend:
         """Bring-up time and SYNC timing figures [s]: cycle (SYNC → last reply) mean and
         max, SYNC interval mean, std and max deviation from the period (real time); and
         the number of cycles with late replies (``late_cycles``)."""
-        out: dict[str, float] = {"bring_up": getattr(self, "bring_up_time", float("nan")),
-                                 "late_cycles": float(self._late_cycles)}
+        out: dict[str, float] = {
+            "bring_up": getattr(self, "bring_up_time", float("nan")),
+            "late_cycles": float(self._late_cycles),
+        }
         if self._cycle_times:
             cycles = np.asarray(self._cycle_times)
-            out.update(cycle_mean=float(cycles.mean()), cycle_max=float(cycles.max()),
-                       cycles=float(len(cycles)))
+            out.update(
+                cycle_mean=float(cycles.mean()),
+                cycle_max=float(cycles.max()),
+                cycles=float(len(cycles)),
+            )
         if len(self._sync_times) > 2 and self._period:
             gaps = np.diff(np.asarray(self._sync_times))
-            out.update(sync_interval_mean=float(gaps.mean()), sync_interval_std=float(gaps.std()),
-                       sync_jitter_max=float(np.max(np.abs(gaps - self._period))))
+            out.update(
+                sync_interval_mean=float(gaps.mean()),
+                sync_interval_std=float(gaps.std()),
+                sync_jitter_max=float(np.max(np.abs(gaps - self._period))),
+            )
         return out
 
     def close(self) -> None:
@@ -671,8 +756,13 @@ class HardwareBackend:
             self.tracker.close()
         timing = {k: f"{v:.6g}" for k, v in self.timing().items()}
         self.log.event(self._time, "close", f"session closed; timing {timing}")
-        self.log.close({"outcome": self._fault or "ok", **timing,
-                        "quick_stop_latency": f"{self.quick_stop_latency or float('nan'):.6g}"})
+        self.log.close(
+            {
+                "outcome": self._fault or "ok",
+                **timing,
+                "quick_stop_latency": f"{self.quick_stop_latency or float('nan'):.6g}",
+            }
+        )
         if self.network is not None:
             self.network.disconnect()
             self.network = None

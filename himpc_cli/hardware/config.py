@@ -39,8 +39,12 @@ class BusConfig:
 
     def kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``can.Bus`` / ``canopen.Network.connect``."""
-        return {"interface": self.interface, "channel": self.channel,
-                "bitrate": self.bitrate, **self.options}
+        return {
+            "interface": self.interface,
+            "channel": self.channel,
+            "bitrate": self.bitrate,
+            **self.options,
+        }
 
 
 @dataclass
@@ -59,8 +63,7 @@ class DrivesConfig:
     """Position mode: ``csp`` (cyclic synchronous position, 0x6060 = 8: the target is
     taken at every SYNC) or ``pp`` (profile position, 0x6060 = 1: a new set-point per
     period, applied immediately, at the profile velocity = the motor's velocity bound)."""
-    counts_per_revolution: list[float] = checked(factory=lambda: [65536.0], min_length=1,
-                                                 gt=0.0)
+    counts_per_revolution: list[float] = checked(factory=lambda: [65536.0], min_length=1, gt=0.0)
     """Encoder counts per revolution of the motor shaft [counts/rev]."""
     gear_ratio: list[float] = checked(factory=lambda: [1.0], min_length=1, gt=0.0)
     """Motor-shaft revolutions per revolution of θ (the gearhead between the encoder and the
@@ -107,8 +110,27 @@ class TrackerConfig:
     sensor on the shaft."""
     tip_port: int = checked(1, ge=0)
     """Index of the tip sensor, same order."""
-    base_from_reference: list[float] = checked(lengths=(16,), factory=lambda: [
-        1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    base_from_reference: list[float] = checked(
+        lengths=(16,),
+        factory=lambda: [
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ],
+    )
     """Homogeneous transform from the reference sensor's frame to the robot's base frame,
     4×4 row-major (translation in m); identity: the reference sensor frame is the base."""
     node_id: int = checked(100, ge=1, le=127)

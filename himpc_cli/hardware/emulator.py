@@ -45,10 +45,23 @@ from himpc_cli.hardware.units import DriveUnits, check_drives, node_ids
 from himpc_cli.robot.model import RobotModel
 
 NOT_READY, DISABLED, READY, SWITCHED_ON, ENABLED, QUICK_STOP, FAULT = (
-    "NOT READY TO SWITCH ON", "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON",
-    "OPERATION ENABLED", "QUICK STOP ACTIVE", "FAULT")
-STATUSWORD = {NOT_READY: 0x0000, DISABLED: 0x0040, READY: 0x0031, SWITCHED_ON: 0x0033,
-              ENABLED: 0x0037, QUICK_STOP: 0x0017, FAULT: 0x0008}
+    "NOT READY TO SWITCH ON",
+    "SWITCH ON DISABLED",
+    "READY TO SWITCH ON",
+    "SWITCHED ON",
+    "OPERATION ENABLED",
+    "QUICK STOP ACTIVE",
+    "FAULT",
+)
+STATUSWORD = {
+    NOT_READY: 0x0000,
+    DISABLED: 0x0040,
+    READY: 0x0031,
+    SWITCHED_ON: 0x0033,
+    ENABLED: 0x0037,
+    QUICK_STOP: 0x0017,
+    FAULT: 0x0008,
+}
 """CiA 402 statusword per state (bit 4 voltage enabled where powered, bit 5 quick stop
 inactive), before the remote (bit 9) and mode bits are added."""
 SW_REMOTE, SW_TARGET_REACHED, SW_SETPOINT_ACK = 0x0200, 0x0400, 0x1000
@@ -95,8 +108,9 @@ class EmulatedDrive:
         self.setpoint = 0
         self.setpoint_ack = False
         self.position = 0
-        self.node.data_store.setdefault(0x6076, {})[0] = (
-            self.node.object_dictionary[0x6076].encode_raw(int(round(rated_torque * 1e3))))
+        self.node.data_store.setdefault(0x6076, {})[0] = self.node.object_dictionary[
+            0x6076
+        ].encode_raw(int(round(rated_torque * 1e3)))
         self._store(0x6081, profile_velocity)
         self._store(0x6041, self.statusword())
         self.node.add_write_callback(self._on_write)
@@ -169,8 +183,7 @@ class EmulatedDrive:
             return self.hold
         if self.value(0x6060) == odefs.MODE_PP:
             step = self.value(0x6081) * period
-            self.target = int(self.position + np.clip(self.setpoint - self.position,
-                                                      -step, step))
+            self.target = int(self.position + np.clip(self.setpoint - self.position, -step, step))
         else:
             self.target = self.setpoint
         return self.target
@@ -220,14 +233,15 @@ def transmit_tpdos(node: Any) -> None:
 
 def period_from_interpolation(value: int, index: int) -> float:
     """0x60C2 (value, power-of-ten index) → seconds."""
-    return value * 10.0 ** index
+    return value * 10.0**index
 
 
 class EmulatedRobot:
     """The drives and the tracker node on one CANopen network, stepping a DART model."""
 
-    def __init__(self, robot: RobotModel, cfg: HardwareBackendConfig, noise: NoiseConfig,
-                 seed: int) -> None:
+    def __init__(
+        self, robot: RobotModel, cfg: HardwareBackendConfig, noise: NoiseConfig, seed: int
+    ) -> None:
         from himpc_cli.backends.dart import DartBackend
 
         check_drives(cfg.drives)
@@ -243,19 +257,25 @@ class EmulatedRobot:
         self.cycles = 0
         self._lock = threading.Lock()
         self._network: Any = None
-        self._volume = (np.asarray(cfg.tracker.volume_min, float),
-                        np.asarray(cfg.tracker.volume_max, float))
+        self._volume = (
+            np.asarray(cfg.tracker.volume_min, float),
+            np.asarray(cfg.tracker.volume_max, float),
+        )
         velocity_counts = robot.velocity_bounds / self.units.rad_per_count
-        self.drives = [EmulatedDrive(nid, float(rated), int(vel))
-                       for nid, rated, vel in zip(self.node_ids, self.units.rated_torque,
-                                                  velocity_counts, strict=True)]
+        self.drives = [
+            EmulatedDrive(nid, float(rated), int(vel))
+            for nid, rated, vel in zip(
+                self.node_ids, self.units.rated_torque, velocity_counts, strict=True
+            )
+        ]
         self._publish_drives(np.zeros(robot.n_motors))
         for drive in self.drives:
             drive.hold = drive.setpoint = drive.position  # hold where the robot starts
         import canopen
 
-        self.tracker = canopen.LocalNode(cfg.tracker.node_id,
-                                         odefs.tracker_dictionary(cfg.tracker.node_id))
+        self.tracker = canopen.LocalNode(
+            cfg.tracker.node_id, odefs.tracker_dictionary(cfg.tracker.node_id)
+        )
         self.errors: list[str] = []
         self._late_done = False
 
@@ -301,8 +321,7 @@ class EmulatedRobot:
         velocities = self.units.to_counts(obs.theta_dot)
         torques = self.units.torque_to_units(obs.tau)
         for k, drive in enumerate(self.drives):
-            drive.publish(int(positions[k]), int(velocities[k]), int(torques[k]),
-                          send=k != late)
+            drive.publish(int(positions[k]), int(velocities[k]), int(torques[k]), send=k != late)
         if late is not None:
             time.sleep(max(0.0, float(self.cfg.faults.late_by)))
             self.drives[late].transmit()
@@ -310,26 +329,40 @@ class EmulatedRobot:
     def _late_drive(self) -> int | None:
         """The drive whose reply to this SYNC comes late (``faults.late_*``, once)."""
         faults = self.cfg.faults
-        if (self._late_done or faults.late_motor is None or faults.late_at is None
-                or self.time < faults.late_at):
+        if (
+            self._late_done
+            or faults.late_motor is None
+            or faults.late_at is None
+            or self.time < faults.late_at
+        ):
             return None
         self._late_done = True
         return int(faults.late_motor)
 
     def _inject_faults(self) -> None:
         faults = self.cfg.faults
-        if faults.silent_motor is not None and faults.silent_at is not None \
-                and self.time >= faults.silent_at and not self.drives[faults.silent_motor].silent:
+        if (
+            faults.silent_motor is not None
+            and faults.silent_at is not None
+            and self.time >= faults.silent_at
+            and not self.drives[faults.silent_motor].silent
+        ):
             self.drives[faults.silent_motor].go_silent()
-        if faults.emcy_motor is not None and faults.emcy_at is not None \
-                and self.time >= faults.emcy_at:
+        if (
+            faults.emcy_motor is not None
+            and faults.emcy_at is not None
+            and self.time >= faults.emcy_at
+        ):
             drive = self.drives[faults.emcy_motor]
             if drive.state != FAULT:
                 drive.fault(int(faults.emcy_code))
 
     def _period(self) -> float:
-        periods = {period_from_interpolation(d.value(0x60C2, 1), d.value(0x60C2, 2))
-                   for d in self.drives if not d.silent}
+        periods = {
+            period_from_interpolation(d.value(0x60C2, 1), d.value(0x60C2, 2))
+            for d in self.drives
+            if not d.silent
+        }
         return max(periods) if periods else 0.0
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
@@ -369,8 +402,10 @@ class EmulatedRobot:
         low, high = self._volume
         if not (np.all(np.isfinite(tip)) and np.all(tip >= low) and np.all(tip <= high)):
             status = odefs.TRACKER_OUT_OF_VOLUME
-        if faults.tracker_out_of_volume_at is not None \
-                and self.time >= faults.tracker_out_of_volume_at:
+        if (
+            faults.tracker_out_of_volume_at is not None
+            and self.time >= faults.tracker_out_of_volume_at
+        ):
             status = odefs.TRACKER_OUT_OF_VOLUME
         if faults.tracker_dropout_at is not None and self.time >= faults.tracker_dropout_at:
             status = odefs.TRACKER_MISSING
@@ -382,9 +417,12 @@ class EmulatedRobot:
             raw[:] = 0
         for sub in range(3):
             store.setdefault(0x2000, {})[sub + 1] = od[0x2000][sub + 1].encode_raw(int(raw[sub]))
-        values = {0x2001: status, 0x2004: self.frame_number,
-                  0x2003: int(round(self.dart.tip_frame_time * 1e6)) % (1 << 32),
-                  0x2002: int(round(self.tip_std / odefs.TRACKER_QUALITY_UNIT))}
+        values = {
+            0x2001: status,
+            0x2004: self.frame_number,
+            0x2003: int(round(self.dart.tip_frame_time * 1e6)) % (1 << 32),
+            0x2002: int(round(self.tip_std / odefs.TRACKER_QUALITY_UNIT)),
+        }
         for index, value in values.items():
             store.setdefault(index, {})[0] = od[index].encode_raw(value)
         if self.tracker.nmt.state == "OPERATIONAL":
@@ -408,8 +446,9 @@ class EmulatedRobot:
 def interpolation_period(period: float) -> tuple[int, int]:
     """Seconds → 0x60C2 (value 1-255, power-of-ten index), exact to 1e-9 s."""
     for index in (-3, -4, -5, -6, -2, -1, 0):
-        value = round(period / 10.0 ** index)
-        if 1 <= value <= 255 and math.isclose(value * 10.0 ** index, period, abs_tol=1e-9):
+        value = round(period / 10.0**index)
+        if 1 <= value <= 255 and math.isclose(value * 10.0**index, period, abs_tol=1e-9):
             return int(value), index
-    raise ValueError(f"control period {period!r} s cannot be written to 0x60C2 "
-                     "(value 1-255 × 10^index)")
+    raise ValueError(
+        f"control period {period!r} s cannot be written to 0x60C2 (value 1-255 × 10^index)"
+    )

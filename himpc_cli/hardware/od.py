@@ -31,8 +31,14 @@ TRACKER_OK, TRACKER_MISSING, TRACKER_OUT_OF_VOLUME = 0, 1, 2
 """Frame status codes of the emulated tracker (object 0x2001)."""
 
 
-def _var(name: str, index: int, subindex: int, data_type: int, access: str = "rw",
-         default: int | None = 0) -> odm.ODVariable:
+def _var(
+    name: str,
+    index: int,
+    subindex: int,
+    data_type: int,
+    access: str = "rw",
+    default: int | None = 0,
+) -> odm.ODVariable:
     var = odm.ODVariable(name, index, subindex)
     var.data_type = data_type
     var.access_type = access
@@ -40,8 +46,9 @@ def _var(name: str, index: int, subindex: int, data_type: int, access: str = "rw
     return var
 
 
-def _record(od: odm.ObjectDictionary, name: str, index: int,
-            members: list[tuple[str, int, str, int]]) -> None:
+def _record(
+    od: odm.ObjectDictionary, name: str, index: int, members: list[tuple[str, int, str, int]]
+) -> None:
     """A record whose sub 0 holds the highest sub-index; members (name, type, access, default)."""
     rec = odm.ODRecord(name, index)
     rec.add_member(_var("Highest sub-index", index, 0, odm.UNSIGNED8, "ro", len(members)))
@@ -50,20 +57,25 @@ def _record(od: odm.ObjectDictionary, name: str, index: int,
     od.add_object(rec)
 
 
-def _pdo_objects(od: odm.ObjectDictionary, comm: int, mapping: int, cob_id: int,
-                 entries: list[int]) -> None:
+def _pdo_objects(
+    od: odm.ObjectDictionary, comm: int, mapping: int, cob_id: int, entries: list[int]
+) -> None:
     """PDO communication and mapping records with a default mapping (``entries`` are
     index << 16 | sub << 8 | bits); SYNC-driven (transmission type 1)."""
-    _record(od, f"PDO communication 0x{comm:04X}", comm, [
-        ("COB-ID", odm.UNSIGNED32, "rw", cob_id),
-        ("Transmission type", odm.UNSIGNED8, "rw", 1),
-        ("Inhibit time", odm.UNSIGNED16, "rw", 0),
-        ("Reserved", odm.UNSIGNED8, "rw", 0),
-        ("Event timer", odm.UNSIGNED16, "rw", 0),
-    ])
+    _record(
+        od,
+        f"PDO communication 0x{comm:04X}",
+        comm,
+        [
+            ("COB-ID", odm.UNSIGNED32, "rw", cob_id),
+            ("Transmission type", odm.UNSIGNED8, "rw", 1),
+            ("Inhibit time", odm.UNSIGNED16, "rw", 0),
+            ("Reserved", odm.UNSIGNED8, "rw", 0),
+            ("Event timer", odm.UNSIGNED16, "rw", 0),
+        ],
+    )
     rec = odm.ODRecord(f"PDO mapping 0x{mapping:04X}", mapping)
-    rec.add_member(_var("Number of mapped objects", mapping, 0, odm.UNSIGNED8, "rw",
-                        len(entries)))
+    rec.add_member(_var("Number of mapped objects", mapping, 0, odm.UNSIGNED8, "rw", len(entries)))
     for sub in range(1, 9):
         value = entries[sub - 1] if sub <= len(entries) else 0
         rec.add_member(_var(f"Mapped object {sub}", mapping, sub, odm.UNSIGNED32, "rw", value))
@@ -90,13 +102,10 @@ def drive_dictionary(node_id: int) -> odm.ObjectDictionary:
     od = odm.ObjectDictionary()
     od.node_id = node_id
     _common(od, DEVICE_TYPE_SERVO)
-    _pdo_objects(od, 0x1400, 0x1600, 0x200 + node_id,
-                 [_entry(0x6040, 16), _entry(0x607A, 32)])
+    _pdo_objects(od, 0x1400, 0x1600, 0x200 + node_id, [_entry(0x6040, 16), _entry(0x607A, 32)])
     _pdo_objects(od, 0x1401, 0x1601, 0x80000300 + node_id, [])
-    _pdo_objects(od, 0x1800, 0x1A00, 0x180 + node_id,
-                 [_entry(0x6041, 16), _entry(0x6064, 32)])
-    _pdo_objects(od, 0x1801, 0x1A01, 0x280 + node_id,
-                 [_entry(0x606C, 32), _entry(0x6077, 16)])
+    _pdo_objects(od, 0x1800, 0x1A00, 0x180 + node_id, [_entry(0x6041, 16), _entry(0x6064, 32)])
+    _pdo_objects(od, 0x1801, 0x1A01, 0x280 + node_id, [_entry(0x606C, 32), _entry(0x6077, 16)])
     for name, index, dtype, access in [
         ("Error code", 0x603F, odm.UNSIGNED16, "ro"),
         ("Controlword", 0x6040, odm.UNSIGNED16, "rw"),
@@ -115,10 +124,15 @@ def drive_dictionary(node_id: int) -> odm.ObjectDictionary:
         od.add_object(_var(name, index, 0, dtype, access, 0))
     od[0x605A].default = 2  # quick stop: decelerate on the quick stop ramp, then hold
     od[0x6502].default = (1 << (MODE_PP - 1)) | (1 << (MODE_CSP - 1))
-    _record(od, "Interpolation time period", 0x60C2, [
-        ("Interpolation time period value", odm.UNSIGNED8, "rw", 0),
-        ("Interpolation time index", odm.INTEGER8, "rw", -3),
-    ])
+    _record(
+        od,
+        "Interpolation time period",
+        0x60C2,
+        [
+            ("Interpolation time period value", odm.UNSIGNED8, "rw", 0),
+            ("Interpolation time index", odm.INTEGER8, "rw", -3),
+        ],
+    )
     return od
 
 
@@ -132,17 +146,29 @@ def tracker_dictionary(node_id: int) -> odm.ObjectDictionary:
     od = odm.ObjectDictionary()
     od.node_id = node_id
     _common(od, 0)
-    _record(od, "Tip position", 0x2000, [
-        ("x", odm.INTEGER32, "ro", 0), ("y", odm.INTEGER32, "ro", 0),
-        ("z", odm.INTEGER32, "ro", 0)])
+    _record(
+        od,
+        "Tip position",
+        0x2000,
+        [
+            ("x", odm.INTEGER32, "ro", 0),
+            ("y", odm.INTEGER32, "ro", 0),
+            ("z", odm.INTEGER32, "ro", 0),
+        ],
+    )
     od.add_object(_var("Frame status", 0x2001, 0, odm.UNSIGNED8, "ro", TRACKER_MISSING))
     od.add_object(_var("RMS error", 0x2002, 0, odm.UNSIGNED32, "ro", 0))
     od.add_object(_var("Frame time", 0x2003, 0, odm.UNSIGNED32, "ro", 0))
     od.add_object(_var("Frame number", 0x2004, 0, odm.UNSIGNED16, "ro", 0))
-    _pdo_objects(od, 0x1800, 0x1A00, 0x180 + node_id,
-                 [_entry(0x2000, 32, 1), _entry(0x2000, 32, 2)])
-    _pdo_objects(od, 0x1801, 0x1A01, 0x280 + node_id,
-                 [_entry(0x2000, 32, 3), _entry(0x2001, 8), _entry(0x2004, 16)])
-    _pdo_objects(od, 0x1802, 0x1A02, 0x380 + node_id,
-                 [_entry(0x2003, 32), _entry(0x2002, 32)])
+    _pdo_objects(
+        od, 0x1800, 0x1A00, 0x180 + node_id, [_entry(0x2000, 32, 1), _entry(0x2000, 32, 2)]
+    )
+    _pdo_objects(
+        od,
+        0x1801,
+        0x1A01,
+        0x280 + node_id,
+        [_entry(0x2000, 32, 3), _entry(0x2001, 8), _entry(0x2004, 16)],
+    )
+    _pdo_objects(od, 0x1802, 0x1A02, 0x380 + node_id, [_entry(0x2003, 32), _entry(0x2002, 32)])
     return od

@@ -31,11 +31,22 @@ from mcap.writer import Writer
 CYCLE, EVENTS = "/hw/cycle", "/hw/events"
 NUM = {"type": ["number", "null"]}
 ARRAY = {"type": "array", "items": NUM}
-CYCLE_FIELDS = {"time": NUM, "phase": {"type": "string"}, "theta_cmd": ARRAY,
-                "counts_cmd": ARRAY, "theta": ARRAY, "theta_dot": ARRAY, "tau": ARRAY,
-                "statusword": ARRAY, "tip": ARRAY, "tracker_status": {"type": "string"},
-                "tracker_time": NUM, "quality": NUM, "frame_number": {"type": "integer"},
-                "cycle_time": NUM}
+CYCLE_FIELDS = {
+    "time": NUM,
+    "phase": {"type": "string"},
+    "theta_cmd": ARRAY,
+    "counts_cmd": ARRAY,
+    "theta": ARRAY,
+    "theta_dot": ARRAY,
+    "tau": ARRAY,
+    "statusword": ARRAY,
+    "tip": ARRAY,
+    "tracker_status": {"type": "string"},
+    "tracker_time": NUM,
+    "quality": NUM,
+    "frame_number": {"type": "integer"},
+    "cycle_time": NUM,
+}
 EVENT_FIELDS = {"time": NUM, "kind": {"type": "string"}, "message": {"type": "string"}}
 METADATA = "himpc.hardware"
 
@@ -66,8 +77,9 @@ class SessionLog:
         self._ids: dict[str, int] = {}
         for channel, props in ((CYCLE, CYCLE_FIELDS), (EVENTS, EVENT_FIELDS)):
             name = channel.rsplit("/", 1)[-1].capitalize()
-            schema = json.dumps({"title": name, "type": "object", "properties": props},
-                                sort_keys=True).encode()
+            schema = json.dumps(
+                {"title": name, "type": "object", "properties": props}, sort_keys=True
+            ).encode()
             sid = self._writer.register_schema(f"himpc.hw.{name}", "jsonschema", schema)
             self._ids[channel] = self._writer.register_channel(channel, "json", sid)
         self._sequence = 0
@@ -82,8 +94,13 @@ class SessionLog:
                 return
             now = time.time_ns()
             self._sequence += 1
-            self._writer.add_message(self._ids[channel], log_time=now, publish_time=now,
-                                     data=data, sequence=self._sequence)
+            self._writer.add_message(
+                self._ids[channel],
+                log_time=now,
+                publish_time=now,
+                data=data,
+                sequence=self._sequence,
+            )
 
     def cycle(self, **fields: Any) -> None:
         """One SYNC cycle (fields of ``CYCLE_FIELDS``)."""

@@ -26,8 +26,11 @@ from himpc_cli.hardware import od as odefs
 from himpc_cli.hardware.config import TrackerConfig
 
 OK, MISSING, OUT_OF_VOLUME, NO_NEW_FRAME = "ok", "missing", "out_of_volume", "no_new_frame"
-STATUS_NAMES = {odefs.TRACKER_OK: OK, odefs.TRACKER_MISSING: MISSING,
-                odefs.TRACKER_OUT_OF_VOLUME: OUT_OF_VOLUME}
+STATUS_NAMES = {
+    odefs.TRACKER_OK: OK,
+    odefs.TRACKER_MISSING: MISSING,
+    odefs.TRACKER_OUT_OF_VOLUME: OUT_OF_VOLUME,
+}
 
 
 @dataclass(frozen=True)
@@ -58,16 +61,17 @@ def missing_frame() -> TrackerFrame:
 
 def no_new_frame(number: int) -> TrackerFrame:
     """A frame reporting that the tracker's newest frame (``number``) was already read."""
-    return TrackerFrame(NO_NEW_FRAME, np.full(3, np.nan), float("nan"), float("nan"),
-                        number)
+    return TrackerFrame(NO_NEW_FRAME, np.full(3, np.nan), float("nan"), float("nan"), number)
 
 
 def base_transform(cfg: TrackerConfig) -> np.ndarray:
     """``tracker.base_from_reference`` as a 4×4 matrix; raises ``UserError`` if malformed."""
     values = np.asarray(cfg.base_from_reference, dtype=float)
     if values.shape != (16,) or not np.all(np.isfinite(values)):
-        raise UserError("backend.tracker.base_from_reference: needs 16 finite numbers "
-                        "(a 4x4 row-major homogeneous transform)")
+        raise UserError(
+            "backend.tracker.base_from_reference: needs 16 finite numbers "
+            "(a 4x4 row-major homogeneous transform)"
+        )
     matrix = values.reshape(4, 4)
     if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0]):
         raise UserError("backend.tracker.base_from_reference: last row must be 0 0 0 1")
@@ -154,8 +158,10 @@ class NDITracker:
         try:
             from sksurgerynditracker.nditracker import NDITracker as _Device
         except ImportError:
-            raise UserError("backend.tracker.kind=ndi needs scikit-surgerynditracker: "
-                            "pip install scikit-surgerynditracker") from None
+            raise UserError(
+                "backend.tracker.kind=ndi needs scikit-surgerynditracker: "
+                "pip install scikit-surgerynditracker"
+            ) from None
         self._cfg = cfg
         self._base = base_transform(cfg)
         settings: dict[str, Any] = {"tracker type": "aurora"}
@@ -165,16 +171,20 @@ class NDITracker:
             self._device = _Device(settings)
             self._device.start_tracking()
         except Exception as exc:  # the library raises plain IOError/ValueError/... here
-            raise UserError(f"backend.tracker: cannot open the NDI tracker "
-                            f"({cfg.port or 'probed ports'}): {exc}") from None
+            raise UserError(
+                f"backend.tracker: cannot open the NDI tracker "
+                f"({cfg.port or 'probed ports'}): {exc}"
+            ) from None
         self._last_number: int | None = None
 
     def read(self, deadline: float) -> TrackerFrame:
         _handles, stamps, numbers, poses, quality = self._device.get_frame()
         ref, tip = self._cfg.reference_port, self._cfg.tip_port
         if max(ref, tip) >= len(poses):
-            raise UserError(f"backend.tracker: the tracker reports {len(poses)} tools, "
-                            f"reference_port={ref} / tip_port={tip} do not exist")
+            raise UserError(
+                f"backend.tracker: the tracker reports {len(poses)} tools, "
+                f"reference_port={ref} / tip_port={tip} do not exist"
+            )
         number = int(numbers[tip])
         if number == self._last_number:
             return no_new_frame(number)
@@ -187,8 +197,9 @@ class NDITracker:
         if rms > self._cfg.quality_limit:
             return TrackerFrame(OUT_OF_VOLUME, np.full(3, np.nan), stamp, rms, number)
         tip_in_ref = np.linalg.solve(t_ref, t_tip)[:3, 3] * 1e-3
-        return TrackerFrame(OK, self._base[:3, :3] @ tip_in_ref + self._base[:3, 3], stamp,
-                            rms, number)
+        return TrackerFrame(
+            OK, self._base[:3, :3] @ tip_in_ref + self._base[:3, 3], stamp, rms, number
+        )
 
     def close(self) -> None:
         self._device.stop_tracking()

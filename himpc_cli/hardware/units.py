@@ -17,12 +17,15 @@ def _per_motor(name: str, values: list[float], n: int) -> np.ndarray:
     if len(values) == 1:
         values = list(values) * n
     if len(values) != n:
-        raise UserError(f"backend.drives.{name}: needs 1 or {n} entries (one per active "
-                        f"motor), got {len(values)}")
+        raise UserError(
+            f"backend.drives.{name}: needs 1 or {n} entries (one per active "
+            f"motor), got {len(values)}"
+        )
     array = np.asarray(values, dtype=float)
     if not np.all(np.isfinite(array)) or np.any(array <= 0.0):
-        raise UserError(f"backend.drives.{name}: every entry must be a positive number, "
-                        f"got {list(values)}")
+        raise UserError(
+            f"backend.drives.{name}: every entry must be a positive number, got {list(values)}"
+        )
     return array
 
 
@@ -46,12 +49,17 @@ class DriveUnits:
         if cfg.rated_torque:
             rated = _per_motor("rated_torque", cfg.rated_torque, n)
             if not np.allclose(rated * 1e3, np.rint(rated * 1e3), rtol=0.0, atol=1e-6):
-                raise UserError(f"backend.drives.rated_torque: 0x6076 holds whole mN·m, got "
-                                f"{list(cfg.rated_torque)} N·m")
+                raise UserError(
+                    f"backend.drives.rated_torque: 0x6076 holds whole mN·m, got "
+                    f"{list(cfg.rated_torque)} N·m"
+                )
         else:  # the torque bounds, rounded up to whole mN·m
             rated = np.ceil(np.asarray(robot.torque_bounds, dtype=float) * 1e3 - 1e-9) / 1e3
-        return cls(rad_per_count=2.0 * math.pi / (cpr * gear),
-                   newton_metre_per_unit=gear * rated / 1000.0, rated_torque=rated)
+        return cls(
+            rad_per_count=2.0 * math.pi / (cpr * gear),
+            newton_metre_per_unit=gear * rated / 1000.0,
+            rated_torque=rated,
+        )
 
     def to_counts(self, theta: np.ndarray) -> np.ndarray:
         """θ [rad] (n,) → nearest encoder counts (n,) int."""
@@ -75,8 +83,9 @@ def node_ids(cfg: DrivesConfig, n: int) -> list[int]:
     """The drives' node ids in motor order (default 1..n); raises ``UserError``."""
     ids = list(cfg.node_ids) if cfg.node_ids else list(range(1, n + 1))
     if len(ids) != n:
-        raise UserError(f"backend.drives.node_ids: needs {n} ids (one per active motor), "
-                        f"got {len(ids)}")
+        raise UserError(
+            f"backend.drives.node_ids: needs {n} ids (one per active motor), got {len(ids)}"
+        )
     if any(not 1 <= i <= 127 for i in ids) or len(set(ids)) != n:
         raise UserError(f"backend.drives.node_ids: must be distinct ids in 1..127, got {ids}")
     return ids
@@ -87,19 +96,29 @@ def check_drives(cfg: DrivesConfig) -> None:
     field."""
     if cfg.mode not in ("csp", "pp"):
         raise UserError(f"backend.drives.mode: must be 'csp' or 'pp', got '{cfg.mode}'")
-    for name in ("heartbeat_period", "heartbeat_timeout", "pdo_timeout", "sdo_timeout",
-                 "bringup_timeout"):
+    for name in (
+        "heartbeat_period",
+        "heartbeat_timeout",
+        "pdo_timeout",
+        "sdo_timeout",
+        "bringup_timeout",
+    ):
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value > 0.0):
-            raise UserError(f"backend.drives.{name}: must be a positive number of seconds, "
-                            f"got {value!r}")
+            raise UserError(
+                f"backend.drives.{name}: must be a positive number of seconds, got {value!r}"
+            )
     limit = cfg.pdo_miss_limit
     if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
-        raise UserError(f"backend.drives.pdo_miss_limit: must be a whole number >= 1 (how "
-                        f"many pdo_timeout windows a drive has to answer a SYNC in), got "
-                        f"{limit!r}")
+        raise UserError(
+            f"backend.drives.pdo_miss_limit: must be a whole number >= 1 (how "
+            f"many pdo_timeout windows a drive has to answer a SYNC in), got "
+            f"{limit!r}"
+        )
     if cfg.heartbeat_timeout <= cfg.heartbeat_period:
-        raise UserError(f"backend.drives.heartbeat_timeout: must exceed heartbeat_period "
-                        f"({cfg.heartbeat_period:g} s), got {cfg.heartbeat_timeout:g} s")
+        raise UserError(
+            f"backend.drives.heartbeat_timeout: must exceed heartbeat_period "
+            f"({cfg.heartbeat_period:g} s), got {cfg.heartbeat_timeout:g} s"
+        )
     if cfg.heartbeat_period * 1000.0 > 65535:
         raise UserError("backend.drives.heartbeat_period: at most 65.535 s (0x1017 is in ms)")

@@ -56,8 +56,12 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buffer.getvalue()
 
 
-def write_model(store: ArtifactStore, model_id: str, groups: dict[str, LearnedGroup],
-                manifest_extra: dict[str, Any]) -> None:
+def write_model(
+    store: ArtifactStore,
+    model_id: str,
+    groups: dict[str, LearnedGroup],
+    manifest_extra: dict[str, Any],
+) -> None:
     """Write the groups and the manifest as model ``model_id`` (reused if it exists)."""
     files: dict[str, bytes] = {}
     group_meta: dict[str, Any] = {}

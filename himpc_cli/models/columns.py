@@ -33,8 +33,9 @@ class GroupColumns:
         return {"inputs": self.inputs, "targets": self.targets, "baseline": self.baseline}
 
 
-def resolve_columns(name: str, group: NetworkGroupConfig, columns: list[str],
-                    aliases: dict[str, str] | None = None) -> GroupColumns | None:
+def resolve_columns(
+    name: str, group: NetworkGroupConfig, columns: list[str], aliases: dict[str, str] | None = None
+) -> GroupColumns | None:
     """The group's columns in a frame; None if it has no targets and is optional.
 
     ``aliases`` maps a file's own column names to the contract columns they duplicate
@@ -44,41 +45,52 @@ def resolve_columns(name: str, group: NetworkGroupConfig, columns: list[str],
     targets = match_columns(columns, group.targets)
     if not targets:
         if group.required:
-            raise UserError(f"bnn.{name}.targets: no column of the dataset matches "
-                            f"{list(group.targets)} {listing}")
+            raise UserError(
+                f"bnn.{name}.targets: no column of the dataset matches "
+                f"{list(group.targets)} {listing}"
+            )
         return None
     inputs = match_columns(columns, group.inputs)
     if not inputs:
-        raise UserError(f"bnn.{name}.inputs: no column of the dataset matches "
-                        f"{list(group.inputs)} {listing}")
+        raise UserError(
+            f"bnn.{name}.inputs: no column of the dataset matches {list(group.inputs)} {listing}"
+        )
     baseline = match_columns(columns, group.baseline)
     if baseline and len(baseline) != len(targets):
-        raise UserError(f"bnn.{name}.baseline: {len(baseline)} columns {baseline} for "
-                        f"{len(targets)} targets {targets}")
+        raise UserError(
+            f"bnn.{name}.baseline: {len(baseline)} columns {baseline} for "
+            f"{len(targets)} targets {targets}"
+        )
     canon = aliases or {}
     outputs = {canon.get(c, c): c for c in targets + baseline}
     leaked = [c for c in inputs if canon.get(c, c) in outputs]
     if leaked:
-        pairs = ", ".join(f"'{c}'" + (f" (= '{outputs[canon.get(c, c)]}')"
-                                      if outputs[canon.get(c, c)] != c else "")
-                          for c in leaked)
-        raise UserError(f"bnn.{name}.inputs: column(s) {pairs} also used as target "
-                        f"(leakage); inputs {list(group.inputs)} must not match "
-                        "target or baseline columns")
+        pairs = ", ".join(
+            f"'{c}'"
+            + (f" (= '{outputs[canon.get(c, c)]}')" if outputs[canon.get(c, c)] != c else "")
+            for c in leaked
+        )
+        raise UserError(
+            f"bnn.{name}.inputs: column(s) {pairs} also used as target "
+            f"(leakage); inputs {list(group.inputs)} must not match "
+            "target or baseline columns"
+        )
     return GroupColumns(inputs, targets, baseline)
 
 
 def check_columns_present(frame: pd.DataFrame, columns: GroupColumns, what: str) -> None:
     """UserError if the frame lacks a column the model was trained on."""
-    missing = [c for c in columns.inputs + columns.targets + columns.baseline
-               if c not in frame.columns]
+    missing = [
+        c for c in columns.inputs + columns.targets + columns.baseline if c not in frame.columns
+    ]
     if missing:
-        raise UserError(f"{what}: the dataset has no column(s) {', '.join(missing)} that the "
-                        "model was trained on (different robot or data layout)")
+        raise UserError(
+            f"{what}: the dataset has no column(s) {', '.join(missing)} that the "
+            "model was trained on (different robot or data layout)"
+        )
 
 
-def finite_rows(frame: pd.DataFrame, columns: list[str], what: str,
-                drop: bool) -> np.ndarray:
+def finite_rows(frame: pd.DataFrame, columns: list[str], what: str, drop: bool) -> np.ndarray:
     """Mask of rows whose ``columns`` are finite; UserError naming the first bad column and
     rows unless ``drop``."""
     values = frame[columns].to_numpy(dtype=float)
@@ -86,8 +98,10 @@ def finite_rows(frame: pd.DataFrame, columns: list[str], what: str,
     if not drop and not good.all():
         bad_col = columns[int(np.argmax(~np.all(np.isfinite(values), axis=0)))]
         rows = frame.index[~np.isfinite(frame[bad_col].to_numpy(dtype=float))][:5]
-        raise UserError(f"{what}: column '{bad_col}' has NaN/inf values (first rows "
-                        f"{rows.tolist()}); clean the data or set drop_nonfinite=true")
+        raise UserError(
+            f"{what}: column '{bad_col}' has NaN/inf values (first rows "
+            f"{rows.tolist()}); clean the data or set drop_nonfinite=true"
+        )
     return good
 
 

@@ -22,14 +22,18 @@ TABLE_IV = {
     # shape: T [s], T_act [s], mean s, mean / max |e| (mm) per axis, max |θ̇| (rad/s) and
     # max |τ| (10⁻³ N·m) per motor. Bounds ±100 rad/s, ±4.3e-3 N·m. Hi-MPC only.
     "circle": {
-        "T": 60.0, "T_act": 89.7, "s_mean": 0.85,
+        "T": 60.0,
+        "T_act": 89.7,
+        "s_mean": 0.85,
         "err_mean": dict(zip(AXES, (0.82, 0.55, 1.21), strict=True)),
         "err_max": dict(zip(AXES, (5.28, 3.87, 3.57), strict=True)),
         "vel_max": dict(zip(REAL_MOTORS, (3.20, 4.81, 3.17, 6.81), strict=True)),
         "tau_max": dict(zip(REAL_MOTORS, (0.44, 0.45, 0.53, 0.30), strict=True)),
     },
     "square": {
-        "T": 75.0, "T_act": 101.2, "s_mean": 0.89,
+        "T": 75.0,
+        "T_act": 101.2,
+        "s_mean": 0.89,
         "err_mean": dict(zip(AXES, (1.14, 1.07, 1.40), strict=True)),
         "err_max": dict(zip(AXES, (5.07, 5.07, 3.22), strict=True)),
         "vel_max": dict(zip(REAL_MOTORS, (4.14, 5.70, 3.40, 4.98), strict=True)),
@@ -41,8 +45,14 @@ TABLE_IV = {
 TABLE_IV_BOUNDS = {"velocity": 100.0, "torque": 4.3e-3}
 """Table IV's bounds, equal for every motor: ±100 rad/s and ±4.3·10⁻³ N·m."""
 
-REAL_WEIGHTS = {"position": 1e7, "scaling": 1e1, "torque": 1e0, "velocity": 1e0,
-                "slack": 1e8, "variance": 1e10}
+REAL_WEIGHTS = {
+    "position": 1e7,
+    "scaling": 1e1,
+    "torque": 1e0,
+    "velocity": 1e0,
+    "slack": 1e8,
+    "variance": 1e10,
+}
 """Section IV-B-2: the MPC weights of both real-robot paths (multiples of the identity)."""
 
 REAL_ROBOT_NAMES = ("micro_iges_real",)

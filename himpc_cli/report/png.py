@@ -13,8 +13,10 @@ DPI = 300
 """Resolution of the PNGs (and of rasterised parts, such as dense scatters, in the PDFs)."""
 FORMATS = ("png", "pdf")
 """The formats every figure is written in, in this order."""
-_NO_METADATA = {"png": {"Software": None},
-                "pdf": {"Creator": None, "Producer": None, "CreationDate": None}}
+_NO_METADATA = {
+    "png": {"Software": None},
+    "pdf": {"Creator": None, "Producer": None, "CreationDate": None},
+}
 """Metadata left out so that reruns are byte-stable (no software version, no date)."""
 
 

@@ -42,16 +42,21 @@ class Table:
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(self.header)
         for row in self.rows:
-            writer.writerow(["" if v is None else (repr(v) if isinstance(v, float) else v)
-                             for v in row])
+            writer.writerow(
+                ["" if v is None else (repr(v) if isinstance(v, float) else v) for v in row]
+            )
         return buffer.getvalue()
 
     def to_markdown(self) -> str:
         def esc(text: str) -> str:  # a "|" inside a cell (|error|) would split it
             return text.replace("|", "\\|")
 
-        lines = [f"**{self.title}**", "", "| " + " | ".join(map(esc, self.header)) + " |",
-                 "|" + "|".join(["---"] + ["---:"] * (len(self.header) - 1)) + "|"]
+        lines = [
+            f"**{self.title}**",
+            "",
+            "| " + " | ".join(map(esc, self.header)) + " |",
+            "|" + "|".join(["---"] + ["---:"] * (len(self.header) - 1)) + "|",
+        ]
         lines += ["| " + " | ".join(map(esc, row)) + " |" for row in self.text_rows()]
         if self.note:
             lines += ["", self.note]
@@ -59,24 +64,39 @@ class Table:
 
     def to_latex(self) -> str:
         def esc(text: str) -> str:
-            for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"),
-                         ("_", r"\_"), ("#", r"\#"), ("σ", r"$\sigma$"), ("±", r"$\pm$"),
-                         ("–", "--"), ("|", r"$|$")):
+            for a, b in (
+                ("\\", r"\textbackslash{}"),
+                ("&", r"\&"),
+                ("%", r"\%"),
+                ("_", r"\_"),
+                ("#", r"\#"),
+                ("σ", r"$\sigma$"),
+                ("±", r"$\pm$"),
+                ("–", "--"),
+                ("|", r"$|$"),
+            ):
                 text = text.replace(a, b)
             return text
 
         spec = "l" + "r" * (len(self.header) - 1)
-        lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{esc(self.title)}}}",
-                 rf"\begin{{tabular}}{{{spec}}}", r"\hline",
-                 " & ".join(esc(h) for h in self.header) + r" \\", r"\hline"]
+        lines = [
+            r"\begin{table}[t]",
+            r"\centering",
+            rf"\caption{{{esc(self.title)}}}",
+            rf"\begin{{tabular}}{{{spec}}}",
+            r"\hline",
+            " & ".join(esc(h) for h in self.header) + r" \\",
+            r"\hline",
+        ]
         lines += [" & ".join(esc(c) for c in row) + r" \\" for row in self.text_rows()]
         lines += [r"\hline", r"\end{tabular}", r"\end{table}"]
         return "\n".join(lines) + "\n"
 
     def to_rich(self) -> RichTable:
         """The table for a rich console; text is escaped, so "[mm]" is not read as markup."""
-        table = RichTable(title=escape(self.title),
-                          caption=escape(self.note) if self.note else None)
+        table = RichTable(
+            title=escape(self.title), caption=escape(self.note) if self.note else None
+        )
         for i, name in enumerate(self.header):
             table.add_column(escape(name), justify="left" if i == 0 else "right")
         for row in self.text_rows():
@@ -85,8 +105,11 @@ class Table:
 
     def files(self, stem: str) -> dict[str, bytes]:
         """``{stem}.csv``, ``{stem}.md``, ``{stem}.tex`` contents."""
-        return {f"{stem}.csv": self.to_csv().encode(), f"{stem}.md": self.to_markdown().encode(),
-                f"{stem}.tex": self.to_latex().encode()}
+        return {
+            f"{stem}.csv": self.to_csv().encode(),
+            f"{stem}.md": self.to_markdown().encode(),
+            f"{stem}.tex": self.to_latex().encode(),
+        }
 
     def write(self, folder: Path, stem: str) -> None:
         for name, data in self.files(stem).items():

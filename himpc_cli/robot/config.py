@@ -24,19 +24,19 @@ class TransmissionConfig:
     """Gearbox reduction between each motor and its capstan [-] (entry 0 unused)."""
     tendon_motor: list[int] = checked(factory=lambda: [1, 1, 2, 2, 3, 4], ge=1)
     """Motor index driving each tendon joint (joints 1..6, i.e. all but the roll)."""
-    capstan_coupling: list[float] = checked(factory=lambda: [1.0, 2.0, 1.0, 2.0, 1.0, 1.0],
-                                            gt=0.0)
+    capstan_coupling: list[float] = checked(factory=lambda: [1.0, 2.0, 1.0, 2.0, 1.0, 1.0], gt=0.0)
     """Capstan angle per unit motor-capstan angle for each tendon joint [-]: the gears
     coupling the two capstans of an elbow turn the distal one twice as far (1:2)."""
     tendon_offsets: list[list[float]] = checked(
-        ge=0.0, factory=lambda: [
+        ge=0.0,
+        factory=lambda: [
             [0.70e-3, 0.0, 0.0, 0.0, 0.0, 0.0],
             [0.64e-3, 0.70e-3, 0.0, 0.0, 0.0, 0.0],
             [0.08e-3, 0.08e-3, 0.70e-3, 0.0, 0.0, 0.0],
             [0.08e-3, 0.08e-3, 0.64e-3, 0.70e-3, 0.0, 0.0],
             [0.03e-3, 0.03e-3, 0.02e-3, 0.02e-3, 0.60e-3, 0.0],
             [0.02e-3, 0.02e-3, 0.03e-3, 0.03e-3, 0.02e-3, 0.60e-3],
-        ]
+        ],
     )
     """Lower-triangular D [m]: D[k][i] is the in-plane offset from the pivot of joint i at
     which the tendon of joint k crosses it (diagonal: the tendon's own joint). Non-zero
@@ -55,7 +55,13 @@ class RobotConfig:
     """Names of the motors θ = [θ_R, θ_e1, θ_e2, θ_W, θ_j1] (tables use them)."""
     joint_names: list[str] = field(
         default_factory=lambda: [
-            "roll", "elbow1_a", "elbow1_b", "elbow2_a", "elbow2_b", "wrist_pitch", "jaw_yaw",
+            "roll",
+            "elbow1_a",
+            "elbow1_b",
+            "elbow2_a",
+            "elbow2_b",
+            "wrist_pitch",
+            "jaw_yaw",
         ]
     )
     """Names of the 7 revolute joints q, base to tip."""
@@ -66,32 +72,42 @@ class RobotConfig:
         factory=lambda: [280.0, 55.0, 47.0, 74.0, 74.0], gt=0.0, same_length_as="motor_names"
     )
     """Symmetric motor position bounds ±θ_M [rad] (paper IV-A-2)."""
-    motor_velocity_bounds: list[float] = checked(factory=lambda: [100.0] * 5, gt=0.0,
-                                                 same_length_as="motor_names")
+    motor_velocity_bounds: list[float] = checked(
+        factory=lambda: [100.0] * 5, gt=0.0, same_length_as="motor_names"
+    )
     """Symmetric motor velocity bounds ±θ̇_M [rad/s]."""
-    motor_torque_bounds: list[float] = checked(factory=lambda: [10.0] * 5, gt=0.0,
-                                               same_length_as="motor_names")
+    motor_torque_bounds: list[float] = checked(
+        factory=lambda: [10.0] * 5, gt=0.0, same_length_as="motor_names"
+    )
     """Symmetric motor torque bounds ±τ_M [N·m]."""
     dh_alpha: list[float] = checked(
         same_length_as="joint_names",
-        factory=lambda: [0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0,
-                         -1.5707963267948966, 1.5707963267948966]
+        factory=lambda: [
+            0.0,
+            -1.5707963267948966,
+            0.0,
+            1.5707963267948966,
+            0.0,
+            -1.5707963267948966,
+            1.5707963267948966,
+        ],
     )
     """Modified-DH twist α_{i-1} before joint i [rad]."""
     dh_theta_offset: list[float] = checked(
         same_length_as="joint_names",
-        factory=lambda: [0.0, -1.5707963267948966, 0.0, 0.0, 0.0, 0.0, 0.0]
+        factory=lambda: [0.0, -1.5707963267948966, 0.0, 0.0, 0.0, 0.0, 0.0],
     )
     """Constant offset added to each joint angle [rad] (straight tool at q = 0)."""
     link_lengths: list[float] = checked(
-        gt=0.0, same_length_as="joint_names",
-        factory=lambda: [0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005]
+        gt=0.0,
+        same_length_as="joint_names",
+        factory=lambda: [0.009, 0.008, 0.010, 0.008, 0.010, 0.006, 0.005],
     )
     """True link lengths [m]: shaft end to elbow 1, the elbow-1 link, elbow 1 to elbow 2,
     the elbow-2 link, elbow 2 to wrist, wrist to jaw pivot, jaw pivot to the tip."""
     link_length_errors: list[float] = checked(
         same_length_as="joint_names",
-        factory=lambda: [2.0e-3, -2.0e-3, 3.0e-3, -3.0e-3, 4.0e-3, -3.0e-3, 2.3e-3]
+        factory=lambda: [2.0e-3, -2.0e-3, 3.0e-3, -3.0e-3, 4.0e-3, -3.0e-3, 2.3e-3],
     )
     """Approximate-model link length minus true length [m]: the paper's magnitudes
     [2, 2, 3, 3, 4, 3, 2.3] mm (IV-A; it gives no signs) with alternating signs (the
@@ -100,15 +116,17 @@ class RobotConfig:
     ~10 mm from the circle the paper tracks, whose MPC 1 error of 0.3 mm (Table II) needs
     data along it."""
     link_masses: list[float] = checked(
-        gt=0.0, same_length_as="joint_names",
-        factory=lambda: [40.0, 30.0, 30.0, 30.0, 30.0, 20.0, 20.0]
+        gt=0.0,
+        same_length_as="joint_names",
+        factory=lambda: [40.0, 30.0, 30.0, 30.0, 30.0, 20.0, 20.0],
     )
     """Mass of each link [kg]: scaled up, as the paper's simulation did, for stability."""
     link_radius: float = checked(2.0e-3, gt=0.0)
     """Radius of the solid cylinders whose inertia each link is given [m]."""
     joint_damping: list[float] = checked(
-        ge=0.0, same_length_as="joint_names",
-        factory=lambda: [100.0, 120.0, 120.0, 120.0, 120.0, 250.0, 250.0]
+        ge=0.0,
+        same_length_as="joint_names",
+        factory=lambda: [100.0, 120.0, 120.0, 120.0, 120.0, 250.0, 250.0],
     )
     """Viscous friction at each joint [N·m·s/rad] (tendon sheath and pivot friction).
     Scaled with the masses: at 5 rad/s motor speed it gives ~1 N·m motor torques, at

@@ -37,10 +37,14 @@ class UnreachableTargetError(ValueError):
 class PostureIK:
     """Solves P(θ) = p point after point along a path (see module docstring)."""
 
-    def __init__(self, kinematics: MotorKinematics, bounds: np.ndarray,
-                 settings: IKSettings | None = None,
-                 active_motors: list[int] | None = None,
-                 axes: tuple[int, ...] = (0, 1, 2)) -> None:
+    def __init__(
+        self,
+        kinematics: MotorKinematics,
+        bounds: np.ndarray,
+        settings: IKSettings | None = None,
+        active_motors: list[int] | None = None,
+        axes: tuple[int, ...] = (0, 1, 2),
+    ) -> None:
         self.settings = settings or IKSettings()
         # tip coordinates the target fixes (0 = x, 1 = y, 2 = z); the others are free
         # (paper IV-B-1: on the real robot z is not controlled during the collection)
@@ -64,15 +68,16 @@ class PostureIK:
         """z = [θ; λ; p] -> [KKT residual (n+3); its Jacobian w.r.t. (θ, λ), column-major]."""
         k = len(self.axes)
         z = ca.SX.sym("z", n + 2 * k)
-        theta, lam, target = z[:n], z[n:n + k], z[n + k:]
+        theta, lam, target = z[:n], z[n : n + k], z[n + k :]
         tip = kinematics.tip_position(theta, CASADI)
         constraint = ca.vertcat(*[tip[a] for a in self.axes]) - target
         outside = ca.fmax(0.0, ca.fabs(theta / ca.DM(self.bounds)) - self.settings.barrier_start)
         barrier = self.settings.barrier_weight * ca.sum1(outside**3)
-        lagrangian = (0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + barrier
-                      + ca.dot(lam, constraint))
+        lagrangian = (
+            0.5 * ca.bilin(ca.DM(self.hessian), theta, theta) + barrier + ca.dot(lam, constraint)
+        )
         residual = ca.vertcat(ca.gradient(lagrangian, theta), constraint)
-        kkt = ca.jacobian(residual, z[:n + k])
+        kkt = ca.jacobian(residual, z[: n + k])
         return ca.Function("ik_kkt", [z], [ca.vertcat(residual, ca.vec(kkt))])
 
     def _newton(self, target: np.ndarray, theta: np.ndarray) -> np.ndarray | None:
@@ -100,8 +105,11 @@ class PostureIK:
             scale = max(1.0, float(np.max(np.abs(step[:n]) / (s.max_step * self.bounds))))
             theta = theta + step[:n] / scale
             lam = lam + step[n:] / scale
-            if (scale == 1.0 and np.linalg.norm(residual[n:]) < s.tolerance
-                    and np.max(np.abs(step[:n]) / self.bounds) < s.posture_tolerance):
+            if (
+                scale == 1.0
+                and np.linalg.norm(residual[n:]) < s.tolerance
+                and np.max(np.abs(step[:n]) / self.bounds) < s.posture_tolerance
+            ):
                 if not self._is_local_minimum(kkt, n):
                     break
                 self._last_multiplier = lam
@@ -112,11 +120,12 @@ class PostureIK:
     def _is_local_minimum(self, kkt: np.ndarray, n: int) -> bool:
         """Second-order check: the Hessian of the Lagrangian is positive definite on the
         null space of the constraint Jacobian (Newton on KKT also finds saddles)."""
-        null = np.linalg.svd(kkt[n:, :n])[2][len(self.axes):].T
+        null = np.linalg.svd(kkt[n:, :n])[2][len(self.axes) :].T
         return bool(np.all(np.linalg.eigvalsh(null.T @ kkt[:n, :n] @ null) > 0.0))
 
-    def solve(self, target: np.ndarray, start: np.ndarray,
-              from_far: bool = False) -> tuple[np.ndarray, float]:
+    def solve(
+        self, target: np.ndarray, start: np.ndarray, from_far: bool = False
+    ) -> tuple[np.ndarray, float]:
         """θ [rad] (n,) reaching ``target`` [m] (3,), and the residual norm [m].
 
         ``from_far``: the start is not a neighbouring solution (e.g. the straight home
@@ -129,8 +138,9 @@ class PostureIK:
         if theta is None:
             theta = self._from_far(target, start)
         if theta is None:
-            raise UnreachableTargetError("no IK solution (Newton on the KKT conditions "
-                                         "did not converge)")
+            raise UnreachableTargetError(
+                "no IK solution (Newton on the KKT conditions did not converge)"
+            )
         residual = float(np.linalg.norm((target - self._tip(theta))[list(self.axes)]))
         if residual > self.settings.tolerance or not np.all(np.isfinite(theta)):
             raise UnreachableTargetError(f"no IK solution (residual {residual * 1e3:.3g} mm)")
@@ -138,7 +148,8 @@ class PostureIK:
             i = int(np.argmax(np.abs(theta) / self.bounds))
             raise UnreachableTargetError(
                 f"IK solution needs motor {i} at {theta[i]:.1f} rad beyond "
-                f"±{self.bounds[i]:.0f} rad")
+                f"±{self.bounds[i]:.0f} rad"
+            )
         return theta, residual
 
     def _from_far(self, target: np.ndarray, start: np.ndarray) -> np.ndarray | None:
@@ -223,14 +234,16 @@ class PostureIK:
     def _tip(self, theta: np.ndarray) -> np.ndarray:
         return np.asarray(self._fk(theta)).ravel()
 
-    def _try(self, theta: np.ndarray, step: np.ndarray,
-             target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _try(
+        self, theta: np.ndarray, step: np.ndarray, target: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         scale = max(1.0, float(np.max(np.abs(step) / (self.settings.max_step * self.bounds))))
         candidate = theta + step / scale
         return candidate, (target - self._tip(candidate))[list(self.axes)]
 
-    def solve_path(self, targets: np.ndarray, start: np.ndarray,
-                   far_start: bool = False) -> np.ndarray:
+    def solve_path(
+        self, targets: np.ndarray, start: np.ndarray, far_start: bool = False
+    ) -> np.ndarray:
         """θ along a path: targets (N, 3) [m] -> motor positions (N, n) [rad]; ``far_start``
         when ``start`` is not a solution next to the first target (see ``solve``)."""
         out = np.empty((len(targets), np.asarray(start).size))

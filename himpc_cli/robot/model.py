@@ -48,8 +48,7 @@ class MotorKinematics:
         theta = ca.SX.sym("theta", self.transmission.n_active)
         tip = self.tip_position(theta, CASADI)
         fk = ca.Function("tip_position", [theta], [tip], ["theta"], ["p"])
-        jac = ca.Function("tip_jacobian", [theta], [self.jacobian(theta, CASADI)],
-                          ["theta"], ["J"])
+        jac = ca.Function("tip_jacobian", [theta], [self.jacobian(theta, CASADI)], ["theta"], ["J"])
         return fk, jac
 
     def tip_positions(self, thetas: np.ndarray) -> np.ndarray:

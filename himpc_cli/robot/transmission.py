@@ -58,8 +58,10 @@ class Transmission:
         if offsets.shape != (N_JOINTS - 1, N_JOINTS - 1):
             raise ValueError(f"robot.transmission.tendon_offsets must be 6x6, got {offsets.shape}")
         if np.any(np.triu(offsets, 1) != 0.0) or np.any(np.diag(offsets) <= 0.0):
-            raise ValueError("robot.transmission.tendon_offsets must be lower-triangular "
-                             "with a positive diagonal")
+            raise ValueError(
+                "robot.transmission.tendon_offsets must be lower-triangular "
+                "with a positive diagonal"
+            )
         full_b = np.zeros((N_JOINTS - 1, N_MOTORS))
         pairs = zip(tcfg.tendon_motor, tcfg.capstan_coupling, strict=True)
         for k, (motor, coupling) in enumerate(pairs):

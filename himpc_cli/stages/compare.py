@@ -78,17 +78,23 @@ def comparison_id(content: Any) -> str:
     return "cmp-" + content_id(KIND, content).split("-", 1)[1]
 
 
-def _evaluation(store: ArtifactStore, model: str, dataset: str,
-                evaluate_missing: bool) -> tuple[str, dict[str, Any]] | None:
+def _evaluation(
+    store: ArtifactStore, model: str, dataset: str, evaluate_missing: bool
+) -> tuple[str, dict[str, Any]] | None:
     """(id, metrics) of the newest evaluation of ``model`` on its training ``dataset``."""
-    found = [m for m in store.list("evaluations") if "error" not in m
-             and (m.get("lineage") or {}).get("model") == model
-             and (m.get("lineage") or {}).get("dataset") == dataset]
+    found = [
+        m
+        for m in store.list("evaluations")
+        if "error" not in m
+        and (m.get("lineage") or {}).get("model") == model
+        and (m.get("lineage") or {}).get("dataset") == dataset
+    ]
     if not found and evaluate_missing and store.exists("models", model):
         from himpc_cli.stages.evaluate_model import run_evaluate_model
 
-        cfg = OmegaConf.create({"model": model, "dataset": None,
-                                "paths": {"root": str(store.root)}})
+        cfg = OmegaConf.create(
+            {"model": model, "dataset": None, "paths": {"root": str(store.root)}}
+        )
         run_evaluate_model(cfg, store)
         return _evaluation(store, model, dataset, evaluate_missing=False)
     if not found:
@@ -103,8 +109,9 @@ def _evaluation(store: ArtifactStore, model: str, dataset: str,
     return eval_id, metrics
 
 
-def _model_tables(evaluations: dict[str, tuple[str, dict[str, Any]] | None],
-                  table_fn: Any) -> list[tuple[str, PairedTable]]:
+def _model_tables(
+    evaluations: dict[str, tuple[str, dict[str, Any]] | None], table_fn: Any
+) -> list[tuple[str, PairedTable]]:
     """(stem, table) of each model's evaluation tables (``table_fn(metrics, model)``: Table
     I or III), the stems suffixed with the model id when there are several models."""
     tables: list[tuple[str, PairedTable]] = []
@@ -117,10 +124,11 @@ def _model_tables(evaluations: dict[str, tuple[str, dict[str, Any]] | None],
     return tables
 
 
-def build_real(runs: list[RunInfo],
-               evaluations: dict[str, tuple[str, dict[str, Any]] | None],
-               title: str = "Comparison with the paper: real robot (Section IV-B)"
-               ) -> tuple[dict[str, bytes], list[PairedTable]]:
+def build_real(
+    runs: list[RunInfo],
+    evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+    title: str = "Comparison with the paper: real robot (Section IV-B)",
+) -> tuple[dict[str, bytes], list[PairedTable]]:
     """The Section IV-B layout (runs of a real-robot configuration): Tables III, IV, V,
     the solver status, Figs. 6 and 7 (``comparison/real.py``)."""
     tables = _model_tables(evaluations, table_iii)
@@ -137,8 +145,9 @@ def build_real(runs: list[RunInfo],
     for role in ("circle", "square"):
         figures[f"fig7_errors_{role}"] = fig7_figure(runs, role)
     names = _write_figures(figures, files)
-    files["report.md"] = report_markdown(title, runs, tables, names, note=REAL_NOTE,
-                                         weights=real_weights_notes(runs)).encode()
+    files["report.md"] = report_markdown(
+        title, runs, tables, names, note=REAL_NOTE, weights=real_weights_notes(runs)
+    ).encode()
     files["comparison.json"] = _summary(runs, evaluations, tables, names, "real")
     return files, [t for _, t in tables]
 
@@ -154,22 +163,42 @@ def _write_figures(figures: dict[str, Figure | None], files: dict[str, bytes]) -
     return names
 
 
-def _summary(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
-             tables: list[tuple[str, PairedTable]], names: list[str], layout: str) -> bytes:
-    summary = {"runs": [{"id": r.run_id, "controller": r.controller, "controller_key": r.key,
-                         "flags": r.flags(), "role": r.role,
-                         "path": r.path, "model": r.model, "dataset": r.dataset,
-                         "robot": r.robot} for r in runs],
-               "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
-               "tables": [stem for stem, _ in tables], "figures": names}
+def _summary(
+    runs: list[RunInfo],
+    evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+    tables: list[tuple[str, PairedTable]],
+    names: list[str],
+    layout: str,
+) -> bytes:
+    summary = {
+        "runs": [
+            {
+                "id": r.run_id,
+                "controller": r.controller,
+                "controller_key": r.key,
+                "flags": r.flags(),
+                "role": r.role,
+                "path": r.path,
+                "model": r.model,
+                "dataset": r.dataset,
+                "robot": r.robot,
+            }
+            for r in runs
+        ],
+        "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
+        "tables": [stem for stem, _ in tables],
+        "figures": names,
+    }
     if layout != "simulation":
         summary["layout"] = layout
     return (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode()
 
 
-def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]] | None],
-          title: str = "Comparison with the paper") -> tuple[dict[str, bytes],
-                                                            list[PairedTable]]:
+def build(
+    runs: list[RunInfo],
+    evaluations: dict[str, tuple[str, dict[str, Any]] | None],
+    title: str = "Comparison with the paper",
+) -> tuple[dict[str, bytes], list[PairedTable]]:
     """Every file of the comparison and the tables (in print order)."""
     if is_real(runs):
         return build_real(runs, evaluations)
@@ -180,9 +209,12 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     other = other_paths_table(runs)  # polygon, lemniscate, waypoints: not Table II
     if other is not None:
         tables.append(("other_paths", other))
-    for stem, table in (("solver_status", solver_table(runs)),
-                        ("fig4_uncertainty", fig4_table(runs)), ("table_V", table_v(runs)),
-                        ("trends", trends_table(runs))):
+    for stem, table in (
+        ("solver_status", solver_table(runs)),
+        ("fig4_uncertainty", fig4_table(runs)),
+        ("table_V", table_v(runs)),
+        ("trends", trends_table(runs)),
+    ):
         if table is not None:
             tables.append((stem, table))
     files: dict[str, bytes] = {}
@@ -197,8 +229,9 @@ def build(runs: list[RunInfo], evaluations: dict[str, tuple[str, dict[str, Any]]
     return files, [t for _, t in tables]
 
 
-def gather(cfg: DictConfig, store: ArtifactStore, warnings: list[str]
-           ) -> tuple[list[RunInfo], ArtifactStore]:
+def gather(
+    cfg: DictConfig, store: ArtifactStore, warnings: list[str]
+) -> tuple[list[RunInfo], ArtifactStore]:
     """The runs ``cfg`` selects (and the store they are in)."""
     refs = [str(r) for r in (cfg.runs or [])]
     if refs and cfg.sweep_dir:
@@ -212,8 +245,16 @@ def gather(cfg: DictConfig, store: ArtifactStore, warnings: list[str]
     if cfg.strict and warnings:
         raise UserError(warnings[0])
     check_runs(runs)
-    runs.sort(key=lambda r: (ROLE_ORDER.get(r.role, 9), CONTROLLER_ORDER.get(r.controller, 9),
-                             r.key, r.path_key, r.created, r.run_id))
+    runs.sort(
+        key=lambda r: (
+            ROLE_ORDER.get(r.role, 9),
+            CONTROLLER_ORDER.get(r.controller, 9),
+            r.key,
+            r.path_key,
+            r.created,
+            r.run_id,
+        )
+    )
     return runs, store
 
 
@@ -230,14 +271,20 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     evaluations = {}
     for run in runs:
         if run.model not in evaluations:
-            evaluations[run.model] = _evaluation(store, run.model, run.dataset,
-                                                 bool(cfg.evaluate_missing))
+            evaluations[run.model] = _evaluation(
+                store, run.model, run.dataset, bool(cfg.evaluate_missing)
+            )
             if evaluations[run.model] is None:
-                print(f"warning: no evaluation of model {run.model} on {run.dataset}: "
-                      "Table I left out (run `himpc evaluate-model`)", file=sys.stderr)
-    content: dict[str, Any] = {"format": FORMAT_VERSION, "runs": [r.run_id for r in runs],
-                               "evaluations": {m: (e[0] if e else None)
-                                               for m, e in sorted(evaluations.items())}}
+                print(
+                    f"warning: no evaluation of model {run.model} on {run.dataset}: "
+                    "Table I left out (run `himpc evaluate-model`)",
+                    file=sys.stderr,
+                )
+    content: dict[str, Any] = {
+        "format": FORMAT_VERSION,
+        "runs": [r.run_id for r in runs],
+        "evaluations": {m: (e[0] if e else None) for m, e in sorted(evaluations.items())},
+    }
     if is_real(runs):
         content["layout"] = "real"
         content["real_format"] = REAL_FORMAT
@@ -245,10 +292,14 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     if not store.exists(KIND, cmp_id):
         store.require_writable(KIND, cmp_id)  # before the tables and figures
     files, tables = build(runs, evaluations)
-    manifest = {"lineage": {"runs": [r.run_id for r in runs],
-                            "models": sorted(evaluations),
-                            "evaluations": sorted(e[0] for e in evaluations.values() if e)},
-                "robot": runs[0].manifest.get("robot", {})}
+    manifest = {
+        "lineage": {
+            "runs": [r.run_id for r in runs],
+            "models": sorted(evaluations),
+            "evaluations": sorted(e[0] for e in evaluations.values() if e),
+        },
+        "robot": runs[0].manifest.get("robot", {}),
+    }
     existed = store.exists(KIND, cmp_id)
     folder = store.write_artifact(KIND, cmp_id, files, manifest)
     for table in tables:

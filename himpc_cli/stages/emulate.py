@@ -26,11 +26,14 @@ def run_emulate(cfg: DictConfig, store: object = None) -> str:
     """Emulate until Ctrl-C or ``cfg.duration`` [s]; returns a one-line summary."""
     backend = OmegaConf.to_object(cfg.backend)
     if not isinstance(backend, HardwareBackendConfig):
-        raise UserError("backend: himpc emulate needs backend=hardware (the bus, node ids and "
-                        "unit factors it emulates)")
+        raise UserError(
+            "backend: himpc emulate needs backend=hardware (the bus, node ids and "
+            "unit factors it emulates)"
+        )
     if cfg.duration is not None and not cfg.duration > 0:
-        raise UserError(f"duration: must be a positive number of seconds or null, got "
-                        f"{cfg.duration!r}")
+        raise UserError(
+            f"duration: must be a positive number of seconds or null, got {cfg.duration!r}"
+        )
     robot = RobotModel(OmegaConf.to_object(cfg.robot))
     emulator = EmulatedRobot(robot, backend, OmegaConf.to_object(cfg.noise), int(cfg.seed))
     bus = backend.bus
@@ -38,11 +41,15 @@ def run_emulate(cfg: DictConfig, store: object = None) -> str:
         emulator.start()
     except Exception as exc:  # python-can raises interface-specific errors here
         emulator.close()
-        raise UserError(f"backend.bus: cannot open {bus.interface} channel "
-                        f"'{bus.channel}': {exc}") from None
-    print(f"emulating {robot.n_motors} CiA 402 drives (node ids {emulator.node_ids}) and the "
-          f"tracker (node {backend.tracker.node_id}) of {robot.cfg.name} on "
-          f"{bus.interface}/{bus.channel}; Ctrl-C stops", flush=True)
+        raise UserError(
+            f"backend.bus: cannot open {bus.interface} channel '{bus.channel}': {exc}"
+        ) from None
+    print(
+        f"emulating {robot.n_motors} CiA 402 drives (node ids {emulator.node_ids}) and the "
+        f"tracker (node {backend.tracker.node_id}) of {robot.cfg.name} on "
+        f"{bus.interface}/{bus.channel}; Ctrl-C stops",
+        flush=True,
+    )
     try:
         end = None if cfg.duration is None else time.monotonic() + float(cfg.duration)
         while end is None or time.monotonic() < end:

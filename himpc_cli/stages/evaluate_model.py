@@ -73,8 +73,13 @@ from himpc_cli.store import ArtifactStore, content_id
 from himpc_cli.tracking.setup import lineage_of
 
 KIND = "evaluations"
-MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
-                "yaw": "Yaw"}
+MOTOR_LABELS = {
+    "roll": "Roll",
+    "elbow1": "Elbow 1",
+    "elbow2": "Elbow 2",
+    "pitch": "Pitch",
+    "yaw": "Yaw",
+}
 """Paper column names of the Micro-IGES motors."""
 
 
@@ -99,8 +104,7 @@ PAPER_ROBOT = "micro_iges"
 
 def is_paper_robot(manifest: dict[str, Any]) -> bool:
     """Data of the paper's simulated robot (not an imported file of a robot so named)."""
-    return (manifest.get("robot", {}).get("name") == PAPER_ROBOT
-            and manifest.get("source") != "file")
+    return manifest.get("robot", {}).get("name") == PAPER_ROBOT and manifest.get("source") != "file"
 
 
 def _splits(frame: pd.DataFrame, own: bool = True) -> dict[str, pd.DataFrame]:
@@ -110,16 +114,26 @@ def _splits(frame: pd.DataFrame, own: bool = True) -> dict[str, pd.DataFrame]:
         return {"Evaluation set": frame}
     if "split" not in frame.columns:
         return {"All data": frame}
-    return {"Train set": frame[frame["split"] == "train"],
-            "Test set": frame[frame["split"] == "test"]}
+    return {
+        "Train set": frame[frame["split"] == "train"],
+        "Test set": frame[frame["split"] == "test"],
+    }
 
 
 GPFit = Callable[[str, LearnedGroup, pd.DataFrame], GPResult]
 """Fits a group's GP baseline and predicts the given rows."""
 
 
-def _gp_rows(name: str, group: LearnedGroup, rows: pd.DataFrame, split: str, fit: GPFit,
-             main: Table, calib: Table, scale: float) -> dict[str, Any]:
+def _gp_rows(
+    name: str,
+    group: LearnedGroup,
+    rows: pd.DataFrame,
+    split: str,
+    fit: GPFit,
+    main: Table,
+    calib: Table,
+    scale: float,
+) -> dict[str, Any]:
     """Adds the GP baseline's rows to Table I and the calibration table; its metrics."""
     result = fit(name, group, rows)
     pred = result.prediction
@@ -129,25 +143,34 @@ def _gp_rows(name: str, group: LearnedGroup, rows: pd.DataFrame, split: str, fit
     main.rows.append([f"{split}: ARD GP baseline", *err.tolist()])
     calib.rows.append(["mean NLL [nats] (ARD GP)", *nll.tolist()])
     calib.rows.append(["±2σ coverage (ARD GP)", *cov["2sigma"]])
-    return {"rmse": err.tolist(), "nll": nll.tolist(), "coverage": cov,
-            "n_train": result.n_train, "n_hyper": result.n_hyper,
-            "length_scales": result.length_scales,
-            "noise_std": (np.asarray(result.noise_std) * scale).tolist(),
-            "seconds": result.seconds}
+    return {
+        "rmse": err.tolist(),
+        "nll": nll.tolist(),
+        "coverage": cov,
+        "n_train": result.n_train,
+        "n_hyper": result.n_hyper,
+        "length_scales": result.length_scales,
+        "noise_std": (np.asarray(result.noise_std) * scale).tolist(),
+        "seconds": result.seconds,
+    }
 
 
-def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame
-                 ) -> tuple[pd.DataFrame, int]:
+def finite_frame(name: str, group: LearnedGroup, frame: pd.DataFrame) -> tuple[pd.DataFrame, int]:
     """The rows whose used columns are all finite, and how many were dropped."""
     used = group.columns.inputs + group.columns.targets + group.columns.baseline
     good = finite_rows(frame, used, f"{name} model", drop=True)
     return frame[good], int((~good).sum())
 
 
-def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
-                   labels: list[str], own: bool = True, paper: bool = True,
-                   gp_fit: GPFit | None = None
-                   ) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
+def evaluate_group(
+    name: str,
+    group: LearnedGroup,
+    frame: pd.DataFrame,
+    labels: list[str],
+    own: bool = True,
+    paper: bool = True,
+    gp_fit: GPFit | None = None,
+) -> tuple[dict[str, Table], dict[str, Any], GroupPrediction]:
     """Tables (by file stem) and metrics of one group on the dataset's splits (``own``:
     the model's training dataset; ``paper``: the paper's robot, whose published rows and
     injected noise are mentioned); with ``gp_fit`` the GP baseline's rows on the test
@@ -156,18 +179,23 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     frame, dropped = finite_frame(name, group, frame)
     letter = "a" if name == "kinematic" else "b"
     what = "kinematic model" if name == "kinematic" else "dynamic model"
-    note = (f"RMSE in {unit}; measurements include the injected noise (the paper's "
-            "comparison)." if paper else f"RMSE in {unit} vs the measurements.")
+    note = (
+        f"RMSE in {unit}; measurements include the injected noise (the paper's comparison)."
+        if paper
+        else f"RMSE in {unit} vs the measurements."
+    )
     if not own:
         note += " Evaluation set: every row of a dataset the model was not trained on."
-    main = Table(f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
-                 ["", *labels], note=note)
-    vs_truth = Table(f"RMSE ({unit}) of the BNN {what} vs the noiseless truth",
-                     ["", *labels])
-    approx = Table(f"RMSE ({unit}) of the uncorrected approximate model vs the measurements",
-                   ["", *labels])
-    metrics: dict[str, Any] = {"labels": labels, "unit": unit,
-                               "nonfinite_rows_dropped": dropped}
+    main = Table(
+        f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
+        ["", *labels],
+        note=note,
+    )
+    vs_truth = Table(f"RMSE ({unit}) of the BNN {what} vs the noiseless truth", ["", *labels])
+    approx = Table(
+        f"RMSE ({unit}) of the uncorrected approximate model vs the measurements", ["", *labels]
+    )
+    metrics: dict[str, Any] = {"labels": labels, "unit": unit, "nonfinite_rows_dropped": dropped}
     test_pred: GroupPrediction | None = None
     test_rows, test_split = frame, "All data"
     for split, rows in _splits(frame, own).items():
@@ -189,15 +217,20 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     assert test_pred is not None
     reference = TABLE_I.get(name, {}) if paper else {}
     if reference and all(label in reference["Test set"] for label in labels):
-        main.note += (" Rows '(paper)': the published values of the authors' V-REP "
-                      "simulation, for comparison of trends, not identical numbers.")
+        main.note += (
+            " Rows '(paper)': the published values of the authors' V-REP "
+            "simulation, for comparison of trends, not identical numbers."
+        )
         for split, values in reference.items():
             main.rows.append([f"{split} (paper)", *[values[label] for label in labels]])
     noise_std = np.sqrt(group.bnn.noise_var) * scale
     metrics["noise_std"] = noise_std.tolist()
     metrics["evaluated_rows"] = test_split
-    metrics["rmse_test_over_noise"] = (np.asarray(metrics.get(
-        "rmse_test", metrics.get("rmse_all", metrics.get("rmse_evaluation")))) / noise_std
+    metrics["rmse_test_over_noise"] = (
+        np.asarray(
+            metrics.get("rmse_test", metrics.get("rmse_all", metrics.get("rmse_evaluation")))
+        )
+        / noise_std
     ).tolist()
     metrics["nll_test"] = gaussian_nll(test_pred).tolist()
     metrics["coverage_test"] = sigma_coverage(test_pred)
@@ -207,13 +240,17 @@ def evaluate_group(name: str, group: LearnedGroup, frame: pd.DataFrame,
     calib.rows.append(["mean NLL [nats]", *metrics["nll_test"]])
     for k in (1, 2, 3):
         nominal = metrics["coverage_test"][f"{k}sigma_nominal"][0]
-        calib.rows.append([f"±{k}σ coverage (nominal {nominal:.3f})",
-                           *metrics["coverage_test"][f"{k}sigma"]])
+        calib.rows.append(
+            [f"±{k}σ coverage (nominal {nominal:.3f})", *metrics["coverage_test"][f"{k}sigma"]]
+        )
     if gp_fit is not None:
-        metrics["gp"] = _gp_rows(name, group, test_rows, test_split, gp_fit, main, calib,
-                                 scale)
-    tables = {"table_I": main, "approx_model_rmse": approx, "rmse_vs_truth": vs_truth,
-              "calibration": calib}
+        metrics["gp"] = _gp_rows(name, group, test_rows, test_split, gp_fit, main, calib, scale)
+    tables = {
+        "table_I": main,
+        "approx_model_rmse": approx,
+        "rmse_vs_truth": vs_truth,
+        "calibration": calib,
+    }
     return {stem: t for stem, t in tables.items() if t.rows}, metrics, test_pred
 
 
@@ -231,23 +268,29 @@ def _robot_for(model: LearnedModel, what: str) -> RobotModel:
         raise UserError(f"{what}: {exc}") from None
 
 
-def _indistribution(group: LearnedGroup, frame: pd.DataFrame,
-                    own: bool = True) -> dict[str, dict[str, Any]]:
+def _indistribution(
+    group: LearnedGroup, frame: pd.DataFrame, own: bool = True
+) -> dict[str, dict[str, Any]]:
     """Test-split (or evaluation-set) RMSE [mm], NLL and ±kσ coverage of every posterior
     of ``group``."""
     rows = _splits(frame, own).get("Test set", frame)
     out = {}
     for name in posterior_names(group.bnn):
         pred = predict_group(group, rows, name)
-        out[name] = {"rmse_test": (rmse(pred.mean, pred.measured) * 1e3).tolist(),
-                     "nll_test": gaussian_nll(pred).tolist(),
-                     "coverage_test": sigma_coverage(pred)}
+        out[name] = {
+            "rmse_test": (rmse(pred.mean, pred.measured) * 1e3).tolist(),
+            "nll_test": gaussian_nll(pred).tolist(),
+            "coverage_test": sigma_coverage(pred),
+        }
     return out
 
 
 def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Table:
-    table = Table("Kinematic model on the test set, per posterior", ["", *labels],
-                  note="RMSE in mm vs the measurements; NLL in nats (SI units).")
+    table = Table(
+        "Kinematic model on the test set, per posterior",
+        ["", *labels],
+        note="RMSE in mm vs the measurements; NLL in nats (SI units).",
+    )
     for name, m in indist.items():
         table.rows.append([f"RMSE [mm] ({name})", *m["rmse_test"]])
         table.rows.append([f"mean NLL ({name})", *m["nll_test"]])
@@ -256,14 +299,23 @@ def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Ta
     return table
 
 
-def evaluation_identity(model_id: str, dataset_id: str, held: int | None,
-                        opts: EvaluateModelStageConfig, run_ids: list[str]) -> dict[str, Any]:
+def evaluation_identity(
+    model_id: str,
+    dataset_id: str,
+    held: int | None,
+    opts: EvaluateModelStageConfig,
+    run_ids: list[str],
+) -> dict[str, Any]:
     """What the evaluation id is derived from: the model, the dataset and every option
     that changes a result (a disabled test's settings do not count)."""
-    identity = {"model": model_id, "dataset": dataset_id, "heldout": held,
-                "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled
-                               else None),
-                "runs": list(run_ids), "targets": dataclasses.asdict(opts.targets)}
+    identity = {
+        "model": model_id,
+        "dataset": dataset_id,
+        "heldout": held,
+        "selfmotion": (dataclasses.asdict(opts.selfmotion) if opts.selfmotion.enabled else None),
+        "runs": list(run_ids),
+        "targets": dataclasses.asdict(opts.targets),
+    }
     if opts.gp.enabled:
         identity["gp"] = dataclasses.asdict(opts.gp)
     return identity
@@ -295,16 +347,23 @@ def gp_fitter(train_frame: pd.DataFrame, cfg: GPBaselineConfig) -> GPFit:
         x_train, y_train = group_arrays(train, group.columns)
         x_eval, _ = group_arrays(rows, group.columns)
         measured = rows[group.columns.targets].to_numpy(dtype=float)
-        baseline = (rows[group.columns.baseline].to_numpy(dtype=float)
-                    if group.columns.baseline else None)
+        baseline = (
+            rows[group.columns.baseline].to_numpy(dtype=float) if group.columns.baseline else None
+        )
         return fit_predict(x_train, y_train, x_eval, measured, baseline, cfg)
 
     return fit
 
 
-def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, Any],
-             out: _Outputs, own: bool = True, gp: GPFit | None = None,
-             gp_groups: tuple[str, ...] = ()) -> None:
+def _table_i(
+    model: LearnedModel,
+    frame: pd.DataFrame,
+    data_manifest: dict[str, Any],
+    out: _Outputs,
+    own: bool = True,
+    gp: GPFit | None = None,
+    gp_groups: tuple[str, ...] = (),
+) -> None:
     """Table I, the calibration tables and their figures of every group (default
     posterior); warns about and counts dropped non-finite rows."""
     curves, scatter = {}, {}
@@ -312,52 +371,85 @@ def _table_i(model: LearnedModel, frame: pd.DataFrame, data_manifest: dict[str, 
     for name, group in model.groups.items():
         labels = output_labels(name, group, data_manifest)
         tables, group_metrics, test_pred = evaluate_group(
-            name, group, frame, labels, own, paper, gp if name in gp_groups else None)
+            name, group, frame, labels, own, paper, gp if name in gp_groups else None
+        )
         if group_metrics["nonfinite_rows_dropped"]:
-            _warn(f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
-                  f"{len(frame)} rows with NaN/inf in its columns of dataset "
-                  f"{data_manifest['id']} (counted in metrics.json)")
+            _warn(
+                f"{name} model: dropped {group_metrics['nonfinite_rows_dropped']} of "
+                f"{len(frame)} rows with NaN/inf in its columns of dataset "
+                f"{data_manifest['id']} (counted in metrics.json)"
+            )
         out.metrics[name] = group_metrics
         for stem, table in tables.items():
             out.add_table(table, f"{stem}_{name}")
-        curves[name] = (CALIBRATION_LEVELS, np.asarray(group_metrics["calibration_observed"]),
-                        labels)
+        curves[name] = (
+            CALIBRATION_LEVELS,
+            np.asarray(group_metrics["calibration_observed"]),
+            labels,
+        )
         scale, unit = _unit(name)
         scatter[name] = (test_pred, labels, scale, unit)
     out.files.update(figure_files("calibration", calibration_figure(curves)))
     out.files.update(figure_files("predicted_vs_measured", predicted_vs_measured_figure(scatter)))
-    out.metrics["nonfinite_rows_dropped"] = {n: out.metrics[n]["nonfinite_rows_dropped"]
-                                             for n in model.groups}
+    out.metrics["nonfinite_rows_dropped"] = {
+        n: out.metrics[n]["nonfinite_rows_dropped"] for n in model.groups
+    }
 
 
-def _heldout_test(kin: LearnedGroup, kin_frame: pd.DataFrame, held: int, labels: list[str],
-                  laplace: LaplaceSettings, out: _Outputs) -> dict[str, Any]:
+def _heldout_test(
+    kin: LearnedGroup,
+    kin_frame: pd.DataFrame,
+    held: int,
+    labels: list[str],
+    laplace: LaplaceSettings,
+    out: _Outputs,
+) -> dict[str, Any]:
     result = run_heldout(kin, kin_frame, held, labels, laplace)
     out.timings["heldout_s"] = result.metrics["wall_seconds"]
     out.add_table(result.table, "heldout_kinematic")
-    out.files.update(figure_files("heldout_calibration", coverage_curves_figure(
-        {f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, labels)
-         for name, observed in result.curves.items()})))
+    out.files.update(
+        figure_files(
+            "heldout_calibration",
+            coverage_curves_figure(
+                {
+                    f"held-out trajectory {held} ({name})": (CALIBRATION_LEVELS, observed, labels)
+                    for name, observed in result.curves.items()
+                }
+            ),
+        )
+    )
     return result.metrics
 
 
-def _selfmotion_test(tip: TipPredictor, train_postures: np.ndarray, distance: PostureDistance,
-                     cfg: SelfMotionConfig, off_data: float, out: _Outputs) -> dict[str, Any]:
+def _selfmotion_test(
+    tip: TipPredictor,
+    train_postures: np.ndarray,
+    distance: PostureDistance,
+    cfg: SelfMotionConfig,
+    off_data: float,
+    out: _Outputs,
+) -> dict[str, Any]:
     start = time.perf_counter()
     starts = sample_starts(train_postures, cfg.n_postures, cfg.seed)
-    scans = self_motion_scans(tip.robot.true, starts, distance.std, tip.robot.position_bounds,
-                              cfg)
+    scans = self_motion_scans(tip.robot.true, starts, distance.std, tip.robot.position_bounds, cfg)
     result = evaluate_scans(scans, tip, distance, cfg, off_data)
     for name, table in result.tables.items():
         out.add_table(table, f"selfmotion_{name}")
-    out.files.update(figure_files("selfmotion", selfmotion_figure(
-        result.points, result.metrics["bin_edges"])))
+    out.files.update(
+        figure_files("selfmotion", selfmotion_figure(result.points, result.metrics["bin_edges"]))
+    )
     out.timings["selfmotion_s"] = time.perf_counter() - start
     return result.metrics
 
 
-def _closed_loop_test(runs: list[StoredRun], tip: TipPredictor, distance: PostureDistance,
-                      off_data: float, model_id: str, out: _Outputs) -> dict[str, Any]:
+def _closed_loop_test(
+    runs: list[StoredRun],
+    tip: TipPredictor,
+    distance: PostureDistance,
+    off_data: float,
+    model_id: str,
+    out: _Outputs,
+) -> dict[str, Any]:
     start = time.perf_counter()
     result = evaluate_runs(runs, tip, distance, off_data, model_id)
     out.add_table(result.table, "closedloop")
@@ -366,25 +458,29 @@ def _closed_loop_test(runs: list[StoredRun], tip: TipPredictor, distance: Postur
     return result.metrics
 
 
-def _check_requests(opts: EvaluateModelStageConfig, model: LearnedModel, frame: pd.DataFrame,
-                    dataset_id: str, store: ArtifactStore
-                    ) -> tuple[int | None, RobotModel | None, list[StoredRun]]:
+def _check_requests(
+    opts: EvaluateModelStageConfig,
+    model: LearnedModel,
+    frame: pd.DataFrame,
+    dataset_id: str,
+    store: ArtifactStore,
+) -> tuple[int | None, RobotModel | None, list[StoredRun]]:
     """The held-out curve, the robot (if a test needs it) and the runs of the requested
     tests; UserError for an impossible request, before any slow work starts."""
     kin = model.groups["kinematic"]
     held = check_heldout(opts.heldout, frame, dataset_id)
     robot = None
     if opts.selfmotion.enabled:
-        robot = _robot_for(model, "selfmotion.enabled=true (set it false for models "
-                                  "without a robot description)")
+        robot = _robot_for(
+            model, "selfmotion.enabled=true (set it false for models without a robot description)"
+        )
         tip_predictor(kin, robot, "selfmotion")
     run_ids = resolve_runs(store, list(opts.runs))
     stored_runs: list[StoredRun] = []
     if run_ids:
         robot = robot or _robot_for(model, "runs")
         tip_predictor(kin, robot, "runs")
-        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors)
-                       for r in run_ids]
+        stored_runs = [load_stored_run(store, r, model.robot_name, robot.n_motors) for r in run_ids]
     return held, robot, stored_runs
 
 
@@ -409,8 +505,10 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     frame, data_manifest = store.load_dataset(dataset_ref)
     data_robot = data_manifest.get("robot", {}).get("name", "unknown")
     if data_robot != model.robot_name:
-        raise UserError(f"dataset {data_manifest['id']} is of robot '{data_robot}' but model "
-                        f"{model.model_id} was trained on robot '{model.robot_name}'")
+        raise UserError(
+            f"dataset {data_manifest['id']} is of robot '{data_robot}' but model "
+            f"{model.model_id} was trained on robot '{model.robot_name}'"
+        )
     for name, group in model.groups.items():
         check_columns_present(frame, group.columns, f"model {model.model_id} ({name})")
     kin = model.groups["kinematic"]
@@ -429,9 +527,11 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     kin_labels = output_labels("kinematic", kin, data_manifest)
     kin_frame, _ = finite_frame("kinematic", kin, frame)
     indist = _indistribution(kin, kin_frame, own)
-    out.metrics["posteriors"] = {"available": list(posterior_names(kin.bnn)),
-                                 "default": kin.bnn.default_posterior,
-                                 "in_distribution": indist}
+    out.metrics["posteriors"] = {
+        "available": list(posterior_names(kin.bnn)),
+        "default": kin.bnn.default_posterior,
+        "in_distribution": indist,
+    }
     out.add_table(_posterior_table(indist, kin_labels), "posteriors_kinematic")
     model_rows, _ = finite_frame("kinematic", kin, train_split(train_frame))
     train_postures = model_rows[kin.columns.inputs].to_numpy(dtype=float)
@@ -439,16 +539,24 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     off_data = float(opts.targets.off_data_distance)
     heldout = selfmotion = closed = None
     if held is not None:
-        heldout = _heldout_test(kin, kin_frame, held, kin_labels,
-                                laplace_settings(model.manifest), out)
+        heldout = _heldout_test(
+            kin, kin_frame, held, kin_labels, laplace_settings(model.manifest), out
+        )
     if opts.selfmotion.enabled:
         assert robot is not None
-        selfmotion = _selfmotion_test(tip_predictor(kin, robot, "selfmotion"), train_postures,
-                                      distance, opts.selfmotion, off_data, out)
+        selfmotion = _selfmotion_test(
+            tip_predictor(kin, robot, "selfmotion"),
+            train_postures,
+            distance,
+            opts.selfmotion,
+            off_data,
+            out,
+        )
     if stored_runs:
         assert robot is not None
-        closed = _closed_loop_test(stored_runs, tip_predictor(kin, robot, "runs"), distance,
-                                   off_data, model.model_id, out)
+        closed = _closed_loop_test(
+            stored_runs, tip_predictor(kin, robot, "runs"), distance, off_data, model.model_id, out
+        )
     out.metrics.update({"heldout": heldout, "selfmotion": selfmotion, "closed_loop": closed})
     metrics, files, timings = out.metrics, out.files, out.timings
 
@@ -458,9 +566,11 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     targets = targets_table(rows)
     files.update(targets.files("targets"))
     files["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
-    manifest = {"lineage": {"model": model.model_id, "dataset": data_manifest["id"],
-                            "runs": run_ids},
-                "robot": model.manifest.get("robot", {}), "config": identity}
+    manifest = {
+        "lineage": {"model": model.model_id, "dataset": data_manifest["id"], "runs": run_ids},
+        "robot": model.manifest.get("robot", {}),
+        "config": identity,
+    }
     folder = store.write_artifact(KIND, eval_id, files, manifest)
     console = Console()
     if not console.is_terminal:  # piped or captured: wide enough for the wide tables
@@ -471,8 +581,7 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     ratio = ", ".join(f"{r:.2f}" for r in metrics["kinematic"]["rmse_test_over_noise"])
     console.print(f"kinematic test RMSE / noise std: {ratio}")
     if timings:
-        console.print("wall time: " + ", ".join(f"{k[:-2]} {v:.1f} s"
-                                                for k, v in timings.items()))
+        console.print("wall time: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in timings.items()))
     console.print(f"evaluation written to {folder}")
     print(eval_id)
     return eval_id

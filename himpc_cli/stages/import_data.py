@@ -43,8 +43,9 @@ def check_header(names: list[str], path: Path) -> None:
     if dups:
         where = {n: [i + 1 for i, m in enumerate(names) if m.strip() == n] for n in dups}
         text = "; ".join(f"'{n}' (columns {', '.join(map(str, where[n]))})" for n in dups)
-        raise UserError(f"file: {path.name} has duplicate column header(s) {text}; make each "
-                        "header unique")
+        raise UserError(
+            f"file: {path.name} has duplicate column header(s) {text}; make each header unique"
+        )
 
 
 def read_table(path: Path) -> pd.DataFrame:
@@ -71,8 +72,10 @@ def read_table(path: Path) -> pd.DataFrame:
 def _take(table: pd.DataFrame, names: list[str], field: str, path: Path) -> np.ndarray:
     missing = [n for n in names if n not in table.columns]
     if missing:
-        raise UserError(f"columns.{field}: {path.name} has no column(s) {', '.join(missing)} "
-                        f"(it has: {', '.join(map(str, table.columns))})")
+        raise UserError(
+            f"columns.{field}: {path.name} has no column(s) {', '.join(missing)} "
+            f"(it has: {', '.join(map(str, table.columns))})"
+        )
     try:
         values = table[names].to_numpy(dtype=float)
     except ValueError as exc:
@@ -81,8 +84,10 @@ def _take(table: pd.DataFrame, names: list[str], field: str, path: Path) -> np.n
     if bad.any():
         col = names[int(np.argmax(bad.any(axis=0)))]
         rows = np.flatnonzero(~np.isfinite(table[col].to_numpy(dtype=float)))[:5]
-        raise UserError(f"columns.{field}: column '{col}' of {path.name} has NaN/inf values "
-                        f"(first rows {rows.tolist()})")
+        raise UserError(
+            f"columns.{field}: column '{col}' of {path.name} has NaN/inf values "
+            f"(first rows {rows.tolist()})"
+        )
     return values
 
 
@@ -95,8 +100,9 @@ def _check_shapes(cols: Any) -> int:
     if not cols.motors:
         raise UserError("columns.motors: name the motor (or tendon) position columns")
     if len(cols.tip) != 3:
-        raise UserError(f"columns.tip: needs the 3 tip position columns x, y, z, got "
-                        f"{list(cols.tip)}")
+        raise UserError(
+            f"columns.tip: needs the 3 tip position columns x, y, z, got {list(cols.tip)}"
+        )
     n = len(cols.motors)
     for field in ("motor_velocities", "torques"):
         given = list(getattr(cols, field))
@@ -107,8 +113,9 @@ def _check_shapes(cols: Any) -> int:
     return n
 
 
-def build_frame(table: pd.DataFrame, cfg: Any, path: Path
-                ) -> tuple[pd.DataFrame, dict[str, str], dict[int, str] | None]:
+def build_frame(
+    table: pd.DataFrame, cfg: Any, path: Path
+) -> tuple[pd.DataFrame, dict[str, str], dict[int, str] | None]:
     """The dataset frame in SI units: the contract columns, then the mapped columns under
     the file's names; the aliases (file name → contract name) and the pattern codes."""
     cols, units = cfg.columns, cfg.units
@@ -118,8 +125,9 @@ def build_frame(table: pd.DataFrame, cfg: Any, path: Path
     aliases: dict[str, str] = {}
 
     def put(names: list[str], field: str, contract: list[str], factor: float) -> None:
-        for name, key, value in zip(names, contract, _take(table, names, field, path).T,
-                                    strict=True):
+        for name, key, value in zip(
+            names, contract, _take(table, names, field, path).T, strict=True
+        ):
             data[key] = value * factor
             aliases[str(name)] = key
 
@@ -129,26 +137,33 @@ def build_frame(table: pd.DataFrame, cfg: Any, path: Path
         data["t"] = np.arange(len(table), dtype=float) * units.time_to_s
     put(list(cols.motors), "motors", [f"theta_{i}" for i in range(n)], motor)
     if cols.motor_velocities:
-        put(list(cols.motor_velocities), "motor_velocities",
-            [f"theta_dot_{i}" for i in range(n)], motor / units.time_to_s)
+        put(
+            list(cols.motor_velocities),
+            "motor_velocities",
+            [f"theta_dot_{i}" for i in range(n)],
+            motor / units.time_to_s,
+        )
     if cols.torques:
         put(list(cols.torques), "torques", [f"tau_{i}" for i in range(n)], units.torque_to_nm)
     put(list(cols.tip), "tip", [f"p_{a}" for a in AXES], units.length_to_m)
     if cols.approx_tip:
-        put(list(cols.approx_tip), "approx_tip", [f"p_app_{a}" for a in AXES],
-            units.length_to_m)
+        put(list(cols.approx_tip), "approx_tip", [f"p_app_{a}" for a in AXES], units.length_to_m)
     codes = None
     if cols.pattern:
         if cols.pattern not in table.columns:
-            raise UserError(f"columns.pattern: {path.name} has no column {cols.pattern} "
-                            f"(it has: {', '.join(map(str, table.columns))})")
+            raise UserError(
+                f"columns.pattern: {path.name} has no column {cols.pattern} "
+                f"(it has: {', '.join(map(str, table.columns))})"
+            )
         data["trajectory"], codes = pattern_codes(table[cols.pattern])
     frame = pd.DataFrame(data)
     own = {name: key for name, key in aliases.items() if name != key}
     for name, key in own.items():
         if name in frame.columns or name in CONTRACT_OWN:
-            raise UserError(f"columns: file column '{name}' (mapped to {key}) has the name of "
-                            f"another dataset column; rename it in the file")
+            raise UserError(
+                f"columns: file column '{name}' (mapped to {key}) has the name of "
+                f"another dataset column; rename it in the file"
+            )
         frame[name] = frame[key]
     if cols.pattern and cols.pattern not in frame.columns:
         frame[str(cols.pattern)] = table[cols.pattern].astype(str).to_numpy()
@@ -191,14 +206,16 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "robot": {"name": str(cfg.robot_name), "motor_names": names, "n_motors": n_motors},
         "noise": noise_record(cfg.noise),
         "column_aliases": aliases,
-        "trajectories": ({str(k): v for k, v in codes.items()} if codes is not None
-                         else None),
+        "trajectories": ({str(k): v for k, v in codes.items()} if codes is not None else None),
         "split_mode": str(cfg.split),
         "config": config,
     }
     store.write_dataset(dataset_id, frame, manifest)
-    sizes = ("no split" if labels is None else
-             f"{int((labels == 'train').sum())} train / {int((labels == 'test').sum())} test")
+    sizes = (
+        "no split"
+        if labels is None
+        else f"{int((labels == 'train').sum())} train / {int((labels == 'test').sum())} test"
+    )
     print(f"imported {len(frame)} samples of {n_motors} motors from {path.name} ({sizes})")
     print(dataset_id)
     return dataset_id

@@ -84,19 +84,24 @@ class Step:
 def _call(stage: str, cfg: DictConfig, store: ArtifactStore) -> Any:
     from himpc_cli.hydra_bridge import load_target
 
-    targets = {"collect": "himpc_cli.stages.collect:run_collect",
-               "train_bnn": "himpc_cli.stages.train_bnn:run_train_bnn",
-               "evaluate_model": "himpc_cli.stages.evaluate_model:run_evaluate_model",
-               "track": "himpc_cli.stages.track:run_track",
-               "compare": "himpc_cli.stages.compare:run_compare"}
+    targets = {
+        "collect": "himpc_cli.stages.collect:run_collect",
+        "train_bnn": "himpc_cli.stages.train_bnn:run_train_bnn",
+        "evaluate_model": "himpc_cli.stages.evaluate_model:run_evaluate_model",
+        "track": "himpc_cli.stages.track:run_track",
+        "compare": "himpc_cli.stages.compare:run_compare",
+    }
     return load_target(targets[stage])(cfg, store)
 
 
 def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     cfg = compose_stage(step.stage, step.overrides)
     start = time.perf_counter()
-    with open(log_path, "w", encoding="utf-8") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):
+    with (
+        open(log_path, "w", encoding="utf-8") as log,
+        contextlib.redirect_stdout(log),
+        contextlib.redirect_stderr(log),
+    ):
         print(f"# himpc {step.stage.replace('_', '-')} {' '.join(step.overrides)}", flush=True)
         try:
             result = _call(step.stage, cfg, store)
@@ -109,8 +114,9 @@ def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     if step.stage == "track":
         run_id = find_run_for_config(store, OmegaConf.to_container(cfg, resolve=True))
         if run_id is None:
-            raise UserError(f"{step.label}: finished but no run artifact matches its config "
-                            f"(log: {log_path})")
+            raise UserError(
+                f"{step.label}: finished but no run artifact matches its config (log: {log_path})"
+            )
         step.result = run_id
     else:
         step.result = str(result)
@@ -137,16 +143,24 @@ def seed_overrides(seed: int | None) -> list[str]:
     return [] if seed is None else [f"seed={seed}"]
 
 
-def track_overrides(exp: Any, path: str, controller: str, model: str,
-                    seed: int | None = None) -> list[str]:
+def track_overrides(
+    exp: Any, path: str, controller: str, model: str, seed: int | None = None
+) -> list[str]:
     """The overrides of one study track run (``exp``: the experiment config), in order:
     ``experiment.track``, ``controller=``, ``path=``, the path's ``path_overrides``, the
     (path, controller) pair's ``controller_overrides``, ``model=``, the study ``seed=``
     (later ones win)."""
     per_path = list((exp.path_overrides or {}).get(path) or [])
     per_pair = list(((exp.controller_overrides or {}).get(path) or {}).get(controller) or [])
-    return [*exp.track, f"controller={controller}", f"path={path}", *per_path, *per_pair,
-            f"model={model}", *seed_overrides(seed)]
+    return [
+        *exp.track,
+        f"controller={controller}",
+        f"path={path}",
+        *per_path,
+        *per_pair,
+        f"model={model}",
+        *seed_overrides(seed),
+    ]
 
 
 PLACEHOLDER_DATASET = "ds-000000000000"
@@ -161,14 +175,14 @@ def check_study(exp: Any, root: list[str], seed: int | None = None) -> None:
     runs or stores anything. Raises ``UserError`` naming the stage (``compose_stage``)."""
     seeded = seed_overrides(seed)
     compose_stage("collect", [*exp.collect, *seeded, *root])
-    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *seeded,
-                                *root])
-    compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}",
-                                     *root])
+    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *seeded, *root])
+    compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}", *root])
     for path in exp.tracks:
         for controller in exp.controllers:
-            compose_stage("track", [*track_overrides(exp, str(path), str(controller),
-                                                     PLACEHOLDER_MODEL, seed), *root])
+            compose_stage(
+                "track",
+                [*track_overrides(exp, str(path), str(controller), PLACEHOLDER_MODEL, seed), *root],
+            )
 
 
 def results_folder(cfg: DictConfig, store: ArtifactStore) -> Path:
@@ -176,8 +190,7 @@ def results_folder(cfg: DictConfig, store: ArtifactStore) -> Path:
     ``<paths.root>/results/<experiment.name>``), its ``seed-S`` subfolder for one study
     seed S."""
     exp = cfg.experiment
-    base = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(
-        exp.name)
+    base = Path(str(cfg.results_dir)) if cfg.results_dir else store.root / "results" / str(exp.name)
     seeds = exp.get("seeds")
     return base / f"seed-{int(seeds[0])}" if seeds is not None and len(seeds) == 1 else base
 
@@ -191,8 +204,7 @@ def write_study_file(results: Path, record: dict[str, Any]) -> None:
 def _study_table(steps: list[Step]) -> Table:
     table = Table("Study steps", ["step", "artifact", "wall time (s)", "reused"], digits=1)
     for step in steps:
-        table.rows.append([step.label, step.result, step.seconds,
-                           "yes" if step.reused else "no"])
+        table.rows.append([step.label, step.result, step.seconds, "yes" if step.reused else "no"])
     return table
 
 
@@ -217,21 +229,41 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         raise UserError(f"results_dir: cannot write the study's results: {problem}")
     logs.mkdir(parents=True, exist_ok=True)
     (results / STUDY_FILE).unlink(missing_ok=True)
-    record: dict[str, Any] = {"experiment": str(exp.name), "seed": seed,
-                              "store": str(store.root)}
+    record: dict[str, Any] = {"experiment": str(exp.name), "seed": seed, "store": str(store.root)}
     try:
         cmp_id = _run_study(cfg, store, exp, seed, root, results, record)
     except UserError as exc:
-        write_study_file(results, {**record, "status": "failed", "message": str(exc),
-                                   "wall_time_s": time.perf_counter() - job_started})
+        write_study_file(
+            results,
+            {
+                **record,
+                "status": "failed",
+                "message": str(exc),
+                "wall_time_s": time.perf_counter() - job_started,
+            },
+        )
         raise
-    write_study_file(results, {**record, "status": "ok", "comparison": cmp_id,
-                               "wall_time_s": time.perf_counter() - job_started})
+    write_study_file(
+        results,
+        {
+            **record,
+            "status": "ok",
+            "comparison": cmp_id,
+            "wall_time_s": time.perf_counter() - job_started,
+        },
+    )
     return cmp_id
 
 
-def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None,
-               root: list[str], results: Path, record: dict[str, Any]) -> str:
+def _run_study(
+    cfg: DictConfig,
+    store: ArtifactStore,
+    exp: Any,
+    seed: int | None,
+    root: list[str],
+    results: Path,
+    record: dict[str, Any],
+) -> str:
     """The steps of one study and its report in ``results``; fills ``record`` with the
     ids made on the way; returns the comparison id."""
     logs = results / "logs"
@@ -240,10 +272,16 @@ def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None
     n_steps = 4 + len(tracks)
     steps: list[Step] = []
     started = time.perf_counter()
-    progress = Progress(TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(),
-                        MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                        redirect_stdout=False, redirect_stderr=False,
-                        disable=not console.is_terminal)
+    progress = Progress(
+        TextColumn("[bold]reproduce[/] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        redirect_stdout=False,
+        redirect_stderr=False,
+        disable=not console.is_terminal,
+    )
     with progress:
         task = progress.add_task(f"experiment {exp.name}", total=n_steps)
 
@@ -254,9 +292,11 @@ def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None
             result = _run_step(step, store, logs / f"{number:02d}-{label.replace(' ', '_')}.log")
             steps.append(step)
             progress.advance(task)
-            console.print(f"[{number}/{n_steps}] {label}: {step.result} "
-                          f"({step.seconds:.1f} s{', reused' if step.reused else ''})",
-                          highlight=False)
+            console.print(
+                f"[{number}/{n_steps}] {label}: {step.result} "
+                f"({step.seconds:.1f} s{', reused' if step.reused else ''})",
+                highlight=False,
+            )
             return result
 
         seeded = seed_overrides(seed)
@@ -264,20 +304,26 @@ def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None
         record["dataset"] = str(dataset)
         model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}", *seeded])
         record["model"] = str(model)
-        record["evaluation"] = str(run("evaluate-model", "evaluate_model",
-                                       [*exp.evaluate_model, f"model={model}"]))
+        record["evaluation"] = str(
+            run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
+        )
         run_ids = []
         record["runs"] = {}
         for path, controller in tracks:
-            run(f"track {controller} {path}", "track",
-                track_overrides(exp, str(path), str(controller), str(model), seed))
+            run(
+                f"track {controller} {path}",
+                "track",
+                track_overrides(exp, str(path), str(controller), str(model), seed),
+            )
             run_ids.append(steps[-1].result)
             record["runs"][f"{controller} {path}"] = steps[-1].result
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
     manifest = store.verify("comparisons", str(cmp_id))
-    files = {name: store.read_file("comparisons", str(cmp_id), name, manifest)
-             for name in sorted(manifest["files"])}
+    files = {
+        name: store.read_file("comparisons", str(cmp_id), name, manifest)
+        for name in sorted(manifest["files"])
+    }
     for name, data in files.items():
         target = results / name
         if target.exists():
@@ -287,16 +333,24 @@ def _run_study(cfg: DictConfig, store: ArtifactStore, exp: Any, seed: int | None
     body = files["report.md"].decode("utf-8")
     title, _, rest = body.partition("\n")
     command = f"himpc reproduce experiment={exp.name}" + (
-        "" if seed is None else f" experiment.seeds=[{seed}]")
-    preamble = "\n".join([
-        f"Study `{exp.name}`{'' if seed is None else f' at seed {seed}'} reproduced with "
-        f"`{command}` in "
-        f"{total:.1f} s (artifact store `{store.root}`; comparison artifact `{cmp_id}`). "
-        "Stage logs: [logs/](logs/).", "", _study_table(steps).to_markdown()])
+        "" if seed is None else f" experiment.seeds=[{seed}]"
+    )
+    preamble = "\n".join(
+        [
+            f"Study `{exp.name}`{'' if seed is None else f' at seed {seed}'} reproduced with "
+            f"`{command}` in "
+            f"{total:.1f} s (artifact store `{store.root}`; comparison artifact `{cmp_id}`). "
+            "Stage logs: [logs/](logs/).",
+            "",
+            _study_table(steps).to_markdown(),
+        ]
+    )
     (results / "report.md").write_text(f"{title}\n\n{preamble}\n{rest}", encoding="utf-8")
-    console.print(f"study {exp.name}{'' if seed is None else f' seed {seed}'}: "
-                  f"{len(steps)} steps in {total:.1f} s; "
-                  f"comparison {cmp_id}")
+    console.print(
+        f"study {exp.name}{'' if seed is None else f' seed {seed}'}: "
+        f"{len(steps)} steps in {total:.1f} s; "
+        f"comparison {cmp_id}"
+    )
     console.print("report:", highlight=False)
     print(results / "report.md")
     return str(cmp_id)

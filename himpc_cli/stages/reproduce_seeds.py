@@ -38,8 +38,7 @@ from himpc_cli.store.faults import write_problem
 DEFAULT_LAUNCHER = "joblib"
 DEFAULT_JOBS = 2
 """Seed studies side by side with the default launcher (``hydra.launcher.n_jobs``)."""
-ONE_THREAD = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-              "NUMEXPR_NUM_THREADS")
+ONE_THREAD = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 """Thread variables set to 1 for the jobs of a joblib launch (torch reads
 ``OMP_NUM_THREADS`` at start)."""
 DROPPED_HYDRA_KEYS = ("hydra.mode", "hydra.run.dir", "hydra.job.chdir")
@@ -58,14 +57,17 @@ def job_overrides() -> tuple[list[str], list[str]]:
     from hydra.core.hydra_config import HydraConfig
 
     if not HydraConfig.initialized():
-        raise UserError("experiment.seeds: a study of two or more seeds runs from the "
-                        "command line (himpc reproduce experiment.seeds=[...])")
+        raise UserError(
+            "experiment.seeds: a study of two or more seeds runs from the "
+            "command line (himpc reproduce experiment.seeds=[...])"
+        )
     runtime = HydraConfig.get()
     return list(runtime.overrides.task), list(runtime.overrides.hydra)
 
 
-def sweep_command(task: list[str], hydra: list[str], seeds: list[int],
-                  store_root: str) -> tuple[list[str], str]:
+def sweep_command(
+    task: list[str], hydra: list[str], seeds: list[int], store_root: str
+) -> tuple[list[str], str]:
     """(argv of the seeds' multirun, launcher name) from the study's own ``task`` and
     ``hydra`` overrides: ``experiment.seeds`` swept one seed per job, the user's launcher
     (default ``DEFAULT_LAUNCHER`` with ``DEFAULT_JOBS`` jobs), ``paths.root`` fixed."""
@@ -78,8 +80,17 @@ def sweep_command(task: list[str], hydra: list[str], seeds: list[int],
         if not any(_key(o) == "hydra.launcher.n_jobs" for o in hydra):
             hydra.append(f"hydra.launcher.n_jobs={min(DEFAULT_JOBS, len(seeds))}")
     sweep = "experiment.seeds=" + ",".join(f"[{s}]" for s in seeds)
-    argv = [sys.executable, "-m", "himpc_cli.cli", "reproduce", "--multirun", *task,
-            f"paths.root={store_root}", sweep, *hydra]
+    argv = [
+        sys.executable,
+        "-m",
+        "himpc_cli.cli",
+        "reproduce",
+        "--multirun",
+        *task,
+        f"paths.root={store_root}",
+        sweep,
+        *hydra,
+    ]
     return argv, launcher
 
 
@@ -96,8 +107,9 @@ def _launch(argv: list[str], env: dict[str, str], log_path: Path) -> int:
     """Run ``argv``, its output shown and written to ``log_path``; its exit code."""
     with open(log_path, "w", encoding="utf-8") as log:
         log.write("# " + " ".join(argv) + "\n")
-        process = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
-                                   stderr=subprocess.STDOUT, text=True, bufsize=1)
+        process = subprocess.Popen(
+            argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        )
         try:
             assert process.stdout is not None
             for line in process.stdout:
@@ -147,32 +159,43 @@ def run_seed_study(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     for seed in seeds:  # a previous study's record must not pass for this one's
         (results / f"seed-{seed}" / "study.json").unlink(missing_ok=True)
     argv, launcher = sweep_command(task, hydra, seeds, str(store.root))
-    print(f"study {exp.name}: {len(seeds)} seeds ({', '.join(map(str, seeds))}) through "
-          f"hydra/launcher={launcher}", flush=True)
+    print(
+        f"study {exp.name}: {len(seeds)} seeds ({', '.join(map(str, seeds))}) through "
+        f"hydra/launcher={launcher}",
+        flush=True,
+    )
     started = time.perf_counter()
     code = _launch(argv, job_environment(launcher), logs / "seeds.log")
     study_seconds = time.perf_counter() - started
-    outcomes = [across.load_seed(store, seed,
-                                 read_study_file(results / f"seed-{seed}" / "study.json"))
-                for seed in seeds]
+    outcomes = [
+        across.load_seed(store, seed, read_study_file(results / f"seed-{seed}" / "study.json"))
+        for seed in seeds
+    ]
     command = "himpc reproduce " + " ".join(
         [o for o in task if _key(o) != "experiment.seeds"]
-        + [f"experiment.seeds=[{','.join(map(str, seeds))}]"])
-    files = across.report_files(str(exp.name), outcomes, study_seconds, command, launcher,
-                                str(store.root))
+        + [f"experiment.seeds=[{','.join(map(str, seeds))}]"]
+    )
+    files = across.report_files(
+        str(exp.name), outcomes, study_seconds, command, launcher, str(store.root)
+    )
     for name, data in files.items():
         (results / name).write_bytes(data)
     failed = [o for o in outcomes if not o.ok]
     total = sum(o.wall_time_s or 0.0 for o in outcomes)
-    print(f"study {exp.name}: {len(seeds) - len(failed)} of {len(seeds)} seeds completed in "
-          f"{study_seconds:.1f} s (sum of the job times {total:.1f} s)", flush=True)
+    print(
+        f"study {exp.name}: {len(seeds) - len(failed)} of {len(seeds)} seeds completed in "
+        f"{study_seconds:.1f} s (sum of the job times {total:.1f} s)",
+        flush=True,
+    )
     print("report:")
     print(results / "report.md", flush=True)
     if failed:
-        raise UserError(f"seed{'s' if len(failed) > 1 else ''} "
-                        f"{', '.join(str(o.seed) for o in failed)} failed: "
-                        + "; ".join(o.message for o in failed)
-                        + f" (the report of the others: {results / 'report.md'})")
+        raise UserError(
+            f"seed{'s' if len(failed) > 1 else ''} "
+            f"{', '.join(str(o.seed) for o in failed)} failed: "
+            + "; ".join(o.message for o in failed)
+            + f" (the report of the others: {results / 'report.md'})"
+        )
     if code != 0:
         raise UserError(f"the seeds' multirun exited with {code} (log: {logs / 'seeds.log'})")
     return ",".join(str(o.comparison) for o in outcomes)

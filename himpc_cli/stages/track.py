@@ -146,8 +146,7 @@ def objective(metrics: dict[str, Any]) -> float:
         value += INCOMPLETE_PENALTY_MM * (1.0 + untracked)
     violations = metrics.get("n_violations")
     if violations is None:  # metrics written before n_violations existed
-        violations = sum(bool(v) for vs in (metrics.get("violations") or {}).values()
-                         for v in vs)
+        violations = sum(bool(v) for vs in (metrics.get("violations") or {}).values() for v in vs)
     value += VIOLATION_PENALTY_MM * int(violations)
     value += FALLBACK_PENALTY_MM * int(metrics.get("fallbacks") or 0)
     rejected = metrics.get("rejected_track_commands", metrics.get("rejected_commands"))
@@ -155,21 +154,40 @@ def objective(metrics: dict[str, Any]) -> float:
     return float(value)
 
 
-def _reach_checks(path: ReferencePath, models: ControlModels, robot: RobotModel,
-                  theta_start: np.ndarray, settings: TrackSettings,
-                  simulated: bool) -> dict[str, float | None]:
+def _reach_checks(
+    path: ReferencePath,
+    models: ControlModels,
+    robot: RobotModel,
+    theta_start: np.ndarray,
+    settings: TrackSettings,
+    simulated: bool,
+) -> dict[str, float | None]:
     """The reach of P̃ along the path and, on the simulation (whose true tool is known), of
     the true tool: a stage warning where either misses the reference by more than
     ``run.reach_tolerance``, and the ``*_reach_*`` metrics [mm, s]."""
     if settings.workspace_check_step <= 0.0 or settings.reach_tolerance <= 0.0:
         return {}
     checks: list[tuple[str, str, ReachReport]] = [
-        ("learned", "the BNN-corrected model",
-         learned_reach(path, models, theta_start, settings.workspace_check_step))]
+        (
+            "learned",
+            "the BNN-corrected model",
+            learned_reach(path, models, theta_start, settings.workspace_check_step),
+        )
+    ]
     if simulated:
-        checks.append(("true", "the simulated tool", true_reach(
-            path, robot.true, robot.position_bounds, theta_start,
-            settings.workspace_check_step)))
+        checks.append(
+            (
+                "true",
+                "the simulated tool",
+                true_reach(
+                    path,
+                    robot.true,
+                    robot.position_bounds,
+                    theta_start,
+                    settings.workspace_check_step,
+                ),
+            )
+        )
     metrics: dict[str, float | None] = {}
     for key, what, reach in checks:
         first_miss = reach.first_beyond(settings.reach_tolerance)
@@ -177,42 +195,64 @@ def _reach_checks(path: ReferencePath, models: ControlModels, robot: RobotModel,
         metrics[f"{key}_reach_gap_max_mm"] = gap * 1e3
         metrics[f"{key}_reach_first_miss_s"] = first_miss
         if first_miss is not None:
-            print(f"warning: path: from τ = {first_miss:.1f} s {what} cannot reach the "
-                  f"reference (up to {gap * 1e3:.2f} mm at τ = {at:.1f} s)", file=sys.stderr)
+            print(
+                f"warning: path: from τ = {first_miss:.1f} s {what} cannot reach the "
+                f"reference (up to {gap * 1e3:.2f} mm at τ = {at:.1f} s)",
+                file=sys.stderr,
+            )
     return metrics
 
 
 def _report(console: Console, metrics: dict[str, Any], path_cfg: PathConfig) -> None:
-    a, b, _ = table_ii(metrics, path_cfg.shape, paper_row(path_cfg.shape, path_cfg.size,
-                                                          path_cfg.duration,
-                                                          metrics["controller"],
-                                                          len(metrics["motors"])))
+    a, b, _ = table_ii(
+        metrics,
+        path_cfg.shape,
+        paper_row(
+            path_cfg.shape,
+            path_cfg.size,
+            path_cfg.duration,
+            metrics["controller"],
+            len(metrics["motors"]),
+        ),
+    )
     for table in (a, b, summary_table(metrics)):
         console.print(table.to_rich())
     if not metrics["completed"]:
         console.print(f"[bold yellow]run incomplete:[/] {metrics['stop_reason']}")
 
 
-def _files(record: Any, metrics: dict[str, Any], path_cfg: PathConfig, cfg: DictConfig,
-           metadata: dict[str, str], robot: RobotModel, path: ReferencePath
-           ) -> dict[str, bytes]:
-    paper = paper_row(path_cfg.shape, path_cfg.size, path_cfg.duration, metrics["controller"],
-                      len(metrics["motors"]))
+def _files(
+    record: Any,
+    metrics: dict[str, Any],
+    path_cfg: PathConfig,
+    cfg: DictConfig,
+    metadata: dict[str, str],
+    robot: RobotModel,
+    path: ReferencePath,
+) -> dict[str, bytes]:
+    paper = paper_row(
+        path_cfg.shape,
+        path_cfg.size,
+        path_cfg.duration,
+        metrics["controller"],
+        len(metrics["motors"]),
+    )
     a, b, wide = table_ii(metrics, path_cfg.shape, paper)
     kind = metrics["controller"]
-    title = (f"{CONTROL_LABELS[kind]}, {describe_path(vars(path_cfg))}, "
-             f"T = {path_cfg.duration:g} s")
+    title = f"{CONTROL_LABELS[kind]}, {describe_path(vars(path_cfg))}, T = {path_cfg.duration:g} s"
     return {
         "log.mcap": run_log_mcap(record, metadata, robot, path_polyline(path)),
-        "config.yaml": OmegaConf.to_yaml(OmegaConf.create(
-            OmegaConf.to_container(cfg, resolve=True))).encode(),
+        "config.yaml": OmegaConf.to_yaml(
+            OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        ).encode(),
         "metrics.json": (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode(),
         "table_II.csv": wide.to_csv().encode(),
         "table_II.md": (a.to_markdown() + "\n" + b.to_markdown()).encode(),
         "table_II.tex": (a.to_latex() + "\n" + b.to_latex()).encode(),
         "summary.md": summary_table(metrics).to_markdown().encode(),
-        **figure_files("path", path_figure(record, kind, title,
-                                           int(metrics["error_window"]["first_step"]))),
+        **figure_files(
+            "path", path_figure(record, kind, title, int(metrics["error_window"]["first_step"]))
+        ),
         **figure_files("uncertainty", uncertainty_figure(record, kind, title)),
     }
 
@@ -228,9 +268,14 @@ def run_identity_for(cfg: DictConfig, model_id: str) -> dict[str, Any]:
         path_id = path_identity(path_cfg, plain["path"])
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    identity = {"model": model_id, "controller": controller_cfg.effective(
-        plain["controller"]), "path": path_id, "backend": plain["backend"],
-        "run": run_identity(plain["run"]), "seed": int(cfg.seed)}
+    identity = {
+        "model": model_id,
+        "controller": controller_cfg.effective(plain["controller"]),
+        "path": path_id,
+        "backend": plain["backend"],
+        "run": run_identity(plain["run"]),
+        "seed": int(cfg.seed),
+    }
     posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
     if posterior is not None:  # only when set, so runs of the default keep their ids
         identity["posterior"] = str(posterior)
@@ -256,12 +301,15 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     posterior, dynamic_posterior = cfg.get("posterior"), cfg.get("dynamic_posterior")
     run_id = content_id(KIND, identity)
     if store.exists(KIND, run_id):
-        metrics = json.loads(store.read_file(KIND, run_id, "metrics.json",
-                                             store.verify(KIND, run_id)))
+        metrics = json.loads(
+            store.read_file(KIND, run_id, "metrics.json", store.verify(KIND, run_id))
+        )
         _report(console, metrics, path_cfg)
         if metrics.get("fault"):
-            console.print(f"the stored run was stopped by a fault; `himpc store move-aside "
-                          f"{run_id} --root {store.root}` lets this command run it again")
+            console.print(
+                f"the stored run was stopped by a fault; `himpc store move-aside "
+                f"{run_id} --root {store.root}` lets this command run it again"
+            )
         print(f"run {run_id} exists: reused (nothing computed)")
         print(run_id)
         return objective(metrics)
@@ -269,8 +317,9 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
 
     robot = lineage.robot
     if has_direction_inputs(model):  # bnn=micro_iges_real_dir: directions held (direction.py)
-        models, controller = direction_control(model, robot, controller_cfg, posterior,
-                                               dynamic_posterior)
+        models, controller = direction_control(
+            model, robot, controller_cfg, posterior, dynamic_posterior
+        )
     else:
         models = control_models(model, robot, posterior, dynamic_posterior)
         controller = make_controller(controller_cfg, models)
@@ -281,14 +330,14 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     theta_start = check_workspace(path, robot, settings.workspace_check_step)
     if path.cfg.start == "on_path":
         theta_start, _ = start_posture(path, robot, models, theta_start, settings)
-    reach_metrics = _reach_checks(path, models, robot, theta_start, settings,
-                                  simulated=str(cfg.backend.kind) == "dart")
+    reach_metrics = _reach_checks(
+        path, models, robot, theta_start, settings, simulated=str(cfg.backend.kind) == "dart"
+    )
     positioned = None
     if path.cfg.start == "home":
         theta_start = home_posture(path, robot, models, settings.home_roll)
         if settings.home_branch == "data":
-            positioned = branch_posture(store, model.dataset_id, path, robot, models,
-                                        settings)
+            positioned = branch_posture(store, model.dataset_id, path, robot, models, settings)
     home = theta_start
     if positioned is not None:
         theta_start = positioned
@@ -296,16 +345,30 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     reach_metrics.update(data_coverage(store, model.dataset_id, path, robot))
     backend_cfg = OmegaConf.to_object(cfg.backend)
     try:
-        backend = make_backend(backend_cfg, robot, lineage.noise, int(cfg.seed),
-                               stage_log_dir(backend_cfg, store.root, "track"))
+        backend = make_backend(
+            backend_cfg,
+            robot,
+            lineage.noise,
+            int(cfg.seed),
+            stage_log_dir(backend_cfg, store.root, "track"),
+        )
     except ValueError as exc:
         raise UserError(f"backend: {exc}") from None
     with closing_backend(backend):
-        record = run_track_loop(backend, controller, models, path, theta_start, settings,
-                                console, positioned is not None)
+        record = run_track_loop(
+            backend,
+            controller,
+            models,
+            path,
+            theta_start,
+            settings,
+            console,
+            positioned is not None,
+        )
     session_log = getattr(backend, "session_log", None)  # hardware: its MCAP session log
-    metrics = compute_metrics(record, models.bounds, controller_cfg.kind, path_cfg.start,
-                              settings, robot.motor_names)
+    metrics = compute_metrics(
+        record, models.bounds, controller_cfg.kind, path_cfg.start, settings, robot.motor_names
+    )
     metrics["feedback"] = controller_cfg.feedback
     if path.cfg.start == "home":  # θ the run started from: 0, or the rolled straight tool
         metrics["home_posture"] = [float(v) for v in home]
@@ -315,22 +378,34 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
     metrics["fault"] = record.fault
     if isinstance(controller, DirectionHeldController):
         metrics["direction_switches"] = controller.switches
-    metadata = {"run": run_id, "model": model.model_id, "dataset": model.dataset_id,
-                "controller": controller_cfg.kind, "path": path_cfg.shape,
-                "completed": str(record.completed).lower(), "stop_reason": record.stop_reason,
-                "fault": json.dumps(record.fault)}
+    metadata = {
+        "run": run_id,
+        "model": model.model_id,
+        "dataset": model.dataset_id,
+        "controller": controller_cfg.kind,
+        "path": path_cfg.shape,
+        "completed": str(record.completed).lower(),
+        "stop_reason": record.stop_reason,
+        "fault": json.dumps(record.fault),
+    }
     manifest = {
         "lineage": {"model": model.model_id, "dataset": model.dataset_id},
-        "robot": model.manifest.get("robot", {}), "noise": lineage.noise.__dict__,
-        "controller": controller_cfg.kind, "feedback": controller_cfg.feedback,
+        "robot": model.manifest.get("robot", {}),
+        "noise": lineage.noise.__dict__,
+        "controller": controller_cfg.kind,
+        "feedback": controller_cfg.feedback,
         "path": normalise_path(plain["path"]),
         "posterior": model.groups["kinematic"].bnn.resolve_posterior(posterior),
         "dynamic_posterior": model.groups["dynamic"].bnn.resolve_posterior(
-            posterior if dynamic_posterior is None else dynamic_posterior),
-        "completed": record.completed, "stop_reason": record.stop_reason,
+            posterior if dynamic_posterior is None else dynamic_posterior
+        ),
+        "completed": record.completed,
+        "stop_reason": record.stop_reason,
         "fault": record.fault,
-        "primary_metric": {"err_norm_mean_mm": primary_metric(metrics),
-                           "objective": objective(metrics)},
+        "primary_metric": {
+            "err_norm_mean_mm": primary_metric(metrics),
+            "objective": objective(metrics),
+        },
         "config": identity,
     }
     files = _files(record, metrics, path_cfg, cfg, metadata, robot, path)
@@ -339,7 +414,9 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
         manifest["hardware_session"] = SESSION_LOG
     folder = store.write_artifact(KIND, run_id, files, manifest)
     _report(console, metrics, path_cfg)
-    console.print(f"run written to {folder} (wall time {record.wall_time:.1f} s for "
-                  f"{metrics['n_steps']} steps)")
+    console.print(
+        f"run written to {folder} (wall time {record.wall_time:.1f} s for "
+        f"{metrics['n_steps']} steps)"
+    )
     print(run_id)
     return objective(metrics)

@@ -30,8 +30,9 @@ from himpc_cli.models.columns import finite_rows, group_arrays, resolve_columns
 from himpc_cli.store import ArtifactStore, content_id
 
 
-def _noise_std(name: str, group: NetworkGroupConfig, manifest: dict[str, Any],
-               n_outputs: int) -> float | tuple[float, ...] | None:
+def _noise_std(
+    name: str, group: NetworkGroupConfig, manifest: dict[str, Any], n_outputs: int
+) -> float | tuple[float, ...] | None:
     """β^(-1/2) of the group: the config's, else the dataset's (a scalar or one per
     output, e.g. per tip axis); None when unknown and learnt."""
     if group.noise_std is not None:
@@ -41,11 +42,15 @@ def _noise_std(name: str, group: NetworkGroupConfig, manifest: dict[str, Any],
         return None
     values = value if isinstance(value, list) else [value]
     if value is None or not all(v is not None and float(v) > 0.0 for v in values):
-        raise UserError(f"bnn.{name}.noise_std: the dataset records no positive noise "
-                        f"'{group.noise_key}'; set bnn.{name}.noise_std or learn_noise=true")
+        raise UserError(
+            f"bnn.{name}.noise_std: the dataset records no positive noise "
+            f"'{group.noise_key}'; set bnn.{name}.noise_std or learn_noise=true"
+        )
     if len(values) not in (1, n_outputs):
-        raise UserError(f"bnn.{name}: the dataset's noise '{group.noise_key}' has "
-                        f"{len(values)} values for {n_outputs} outputs")
+        raise UserError(
+            f"bnn.{name}: the dataset's noise '{group.noise_key}' has "
+            f"{len(values)} values for {n_outputs} outputs"
+        )
     return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
 
 
@@ -59,18 +64,25 @@ def _epoch_cap_warning(name: str, bnn: Any, max_epochs: int) -> str | None:
     """A warning if training ended at the epoch cap with networks still improving."""
     if not bnn.info.get("hit_epoch_cap"):
         return None
-    names = [n for n, s in zip(bnn.spec.output_names or [], bnn.info["still_improving"],
-                               strict=False) if s]
-    return (f"{name}: stopped at the {max_epochs}-epoch cap while {', '.join(names)} still "
-            f"improved on the validation part (best epochs "
-            f"{', '.join(str(int(e) + 1) for e in bnn.best_epoch)}); raise "
-            "bnn.train.max_epochs (the learning-rate schedule does not change with it)")
+    names = [
+        n
+        for n, s in zip(bnn.spec.output_names or [], bnn.info["still_improving"], strict=False)
+        if s
+    ]
+    return (
+        f"{name}: stopped at the {max_epochs}-epoch cap while {', '.join(names)} still "
+        f"improved on the validation part (best epochs "
+        f"{', '.join(str(int(e) + 1) for e in bnn.best_epoch)}); raise "
+        "bnn.train.max_epochs (the learning-rate schedule does not change with it)"
+    )
 
 
 def _laplace_line(name: str, info: dict[str, Any]) -> str:
     """One console line: α, γ / P and rank per network of a group."""
-    parts = [f"α {a:.3g} γ {g:.1f}/{info['n_params']} r {r}"
-             for a, g, r in zip(info["alpha"], info["gamma"], info["rank"], strict=True)]
+    parts = [
+        f"α {a:.3g} γ {g:.1f}/{info['n_params']} r {r}"
+        for a, g, r in zip(info["alpha"], info["gamma"], info["rank"], strict=True)
+    ]
     return f"{name} Laplace: " + "; ".join(parts)
 
 
@@ -78,27 +90,32 @@ def _same(bnn: Any) -> Any:
     return bnn
 
 
-def _validation_groups(rows: pd.DataFrame, val_split: str,
-                       dataset_id: str) -> np.ndarray | None:
+def _validation_groups(rows: pd.DataFrame, val_split: str, dataset_id: str) -> np.ndarray | None:
     """Motion-pattern label per training row for ``val_split=by_trajectory``."""
     if val_split == "random":
         return None
     if "trajectory" not in rows.columns:
-        raise UserError(f"bnn.train.val_split=by_trajectory: dataset {dataset_id} has no "
-                        "trajectory column (import with columns.pattern=<column>)")
+        raise UserError(
+            f"bnn.train.val_split=by_trajectory: dataset {dataset_id} has no "
+            "trajectory column (import with columns.pattern=<column>)"
+        )
     labels = rows["trajectory"].to_numpy()
     if len(np.unique(labels)) < 2:
-        raise UserError(f"bnn.train.val_split=by_trajectory: the training rows of dataset "
-                        f"{dataset_id} hold only one trajectory")
+        raise UserError(
+            f"bnn.train.val_split=by_trajectory: the training rows of dataset "
+            f"{dataset_id} hold only one trajectory"
+        )
     return labels
 
 
-def _selection_line(name: str, select_by: str, tried: list[Candidate],
-                    best: Candidate) -> str:
+def _selection_line(name: str, select_by: str, tried: list[Candidate], best: Candidate) -> str:
     label = "val NLL" if select_by == "val_nll" else "−log evidence"
     parts = [f"{list(c.hidden)} {c.score:.4g}" for c in tried]
-    return (f"{name} architecture by {label} (lower is better): " + "; ".join(parts)
-            + f" → {list(best.hidden)}")
+    return (
+        f"{name} architecture by {label} (lower is better): "
+        + "; ".join(parts)
+        + f" → {list(best.hidden)}"
+    )
 
 
 def train_split(frame: pd.DataFrame) -> pd.DataFrame:
@@ -111,8 +128,12 @@ def train_split(frame: pd.DataFrame) -> pd.DataFrame:
 def model_identity(cfg: DictConfig, dataset_id: str) -> dict[str, Any]:
     """The content identity of the model ``cfg`` trains on dataset ``dataset_id`` (the
     model id is ``content_id("models", identity)``)."""
-    return {"bnn": OmegaConf.to_container(cfg.bnn, resolve=True), "dataset": dataset_id,
-            "seed": int(cfg.seed), "drop_nonfinite": bool(cfg.drop_nonfinite)}
+    return {
+        "bnn": OmegaConf.to_container(cfg.bnn, resolve=True),
+        "dataset": dataset_id,
+        "seed": int(cfg.seed),
+        "drop_nonfinite": bool(cfg.drop_nonfinite),
+    }
 
 
 def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
@@ -131,11 +152,16 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     store.require_writable(KIND, model_id)  # before the training
     train = train_split(frame)
     settings = bnn_cfg.train
-    train_cfg = TrainConfig(max_epochs=settings.max_epochs, batch_size=settings.batch_size,
-                            lr=settings.lr, lr_final=settings.lr_final,
-                            lr_decay_epochs=settings.lr_decay_epochs,
-                            val_fraction=settings.val_fraction, patience=settings.patience,
-                            min_delta=settings.min_delta)
+    train_cfg = TrainConfig(
+        max_epochs=settings.max_epochs,
+        batch_size=settings.batch_size,
+        lr=settings.lr,
+        lr_final=settings.lr_final,
+        lr_decay_epochs=settings.lr_decay_epochs,
+        val_fraction=settings.val_fraction,
+        patience=settings.patience,
+        min_delta=settings.min_delta,
+    )
     groups: dict[str, LearnedGroup] = {}
     selections: dict[str, Any] = {}
     refits: dict[str, Any] = {}
@@ -145,30 +171,49 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     with make_progress() as progress:
         for name in ("kinematic", "dynamic"):
             group: NetworkGroupConfig = getattr(bnn_cfg, name)
-            columns = resolve_columns(name, group, [str(c) for c in frame.columns],
-                                      data_manifest.get("column_aliases") or {})
+            columns = resolve_columns(
+                name,
+                group,
+                [str(c) for c in frame.columns],
+                data_manifest.get("column_aliases") or {},
+            )
             if columns is None:
-                progress.console.print(f"[yellow]{name}: no target columns in the dataset; "
-                                       "group skipped")
+                progress.console.print(
+                    f"[yellow]{name}: no target columns in the dataset; group skipped"
+                )
                 continue
             used = columns.inputs + columns.targets + columns.baseline
-            rows = train[finite_rows(train, used, f"dataset {dataset_id}",
-                                     bool(cfg.drop_nonfinite))]
+            rows = train[
+                finite_rows(train, used, f"dataset {dataset_id}", bool(cfg.drop_nonfinite))
+            ]
             x, y = group_arrays(rows, columns)
             val_groups = _validation_groups(rows, settings.val_split, dataset_id)
             std = _noise_std(name, group, data_manifest, y.shape[1])
             try:
-                spec = BNNSpec(n_inputs=x.shape[1], hidden=tuple(group.hidden),
-                               n_networks=y.shape[1], prior_precision=group.prior_precision,
-                               noise_var=_noise_var(std), learn_noise=group.learn_noise,
-                               rho_init=group.rho_init, input_names=tuple(columns.inputs),
-                               output_names=tuple(columns.targets))
+                spec = BNNSpec(
+                    n_inputs=x.shape[1],
+                    hidden=tuple(group.hidden),
+                    n_networks=y.shape[1],
+                    prior_precision=group.prior_precision,
+                    noise_var=_noise_var(std),
+                    learn_noise=group.learn_noise,
+                    rho_init=group.rho_init,
+                    input_names=tuple(columns.inputs),
+                    output_names=tuple(columns.targets),
+                )
 
                 def train_net(spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups) -> Any:
                     start = time.perf_counter()
-                    bnn = train_bnn_group(x, y, spec, train_cfg, seed=int(cfg.seed),
-                                          progress=progress, name=f"{name} {spec.hidden}",
-                                          groups=val_groups)
+                    bnn = train_bnn_group(
+                        x,
+                        y,
+                        spec,
+                        train_cfg,
+                        seed=int(cfg.seed),
+                        progress=progress,
+                        name=f"{name} {spec.hidden}",
+                        groups=val_groups,
+                    )
                     timings[name] = timings.get(name, 0.0) + time.perf_counter() - start
                     return bnn
 
@@ -177,32 +222,49 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                         return bnn
                     start = time.perf_counter()
                     bnn = fit_laplace(bnn, x, y, bnn_cfg.laplace)
-                    laplace_timings[name] = (laplace_timings.get(name, 0.0)
-                                             + time.perf_counter() - start)
+                    laplace_timings[name] = (
+                        laplace_timings.get(name, 0.0) + time.perf_counter() - start
+                    )
                     return dataclasses.replace(bnn, default_posterior=bnn_cfg.posterior)
 
                 refit = settings.refit and val_groups is not None
                 finish = laplace if not refit or settings.select_by == "evidence" else _same
                 if group.hidden_candidates:
                     best, tried = select_architecture(
-                        x, y, spec, [tuple(h) for h in group.hidden_candidates], train_cfg,
-                        int(cfg.seed), settings.select_by, train_net, finish, val_groups)
+                        x,
+                        y,
+                        spec,
+                        [tuple(h) for h in group.hidden_candidates],
+                        train_cfg,
+                        int(cfg.seed),
+                        settings.select_by,
+                        train_net,
+                        finish,
+                        val_groups,
+                    )
                     bnn = best.bnn
-                    selections[name] = {"select_by": settings.select_by,
-                                        "chosen": list(best.hidden),
-                                        "candidates": [c.summary() for c in tried]}
-                    progress.console.print(_selection_line(name, settings.select_by, tried,
-                                                           best))
+                    selections[name] = {
+                        "select_by": settings.select_by,
+                        "chosen": list(best.hidden),
+                        "candidates": [c.summary() for c in tried],
+                    }
+                    progress.console.print(_selection_line(name, settings.select_by, tried, best))
                 else:
                     bnn = finish(train_net(spec))
                 if refit:
                     # the architecture and β⁻¹ judged on unseen patterns; the weights
                     # from all patterns (early stopping on random rows)
                     noise = tuple(float(v) for v in bnn.noise_var)
-                    refits[name] = {"noise_std": [v**0.5 for v in noise],
-                                    "hidden": list(bnn.spec.hidden)}
-                    bnn = laplace(train_net(dataclasses.replace(
-                        bnn.spec, noise_var=noise, learn_noise=False), val_groups=None))
+                    refits[name] = {
+                        "noise_std": [v**0.5 for v in noise],
+                        "hidden": list(bnn.spec.hidden),
+                    }
+                    bnn = laplace(
+                        train_net(
+                            dataclasses.replace(bnn.spec, noise_var=noise, learn_noise=False),
+                            val_groups=None,
+                        )
+                    )
             except ValueError as exc:
                 raise UserError(f"bnn.{name}: {exc}") from None
             warning = _epoch_cap_warning(name, bnn, settings.max_epochs)
@@ -215,8 +277,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     manifest = {
         "lineage": {"dataset": dataset_id},
         "robot": data_manifest.get("robot", {}),
-        "dataset_config": {k: data_manifest.get("config", {}).get(k)
-                           for k in ("robot", "noise")},
+        "dataset_config": {k: data_manifest.get("config", {}).get(k) for k in ("robot", "noise")},
         "seed": int(cfg.seed),
         "training_seconds": timings,
         "laplace_seconds": laplace_timings,
@@ -225,16 +286,20 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "refit": refits,
         "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
         "warnings": warnings,
-        "laplace": {name: {k: v for k, v in g.bnn.info["laplace"].items()
-                           if k != "truncation"} for name, g in groups.items()
-                    if "laplace" in g.bnn.info},
+        "laplace": {
+            name: {k: v for k, v in g.bnn.info["laplace"].items() if k != "truncation"}
+            for name, g in groups.items()
+            if "laplace" in g.bnn.info
+        },
         "config": identity,
     }
     write_model(store, model_id, groups, manifest)
     total = sum(timings.values())
-    print(f"trained {sum(g.bnn.n_networks for g in groups.values())} networks in "
-          f"{total:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in timings.items())}), "
-          f"Laplace fits {sum(laplace_timings.values()):.1f} s; default posterior "
-          f"{bnn_cfg.posterior}")
+    print(
+        f"trained {sum(g.bnn.n_networks for g in groups.values())} networks in "
+        f"{total:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in timings.items())}), "
+        f"Laplace fits {sum(laplace_timings.values()):.1f} s; default posterior "
+        f"{bnn_cfg.posterior}"
+    )
     print(model_id)
     return model_id

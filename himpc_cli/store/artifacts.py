@@ -60,13 +60,21 @@ TMP_PREFIX = ".tmp-"
 """Prefix of in-progress (or crashed) artifact dirs; never listed."""
 STALE_TMP_AGE_S = 24 * 3600.0
 """Age after which a temp dir of another host counts as stale [s]."""
-ID_PREFIX: dict[str, str] = {"datasets": "ds", "models": "md", "evaluations": "ev",
-                             "runs": "run"}
+ID_PREFIX: dict[str, str] = {"datasets": "ds", "models": "md", "evaluations": "ev", "runs": "run"}
 """Id prefix per artifact kind."""
 SCHEMA_VERSION = 1
 """Version of the manifest layout written here."""
-VERSIONED_PACKAGES = ("himpc", "numpy", "pandas", "torch", "casadi", "dartpy", "mcap",
-                      "hydra-core", "omegaconf")
+VERSIONED_PACKAGES = (
+    "himpc",
+    "numpy",
+    "pandas",
+    "torch",
+    "casadi",
+    "dartpy",
+    "mcap",
+    "hydra-core",
+    "omegaconf",
+)
 """Packages whose versions every manifest records."""
 
 FileSource = bytes | Callable[[Path], None]
@@ -102,8 +110,15 @@ def mode_problem(mode: int) -> str | None:
         return "is a symlink (an artifact holds regular files only)"
     if stat.S_ISDIR(mode):
         return "is a folder (an artifact holds regular files only)"
-    what = ("a fifo" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
-            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+    what = (
+        "a fifo"
+        if stat.S_ISFIFO(mode)
+        else "a socket"
+        if stat.S_ISSOCK(mode)
+        else "a device"
+        if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+        else "not a regular file"
+    )
     return f"is {what} (an artifact holds regular files only)"
 
 
@@ -223,8 +238,7 @@ def canonical_json(obj: Any) -> bytes:
                 check(v)
 
     check(plain)
-    return json.dumps(plain, sort_keys=True, separators=(",", ":"),
-                      ensure_ascii=True).encode()
+    return json.dumps(plain, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
 
 
 def content_id(kind: str, content: Any) -> str:
@@ -282,8 +296,7 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def read_artifact_file(folder: Path, name: str,
-                       manifest: Mapping[str, Any] | None = None) -> bytes:
+def read_artifact_file(folder: Path, name: str, manifest: Mapping[str, Any] | None = None) -> bytes:
     """``ArtifactStore.read_file`` for the artifact folder ``folder``
     (``<root>/<kind>/<id>``), for code that holds the folder rather than the store."""
     folder = Path(folder)
@@ -318,8 +331,9 @@ class ArtifactStore:
         folder or manifest does not count (``lstat``, nothing followed)."""
         folder = self.path(kind, artifact_id)
         try:
-            return (stat.S_ISDIR(os.lstat(folder).st_mode)
-                    and stat.S_ISREG(os.lstat(folder / MANIFEST).st_mode))
+            return stat.S_ISDIR(os.lstat(folder).st_mode) and stat.S_ISREG(
+                os.lstat(folder / MANIFEST).st_mode
+            )
         except OSError:
             return False
 
@@ -328,8 +342,10 @@ class ArtifactStore:
         return f"`himpc store repair --root {self.root}` moves it aside"
 
     def _damaged(self, message: str) -> UserError:
-        return UserError(f"{message}; damaged artifact: {self.repair_hint()} so the same "
-                         "command can re-create it")
+        return UserError(
+            f"{message}; damaged artifact: {self.repair_hint()} so the same "
+            "command can re-create it"
+        )
 
     def check_root(self) -> None:
         """UserError if ``paths.root`` exists but is not a folder."""
@@ -345,15 +361,22 @@ class ArtifactStore:
         if artifact_id is not None:
             folder = self.path(kind, artifact_id)
             if os.path.lexists(folder) and not self.exists(kind, artifact_id):
-                raise self._damaged(f"{folder}: in the way of the new artifact (no "
-                                    f"{MANIFEST}: an incomplete or damaged folder)")
+                raise self._damaged(
+                    f"{folder}: in the way of the new artifact (no "
+                    f"{MANIFEST}: an incomplete or damaged folder)"
+                )
         problem = write_problem(self.kind_dir(kind))
         if problem is not None:
             raise UserError(f"cannot write {kind} to the store: {problem}")
 
     # ----------------------------------------------------------------- writing
-    def write_artifact(self, kind: str, artifact_id: str, files: Mapping[str, FileSource],
-                       manifest: Mapping[str, Any]) -> Path:
+    def write_artifact(
+        self,
+        kind: str,
+        artifact_id: str,
+        files: Mapping[str, FileSource],
+        manifest: Mapping[str, Any],
+    ) -> Path:
         """Write an artifact atomically (see module docstring); returns its dir.
 
         ``files`` maps file names (no directories) to bytes or to a writer
@@ -374,18 +397,25 @@ class ArtifactStore:
             return self._write_new(kind, artifact_id, files, manifest)
         except OSError as exc:
             if is_storage_error(exc):
-                raise storage_error(exc, f"cannot write {kind} '{artifact_id}' (nothing "
-                                         "was stored)", final) from None
+                raise storage_error(
+                    exc, f"cannot write {kind} '{artifact_id}' (nothing was stored)", final
+                ) from None
             raise
 
-    def _write_new(self, kind: str, artifact_id: str, files: Mapping[str, FileSource],
-                   manifest: Mapping[str, Any]) -> Path:
+    def _write_new(
+        self,
+        kind: str,
+        artifact_id: str,
+        files: Mapping[str, FileSource],
+        manifest: Mapping[str, Any],
+    ) -> Path:
         final = self.path(kind, artifact_id)
         kind_dir = self.kind_dir(kind)
         kind_dir.mkdir(parents=True, exist_ok=True)
         self.clean_stale_tmp(kind)
-        tmp = kind_dir / (f"{TMP_PREFIX}{artifact_id}-{_host()}-{os.getpid()}"
-                          f"-{secrets.token_hex(4)}")
+        tmp = kind_dir / (
+            f"{TMP_PREFIX}{artifact_id}-{_host()}-{os.getpid()}-{secrets.token_hex(4)}"
+        )
         tmp.mkdir()
         try:
             entries = {}
@@ -400,8 +430,15 @@ class ArtifactStore:
                 entries[name] = {"sha256": sha256_file(target), "bytes": target.stat().st_size}
                 target.chmod(0o444)
             full = dict(manifest)
-            full.update({"id": artifact_id, "kind": kind, "schema_version": SCHEMA_VERSION,
-                         "created": utc_now(), "files": entries})
+            full.update(
+                {
+                    "id": artifact_id,
+                    "kind": kind,
+                    "schema_version": SCHEMA_VERSION,
+                    "created": utc_now(),
+                    "files": entries,
+                }
+            )
             full.setdefault("software", package_versions())
             text = json.dumps(to_plain(full), indent=2, sort_keys=False) + "\n"
             manifest_path = tmp / MANIFEST
@@ -417,9 +454,10 @@ class ArtifactStore:
                 if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
                     raise
                 if not self.exists(kind, artifact_id):
-                    raise self._damaged(f"{final}: in the way of the new artifact (no "
-                                        f"{MANIFEST}: an incomplete or damaged folder)"
-                                        ) from None
+                    raise self._damaged(
+                        f"{final}: in the way of the new artifact (no "
+                        f"{MANIFEST}: an incomplete or damaged folder)"
+                    ) from None
                 # a concurrent writer of the same content finished first: reuse its result
                 shutil.rmtree(tmp, ignore_errors=True)
                 self.verify(kind, artifact_id)
@@ -456,8 +494,10 @@ class ArtifactStore:
 
     # ----------------------------------------------------------------- reading
     def _no_artifact(self, kind: str, artifact_id: str) -> UserError:
-        return UserError(f"no {kind[:-1] if kind.endswith('s') else kind} "
-                         f"'{artifact_id}' in {self.kind_dir(kind)}")
+        return UserError(
+            f"no {kind[:-1] if kind.endswith('s') else kind} "
+            f"'{artifact_id}' in {self.kind_dir(kind)}"
+        )
 
     @contextlib.contextmanager
     def _folder(self, kind: str, artifact_id: str) -> Iterator[int]:
@@ -485,13 +525,13 @@ class ArtifactStore:
             try:
                 text = read_member(fd, MANIFEST)
             except FileNotFoundError:
-                raise self._damaged(f"{path}: manifest missing (incomplete or damaged "
-                                    "artifact)") from None
+                raise self._damaged(
+                    f"{path}: manifest missing (incomplete or damaged artifact)"
+                ) from None
             except UnsafeEntry as exc:
                 raise self._damaged(f"{path}: manifest {exc}") from None
             except OSError as exc:
-                raise self._damaged(f"{path}: manifest unreadable: {exc.strerror or exc}"
-                                    ) from None
+                raise self._damaged(f"{path}: manifest unreadable: {exc.strerror or exc}") from None
         try:
             manifest = json.loads(text.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -499,11 +539,12 @@ class ArtifactStore:
         if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
             raise self._damaged(f"{path}: manifest malformed (no 'files' table)")
         if manifest.get("id") != artifact_id:
-            raise self._damaged(f"{path}: manifest id {manifest.get('id')!r} does not match "
-                                f"the directory name '{artifact_id}'")
+            raise self._damaged(
+                f"{path}: manifest id {manifest.get('id')!r} does not match "
+                f"the directory name '{artifact_id}'"
+            )
         for name in manifest["files"]:
-            problem = name_problem(name) or (None if name != MANIFEST else
-                                             "is the manifest itself")
+            problem = name_problem(name) or (None if name != MANIFEST else "is the manifest itself")
             if problem is not None:
                 raise self._damaged(f"{path}: manifest names file {name!r}, which {problem}")
         return manifest
@@ -523,8 +564,10 @@ class ArtifactStore:
                 with self._member_errors(kind, artifact_id, path):
                     actual = sha256_member(fd, name)
                 if actual != expected:
-                    raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not "
-                                        f"match the manifest's {str(expected)[:12]}…)")
+                    raise self._damaged(
+                        f"{path}: corrupt (sha256 {actual[:12]}… does not "
+                        f"match the manifest's {str(expected)[:12]}…)"
+                    )
         return manifest
 
     @contextlib.contextmanager
@@ -540,8 +583,9 @@ class ArtifactStore:
         except OSError as exc:
             raise self._damaged(f"{path}: unreadable: {exc.strerror or exc}") from None
 
-    def read_file(self, kind: str, artifact_id: str, name: str,
-                  manifest: Mapping[str, Any] | None = None) -> bytes:
+    def read_file(
+        self, kind: str, artifact_id: str, name: str, manifest: Mapping[str, Any] | None = None
+    ) -> bytes:
         """The bytes of file ``name`` of an artifact, read through the checked folder
         (``open_member``: a plain regular file inside it) and checked against the
         manifest's sha256 (``manifest``: the artifact's, read if not given). The one way
@@ -551,15 +595,17 @@ class ArtifactStore:
         path = self.path(kind, artifact_id) / name
         entry = manifest.get("files", {}).get(name)
         if not isinstance(entry, dict):
-            raise self._damaged(f"{path}: not a file of {kind} '{artifact_id}' (its "
-                                "manifest does not list it)")
-        with self._folder(kind, artifact_id) as fd, self._member_errors(kind, artifact_id,
-                                                                         path):
+            raise self._damaged(
+                f"{path}: not a file of {kind} '{artifact_id}' (its manifest does not list it)"
+            )
+        with self._folder(kind, artifact_id) as fd, self._member_errors(kind, artifact_id, path):
             data = read_member(fd, name)
         actual = hashlib.sha256(data).hexdigest()
         if actual != entry.get("sha256"):
-            raise self._damaged(f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
-                                f"manifest's {str(entry.get('sha256'))[:12]}…)")
+            raise self._damaged(
+                f"{path}: corrupt (sha256 {actual[:12]}… does not match the "
+                f"manifest's {str(entry.get('sha256'))[:12]}…)"
+            )
         return data
 
     def list(self, kind: str) -> list[dict[str, Any]]:
@@ -589,19 +635,28 @@ class ArtifactStore:
         if ref == "latest":
             valid = [m for m in self.list(kind) if "error" not in m]
             if not valid:
-                raise UserError(f"no {kind} in {self.kind_dir(kind)} ('latest' resolves to "
-                                "nothing)")
+                raise UserError(
+                    f"no {kind} in {self.kind_dir(kind)} ('latest' resolves to nothing)"
+                )
             return str(valid[-1]["id"])
         if os.path.lexists(self.path(kind, ref)):  # a symlink too: verify names it
             return ref
         kind_dir = self.kind_dir(kind)
-        matches = sorted(p.name for p in kind_dir.glob(f"{ref}*")
-                         if p.is_dir() and not p.name.startswith(".")) if kind_dir.is_dir() else []
+        matches = (
+            sorted(
+                p.name
+                for p in kind_dir.glob(f"{ref}*")
+                if p.is_dir() and not p.name.startswith(".")
+            )
+            if kind_dir.is_dir()
+            else []
+        )
         if len(matches) == 1 and len(ref) >= 4:
             return matches[0]
         if len(matches) > 1:
-            raise UserError(f"{kind} id '{ref}' is ambiguous in {kind_dir}: "
-                            f"{', '.join(matches[:5])}")
+            raise UserError(
+                f"{kind} id '{ref}' is ambiguous in {kind_dir}: {', '.join(matches[:5])}"
+            )
         raise UserError(f"no {kind[:-1] if kind.endswith('s') else kind} '{ref}' in {kind_dir}")
 
     # ----------------------------------------------------------------- datasets
@@ -612,8 +667,9 @@ class ArtifactStore:
 
         return dataset_id_for(config)
 
-    def write_dataset(self, dataset_id: str, frame: pd.DataFrame,
-                      manifest_extra: Mapping[str, Any]) -> Path:
+    def write_dataset(
+        self, dataset_id: str, frame: pd.DataFrame, manifest_extra: Mapping[str, Any]
+    ) -> Path:
         """Write ``frame`` as dataset ``dataset_id`` (MCAP + exact columnar copy +
         manifest); reuses an existing one. Returns the dataset dir."""
         from himpc_cli.store.datasets import write_dataset

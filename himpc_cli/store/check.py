@@ -69,11 +69,18 @@ def artifact_kinds(store: ArtifactStore) -> list[str]:
         return []
     kinds = [k for k in KNOWN_KINDS if store.kind_dir(k).is_dir()]
     for folder in sorted(store.root.iterdir()):
-        if (folder.is_dir() and folder.name not in kinds and folder.name not in NOT_KINDS
-                and not folder.name.startswith(".")
-                and any(c.name.startswith(TMP_PREFIX)
-                        or (not c.name.startswith(".") and store.exists(folder.name, c.name))
-                        for c in folder.iterdir() if c.is_dir() and not c.is_symlink())):
+        if (
+            folder.is_dir()
+            and folder.name not in kinds
+            and folder.name not in NOT_KINDS
+            and not folder.name.startswith(".")
+            and any(
+                c.name.startswith(TMP_PREFIX)
+                or (not c.name.startswith(".") and store.exists(folder.name, c.name))
+                for c in folder.iterdir()
+                if c.is_dir() and not c.is_symlink()
+            )
+        ):
             kinds.append(folder.name)
     return kinds
 
@@ -96,20 +103,38 @@ def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
             if folder.is_symlink() and not folder.name.startswith("."):
                 checked += 1  # never followed: the link itself is the damage
                 damaged.add((kind, folder.name))
-                findings.append(Finding(kind, folder.name, folder, "damaged",
-                                        f"{folder}: the artifact folder is a symlink (an "
-                                        "artifact is a real folder of the store)"))
+                findings.append(
+                    Finding(
+                        kind,
+                        folder.name,
+                        folder,
+                        "damaged",
+                        f"{folder}: the artifact folder is a symlink (an "
+                        "artifact is a real folder of the store)",
+                    )
+                )
                 continue
             if not folder.is_dir() or folder.is_symlink():
                 continue
             if folder.name.startswith(TMP_PREFIX):
                 parts = folder.name.rsplit("-", 3)
-                alive = (len(parts) == 4 and parts[1] == _host() and parts[2].isdigit()
-                         and _pid_alive(int(parts[2])))
-                findings.append(Finding(kind, folder.name, folder, "temp",
-                                        "leftover temp folder of an interrupted write" +
-                                        (" (its writer is still running)" if alive else ""),
-                                        alive))
+                alive = (
+                    len(parts) == 4
+                    and parts[1] == _host()
+                    and parts[2].isdigit()
+                    and _pid_alive(int(parts[2]))
+                )
+                findings.append(
+                    Finding(
+                        kind,
+                        folder.name,
+                        folder,
+                        "temp",
+                        "leftover temp folder of an interrupted write"
+                        + (" (its writer is still running)" if alive else ""),
+                        alive,
+                    )
+                )
                 continue
             if folder.name.startswith("."):
                 continue
@@ -119,14 +144,22 @@ def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
             except UserError as exc:
                 damaged.add((kind, folder.name))
                 findings.append(Finding(kind, folder.name, folder, "damaged", _short(str(exc))))
+
     def parent(link_kind: str, ref: str) -> dict[str, object] | None:
         return manifests.get((link_kind, ref))
 
     for (kind, name), manifest in manifests.items():
         forged = mismatches(kind, manifest, parent)
         if forged:
-            findings.append(Finding(kind, name, store.path(kind, name), "damaged",
-                                    "forged or inconsistent lineage: " + "; ".join(forged)))
+            findings.append(
+                Finding(
+                    kind,
+                    name,
+                    store.path(kind, name),
+                    "damaged",
+                    "forged or inconsistent lineage: " + "; ".join(forged),
+                )
+            )
             continue
         broken = []
         for link_kind, ref in links(manifest):
@@ -135,8 +168,11 @@ def scan(store: ArtifactStore) -> tuple[list[Finding], int]:
             elif not store.exists(link_kind, ref):
                 broken.append(f"{link_kind[:-1]} {ref} is missing")
         if broken:
-            findings.append(Finding(kind, name, store.path(kind, name), "lineage",
-                                    "lineage: " + "; ".join(broken)))
+            findings.append(
+                Finding(
+                    kind, name, store.path(kind, name), "lineage", "lineage: " + "; ".join(broken)
+                )
+            )
     return findings, checked
 
 
@@ -180,9 +216,14 @@ def repair(store: ArtifactStore, findings: list[Finding]) -> list[tuple[Finding,
             elif finding.problem == "temp":
                 done.append((finding, "kept (its writer is still running)"))
             else:
-                done.append((finding, "kept (its own files are intact; re-create the "
-                                      "parent with its stage command, or `himpc store "
-                                      f"move-aside {finding.name}`)"))
+                done.append(
+                    (
+                        finding,
+                        "kept (its own files are intact; re-create the "
+                        "parent with its stage command, or `himpc store "
+                        f"move-aside {finding.name}`)",
+                    )
+                )
         except OSError as exc:
             if is_storage_error(exc):
                 raise storage_error(exc, f"store repair of {finding.path}") from None

@@ -92,8 +92,11 @@ def read_npz_frame(path: Path | bytes) -> pd.DataFrame:
 
 
 def _summary(frame: pd.DataFrame) -> dict[str, Any]:
-    out: dict[str, Any] = {"n_samples": len(frame), "columns": [str(c) for c in frame.columns],
-                           "dtypes": frame_dtypes(frame)}
+    out: dict[str, Any] = {
+        "n_samples": len(frame),
+        "columns": [str(c) for c in frame.columns],
+        "dtypes": frame_dtypes(frame),
+    }
     if "split" in frame.columns:
         counts = frame["split"].value_counts()
         out["split"] = {str(k): int(v) for k, v in counts.sort_index(ascending=False).items()}
@@ -102,8 +105,9 @@ def _summary(frame: pd.DataFrame) -> dict[str, Any]:
     return out
 
 
-def write_dataset(store: ArtifactStore, dataset_id: str, frame: pd.DataFrame,
-                  manifest_extra: Mapping[str, Any]) -> Path:
+def write_dataset(
+    store: ArtifactStore, dataset_id: str, frame: pd.DataFrame, manifest_extra: Mapping[str, Any]
+) -> Path:
     """Store ``frame`` as dataset ``dataset_id``; an existing id is verified and reused.
 
     The manifest holds ``manifest_extra`` (its keys win over the computed summary
@@ -119,12 +123,14 @@ def write_dataset(store: ArtifactStore, dataset_id: str, frame: pd.DataFrame,
     manifest = {**_summary(frame), **dict(manifest_extra)}
     manifest.setdefault("lineage", {"source": manifest.get("source", "unknown")})
     manifest.update({"data_file": SAMPLES_MCAP, "data_sha256": hashlib.sha256(mcap).hexdigest()})
-    return store.write_artifact(KIND, dataset_id,
-                                {SAMPLES_MCAP: mcap, SAMPLES_NPZ: npz_bytes(frame)}, manifest)
+    return store.write_artifact(
+        KIND, dataset_id, {SAMPLES_MCAP: mcap, SAMPLES_NPZ: npz_bytes(frame)}, manifest
+    )
 
 
-def load_dataset(store: ArtifactStore, ref: str,
-                 source: str = "npz") -> tuple[pd.DataFrame, dict[str, Any]]:
+def load_dataset(
+    store: ArtifactStore, ref: str, source: str = "npz"
+) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Samples and manifest of dataset ``ref`` (id, unique prefix or ``latest``), after
     verifying every file's sha256 (and the folder: ``ArtifactStore.verify``); the samples
     are read through ``ArtifactStore.read_file``. ``source="mcap"`` decodes the MCAP
@@ -148,8 +154,14 @@ def summarize(manifest: Mapping[str, Any]) -> dict[str, str]:
     """One table row for ``himpc datasets``: id, created, n_samples, robot, source and a
     short config summary (robust to missing keys and to unreadable manifests)."""
     if "error" in manifest:
-        return {"id": str(manifest.get("id")), "created": "", "n_samples": "",
-                "robot": "", "source": "", "config": f"[red]{manifest['error']}[/]"}
+        return {
+            "id": str(manifest.get("id")),
+            "created": "",
+            "n_samples": "",
+            "robot": "",
+            "source": "",
+            "config": f"[red]{manifest['error']}[/]",
+        }
     config = manifest.get("config") or {}
     robot = manifest.get("robot") or {}
     collection = config.get("collection") or {}

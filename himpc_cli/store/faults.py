@@ -23,16 +23,33 @@ PROBE_BYTES = 4096
 """Size of the probe file [bytes]: one block, so a full file system refuses it."""
 MIN_FREE_BYTES = 1 << 20
 """Below this much free space [bytes] a store counts as full before anything is written."""
-STORAGE_ERRNOS = frozenset({errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOSPC,
-                            errno.EDQUOT, errno.ENOTDIR, errno.EEXIST, errno.EISDIR,
-                            errno.ENAMETOOLONG, errno.EIO, errno.EFBIG})
+STORAGE_ERRNOS = frozenset(
+    {
+        errno.EROFS,
+        errno.EACCES,
+        errno.EPERM,
+        errno.ENOSPC,
+        errno.EDQUOT,
+        errno.ENOTDIR,
+        errno.EEXIST,
+        errno.EISDIR,
+        errno.ENAMETOOLONG,
+        errno.EIO,
+        errno.EFBIG,
+    }
+)
 """``OSError`` numbers that mean a storage fault (``is_storage_error``)."""
-CAUSES = {errno.EROFS: "read-only file system", errno.EACCES: "permission denied",
-          errno.EPERM: "operation not permitted", errno.ENOSPC: "no space left on device",
-          errno.EDQUOT: "disk quota exceeded",
-          errno.ENOTDIR: "a part of the path is a file, not a folder",
-          errno.EEXIST: "a file is in the way", errno.EIO: "input/output error",
-          errno.EFBIG: "file too large for the file system"}
+CAUSES = {
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EEXIST: "a file is in the way",
+    errno.EIO: "input/output error",
+    errno.EFBIG: "file too large for the file system",
+}
 """Short causes printed after the path (else ``os.strerror``)."""
 
 
@@ -48,8 +65,9 @@ def cause(exc: OSError) -> str:
     return os.strerror(exc.errno) if exc.errno else str(exc)
 
 
-def storage_error(exc: OSError, what: str = "", path: os.PathLike[str] | str | None = None
-                  ) -> UserError:
+def storage_error(
+    exc: OSError, what: str = "", path: os.PathLike[str] | str | None = None
+) -> UserError:
     """A one-line ``UserError``: ``[what: ]<path>: <cause>``; the path is the one the
     ``OSError`` names, else ``path``."""
     where = exc.filename if exc.filename is not None else path

@@ -28,8 +28,14 @@ from typing import Any
 from himpc_cli.errors import UserError
 from himpc_cli.store.artifacts import ArtifactStore
 
-LINEAGE_KINDS = {"dataset": "datasets", "model": "models", "models": "models",
-                 "runs": "runs", "evaluations": "evaluations", "evaluation": "evaluations"}
+LINEAGE_KINDS = {
+    "dataset": "datasets",
+    "model": "models",
+    "models": "models",
+    "runs": "runs",
+    "evaluations": "evaluations",
+    "evaluation": "evaluations",
+}
 """Lineage keys that name artifacts, and their kinds."""
 
 Reader = Callable[[str, str], Mapping[str, Any] | None]
@@ -73,14 +79,18 @@ def _describe(robot: Mapping[str, Any]) -> str:
     return f"'{robot.get('name', '?')}'" + ("" if motors is None else f" ({motors} motors)")
 
 
-def _robot_mismatch(child: Mapping[str, Any], parent: Mapping[str, Any], what: str,
-                    exact: bool) -> str | None:
+def _robot_mismatch(
+    child: Mapping[str, Any], parent: Mapping[str, Any], what: str, exact: bool
+) -> str | None:
     mine, theirs = _robot(child), _robot(parent)
     if mine is None or theirs is None:
         return None
     motors = (_motors(mine), _motors(theirs))
-    same = mine == theirs if exact else (mine.get("name") == theirs.get("name") and (
-        None in motors or motors[0] == motors[1]))
+    same = (
+        mine == theirs
+        if exact
+        else (mine.get("name") == theirs.get("name") and (None in motors or motors[0] == motors[1]))
+    )
     if same:
         return None
     if _describe(mine) == _describe(theirs):
@@ -91,36 +101,40 @@ def _robot_mismatch(child: Mapping[str, Any], parent: Mapping[str, Any], what: s
 def _group_columns(model: Mapping[str, Any]) -> dict[str, list[str]]:
     out = {}
     groups = model.get("groups")
-    for name, meta in (groups.items() if isinstance(groups, dict) else []):
+    for name, meta in groups.items() if isinstance(groups, dict) else []:
         columns = meta.get("columns") if isinstance(meta, dict) else None
         if isinstance(columns, dict):
-            out[str(name)] = [str(c) for key in ("inputs", "targets", "baseline")
-                              for c in columns.get(key) or []]
+            out[str(name)] = [
+                str(c) for key in ("inputs", "targets", "baseline") for c in columns.get(key) or []
+            ]
     return out
 
 
-def _model_dataset(model: Mapping[str, Any], dataset: Mapping[str, Any], ref: str
-                   ) -> list[str]:
+def _model_dataset(model: Mapping[str, Any], dataset: Mapping[str, Any], ref: str) -> list[str]:
     problems = []
     identity = model.get("config")
     if isinstance(identity, dict) and identity.get("dataset") not in (None, ref):
-        problems.append(f"its lineage names dataset {ref} but it was trained on "
-                        f"{identity['dataset']}")
+        problems.append(
+            f"its lineage names dataset {ref} but it was trained on {identity['dataset']}"
+        )
     recorded = model.get("dataset_config")
     config = dataset.get("config") if isinstance(dataset.get("config"), dict) else {}
     if isinstance(recorded, dict):
         differ = [k for k in ("robot", "noise") if recorded.get(k) != config.get(k)]
         if differ:
-            problems.append(f"dataset {ref} has another {' and '.join(differ)} config than "
-                            "the model records")
+            problems.append(
+                f"dataset {ref} has another {' and '.join(differ)} config than the model records"
+            )
     columns = dataset.get("columns")
     if isinstance(columns, list):
         for group, wanted in _group_columns(model).items():
             missing = [c for c in wanted if c not in columns]
             if missing:
-                problems.append(f"dataset {ref} has no column(s) {', '.join(missing[:6])}"
-                                f"{' …' if len(missing) > 6 else ''} that its {group} group "
-                                "was trained on")
+                problems.append(
+                    f"dataset {ref} has no column(s) {', '.join(missing[:6])}"
+                    f"{' …' if len(missing) > 6 else ''} that its {group} group "
+                    "was trained on"
+                )
     return problems
 
 
@@ -134,8 +148,11 @@ def mismatches(kind: str, manifest: Mapping[str, Any], read: Reader) -> list[str
         if parent is None:
             continue
         what = f"{_singular(link_kind)} {ref}"
-        exact = (kind, link_kind) in {("models", "datasets"), ("runs", "models"),
-                                      ("evaluations", "models")}
+        exact = (kind, link_kind) in {
+            ("models", "datasets"),
+            ("runs", "models"),
+            ("evaluations", "models"),
+        }
         robot = _robot_mismatch(manifest, parent, what, exact)
         if robot is not None:
             problems.append(robot)
@@ -143,11 +160,13 @@ def mismatches(kind: str, manifest: Mapping[str, Any], read: Reader) -> list[str
             problems += _model_dataset(manifest, parent, ref)
         if kind == "runs" and link_kind == "models":
             parent_lineage = parent.get("lineage")
-            theirs = (parent_lineage or {}).get("dataset") if isinstance(
-                parent_lineage, dict) else None
+            theirs = (
+                (parent_lineage or {}).get("dataset") if isinstance(parent_lineage, dict) else None
+            )
             if theirs is not None and lineage.get("dataset") not in (None, theirs):
-                problems.append(f"it names dataset {lineage.get('dataset')} but {what} was "
-                                f"trained on {theirs}")
+                problems.append(
+                    f"it names dataset {lineage.get('dataset')} but {what} was trained on {theirs}"
+                )
     return problems
 
 
@@ -158,15 +177,20 @@ def check_use(store: ArtifactStore, kind: str, manifest: Mapping[str, Any]) -> N
     read: dict[tuple[str, str], Mapping[str, Any]] = {}
     for link_kind, ref in links(manifest):
         if not store.exists(link_kind, ref):
-            raise UserError(f"{artifact}: its {_singular(link_kind)} {ref} is not in "
-                            f"{store.kind_dir(link_kind)} (broken lineage: re-create it with "
-                            "the command that made it)")
+            raise UserError(
+                f"{artifact}: its {_singular(link_kind)} {ref} is not in "
+                f"{store.kind_dir(link_kind)} (broken lineage: re-create it with "
+                "the command that made it)"
+            )
         try:
             read[(link_kind, ref)] = store.read_manifest(link_kind, ref)
         except UserError as exc:
-            raise UserError(f"{artifact}: its {_singular(link_kind)} {ref} is damaged: "
-                            f"{exc}") from None
+            raise UserError(
+                f"{artifact}: its {_singular(link_kind)} {ref} is damaged: {exc}"
+            ) from None
     problems = mismatches(kind, manifest, lambda k, r: read.get((k, r)))
     if problems:
-        raise UserError(f"{artifact}: forged or inconsistent lineage: {'; '.join(problems)}"
-                        f"; damaged artifact: {store.repair_hint()}")
+        raise UserError(
+            f"{artifact}: forged or inconsistent lineage: {'; '.join(problems)}"
+            f"; damaged artifact: {store.repair_hint()}"
+        )

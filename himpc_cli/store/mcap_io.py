@@ -154,8 +154,9 @@ def _log_times(frame: pd.DataFrame) -> list[int]:
     return list(range(n))
 
 
-def write_frame_mcap(frame: pd.DataFrame, path: str | Path | BinaryIO,
-                     metadata: dict[str, str] | None = None) -> None:
+def write_frame_mcap(
+    frame: pd.DataFrame, path: str | Path | BinaryIO, metadata: dict[str, str] | None = None
+) -> None:
     """Write ``frame`` to ``path`` (a file path or a binary stream) as an MCAP recording
     (see module docstring).
 
@@ -180,25 +181,54 @@ def write_frame_mcap(frame: pd.DataFrame, path: str | Path | BinaryIO,
         if layout.vectors:
             props = dict(index_prop)
             for base, cols in layout.vectors.items():
-                props[base] = _describe(base, {
-                    "type": "array", "minItems": len(cols), "maxItems": len(cols),
-                    "items": {"type": _json_type(dtypes[cols[0]])}})
+                props[base] = _describe(
+                    base,
+                    {
+                        "type": "array",
+                        "minItems": len(cols),
+                        "maxItems": len(cols),
+                        "items": {"type": _json_type(dtypes[cols[0]])},
+                    },
+                )
             sid = writer.register_schema("himpc.Motors", "jsonschema", _schema("Motors", props))
             cid = writer.register_channel(MOTORS, "json", sid)
-            cols_by_base = [(base, [values[c] for c in cols])
-                            for base, cols in layout.vectors.items()]
-            channels.append((cid, lambda i, cb=cols_by_base: {
-                "index": i, **{b: [v[i] for v in vs] for b, vs in cb}}))
+            cols_by_base = [
+                (base, [values[c] for c in cols]) for base, cols in layout.vectors.items()
+            ]
+            channels.append(
+                (
+                    cid,
+                    lambda i, cb=cols_by_base: {
+                        "index": i,
+                        **{b: [v[i] for v in vs] for b, vs in cb},
+                    },
+                )
+            )
         if layout.points:
             props = dict(index_prop)
             for base, cols in layout.points.items():
-                props[base] = _describe(base, {"type": "object", "properties": {
-                    a: {"type": _json_type(dtypes[c])} for a, c in zip(AXES, cols, strict=True)}})
+                props[base] = _describe(
+                    base,
+                    {
+                        "type": "object",
+                        "properties": {
+                            a: {"type": _json_type(dtypes[c])}
+                            for a, c in zip(AXES, cols, strict=True)
+                        },
+                    },
+                )
             sid = writer.register_schema("himpc.Tip", "jsonschema", _schema("Tip", props))
             cid = writer.register_channel(TIP, "json", sid)
             pts = [(base, [values[c] for c in cols]) for base, cols in layout.points.items()]
-            channels.append((cid, lambda i, pt=pts: {
-                "index": i, **{b: {"x": x[i], "y": y[i], "z": z[i]} for b, (x, y, z) in pt}}))
+            channels.append(
+                (
+                    cid,
+                    lambda i, pt=pts: {
+                        "index": i,
+                        **{b: {"x": x[i], "y": y[i], "z": z[i]} for b, (x, y, z) in pt},
+                    },
+                )
+            )
         props = dict(index_prop)
         for name in layout.scalars:
             props[name] = _describe(name, {"type": _json_type(dtypes[name])})
@@ -209,12 +239,22 @@ def write_frame_mcap(frame: pd.DataFrame, path: str | Path | BinaryIO,
         encode = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
         for i in range(n):
             for seq, (channel_id, message) in enumerate(channels):
-                writer.add_message(channel_id, log_time=log_times[i], publish_time=log_times[i],
-                                   data=encode(message(i)).encode(), sequence=i * 3 + seq)
-        writer.add_metadata(FRAME_METADATA, {
-            "layout_version": LAYOUT_VERSION, "n_rows": str(n),
-            "columns": json.dumps(columns),
-            "dtypes": json.dumps([str(dtypes[c]) for c in columns])})
+                writer.add_message(
+                    channel_id,
+                    log_time=log_times[i],
+                    publish_time=log_times[i],
+                    data=encode(message(i)).encode(),
+                    sequence=i * 3 + seq,
+                )
+        writer.add_metadata(
+            FRAME_METADATA,
+            {
+                "layout_version": LAYOUT_VERSION,
+                "n_rows": str(n),
+                "columns": json.dumps(columns),
+                "dtypes": json.dumps([str(dtypes[c]) for c in columns]),
+            },
+        )
         if metadata:
             writer.add_metadata("himpc.info", {str(k): str(v) for k, v in metadata.items()})
         writer.finish()
@@ -232,8 +272,7 @@ def read_frame_mcap(path: str | Path | bytes) -> pd.DataFrame:
         source = open(path, "rb")  # noqa: SIM115 - closed by the with below
     with source as stream:
         reader = make_reader(stream)
-        meta = next((m.metadata for m in reader.iter_metadata() if m.name == FRAME_METADATA),
-                    None)
+        meta = next((m.metadata for m in reader.iter_metadata() if m.name == FRAME_METADATA), None)
         if meta is None:
             raise ValueError(f"{path}: no '{FRAME_METADATA}' metadata record")
         columns: list[str] = json.loads(meta["columns"])

@@ -60,15 +60,20 @@ class ControllerConfig:
 
     def himpc_config(self) -> HiMPCConfig:
         """The ``HiMPCConfig`` of an MPC kind (``use_secondary`` for ``himpc``)."""
-        return HiMPCConfig(primary=self.primary, secondary=self.secondary,
-                           use_secondary=self.kind == "himpc",
-                           command_margin=self.command_margin)
+        return HiMPCConfig(
+            primary=self.primary,
+            secondary=self.secondary,
+            use_secondary=self.kind == "himpc",
+            command_margin=self.command_margin,
+        )
 
     def effective(self, as_dict: dict) -> dict:
         """The part of ``as_dict`` (this config as a plain dict) the chosen kind uses."""
-        keys = {"himpc": ("kind", "primary", "secondary", "command_margin"),
-                "primary": ("kind", "primary", "command_margin"),
-                "pinv": ("kind", "pinv", "command_margin")}[self.kind]
+        keys = {
+            "himpc": ("kind", "primary", "secondary", "command_margin"),
+            "primary": ("kind", "primary", "command_margin"),
+            "pinv": ("kind", "pinv", "command_margin"),
+        }[self.kind]
         if self.feedback != "none":
             keys = (*keys, "feedback", "observer")
         return {k: as_dict[k] for k in keys}

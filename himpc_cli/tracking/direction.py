@@ -40,16 +40,17 @@ DIRECTION_PREFIX = "theta_dir_"
 def has_direction_inputs(model: LearnedModel) -> bool:
     """Whether the model's kinematic group takes command directions among its inputs."""
     group = model.groups.get("kinematic")
-    return group is not None and any(c.startswith(DIRECTION_PREFIX)
-                                     for c in group.columns.inputs)
+    return group is not None and any(c.startswith(DIRECTION_PREFIX) for c in group.columns.inputs)
 
 
 def _check_layout(model: LearnedModel, n: int) -> None:
     inputs = list(model.groups["kinematic"].columns.inputs)
     expected = [f"theta_{i}" for i in range(n)] + [f"{DIRECTION_PREFIX}{i}" for i in range(n)]
     if inputs != expected:
-        raise UserError(f"model {model.model_id}: a direction-aware kinematic group must take "
-                        f"{expected} in this order, got {inputs}")
+        raise UserError(
+            f"model {model.model_id}: a direction-aware kinematic group must take "
+            f"{expected} in this order, got {inputs}"
+        )
 
 
 def _fixed(fn: ca.Function, n: int, tail: np.ndarray, name: str) -> ca.Function:
@@ -71,13 +72,16 @@ def fix_inputs(bnn: CasadiBNN, n: int, direction: np.ndarray) -> CasadiBNN:
         theta = ca.MX.sym("x", n)
         full = bnn.var_hessian_gn(ca.vertcat(theta, ca.DM(d)))  # (2n, E·2n)
         n_out = full.size2() // (2 * n)
-        blocks = [full[:n, e * 2 * n:e * 2 * n + n] for e in range(n_out)]
-        hessian = ca.Function(f"kin_{tag}_var_hessian_gn", [theta], [ca.horzcat(*blocks)],
-                              ["x"], ["H"])
-    return CasadiBNN(mean=_fixed(bnn.mean, n, d, f"kin_{tag}_mean"),
-                     var=_fixed(bnn.var, n, d, f"kin_{tag}_var"),
-                     mean_var=_fixed(bnn.mean_var, n, d, f"kin_{tag}_mean_var"),
-                     var_hessian_gn=hessian)
+        blocks = [full[:n, e * 2 * n : e * 2 * n + n] for e in range(n_out)]
+        hessian = ca.Function(
+            f"kin_{tag}_var_hessian_gn", [theta], [ca.horzcat(*blocks)], ["x"], ["H"]
+        )
+    return CasadiBNN(
+        mean=_fixed(bnn.mean, n, d, f"kin_{tag}_mean"),
+        var=_fixed(bnn.var, n, d, f"kin_{tag}_var"),
+        mean_var=_fixed(bnn.mean_var, n, d, f"kin_{tag}_mean_var"),
+        var_hessian_gn=hessian,
+    )
 
 
 REVERSAL_TRAVEL = 0.3
@@ -114,8 +118,11 @@ class DirectionTracker:
             step = command - self._previous
             self.direction = np.where(np.abs(step) > TOLERANCE, np.sign(step), self.direction)
         else:
-            self._extreme = np.where(self.direction > 0, np.maximum(self._extreme, command),
-                                     np.minimum(self._extreme, command))
+            self._extreme = np.where(
+                self.direction > 0,
+                np.maximum(self._extreme, command),
+                np.minimum(self._extreme, command),
+            )
             back = (self._extreme - command) * self.direction  # travel against d (>= 0)
             flip = back > self.travel
             self.direction = np.where(flip, -self.direction, self.direction)
@@ -154,8 +161,9 @@ class DirectionHeldController:
     """The configured controller, one per direction (see the module docstring); the
     ``Controller`` interface (``dt``, ``reset``, ``step``)."""
 
-    def __init__(self, models: DirectionModels,
-                 make: Callable[[ControlModels], Controller]) -> None:
+    def __init__(
+        self, models: DirectionModels, make: Callable[[ControlModels], Controller]
+    ) -> None:
         self.models = models
         self._make = make
         self._controllers: dict[tuple[float, ...], Controller] = {}
@@ -192,9 +200,13 @@ class DirectionHeldController:
         return controller.step(state, progress)
 
 
-def direction_control(model: LearnedModel, robot: RobotModel, cfg: ControllerConfig,
-                      posterior: str | None, dynamic_posterior: str | None
-                      ) -> tuple[DirectionModels, DirectionHeldController]:
+def direction_control(
+    model: LearnedModel,
+    robot: RobotModel,
+    cfg: ControllerConfig,
+    posterior: str | None,
+    dynamic_posterior: str | None,
+) -> tuple[DirectionModels, DirectionHeldController]:
     """The models and the controller of a direction-aware model (``UserError`` for a bad
     layout or posterior, as ``control_models``)."""
     n = robot.n_motors
@@ -203,8 +215,7 @@ def direction_control(model: LearnedModel, robot: RobotModel, cfg: ControllerCon
     kin_bnn, dyn_bnn = model.groups["kinematic"].bnn, model.groups["dynamic"].bnn
     try:
         kinematic = kin_bnn.to_casadi(posterior)
-        dynamic = dyn_bnn.to_casadi(posterior if dynamic_posterior is None
-                                    else dynamic_posterior)
+        dynamic = dyn_bnn.to_casadi(posterior if dynamic_posterior is None else dynamic_posterior)
     except ValueError as exc:
         raise UserError(f"model {model.model_id}: {exc}") from None
 
@@ -212,8 +223,9 @@ def direction_control(model: LearnedModel, robot: RobotModel, cfg: ControllerCon
         try:
             return ControlModels(robot, fix_inputs(kinematic, n, np.asarray(key)), dynamic)
         except ValueError as exc:
-            raise UserError(f"model {model.model_id} does not fit robot '{robot.cfg.name}': "
-                            f"{exc}") from None
+            raise UserError(
+                f"model {model.model_id} does not fit robot '{robot.cfg.name}': {exc}"
+            ) from None
 
     models = DirectionModels(build, n)
     return models, DirectionHeldController(models, lambda m: make_controller(cfg, m))

@@ -45,8 +45,9 @@ def thin(n: int, most: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, most).round().astype(int))
 
 
-def band_limits(lines: tuple[np.ndarray, ...], lo: np.ndarray, hi: np.ndarray
-                ) -> tuple[tuple[float, float] | None, bool]:
+def band_limits(
+    lines: tuple[np.ndarray, ...], lo: np.ndarray, hi: np.ndarray
+) -> tuple[tuple[float, float] | None, bool]:
     """The y-limits of a panel of ``lines`` with the band [lo, hi] around them, and whether
     the band is cut: the band is shown up to one span of the lines (at least 1 mm) beyond
     them, so a band far wider than the traces cannot hide them. (None, False) without
@@ -101,8 +102,7 @@ def lead_in(record: RunRecord, first: int) -> tuple[np.ndarray, np.ndarray]:
     t_app = record.column("t", "approach")
     tip_app = np.reshape(record.column("tip_true", "approach"), (-1, 3)) * MM
     end = min(first + 1, len(t_track)) if first > 0 or len(t_app) else 0
-    return (np.concatenate([t_app, t_track[:end]]),
-            np.concatenate([tip_app, tip_track[:end]]))
+    return (np.concatenate([t_app, t_track[:end]]), np.concatenate([tip_app, tip_track[:end]]))
 
 
 def path_figure(record: RunRecord, kind: str, title: str, first: int = 0) -> plt.Figure:
@@ -142,20 +142,33 @@ def uncertainty_figure(record: RunRecord, kind: str, title: str) -> plt.Figure:
     ax = fig.add_subplot(1, 2, 1)
     radius = np.linalg.norm(sigma[:, :2], axis=1)
     some = thin(len(radius), MAX_DISCS)
-    discs = [Circle((x, y), r)
-             for x, y, r in zip(pred[some, 0], pred[some, 1], radius[some], strict=True)]
+    discs = [
+        Circle((x, y), r)
+        for x, y, r in zip(pred[some, 0], pred[some, 1], radius[some], strict=True)
+    ]
     ax.add_collection(PatchCollection(discs, facecolor=color, edgecolor="none", alpha=0.15))
     ax.plot(ref[:, 0], ref[:, 1], "k-", lw=1.2, label="desired")
     ax.plot(tip[:, 0], tip[:, 1], color=color, lw=1.2, label="actual")
     ax.plot(pred[:, 0], pred[:, 1], "--", color=color, lw=1.0, label="BNN prediction P̃(θ)")
-    ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
-           title=f"{title}: mean ‖σ_P‖ {_mean_text(np.linalg.norm(sigma, axis=1))}")
+    ax.set(
+        xlabel="x (mm)",
+        ylabel="y (mm)",
+        aspect="equal",
+        title=f"{title}: mean ‖σ_P‖ {_mean_text(np.linalg.norm(sigma, axis=1))}",
+    )
     ax.autoscale_view()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     for i, sub in enumerate(_axis_panels(fig)):
-        sub.fill_between(t, pred[:, i] - sigma[:, i], pred[:, i] + sigma[:, i], color=color,
-                         alpha=0.25, lw=0, label="±1σ_P")
+        sub.fill_between(
+            t,
+            pred[:, i] - sigma[:, i],
+            pred[:, i] + sigma[:, i],
+            color=color,
+            alpha=0.25,
+            lw=0,
+            label="±1σ_P",
+        )
         sub.plot(t, ref[:, i], "k-", lw=1.0)
         sub.plot(t, tip[:, i], color=color, lw=1.0)
         sub.plot(t, pred[:, i], "--", color=color, lw=0.9)

@@ -66,10 +66,28 @@ from himpc_cli.control import (
 from himpc_cli.tracking.config import TrackSettings
 from himpc_cli.tracking.setup import Controller
 
-VECTOR_KEYS = ("reference", "target", "tip_true", "tip", "pred_tip", "pred_sigma", "plan_tip",
-               "plan_sigma", "theta", "theta_dot", "theta_cmd", "theta_dot_cmd", "tau_true",
-               "tau", "tau_pred", "sigma_tau", "plan_tau", "plan_sigma_tau", "slack",
-               "disturbance")
+VECTOR_KEYS = (
+    "reference",
+    "target",
+    "tip_true",
+    "tip",
+    "pred_tip",
+    "pred_sigma",
+    "plan_tip",
+    "plan_sigma",
+    "theta",
+    "theta_dot",
+    "theta_cmd",
+    "theta_dot_cmd",
+    "tau_true",
+    "tau",
+    "tau_pred",
+    "sigma_tau",
+    "plan_tau",
+    "plan_sigma_tau",
+    "slack",
+    "disturbance",
+)
 """Per-step vectors of a ``RunRecord`` (3 for tip quantities, n for motor quantities)."""
 MAX_FAULT_STEPS = 10
 """Faulty steps in a row (non-finite command or model output, rejected command) after
@@ -132,8 +150,7 @@ class RunRecord:
     last_faulty_step: int = -1
     """The step last counted as faulty (a step counts once, whatever went wrong)."""
 
-    def faulty_step(self, kind: str, step: int, time_s: float, message: str,
-                    log: bool) -> None:
+    def faulty_step(self, kind: str, step: int, time_s: float, message: str, log: bool) -> None:
         """Count a faulty step (logging it if ``log``); raises ``RunFault`` once
         ``MAX_FAULT_STEPS`` came in a row."""
         if step != self.last_faulty_step:
@@ -163,25 +180,41 @@ def _backend_step(backend: Backend, command: np.ndarray, dt: float) -> Observati
         raise RunFault(_backend_kind(exc), f"the backend raised {_describe(exc)}") from exc
 
 
-def _apply(backend: Backend, command: np.ndarray, previous: np.ndarray, dt: float,
-           record: RunRecord, step: int) -> tuple[Observation, np.ndarray, bool]:
+def _apply(
+    backend: Backend,
+    command: np.ndarray,
+    previous: np.ndarray,
+    dt: float,
+    record: RunRecord,
+    step: int,
+) -> tuple[Observation, np.ndarray, bool]:
     """Step the backend; on ``CommandRejected`` log it and hold ``previous`` (a faulty
     step); a non-finite ``command`` is not sent, ``previous`` is held instead."""
     command = np.asarray(command, float)
     if not np.all(np.isfinite(command)):
-        record.faulty_step("nonfinite_command", step, backend.time,
-                           "non-finite motor command, holding the previous one", log=True)
+        record.faulty_step(
+            "nonfinite_command",
+            step,
+            backend.time,
+            "non-finite motor command, holding the previous one",
+            log=True,
+        )
         return _backend_step(backend, previous, dt), previous, False
     try:
         obs = _backend_step(backend, command, dt)
     except CommandRejected as exc:
-        record.event("command_rejected", step, backend.time,
-                     f"backend rejected the command, holding the previous one: {exc}")
+        record.event(
+            "command_rejected",
+            step,
+            backend.time,
+            f"backend rejected the command, holding the previous one: {exc}",
+        )
         try:
             obs = _backend_step(backend, previous, dt)
         except CommandRejected as again:
-            raise RunFault("command_rejected", "the backend rejected the held command too: "
-                           f"{again}") from again
+            raise RunFault(
+                "command_rejected", f"the backend rejected the held command too: {again}"
+            ) from again
         record.faulty_step("command_rejected", step, backend.time, str(exc), log=False)
         return obs, previous, False
     return obs, command.copy(), True
@@ -191,73 +224,143 @@ def _decision_fields(d: ControlDecision | None, phase: str, n: int) -> dict[str,
     """The controller's part of a step record (NaN / empty during the approach)."""
     nan3, nan_n = np.full(3, np.nan), np.full(n, np.nan)
     if d is None:
-        return {"target": nan3, "plan_tip": nan3, "plan_sigma": nan3, "plan_tau": nan_n,
-                "plan_sigma_tau": nan_n, "slack": nan_n, "disturbance": nan3,
-                "source": phase, "clamped": False, "reason": "",
-                "primary_status": "", "primary_time": math.nan, "primary_iterations": 0,
-                "primary_violation": math.nan, "primary_kkt": math.nan,
-                "secondary_status": "", "secondary_time": math.nan, "secondary_iterations": 0,
-                "secondary_violation": math.nan, "secondary_kkt": math.nan,
-                "tip_deviation": math.nan, "step_time": math.nan}
+        return {
+            "target": nan3,
+            "plan_tip": nan3,
+            "plan_sigma": nan3,
+            "plan_tau": nan_n,
+            "plan_sigma_tau": nan_n,
+            "slack": nan_n,
+            "disturbance": nan3,
+            "source": phase,
+            "clamped": False,
+            "reason": "",
+            "primary_status": "",
+            "primary_time": math.nan,
+            "primary_iterations": 0,
+            "primary_violation": math.nan,
+            "primary_kkt": math.nan,
+            "secondary_status": "",
+            "secondary_time": math.nan,
+            "secondary_iterations": 0,
+            "secondary_violation": math.nan,
+            "secondary_kkt": math.nan,
+            "tip_deviation": math.nan,
+            "step_time": math.nan,
+        }
 
     def vec(value: np.ndarray | None, empty: np.ndarray) -> np.ndarray:
         return empty if value is None else np.asarray(value, float)
 
-    return {"target": vec(d.reference, nan3), "plan_tip": vec(d.tip_pred, nan3),
-            "plan_sigma": vec(d.tip_std, nan3), "plan_tau": vec(d.torque_pred, nan_n),
-            "plan_sigma_tau": vec(d.torque_std, nan_n), "slack": vec(d.slack, nan_n),
-            "disturbance": vec(d.disturbance, nan3),
-            "source": d.source, "clamped": bool(d.clamped), "reason": d.reason,
-            "primary_status": d.primary_status, "primary_time": d.primary_time,
-            "primary_iterations": d.primary_iterations,
-            "primary_violation": d.primary_violation, "primary_kkt": d.primary_kkt,
-            "secondary_status": d.secondary_status, "secondary_time": d.secondary_time,
-            "secondary_iterations": d.secondary_iterations,
-            "secondary_violation": d.secondary_violation, "secondary_kkt": d.secondary_kkt,
-            "tip_deviation": d.tip_deviation, "step_time": d.step_time}
+    return {
+        "target": vec(d.reference, nan3),
+        "plan_tip": vec(d.tip_pred, nan3),
+        "plan_sigma": vec(d.tip_std, nan3),
+        "plan_tau": vec(d.torque_pred, nan_n),
+        "plan_sigma_tau": vec(d.torque_std, nan_n),
+        "slack": vec(d.slack, nan_n),
+        "disturbance": vec(d.disturbance, nan3),
+        "source": d.source,
+        "clamped": bool(d.clamped),
+        "reason": d.reason,
+        "primary_status": d.primary_status,
+        "primary_time": d.primary_time,
+        "primary_iterations": d.primary_iterations,
+        "primary_violation": d.primary_violation,
+        "primary_kkt": d.primary_kkt,
+        "secondary_status": d.secondary_status,
+        "secondary_time": d.secondary_time,
+        "secondary_iterations": d.secondary_iterations,
+        "secondary_violation": d.secondary_violation,
+        "secondary_kkt": d.secondary_kkt,
+        "tip_deviation": d.tip_deviation,
+        "step_time": d.step_time,
+    }
 
 
-def _record(record: RunRecord, models: ControlModels, step: int, phase: str, t: float,
-            obs: Observation, reference: np.ndarray, path_time: float, s: float,
-            command: np.ndarray, velocity_cmd: np.ndarray, accepted: bool,
-            decision: ControlDecision | None) -> None:
+def _record(
+    record: RunRecord,
+    models: ControlModels,
+    step: int,
+    phase: str,
+    t: float,
+    obs: Observation,
+    reference: np.ndarray,
+    path_time: float,
+    s: float,
+    command: np.ndarray,
+    velocity_cmd: np.ndarray,
+    accepted: bool,
+    decision: ControlDecision | None,
+) -> None:
     """Append one step: the observation at the end of the period, the reference at the
     advanced path time, the BNN predictions at the measured state, the decision."""
     try:
         tip, var = models.tip_numeric(obs.theta)
         tau_pred, sigma_tau = models.torque_numeric(obs.theta, obs.theta_dot)
     except Exception as exc:
-        raise RunFault("model_error", "the models raised "
-                       f"{_describe(exc)} at the measured state") from exc
+        raise RunFault(
+            "model_error", f"the models raised {_describe(exc)} at the measured state"
+        ) from exc
     row: dict[str, Any] = {
-        "step": step, "phase": phase, "time": float(obs.time), "t": t, "path_time": path_time,
-        "s": s, "rejected": not accepted, "reference": np.asarray(reference, float),
-        "tip_true": obs.tip_true, "tip": obs.tip, "pred_tip": tip,
-        "pred_sigma": np.sqrt(np.maximum(var, 0.0)), "theta": obs.theta,
-        "theta_dot": obs.theta_dot, "theta_cmd": command, "theta_dot_cmd": velocity_cmd,
-        "tau_true": obs.tau_true, "tau": obs.tau, "tau_pred": tau_pred, "sigma_tau": sigma_tau,
+        "step": step,
+        "phase": phase,
+        "time": float(obs.time),
+        "t": t,
+        "path_time": path_time,
+        "s": s,
+        "rejected": not accepted,
+        "reference": np.asarray(reference, float),
+        "tip_true": obs.tip_true,
+        "tip": obs.tip,
+        "pred_tip": tip,
+        "pred_sigma": np.sqrt(np.maximum(var, 0.0)),
+        "theta": obs.theta,
+        "theta_dot": obs.theta_dot,
+        "theta_cmd": command,
+        "theta_dot_cmd": velocity_cmd,
+        "tau_true": obs.tau_true,
+        "tau": obs.tau,
+        "tau_pred": tau_pred,
+        "sigma_tau": sigma_tau,
     }
     row.update(_decision_fields(decision, phase, models.n))
     record.steps.append(row)
     values = (tip, var, tau_pred, sigma_tau)
     if not all(np.all(np.isfinite(np.asarray(v, float))) for v in values):
-        record.faulty_step("nonfinite_model", step, float(obs.time),
-                           "the models returned non-finite values at the measured state",
-                           log=record.fault_streak == 0)
+        record.faulty_step(
+            "nonfinite_model",
+            step,
+            float(obs.time),
+            "the models returned non-finite values at the measured state",
+            log=record.fault_streak == 0,
+        )
     elif accepted:
         record.fault_streak = 0
 
 
 def _progress(console: Console | None) -> Progress:
-    return Progress(TextColumn("[bold]track[/] {task.description}"), BarColumn(),
-                    TextColumn("τ {task.completed:.1f}/{task.total:.0f} s"),
-                    TextColumn("t {task.fields[t]:.1f} s"), TimeElapsedColumn(),
-                    console=console, transient=False)
+    return Progress(
+        TextColumn("[bold]track[/] {task.description}"),
+        BarColumn(),
+        TextColumn("τ {task.completed:.1f}/{task.total:.0f} s"),
+        TextColumn("t {task.fields[t]:.1f} s"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    )
 
 
-def run_track_loop(backend: Backend, controller: Controller, models: ControlModels,
-                   path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
-                   console: Console | None = None, positioned: bool = False) -> RunRecord:
+def run_track_loop(
+    backend: Backend,
+    controller: Controller,
+    models: ControlModels,
+    path: ReferencePath,
+    theta_start: np.ndarray,
+    settings: TrackSettings,
+    console: Console | None = None,
+    positioned: bool = False,
+) -> RunRecord:
     """Approach (to ``theta_start``: the start posture of an ``on_path`` path, the home
     posture of the others, or with ``positioned`` the data-family posture of P_d(0) a
     home-started path is positioned at, ``run.home_branch``) and track ``path`` until
@@ -267,14 +370,22 @@ def run_track_loop(backend: Backend, controller: Controller, models: ControlMode
     start_wall = time.perf_counter()
     try:
         with _blas_threads(settings.blas_threads):
-            _run(record, backend, controller, models, path, theta_start, settings, console,
-                 positioned)
+            _run(
+                record,
+                backend,
+                controller,
+                models,
+                path,
+                theta_start,
+                settings,
+                console,
+                positioned,
+            )
     except RunFault as fault:
         time_s = float(getattr(backend, "time", math.nan))
         step = len(record.steps)
         record.completed, record.t_act = False, None
-        record.fault = {"kind": fault.kind, "step": step, "time": time_s,
-                        "message": fault.message}
+        record.fault = {"kind": fault.kind, "step": step, "time": time_s, "message": fault.message}
         record.stop_reason = f"stopped by a fault at step {step}: {fault.message}"
         record.event(FAULT_EVENT, step, time_s, f"{fault.kind}: {record.stop_reason}")
     record.wall_time = time.perf_counter() - start_wall
@@ -288,44 +399,81 @@ def _blas_threads(n: int) -> contextlib.AbstractContextManager:
     return threadpool_limits(limits=n, user_api="blas") if n else contextlib.nullcontext()
 
 
-def _run(record: RunRecord, backend: Backend, controller: Controller, models: ControlModels,
-         path: ReferencePath, theta_start: np.ndarray, settings: TrackSettings,
-         console: Console | None, positioned: bool = False) -> None:
+def _run(
+    record: RunRecord,
+    backend: Backend,
+    controller: Controller,
+    models: ControlModels,
+    path: ReferencePath,
+    theta_start: np.ndarray,
+    settings: TrackSettings,
+    console: Console | None,
+    positioned: bool = False,
+) -> None:
     """The loop of ``run_track_loop``, filling ``record``; raises ``RunFault``."""
     dt = record.dt
     try:
         obs = backend.reset()
     except Exception as exc:
-        raise RunFault(_backend_kind(exc), f"the backend raised {_describe(exc)} on reset"
-                       ) from exc
+        raise RunFault(_backend_kind(exc), f"the backend raised {_describe(exc)} on reset") from exc
     command = np.asarray(obs.theta, float).copy()
     step = 0
     on_path = path.cfg.start == "on_path"
     if on_path or np.any(np.asarray(theta_start, float) != 0.0):
         first = path.position(0.0)
         if on_path:
-            record.event("phase", step, obs.time,
-                         "approach: home to the first point of the path")
-            record.start_residual = float(np.linalg.norm(
-                models.tip_numeric(np.asarray(theta_start, float))[0] - first))
-            record.event("start", step, obs.time, "start posture: BNN-corrected tip "
-                         f"{record.start_residual * 1e3:.4g} mm from the first point of "
-                         "the path")
+            record.event("phase", step, obs.time, "approach: home to the first point of the path")
+            record.start_residual = float(
+                np.linalg.norm(models.tip_numeric(np.asarray(theta_start, float))[0] - first)
+            )
+            record.event(
+                "start",
+                step,
+                obs.time,
+                "start posture: BNN-corrected tip "
+                f"{record.start_residual * 1e3:.4g} mm from the first point of "
+                "the path",
+            )
         elif positioned:
-            record.event("phase", step, obs.time, "approach: home to the data-family "
-                         "posture of the first point, θ = "
-                         + ", ".join(f"{v:.3g}" for v in theta_start) + " rad")
+            record.event(
+                "phase",
+                step,
+                obs.time,
+                "approach: home to the data-family "
+                "posture of the first point, θ = "
+                + ", ".join(f"{v:.3g}" for v in theta_start)
+                + " rad",
+            )
         else:
-            record.event("phase", step, obs.time, "approach: the straight tool rolled to "
-                         "θ = " + ", ".join(f"{v:.3g}" for v in theta_start) + " rad")
-        plan = approach_commands(obs.theta, theta_start, dt, models.bounds.velocity,
-                                 settings.approach_speed)
+            record.event(
+                "phase",
+                step,
+                obs.time,
+                "approach: the straight tool rolled to "
+                "θ = " + ", ".join(f"{v:.3g}" for v in theta_start) + " rad",
+            )
+        plan = approach_commands(
+            obs.theta, theta_start, dt, models.bounds.velocity, settings.approach_speed
+        )
         t_end = len(plan) * dt
         for c in plan:
             previous = command
             obs, command, ok = _apply(backend, c, previous, dt, record, step)
-            _record(record, models, step, "approach", obs.time - t_end, obs, first, 0.0, 0.0,
-                    command, (command - previous) / dt, ok, None)
+            _record(
+                record,
+                models,
+                step,
+                "approach",
+                obs.time - t_end,
+                obs,
+                first,
+                0.0,
+                0.0,
+                command,
+                (command - previous) / dt,
+                ok,
+                None,
+            )
             step += 1
     t0 = obs.time
     record.event("phase", step, obs.time, "tracking")
@@ -339,35 +487,54 @@ def _run(record: RunRecord, backend: Backend, controller: Controller, models: Co
             try:
                 decision = controller.step(state, progress)
             except Exception as exc:
-                raise RunFault("controller_error", f"the controller raised {_describe(exc)}"
-                               ) from exc
+                raise RunFault(
+                    "controller_error", f"the controller raised {_describe(exc)}"
+                ) from exc
             previous = command
             obs, command, ok = _apply(backend, decision.theta_cmd, previous, dt, record, step)
             s = float(decision.s)
             if not math.isfinite(s):
-                record.faulty_step("nonfinite_command", step, obs.time,
-                                   f"non-finite scaling s = {s}, the path time holds",
-                                   log=True)
+                record.faulty_step(
+                    "nonfinite_command",
+                    step,
+                    obs.time,
+                    f"non-finite scaling s = {s}, the path time holds",
+                    log=True,
+                )
                 s = 0.0
             elif not np.all(np.isfinite(np.asarray(decision.theta_cmd, float))):
                 s = 0.0  # the command was not sent: the path time holds too
             progress.advance(s, dt)
-            _record(record, models, step, "track", round(obs.time - t0, 9), obs,
-                    path.position(progress.tau), progress.tau, s, command,
-                    (command - previous) / dt, ok, decision)
+            _record(
+                record,
+                models,
+                step,
+                "track",
+                round(obs.time - t0, 9),
+                obs,
+                path.position(progress.tau),
+                progress.tau,
+                s,
+                command,
+                (command - previous) / dt,
+                ok,
+                decision,
+            )
             step += 1
             bar.update(task, completed=progress.tau, t=progress.time)
             if progress.finished:
                 break
     if progress.finished:
         record.completed, record.t_act = True, round(float(progress.t_act), 9)
-        record.stop_reason = f"path time reached T = {path.duration:g} s at t = " \
-                             f"{progress.t_act:.1f} s"
+        record.stop_reason = (
+            f"path time reached T = {path.duration:g} s at t = {progress.t_act:.1f} s"
+        )
         record.event("finished", step, obs.time, record.stop_reason)
     else:
         record.stop_reason = (
             f"stopped at the safety cap t = {progress.time:.1f} s ({settings.max_time_factor:g}"
             f" T) with the path time at τ = {progress.tau:.1f} of {path.duration:g} s: the "
             "scaling factor held the robot back (bounds too tight, or the path leaves the "
-            "reachable workspace)")
+            "reachable workspace)"
+        )
         record.event("safety_cap", step, obs.time, record.stop_reason)

@@ -58,17 +58,22 @@ MPCS_OF = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": (
 """The MPCs whose solver status each controller kind records."""
 STATUS_CLASSES = ("converged", "max_iter", "line_search", "failed", "skipped", "other")
 CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
-MOTOR_LABELS = {"roll": "Roll", "elbow1": "Elbow 1", "elbow2": "Elbow 2", "pitch": "Pitch",
-                "yaw": "Yaw"}
+MOTOR_LABELS = {
+    "roll": "Roll",
+    "elbow1": "Elbow 1",
+    "elbow2": "Elbow 2",
+    "pitch": "Pitch",
+    "yaw": "Yaw",
+}
 
 
-def error_window(t: np.ndarray, err_norm: np.ndarray, start: str,
-                 settings: TrackSettings) -> int:
+def error_window(t: np.ndarray, err_norm: np.ndarray, start: str, settings: TrackSettings) -> int:
     """Index of the first tracking step the error metrics count (see module docstring)."""
     if start != "home" or len(t) == 0:
         return 0
-    hits = np.flatnonzero((err_norm <= settings.settle_tolerance)
-                          | (t >= settings.settle_time - 1e-9))
+    hits = np.flatnonzero(
+        (err_norm <= settings.settle_tolerance) | (t >= settings.settle_time - 1e-9)
+    )
     return int(hits[0]) if hits.size else len(t)
 
 
@@ -76,8 +81,12 @@ def _time_stats(values: np.ndarray) -> dict[str, float | None]:
     v = values[np.isfinite(values)] * 1e3
     if v.size == 0:
         return {"median_ms": None, "p95_ms": None, "max_ms": None, "n": 0}
-    return {"median_ms": float(np.median(v)), "p95_ms": float(np.percentile(v, 95)),
-            "max_ms": float(v.max()), "n": int(v.size)}
+    return {
+        "median_ms": float(np.median(v)),
+        "p95_ms": float(np.percentile(v, 95)),
+        "max_ms": float(v.max()),
+        "n": int(v.size),
+    }
 
 
 def _per_axis(values: np.ndarray) -> dict[str, float | None]:
@@ -109,23 +118,29 @@ def _finite_stats(values: list[float]) -> dict[str, float | int | None]:
     return {"max": float(v.max()), "median": float(np.median(v)), "n": int(v.size)}
 
 
-def count_statuses(statuses: list[str], violations: list[float] | None = None
-                   ) -> dict[str, Any]:
+def count_statuses(statuses: list[str], violations: list[float] | None = None) -> dict[str, Any]:
     """Counts of ``statuses`` (one per step) by ``status_class``, the distinct failure
     and unknown texts with their counts, and the max / median of ``violations`` (one per
     step, NaN where unknown; None: no violation field) over the ``max_iter`` steps."""
     classes = [status_class(s) for s in statuses]
     out: dict[str, Any] = {"steps": len(statuses)}
     out.update({c: classes.count(c) for c in STATUS_CLASSES})
-    out["failure_messages"] = dict(sorted(Counter(
-        str(s) for s, c in zip(statuses, classes, strict=True) if c == "failed").items()))
-    out["other_statuses"] = dict(sorted(Counter(
-        str(s) for s, c in zip(statuses, classes, strict=True) if c == "other").items()))
+    out["failure_messages"] = dict(
+        sorted(
+            Counter(str(s) for s, c in zip(statuses, classes, strict=True) if c == "failed").items()
+        )
+    )
+    out["other_statuses"] = dict(
+        sorted(
+            Counter(str(s) for s, c in zip(statuses, classes, strict=True) if c == "other").items()
+        )
+    )
     if violations is None:
         out["max_iter_violation"] = None
     else:
         out["max_iter_violation"] = _finite_stats(
-            [float(v) for v, c in zip(violations, classes, strict=True) if c == "max_iter"])
+            [float(v) for v, c in zip(violations, classes, strict=True) if c == "max_iter"]
+        )
     return out
 
 
@@ -139,20 +154,27 @@ def solver_accounting(record: RunRecord, kind: str) -> dict[str, Any]:
     commands of the tracking steps (see module docstring)."""
     status: dict[str, Any] = {}
     for mpc in MPCS_OF.get(kind, ("primary", "secondary")):
-        has_violation = any(f"{mpc}_violation" in s for s in record.steps
-                            if s["phase"] == "track")
-        violations = ([float("nan") if v is None else float(v)
-                       for v in _field(record, f"{mpc}_violation", None)]
-                      if has_violation else None)
-        status[mpc] = count_statuses([str(s) for s in _field(record, f"{mpc}_status", "")],
-                                     violations)
+        has_violation = any(f"{mpc}_violation" in s for s in record.steps if s["phase"] == "track")
+        violations = (
+            [
+                float("nan") if v is None else float(v)
+                for v in _field(record, f"{mpc}_violation", None)
+            ]
+            if has_violation
+            else None
+        )
+        status[mpc] = count_statuses(
+            [str(s) for s in _field(record, f"{mpc}_status", "")], violations
+        )
     sources = Counter(str(s) for s in _field(record, "source", "?"))
     nominal = FIRST_CHOICE.get(kind)
     rejected_all = [bool(s.get("rejected", False)) for s in record.steps]
     return {
         "solver_status": status,
-        "failures": {mpc: int(status[mpc]["failed"]) if mpc in status else 0
-                     for mpc in ("primary", "secondary")},
+        "failures": {
+            mpc: int(status[mpc]["failed"]) if mpc in status else 0
+            for mpc in ("primary", "secondary")
+        },
         "sources": dict(sorted(sources.items())),
         "unknown_sources": sorted(s for s in sources if s not in KNOWN_SOURCES),
         "nominal_source": nominal,
@@ -163,8 +185,14 @@ def solver_accounting(record: RunRecord, kind: str) -> dict[str, Any]:
     }
 
 
-def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
-                    settings: TrackSettings, motor_names: list[str]) -> dict[str, Any]:
+def compute_metrics(
+    record: RunRecord,
+    bounds: Bounds,
+    kind: str,
+    start: str,
+    settings: TrackSettings,
+    motor_names: list[str],
+) -> dict[str, Any]:
     """Every number of the run (JSON-able; see module docstring). A run stopped by a
     fault may have no tracking step (maxima 0, means None) and non-finite model outputs
     at some steps (the σ and model-error means skip them)."""
@@ -182,29 +210,44 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
     theta_dot = np.abs(col("theta_dot", n))
     tau = np.abs(col("tau_true", n))
     theta = np.abs(col("theta", n))
-    vel_max, tau_max, pos_max = (a.max(0) if len(a) else np.zeros(n)
-                                 for a in (theta_dot, tau, theta))
+    vel_max, tau_max, pos_max = (
+        a.max(0) if len(a) else np.zeros(n) for a in (theta_dot, tau, theta)
+    )
     sigma_p = col("pred_sigma", 3) * MM
     model_err = np.abs(col("tip_true", 3) - col("pred_tip", 3)) * MM
     sigma_tau_norm = np.linalg.norm(col("sigma_tau", n), axis=1)
     path_time = record.column("path_time")
-    violated = {"velocity": vel_max > bounds.velocity, "torque": tau_max > bounds.torque,
-                "position": pos_max > bounds.position}
-    beyond = {"velocity": theta_dot > bounds.velocity, "torque": tau > bounds.torque,
-              "position": theta > bounds.position}
+    violated = {
+        "velocity": vel_max > bounds.velocity,
+        "torque": tau_max > bounds.torque,
+        "position": pos_max > bounds.position,
+    }
+    beyond = {
+        "velocity": theta_dot > bounds.velocity,
+        "torque": tau > bounds.torque,
+        "position": theta > bounds.position,
+    }
     return {
         **solver_accounting(record, kind),
-        "controller": kind, "completed": record.completed, "stop_reason": record.stop_reason,
-        "T": record.duration, "T_act": record.t_act, "dt": record.dt,
+        "controller": kind,
+        "completed": record.completed,
+        "stop_reason": record.stop_reason,
+        "T": record.duration,
+        "T_act": record.t_act,
+        "dt": record.dt,
         "path_time_end": float(path_time[-1]) if len(path_time) else 0.0,
-        "n_steps": len(t), "n_approach_steps": len(record.column("t", "approach")),
-        "start_residual_mm": None if record.start_residual is None
-        else record.start_residual * MM,
-        "error_window": {"first_step": first, "start_time": float(t[first]) if first < len(t)
-                         else None, "n_steps": len(t) - first,
-                         "rule": "all tracking steps" if start != "home" else
-                         f"from |e| <= {settings.settle_tolerance * MM:g} mm or t >= "
-                         f"{settings.settle_time:g} s"},
+        "n_steps": len(t),
+        "n_approach_steps": len(record.column("t", "approach")),
+        "start_residual_mm": None if record.start_residual is None else record.start_residual * MM,
+        "error_window": {
+            "first_step": first,
+            "start_time": float(t[first]) if first < len(t) else None,
+            "n_steps": len(t) - first,
+            "rule": "all tracking steps"
+            if start != "home"
+            else f"from |e| <= {settings.settle_tolerance * MM:g} mm or t >= "
+            f"{settings.settle_time:g} s",
+        },
         "s_mean": float(record.column("s").mean()) if len(t) else None,
         "err_mean_mm": _per_axis(window.mean(0) if in_window else np.zeros(0)),
         "err_max_mm": _per_axis(window.max(0) if in_window else np.zeros(0)),
@@ -213,22 +256,27 @@ def compute_metrics(record: RunRecord, bounds: Bounds, kind: str, start: str,
         "err_norm_mean_all_mm": float(norm.mean() * MM) if len(norm) else None,
         "model_err_mean_mm": _per_axis(_finite_mean(model_err) if len(t) else np.zeros(0)),
         "motors": motor_names,
-        "velocity_bound": bounds.velocity.tolist(), "torque_bound": bounds.torque.tolist(),
+        "velocity_bound": bounds.velocity.tolist(),
+        "torque_bound": bounds.torque.tolist(),
         "position_bound": bounds.position.tolist(),
-        "vel_max": vel_max.tolist(), "tau_max": tau_max.tolist(), "theta_max": pos_max.tolist(),
-        "cmd_vel_max": (np.abs(col("theta_dot_cmd", n)).max(0) if len(t) else
-                        np.zeros(n)).tolist(),
+        "vel_max": vel_max.tolist(),
+        "tau_max": tau_max.tolist(),
+        "theta_max": pos_max.tolist(),
+        "cmd_vel_max": (np.abs(col("theta_dot_cmd", n)).max(0) if len(t) else np.zeros(n)).tolist(),
         "violations": {k: v.tolist() for k, v in violated.items()},
         "n_violations": int(sum(int(v.sum()) for v in violated.values())),
-        "violation_steps": {k: int(np.any(v, axis=1).sum()) if v.size else 0
-                            for k, v in beyond.items()},
+        "violation_steps": {
+            k: int(np.any(v, axis=1).sum()) if v.size else 0 for k, v in beyond.items()
+        },
         "any_violation": bool(any(np.any(v) for v in violated.values())),
         "sigma_p_mean_mm": _per_axis(_finite_mean(sigma_p) if len(t) else np.zeros(0)),
         "sigma_p_norm_mean_mm": _finite_scalar_mean(np.linalg.norm(sigma_p, axis=1)),
         "sigma_tau_norm_mean": _finite_scalar_mean(sigma_tau_norm),
-        "solve_time": {"primary": _time_stats(record.column("primary_time")),
-                       "secondary": _time_stats(record.column("secondary_time")),
-                       "step": _time_stats(record.column("step_time"))},
+        "solve_time": {
+            "primary": _time_stats(record.column("primary_time")),
+            "secondary": _time_stats(record.column("secondary_time")),
+            "step": _time_stats(record.column("step_time")),
+        },
         "wall_time_s": record.wall_time,
     }
 
@@ -253,52 +301,126 @@ PAPER_PATHS = {"circle": (0.015, 60.0), "square": (0.020, 75.0)}
 """Size [m] and T [s] of the paper's Table II paths, by shape."""
 
 
-def paper_row(shape: str, size: float, duration: float, kind: str,
-              n_motors: int = 5) -> dict[str, Any] | None:
+def paper_row(
+    shape: str, size: float, duration: float, kind: str, n_motors: int = 5
+) -> dict[str, Any] | None:
     """The paper's Table II row for this path and controller, if the path is the paper's
     and the robot is its 5-motor simulation (a 4-motor real-robot run has none)."""
     ref = PAPER_PATHS.get(shape)
-    if (ref is None or n_motors != 5 or abs(size - ref[0]) > 1e-9
-            or abs(duration - ref[1]) > 1e-9):
+    if ref is None or n_motors != 5 or abs(size - ref[0]) > 1e-9 or abs(duration - ref[1]) > 1e-9:
         return None
     return TABLE_II.get((shape, kind))
 
 
-def table_ii(m: dict[str, Any], shape: str, paper: dict[str, Any] | None = None
-             ) -> tuple[Table, Table, Table]:
+def table_ii(
+    m: dict[str, Any], shape: str, paper: dict[str, Any] | None = None
+) -> tuple[Table, Table, Table]:
     """(Table II(a), Table II(b), the single wide CSV table) for the run, with the
     paper's row (``paper_row``) for comparison when given."""
     label = CONTROL_LABELS[m["controller"]]
     motors = [MOTOR_LABELS.get(n, n) for n in m["motors"]]
-    a = Table("Table II(a): execution time, scaling and tip errors (true tip, mm)",
-              ["Shape", "Control", "T (s)", "T_act (s)", "s̄", "|ε̄_P| x", "y", "z",
-               "|ε_P|max x", "y", "z"], digits=2,
-              note=f"Errors over {m['error_window']['rule']}; T_act '–': stopped at the "
-                   "safety cap.")
-    b = Table("Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond the bound",
-              ["Shape", "Control", "θ̇ bound", *motors, "τ bound", *motors], digits=2,
-              note="Measured velocities and noiseless motor torques over every tracking step.")
-    a.rows.append([shape.capitalize(), label, m["T"], m["T_act"], m["s_mean"],
-                   *m["err_mean_mm"].values(), *m["err_max_mm"].values()])
+    a = Table(
+        "Table II(a): execution time, scaling and tip errors (true tip, mm)",
+        [
+            "Shape",
+            "Control",
+            "T (s)",
+            "T_act (s)",
+            "s̄",
+            "|ε̄_P| x",
+            "y",
+            "z",
+            "|ε_P|max x",
+            "y",
+            "z",
+        ],
+        digits=2,
+        note=f"Errors over {m['error_window']['rule']}; T_act '–': stopped at the safety cap.",
+    )
+    b = Table(
+        "Table II(b): max |θ̇| (rad/s) and max |τ| (N·m) per motor; * beyond the bound",
+        ["Shape", "Control", "θ̇ bound", *motors, "τ bound", *motors],
+        digits=2,
+        note="Measured velocities and noiseless motor torques over every tracking step.",
+    )
+    a.rows.append(
+        [
+            shape.capitalize(),
+            label,
+            m["T"],
+            m["T_act"],
+            m["s_mean"],
+            *m["err_mean_mm"].values(),
+            *m["err_max_mm"].values(),
+        ]
+    )
     vb, tb = m["velocity_bound"], m["torque_bound"]
-    b.rows.append([shape.capitalize(), label, f"±{max(vb):g}",
-                   *[_mark(v, bound) for v, bound in zip(m["vel_max"], vb, strict=True)],
-                   f"±{max(tb):g}",
-                   *[_mark(v, bound) for v, bound in zip(m["tau_max"], tb, strict=True)]])
-    wide = Table("Table II (one row per run)",
-                 ["shape", "control", "T_s", "T_act_s", "s_mean",
-                  *[f"err_mean_{x}_mm" for x in AXES], *[f"err_max_{x}_mm" for x in AXES],
-                  "vel_bound", *[f"vel_max_{n}" for n in m["motors"]], "tau_bound",
-                  *[f"tau_max_{n}" for n in m["motors"]], "any_violation"], digits=4)
-    wide.rows.append([shape, m["controller"], m["T"], m["T_act"], m["s_mean"],
-                      *m["err_mean_mm"].values(), *m["err_max_mm"].values(), max(vb),
-                      *m["vel_max"], max(tb), *m["tau_max"], str(m["any_violation"])])
+    b.rows.append(
+        [
+            shape.capitalize(),
+            label,
+            f"±{max(vb):g}",
+            *[_mark(v, bound) for v, bound in zip(m["vel_max"], vb, strict=True)],
+            f"±{max(tb):g}",
+            *[_mark(v, bound) for v, bound in zip(m["tau_max"], tb, strict=True)],
+        ]
+    )
+    wide = Table(
+        "Table II (one row per run)",
+        [
+            "shape",
+            "control",
+            "T_s",
+            "T_act_s",
+            "s_mean",
+            *[f"err_mean_{x}_mm" for x in AXES],
+            *[f"err_max_{x}_mm" for x in AXES],
+            "vel_bound",
+            *[f"vel_max_{n}" for n in m["motors"]],
+            "tau_bound",
+            *[f"tau_max_{n}" for n in m["motors"]],
+            "any_violation",
+        ],
+        digits=4,
+    )
+    wide.rows.append(
+        [
+            shape,
+            m["controller"],
+            m["T"],
+            m["T_act"],
+            m["s_mean"],
+            *m["err_mean_mm"].values(),
+            *m["err_max_mm"].values(),
+            max(vb),
+            *m["vel_max"],
+            max(tb),
+            *m["tau_max"],
+            str(m["any_violation"]),
+        ]
+    )
     if paper is not None:
-        a.rows.append([f"{shape.capitalize()} (paper)", label, paper["T"], paper["T_act"],
-                       paper["s_mean"], *paper["err_mean"].values(), *paper["err_max"].values()])
-        b.rows.append([f"{shape.capitalize()} (paper)", label, "±100",
-                       *[_mark(v, 100.0) for v in paper["vel_max"].values()], "±10",
-                       *[_mark(v, 10.0) for v in paper["tau_max"].values()]])
+        a.rows.append(
+            [
+                f"{shape.capitalize()} (paper)",
+                label,
+                paper["T"],
+                paper["T_act"],
+                paper["s_mean"],
+                *paper["err_mean"].values(),
+                *paper["err_max"].values(),
+            ]
+        )
+        b.rows.append(
+            [
+                f"{shape.capitalize()} (paper)",
+                label,
+                "±100",
+                *[_mark(v, 100.0) for v in paper["vel_max"].values()],
+                "±10",
+                *[_mark(v, 10.0) for v in paper["tau_max"].values()],
+            ]
+        )
     return a, b, wide
 
 
@@ -331,8 +453,7 @@ def status_rows(m: dict[str, Any]) -> list[list[str]]:
         text = ", ".join(f"{k} {c[k]}" for k in STATUS_CLASSES)
         viol = c.get("max_iter_violation")
         if viol and viol.get("n"):
-            text += (f" (max_iter violation max {viol['max']:.3g}, median "
-                     f"{viol['median']:.3g})")
+            text += f" (max_iter violation max {viol['max']:.3g}, median {viol['median']:.3g})"
         rows.append([f"{mpc} MPC steps by status", text])
         if c["failure_messages"]:
             rows.append([f"{mpc} MPC failure messages", _short(c["failure_messages"])])
@@ -360,12 +481,18 @@ def summary_table(m: dict[str, Any]) -> Table:
 
     table.rows += [
         ["outcome", "completed" if m["completed"] else "STOPPED: " + m["stop_reason"]],
-        ["tracking steps", str(m["n_steps"]) if m.get("n_steps") else
-         "no steps (no error, σ or timing to average)"],
+        [
+            "tracking steps",
+            str(m["n_steps"])
+            if m.get("n_steps")
+            else "no steps (no error, σ or timing to average)",
+        ],
         ["mean ‖e‖ (mm, error window)", m["err_norm_mean_mm"]],
         ["tip feedback", str(m.get("feedback", "none"))],
-        ["start posture |P̃ − P_d(0)| (mm)", "–" if m.get("start_residual_mm") is None
-         else f"{m['start_residual_mm']:.2g}"],
+        [
+            "start posture |P̃ − P_d(0)| (mm)",
+            "–" if m.get("start_residual_mm") is None else f"{m['start_residual_mm']:.2g}",
+        ],
         ["mean σ_P x, y, z (mm)", _axes(m["sigma_p_mean_mm"], 4)],
         ["mean ‖σ_P‖ (mm)", m["sigma_p_norm_mean_mm"]],
         ["mean ‖σ_τ‖ (N·m)", m["sigma_tau_norm_mean"]],
@@ -377,9 +504,10 @@ def summary_table(m: dict[str, Any]) -> Table:
         ["plan sources", ", ".join(f"{k} {v}" for k, v in m["sources"].items())],
         ["fallback steps (not " + str(m.get("nominal_source")) + ")", str(m["fallbacks"])],
         ["clamped commands", str(m["clamped"])],
-        ["commands rejected by the backend (tracking / all)",
-         f"{m.get('rejected_track_commands', '?')} of {m['n_steps']} / "
-         f"{m['rejected_commands']}"],
+        [
+            "commands rejected by the backend (tracking / all)",
+            f"{m.get('rejected_track_commands', '?')} of {m['n_steps']} / {m['rejected_commands']}",
+        ],
         ["max |θ| / bound per motor", _vs_bound(m["theta_max"], m["position_bound"])],
         ["max |θ̇| / bound per motor (rad/s)", _vs_bound(m["vel_max"], m["velocity_bound"])],
         ["max |τ| (true) / bound per motor (N·m)", _vs_bound(m["tau_max"], m["torque_bound"])],

@@ -24,8 +24,9 @@ from himpc_cli.tracking.reach import roll_along
 AXES = ("x", "y", "z")
 
 
-def motor_limit_check(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
-                      settings: TrackSettings) -> dict[str, float | None]:
+def motor_limit_check(
+    path: ReferencePath, robot: RobotModel, theta_start: np.ndarray, settings: TrackSettings
+) -> dict[str, float | None]:
     """The roll a path needs from ``theta_start`` (n,) [rad] if the tool follows its
     circling about the shaft by rolling (``roll_along``): a warning naming the path time
     where it reaches ``run.motor_limit_share`` of its bound (a one-line ``UserError``
@@ -37,21 +38,26 @@ def motor_limit_check(path: ReferencePath, robot: RobotModel, theta_start: np.nd
     if report is None:
         return {}
     near = report.first_near_bound(share)
-    metrics: dict[str, float | None] = {"roll_needed_share_max": report.share_max(),
-                                        "roll_needed_near_bound_s": near}
+    metrics: dict[str, float | None] = {
+        "roll_needed_share_max": report.share_max(),
+        "roll_needed_near_bound_s": near,
+    }
     if near is not None:
-        message = (f"path: from τ = {near:.1f} s the roll motor would pass {share:.0%} of its "
-                   f"±{report.bound:g} rad bound if the tool followed the path's turns about "
-                   f"the shaft by rolling (up to {report.share_max():.0%}); the controllers "
-                   "must bend instead (controller.secondary.weights.position_bound)")
+        message = (
+            f"path: from τ = {near:.1f} s the roll motor would pass {share:.0%} of its "
+            f"±{report.bound:g} rad bound if the tool followed the path's turns about "
+            f"the shaft by rolling (up to {report.share_max():.0%}); the controllers "
+            "must bend instead (controller.secondary.weights.position_bound)"
+        )
         if settings.motor_limit_strict:
             raise UserError(f"{message}; nothing was run (run.motor_limit_strict)")
         print(f"warning: {message}", file=sys.stderr)
     return metrics
 
 
-def data_coverage(store: ArtifactStore, dataset_id: str, path: ReferencePath,
-                  robot: RobotModel) -> dict[str, Any]:
+def data_coverage(
+    store: ArtifactStore, dataset_id: str, path: ReferencePath, robot: RobotModel
+) -> dict[str, Any]:
     """How well the model's dataset covers the path: the mean and max distance [mm] from
     the reference to the nearest tip of the data (the true tip where the data have it,
     else the measured one; for a home-start path also the way from home), printed, and
@@ -65,19 +71,25 @@ def data_coverage(store: ArtifactStore, dataset_id: str, path: ReferencePath,
         return {}
     home_tip = np.asarray(robot.approx.tip_positions(np.zeros(robot.n_motors))).ravel()
     entry = path_coverage(frame[columns].to_numpy(), home_tip, {"path": path.cfg})["path"]
-    print(f"path: reference to the nearest tip of the model's data ({dataset_id}): mean "
-          f"{entry['mean_mm']:.2f} mm, max {entry['max_mm']:.2f} mm")
-    return {"coverage_mean_mm": entry["mean_mm"], "coverage_max_mm": entry["max_mm"],
-            "coverage_dataset": dataset_id,
-            **{f"coverage_{k}": v for k, v in entry.items() if k.startswith("from_home")}}
+    print(
+        f"path: reference to the nearest tip of the model's data ({dataset_id}): mean "
+        f"{entry['mean_mm']:.2f} mm, max {entry['max_mm']:.2f} mm"
+    )
+    return {
+        "coverage_mean_mm": entry["mean_mm"],
+        "coverage_max_mm": entry["max_mm"],
+        "coverage_dataset": dataset_id,
+        **{f"coverage_{k}": v for k, v in entry.items() if k.startswith("from_home")},
+    }
 
 
 BRANCH_CANDIDATES = 200
 """Data postures nearest P_d(0) a home-started run's positioning chooses from [-]."""
 
 
-def _roll_feasible(path: ReferencePath, robot: RobotModel, candidates: np.ndarray,
-                   settings: TrackSettings) -> np.ndarray:
+def _roll_feasible(
+    path: ReferencePath, robot: RobotModel, candidates: np.ndarray, settings: TrackSettings
+) -> np.ndarray:
     """The first of ``candidates`` (K, n) [rad] (nearest first) from which the path's
     turns about the shaft, followed by rolling (``roll_along``), keep the roll within
     ``run.motor_limit_share`` of its bound; failing that, the first one shifted by whole
@@ -97,9 +109,14 @@ def _roll_feasible(path: ReferencePath, robot: RobotModel, candidates: np.ndarra
     return candidates[0]
 
 
-def branch_posture(store: ArtifactStore, dataset_id: str, path: ReferencePath,
-                   robot: RobotModel, models: ControlModels, settings: TrackSettings
-                   ) -> np.ndarray | None:
+def branch_posture(
+    store: ArtifactStore,
+    dataset_id: str,
+    path: ReferencePath,
+    robot: RobotModel,
+    models: ControlModels,
+    settings: TrackSettings,
+) -> np.ndarray | None:
     """The posture (n,) [rad] a home-started run is positioned at before tracking when
     ``run.home_branch`` is ``data``: in the posture family of the model's data at P_d(0).
 
@@ -124,14 +141,19 @@ def branch_posture(store: ArtifactStore, dataset_id: str, path: ReferencePath,
             break
     else:
         return None
-    return posture_in_data_family(frame[motors].to_numpy(float),
-                                  frame[columns].to_numpy(float), path, robot, models,
-                                  settings)
+    return posture_in_data_family(
+        frame[motors].to_numpy(float), frame[columns].to_numpy(float), path, robot, models, settings
+    )
 
 
-def posture_in_data_family(postures: np.ndarray, tips: np.ndarray, path: ReferencePath,
-                           robot: RobotModel, models: ControlModels,
-                           settings: TrackSettings) -> np.ndarray:
+def posture_in_data_family(
+    postures: np.ndarray,
+    tips: np.ndarray,
+    path: ReferencePath,
+    robot: RobotModel,
+    models: ControlModels,
+    settings: TrackSettings,
+) -> np.ndarray:
     """``branch_posture`` from the data's postures (M, n) [rad] and tips (M, 3) [m]."""
     goal = path.position(0.0)
     distance = np.linalg.norm(np.asarray(tips, float) - goal, axis=1)

@@ -46,25 +46,46 @@ class ReachReport:
         return float(self.times[over[0]]) if over.size else None
 
 
-def learned_reach(path: ReferencePath, models: ControlModels, theta_start: np.ndarray,
-                  step: float) -> ReachReport:
+def learned_reach(
+    path: ReferencePath, models: ControlModels, theta_start: np.ndarray, step: float
+) -> ReachReport:
     """``reach_along`` of P̃ (the BNN-corrected tip the MPCs plan with)."""
     tip_map = models.tip_jacobian_map(1)
-    return reach_along(path, lambda theta: tuple(a.copy() for a in tip_map(theta)),
-                       models.bounds.position, theta_start, step)
+    return reach_along(
+        path,
+        lambda theta: tuple(a.copy() for a in tip_map(theta)),
+        models.bounds.position,
+        theta_start,
+        step,
+    )
 
 
-def true_reach(path: ReferencePath, kinematics: MotorKinematics, bound: np.ndarray,
-               theta_start: np.ndarray, step: float) -> ReachReport:
+def true_reach(
+    path: ReferencePath,
+    kinematics: MotorKinematics,
+    bound: np.ndarray,
+    theta_start: np.ndarray,
+    step: float,
+) -> ReachReport:
     """``reach_along`` of a known tool (the simulated robot's true kinematics)."""
     fk, jac = kinematics.casadi_functions
-    return reach_along(path, lambda theta: (np.asarray(fk(theta)).ravel(),
-                                            np.asarray(jac(theta))),
-                       bound, theta_start, step)
+    return reach_along(
+        path,
+        lambda theta: (np.asarray(fk(theta)).ravel(), np.asarray(jac(theta))),
+        bound,
+        theta_start,
+        step,
+    )
 
 
-def reach_along(path: ReferencePath, tip_jacobian: TipJacobian, bound: np.ndarray,
-                theta_start: np.ndarray, step: float, iterations: int = 300) -> ReachReport:
+def reach_along(
+    path: ReferencePath,
+    tip_jacobian: TipJacobian,
+    bound: np.ndarray,
+    theta_start: np.ndarray,
+    step: float,
+    iterations: int = 300,
+) -> ReachReport:
     """Damped least squares on a tip model (Levenberg-Marquardt, θ held in the motor
     position bounds ``bound`` (n,) [rad]) at P_d(τ) every ``step`` s of path time, each from
     the previous point's posture (the branch a tracking controller follows), from
@@ -89,8 +110,9 @@ def reach_along(path: ReferencePath, tip_jacobian: TipJacobian, bound: np.ndarra
             # Marquardt's diagonal damping: the roll's motor angle moves the tip ~30x less
             # per radian than the others, and an identity damping stalls it
             scale = np.diag(hess) + 1e-12 * (np.trace(hess) + 1e-30)
-            trial = np.clip(theta - np.linalg.solve(hess + damping * np.diag(scale),
-                                                    jac.T @ err), -bound, bound)
+            trial = np.clip(
+                theta - np.linalg.solve(hess + damping * np.diag(scale), jac.T @ err), -bound, bound
+            )
             tip_t, jac_t = tip_map(trial)
             if np.linalg.norm(tip_t - target) < np.linalg.norm(err):
                 theta, err, jac = trial, tip_t - target, jac_t
@@ -132,8 +154,9 @@ class RollReport:
         return float(self.times[over[0]]) if over.size else None
 
 
-def roll_along(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
-               n_points: int = 4000) -> RollReport | None:
+def roll_along(
+    path: ReferencePath, robot: RobotModel, theta_start: np.ndarray, n_points: int = 4000
+) -> RollReport | None:
     """``RollReport`` of ``path`` from ``theta_start`` (n,) [rad] on a fine grid of
     ``n_points`` path times (fine enough to unwrap the angle); None for a robot whose roll
     is not an active motor or whose start tip lies on the axis. k comes from the
@@ -151,13 +174,13 @@ def roll_along(path: ReferencePath, robot: RobotModel, theta_start: np.ndarray,
 
     nudge = np.zeros(robot.n_motors)
     nudge[i] = 1e-3 * robot.position_bounds[i]
-    turned = float(np.angle(np.exp(1j * (azimuth(theta_start + nudge)
-                                         - azimuth(theta_start)))))
+    turned = float(np.angle(np.exp(1j * (azimuth(theta_start + nudge) - azimuth(theta_start)))))
     if turned == 0.0:
         return None
     times = np.linspace(0.0, path.duration, n_points)
     xy = path.position(times)[:, :2]
     phase = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
     roll = theta_start[i] + (phase - phase[0]) * nudge[i] / turned
-    return RollReport(times, roll, float(robot.position_bounds[i]),
-                      i, float(abs(2.0 * np.pi * nudge[i] / turned)))
+    return RollReport(
+        times, roll, float(robot.position_bounds[i]), i, float(abs(2.0 * np.pi * nudge[i] / turned))
+    )

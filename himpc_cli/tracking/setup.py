@@ -54,15 +54,19 @@ def lineage_of(model: LearnedModel) -> Lineage:
     data_cfg = model.manifest.get("dataset_config") or {}
     robot_values, noise_values = data_cfg.get("robot"), data_cfg.get("noise")
     if not isinstance(robot_values, dict) or not isinstance(noise_values, dict):
-        raise UserError(f"{where} (dataset {model.manifest.get('lineage', {}).get('dataset')}) "
-                        "records no robot and noise config of its training data (imported "
-                        "data?); track needs a simulated robot description")
+        raise UserError(
+            f"{where} (dataset {model.manifest.get('lineage', {}).get('dataset')}) "
+            "records no robot and noise config of its training data (imported "
+            "data?); track needs a simulated robot description"
+        )
     robot_cfg: RobotConfig = _structured(RobotConfig, robot_values, f"{where}: robot config")
     noise: NoiseConfig = _structured(NoiseConfig, noise_values, f"{where}: noise config")
     recorded = model.robot_name
     if recorded not in ("unknown", robot_cfg.name):
-        raise UserError(f"{where} was trained on robot '{recorded}' but its dataset config "
-                        f"describes robot '{robot_cfg.name}'")
+        raise UserError(
+            f"{where} was trained on robot '{recorded}' but its dataset config "
+            f"describes robot '{robot_cfg.name}'"
+        )
     try:
         robot = RobotModel(robot_cfg)
     except ValueError as exc:
@@ -70,36 +74,57 @@ def lineage_of(model: LearnedModel) -> Lineage:
     return Lineage(robot, noise)
 
 
-def control_models(model: LearnedModel, robot: RobotModel, posterior: str | None = None,
-                   dynamic_posterior: str | None = None) -> ControlModels:
+def control_models(
+    model: LearnedModel,
+    robot: RobotModel,
+    posterior: str | None = None,
+    dynamic_posterior: str | None = None,
+) -> ControlModels:
     """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot`` with ``posterior`` (``meanfield``,
     ``laplace``; None: the model's default) for both groups; ``UserError`` if a group is
     missing, lacks that posterior (an artifact from before the Laplace fit) or its
     dimensions do not fit the robot's active motors."""
     missing = [g for g in ("kinematic", "dynamic") if g not in model.groups]
     if missing:
-        raise UserError(f"model {model.model_id} has no {' and no '.join(missing)} group; "
-                        "track needs both the kinematic and the dynamic BNN (train on data "
-                        "with motor torques)")
-    chosen = {"kinematic": posterior,
-              "dynamic": posterior if dynamic_posterior is None else dynamic_posterior}
+        raise UserError(
+            f"model {model.model_id} has no {' and no '.join(missing)} group; "
+            "track needs both the kinematic and the dynamic BNN (train on data "
+            "with motor torques)"
+        )
+    chosen = {
+        "kinematic": posterior,
+        "dynamic": posterior if dynamic_posterior is None else dynamic_posterior,
+    }
     for name in ("kinematic", "dynamic"):
         try:
             model.groups[name].bnn.resolve_posterior(chosen[name])
         except ValueError as exc:
             raise UserError(f"model {model.model_id}, {name} group: {exc}") from None
     try:
-        return ControlModels(robot, model.groups["kinematic"].bnn, model.groups["dynamic"].bnn,
-                             posterior=posterior, dynamic_posterior=dynamic_posterior)
+        return ControlModels(
+            robot,
+            model.groups["kinematic"].bnn,
+            model.groups["dynamic"].bnn,
+            posterior=posterior,
+            dynamic_posterior=dynamic_posterior,
+        )
     except ValueError as exc:
-        raise UserError(f"model {model.model_id} does not fit robot '{robot.cfg.name}' "
-                        f"({robot.n_motors} active motors): {exc}") from None
+        raise UserError(
+            f"model {model.model_id} does not fit robot '{robot.cfg.name}' "
+            f"({robot.n_motors} active motors): {exc}"
+        ) from None
 
 
 def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
     """Every weight list has a length the robot accepts (``UserError`` naming the field)."""
-    sizes = {"position": 3, "variance": 3, "torque": n_motors, "velocity": n_motors,
-             "slack": n_motors, "slack_linear": n_motors}
+    sizes = {
+        "position": 3,
+        "variance": 3,
+        "torque": n_motors,
+        "velocity": n_motors,
+        "slack": n_motors,
+        "slack_linear": n_motors,
+    }
     mpcs = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": ()}[cfg.kind]
     for which in mpcs:
         weights = getattr(cfg, which).weights
@@ -107,8 +132,10 @@ def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
             values = list(getattr(weights, name))
             if len(values) not in (1, n):
                 per = "tip axis" if name in ("position", "variance") else "motor"
-                raise UserError(f"controller.{which}.weights.{name}: needs 1 or {n} entries "
-                                f"(one per {per}), got {len(values)}")
+                raise UserError(
+                    f"controller.{which}.weights.{name}: needs 1 or {n} entries "
+                    f"(one per {per}), got {len(values)}"
+                )
 
 
 def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
@@ -143,16 +170,19 @@ def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.n
             theta, _ = ik.solve(target, theta, from_far=i == 0)
         except UnreachableTargetError as exc:
             mm = ", ".join(f"{v * 1e3:.1f}" for v in target)
-            raise UserError(f"path: the point at τ = {tau:.2f} s, ({mm}) mm, is outside the "
-                            f"workspace of the approximate model within the motor bounds "
-                            f"({exc}); nothing was run") from None
+            raise UserError(
+                f"path: the point at τ = {tau:.2f} s, ({mm}) mm, is outside the "
+                f"workspace of the approximate model within the motor bounds "
+                f"({exc}); nothing was run"
+            ) from None
         first = theta if first is None else first
     assert first is not None
     return first
 
 
-def home_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
-                 mode: str) -> np.ndarray:
+def home_posture(
+    path: ReferencePath, robot: RobotModel, models: ControlModels, mode: str
+) -> np.ndarray:
     """The posture θ_home (n,) [rad] a path started from home begins at.
 
     ``zero``: θ = 0. ``data``: the straight tool rolled about its shaft, a pure
@@ -189,21 +219,31 @@ def home_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
     postures[:, roll] = grid
     postures[:, dominant] = 0.01 * np.sign(mean[dominant])
     moves = robot.approx.tip_positions(postures) - home_tip
-    miss = np.angle(np.exp(1j * (np.arctan2(moves[:, 1], moves[:, 0])
-                                 - np.arctan2(goal[1], goal[0]))))
-    hits = np.flatnonzero((np.sign(miss[:-1]) != np.sign(miss[1:]))
-                          & (np.abs(miss[:-1]) < 0.5))  # zero crossings, not the ±π wrap
+    miss = np.angle(
+        np.exp(1j * (np.arctan2(moves[:, 1], moves[:, 0]) - np.arctan2(goal[1], goal[0])))
+    )
+    hits = np.flatnonzero(
+        (np.sign(miss[:-1]) != np.sign(miss[1:])) & (np.abs(miss[:-1]) < 0.5)
+    )  # zero crossings, not the ±π wrap
     if hits.size == 0 or not np.any(goal[:2]):
-        print("warning: no roll of the straight tool points the data's bend at the path's "
-              "first point; starting at θ = 0", file=sys.stderr)
+        print(
+            "warning: no roll of the straight tool points the data's bend at the path's "
+            "first point; starting at θ = 0",
+            file=sys.stderr,
+        )
         return zero
     out = zero.copy()
     out[roll] = grid[min(hits, key=lambda i: abs(grid[i]))]
     return out
 
 
-def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
-                  theta_guess: np.ndarray, settings: TrackSettings) -> tuple[np.ndarray, float]:
+def start_posture(
+    path: ReferencePath,
+    robot: RobotModel,
+    models: ControlModels,
+    theta_guess: np.ndarray,
+    settings: TrackSettings,
+) -> tuple[np.ndarray, float]:
     """The posture θ_start (n,) [rad] an ``on_path`` run starts tracking from, and its
     residual |P̃(θ_start) − P_d(0)| [m].
 
@@ -224,8 +264,7 @@ def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
     step = 1e-6  # forward-difference step of the target [m], 1000x the IK tolerance
     max_move = 5e-3  # largest change of the IK target per Newton step [m]
 
-    def residual_at(target: np.ndarray, start: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray] | None:
+    def residual_at(target: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         try:
             theta, _ = ik.solve(target, start)
         except UnreachableTargetError:
@@ -235,8 +274,10 @@ def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
     first = residual_at(goal, np.asarray(theta_guess, float))
     if first is None:
         mm = ", ".join(f"{v * 1e3:.2f}" for v in goal)
-        raise UserError(f"path: start posture: the first point ({mm}) mm is out of reach of "
-                        "the approximate model; nothing was run")
+        raise UserError(
+            f"path: start posture: the first point ({mm}) mm is out of reach of "
+            "the approximate model; nothing was run"
+        )
     target = goal.copy()
     theta, error = first
     best = (theta, error)
@@ -267,7 +308,10 @@ def start_posture(path: ReferencePath, robot: RobotModel, models: ControlModels,
     theta, error = best
     miss = float(np.linalg.norm(error))
     if miss > settings.start_tolerance:
-        print(f"warning: start posture: the BNN-corrected tip stays {miss * 1e3:.3g} mm from "
-              f"the first point (run.start_tolerance {settings.start_tolerance * 1e3:g} mm); "
-              "tracking starts from the closest posture found", file=sys.stderr)
+        print(
+            f"warning: start posture: the BNN-corrected tip stays {miss * 1e3:.3g} mm from "
+            f"the first point (run.start_tolerance {settings.start_tolerance * 1e3:g} mm); "
+            "tracking starts from the closest posture found",
+            file=sys.stderr,
+        )
     return theta, miss
