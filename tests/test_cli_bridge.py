@@ -198,6 +198,11 @@ STAGE_MODULE = textwrap.dedent("""
 def test_multirun_joblib_launcher(runner, tmp_path, monkeypatch):
     """The joblib launcher runs jobs in worker processes; reports still come back."""
     import typer
+    from joblib.externals.loky import get_reusable_executor
+
+    # loky keeps its workers alive between Parallel calls in one process; workers spawned by
+    # an earlier in-process sweep do not have this test's module directory on their path
+    get_reusable_executor().shutdown(wait=True)
 
     from himpc_cli.hydra_bridge import register_stage
 
