@@ -18,8 +18,9 @@ command line's ``--help``, ``info`` and listings start without them.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from himpc_cli.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from .casadi_export import CasadiBNN, evaluate_casadi, export_casadi
@@ -48,7 +49,6 @@ _SOURCES = {
     "train": ("make_progress", "train_bnn_group"),
     "validate": ("check_finite", "check_xy"),
 }
-_MODULE_OF = {name: module for module, names in _SOURCES.items() for name in names}
 
 __all__ = [
     "BNNSpec",
@@ -75,16 +75,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _SOURCES:  # a submodule (``himpc_cli.bnn.train``), as the eager imports set
-        return importlib.import_module(f"{__name__}.{name}")
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES, globals())

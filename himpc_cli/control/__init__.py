@@ -18,8 +18,9 @@ The names are imported on first use (module ``__getattr__``): the config datacla
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from himpc_cli.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from himpc_cli.control.config import (
@@ -63,7 +64,6 @@ _SOURCES = {
     "secondary": ("SecondaryMPC",),
     "sqp": ("GaussNewtonSQP", "LsqProblem", "NlpsolSolver", "SQPResult"),
 }
-_MODULE_OF = {name: module for module, names in _SOURCES.items() for name in names}
 
 __all__ = [
     "FEEDBACK_KINDS",
@@ -98,16 +98,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _SOURCES:  # a submodule (``himpc_cli.control.sqp``), as the eager imports set
-        return importlib.import_module(f"{__name__}.{name}")
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES, globals())
