@@ -79,6 +79,16 @@ register_stage(
 
 register_stage(
     app,
+    "guide",
+    "guide",
+    "himpc_cli.stages.guide:run_guide",
+    help="Uncertainty-guided data rounds for a path: track, excite the robot where "
+    "σ_P was high, retrain on the data plus the new samples, K times; a table per "
+    "round (error, σ_P); prints the guide id.",
+)
+
+register_stage(
+    app,
     "compare",
     "compare",
     "himpc_cli.stages.compare:run_compare",

@@ -26,6 +26,7 @@ from himpc_cli.config.collection import (
     CoverCollectionConfig,
 )
 from himpc_cli.config.constraints import checked
+from himpc_cli.config.guide import GuideConfig
 from himpc_cli.config.import_data import SPLITS, ImportColumns, ImportNoise, ImportUnits
 from himpc_cli.config.sources import CONF_DIR  # noqa: F401  (re-exported; registers resolver)
 from himpc_cli.control.config import PathConfig
@@ -192,6 +193,17 @@ class TrackStageConfig:
 
 
 @dataclass
+class GuideStageConfig(TrackStageConfig):
+    """Config of ``himpc guide``: uncertainty-guided data rounds. Each round tracks
+    ``path`` with the round's model (a track run with this config's track keys), excites
+    the backend around the run's highest-σ_P postures, stores the new samples and the
+    parent dataset plus them, and retrains with the starting model's ``bnn`` config."""
+
+    guide: GuideConfig = field(default_factory=GuideConfig)
+    """Rounds, samples and excitation (group ``guide``: default, smoke)."""
+
+
+@dataclass
 class CompareStageConfig:
     """Config of ``himpc compare``: the paper's tables and figures from stored track runs
     (``runs``, or ``sweep_dir``, or by default the latest run per controller × path ×
@@ -290,6 +302,7 @@ GROUP_SCHEMAS: dict[str, type] = {
     "controller": ControllerConfig,
     "path": PathConfig,
     "experiment": ExperimentConfig,
+    "guide": GuideConfig,
 }
 """Config group -> dataclass validating each of its options."""
 
@@ -308,6 +321,7 @@ STAGE_SCHEMAS: dict[str, type] = {
     "evaluate_model": EvaluateModelStageConfig,
     "import_data": ImportStageConfig,
     "track": TrackStageConfig,
+    "guide": GuideStageConfig,
     "compare": CompareStageConfig,
     "reproduce": ReproduceStageConfig,
     "emulate": EmulateStageConfig,

@@ -569,6 +569,18 @@ def check_track(cfg: Any) -> None:
             _fail(key, f"unknown posterior {posterior!r} (known: {', '.join(POSTERIORS)})")
 
 
+def check_guide(guide: Any) -> None:
+    """``himpc guide``: the relations between the ``guide`` keys (ranges are declared)."""
+    if guide.run is not None and not guide.dry_run:
+        _fail("guide.run", "is read by a dry run only; set guide.dry_run=true or drop it")
+    if guide.samples_per_round < 2 * guide.centres:
+        _fail(
+            "guide.samples_per_round",
+            f"needs at least 2 samples per centre ({2 * guide.centres} for "
+            f"guide.centres={guide.centres}), got {guide.samples_per_round}",
+        )
+
+
 def check_evaluation(cfg: Any) -> None:
     """Options of the out-of-distribution tests of ``evaluate-model``."""
     trajectory = cfg.heldout.trajectory
@@ -714,6 +726,8 @@ def _validate_sections(cfg: Any) -> None:
         check_track(cfg)
     if getattr(cfg, "selfmotion", None) is not None:
         check_evaluation(cfg)
+    if getattr(cfg, "guide", None) is not None:
+        check_guide(cfg.guide)
     experiment = getattr(cfg, "experiment", None)
     if experiment is not None:
         check_seeds(getattr(experiment, "seeds", None))

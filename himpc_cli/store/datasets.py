@@ -128,6 +128,20 @@ def write_dataset(
     )
 
 
+def combine_frames(frames: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """The rows of the datasets' frames (id -> frame) one after the other, in order, with
+    a fresh index; UserError naming a dataset whose columns (names and order) differ from
+    the first one's."""
+    items = list(frames.items())
+    first_id, first = items[0]
+    for dataset_id, frame in items[1:]:
+        if list(frame.columns) != list(first.columns):
+            raise UserError(
+                f"dataset {dataset_id}: its columns differ from those of dataset {first_id}"
+            )
+    return pd.concat([f for _, f in items], ignore_index=True)
+
+
 def load_dataset(
     store: ArtifactStore, ref: str, source: str = "npz"
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
