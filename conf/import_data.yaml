@@ -5,7 +5,9 @@
 #       'columns.motors=[servo_1_mm,servo_2_mm,servo_3_mm]'
 #       'columns.tip=[tip_x_mm,tip_y_mm,tip_z_mm]' columns.time=time_s columns.pattern=pattern
 #       units.motor=length units.length_to_m=0.001 split=by_trajectory 'test_patterns=[radial]'
-#       noise.tip_position_std=null
+# The tip noise is given (noise.tip_position_std_xyz=[...] in m), else estimated from repeated
+# postures (noise.repeat_tolerance), else learned by train-bnn; the dataset records which.
+# Column lists take names or regular expressions (full match), e.g. 'columns.motors=[servo_.*]'.
 defaults:
   - import_data_schema
   - paths: default

@@ -65,14 +65,26 @@ class ImportUnits:
 
 @dataclass
 class ImportNoise:
-    """Measurement noise of the logged data, SI: the BNN likelihood variance β⁻¹ (train
-    with ``bnn.kinematic.learn_noise=true`` to learn it per axis instead)."""
+    """Measurement noise of the logged data, SI: the BNN likelihood variance β⁻¹. Never a
+    default: given here, else (tip) estimated from repeated postures of the training rows,
+    else learned by ``train-bnn`` (``collection/import_noise.py``); the dataset records
+    which (``noise_sources``)."""
 
-    tip_position_std: float | None = checked(1.0e-4, gt=0.0)
-    """Std of the tip measurement on every axis [m]; null: unknown (then train with
-    ``learn_noise=true`` or a ``noise_std``)."""
+    tip_position_std: float | None = checked(None, gt=0.0)
+    """Std of the tip measurement on every axis [m]; null: not given (estimated from
+    repeated postures, else learned)."""
     tip_position_std_xyz: list[float] = checked(factory=list, lengths=(0, 3), gt=0.0)
     """Per-axis stds x, y, z [m] for an anisotropic sensor or robot; overrides the scalar
     when given (3 values)."""
-    motor_torque_std: float | None = checked(3.0e-2, gt=0.0)
-    """Std of the torque measurement [N·m]; null: unknown."""
+    from_repeats: bool = True
+    """When no tip std is given, estimate it from repeated postures (if the training rows
+    hold enough); false: leave it to be learned."""
+    repeat_tolerance: float = checked(1.0e-6, ge=0.0)
+    """Two rows are at the same posture when every motor position differs by at most this,
+    in the motor columns' SI unit (rad for ``units.motor=angle``, m for ``length``); raise
+    it for measured (not commanded) motor positions [rad or m]."""
+    min_repeat_dof: int = checked(30, ge=1)
+    """Fewest degrees of freedom (rows in repeat groups minus groups) of an estimate; with
+    fewer the tip noise is learned [-]."""
+    motor_torque_std: float | None = checked(None, gt=0.0)
+    """Std of the torque measurement [N·m]; null: not given (learned)."""

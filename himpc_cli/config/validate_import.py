@@ -35,6 +35,20 @@ def mapped_columns(columns: Any) -> list[tuple[str, str]]:
     return out
 
 
+def check_mapped_once(columns: Any) -> None:
+    """UserError naming a file column (or pattern) that ``columns`` maps twice."""
+    seen: dict[str, str] = {}
+    for field, column in mapped_columns(columns):
+        if column in seen:
+            where = (
+                f"columns.{field}"
+                if seen[column] == field
+                else f"columns.{seen[column]} and columns.{field}"
+            )
+            raise UserError(f"{where}: column '{column}' is mapped twice")
+        seen[column] = field
+
+
 def check_import(cfg: Any) -> None:
     """Units: known motor quantity, factors > 0; noise: finite, > 0 where given, 3 per-axis
     values; columns: no file column mapped twice; split: a known mode with what it needs."""
@@ -57,16 +71,7 @@ def check_import(cfg: Any) -> None:
         raise UserError(
             f"noise.tip_position_std_xyz: needs 3 stds > 0 [m] (x, y, z), got {per_axis}"
         )
-    seen: dict[str, str] = {}
-    for field, column in mapped_columns(cfg.columns):
-        if column in seen:
-            where = (
-                f"columns.{field}"
-                if seen[column] == field
-                else f"columns.{seen[column]} and columns.{field}"
-            )
-            raise UserError(f"{where}: column '{column}' is mapped twice")
-        seen[column] = field
+    check_mapped_once(cfg.columns)
     if cfg.split not in SPLITS:
         raise UserError(f"split: {cfg.split!r} is not one of {', '.join(SPLITS)}")
     if cfg.split == "random" and not 0.0 < float(cfg.test_fraction) < 1.0:

@@ -21,7 +21,10 @@ import numpy as np
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
+from himpc_cli.collection.import_columns import LIST_FIELDS, resolve_mapping
+from himpc_cli.collection.import_noise import import_line, tip_noise, torque_noise
 from himpc_cli.collection.user_split import pattern_codes, user_split
+from himpc_cli.config.import_data import ImportColumns
 from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore
 from himpc_cli.store.artifacts import sha256_file
@@ -114,11 +117,11 @@ def _check_shapes(cols: Any) -> int:
 
 
 def build_frame(
-    table: pd.DataFrame, cfg: Any, path: Path
+    table: pd.DataFrame, cols: ImportColumns, units: Any, path: Path
 ) -> tuple[pd.DataFrame, dict[str, str], dict[int, str] | None]:
     """The dataset frame in SI units: the contract columns, then the mapped columns under
-    the file's names; the aliases (file name → contract name) and the pattern codes."""
-    cols, units = cfg.columns, cfg.units
+    the file's names; the aliases (file name → contract name) and the pattern codes.
+    ``cols``: the column mapping resolved against the file (``resolve_mapping``)."""
     n = _check_shapes(cols)
     motor = motor_factor(units)
     data: dict[str, np.ndarray] = {}
@@ -170,10 +173,23 @@ def build_frame(
     return frame, own, codes
 
 
-def noise_record(noise: Any) -> dict[str, Any]:
-    """The manifest's ``noise``: stds in SI, the tip's per axis when given."""
-    tip = list(noise.tip_position_std_xyz) or noise.tip_position_std
-    return {"tip_position_std": tip, "motor_torque_std": noise.motor_torque_std}
+def noise_record(
+    noise: Any, frame: pd.DataFrame, labels: np.ndarray | None, n_motors: int
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The manifest's ``noise`` (stds in SI, None: to be learned) and ``noise_sources``
+    (how each was obtained); repeats are searched in the train split (all rows without
+    a split)."""
+    rows = np.ones(len(frame), dtype=bool) if labels is None else labels == "train"
+    postures = frame[[f"theta_{i}" for i in range(n_motors)]].to_numpy()[rows]
+    tips = frame[[f"p_{a}" for a in AXES]].to_numpy()[rows]
+    where = "file" if labels is None else "train split"
+    tip, tip_source = tip_noise(noise, postures, tips, where)
+    torque, torque_source = torque_noise(noise, "tau_0" in frame.columns)
+    values = {"tip_position_std": tip, "motor_torque_std": torque}
+    sources = {"tip_position_std": tip_source}
+    if torque_source is not None:
+        sources["motor_torque_std"] = torque_source
+    return values, sources
 
 
 def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
@@ -181,8 +197,11 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     store = store or ArtifactStore(cfg.paths.root)
     path = Path(str(cfg.file)).expanduser().resolve()
     table = read_table(path)
-    frame, aliases, codes = build_frame(table, cfg, path)
+    columns = resolve_mapping(cfg.columns, [str(c) for c in table.columns], path)
+    frame, aliases, codes = build_frame(table, columns, cfg.units, path)
     labels = user_split(table, cfg)
+    n_motors = len(columns.motors)
+    noise, noise_sources = noise_record(cfg.noise, frame, labels, n_motors)
     if labels is not None:
         frame.insert(1, "split", labels)
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -195,8 +214,7 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         print(dataset_id)
         return dataset_id
     store.require_writable("datasets", dataset_id)
-    n_motors = len(cfg.columns.motors)
-    names = list(cfg.motor_names) or [str(c) for c in cfg.columns.motors]
+    names = list(cfg.motor_names) or list(columns.motors)
     if len(names) != n_motors:
         raise UserError(f"motor_names: {len(names)} names for {n_motors} motors")
     manifest = {
@@ -204,7 +222,9 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "lineage": {"source": "file", "file": str(path), "file_sha256": file_sha},
         "seed": int(cfg.seed),
         "robot": {"name": str(cfg.robot_name), "motor_names": names, "n_motors": n_motors},
-        "noise": noise_record(cfg.noise),
+        "noise": noise,
+        "noise_sources": noise_sources,
+        "columns_resolved": {f: getattr(columns, f) for f in LIST_FIELDS},
         "column_aliases": aliases,
         "trajectories": ({str(k): v for k, v in codes.items()} if codes is not None else None),
         "split_mode": str(cfg.split),
@@ -217,5 +237,6 @@ def run_import_data(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         else f"{int((labels == 'train').sum())} train / {int((labels == 'test').sum())} test"
     )
     print(f"imported {len(frame)} samples of {n_motors} motors from {path.name} ({sizes})")
+    print(import_line(noise["tip_position_std"], noise_sources["tip_position_std"]))
     print(dataset_id)
     return dataset_id

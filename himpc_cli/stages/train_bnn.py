@@ -2,7 +2,9 @@
 
 Trains on the dataset's train split (its validation part for early stopping is carved out
 of it); the test split is left for ``evaluate-model``. β⁻¹ is the injected noise variance
-recorded in the dataset manifest unless the config fixes or learns it (paper IV-A-1).
+recorded in the dataset manifest unless the config fixes or learns it (paper IV-A-1), or
+learned when the dataset records it as to be learned (``models/noise.py``); one line per
+group says which noise it trained with and where it came from.
 After VI training every network also gets its linearised Laplace / GGN posterior at the VI
 mean (``bnn/laplace.py``, fitted on the same rows), so the artifact holds both posteriors
 (unless ``bnn.laplace.enabled=false``); ``bnn.posterior`` records which one the model uses
@@ -27,37 +29,8 @@ from himpc_cli.bnn.stage_config import BNNConfig, NetworkGroupConfig
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import KIND, LearnedGroup, write_model
 from himpc_cli.models.columns import finite_rows, group_arrays, resolve_columns
+from himpc_cli.models.noise import choose_noise, noise_line
 from himpc_cli.store import ArtifactStore, content_id
-
-
-def _noise_std(
-    name: str, group: NetworkGroupConfig, manifest: dict[str, Any], n_outputs: int
-) -> float | tuple[float, ...] | None:
-    """β^(-1/2) of the group: the config's, else the dataset's (a scalar or one per
-    output, e.g. per tip axis); None when unknown and learnt."""
-    if group.noise_std is not None:
-        return float(group.noise_std)
-    value = manifest.get("noise", {}).get(group.noise_key)
-    if value is None and group.learn_noise:
-        return None
-    values = value if isinstance(value, list) else [value]
-    if value is None or not all(v is not None and float(v) > 0.0 for v in values):
-        raise UserError(
-            f"bnn.{name}.noise_std: the dataset records no positive noise "
-            f"'{group.noise_key}'; set bnn.{name}.noise_std or learn_noise=true"
-        )
-    if len(values) not in (1, n_outputs):
-        raise UserError(
-            f"bnn.{name}: the dataset's noise '{group.noise_key}' has "
-            f"{len(values)} values for {n_outputs} outputs"
-        )
-    return float(values[0]) if len(values) == 1 else tuple(float(v) for v in values)
-
-
-def _noise_var(std: float | tuple[float, ...] | None) -> float | tuple[float, ...] | None:
-    if std is None or isinstance(std, float):
-        return None if std is None else std**2
-    return tuple(v**2 for v in std)
 
 
 def _epoch_cap_warning(name: str, bnn: Any, max_epochs: int) -> str | None:
@@ -168,6 +141,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     warnings: list[str] = []
     timings: dict[str, float] = {}
     laplace_timings: dict[str, float] = {}
+    noises: dict[str, dict[str, Any]] = {}
     with make_progress() as progress:
         for name in ("kinematic", "dynamic"):
             group: NetworkGroupConfig = getattr(bnn_cfg, name)
@@ -188,15 +162,15 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
             ]
             x, y = group_arrays(rows, columns)
             val_groups = _validation_groups(rows, settings.val_split, dataset_id)
-            std = _noise_std(name, group, data_manifest, y.shape[1])
+            chosen = choose_noise(name, group, data_manifest, y.shape[1])
             try:
                 spec = BNNSpec(
                     n_inputs=x.shape[1],
                     hidden=tuple(group.hidden),
                     n_networks=y.shape[1],
                     prior_precision=group.prior_precision,
-                    noise_var=_noise_var(std),
-                    learn_noise=group.learn_noise,
+                    noise_var=chosen.var,
+                    learn_noise=chosen.learn,
                     rho_init=group.rho_init,
                     input_names=tuple(columns.inputs),
                     output_names=tuple(columns.targets),
@@ -273,6 +247,13 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 progress.console.print(f"[yellow]warning: {warning}")
             if "laplace" in bnn.info:
                 progress.console.print(_laplace_line(name, bnn.info["laplace"]))
+            line = noise_line(name, chosen, bnn.noise_var, list(columns.targets), refit)
+            noises[name] = {
+                "std": np.sqrt(np.asarray(bnn.noise_var, dtype=float)).tolist(),
+                "learned": chosen.learn,
+                "origin": chosen.origin,
+            }
+            progress.console.print(line, highlight=False, soft_wrap=True)
             groups[name] = LearnedGroup(bnn, columns)
     manifest = {
         "lineage": {"dataset": dataset_id},
@@ -284,6 +265,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "default_posterior": bnn_cfg.posterior,
         "architecture_selection": selections,
         "refit": refits,
+        "noise": noises,
         "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
         "warnings": warnings,
         "laplace": {
