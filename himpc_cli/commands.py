@@ -24,8 +24,9 @@ from himpc_cli.store_cli import store_app
 app = typer.Typer(
     name="himpc",
     cls=HimpcGroup,
-    help="BNN models + hierarchical MPC for a tendon-driven surgical robot: the "
-    "experiment pipeline (collect data; later train, evaluate, track, compare).",
+    help="BNN models + hierarchical MPC for a tendon-driven surgical robot: collect or "
+    "import data, train the BNNs, evaluate them, track paths in closed loop, compare with "
+    "the paper; `himpc reproduce` runs the whole study.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,

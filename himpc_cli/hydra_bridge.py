@@ -122,6 +122,11 @@ class StageSpec:
     """First line of the command's ``--help``."""
 
 
+STAGES: dict[str, StageSpec] = {}
+"""Every stage command registered so far (``register_stage``), by command name, in the
+order of registration (``scripts/gen_docs.py`` documents their config keys)."""
+
+
 # --------------------------------------------------------------------------- errors
 def _first_line(exc: BaseException) -> str:
     """The first line of ``exc``'s message; a first line that ends in a colon (Hydra's
@@ -633,6 +638,7 @@ def register_stage(
 ) -> StageSpec:
     """Add ``himpc <name> [--cfg ...] [-m] [OVERRIDES]...`` running ``target``."""
     spec = StageSpec(name=name, config_name=config_name, target=target, help=help)
+    STAGES[name] = spec
 
     from himpc_cli.cli_help import stage_help_class
 

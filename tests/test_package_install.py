@@ -1,8 +1,8 @@
 """The built wheel in a fresh virtual environment, used as a user would: from a folder
-outside the checkout, the smoke reproduction, then the README's user-config example (a
-new path yaml in a user folder, used by ``himpc track`` and by a user experiment of
-``himpc reproduce``). Slow: the build and the install (torch included) take 2-4 min, the
-smoke study 1-4 min on 2 cores."""
+outside the checkout, the smoke reproduction, then the user-config example of
+docs/tutorials/own_path.md (a new path yaml in a user folder, used by ``himpc track`` and
+by a user experiment of ``himpc reproduce``). Slow: the build and the install (torch
+included) take 2-4 min, the smoke study 1-4 min on 2 cores."""
 
 from __future__ import annotations
 
@@ -56,6 +56,8 @@ def test_wheel_and_sdist_hold_the_config_tree(installed: WheelEnv) -> None:
         "setup.py",
         "pyproject.toml",
         "README.md",
+        "mkdocs.yml",
+        "docs/index.md",
         "tests/test_package_install.py",
         "scripts/slurm_cluster.sh",
     } <= members
@@ -79,7 +81,7 @@ def test_smoke_reproduction_from_outside_the_checkout(installed: WheelEnv, tmp_p
     assert report == work / "data" / "results" / "smoke" / "report.md" and report.is_file()
     assert "Table II" in report.read_text()
 
-    # the README's user-config example
+    # the user-config example of docs/tutorials/own_path.md
     (work / "my-conf" / "path").mkdir(parents=True)
     (work / "my-conf" / "path" / "circle12.yaml").write_text(USER_PATH)
     (work / "my-conf" / "experiment").mkdir()

@@ -1,0 +1,168 @@
+"""scripts/gen_docs.py and the docs site: the committed reference page equals the script's
+output (so it stays true to the schemas), the results page built from a report (figures
+copied, links to files left behind dropped, bad input one line and exit 2, nothing
+written), the committed results page's figures exist, and the README stays short with
+every relative link resolving inside the repository."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
+
+
+def _load() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("gen_docs", REPO / "scripts" / "gen_docs.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+GEN = _load()
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
+
+
+@pytest.fixture(scope="module")
+def reference() -> str:
+    return GEN.reference_markdown()
+
+
+def test_committed_reference_page_is_the_scripts_output(reference: str) -> None:
+    committed = (DOCS / "reference.md").read_text(encoding="utf-8")
+    assert committed == reference, (
+        "docs/reference.md is stale: run `.venv/bin/python scripts/gen_docs.py`"
+    )
+
+
+def test_reference_documents_every_stage_and_key(reference: str) -> None:
+    import himpc_cli.commands  # noqa: F401
+    from himpc_cli.config.docs import config_keys
+    from himpc_cli.hydra_bridge import STAGES, compose_config
+
+    assert {"collect", "train-bnn", "track", "compare", "reproduce"} <= set(STAGES)
+    for name, spec in STAGES.items():
+        assert f"## `himpc {name}` {{#{name}}}" in reference
+        for key in config_keys(compose_config(spec.config_name, [], with_hydra=False)):
+            assert f"| `{key.key}` |" in reference, key.key
+    assert "| `controller.primary.tightening_cap` | `0.5` | - |" in reference
+    assert "| `robot` | " in reference and "`micro_iges_real`" in reference
+
+
+def _report_folder(tmp_path: Path) -> Path:
+    folder = tmp_path / "paper"
+    folder.mkdir()
+    (folder / "fig3_paths.png").write_bytes(b"\x89PNG\r\n\x1a\nfigure")
+    (folder / "report.md").write_text(
+        "# Comparison with the paper\n\n"
+        "Stage logs: [logs/](logs/).\n\n"
+        "| a | b |\n|---|---:|\n| x | 0.04 (0.36) |\n\n"
+        "Files: [t.csv](t.csv), [t.md](t.md), [t.tex](t.tex)\n\n"
+        "![Fig. 3 style](fig3_paths.png)\n\n"
+        "*Fig. 3 style* (PDF: [fig3_paths.pdf](fig3_paths.pdf))\n\n"
+        "See [the paper](https://example.org/paper).\n",
+        encoding="utf-8",
+    )
+    (folder / "study.json").write_text(json.dumps({"comparison": "cmp-0123456789ab"}))
+    return folder
+
+
+def test_results_page_from_a_report(tmp_path: Path) -> None:
+    folder = _report_folder(tmp_path)
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "results").mkdir()
+    (docs / "results" / "stale.png").write_bytes(b"old")
+    assert GEN.main(["--results", str(folder), "--docs", str(docs)]) == 0
+    page = (docs / "results.md").read_text(encoding="utf-8")
+    assert page.startswith("# Comparison with the paper\n")
+    assert "comparison `cmp-0123456789ab`" in page and "scripts/gen_docs.py --results" in page
+    assert "| x | 0.04 (0.36) |" in page
+    assert "![Fig. 3 style](results/fig3_paths.png)" in page
+    assert "Files:" not in page and ".pdf" not in page and ".csv" not in page
+    assert "Stage logs: logs/." in page
+    assert "[the paper](https://example.org/paper)" in page
+    assert sorted(p.name for p in (docs / "results").iterdir()) == ["fig3_paths.png"]
+    assert (docs / "results" / "fig3_paths.png").read_bytes() == (
+        folder / "fig3_paths.png"
+    ).read_bytes()
+
+
+@pytest.mark.parametrize("damage", ["no_report", "missing_figure"])
+def test_results_bad_input_is_one_line_and_writes_nothing(
+    tmp_path: Path, damage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = _report_folder(tmp_path)
+    if damage == "no_report":
+        (folder / "report.md").unlink()
+    else:
+        (folder / "fig3_paths.png").unlink()
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    assert GEN.main(["--results", str(folder), "--docs", str(docs)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --results: ") and "\n" not in err
+    assert str(folder) in err
+    assert list(docs.iterdir()) == []
+
+
+def test_committed_results_page_shows_its_copied_figures() -> None:
+    page = (DOCS / "results.md").read_text(encoding="utf-8")
+    figures = [t for t in LINK.findall(page) if t.endswith(".png")]
+    assert figures, "docs/results.md shows no figure"
+    for target in figures:
+        assert (DOCS / target).is_file(), target
+    assert "Generated by scripts/gen_docs.py --results" in page
+
+
+def test_readme_is_short_and_its_links_resolve() -> None:
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    assert len(readme.splitlines()) <= 250
+    for target in LINK.findall(readme):
+        if "://" in target:
+            continue
+        path = (REPO / target.split("#")[0]).resolve()
+        assert path.is_relative_to(REPO) and path.exists(), target
+    for command in (
+        "python3 -m venv .venv && .venv/bin/pip install torch==2.13.0 -e '.[dev]' && "
+        ".venv/bin/himpc reproduce",
+        "python3 -m venv .venv && .venv/bin/pip install torch==2.13.0 -e '.[dev]' && "
+        ".venv/bin/python -m pytest",
+    ):
+        assert f"\n{command}\n" in readme
+
+
+def test_every_docs_page_is_in_the_nav_or_generated() -> None:
+    nav = (REPO / "mkdocs.yml").read_text(encoding="utf-8")
+    mine = [
+        "index.md",
+        "tutorials/getting_started.md",
+        "tutorials/reproduction.md",
+        "tutorials/seeds.md",
+        "tutorials/own_data.md",
+        "tutorials/own_path.md",
+        "tutorials/hardware.md",
+        "tutorials/real_robot.md",
+        "tutorials/sweeps.md",
+        "stages.md",
+        "reference.md",
+        "configuration.md",
+        "store.md",
+        "explanation.md",
+        "architecture.md",
+        "results.md",
+        "findings.md",
+        "real_defects.md",
+    ]
+    for page in mine:
+        assert (DOCS / page).is_file(), page
+        assert f": {page}\n" in nav, page
