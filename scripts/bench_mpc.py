@@ -118,7 +118,7 @@ def replay(models: ControlModels, cfg: HiMPCConfig, recorded: list) -> dict:
         out["step"].append(d.step_time)
         out["primary"].append(d.primary_time)
         out["secondary"].append(d.secondary_time)
-        out["status"][d.secondary_status.split(" after")[0]] += 1
+        out["status"][str(d.secondary_status)] += 1
         out["violation"].append(d.secondary_violation)
         out["plans"].append(d.theta_cmd)
     return out

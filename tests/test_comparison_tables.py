@@ -12,8 +12,11 @@ from typing import Any
 import pytest
 
 from himpc_cli.comparison.gather import RunInfo, controller_key, controller_label
+from himpc_cli.comparison.real import REAL_NOTE
 from himpc_cli.comparison.report import report_markdown, runs_table
+from himpc_cli.comparison.status_counts import globalisation, upgrade_counts
 from himpc_cli.comparison.tables import (
+    TREND_NOTE,
     fig4_table,
     solver_table,
     table_ii,
@@ -21,7 +24,9 @@ from himpc_cli.comparison.tables import (
     trends_table,
     weights_notes,
 )
+from himpc_cli.control.status import FAILED
 from himpc_cli.report.paper_reference import CIRCLE_WEIGHTS, TABLE_V_NA
+from himpc_cli.tracking.metrics import STATUS_CLASSES
 
 MOTORS = ["roll", "elbow1", "elbow2", "pitch", "yaw"]
 PATHS = {
@@ -421,7 +426,27 @@ def test_trends_never_count_a_rejected_or_unknown_run_as_a_win() -> None:
     assert rows["Circle: Hi-MPC keeps every bound"] == "– (yes)"
 
 
+def counts(**classes: int) -> dict[str, Any]:
+    """A ``solver_status`` entry as today's ``tracking/metrics.py`` writes it."""
+    out: dict[str, Any] = dict.fromkeys(STATUS_CLASSES, 0)
+    out.update(classes)
+    out["steps"] = sum(classes.values())
+    out["failed"] = sum(out[s.value] for s in FAILED)
+    out.update(failure_messages={}, other_statuses={}, max_iter_violation=None)
+    return out
+
+
+def by_column(table: Any) -> dict[str, dict[str, str]]:
+    """Run id → {value column header: cell} of the solver table."""
+    header = table.display().header
+    return {row[2]: dict(zip(header[4:], row[4:], strict=True)) for row in cells(table)}
+
+
 def test_solver_status_table() -> None:
+    prim = counts(converged=8, qp_failed=2)
+    prim["failure_messages"] = {"qp_failed: x": 2}
+    sec = counts(converged=5, trust_region_collapsed=1, skipped=2, other=2)
+    sec["other_statuses"] = {"odd": 2}
     runs = [
         make_run(
             "run-c-h",
@@ -429,45 +454,87 @@ def test_solver_status_table() -> None:
             "circle",
             fallbacks=2,
             rejected=1,
-            solver_status={
-                "primary": status(8, failed=2, messages={"failed: QP x": 2}),
-                "secondary": status(6, skipped=2, other=2),
-            },
+            solver_status={"primary": prim, "secondary": sec},
         ),
         make_run("run-pi-c", "pinv", "circle", rejected=8),
         make_run("run-old", "primary", "square", solver_status=None),
     ]
+    runs[0].config["controller"]["primary"]["solver"] = {
+        "max_iterations": 2,
+        "extra_iterations_infeasible": 2,
+    }
     del runs[2].metrics["solver_status"]
     del runs[2].metrics["rejected_track_commands"]
     table = solver_table(runs)
+    assert table.display().header[4:] == [
+        "steps",
+        "primary SQP iterations/step (by design)",
+        "primary: converged",
+        "primary: max iter",
+        "primary: QP failed",
+        "secondary: converged",
+        "secondary: max iter",
+        "secondary: trust region collapsed",
+        "secondary: skipped",
+        "secondary: other",
+        "fallbacks",
+        "clamped",
+        "rejected",
+    ]
     rows = cells(table)
     assert rows[0] == [
         "Circle",
         "Hi-MPC",
         "run-c-h",
         "rejected 1 of 10 commands; 2 fallback steps",
-        "10",
-        "8",
-        "0",
-        "0",
-        "2",
-        "0",
-        "0",
-        "6",
-        "0",
-        "0",
-        "0",
-        "2",
-        "2",
-        "2",
-        "0",
-        "1",
+        *["10", "2 (+2)", "8", "0", "2", "5", "0", "1", "2", "2", "2", "0", "1"],
     ]
-    assert rows[1][4:] == ["10", *["–"] * 12, "0", "0", "8"]
+    assert rows[1][4:] == ["10", "–", *["–"] * 8, "0", "0", "8"]
     # an old run: no accounting recorded → '?', never zeros
-    assert rows[2][4:] == ["10", *["?"] * 12, "0", "0", "?"]
-    assert "run-c-h primary failed: 2× 'failed: QP x'" in table.note
+    assert rows[2][4:] == ["10", "?", *["?"] * 8, "0", "0", "?"]
+    assert "run-c-h primary failed: 2× 'qp_failed: x'" in table.note
     assert "run-c-h secondary other: 2× 'odd'" in table.note
+    # the primary's budget is explained as by design, every class named
+    assert "BY DESIGN the primary" in table.note and "trust region collapsed" in table.note
+    assert "line search exhausted" in table.note and "Older metrics" not in table.note
+
+
+def test_solver_table_reads_old_metrics() -> None:
+    """metrics.json written before the status enum (``line_search`` and ``failed`` by
+    text prefix): the line-search count goes to the status the MPC's globalisation ends
+    with, the failures are split by their kept texts."""
+    old_prim = status(5, failed=3, messages={"failed: QP x": 2, "failed: RuntimeError: no": 1})
+    old_prim["line_search"], old_prim["steps"] = 1, 9
+    old_sec = status(4, skipped=3)
+    old_sec["line_search"], old_sec["steps"] = 2, 9
+    run = make_run(
+        "run-old",
+        "himpc",
+        "circle",
+        n_steps=9,
+        solver_status={"primary": old_prim, "secondary": old_sec},
+    )
+    run.config["controller"]["primary"]["solver"] = {"globalisation": "line_search"}
+    run.config["controller"]["secondary"]["solver"] = {"globalisation": "trust_region"}
+    table = solver_table([run])
+    row = by_column(table)["run-old"]
+    assert row["primary: converged"] == "5" and row["primary: line search exhausted"] == "1"
+    assert row["primary: QP failed"] == "2" and row["primary: raised"] == "1"
+    assert row["secondary: trust region collapsed"] == "2"
+    assert "secondary: line search exhausted" not in row
+    assert row["secondary: skipped"] == "3"
+    assert "Older metrics (before the status enum): run-old primary, run-old secondary" in (
+        table.note
+    )
+    up = upgrade_counts(old_prim, "line_search")
+    assert "line_search" not in up and up["failed"] == 3
+    assert up["failure_messages"] == {"qp_failed: x": 2, "raised: RuntimeError: no": 1}
+    assert sum(up[k] for k in STATUS_CLASSES) == up["steps"] == 9
+    # an old secondary without globalisation in its config: the secondary's default
+    assert upgrade_counts(old_sec, globalisation({}, "secondary"))["trust_region_collapsed"] == 2
+    assert globalisation({}, "primary") == "line_search"
+    # today's entries pass unchanged
+    assert upgrade_counts(counts(converged=3), "line_search") == counts(converged=3)
 
 
 def test_weights_note_names_runs_on_the_circle_weights() -> None:
@@ -570,3 +637,37 @@ def test_path_label_names_the_rolled_home_posture() -> None:
     )
     assert label({"home_posture": [0.0] * 5}) == "square 20 mm, T = 75 s, from home"
     assert label({}) == "square 20 mm, T = 75 s, from home"
+
+
+def test_report_states_the_caveat_once() -> None:
+    runs = study()
+    ii = table_ii(runs)
+    assert ii is not None
+    tables = [
+        ("table_II_a", ii[0]),
+        ("table_II_b", ii[1]),
+        ("solver_status", solver_table(runs)),
+        ("fig4_uncertainty", fig4_table(runs)),
+        ("table_V", table_v(runs)),
+        ("trends", trends_table(runs)),
+    ]
+    text = report_markdown("T", runs, tables, [])
+    assert text.count(TREND_NOTE) == 1
+    assert text.index(TREND_NOTE) < text.index("## Tables")
+    # each table's own note stays, and a table read on its own keeps the caveat
+    assert "Errors over the error window" in text and "REAL robot" in text
+    assert ii[0].display().note.startswith(TREND_NOTE)
+    assert TREND_NOTE in ii[0].files("t")["t.md"].decode()
+
+
+def test_real_report_table_v_caveat_is_the_real_robots() -> None:
+    runs = [make_run("run-c-h", "himpc", "circle"), make_run("run-pi-c", "pinv", "circle")]
+    table = table_v(runs, caveat=REAL_NOTE, real=True)
+    assert table is not None
+    note = table.display().note
+    assert "V-REP" not in note and note.startswith(REAL_NOTE)
+    assert "never ran the pseudo-inverse in simulation" not in note
+    text = report_markdown("T", runs, [("table_V", table)], [], note=REAL_NOTE)
+    assert "V-REP" not in text and text.count(REAL_NOTE) == 1
+    # the simulation study's Table V keeps its V-REP caveat
+    assert "V-REP" in table_v(runs).display().note

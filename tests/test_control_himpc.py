@@ -31,6 +31,7 @@ from himpc_cli.control import (
     make_path,
 )
 from himpc_cli.control.models import analytic_bnn, analytic_models
+from himpc_cli.control.status import SolveStatus
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.tracking.config import TrackSettings
@@ -174,15 +175,18 @@ def test_raising_solvers_fall_back_in_order(models, monkeypatch) -> None:
     fail(ctl.secondary, monkeypatch, RuntimeError("casadi says no"))
     d, _ = loop.step(ctl)
     assert d.source == "primary"
-    assert d.secondary_status == "failed: RuntimeError: casadi says no"
+    assert d.secondary_status is SolveStatus.RAISED
+    assert d.secondary_detail == "RuntimeError: casadi says no"
     fail(ctl.primary, monkeypatch, np.linalg.LinAlgError("singular KKT"))
     sources = []
     for _ in range(N + 1):
         prev = loop.state.theta_cmd.copy()
         d, _ = loop.step(ctl)
         sources.append(d.source)
-        assert d.primary_status == "failed: LinAlgError: singular KKT"
-        assert d.secondary_status == "skipped: primary failed"
+        assert d.primary_status is SolveStatus.RAISED
+        assert d.primary_detail == "LinAlgError: singular KKT"
+        assert d.secondary_status is SolveStatus.SKIPPED
+        assert d.secondary_detail == "primary failed"
     assert sources == ["shifted_plan"] * (N - 1) + ["hold", "hold"]
     np.testing.assert_array_equal(d.theta_cmd, prev)
     assert d.s == 0.0 and d.reason

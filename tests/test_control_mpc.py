@@ -28,6 +28,7 @@ from himpc_cli.control import (
 from himpc_cli.control.models import analytic_models
 from himpc_cli.control.primary import RHO_UNIT
 from himpc_cli.control.sqp import SQPResult
+from himpc_cli.control.status import SolveStatus
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
 
@@ -192,7 +193,15 @@ def test_nlpsol_solver_reaches_same_optimum(robot, models) -> None:
 def failed(mpc) -> SQPResult:
     n = mpc.problem.nx
     return SQPResult(
-        np.zeros(n), np.zeros(n), np.zeros(mpc.problem.ng), "failed: forced", 1, np.nan, np.inf, 0.0
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(mpc.problem.ng),
+        SolveStatus.QP_FAILED,
+        1,
+        np.nan,
+        np.inf,
+        0.0,
+        detail="forced",
     )
 
 
@@ -215,7 +224,8 @@ def test_fallback_chain(robot, models, monkeypatch) -> None:
     apply(d)
     monkeypatch.setattr(ctl.secondary.solver, "solve", lambda *a, **k: failed(ctl.secondary))
     d = ctl.step(state, prog)
-    assert d.source == "primary" and d.secondary_status.startswith("failed")
+    assert d.source == "primary" and d.secondary_status is SolveStatus.QP_FAILED
+    assert d.secondary_detail == "forced"
     apply(d)
     monkeypatch.setattr(ctl.primary.solver, "solve", lambda *a, **k: failed(ctl.primary))
     sources = []
@@ -421,7 +431,7 @@ def test_secondary_keeps_the_primarys_slacks(robot) -> None:
 
     sec.solver.solve = recording
     s_sol = sec.solve(THETA_NOM, p_sol, np.zeros(5), prim.last_lin)
-    assert s_sol.status == "converged", s_sol.status
+    assert s_sol.status is SolveStatus.CONVERGED, s_sol.status
     unit = RHO_UNIT * tau_max
     held = p_sol.rho.ravel() / unit
     for lbx, ubx in boxes:  # every start's slack box is the primary's slack

@@ -13,6 +13,7 @@ from himpc_cli.control import ControlModels, MPCConfig, PrimaryMPC, SecondaryMPC
 from himpc_cli.control.config import SolverConfig
 from himpc_cli.control.models import analytic_models
 from himpc_cli.control.sqp import GaussNewtonSQP, LsqProblem, NlpsolSolver
+from himpc_cli.control.status import SolveStatus
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
 
@@ -394,13 +395,13 @@ def test_extra_iterations_run_only_while_the_iterate_is_infeasible() -> None:
     problem = _cubic_equality_problem()
     x0 = np.array([0.1, 0.5])
     plain = GaussNewtonSQP(problem, SolverConfig(max_iterations=1)).solve(x0, np.zeros(0))
-    assert plain.status == "max_iter" and plain.violation > 1e-6
+    assert plain.status is SolveStatus.MAX_ITER and plain.violation > 1e-6
     cfg = SolverConfig(
         max_iterations=1, extra_iterations_infeasible=50, kkt_tolerance=0.0, step_tolerance=0.0
     )
     solver = GaussNewtonSQP(problem, cfg)
     res = solver.solve(x0, np.zeros(0))
-    assert res.status == "max_iter" and res.violation <= 1e-6 and res.iterations > 1
+    assert res.status is SolveStatus.MAX_ITER and res.violation <= 1e-6 and res.iterations > 1
     same = GaussNewtonSQP(
         problem,
         dataclasses.replace(cfg, max_iterations=res.iterations, extra_iterations_infeasible=0),
@@ -414,3 +415,55 @@ def test_extra_iterations_run_only_while_the_iterate_is_infeasible() -> None:
     assert shorter.violation > 1e-6  # it stopped at the first feasible iterate
     budgeted = solver.solve(x0, np.zeros(0), max_iterations=1)
     np.testing.assert_array_equal(budgeted.x, plain.x)
+
+
+def _sine_problem() -> LsqProblem:
+    """min ½ (10 sin x₀)² + ½ x₁² with a slack row: from x₀ = 1.2 the Gauss-Newton step
+    (−tan 1.2) lands at sin ≈ −0.98, a larger cost than at the start, so the full step is
+    rejected by both globalisations."""
+    x = ca.SX.sym("x", 2)
+    return LsqProblem(
+        x,
+        ca.SX.sym("p", 0),
+        ca.vertcat(10.0 * ca.sin(x[0]), x[1]),
+        ca.vertcat(x[0] + x[1]),
+        -10 * np.ones(2),
+        10 * np.ones(2),
+        np.array([-100.0]),
+        np.array([100.0]),
+    )
+
+
+def test_each_way_a_solve_ends_is_its_own_status() -> None:
+    """The solvers' statuses as ``SolveStatus`` members, each apart: an exhausted line
+    search, a collapsed trust region (never counted as a line search), a failed QP, a
+    non-finite model output, a failed nlpsol solver, with the solver's text as detail."""
+    x0 = np.array([1.2, 0.0])
+    lines = SolverConfig(max_iterations=20, line_search_steps=0)
+    res = GaussNewtonSQP(_sine_problem(), lines).solve(x0, np.zeros(0))
+    assert res.status is SolveStatus.LINE_SEARCH_EXHAUSTED and res.status.stopped, res
+    trust = SolverConfig(
+        max_iterations=20, globalisation="trust_region", trust_radius=10.0, trust_radius_min=5.0
+    )
+    res = GaussNewtonSQP(_sine_problem(), trust).solve(x0, np.zeros(0))
+    assert res.status is SolveStatus.TRUST_REGION_COLLAPSED and res.status.stopped, res
+    np.testing.assert_array_equal(res.x, x0)  # the last iterate is kept
+
+    # no step meets x₀³ = 1 within the bounds, and qrqp has no elastic mode
+    qp = SolverConfig(max_iterations=5, qp_solver="qrqp")
+    res = GaussNewtonSQP(_cubic_equality_problem(), qp).solve(np.array([0.1, 0.5]), np.zeros(0))
+    assert res.status is SolveStatus.QP_FAILED and res.status.failed and res.detail, res
+
+    x = ca.SX.sym("x", 1)
+    log_problem = LsqProblem(
+        x, ca.SX.sym("p", 0), ca.log(x), x, -np.ones(1), np.ones(1), -np.ones(1), np.ones(1)
+    )
+    res = GaussNewtonSQP(log_problem, SolverConfig()).solve(np.array([-0.5]), np.zeros(0))
+    assert res.status is SolveStatus.NON_FINITE and res.status.failed, res
+
+    infeasible = LsqProblem(
+        x, ca.SX.sym("p", 0), x, x**2, -np.ones(1), np.ones(1), -np.full(1, 2.0), -np.ones(1)
+    )
+    res = NlpsolSolver(infeasible, SolverConfig(method="ipopt")).solve(np.zeros(1), np.zeros(0))
+    assert res.status is SolveStatus.SOLVER_FAILED and res.status.failed, res
+    assert "Infeasible" in res.detail

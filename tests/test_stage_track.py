@@ -33,6 +33,7 @@ from himpc_cli.stages.track import objective
 from himpc_cli.store import ArtifactStore
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
 from himpc_cli.tracking.foxglove import CHANNEL_SCHEMAS
+from himpc_cli.tracking.metrics import STATUS_CLASSES
 from himpc_cli.tracking.runlog import CHANNELS, EVENTS, MOTOR_STATE
 
 SHORT = ["path.duration=6"]
@@ -131,13 +132,8 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     # every tracking step is counted once per MPC, in some status class
     for mpc in ("primary", "secondary"):
         c = m["solver_status"][mpc]
-        assert (
-            c["steps"]
-            == m["n_steps"]
-            == sum(
-                c[k] for k in ("converged", "max_iter", "line_search", "failed", "skipped", "other")
-            )
-        )
+        assert c["steps"] == m["n_steps"] == sum(c[k] for k in STATUS_CLASSES)
+        assert "line_search" not in c  # each status under its own name
     assert sum(m["sources"].values()) == m["n_steps"]
     assert m["fallbacks"] == m["n_steps"] - m["sources"].get("secondary", 0)
     assert isinstance(m["any_violation"], bool) and m["rejected_track_commands"] == 0

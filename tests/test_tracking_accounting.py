@@ -1,5 +1,6 @@
 """Closed-loop accounting from HAND-MADE step records: solver status classes per MPC
-(unknown statuses counted as ``other`` and listed), plan sources and fallbacks, clamped
+(each ``SolveStatus`` under its own name, older combined texts mapped onto them,
+unknown statuses counted as ``other`` and listed), plan sources and fallbacks, clamped
 and rejected commands, true bounds, and the sweep objective's penalties."""
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from himpc_cli.control.models import Bounds
+from himpc_cli.control.status import SolveStatus, parse_status
 from himpc_cli.stages.track import (
     FALLBACK_PENALTY_MM,
     INCOMPLETE_PENALTY_MM,
@@ -22,6 +24,7 @@ from himpc_cli.stages.track import (
 from himpc_cli.tracking.config import TrackSettings
 from himpc_cli.tracking.loop import RunRecord
 from himpc_cli.tracking.metrics import (
+    STATUS_CLASSES,
     compute_metrics,
     count_statuses,
     solver_accounting,
@@ -116,24 +119,57 @@ def metrics(
 
 
 # ------------------------------------------------------------------ status classes
+@pytest.mark.parametrize("member", list(SolveStatus))
+def test_every_status_is_its_own_class(member: SolveStatus) -> None:
+    assert status_class(member) == member.value
+    assert parse_status(str(member)) == (member, "")
+    assert STATUS_CLASSES.count(member.value) == 1
+
+
 @pytest.mark.parametrize(
-    ("status", "cls"),
+    ("status", "cls", "detail"),
     [
-        ("converged", "converged"),
-        ("max_iter", "max_iter"),
-        ("line_search_failed", "line_search"),
-        ("line_search_failed: step 1e-9", "line_search"),
-        ("failed: QP infeasible", "failed"),
-        ("failed: constraint violation 0.1 after 3 it", "failed"),
-        ("skipped: primary failed", "skipped"),
-        ("", "other"),
-        ("Solve_Succeeded", "other"),
-        ("pinv", "other"),
-        ("converged ", "converged"),
+        # texts of records written before the enum
+        ("converged", "converged", ""),
+        ("max_iter", "max_iter", ""),
+        ("line_search_failed", "line_search_exhausted", ""),
+        ("line_search_failed: step 1e-9", "line_search_exhausted", "step 1e-9"),
+        ("line_search_failed: trust region collapsed", "trust_region_collapsed", ""),
+        ("failed: QP daqp -1", "qp_failed", "daqp -1"),
+        ("failed: QP infeasible; elastic daqp -2", "qp_failed", "infeasible; elastic daqp -2"),
+        ("failed: non-finite model output", "non_finite", ""),
+        ("failed: RuntimeError: casadi says no", "raised", "RuntimeError: casadi says no"),
+        ("failed: LinAlgError: singular KKT", "raised", "LinAlgError: singular KKT"),
+        ("failed: Infeasible_Problem_Detected", "solver_failed", "Infeasible_Problem_Detected"),
+        ("failed: constraint violation 0.1 after 3 it", "solver_failed", None),
+        ("skipped: primary failed", "skipped", "primary failed"),
+        # today's values, with a detail kept apart
+        ("qp_failed: daqp -1", "qp_failed", "daqp -1"),
+        ("trust_region_collapsed", "trust_region_collapsed", ""),
+        ("", "other", ""),
+        ("Solve_Succeeded", "other", "Solve_Succeeded"),
+        ("pinv", "other", "pinv"),
+        ("converged ", "converged", ""),
     ],
 )
-def test_status_class(status: str, cls: str) -> None:
+def test_status_class(status: str, cls: str, detail: str | None) -> None:
     assert status_class(status) == cls
+    member, text = parse_status(status)
+    assert (member.value if member else "other") == cls
+    if detail is not None:
+        assert text == detail
+
+
+def test_trust_region_collapse_is_not_a_line_search() -> None:
+    c = count_statuses(
+        [
+            "line_search_failed: trust region collapsed",
+            "line_search_failed",
+            "trust_region_collapsed",
+        ]
+    )
+    assert c["trust_region_collapsed"] == 2 and c["line_search_exhausted"] == 1
+    assert "line_search" not in c
 
 
 def test_count_statuses_keeps_texts_and_unknowns() -> None:
@@ -141,33 +177,38 @@ def test_count_statuses_keeps_texts_and_unknowns() -> None:
         "converged",
         "max_iter",
         "max_iter",
-        "failed: QP a",
-        "failed: QP a",
+        "qp_failed",
+        "qp_failed",
         "failed: QP b",
-        "line_search_failed",
-        "skipped: primary failed",
+        "line_search_exhausted",
+        "trust_region_collapsed",
+        "skipped",
         "weird",
         "weird",
         "",
+        "raised",
     ]
-    violations = [0.0, 0.25, 0.75, 9.0, 9.0, 9.0, 5.0, math.nan, 1.0, 1.0, math.nan]
-    c = count_statuses(statuses, violations)
+    details = ["", "", "", "a", "a", "", "", "", "primary failed", "", "", "", "ValueError: x"]
+    violations = [0.0, 0.25, 0.75, 9.0, 9.0, 9.0, 5.0, 4.0, math.nan, 1.0, 1.0, math.nan, 2.0]
+    c = count_statuses(statuses, violations, details)
     assert c == {
-        "steps": 11,
+        "steps": 13,
         "converged": 1,
         "max_iter": 2,
-        "line_search": 1,
-        "failed": 3,
+        "line_search_exhausted": 1,
+        "trust_region_collapsed": 1,
+        "qp_failed": 3,
+        "non_finite": 0,
+        "solver_failed": 0,
+        "raised": 1,
         "skipped": 1,
         "other": 3,
-        "failure_messages": {"failed: QP a": 2, "failed: QP b": 1},
+        "failed": 4,
+        "failure_messages": {"qp_failed: a": 2, "qp_failed: b": 1, "raised: ValueError: x": 1},
         "other_statuses": {"": 1, "weird": 2},
         "max_iter_violation": {"max": 0.75, "median": 0.5, "n": 2},
     }
-    total = sum(
-        c[k] for k in ("converged", "max_iter", "line_search", "failed", "skipped", "other")
-    )
-    assert total == len(statuses)  # nothing dropped
+    assert sum(c[k] for k in STATUS_CLASSES) == len(statuses)  # nothing dropped
     assert count_statuses(["max_iter"], None)["max_iter_violation"] is None
     assert count_statuses(["max_iter"], [math.nan])["max_iter_violation"] == {
         "max": None,
@@ -177,25 +218,17 @@ def test_count_statuses_keeps_texts_and_unknowns() -> None:
 
 
 def test_solver_accounting_of_a_hand_made_himpc_run() -> None:
+    skipped = {"sec": "skipped", "secondary_detail": "primary failed"}
     steps = [
         step(0, "approach", prim="", sec="", source="approach", rejected=True),
         step(1),
         step(2, prim="max_iter", sec="max_iter", source="secondary", primary_violation=2e-4),
-        step(3, sec="failed: QP infeasible", source="primary", clamped=True),
-        step(
-            4,
-            prim="failed: non-finite model output",
-            sec="skipped: primary failed",
-            source="shifted_plan",
-        ),
-        step(
-            5,
-            prim="line_search_failed",
-            sec="skipped: primary failed",
-            source="hold",
-            rejected=True,
-        ),
-        step(6, prim="mystery", sec="converged", source="teleport"),
+        step(3, sec="qp_failed", secondary_detail="daqp -1", source="primary", clamped=True),
+        step(4, prim="non_finite", **skipped, source="shifted_plan"),
+        step(5, prim="line_search_exhausted", **skipped, source="hold", rejected=True),
+        step(6, prim="mystery", sec="trust_region_collapsed", source="teleport"),
+        # a step written before the enum: one combined text, no detail field
+        step(7, prim="failed: QP daqp -2", sec="skipped: primary failed", source="hold"),
     ]
     acc = solver_accounting(record(steps), "himpc")
     prim, sec = acc["solver_status"]["primary"], acc["solver_status"]["secondary"]
@@ -203,33 +236,36 @@ def test_solver_accounting_of_a_hand_made_himpc_run() -> None:
         prim["steps"],
         prim["converged"],
         prim["max_iter"],
-        prim["line_search"],
+        prim["line_search_exhausted"],
+        prim["non_finite"],
+        prim["qp_failed"],
         prim["failed"],
-        prim["skipped"],
         prim["other"],
-    ) == (6, 2, 1, 1, 1, 0, 1)
-    assert prim["failure_messages"] == {"failed: non-finite model output": 1}
+    ) == (7, 2, 1, 1, 1, 1, 2, 1)
+    assert prim["failure_messages"] == {"non_finite": 1, "qp_failed: daqp -2": 1}
     assert prim["other_statuses"] == {"mystery": 1}
     # primary_violation only on step 2 (a max_iter step): the others read as unknown
     assert prim["max_iter_violation"] == {"max": 2e-4, "median": 2e-4, "n": 1}
     assert sec["max_iter_violation"] is None  # no secondary_violation field at all
-    assert (sec["converged"], sec["max_iter"], sec["failed"], sec["skipped"], sec["other"]) == (
-        2,
-        1,
-        1,
-        2,
-        0,
-    )
-    assert acc["failures"] == {"primary": 1, "secondary": 1}
+    assert (
+        sec["converged"],
+        sec["max_iter"],
+        sec["qp_failed"],
+        sec["trust_region_collapsed"],
+        sec["skipped"],
+        sec["other"],
+    ) == (1, 1, 1, 1, 3, 0)
+    assert sec["failure_messages"] == {"qp_failed: daqp -1": 1}
+    assert acc["failures"] == {"primary": 2, "secondary": 1}
     assert acc["sources"] == {
-        "hold": 1,
+        "hold": 2,
         "primary": 1,
         "secondary": 2,
         "shifted_plan": 1,
         "teleport": 1,
     }
     assert acc["unknown_sources"] == ["teleport"]
-    assert acc["nominal_source"] == "secondary" and acc["fallbacks"] == 4
+    assert acc["nominal_source"] == "secondary" and acc["fallbacks"] == 5
     assert acc["clamped"] == 1
     assert acc["rejected_commands"] == 2 and acc["rejected_track_commands"] == 1
 
@@ -274,13 +310,10 @@ def test_summary_shows_status_counts_and_texts() -> None:
         ]
     )
     rows = {r[0]: r[1] for r in summary_table(m).rows}
-    assert rows["primary MPC steps by status"] == (
-        "converged 2, max_iter 0, line_search 0, failed 1, skipped 0, other 0"
-    )
-    assert rows["secondary MPC steps by status"] == (
-        "converged 1, max_iter 0, line_search 0, failed 0, skipped 1, other 1"
-    )
-    assert rows["primary MPC failure messages"] == "1× failed: QP x"
+    # each class that has a step, under its own name (no lumped line_search / failed)
+    assert rows["primary MPC steps by status"] == "converged 2, qp_failed 1"
+    assert rows["secondary MPC steps by status"] == "converged 1, skipped 1, other 1"
+    assert rows["primary MPC failure messages"] == "1× qp_failed: x"
     assert rows["secondary MPC other statuses"] == "1× odd status"
     assert rows["fallback steps (not secondary)"] == "1"
 
@@ -349,11 +382,11 @@ def test_failure_texts_grouped_for_display_only() -> None:
     ]
     m = metrics(steps)
     assert m["solver_status"]["secondary"]["failure_messages"] == {
-        "failed: QP 2": 1,
-        "failed: constraint violation 0.00395 after 3 iterations": 1,
-        "failed: constraint violation 1.5e-05 after 3 iterations": 1,
+        "qp_failed: 2": 1,
+        "solver_failed: constraint violation 0.00395 after 3 iterations": 1,
+        "solver_failed: constraint violation 1.5e-05 after 3 iterations": 1,
     }
     rows = {r[0]: r[1] for r in summary_table(m).rows}
     assert rows["secondary MPC failure messages"] == (
-        "1× failed: QP 2; 2× failed: constraint violation … after 3 iterations"
+        "1× qp_failed: 2; 2× solver_failed: constraint violation … after 3 iterations"
     )

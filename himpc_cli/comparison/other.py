@@ -58,6 +58,7 @@ def other_paths_table(runs: list[RunInfo]) -> PairedTable | None:
             "fallbacks",
         ],
         note=OTHER_NOTE,
+        caveat="",
         csv_names=[
             "T_s",
             "T_act_s",

@@ -66,7 +66,7 @@ def table_iii(evaluation: dict[str, Any], model_id: str) -> list[tuple[str, Pair
             [""],
             labels,
             digits=3,
-            note=REAL_NOTE,
+            caveat=REAL_NOTE,
             csv_names=[f"rmse_{label.lower().replace(' ', '')}" for label in labels],
         )
         paper = TABLE_III[name]
@@ -104,7 +104,7 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         "Table IV(a): execution time, scaling and tip errors (mm), Hi-MPC",
         head,
         ["T (s)", "T_act (s)", "s̄", "∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
-        note=REAL_NOTE,
+        caveat=REAL_NOTE,
         csv_names=[
             "T_s",
             "T_act_s",
@@ -118,7 +118,7 @@ def table_iv(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
         "Table IV(b): max |θ̇| (rad/s) and max |τ| (10⁻³ N·m) per motor; * beyond the bound",
         head,
         ["θ̇ bound", *motors, "τ bound", *motors],
-        note=REAL_NOTE,
+        caveat=REAL_NOTE,
         csv_names=[
             "vel_bound",
             *[f"vel_max_{m}" for m in motors],

@@ -52,9 +52,11 @@ def report_markdown(
     weights: list[str] | None = None,
 ) -> str:
     """The report; ``tables`` are (file stem, table), ``figures`` PNG file names (each
-    shown, with a link to the PDF of the same stem beside it); ``note``
-    heads it and ``weights`` are its weight lines (default: against the paper's
-    simulated circle, ``weights_notes``)."""
+    shown, with a link to the PDF of the same stem beside it); ``note`` (the caveat of
+    reading ours beside the paper's) heads it, stated once: a table repeats no caveat
+    already stated (a table with another caveat shows it under the first such table);
+    ``weights`` are its weight lines (default: against the paper's simulated circle,
+    ``weights_notes``)."""
     lines = [f"# {title}", ""]
     if preamble:
         lines += [preamble.rstrip(), ""]
@@ -73,9 +75,12 @@ def report_markdown(
     if weights:
         lines += ["## Controller weights", "", *[f"- {w}" for w in weights], ""]
     lines += ["## Tables", ""]
+    stated = {note.strip()}
     for stem, table in tables:
+        new = bool(table.caveat.strip()) and table.caveat.strip() not in stated
+        stated.add(table.caveat.strip())
         lines += [
-            table.display().to_markdown(),
+            table.display(caveat=new).to_markdown(),
             f"Files: [{stem}.csv]({stem}.csv), [{stem}.md]({stem}.md), [{stem}.tex]({stem}.tex)",
             "",
         ]

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from himpc_cli.comparison.gather import CONTROL_LABELS, ROLE_LABELS, RunInfo
+from himpc_cli.comparison.status_counts import globalisation, is_legacy, upgrade_counts
 from himpc_cli.report.paper_reference import (
     CIRCLE_WEIGHTS,
     FIG4_SIGMA_P_LOWER_WITH_HIMPC,
@@ -30,7 +31,7 @@ from himpc_cli.report.paper_reference import (
     TABLE_V_NA,
 )
 from himpc_cli.report.tables import Table
-from himpc_cli.tracking.metrics import group_messages
+from himpc_cli.tracking.metrics import STATUS_CLASSES, group_messages
 
 __all__ = [
     "CONTROL_LABELS",
@@ -83,9 +84,13 @@ class PairedTable:
     """Header of the value columns."""
     rows: list[tuple[list[str], list[Value]]] = field(default_factory=list)
     digits: int = 2
-    note: str = TREND_NOTE
+    note: str = ""
+    """What this table's numbers are (window, units, sources)."""
     csv_names: list[str] | None = None
     """Machine-friendly names of the value columns in the CSV (default ``values``)."""
+    caveat: str = TREND_NOTE
+    """How to read ours beside the paper's (empty: no paper values): shown under the
+    table on its own (its files, the terminal); a report states it once at its head."""
 
     def _fmt(self, value: float | str | None, mark: bool) -> str:
         if value is None:
@@ -93,8 +98,12 @@ class PairedTable:
         text = f"{value:.{self.digits}f}" if isinstance(value, float | int) else str(value)
         return text + ("*" if mark else "")
 
-    def display(self) -> Table:
-        table = Table(self.title, [*self.labels, *self.values], note=self.note)
+    def display(self, caveat: bool = True) -> Table:
+        """The table for Markdown, LaTeX and the terminal; its note is the caveat (unless
+        ``caveat`` is false: a report that states it once) and then ``note``."""
+        parts = [self.caveat, self.note] if caveat else [self.note]
+        text = " ".join(p.strip() for p in parts if p.strip())
+        table = Table(self.title, [*self.labels, *self.values], note=text)
         for labels, values in self.rows:
             cells: list[str | float | None] = list(labels)
             for v in values:
@@ -317,18 +326,72 @@ def table_ii(runs: list[RunInfo]) -> tuple[PairedTable, PairedTable] | None:
 
 
 # ----------------------------------------------------------------- solver status
-STATUS_COLUMNS = ("converged", "max_iter", "line_search", "failed", "skipped", "other")
+ALWAYS_SHOWN = ("converged", "max_iter")
+"""Status columns of the solver table shown even when no run has such a step (the other
+classes only where some run has one)."""
+STATUS_LABELS = {
+    "converged": "converged",
+    "max_iter": "max iter",
+    "line_search_exhausted": "line search exhausted",
+    "trust_region_collapsed": "trust region collapsed",
+    "qp_failed": "QP failed",
+    "non_finite": "non-finite",
+    "solver_failed": "solver failed",
+    "raised": "raised",
+    "skipped": "skipped",
+    "other": "other",
+}
+"""Column label of each ``STATUS_CLASSES`` key."""
+
+
+def _primary_budget(run: RunInfo) -> str:
+    """The primary's SQP iterations per step of a run's resolved config, ``N (+M)`` with
+    the extra iterations allowed while infeasible (``?``: not recorded)."""
+    if run.controller == "pinv":
+        return "–"
+    solver = ((run.config.get("controller") or {}).get("primary") or {}).get("solver") or {}
+    if "max_iterations" not in solver:
+        return "?"
+    extra = int(solver.get("extra_iterations_infeasible") or 0)
+    return f"{int(solver['max_iterations'])}" + (f" (+{extra})" if extra else "")
 
 
 def solver_table(runs: list[RunInfo]) -> PairedTable | None:
-    """Per run: tracking steps by solver status class per MPC, fallbacks, clamped and
-    rejected commands (no paper values: the paper reports none)."""
+    """Per run: tracking steps by solver status class per MPC (``SolveStatus``; older
+    metrics read through ``status_counts.upgrade_counts``), the primary's fixed SQP
+    budget per step, fallbacks, clamped and rejected commands (no paper values: the
+    paper reports none)."""
     if not runs:
         return None
-    values, names = ["steps"], ["steps"]
+    counts: list[dict[str, dict[str, Any] | None] | None] = []
+    legacy = []
+    for run in runs:
+        status = run.metrics.get("solver_status")
+        if status is None:
+            counts.append(None)
+            continue
+        per_mpc: dict[str, dict[str, Any] | None] = {}
+        for mpc in ("primary", "secondary"):
+            c = status.get(mpc)
+            if c is not None and is_legacy(c):
+                legacy.append(f"{run.run_id} {mpc}")
+            per_mpc[mpc] = None if c is None else upgrade_counts(c, globalisation(run.config, mpc))
+        counts.append(per_mpc)
+    shown = {
+        mpc: [
+            k
+            for k in STATUS_CLASSES
+            if k in ALWAYS_SHOWN or any(c and c.get(mpc) and int(c[mpc].get(k, 0)) for c in counts)
+        ]
+        for mpc in ("primary", "secondary")
+    }
+    values, names = (
+        ["steps", "primary SQP iterations/step (by design)"],
+        ["steps", "primary_budget"],
+    )
     for mpc in ("primary", "secondary"):
-        values += [f"{mpc}: {c.replace('_', ' ')}" for c in STATUS_COLUMNS]
-        names += [f"{mpc}_{c}" for c in STATUS_COLUMNS]
+        values += [f"{mpc}: {STATUS_LABELS[k]}" for k in shown[mpc]]
+        names += [f"{mpc}_{k}" for k in shown[mpc]]
     values += ["fallbacks", "clamped", "rejected"]
     names += ["fallbacks", "clamped", "rejected"]
     table = PairedTable(
@@ -338,20 +401,20 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
         values,
         digits=0,
         csv_names=names,
+        caveat="",
     )
     details = []
-    for run in runs:
+    for run, per_mpc in zip(runs, counts, strict=True):
         m = run.metrics
-        status = m.get("solver_status")
-        cells = [Value(run.n_commands)]
+        cells = [Value(run.n_commands), Value(_primary_budget(run))]
         for mpc in ("primary", "secondary"):
-            c = (status or {}).get(mpc)
-            if status is None:
-                cells += [Value("?") for _ in STATUS_COLUMNS]
+            c = None if per_mpc is None else per_mpc[mpc]
+            if per_mpc is None:
+                cells += [Value("?") for _ in shown[mpc]]
             elif c is None:
-                cells += [Value(None) for _ in STATUS_COLUMNS]
+                cells += [Value(None) for _ in shown[mpc]]
             else:
-                cells += [Value(int(c.get(k, 0))) for k in STATUS_COLUMNS]
+                cells += [Value(int(c.get(k, 0))) for k in shown[mpc]]
                 for what, key in (("failed", "failure_messages"), ("other", "other_statuses")):
                     texts = group_messages(c.get(key) or {})
                     if texts:
@@ -372,15 +435,38 @@ def solver_table(runs: list[RunInfo]) -> PairedTable | None:
             Value("?" if rejected is None else int(rejected)),
         ]
         table.rows.append(([ROLE_LABELS[run.role], run.label, run.run_id, _flags(run)], cells))
+    hidden = [
+        STATUS_LABELS[k]
+        for k in STATUS_CLASSES
+        if k not in shown["primary"] and k not in shown["secondary"]
+    ]
+    if legacy:
+        details.append(
+            "Older metrics (before the status enum): "
+            + ", ".join(legacy)
+            + ": their line-search class is counted under the one status their MPC's "
+            "globalisation ends with, their failures split by the kept texts"
+        )
     table.note = (
-        "Counts over the tracking steps. Status classes: converged; max_iter "
-        "(iteration limit, not converged); line search (exhausted); failed "
-        "(solver text below, decimals shown as …; metrics.json keeps each text); "
-        "skipped (secondary skipped after a failed primary); "
-        "other (any unknown status, text below). Fallbacks: steps not driven by "
-        "the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: the "
-        "primary's). '–': the controller has no such MPC; '?': not recorded by "
-        "this run." + (" " + " ".join(d + "." for d in details) if details else "")
+        "Counts over the tracking steps, one column per status class: converged; max "
+        "iter (iteration limit reached, not converged); line search exhausted (no step "
+        "decreased the merit, last iterate kept); trust region collapsed (the radius fell "
+        "below its minimum, last iterate kept); QP failed, non-finite (model output), "
+        "solver failed (an nlpsol solver's own status), raised (a solver or model error): "
+        "the failures, texts below (decimals shown as …; metrics.json keeps each text); "
+        "skipped (secondary skipped after a failed primary); other (any unknown status, "
+        "text below)."
+        + (f" Classes with no step in any run are left out: {', '.join(hidden)}." if hidden else "")
+        + " BY DESIGN the primary (MPC 1) runs a fixed budget of SQP iterations per "
+        "control step (the 'primary SQP iterations/step' column: "
+        "controller.primary.solver.max_iterations, '(+M)' more while its iterate is "
+        "infeasible) and applies its feasible iterate (apply_unconverged): its "
+        "tip-space part converges within that budget while the self-motion part, which "
+        "the secondary optimises, would creep on; so 'primary: max iter' on (nearly) "
+        "every step is the intended real-time iteration, not a failure. Fallbacks: steps "
+        "not driven by the controller's nominal plan (Hi-MPC: the secondary's, MPC 1: "
+        "the primary's). '–': the controller has no such MPC; '?': not recorded by this "
+        "run." + (" " + " ".join(d + "." for d in details) if details else "")
     )
     return table
 
@@ -455,8 +541,12 @@ def fig4_table(runs: list[RunInfo]) -> PairedTable | None:
 
 
 # ----------------------------------------------------------------- Table V
-def table_v(runs: list[RunInfo]) -> PairedTable | None:
-    """Hi-MPC (and variants) vs the pseudo-inverse controller: mean and max |e| per axis."""
+def table_v(
+    runs: list[RunInfo], caveat: str = TREND_NOTE, real: bool = False
+) -> PairedTable | None:
+    """Hi-MPC (and variants) vs the pseudo-inverse controller: mean and max |e| per axis;
+    ``caveat`` the report's (``real``: runs of the emulated real robot, whose layout
+    passes ``real.REAL_NOTE``)."""
     keys = _keys(runs, ("pinv", "himpc"))
     chosen = [
         (role, r)
@@ -472,6 +562,7 @@ def table_v(runs: list[RunInfo]) -> PairedTable | None:
         ["Path", "Control", "Run", "Flags"],
         ["∣ε̄_P∣ x", "y", "z", "∣ε_P∣max x", "y", "z"],
         csv_names=[*[f"err_mean_{a}_mm" for a in AXES], *[f"err_max_{a}_mm" for a in AXES]],
+        caveat=caveat,
     )
     for role, run in chosen:
         m = run.metrics
@@ -492,12 +583,17 @@ def table_v(runs: list[RunInfo]) -> PairedTable | None:
                 ],
             )
         )
-    table.note += (
-        " The paper's Table V is from the REAL robot (the paper never ran the "
+    source = (
+        "The paper's Table V is of its real robot on a path it does not name; its "
+        "values stand beside each path here for scale."
+        if real
+        else "The paper's Table V is from the REAL robot (the paper never ran the "
         "pseudo-inverse in simulation; its path is not named); its values stand "
-        "beside every path here for scale only. Errors over each run's error "
-        "window; a run flagged 'rejected N of M commands' held its previous "
-        "command for those steps."
+        "beside every path here for scale only."
+    )
+    table.note = (
+        source + " Errors over each run's error window; a run flagged 'rejected N of "
+        "M commands' held its previous command for those steps."
     )
     return table
 
@@ -781,6 +877,7 @@ def trends_table(runs: list[RunInfo]) -> PairedTable | None:
         ["Claim", "Paper source"],
         ["holds", "measured (Hi-MPC vs MPC 1 / pseudo-inverse)"],
         csv_names=["holds", "measured"],
+        caveat="",
     )
     table.rows = [
         ([claim, source], [Value(ours, paper), Value(figures, paper_figures)])

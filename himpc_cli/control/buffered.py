@@ -1,9 +1,8 @@
 """Zero-copy numeric evaluation of CasADi Functions on numpy arrays.
 
 A plain ``Function.__call__`` converts every numpy input to a DM and every output back,
-element by element: for the MPCs' 100×100 dense Hessians that costs ~1 ms per matrix,
-more than the QP solve itself (measured: a daqp QP of the primary's size 1.7 ms called
-with numpy arrays, 0.45 ms through the buffer). ``BufferedFunction`` evaluates through
+element by element: for the MPCs' 100×100 dense Hessians that costs more than the QP
+solve itself. ``BufferedFunction`` evaluates through
 CasADi's ``Function.buffer()`` on preallocated numpy arrays instead.
 """
 

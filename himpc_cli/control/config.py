@@ -114,9 +114,9 @@ class SolverConfig:
     """Largest (scaled) constraint violation of a converged solution [-]: scaled rows are
     motor positions / θ_M, torques / τ_M and tip positions in mm."""
     apply_unconverged: bool = False
-    """Also apply a plan that stopped at ``max_iterations`` or by the line search with
-    every constraint within ``constraint_tolerance`` (status ``max_iter`` or
-    ``line_search_failed``, counted in the run's metrics). Off for
+    """Also apply a plan that stopped unconverged with its last iterate kept (status
+    ``max_iter``, ``line_search_exhausted`` or ``trust_region_collapsed``, counted in the
+    run's metrics) and every constraint within ``constraint_tolerance``. Off for
     the secondary (it must converge, else Hi-MPC falls back to the primary's plan); on for
     the primary, whose tip-space part converges fast while the redundant self-motion part
     creeps (Gauss-Newton's linear rate along the curved self-motion valley)."""
@@ -128,7 +128,7 @@ class SolverConfig:
     """Backtrack the step on the ℓ1 merit function (else full steps)."""
     line_search_steps: int = checked(8, ge=0)
     """Halvings of the step tried after the full and the second-order-corrected step [-];
-    if none decreases the merit, the solve ends with ``line_search_failed``."""
+    if none decreases the merit, the solve ends with ``line_search_exhausted``."""
     globalisation: str = checked("line_search", choices=("line_search", "trust_region"))
     """How a QP step is made safe: ``line_search`` (backtracking along the full QP step,
     ``line_search`` must be true) or ``trust_region`` (the QP step is boxed to
@@ -138,10 +138,10 @@ class SolverConfig:
     trust_radius: float = checked(0.05, gt=0.0)
     """Initial trust radius Δ₀ of each solve [-] (scaled decision variables, ∞-norm)."""
     trust_radius_min: float = checked(1e-7, gt=0.0)
-    """The solve ends ``line_search_failed`` when Δ falls below this [-]."""
+    """The solve ends ``trust_region_collapsed`` when Δ falls below this [-]."""
     cse: bool = False
     """Common-subexpression elimination when building the evaluation Functions: it can
-    save evaluation time but took ~20 s to build with the full dynamic BNN inside."""
+    save evaluation time but is slow to build with the full dynamic BNN inside."""
     print_level: int = checked(0, ge=0, le=12)
     """0 silent; for nlpsol methods, the plugin's own print level."""
 
@@ -164,29 +164,28 @@ class MPCConfig:
     """Torque bounds are tightened by this many σ_τ (eqs. 5e-5f) [-]."""
     tightening_cap: float | None = checked(0.5, ge=0.0, le=1.0)
     """κ: the tightening cσ_τ is at most κ τ_M [-] (null: uncapped, the paper's; beyond
-    the paper). Off the data the Laplace σ_τ of a rough model reached 100 N·m: uncapped,
-    every bound needed slack and a true torque reached 17.6 N·m against 10 (smoke model,
-    square); capped at 0.5 no bound was exceeded, and on the default model the fallback
-    steps from home fell from 2 / 2 to 1 / 1 (square / 10 mm circle)."""
+    the paper). Off the data the Laplace σ_τ of a rough model can exceed the bound
+    itself: uncapped, every bound then needs slack, and the slack softens the bound on
+    the predicted torque too, so the true torque can leave the bound; the cap keeps a
+    share of every bound that no σ_τ takes away."""
     torque_model_margin: float = checked(0.25, ge=0.0)
     """m: the predicted torque enters the bounds as (1 + m) Γ̃ ± cσ_τ [-] (beyond the
-    paper, whose m is 0): a margin for the dynamic BNN's own error where it extrapolates.
-    Measured: at the 100 rad/s roll speeds the secondary's self-motions reach, 40× the
-    data's, the BNN predicted 9.1 N·m where the true torque was 11.0 N·m (−17 %), while
-    its σ_τ stayed 0.1 N·m."""
+    paper, whose m is 0): a margin for the dynamic BNN's own error where it extrapolates,
+    e.g. at self-motion speeds far beyond the data's, where the BNN can under-predict
+    the true torque while its σ_τ stays small."""
     max_acceleration: float = checked(150.0, ge=0.0)
     """a_M [rad/s²]: the first stage's velocity within θ̇_measured ± a_M Δt (0: off; beyond
     the paper). The dynamic BNN maps (θ, θ̇) to τ without the acceleration, so a velocity
     step far beyond the data's (a start from rest at home) has an inertial torque it
-    cannot predict: measured, 0 → 34 → 85 rad/s on the pitch in two periods gave 12.8 N·m
-    true against 3.0 predicted."""
+    cannot predict, and the true torque of such a step can be several times the
+    predicted one."""
     velocity_envelope: float = checked(3.0, ge=0.0)
     """k: every stage's motor velocities within mean ± k std of the dynamic BNN's training
     velocities (intersected with the velocity bounds; 0: off; beyond the paper). The
     torque bounds are only as good as the dynamic BNN's torques, and a posterior that does
-    not grow off the data (mean-field σ_τ) does not stop the plan from leaving them:
-    measured on the square, a converged secondary drove the roll to 95 rad/s (data: ≤ 20)
-    and its true torque to 10.6 N·m against the 10 N·m bound."""
+    not grow off the data (mean-field σ_τ) does not stop the plan from leaving them: a
+    converged secondary can drive a motor far beyond the data's velocities and its true
+    torque beyond the bound."""
     velocity_envelope_floor: float = checked(2.0, ge=0.0)
     """The envelope's least half-width [rad/s] (beyond the paper): mean ± max(k std,
     floor). The training circles hardly move the yaw and elbow 1 (std 0.22 rad/s), so
@@ -222,10 +221,8 @@ def secondary_defaults() -> MPCConfig:
     (off the data its variance cost is steep and curved: a full QP step leaves both the
     task equality and the region where the Gauss-Newton model holds) and 25 SQP
     iterations per step, over its starts and re-linearisations (``SecondaryMPC.solve``):
-    with the default model a converged solve takes 2-7 (98 % of the square's steps), with
-    the tests' rough smoke model up to 18; from home on the 10 mm circle one solve needed
-    21-25 (at 20: 1 fallback step); the square's 4 solves that ran to 30 from each of the
-    two starts took the step to 268 ms."""
+    enough for the slower solves off the data (from home, or with a rough model) while
+    bounding the time of a step whose solves do not converge."""
     return MPCConfig(solver=SolverConfig(max_iterations=25, globalisation="trust_region"))
 
 
@@ -242,9 +239,8 @@ class HiMPCConfig:
     command_margin: float = checked(1e-3, ge=0.0, lt=1.0)
     """Relative margin kept inside the position and velocity bounds by the command filter
     [-] (the backend rejects commands outside them). The simulated motor's position loop
-    overshoots a command by up to 2.5e-4 of the bound (yaw, 18 mrad of 74 rad, measured on
-    the cover study's 10 mm circle), so a command at 1 − 1e-6 of the bound left the true
-    position beyond it on 47 steps; at 1 − 1e-3 on none."""
+    overshoots a command by a small fraction of the bound, so a command at the bound
+    leaves the true position beyond it; the margin must exceed that overshoot."""
 
 
 @dataclass

@@ -18,11 +18,10 @@ observer updates at control steps 0, m, 2m, ... and holds d̂ in between.
 
 The output-disturbance model holds near the data, where the error varies slowly with θ.
 Far from them (‖σ_P(θ_meas)‖ above ``sigma_gate``) the error changes with every posture
-change, and a d̂ that follows it moves the reference, hence the posture, farther out: a
-loop measured on the 10 mm circle from home (posture driven to the pitch bound, BNN
-error 26 mm). There the gain falls with the model's spread, L (g / ‖σ_P(θ_meas)‖)² for
-‖σ_P‖ > g (``sigma_gate``), so that the secondary MPC brings the posture back towards
-the data before the correction takes over.
+change, and a d̂ that follows it moves the reference, hence the posture, farther out (a
+loop that can drive the posture to a bound). There the gain falls with the model's
+spread, L (g / ‖σ_P(θ_meas)‖)² for ‖σ_P‖ > g (``sigma_gate``), so that the secondary
+MPC brings the posture back towards the data before the correction takes over.
 """
 
 from __future__ import annotations

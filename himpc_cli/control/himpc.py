@@ -42,6 +42,7 @@ from himpc_cli.control.models import ControlModels
 from himpc_cli.control.paths import PathProgress
 from himpc_cli.control.primary import MPCSolution, PrimaryMPC
 from himpc_cli.control.secondary import SecondaryMPC
+from himpc_cli.control.status import SolveStatus
 
 
 @dataclass
@@ -101,8 +102,10 @@ class ControlDecision:
     """σ_τ(θ_0, θ̇_0) [N·m], (n,)."""
     slack: np.ndarray | None = None
     """ρ_0 of the applied plan [N·m], (n,)."""
-    primary_status: str = ""
-    """Primary solve status (``converged``, ``max_iter``, ``failed: <Type>: <msg>``...)."""
+    primary_status: SolveStatus | None = None
+    """How the primary solve ended (None: no MPC solve, e.g. the pseudo-inverse)."""
+    primary_detail: str = ""
+    """Free text beside ``primary_status`` (a QP solver's status, an error's message)."""
     primary_time: float = float("nan")
     """Primary solve time [s]."""
     primary_iterations: int = 0
@@ -110,8 +113,11 @@ class ControlDecision:
     """Largest scaled constraint violation of the primary's solution [-]."""
     primary_kkt: float = float("nan")
     """Scaled KKT residual of the primary's last iteration [-]."""
-    secondary_status: str = ""
-    """Secondary solve status (as the primary's, or ``skipped: ...``)."""
+    secondary_status: SolveStatus | None = None
+    """How the secondary solve ended (``SKIPPED`` after a failed primary; None: no
+    secondary)."""
+    secondary_detail: str = ""
+    """Free text beside ``secondary_status``."""
     secondary_time: float = float("nan")
     """Secondary solve time [s]."""
     secondary_iterations: int = 0
@@ -160,14 +166,15 @@ RecursionError, though RuntimeErrors, are bugs and propagate like every other ty
 
 
 def safe_solve(fn: Any, *args: Any, **kwargs: Any) -> Any:
-    """``fn(*args, **kwargs)``, or the status ``"failed: <Type>: <message>"`` if it raised
-    one of ``SOLVER_ERRORS`` (other exceptions propagate)."""
+    """``fn(*args, **kwargs)``, or the detail text ``"<Type>: <message>"`` of a
+    ``SolveStatus.RAISED`` solve if it raised one of ``SOLVER_ERRORS`` (other exceptions
+    propagate)."""
     try:
         return fn(*args, **kwargs)
     except (NotImplementedError, RecursionError):
         raise
     except SOLVER_ERRORS as exc:
-        return f"failed: {type(exc).__name__}: {exc}"
+        return f"{type(exc).__name__}: {exc}"
 
 
 class HiMPC:
@@ -229,11 +236,12 @@ class HiMPC:
             u_init = np.vstack([self._plan.theta_dot[1:], self._plan.theta_dot[-1:]])
         prim = safe_solve(self.primary.solve, theta0, pd_mpc, dpd, state.theta_dot, u_init)
         if isinstance(prim, str):
-            decision_kw.update(primary_status=prim)
+            decision_kw.update(primary_status=SolveStatus.RAISED, primary_detail=prim)
             prim = None
         else:
             decision_kw.update(
                 primary_status=prim.status,
+                primary_detail=prim.detail,
                 primary_time=prim.solve_time,
                 primary_iterations=prim.iterations,
                 primary_violation=prim.violation,
@@ -246,11 +254,12 @@ class HiMPC:
                     self.secondary.solve, theta0, prim, state.theta_dot, self.primary.last_lin
                 )
                 if isinstance(sec, str):
-                    decision_kw.update(secondary_status=sec)
+                    decision_kw.update(secondary_status=SolveStatus.RAISED, secondary_detail=sec)
                     sec = None
                 else:
                     decision_kw.update(
                         secondary_status=sec.status,
+                        secondary_detail=sec.detail,
                         secondary_time=sec.solve_time,
                         secondary_iterations=sec.iterations,
                         secondary_violation=sec.violation,
@@ -258,7 +267,9 @@ class HiMPC:
                         tip_deviation=sec.extra.get("tip_deviation", np.nan),
                     )
             else:
-                decision_kw.update(secondary_status="skipped: primary failed")
+                decision_kw.update(
+                    secondary_status=SolveStatus.SKIPPED, secondary_detail="primary failed"
+                )
 
         reason = ""
         if sec is not None and sec.success:

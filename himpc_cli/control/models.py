@@ -164,8 +164,8 @@ class ControlModels:
 
         With the group's numeric batch (``CasadiBNN.var_batch``, either posterior) all of
         it comes from one numpy sweep of the shared network definition: the same values as
-        the SX map (2.3 ms for a mean-field horizon of 10) in about 0.2 ms (measured);
-        models without one (analytic stand-ins) use the SX map."""
+        the SX map, in a fraction of its time; models without one (analytic stand-ins)
+        use the SX map."""
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
             if self.dyn.var_batch is None:
@@ -219,7 +219,7 @@ class ControlModels:
         """θ (n, S) -> (P̃ (3, S) [m], ∂P̃/∂θ (3, nS) [m/rad], blocks per stage), numeric:
         the tip model without its variance, for projections onto a tip target. With the
         kinematic group's numeric batch, P_app and its Jacobian come from an SX map and
-        P_err with its Jacobian from numpy (0.26 -> 0.14 ms for 10 stages, measured)."""
+        P_err with its Jacobian from numpy (faster than one SX map of both)."""
         cache = self.__dict__.setdefault("_tip_jacobian_maps", {})
         if n_stages not in cache:
             th = ca.SX.sym("theta", self.n)
@@ -249,7 +249,7 @@ class ControlModels:
         """(θ (n, S), λ (3, S)) -> ∇²_θ λ_kᵀ P̃(θ_k) (S, n, n) [m/rad² per unit of λ]:
         the task equality's curvature along a horizon. With the kinematic group's numeric
         batch the BNN's part is the closed-form input Hessian in numpy beside an SX map of
-        P_app's (0.62 -> about 0.25 ms for 10 stages, measured); else one SX map."""
+        P_app's (faster than one SX map of both); else one SX map."""
         cache = self.__dict__.setdefault("_tip_curvature_maps", {})
         if n_stages not in cache:
             th, lam = ca.SX.sym("theta", self.n), ca.SX.sym("lam", 3)
@@ -301,8 +301,8 @@ class ControlModels:
     def _stage_map(self, n_stages: int) -> Callable[..., list[np.ndarray]]:
         """``stage_eval`` at ``n_stages`` stages (columns), numeric. With both groups'
         numeric batches (``var_batch``) only P̃ comes from an SX map and Γ̃, σ_P², σ_τ
-        from numpy (1.9 ms -> about 0.5 ms for a horizon of 10, measured); otherwise the
-        SX map of ``stage_eval``."""
+        from numpy (faster than the SX map of the whole stage); otherwise the SX map of
+        ``stage_eval``."""
         cache = self.__dict__.setdefault("_stage_maps", {})
         if n_stages not in cache:
             if self.kin.var_batch is None or self.dyn.var_batch is None:

@@ -92,7 +92,6 @@ class PinvController:
                 source="hold",
                 reason="non-finite command from the pseudo-inverse",
                 reference=target,
-                primary_status="pinv",
                 step_time=time.perf_counter() - start,
                 **extra,
             )
@@ -118,7 +117,6 @@ class PinvController:
             tip_std=np.sqrt(var),
             torque_pred=tau,
             torque_std=std,
-            primary_status="pinv",
             primary_time=elapsed,
             step_time=elapsed,
             **extra,

@@ -42,6 +42,7 @@ import numpy as np
 from himpc_cli.control.config import MPCConfig
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.sqp import LsqProblem, SQPResult, make_solver
+from himpc_cli.control.status import SolveStatus
 from himpc_cli.control.units import si_weights
 
 RHO_UNIT = 1e-3
@@ -52,8 +53,8 @@ RHO_UNIT = 1e-3
 class MPCSolution:
     """A solved horizon in physical units (N stages, n motors)."""
 
-    status: str
-    """Solver status (``converged``, ``max_iter``, ``failed: ...``)."""
+    status: SolveStatus
+    """How the solve ended (``SolveStatus``)."""
     success: bool
     """Whether the plan may be applied."""
     iterations: int
@@ -83,6 +84,8 @@ class MPCSolution:
     kkt: float = float("nan")
     """Scaled KKT residual of the last iteration [-] (``sqp.py``)."""
     extra: dict = field(default_factory=dict)
+    detail: str = ""
+    """Free text beside ``status`` (``SQPResult.detail``)."""
 
 
 def shift_blocks(vec: np.ndarray, blocks: list[tuple[int, int]]) -> np.ndarray:
@@ -229,8 +232,8 @@ class HorizonMPC:
         (n, 1) SX, ``fmin`` ca.fmin): the 3σ tightening, at most the fraction κ
         (``tightening_cap``) of the bound. Where cσ_τ exceeds the bound itself the model
         knows nothing of the torque and no plan meets the tightened bound without slack,
-        which then softens the bound on the predicted torque as well (measured on a rough
-        model: σ_τ 100 N·m, slacks 300 N·m, a true torque of 17.6 N·m)."""
+        which then softens the bound on the predicted torque as well (so the true torque
+        can leave the bound: the cap keeps part of every bound)."""
         c, cap = self.cfg.sigma_factor, self.cfg.tightening_cap
         if cap is None:
             return c * std
@@ -371,13 +374,13 @@ class HorizonMPC:
 
     def _usable(self, res: SQPResult) -> bool:
         """Whether a solve's plan may be applied: converged, or (``apply_unconverged``)
-        stopped at the iteration limit or by the line search with the iterate holding every
-        constraint within its tolerance (a line search that finds no better point keeps
-        the last iterate; holding instead would pose the same problem again next step)."""
+        stopped unconverged with the last iterate kept (``SolveStatus.stopped``: the
+        iteration limit, an exhausted line search, a collapsed trust region) and that
+        iterate holding every constraint within its tolerance (holding instead would pose
+        the same problem again next step)."""
         sc = self.cfg.solver
-        stopped = res.status in ("max_iter", "line_search_failed")
         return res.converged or (
-            sc.apply_unconverged and stopped and res.violation <= sc.constraint_tolerance
+            sc.apply_unconverged and res.status.stopped and res.violation <= sc.constraint_tolerance
         )
 
     def _solution(self, res: SQPResult, theta0: np.ndarray, s: np.ndarray) -> MPCSolution:
@@ -399,6 +402,7 @@ class HorizonMPC:
             res.cost,
             res.violation,
             res.kkt,
+            detail=res.detail,
         )
 
 
@@ -537,13 +541,13 @@ class PrimaryMPC(HorizonMPC):
             res = self.solver.solve(x0, p, lam_x, lam_g, lbx=lbx, ubx=ubx)
             total_time += res.solve_time
             total_iterations += res.iterations
-            if not res.status.startswith("failed"):  # warm start even unconverged iterates
+            if not res.status.failed:  # warm start even unconverged iterates
                 self._warm = res
             sol = self._solution(res, theta0, res.x[N * n : N * n + N].copy())
             if (
                 not self.linearised
                 or passes >= self.cfg.linearisation_passes
-                or res.status.startswith("failed")
+                or res.status.failed
                 or not self._needs_relinearisation(sol)
             ):
                 break

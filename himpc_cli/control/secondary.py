@@ -36,9 +36,9 @@ RESTORE_TOLERANCE = 1e-4
 """The restored tips meet their targets to this fraction of the constraint tolerance [-].
 Near convergence the trust region's ratio test compares a predicted decrease of ~1e-6 of
 the cost with the merit's change, whose violation term μ‖viol‖₁ has μ up to 1e10: at a
-tenth of the tolerance the restore's leftover violation outweighed the decrease, every
-step was rejected and the region collapsed at KKT 5e-6 (measured, square from home).
-Newton converges quadratically there: one more iteration, ~0.05 ms."""
+looser target the restore's leftover violation can outweigh the decrease, so that every
+step is rejected and the region collapses short of convergence. Newton converges
+quadratically there: the tight target costs about one more (cheap) iteration."""
 
 
 class SecondaryMPC(HorizonMPC):
@@ -303,7 +303,7 @@ class SecondaryMPC(HorizonMPC):
             total_iterations += iterations
             if res.converged or total_iterations >= budget:
                 break
-        self._warm = res if not res.status.startswith("failed") else self._warm
+        self._warm = res if not res.status.failed else self._warm
         sol.solve_time, sol.iterations = total_time, total_iterations
         sol.extra.update(
             tip_deviation=float(np.max(np.abs(sol.tip - primary.tip))), linearisation_passes=passes
@@ -317,9 +317,9 @@ class SecondaryMPC(HorizonMPC):
         None where its torque rows are violated with the held slacks ``rho_held``
         (scaled, (N·n,)): the full BNN (exact there) breaks a tightened bound along it by
         more than its accuracy (as ``_needs_relinearisation``). Such a start cannot
-        become feasible by a self-motion the QP finds: measured off the dynamic data
-        with the Laplace σ_τ, its QPs were infeasible, their elastic QPs took ~10 ms each
-        and the start used up the step's iteration budget."""
+        become feasible by a self-motion the QP finds: off the dynamic data (a Laplace σ_τ
+        that grows there) its QPs are infeasible, each elastic QP is costly and the
+        start would use up the step's iteration budget."""
         N, n = self.N, self.n
         u = x[: N * n].reshape(N, n) * self.vel_max
         lin = self.linearisation_along(*self._plan_points(theta0, u))
@@ -341,10 +341,10 @@ class SecondaryMPC(HorizonMPC):
         along it (the new linearisation is exact there), so the start is feasible.
 
         Without this, a start whose full-BNN σ_τ exceeds the linearised one (off the
-        dynamic data, e.g. near home with the Laplace σ_τ, by up to 3 N·m) leaves every
-        QP of the pass infeasible and the step falls back (measured: 19 of 377 square
-        steps). The raised slacks are held too: the secondary softens a bound only as far
-        as its own start needs, never to buy variance."""
+        dynamic data, e.g. near home with the Laplace σ_τ) leaves every QP of the pass
+        infeasible and the step falls back. The raised slacks are held too: the
+        secondary softens a bound only as far as its own start needs, never to buy
+        variance."""
         N, n = self.N, self.n
         needed = self.slack_needed(sol.torque, sol.torque_std)
         scaled = (needed / (RHO_UNIT * self.tau_max)).ravel()
@@ -390,7 +390,7 @@ class SecondaryMPC(HorizonMPC):
                 not self.linearised
                 or passes >= self.cfg.linearisation_passes
                 or total_iterations >= budget
-                or res.status.startswith("failed")
+                or res.status.failed
                 or not self._needs_relinearisation(sol)
             ):
                 return res, sol, passes, total_time, total_iterations

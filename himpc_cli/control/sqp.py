@@ -31,6 +31,7 @@ import numpy as np
 
 from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import SolverConfig
+from himpc_cli.control.status import SolveStatus
 
 
 @dataclass(frozen=True)
@@ -127,11 +128,9 @@ class SQPResult:
     """Multipliers of the variable bounds (nx,)."""
     lam_g: np.ndarray
     """Multipliers of the constraints (ng,)."""
-    status: str
-    """``converged`` (KKT and constraint tolerances met), ``max_iter`` (iteration limit
-    reached first), ``line_search_failed`` (no step decreased the merit function) or
-    ``failed: <reason>`` (the solver's own return status, a QP failure, non-finite model
-    output)."""
+    status: SolveStatus
+    """How the solve ended (``SolveStatus``: converged, max_iter, line_search_exhausted,
+    trust_region_collapsed, qp_failed, non_finite, solver_failed)."""
     iterations: int
     """SQP iterations run."""
     cost: float
@@ -142,10 +141,13 @@ class SQPResult:
     """Wall time of the solve [s]."""
     kkt: float = float("nan")
     """Scaled KKT (stationarity) residual of the last iteration [-]."""
+    detail: str = ""
+    """Free text beside ``status`` (the QP or nlpsol solver's return status), never
+    matched by any consumer."""
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status is SolveStatus.CONVERGED
 
 
 ELASTIC_PRICE = 1e3
@@ -431,8 +433,8 @@ class GaussNewtonSQP:
         other rows and the box allow (the merit the SQP globalises on is the same ℓ1
         penalty). The slacks carry a tiny quadratic term: the dual active-set solver
         needs H ≻ 0. Written out here because DAQP's own soft rows (sense 8) are a
-        quadratic penalty and reported a one-row elastic QP infeasible (daqp -1,
-        measured on the curved-equality test). (y, λ_a, λ_y, success, status) of the
+        quadratic penalty, which can leave even a one-row elastic QP infeasible.
+        (y, λ_a, λ_y, success, status) of the
         original variables and rows."""
         nv, lba, uba = data["h"].shape[0], data["lba"], data["uba"]
         equality = self._equality_rows > 0
@@ -483,12 +485,12 @@ class GaussNewtonSQP:
         * ``line_search``: backtracking, with a second-order correction of the full step
           first (the task equality is curved: a plain step leaves it, the Maratos
           effect); if no trial point decreases the merit sufficiently, the iterate is
-          kept and the status is ``line_search_failed``;
+          kept and the status is ``LINE_SEARCH_EXHAUSTED``;
         * ``trust_region``: the QP step is boxed to ‖d‖∞ ≤ Δ and accepted (or its
           second-order correction) when the merit's actual decrease is at least 0.1 of
           the decrease the QP model predicts (−∇fᵀd − ½dᵀHd + μ ‖viol‖₁); Δ doubles
           after a very good binding step and shrinks to ¼ ‖d‖∞ after a rejected one,
-          and the solve ends ``line_search_failed`` when Δ < ``trust_radius_min``. A
+          and the solve ends ``TRUST_REGION_COLLAPSED`` when Δ < ``trust_radius_min``. A
           boxed QP without a feasible step is replaced by the step of the whole box
           (it restores feasibility) and, once such a step was rejected, by the boxed
           elastic step.
@@ -522,7 +524,7 @@ class GaussNewtonSQP:
         lam_g = np.zeros(pr.ng) if lam_g0 is None else np.asarray(lam_g0, float).copy()
         n_iter = cfg.max_iterations if max_iterations is None else max_iterations
         n_limit = n_iter + (cfg.extra_iterations_infeasible if max_iterations is None else 0)
-        status, it, mu, kkt = "max_iter", 0, 0.0, float("inf")
+        status, detail, it, mu, kkt = SolveStatus.MAX_ITER, "", 0, 0.0, float("inf")
         damping = cfg.damping
         radius = float(cfg.trust_radius) if trust else np.inf
         # cost and violation at the returned x: a converged solve has them from its last
@@ -545,7 +547,7 @@ class GaussNewtonSQP:
                 data = (h, grad, g, jg, f0)
             h, grad, g, jg, f0 = data
             if not (np.isfinite(f0) and np.all(np.isfinite(g)) and np.all(np.isfinite(grad))):
-                status = "failed: non-finite model output"
+                status = SolveStatus.NON_FINITE
                 break
             d, lam_g_qp, lam_x_qp, ok, qp_status = self._qp_step(
                 x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius
@@ -566,7 +568,7 @@ class GaussNewtonSQP:
                     x, h, grad, g, jg, lbx, ubx, lam_x, lam_g, radius, elastic=True
                 )
             if not ok:
-                status = f"failed: QP {qp_status}"
+                status, detail = SolveStatus.QP_FAILED, qp_status
                 break
             # the ℓ1 violation of the linearised constraints after the step: an elastic
             # step's own; any other step meets them within the tolerance (checked in
@@ -609,7 +611,7 @@ class GaussNewtonSQP:
                 step <= cfg.step_tolerance or (kkt <= cfg.kkt_tolerance and not binding)
             ):
                 lam_x, lam_g, cost = lam_x_qp, lam_g_qp, f0
-                status = "converged"
+                status = SolveStatus.CONVERGED
                 break
             if not trust and not cfg.line_search:
                 x = np.clip(x + d, lbx, ubx)
@@ -631,7 +633,7 @@ class GaussNewtonSQP:
                     restoring_rejected = restoring_rejected or unboxed
                     radius = 0.25 * min(step, radius)
                     if radius < cfg.trust_radius_min:
-                        status = "line_search_failed: trust region collapsed"
+                        status = SolveStatus.TRUST_REGION_COLLAPSED
                         break
                     continue
                 if ratio > 0.75 and binding:
@@ -641,7 +643,7 @@ class GaussNewtonSQP:
                 slope = min(float(grad @ d) - mu * (viol1 - viol_after), 0.0)
                 searched = self._line_search(x, p, d, grad, jg, phi0, slope, mu, lbx, ubx)
                 if searched is None:
-                    status = "line_search_failed"
+                    status = SolveStatus.LINE_SEARCH_EXHAUSTED
                     entry["alpha"] = 0.0
                     break
                 x_new, alpha = searched
@@ -655,11 +657,12 @@ class GaussNewtonSQP:
             lam_x = (1 - alpha) * lam_x + alpha * lam_x_qp
             lam_g = (1 - alpha) * lam_g + alpha * lam_g_qp
             data = None
-        if status != "converged" and not np.isfinite(cost):
+        if status is not SolveStatus.CONVERGED and not np.isfinite(cost):
             cost, g = self._values(x, p)
             viol = max(pr.violation(x, g), _box_excess(x, lbx, ubx))
+        elapsed = time.perf_counter() - start
         return SQPResult(
-            x, lam_x, lam_g, status, it, float(cost), float(viol), time.perf_counter() - start, kkt
+            x, lam_x, lam_g, status, it, float(cost), float(viol), elapsed, kkt, detail
         )
 
     def _trust_region_trial(
@@ -706,10 +709,10 @@ lbx, ubx."""
 
 
 class DaqpQP:
-    """DAQP (dual active set, dense) through its own Python package: about half the time
-    of CasADi's bundled daqp plugin on these QPs (1.0 vs 3.2 ms for the secondary's, both
-    measured in-process), and it takes the previous step's multipliers as a warm start
-    of the active set (``dual_start``). Equality rows are passed as such (sense 5)."""
+    """DAQP (dual active set, dense) through its own Python package: faster than CasADi's
+    bundled daqp plugin on these QPs (no conversion through CasADi's matrix types), and
+    it takes the previous step's multipliers as a warm start of the active set
+    (``dual_start``). Equality rows are passed as such (sense 5)."""
 
     _INF = 1e30
     _EQUALITY = 5
@@ -883,16 +886,16 @@ class NlpsolSolver:
         g = np.asarray(sol["g"]).ravel()
         viol = pr.violation(x, g)
         ok = bool(stats.get("success", False))
-        status = "converged" if ok else f"failed: {stats.get('return_status', '?')}"
         return SQPResult(
             x,
             np.asarray(sol["lam_x"]).ravel(),
             np.asarray(sol["lam_g"]).ravel(),
-            status,
+            SolveStatus.CONVERGED if ok else SolveStatus.SOLVER_FAILED,
             int(stats.get("iter_count", 0)),
             float(sol["f"]),
             viol,
             time.perf_counter() - start,
+            detail="" if ok else str(stats.get("return_status", "?")),
         )
 
 

@@ -268,7 +268,7 @@ class EmulatedRobot:
                 self.node_ids, self.units.rated_torque, velocity_counts, strict=True
             )
         ]
-        self._publish_drives(np.zeros(robot.n_motors))
+        self._publish_drives()
         for drive in self.drives:
             drive.hold = drive.setpoint = drive.position  # hold where the robot starts
         import canopen
@@ -304,7 +304,7 @@ class EmulatedRobot:
             network.send_message(0x700 + node.id, bytes([0]))
         return self
 
-    def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
+    def _on_nmt(self, _can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) < 2 or data[0] != 1:
             return
         for drive in self.drives:
@@ -313,7 +313,7 @@ class EmulatedRobot:
         if data[1] in (0, self.tracker.id):
             self.tracker.tpdo.read()
 
-    def _publish_drives(self, theta_target: np.ndarray, late: int | None = None) -> None:
+    def _publish_drives(self, late: int | None = None) -> None:
         """Every drive's actual values, its TPDOs sent at once except those of ``late``
         (sent after ``faults.late_by`` seconds)."""
         obs = self.last
@@ -365,7 +365,7 @@ class EmulatedRobot:
         }
         return max(periods) if periods else 0.0
 
-    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+    def _on_sync(self, _can_id: int, data: bytes, timestamp: float) -> None:
         with self._lock:
             try:
                 self._cycle()
@@ -392,7 +392,7 @@ class EmulatedRobot:
             self.last = self.dart.step(previous, period)
         self.time += period
         self.cycles += 1
-        self._publish_drives(theta, self._late_drive())
+        self._publish_drives(self._late_drive())
         self._publish_tracker()
 
     def _publish_tracker(self) -> None:

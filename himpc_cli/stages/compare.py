@@ -32,6 +32,7 @@ from typing import Any
 from matplotlib.figure import Figure
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
+from rich.markup import escape
 
 from himpc_cli.comparison.figures import fig3_figure, fig4_figure, fig7_figure
 from himpc_cli.comparison.gather import (
@@ -69,7 +70,7 @@ from himpc_cli.store.lineage import check_use
 KIND = "comparisons"
 ROLE_ORDER = {"circle": 0, "square": 1, "circle10": 2}
 CONTROLLER_ORDER = {"primary": 0, "himpc": 1, "pinv": 2}
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """Part of the comparison id: bump when the tables' layout changes."""
 
 
@@ -135,7 +136,10 @@ def build_real(
     iv = table_iv(runs)
     if iv is not None:
         tables += [("table_IV_a", iv[0]), ("table_IV_b", iv[1])]
-    for stem, table in (("table_V", table_v(runs)), ("solver_status", solver_table(runs))):
+    for stem, table in (
+        ("table_V", table_v(runs, caveat=REAL_NOTE, real=True)),
+        ("solver_status", solver_table(runs)),
+    ):
         if table is not None:
             tables.append((stem, table))
     files: dict[str, bytes] = {}
@@ -302,8 +306,10 @@ def run_compare(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     }
     existed = store.exists(KIND, cmp_id)
     folder = store.write_artifact(KIND, cmp_id, files, manifest)
+    for caveat in dict.fromkeys(t.caveat for t in tables if t.caveat):  # once each
+        console.print(escape(caveat))
     for table in tables:
-        console.print(table.display().to_rich())
+        console.print(table.display(caveat=False).to_rich())
     if existed:
         console.print(f"comparison {cmp_id} already exists for these runs; reusing it")
     console.print(f"comparison of {len(runs)} runs written to {folder}")

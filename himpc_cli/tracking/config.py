@@ -131,8 +131,9 @@ class TrackSettings:
     same straight configuration rolled about the shaft (the tip does not move) so that
     the kinematic data's mean bend points the tip at P_d(0) (``setup.home_posture``): from
     the singular straight posture the first moves choose the posture branch for the
-    whole run, and from θ = 0 the square's first corner (10, 10) mm led into the mirror
-    of the data's branch (σ_P 6-8 mm, true error 1.86/2.21/1.86 mm, measured)."""
+    whole run, and from θ = 0 a first target off the data's bend (the square's corner)
+    can lead into the mirror of the data's branch, where σ_P and the true error are
+    large."""
     home_branch: str = checked("data", choices=("data", "none"))
     """Paths started from home: ``data`` (default, beyond the paper) positions the tool,
     before tracking and outside the metrics like an ``on_path`` approach, at a posture of
@@ -146,5 +147,4 @@ class TrackSettings:
     """Threads of the BLAS library (numpy's OpenBLAS) during the closed loop [-]; 0 leaves
     the library's default. The controllers' matrices are small (≤ 200 rows): a second
     thread spins beside the first and doubles the CPU time of a Hi-MPC step without
-    shortening it (20 vs 21 ms wall, 20 vs 41 ms CPU, measured), and sweeps run jobs side
-    by side."""
+    shortening it, and sweeps run jobs side by side."""

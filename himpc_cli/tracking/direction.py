@@ -89,7 +89,7 @@ REVERSAL_TRAVEL = 0.3
 training data's d flips at every reversal (``collection/hysteresis.py``), but its
 reversals are those of whole circles; in closed loop, flipping on every small reversal
 makes the held model jump by the hysteresis width at once, the controller answers the
-jump and the command chatters (measured: d flipped on 315 of 365 steps of the circle).
+jump and the command chatters (d would flip on most steps of a circle).
 Physically the branch changes only once the motor has crossed the play: 0.3 rad is half
 the emulated backlash (``backend.defects.backlash``); set it from a real robot's play."""
 

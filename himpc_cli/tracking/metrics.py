@@ -18,13 +18,16 @@ Definitions (SI in the record, mm / ms in the metrics where named):
   and mean ‖σ_P‖ [mm] of the kinematic BNN at the measured θ, mean ‖σ_τ‖ [N·m] of the
   dynamic BNN at the measured (θ, θ̇).
 * **Solver status** (``solver_status``), per MPC the controller runs (Hi-MPC: primary and
-  secondary; MPC 1: primary; the pseudo-inverse runs none), the tracking steps by the
-  class of the step record's status string (``status_class``): ``converged``,
-  ``max_iter`` (iteration limit, not converged; the max and median constraint violation
-  of those steps when the record has ``<mpc>_violation``), ``line_search`` (line search
-  exhausted, ``line_search_failed...``), ``failed`` (``failed...``: the solver's own texts
-  are kept, ``failure_messages`` with counts), ``skipped`` (``skipped...``) and ``other``
-  (any other text, listed in ``other_statuses``: never silently dropped).
+  secondary; MPC 1: primary; the pseudo-inverse runs none), the tracking steps counted
+  under each ``SolveStatus`` value (``control/status.py``: ``converged``, ``max_iter``
+  with the max and median constraint violation of those steps when the record has
+  ``<mpc>_violation``, ``line_search_exhausted``, ``trust_region_collapsed``,
+  ``qp_failed``, ``non_finite``, ``solver_failed``, ``raised``, ``skipped``) and
+  ``other`` (a text that is no status, listed in ``other_statuses``: never silently
+  dropped); ``failed`` is the sum of the failure classes (``SolveStatus.failed``), whose
+  texts (status and detail) are kept with counts in ``failure_messages``. A record
+  written before the enum (one combined text per step) is classified by
+  ``parse_status``.
 * **Plan sources**: the applied plan's ``source`` counts (``secondary``, ``primary``,
   ``shifted_plan``, ``hold``, ``pinv``; an unknown source is counted under its own name
   and listed in ``unknown_sources``); fallbacks = tracking steps not driven by the
@@ -44,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from himpc_cli.control.models import Bounds
+from himpc_cli.control.status import FAILED, SolveStatus, parse_status, status_text
 from himpc_cli.report.paper_reference import TABLE_II
 from himpc_cli.report.tables import Table
 from himpc_cli.tracking.config import TrackSettings
@@ -56,7 +60,8 @@ FIRST_CHOICE = {"himpc": "secondary", "primary": "primary", "pinv": "pinv"}
 KNOWN_SOURCES = ("secondary", "primary", "shifted_plan", "hold", "pinv")
 MPCS_OF = {"himpc": ("primary", "secondary"), "primary": ("primary",), "pinv": ()}
 """The MPCs whose solver status each controller kind records."""
-STATUS_CLASSES = ("converged", "max_iter", "line_search", "failed", "skipped", "other")
+STATUS_CLASSES = (*(s.value for s in SolveStatus), "other")
+"""The keys a ``solver_status`` entry counts steps under (``failed`` sums ``FAILED``)."""
 CONTROL_LABELS = {"himpc": "Hi-MPC", "primary": "MPC 1", "pinv": "Pseudo-inverse"}
 MOTOR_LABELS = {
     "roll": "Roll",
@@ -96,19 +101,10 @@ def _per_axis(values: np.ndarray) -> dict[str, float | None]:
 
 
 def status_class(status: str) -> str:
-    """The class of one solver status string (see module docstring)."""
-    text = str(status).strip()
-    if text == "converged":
-        return "converged"
-    if text == "max_iter":
-        return "max_iter"
-    if text.startswith("line_search"):
-        return "line_search"
-    if text.startswith("failed"):
-        return "failed"
-    if text.startswith("skipped"):
-        return "skipped"
-    return "other"
+    """The ``STATUS_CLASSES`` key of one recorded status (a ``SolveStatus`` value, or an
+    older combined text; ``other`` for anything else)."""
+    member, _ = parse_status(status)
+    return "other" if member is None else member.value
 
 
 def _finite_stats(values: list[float]) -> dict[str, float | int | None]:
@@ -118,17 +114,25 @@ def _finite_stats(values: list[float]) -> dict[str, float | int | None]:
     return {"max": float(v.max()), "median": float(np.median(v)), "n": int(v.size)}
 
 
-def count_statuses(statuses: list[str], violations: list[float] | None = None) -> dict[str, Any]:
-    """Counts of ``statuses`` (one per step) by ``status_class``, the distinct failure
-    and unknown texts with their counts, and the max / median of ``violations`` (one per
-    step, NaN where unknown; None: no violation field) over the ``max_iter`` steps."""
-    classes = [status_class(s) for s in statuses]
+def count_statuses(
+    statuses: list[str],
+    violations: list[float] | None = None,
+    details: list[str] | None = None,
+) -> dict[str, Any]:
+    """Counts of ``statuses`` (one per step) by ``status_class``, ``failed`` (their sum
+    over ``FAILED``), the distinct failure texts (``<status>: <detail>``; ``details``
+    one per step, None: the detail is the older combined text's) and unknown texts
+    with their counts, and the max / median of ``violations`` (one per step, NaN where
+    unknown; None: no violation field) over the ``max_iter`` steps."""
+    parsed = [parse_status(s) for s in statuses]
+    if details is not None:
+        parsed = [(m, d or old) for (m, old), d in zip(parsed, details, strict=True)]
+    classes = ["other" if m is None else m.value for m, _ in parsed]
     out: dict[str, Any] = {"steps": len(statuses)}
     out.update({c: classes.count(c) for c in STATUS_CLASSES})
+    out["failed"] = sum(out[s.value] for s in FAILED)
     out["failure_messages"] = dict(
-        sorted(
-            Counter(str(s) for s, c in zip(statuses, classes, strict=True) if c == "failed").items()
-        )
+        sorted(Counter(status_text(m, d) for m, d in parsed if m in FAILED).items())
     )
     out["other_statuses"] = dict(
         sorted(
@@ -164,7 +168,9 @@ def solver_accounting(record: RunRecord, kind: str) -> dict[str, Any]:
             else None
         )
         status[mpc] = count_statuses(
-            [str(s) for s in _field(record, f"{mpc}_status", "")], violations
+            [str(s) for s in _field(record, f"{mpc}_status", "")],
+            violations,
+            [str(d) for d in _field(record, f"{mpc}_detail", "")],
         )
     sources = Counter(str(s) for s in _field(record, "source", "?"))
     nominal = FIRST_CHOICE.get(kind)
@@ -450,7 +456,7 @@ def status_rows(m: dict[str, Any]) -> list[list[str]]:
     unknown-status texts)."""
     rows = []
     for mpc, c in (m.get("solver_status") or {}).items():
-        text = ", ".join(f"{k} {c[k]}" for k in STATUS_CLASSES)
+        text = ", ".join(f"{k} {c[k]}" for k in STATUS_CLASSES if c.get(k)) or "no steps"
         viol = c.get("max_iter_violation")
         if viol and viol.get("n"):
             text += f" (max_iter violation max {viol['max']:.3g}, median {viol['median']:.3g})"

@@ -4,11 +4,11 @@ checked before a run.
 ``check_workspace`` (setup.py) asks whether the APPROXIMATE model reaches each path point;
 the MPCs plan with the BNN-corrected model P̃ = P_app + P_err, which can reach less (off
 its data, P_err bends the workspace). Where P̃ cannot reach the reference, the primary MPC
-slows the path down (s → 0) and the run stalls: measured on the 20 mm square at z = 50 mm
-with a 50 mm tool, P̃ missed (x, 10, 50) mm by 0.5 mm at x = −2 and 2.1 mm at x = −10 from
-the posture branch the run follows, and both MPCs stopped at x ≈ −1.6 mm. That tool could
-not reach the square at all (``true_reach``): no controller can track such a path, which
-the simulation knows and a hardware run does not.
+slows the path down (s → 0) and the run stalls, e.g. a square at a height a short tool
+reaches only near its bound: P̃ then misses the reference from the posture branch the
+run follows and both MPCs stop short of the corner. Where the true tool cannot reach the
+path at all (``true_reach``) no controller can track it, which the simulation knows and
+a hardware run does not.
 """
 
 from __future__ import annotations

@@ -19,9 +19,10 @@ approach):
 * ``/torques``: ``actual`` (noiseless) and ``measured`` torques, BNN ``predicted`` Γ̃ and
   ``sigma`` σ_τ at the measured (θ, θ̇), the plan's values and the slack ρ [N·m];
 * ``/mpc``: ``source`` of the applied plan (secondary, primary, shifted_plan, hold, pinv),
-  ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status``,
-  ``solve_time`` [s], ``iterations``, ``violation`` and ``kkt`` [-]; the task deviation
-  of the secondary [m] and the whole step's time [s];
+  ``clamped``, ``reason`` (why the step holds, else empty), and per MPC ``status`` (a
+  ``SolveStatus`` value, empty without a solve), its ``detail`` text, ``solve_time``
+  [s], ``iterations``, ``violation`` and ``kkt`` [-]; the task deviation of the
+  secondary [m] and the whole step's time [s];
 * ``/motor_state``: the values of ``/motors`` and ``/torques`` keyed by motor name, each
   field named with its unit (``theta_rad``, ``theta_dot_rad_s``, ``tau_Nm``, ...; see
   ``MOTOR_FIELDS``);
@@ -184,6 +185,7 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
             "reason": str(row["reason"]),
             "primary": {
                 "status": str(row["primary_status"]),
+                "detail": str(row.get("primary_detail", "")),
                 "solve_time": _num(row["primary_time"]),
                 "iterations": int(row["primary_iterations"]),
                 "violation": _num(row["primary_violation"]),
@@ -191,6 +193,7 @@ def step_messages(row: dict[str, Any]) -> dict[str, dict[str, Any]]:
             },
             "secondary": {
                 "status": str(row["secondary_status"]),
+                "detail": str(row.get("secondary_detail", "")),
                 "solve_time": _num(row["secondary_time"]),
                 "iterations": int(row["secondary_iterations"]),
                 "violation": _num(row["secondary_violation"]),
