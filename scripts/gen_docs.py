@@ -197,9 +197,14 @@ def results_markdown(folder: Path) -> tuple[str, list[Path]]:
         "",
         f'!!! note "Generated"\n    From `{folder.name}/report.md`'
         + (f" ({source})" if source else "")
-        + " by `.venv/bin/python scripts/gen_docs.py --results <folder>`; the study was "
-        "run with `himpc reproduce` (see [Reproduction](tutorials/reproduction.md)). The "
-        "CSV, LaTeX and PDF files stay in the results folder.",
+        + " by `.venv/bin/python scripts/gen_docs.py --results <folder>`; "
+        + (
+            "the study was run with `himpc reproduce`"
+            if (folder / "study.json").is_file()
+            else "the comparison was made by `himpc compare`"
+        )
+        + " (see [Reproduction](tutorials/reproduction.md)). The CSV, LaTeX and PDF files "
+        "stay in the results folder.",
         "",
     ]
     return "\n".join(header + rest).rstrip() + "\n", figures
