@@ -142,6 +142,7 @@ def test_every_status_is_its_own_class(member: SolveStatus) -> None:
         ("failed: LinAlgError: singular KKT", "raised", "LinAlgError: singular KKT"),
         ("failed: Infeasible_Problem_Detected", "solver_failed", "Infeasible_Problem_Detected"),
         ("failed: constraint violation 0.1 after 3 it", "solver_failed", None),
+        ("failed", "solver_failed", ""),
         ("skipped: primary failed", "skipped", "primary failed"),
         # today's values, with a detail kept apart
         ("qp_failed: daqp -1", "qp_failed", "daqp -1"),

@@ -74,7 +74,7 @@ def parse_status(text: str) -> tuple[SolveStatus | None, str]:
     ``failed: non-finite model output``, ``failed: <Type>: <message>``, ``failed:
     <nlpsol status>``, ``skipped: ...``); (None, text) for anything else."""
     text = str(text).strip()
-    head, sep, rest = text.partition(":")
+    head, _, rest = text.partition(":")
     rest = rest.strip()
     try:
         return SolveStatus(head.strip()), rest
@@ -86,7 +86,7 @@ def parse_status(text: str) -> tuple[SolveStatus | None, str]:
                 "trust region collapsed"
             ).strip(" ;:")
         return SolveStatus.LINE_SEARCH_EXHAUSTED, rest
-    if head == "failed" and sep:
+    if head == "failed":
         if rest.startswith("QP "):
             return SolveStatus.QP_FAILED, rest.removeprefix("QP ")
         if rest == "non-finite model output":
