@@ -8,8 +8,9 @@ defaults:
 
 model: latest     # model id, unique id prefix, or latest
 dataset: null     # null: the model's training dataset (lineage)
+paper_tests: auto # held-out curve and self-motion: auto (on for collected data, off for imported) | on | off
 heldout:
-  trajectory: 2   # collection circle held out (dataset column `trajectory`); null: no test
+  trajectory: 2   # collection circle of the model's dataset held out (column `trajectory`); null: no test
 selfmotion:
   enabled: true   # null-space scans of the true kinematics away from the data
   n_postures: 20  # start postures, a seeded sample of the train split

@@ -15,6 +15,10 @@ logged as the commands; the tip [mm] as a motion-capture system would see it:
 * anisotropic Gaussian measurement noise, std ``--noise`` (default 3.5 / 5.2 / 0.35 mm,
   the spread of a real robot's tip at a fixed command).
 
+With ``--hold-every K`` the robot pauses after every K-th sample and logs ``--hold-rows``
+more samples at the same command (repeated postures: ``import-data`` estimates the tip noise
+from them); without it no posture repeats.
+
 Motion patterns (20 Hz): the training file holds ``sweep`` (incommensurate sinusoids per
 tendon), ``circle`` (the bending plane turning at several bending angles) and ``radial``
 (in-and-out bends at fixed planes); the validation file a different pattern, ``rose``
@@ -103,15 +107,33 @@ def pattern(name: str, n: int, rng: np.random.Generator) -> np.ndarray:
     raise ValueError(f"unknown pattern {name!r}")
 
 
+def with_holds(commands: np.ndarray, every: int, hold_rows: int) -> np.ndarray:
+    """``commands`` (n, 3) with every ``every``-th row repeated ``hold_rows`` more times
+    (the robot pausing there); unchanged for ``every`` = 0."""
+    if every <= 0:
+        return commands
+    counts = np.ones(len(commands), dtype=int)
+    counts[every - 1 :: every] += hold_rows
+    return np.repeat(commands, counts, axis=0)
+
+
 def log_of(
-    names: list[str], rows: int, seed: int, noise_mm: np.ndarray, half_width: float
+    names: list[str],
+    rows: int,
+    seed: int,
+    noise_mm: np.ndarray,
+    half_width: float,
+    hold_every: int = 0,
+    hold_rows: int = 4,
 ) -> pd.DataFrame:
-    """One log file: the patterns one after the other, each from its own start."""
+    """One log file: the patterns one after the other, each from its own start (with
+    pauses of ``hold_rows`` samples after every ``hold_every``-th one, if > 0)."""
     rng = np.random.default_rng(seed)
     parts = []
     for name in names:
-        commands = pattern(name, rows, rng)
-        tip = tip_of(play(commands, half_width)) + rng.normal(0.0, noise_mm, (rows, 3))
+        commands = with_holds(pattern(name, rows, rng), hold_every, hold_rows)
+        n = len(commands)
+        tip = tip_of(play(commands, half_width)) + rng.normal(0.0, noise_mm, (n, 3))
         part = pd.DataFrame(
             {
                 "pattern": name,
@@ -145,11 +167,26 @@ def main() -> None:
         help="tip noise std per axis [mm]",
     )
     parser.add_argument("--play", type=float, default=0.3, help="backlash half-width [mm]")
+    parser.add_argument(
+        "--hold-every",
+        type=int,
+        default=0,
+        help="training file: pause after every K-th sample (0: never)",
+    )
+    parser.add_argument(
+        "--hold-rows", type=int, default=4, help="extra samples logged during a pause"
+    )
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     noise = np.asarray(args.noise)
     train = log_of(
-        ["sweep", "circle", "radial"], args.rows_per_pattern, args.seed, noise, args.play
+        ["sweep", "circle", "radial"],
+        args.rows_per_pattern,
+        args.seed,
+        noise,
+        args.play,
+        args.hold_every,
+        args.hold_rows,
     )
     val = log_of(
         ["rose"], args.validation_rows or args.rows_per_pattern, args.seed + 1000, noise, args.play

@@ -22,7 +22,9 @@ from figure_checks import assert_figure_pair
 
 from himpc_cli.bnn import BNNSpec, TrainConfig, TrainedBNN, TrainingCurves
 from himpc_cli.config.schema import EvaluateModelStageConfig
-from himpc_cli.evaluation.config import SelfMotionConfig
+from himpc_cli.errors import UserError
+from himpc_cli.evaluation.config import HeldoutConfig, SelfMotionConfig
+from himpc_cli.evaluation.heldout import check_heldout
 from himpc_cli.evaluation.selfmotion import null_basis, self_motion_scans
 from himpc_cli.evaluation.stats import PostureDistance, spearman
 from himpc_cli.evaluation.targets import evaluate_targets
@@ -400,16 +402,29 @@ def test_missing_heldout_curve_is_a_one_line_error(private):
 
 
 def test_dataset_without_trajectory_is_a_one_line_error(private):
+    """The held-out curve is cut from the model's training dataset, never from the
+    evaluated one: a model evaluated on a dataset without trajectories still gets it, and
+    a training dataset without them is a one-line error."""
     store = ArtifactStore(private.root)
     frame, manifest = store.load_dataset(private.dataset_id)
     keep = {k: v for k, v in manifest.items() if k in ("robot", "noise", "config", "lineage")}
     store.write_dataset("ds-notraj000001", frame.drop(columns=["trajectory"]), keep)
-    before = snapshot(private.root)
-    result = himpc("evaluate-model", "dataset=ds-notraj000001", f"paths.root={private.root}")
-    assert_user_error(
-        result, "heldout.trajectory=2", "ds-notraj000001", "'trajectory'", "heldout.trajectory=null"
+    result = himpc(
+        "evaluate-model",
+        "dataset=ds-notraj000001",
+        "selfmotion.enabled=false",
+        "gp.enabled=false",
+        f"paths.root={private.root}",
     )
-    assert snapshot(private.root) == before
+    assert result.exit_code == 0, result.stdout + result.stderr
+    folder = store.path("evaluations", last_line(result))
+    held = json.loads((folder / "metrics.json").read_text())["heldout"]
+    assert held["n_test"] == int((frame["trajectory"] == 2).sum())  # the model's dataset
+    with pytest.raises(UserError) as error:
+        check_heldout(HeldoutConfig(trajectory=2), frame.drop(columns=["trajectory"]), "ds-x")
+    message = str(error.value)
+    assert "heldout.trajectory=2" in message and "'trajectory'" in message
+    assert "ds-x" in message and "heldout.trajectory=null" in message
 
 
 def test_missing_run_and_run_of_another_robot(private):

@@ -31,6 +31,7 @@ from himpc_cli.config.import_data import SPLITS, ImportColumns, ImportNoise, Imp
 from himpc_cli.config.sources import CONF_DIR  # noqa: F401  (re-exported; registers resolver)
 from himpc_cli.control.config import PathConfig
 from himpc_cli.evaluation.config import (
+    PAPER_TESTS,
     GPBaselineConfig,
     HeldoutConfig,
     SelfMotionConfig,
@@ -99,8 +100,13 @@ class EvaluateModelStageConfig:
     """Model to evaluate: an id, a unique id prefix, or ``latest``."""
     dataset: str | None = None
     """Dataset to evaluate on; ``null`` takes the model's training dataset (lineage)."""
+    paper_tests: str = checked("auto", choices=PAPER_TESTS)
+    """The paper-specific tests (held-out curve, self-motion): ``auto`` runs them for data
+    collected by ``himpc collect`` (the paper's robot) and skips them with a note for
+    imported data; ``on`` runs them as ``heldout``/``selfmotion`` say; ``off`` skips them."""
     heldout: HeldoutConfig = field(default_factory=HeldoutConfig)
-    """Held-out-curve test: retrain the kinematic group without one collection circle."""
+    """Held-out-curve test: retrain the kinematic group without one collection circle of
+    the model's training dataset."""
     selfmotion: SelfMotionConfig = field(default_factory=SelfMotionConfig)
     """Self-motion test: null-space scans of the true kinematics away from the data."""
     runs: list[str] = field(default_factory=list)

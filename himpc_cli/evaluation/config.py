@@ -6,11 +6,17 @@ from dataclasses import dataclass
 
 from himpc_cli.config.constraints import checked
 
+PAPER_TESTS = ("auto", "on", "off")
+"""Values of ``paper_tests``: ``auto`` runs the held-out-curve and self-motion tests for data
+collected by ``himpc collect`` (the paper's simulated or emulated robot) and skips them for
+imported data; ``on`` runs them as configured; ``off`` never."""
+
 
 @dataclass
 class HeldoutConfig:
     """Held-out-curve test: retrain the kinematic group on the train-split rows of the
-    other collection circles and test on every row of one circle."""
+    other collection circles of the model's training dataset and test on every row of one
+    circle (never on the evaluation dataset's rows)."""
 
     trajectory: int | None = checked(2, ge=0)
     """Index (dataset column ``trajectory``) of the circle held out; ``null`` disables the

@@ -1,10 +1,11 @@
-"""The calibration targets of issue 8 §2.5, measured per posterior (never tuned for).
+"""The calibration targets, measured per posterior (never tuned for).
 
 * held-out curve: ±2σ coverage ≥ 0.90 on every axis;
 * Spearman(σ_P, |error|) ≥ 0.8: median over the self-motion scans, and on every run;
 * median σ_P/|error| in [0.5, 2] off the data (distance > ``targets.off_data_distance``),
   on the self-motion scans and on every run;
-* in distribution (Table I test split): RMSE no worse than the mean-field posterior's on
+* in distribution (Table I's test split, or the evaluated rows): RMSE no worse than the
+  mean-field posterior's on
   every axis, and the ±1/2/3σ coverage no further from nominal than mean-field's (+0.01,
   the sampling error of a few thousand test points).
 """
@@ -48,9 +49,11 @@ def evaluate_targets(
     heldout: dict[str, Any] | None,
     selfmotion: dict[str, Any] | None,
     runs: dict[str, Any] | None,
+    rows_label: str = "Table I test",
 ) -> list[dict[str, Any]]:
     """One row per target and posterior: measured value(s) and whether it holds (None:
-    not measured, e.g. the test was disabled)."""
+    not measured, e.g. the test was disabled); ``rows_label`` names the in-distribution
+    rows (``Table I test`` for the paper's robot, e.g. ``evaluation set`` otherwise)."""
     rows = []
     ref = indist[MEANFIELD]
     lo, hi = RATIO
@@ -111,7 +114,10 @@ def evaluate_targets(
         )
         rows.append(
             _row(
-                "Table I test RMSE [mm] ≤ mean-field's (x, y, z)", name, mine["rmse_test"], rmse_ok
+                f"{rows_label} RMSE [mm] ≤ mean-field's (x, y, z)",
+                name,
+                mine["rmse_test"],
+                rmse_ok,
             )
         )
         gaps, ok = [], True
@@ -123,7 +129,8 @@ def evaluate_targets(
             ok = ok and bool(np.all(gap <= ref_gap + COVERAGE_SLACK))
         rows.append(
             _row(
-                "Table I test |coverage − nominal| ≤ mean-field's + 0.01 (±1/2/3σ, worst axis)",
+                f"{rows_label} |coverage − nominal| ≤ mean-field's + {COVERAGE_SLACK} "
+                "(±1/2/3σ, worst axis)",
                 name,
                 gaps,
                 ok,
@@ -134,9 +141,7 @@ def evaluate_targets(
 
 def targets_table(rows: list[dict[str, Any]]) -> Table:
     """The targets as a table: target, posterior, measured, holds (yes/no/–)."""
-    table = Table(
-        "Calibration targets (issue 8 §2.5)", ["target", "posterior", "measured", "holds"]
-    )
+    table = Table("Calibration targets", ["target", "posterior", "measured", "holds"])
     for r in rows:
         holds = "–" if r["holds"] is None else ("yes" if r["holds"] else "no")
         table.rows.append([r["target"], r["posterior"], _fmt(r["measured"]), holds])

@@ -12,11 +12,13 @@ verified and reused: its calibration targets are printed and nothing is computed
 written (so it works on a read-only store).
 
 Beside Table I, for every posterior of the kinematic model (mean-field, Laplace where the
-model has it), three tests of σ_P off the data (issue 8 §2): the held-out curve
-(``heldout``, ``evaluation/heldout.py``), self-motion scans (``selfmotion``,
-``evaluation/selfmotion.py``) and stored closed-loop runs (``runs``,
-``evaluation/closedloop.py``), each with a table and a figure, and the calibration targets
-(``targets.csv``/``.md``/``.tex``, printed). Rows with NaN/inf in a group's columns are
+model has it), three tests of σ_P off the data: the held-out curve (``heldout``,
+``evaluation/heldout.py``, retrained on the model's own training dataset, never on the
+evaluated one), self-motion scans (``selfmotion``, ``evaluation/selfmotion.py``) and stored
+closed-loop runs (``runs``, ``evaluation/closedloop.py``), each with a table and a figure,
+and the calibration targets (``targets.csv``/``.md``/``.tex``, printed). The first two are
+the paper's robot's tests: ``paper_tests=auto`` turns them off, with a note, on imported
+data (``evaluation/paper_tests.py``). Rows with NaN/inf in a group's columns are
 dropped with a warning and counted in ``metrics.json``.
 """
 
@@ -51,6 +53,7 @@ from himpc_cli.evaluation.metrics import (
     rmse,
     sigma_coverage,
 )
+from himpc_cli.evaluation.paper_tests import paper_tests
 from himpc_cli.evaluation.posteriors import laplace_settings, posterior_names
 from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
 from himpc_cli.evaluation.stats import PostureDistance
@@ -105,6 +108,17 @@ PAPER_ROBOT = "micro_iges"
 def is_paper_robot(manifest: dict[str, Any]) -> bool:
     """Data of the paper's simulated robot (not an imported file of a robot so named)."""
     return manifest.get("robot", {}).get("name") == PAPER_ROBOT and manifest.get("source") != "file"
+
+
+def rows_label(frame: pd.DataFrame, own: bool, paper: bool) -> str:
+    """What the in-distribution rows are called in the tables: ``Table I test`` for the
+    paper's robot's test split, else ``test split``, ``all rows`` (a dataset without a
+    split) or ``evaluation set`` (another dataset than the model's)."""
+    if not own:
+        return "evaluation set"
+    if "split" not in frame.columns:
+        return "all rows"
+    return "Table I test" if paper else "test split"
 
 
 def _splits(frame: pd.DataFrame, own: bool = True) -> dict[str, pd.DataFrame]:
@@ -187,7 +201,8 @@ def evaluate_group(
     if not own:
         note += " Evaluation set: every row of a dataset the model was not trained on."
     main = Table(
-        f"Table I({letter}): RMSE ({unit}) of the BNN {what} vs the measurements",
+        f"{f'Table I({letter}): ' if paper else ''}RMSE ({unit}) of the BNN {what} vs the "
+        "measurements",
         ["", *labels],
         note=note,
     )
@@ -285,9 +300,9 @@ def _indistribution(
     return out
 
 
-def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str]) -> Table:
+def _posterior_table(indist: dict[str, dict[str, Any]], labels: list[str], rows: str) -> Table:
     table = Table(
-        "Kinematic model on the test set, per posterior",
+        f"Kinematic model on the {rows.lower()}, per posterior",
         ["", *labels],
         note="RMSE in mm vs the measurements; NLL in nats (SI units).",
     )
@@ -461,14 +476,14 @@ def _closed_loop_test(
 def _check_requests(
     opts: EvaluateModelStageConfig,
     model: LearnedModel,
-    frame: pd.DataFrame,
-    dataset_id: str,
+    train_frame: pd.DataFrame,
     store: ArtifactStore,
 ) -> tuple[int | None, RobotModel | None, list[StoredRun]]:
-    """The held-out curve, the robot (if a test needs it) and the runs of the requested
-    tests; UserError for an impossible request, before any slow work starts."""
+    """The held-out curve (of the model's training dataset ``train_frame``), the robot (if
+    a test needs it) and the runs of the requested tests; UserError for an impossible
+    request, before any slow work starts."""
     kin = model.groups["kinematic"]
-    held = check_heldout(opts.heldout, frame, dataset_id)
+    held = check_heldout(opts.heldout, train_frame, model.dataset_id)
     robot = None
     if opts.selfmotion.enabled:
         robot = _robot_for(
@@ -512,7 +527,12 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     for name, group in model.groups.items():
         check_columns_present(frame, group.columns, f"model {model.model_id} ({name})")
     kin = model.groups["kinematic"]
-    held, robot, stored_runs = _check_requests(opts, model, frame, data_manifest["id"], store)
+    own = data_manifest["id"] == model.dataset_id
+    train_frame, train_manifest = (
+        (frame, data_manifest) if own else store.load_dataset(model.dataset_id)
+    )
+    opts, paper_decision = paper_tests(opts, [train_manifest, data_manifest])
+    held, robot, stored_runs = _check_requests(opts, model, train_frame, store)
     run_ids = [r.run_id for r in stored_runs]
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
@@ -520,27 +540,28 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         return _reused(store, eval_id)
     store.require_writable(KIND, eval_id)  # before the tests
     out = _Outputs()
-    own = data_manifest["id"] == model.dataset_id
-    train_frame = frame if own else store.load_dataset(model.dataset_id)[0]
     gp = gp_fitter(train_frame, opts.gp) if opts.gp.enabled else None
     _table_i(model, frame, data_manifest, out, own, gp, tuple(opts.gp.groups))
     kin_labels = output_labels("kinematic", kin, data_manifest)
     kin_frame, _ = finite_frame("kinematic", kin, frame)
     indist = _indistribution(kin, kin_frame, own)
+    label = rows_label(frame, own, is_paper_robot(data_manifest))
     out.metrics["posteriors"] = {
         "available": list(posterior_names(kin.bnn)),
         "default": kin.bnn.default_posterior,
         "in_distribution": indist,
     }
-    out.add_table(_posterior_table(indist, kin_labels), "posteriors_kinematic")
+    out.metrics["paper_tests"] = paper_decision
+    out.add_table(_posterior_table(indist, kin_labels, label), "posteriors_kinematic")
     model_rows, _ = finite_frame("kinematic", kin, train_split(train_frame))
     train_postures = model_rows[kin.columns.inputs].to_numpy(dtype=float)
     distance = PostureDistance(train_postures)
     off_data = float(opts.targets.off_data_distance)
     heldout = selfmotion = closed = None
-    if held is not None:
+    if held is not None:  # on the model's training dataset, never the evaluated one
+        held_frame, _ = finite_frame("kinematic", kin, train_frame)
         heldout = _heldout_test(
-            kin, kin_frame, held, kin_labels, laplace_settings(model.manifest), out
+            kin, held_frame, held, kin_labels, laplace_settings(model.manifest), out
         )
     if opts.selfmotion.enabled:
         assert robot is not None
@@ -560,7 +581,9 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     out.metrics.update({"heldout": heldout, "selfmotion": selfmotion, "closed_loop": closed})
     metrics, files, timings = out.metrics, out.files, out.timings
 
-    rows = evaluate_targets(list(posterior_names(kin.bnn)), indist, heldout, selfmotion, closed)
+    rows = evaluate_targets(
+        list(posterior_names(kin.bnn)), indist, heldout, selfmotion, closed, rows_label=label
+    )
     metrics["targets"] = rows
     metrics["timings"] = timings
     targets = targets_table(rows)
@@ -579,7 +602,9 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         console.print(table.to_rich())
     console.print(targets.to_rich())
     ratio = ", ".join(f"{r:.2f}" for r in metrics["kinematic"]["rmse_test_over_noise"])
-    console.print(f"kinematic test RMSE / noise std: {ratio}")
+    console.print(f"kinematic {label} RMSE / noise std: {ratio}")
+    if paper_decision["note"]:
+        console.print(paper_decision["note"], highlight=False, soft_wrap=True)
     if timings:
         console.print("wall time: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in timings.items()))
     console.print(f"evaluation written to {folder}")
