@@ -78,6 +78,7 @@ FREE: dict[str, str] = {
     "NetworkGroupConfig.noise_key": "a key of the dataset manifest's noise table",
     "PathConfig.file": "a CSV file path (read and checked by the validator for waypoints)",
     "CoverCollectionConfig.paths": "options of the path group (--config-dir adds own)",
+    "GuideConfig.run": "a run id, prefix or latest (looked up in the store)",
     "BusConfig.interface": "a python-can interface name (python-can's list grows)",
     "BusConfig.channel": "a channel of that interface",
     "BusConfig.options": "keyword arguments of the python-can interface",
