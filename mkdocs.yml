@@ -38,6 +38,7 @@ nav:
       - Config keys: reference.md
       - Configuration: configuration.md
       - Artifact store: store.md
+      - Solver statuses: solver_status.md
   - Explanation:
       - Method and defaults: explanation.md
       - Architecture: architecture.md
