@@ -122,9 +122,15 @@ class StageSpec:
     """First line of the command's ``--help``."""
 
 
-STAGES: dict[str, StageSpec] = {}
-"""Every stage command registered so far (``register_stage``), by command name, in the
-order of registration (``scripts/gen_docs.py`` documents their config keys)."""
+STAGE_ATTR = "stage_spec"
+"""Attribute of a stage command's callback holding its ``StageSpec`` (``register_stage``)."""
+
+
+def stage_specs(app: typer.Typer) -> list[StageSpec]:
+    """The stage commands registered on ``app`` by ``register_stage``, in their order
+    (``scripts/gen_docs.py`` documents their config keys)."""
+    specs = (getattr(info.callback, STAGE_ATTR, None) for info in app.registered_commands)
+    return [spec for spec in specs if isinstance(spec, StageSpec)]
 
 
 # --------------------------------------------------------------------------- errors
@@ -638,7 +644,6 @@ def register_stage(
 ) -> StageSpec:
     """Add ``himpc <name> [--cfg ...] [-m] [OVERRIDES]...`` running ``target``."""
     spec = StageSpec(name=name, config_name=config_name, target=target, help=help)
-    STAGES[name] = spec
 
     from himpc_cli.cli_help import stage_help_class
 
@@ -700,4 +705,5 @@ def register_stage(
             raise typer.Exit(code)
 
     command.__doc__ = help
+    setattr(command, STAGE_ATTR, spec)
     return spec

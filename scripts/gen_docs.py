@@ -70,12 +70,13 @@ def config_groups(conf: Path) -> list[tuple[str, list[str]]]:
 def reference_markdown() -> str:
     """The reference page: every registered stage's examples and config keys, then the
     config groups and their options (deterministic: composed with no overrides)."""
-    import himpc_cli.commands  # noqa: F401  (registers every stage command)
     from himpc_cli.cli_help import EXAMPLES
+    from himpc_cli.commands import app
     from himpc_cli.config.docs import config_keys, plain
     from himpc_cli.config.sources import CONF_DIR
-    from himpc_cli.hydra_bridge import STAGES, compose_config
+    from himpc_cli.hydra_bridge import compose_config, stage_specs
 
+    stages = stage_specs(app)
     lines = [
         "# Reference: stages and config keys",
         "",
@@ -88,10 +89,12 @@ def reference_markdown() -> str:
         "How overrides, groups and your own config folders work: "
         "[Configuration](configuration.md).",
         "",
-        "Stages: " + ", ".join(f"[`{n}`](#{n})" for n in STAGES) + "; [config groups](#groups).",
+        "Stages: " + ", ".join(f"[`{s.name}`](#{s.name})" for s in stages) + "; "
+        "[config groups](#groups).",
         "",
     ]
-    for name, spec in STAGES.items():
+    for spec in stages:
+        name = spec.name
         lines += [f"## `himpc {name}` {{#{name}}}", "", spec.help, ""]
         examples = EXAMPLES.get(name, [])
         if examples:

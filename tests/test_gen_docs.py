@@ -48,13 +48,14 @@ def test_committed_reference_page_is_the_scripts_output(reference: str) -> None:
 
 
 def test_reference_documents_every_stage_and_key(reference: str) -> None:
-    import himpc_cli.commands  # noqa: F401
+    from himpc_cli.commands import app
     from himpc_cli.config.docs import config_keys
-    from himpc_cli.hydra_bridge import STAGES, compose_config
+    from himpc_cli.hydra_bridge import compose_config, stage_specs
 
-    assert {"collect", "train-bnn", "track", "compare", "reproduce"} <= set(STAGES)
-    for name, spec in STAGES.items():
-        assert f"## `himpc {name}` {{#{name}}}" in reference
+    stages = stage_specs(app)
+    assert {"collect", "train-bnn", "track", "compare", "reproduce"} <= {s.name for s in stages}
+    for spec in stages:
+        assert f"## `himpc {spec.name}` {{#{spec.name}}}" in reference
         for key in config_keys(compose_config(spec.config_name, [], with_hydra=False)):
             assert f"| `{key.key}` |" in reference, key.key
     assert "| `controller.primary.tightening_cap` | `0.5` | - |" in reference
