@@ -139,6 +139,12 @@ class SolverConfig:
     """Initial trust radius Δ₀ of each solve [-] (scaled decision variables, ∞-norm)."""
     trust_radius_min: float = checked(1e-7, gt=0.0)
     """The solve ends ``trust_region_collapsed`` when Δ falls below this [-]."""
+    trust_extrapolation: int = checked(0, ge=0)
+    """``trust_region`` only: most doublings of an accepted step inside the region whose
+    merit decreased by more than ``EXTRAPOLATION_RATIO`` times the QP model's prediction
+    (the model's curvature too large along the step, e.g. the convexified variance
+    Hessian along the self-motions): x + 2d, x + 4d, ... within Δ, while the merit keeps
+    decreasing [-]; 0 off."""
     cse: bool = False
     """Common-subexpression elimination when building the evaluation Functions: it can
     save evaluation time but is slow to build with the full dynamic BNN inside."""

@@ -150,6 +150,9 @@ class SQPResult:
         return self.status is SolveStatus.CONVERGED
 
 
+EXTRAPOLATION_RATIO = 1.25
+"""A trust-region step inside the region whose merit decrease exceeds this multiple of
+the QP model's prediction is extended by doubling (``solver.trust_extrapolation``) [-]."""
 ELASTIC_PRICE = 1e3
 """Price per unit of a slack of the elastic-mode QP (scaled, unit-norm rows), relative to
 the largest gradient entry of the scaled QP [-]: above its multipliers, so the step
@@ -638,7 +641,12 @@ class GaussNewtonSQP:
                     continue
                 if ratio > 0.75 and binding:
                     radius *= 2.0
-                x, alpha = np.clip(accepted, lbx, ubx), 1.0
+                alpha = 1.0
+                if ratio > EXTRAPOLATION_RATIO and not binding and cfg.trust_extrapolation:
+                    accepted, entry["extrapolation"] = self._extrapolated(
+                        x, p, d, accepted, mu, radius, cfg.trust_extrapolation, lbx, ubx
+                    )
+                x = np.clip(accepted, lbx, ubx)
             else:
                 slope = min(float(grad @ d) - mu * (viol1 - viol_after), 0.0)
                 searched = self._line_search(x, p, d, grad, jg, phi0, slope, mu, lbx, ubx)
@@ -664,6 +672,47 @@ class GaussNewtonSQP:
         return SQPResult(
             x, lam_x, lam_g, status, it, float(cost), float(viol), elapsed, kkt, detail
         )
+
+    def _extrapolated(
+        self,
+        x: np.ndarray,
+        p: np.ndarray,
+        d: np.ndarray,
+        accepted: np.ndarray,
+        mu: float,
+        radius: float,
+        doublings: int,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+    ) -> tuple[np.ndarray, float]:
+        """(point, factor): the accepted full step's point ``accepted`` of x + d, or the
+        point of x + 2d, x + 4d, ... (at most ``doublings`` times, ‖·‖∞ within
+        ``radius``, each restored onto the problem's equality like the full step) with
+        the lowest ℓ1 merit, found by doubling while the merit keeps decreasing; factor
+        is the multiple of d taken (1 for the step itself).
+
+        Called when the merit's actual decrease exceeded ``EXTRAPOLATION_RATIO`` times
+        the decrease the QP model predicted for a step inside the region: the model's
+        (convexified, Gauss-Newton) curvature along d is larger than the function's, its
+        minimiser lies short of the function's and the iterates creep along d (a
+        self-motion valley of the variance cost) at a linear rate."""
+        restore = self.problem.restore
+        best, best_phi, factor = accepted, self._merit(accepted, p, mu)[0], 1.0
+        step = float(np.max(np.abs(d), initial=0.0))
+        for _ in range(int(doublings)):
+            if 2.0 * factor * step > radius:
+                break
+            trial = np.clip(x + 2.0 * factor * d, lbx, ubx)
+            if restore is not None:
+                trial = restore(trial, p)
+                if trial is None:
+                    break
+                trial = np.clip(trial, lbx, ubx)
+            phi = self._merit(trial, p, mu)[0]
+            if not (np.isfinite(phi) and phi < best_phi):
+                break
+            best, best_phi, factor = trial, phi, 2.0 * factor
+        return best, factor
 
     def _trust_region_trial(
         self,
