@@ -157,9 +157,8 @@ class BatchedVariance:
     gradients G_e (P, S) come from the shared network definition on numpy
     (``functional.NUMPY_OPS``, all networks and points in one batched sweep), the
     epistemic part is the diagonal of the covariance form q(G_e, G_e) (``covariance_form``
-    in numpy, BLAS products): a horizon of 10 dynamic Laplace evaluations costs 25 ms as an
-    SX map, 6 ms as MX matrix products, about 1 ms with the gradients from a CasADi map and
-    about 0.2 ms here (measured)."""
+    in numpy, BLAS products): much faster for a horizon of evaluations than an SX map, MX
+    matrix products or the gradients from a CasADi map."""
 
     def __init__(self, trained: TrainedBNN, posterior: str, rank: int | None) -> None:
         self._trained = trained
@@ -207,8 +206,8 @@ class BatchedVariance:
         return mean, dmean, self._noise[:, None] + self._scale[:, None] * self._epistemic(g)
 
     def prepare(self, n_points: int) -> None:
-        """Build the CasADi map of ``derivatives`` for ``n_points`` now (about 40 ms), not
-        in the first call (a controller's first step)."""
+        """Build the CasADi map of ``derivatives`` for ``n_points`` now, not in the first
+        call (a controller's first step)."""
         self._gradient_jacobians(n_points)
 
     def _gradient_jacobians(self, n_points: int):

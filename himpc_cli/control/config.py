@@ -194,13 +194,10 @@ class MPCConfig:
     torque beyond the bound."""
     velocity_envelope_floor: float = checked(2.0, ge=0.0)
     """The envelope's least half-width [rad/s] (beyond the paper): mean ± max(k std,
-    floor). The training circles hardly move the yaw and elbow 1 (std 0.22 rad/s), so
-    k = 3 alone held them within ±0.65 rad/s, 0.65 % of their bound, and the 10 mm circle
-    from home then needed 15 s to bring the posture into the data (mean ‖σ_τ‖ 2.4 N·m
-    with the Laplace posterior over its first 8 s). Measured on the paper's three paths
-    at 2 rad/s against none: Hi-MPC 10 mm circle 0.89/0.21/0.10 → 0.41/0.13/0.04 mm,
-    square 0.39/0.18/0.09 → 0.24/0.25/0.07 mm, largest true torque 1.50 N·m; at
-    1 rad/s the 10 mm circle was 0.71/0.19/0.07 mm (Laplace σ_τ)."""
+    floor). The training circles hardly move some motors (the yaw and elbow 1), so k std
+    alone would hold them within a small fraction of their bound and a path started away
+    from the data (the 10 mm circle from home) would take long to bring the posture into
+    the data, with a large σ_τ meanwhile; the floor leaves every motor room to move."""
     bound_band: float = checked(0.1, gt=0.0, le=1.0)
     """β: the share of each motor's position range next to its bound in which the
     secondary's ``position_bound`` cost acts [-] (in (0, 1]); below (1 − β) θ_M it is 0."""

@@ -270,9 +270,8 @@ class SecondaryMPC(HorizonMPC):
         # the secondary keeps the primary's slacks: it may not soften a torque bound more
         # than the primary had to (its plan stays feasible), else a steep variance cost
         # buys self-motions with slack, i.e. with torques beyond the bounds; and where
-        # the primary needed slack, trading slack against self-motion left the trust
-        # region stalling at KKT ~1e-6 (measured on the acceptance test's rough model
-        # with the Laplace σ_τ: fallback steps 8 -> 3 of 60 with the slacks held)
+        # the primary needed slack, trading slack against self-motion leaves the trust
+        # region stalling short of convergence (more fallback steps)
         rho_held = primary.rho.ravel() / (RHO_UNIT * np.tile(self.tau_max, N))
         lbx, ubx = self.velocity_box(theta_dot0)
         lbx[N * n :] = ubx[N * n :] = np.maximum(rho_held, 0.0)  # fixed: they leave the QP

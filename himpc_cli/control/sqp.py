@@ -332,8 +332,7 @@ class GaussNewtonSQP:
         if not (np.any(fixed) and self.qp.variable_size):
             return self._scaled_qp_step(h, grad, g, jg, lo, hi, lam_x, lam_g, elastic)
         # variables without room (the secondary's held slacks) leave the QP: in the dual
-        # active-set solver each would be one more active bound to factor (the secondary's
-        # QP with its 50 held slacks took 3.8 ms, without them about 1 ms; measured)
+        # active-set solver each would be one more active bound to factor
         free = ~fixed
         d_fixed = lo[fixed]
         grad_free = grad[free] + h[np.ix_(free, fixed)] @ d_fixed
@@ -398,9 +397,9 @@ class GaussNewtonSQP:
             # a warm-started active set can cycle (daqp -2) where a cold start does not
             y, lam_a, lam_y, success, status = self.qp(data)
         if not success and np.any(self._equality_rows):
-            # daqp declares some feasible QPs with exact equality rows infeasible (-1;
-            # measured on the secondary from the primary's plan, where d = 0 is feasible
-            # and the task Jacobian has full rank): the equalities relaxed to a band of a
+            # daqp can declare a feasible QP with exact equality rows infeasible (-1; e.g.
+            # the secondary's from the primary's plan, where d = 0 is feasible and the
+            # task Jacobian has full rank): the equalities relaxed to a band of a
             # tenth of the constraint tolerance are solved, and the step still meets
             # them to the tolerance (the check below)
             band = 0.1 * self.cfg.constraint_tolerance * self._equality_rows / rows
@@ -576,9 +575,9 @@ class GaussNewtonSQP:
             # the ℓ1 violation of the linearised constraints after the step: an elastic
             # step's own; any other step meets them within the tolerance (checked in
             # ``_scaled_qp_step``), and its QP's round-off there (~1e-6 on the task rows)
-            # times μ (up to 1e17 where the variance cost is 1e16) must not make the
-            # predicted merit decrease negative: measured, every such step was rejected
-            # until the trust region collapsed at a KKT measure of 1.4-2.1e-6
+            # times μ (huge where the variance cost is steep) must not make the predicted
+            # merit decrease negative, else every such step is rejected until the trust
+            # region collapses short of convergence
             viol_after = self._l1_violation(g + jg @ d) if qp_status.startswith("elastic") else 0.0
             # Newton decrement of the QP model (the predicted decrease of the cost, the
             # affine-invariant measure of stationarity, half the squared ‖∇L‖ in the
