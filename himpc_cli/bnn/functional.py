@@ -140,7 +140,7 @@ class CasadiOps:
 class NumpyOps:
     """numpy backend, batched like torch (x (E, B, n_in), W (E, fi, fo), b (E, 1, fo)):
     the numeric evaluation of many points at once along an MPC horizon, where a CasADi
-    map's virtual machine costs ~10× more for these small networks (measured)."""
+    map's virtual machine costs much more for these small networks."""
 
     @staticmethod
     def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

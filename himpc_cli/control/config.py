@@ -287,12 +287,10 @@ class ObserverConfig:
     (0.2 s = one measurement per control step)."""
     sigma_gate: float = checked(0.004, ge=0.0)
     """g [m]: where ‖σ_P(θ_meas)‖ exceeds g, the measurement's gain is L (g / ‖σ_P‖)²
-    (``feedback.py``); 0: L everywhere. Measured (Hi-MPC + tip feedback, default model,
-    mean |e| x/y/z mm): 10 mm circle from home ungated 1.92/0.71/2.68 (the loop drives
-    the posture to a bound), g = 2 mm 0.80/0.31/0.09, 4 mm 0.67/0.36/0.07, 5 mm
-    0.64/0.36/0.07, 7 mm diverges again (11.0/10.4/2.2); square ungated 0.20/0.15/0.05,
-    2 mm 1.68/1.44/0.40, 4 mm 0.74/0.57/0.19, 5 mm 0.53/0.41/0.14; 15 mm circle the same
-    for every g (‖σ_P‖ ≈ 0.2 mm there)."""
+    (``feedback.py``); 0: L everywhere. Ungated, the loop can drive the posture to a
+    bound where the model is far off (a path started from home); a gate too small
+    slows the correction on paths whose σ_P stays above it, one too large lets the loop
+    diverge again; near the data (small σ_P) the gate has no effect."""
 
 
 @dataclass

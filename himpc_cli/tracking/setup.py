@@ -188,16 +188,15 @@ def home_posture(
     ``zero``: θ = 0. ``data``: the straight tool rolled about its shaft, a pure
     self-motion there (the motors whose tip-Jacobian column at θ = 0 is zero: the roll),
     so that the bend the kinematic data lean on most (the motor of largest
-    |mean| / bound in the data, here the pitch at +46 of 74 rad), moved from straight in
+    |mean| / bound in the data, e.g. the pitch on the default data), moved from straight in
     its data sign, moves the approximate model's tip towards P_d(0) (azimuth about the
     shaft): from the singular straight posture the sign in which the bends leave zero
     sets the posture branch of the whole run, and this makes it the data's. Of the rolls
     on a 0.01 rad grid over the bounds that do, the one closest to 0; θ = 0 with a
-    warning if there is none (or the group carries no input statistics). Measured on
-    the square, from θ = 0 (first corner (10, 10) mm): the mirror branch, σ_P 8.5 mm,
-    error 1.86/2.21/1.86 mm; rolled by 24.25 rad: 0.39/0.18/0.09 mm. Rolling so that
-    the data's whole mean bend points at P_d(0) instead (67 rad) was worse on the 10 mm
-    circle (5.44 against 0.89 mm in x)."""
+    warning if there is none (or the group carries no input statistics). From θ = 0 a
+    first target off the data's bend can lead into the mirror branch, where σ_P and the
+    true error are large; rolling so that the data's whole mean bend (rather than its
+    largest bend) points at P_d(0) turns the tool further and can do worse."""
     n = robot.n_motors
     zero = np.zeros(n)
     if mode == "zero":
