@@ -177,19 +177,16 @@ class TrackStageConfig:
     posterior: str | None = checked("laplace", choices=POSTERIORS)
     """Posterior of both BNN groups the controller uses: ``meanfield``, ``laplace``, or
     ``null`` for the model's default (``bnn.posterior`` at training). Laplace by default:
-    its σ_P grows off the data, the mean-field one stays at the noise floor there
-    (measured, 15 mm circle: Hi-MPC mean error 0.10 / 0.03 / 0.01 mm with Laplace, 1.12 /
-    0.08 / 0.03 mm with mean-field, whose posture drifts to where the model is 1.1 mm off
-    with σ_P 0.1 mm). Enters the run id only when set."""
+    its σ_P grows off the data, the mean-field one stays at the noise floor there, so
+    with mean-field σ_P the secondary cannot see that a posture drifts to where the model
+    is off. Enters the run id only when set."""
     dynamic_posterior: str | None = checked(None, choices=POSTERIORS)
     """Posterior of the dynamic group alone (σ_τ of the 3σ torque tightening), overriding
     ``posterior``: ``meanfield``, ``laplace`` or ``null`` (as ``posterior``: the default,
     so Laplace). The Laplace σ_τ grows where (θ, θ̇) leaves the training trajectories,
-    the mean-field one stays near its noise floor of 0.067 N·m (measured 2026-12-22,
-    default reproduce, 10 mm circle: mean ‖σ_τ‖ MPC 1 / Hi-MPC 5.42 / 0.61 N·m (8.8×),
-    mean-field 0.219 / 0.078 (2.8×); the same tip errors on the paper's paths, no bound
-    exceeded with either; 2 and 2 fallback steps on the square and the 10 mm circle
-    against 0 and 1, all in the first 5 s from home). Enters the run id only when set."""
+    the mean-field one stays near its noise floor: the Laplace σ_τ makes the Fig. 4
+    contrast (MPC 1 against Hi-MPC) visible and tightens the torque bounds where the
+    dynamic model extrapolates. Enters the run id only when set."""
     run: TrackSettings = field(default_factory=TrackSettings)
     """Approach, safety cap and the metrics window."""
     paths: PathsConfig = field(default_factory=PathsConfig)
