@@ -10,8 +10,8 @@ share: 0.25                  # centres picked among this share of the run's high
 amplitude: 0.3               # peak self-motion / perturbation, in data posture stds per motor [-]
 periods: [1.0, 2.0, 3.0]     # sine periods per centre: self-motions, then the perturbation [-]
 sample_period: 0.1           # command and recording period of the excitation [s]
-transition_speed: 0.2        # moves between centres: peak speed / velocity bound [-]
+transition_speed: 0.05       # moves between centres: peak speed / velocity bound [-] (slow: in the
+                             # dynamic data, so the torque check holds)
 test_fraction: 0.3           # share of the new samples in the test split [-]
-sigma_factor: 3.0            # hardware: |Γ̃| + 3 σ_τ within ±τ_M for every planned command
 dry_run: false               # plan round 1 and list its postures; nothing moves or is stored
 run: null                    # dry run: a stored run of the model to plan from (null: round 0's)

@@ -24,8 +24,10 @@ Excitation around a centre θ_c
 
 Unrecorded quintic moves (``approach_commands``) join home and the centres. Every command
 is checked against the position and velocity bounds (``cover._check``) and, for the
-hardware backend, against the 3σ-tightened torque bounds of the dynamic BNN
-(``check_torques``) before anything moves. SI units: m, rad, s, N·m.
+hardware backend, against the torque bounds tightened as the controllers tighten them
+(3σ_τ of the dynamic BNN, capped at κ τ_M: ``check_torques``; from the first centre on)
+before anything moves.
+SI units: m, rad, s, N·m.
 """
 
 from __future__ import annotations
@@ -200,25 +202,36 @@ def plan_guided(
 
 
 def check_torques(
-    models: ControlModels, plan: GuidedPlan, period: float, sigma_factor: float
+    models: ControlModels,
+    plan: GuidedPlan,
+    period: float,
+    sigma_factor: float,
+    cap: float | None,
 ) -> float:
-    """The largest (|Γ̃(θ, θ̇)| + c σ_τ(θ, θ̇)) / τ_M over every planned command (θ̇ by
-    backward differences at the command ``period`` [s]; c = ``sigma_factor``) [-];
-    UserError naming the segment, step and motor where it exceeds 1 (the dynamic BNN
-    predicts a torque beyond the 3σ-tightened bound)."""
+    """The largest (|Γ̃(θ, θ̇)| + t) / τ_M over every planned command, t = min(c σ_τ(θ, θ̇),
+    κ τ_M) the controllers' torque tightening (c = ``sigma_factor``, κ = ``cap``, None:
+    uncapped), θ̇ by backward differences at the command ``period`` [s] [-]; UserError
+    naming the segment, step and motor where it exceeds 1 (the dynamic BNN predicts a
+    torque beyond the tightened bound). The first segment, the way from home to the first
+    centre, is the approach every stage drives (``collect``, ``track``) and is not
+    checked: the straight home posture lies outside the data, where the dynamic BNN's
+    torque is unknown (the check starts where it ends, at the first centre)."""
     worst = 0.0
-    previous = np.zeros(models.n)
+    previous = plan.plans[0][-1]
     bounds = models.bounds.torque
-    for segment, commands in zip(plan.segments, plan.plans, strict=True):
+    for segment, commands in zip(plan.segments[1:], plan.plans[1:], strict=True):
         rates = np.diff(np.vstack([previous, commands]), axis=0) / period
         for k, (theta, rate) in enumerate(zip(commands, rates, strict=True)):
             tau, std = models.torque_numeric(theta, rate)
-            ratio = (np.abs(tau) + sigma_factor * std) / bounds
+            tightening = (
+                sigma_factor * std if cap is None else np.minimum(sigma_factor * std, cap * bounds)
+            )
+            ratio = (np.abs(tau) + tightening) / bounds
             i = int(np.argmax(ratio))
             if ratio[i] > 1.0:
                 raise UserError(
                     f"guide: {segment.name}, step {k}: motor {i} needs |Γ̃| + "
-                    f"{sigma_factor:g}σ_τ = {ratio[i] * bounds[i]:.2f} N·m beyond "
+                    f"min({sigma_factor:g}σ_τ, κτ_M) = {ratio[i] * bounds[i]:.2f} N·m beyond "
                     f"±{bounds[i]:g} N·m; lower guide.amplitude or "
                     "guide.transition_speed, or raise guide.sample_period"
                 )

@@ -32,14 +32,11 @@ class GuideConfig:
     sample_period: float = checked(0.1, gt=0.0)
     """Command and recording period of the excitation [s] (a centre's excitation lasts
     its samples times this)."""
-    transition_speed: float = checked(0.2, gt=0.0, le=1.0)
+    transition_speed: float = checked(0.05, gt=0.0, le=1.0)
     """Peak speed of the unrecorded moves between centres, share of the velocity bounds
     [-]."""
     test_fraction: float = checked(0.3, gt=0.0, lt=1.0)
     """Share of the new samples in the test split [-]."""
-    sigma_factor: float = checked(3.0, ge=0.0)
-    """c of the torque check on ``backend=hardware``: every planned command must keep
-    |Γ̃(θ, θ̇)| + c σ_τ(θ, θ̇) within ±τ_M (the dynamic BNN of the round's model) [-]."""
     dry_run: bool = False
     """Plan round 1 only and list its postures; nothing moves, nothing is stored. Plans from
     ``run`` or, if null, the stored round-0 run of this config (a ``himpc track`` with the

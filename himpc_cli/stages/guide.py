@@ -8,8 +8,9 @@ config, ``stages/track.py``). Each round r = 1..K (``guide.rounds``) then
    the centres: high-σ_P postures spread over the run (``collection/guided.py``);
 2. plans the excitation around them (self-motions that hold the approximate tip, plus a
    tip-moving perturbation), every command checked against the position and velocity
-   bounds and, on ``backend=hardware``, against the 3σ-tightened torque bounds of the
-   round's dynamic BNN (σ_τ), before anything moves;
+   bounds and, on ``backend=hardware``, against the torque bounds tightened as the
+   controllers tighten them (``controller.primary.sigma_factor`` σ_τ of the round's
+   dynamic BNN, at most ``tightening_cap`` τ_M), before anything moves;
 3. records it on the backend (true tip and torques, as ``collect`` records) as a dataset
    whose lineage names the run and the parent dataset (the model's);
 4. stores the parent dataset plus the new samples as the merged dataset
@@ -55,6 +56,7 @@ from himpc_cli.collection.split import assign_split
 from himpc_cli.comparison.runlog import TrackSeries, read_track_series
 from himpc_cli.config.guide import GuideConfig
 from himpc_cli.config.schema import TrackStageConfig, TrainBNNStageConfig
+from himpc_cli.control.shapes import describe_path
 from himpc_cli.errors import UserError
 from himpc_cli.models.artifact import LearnedModel, load_model
 from himpc_cli.report.tables import Table
@@ -180,7 +182,10 @@ def plan_round(
     ratio = None
     if str(cfg.backend.kind) == "hardware":
         models = control_models(model, robot, cfg.get("posterior"), cfg.get("dynamic_posterior"))
-        ratio = check_torques(models, plan, guide.sample_period, guide.sigma_factor)
+        primary = cfg.controller.primary
+        ratio = check_torques(
+            models, plan, guide.sample_period, primary.sigma_factor, primary.tightening_cap
+        )
     return PlannedRound(centres, plan, sigma, ratio)
 
 
@@ -406,8 +411,8 @@ def dry_run(cfg: DictConfig, store: ArtifactStore, model: LearnedModel) -> None:
         + (
             ""
             if planned.torque_ratio is None
-            else f" and |Γ̃| + {cfg.guide.sigma_factor:g}σ_τ ≤ τ_M (largest share "
-            f"{planned.torque_ratio:.3f})"
+            else f" and |Γ̃| + min({cfg.controller.primary.sigma_factor:g}σ_τ, κτ_M) ≤ τ_M "
+            f"(largest share {planned.torque_ratio:.3f})"
         )
     )
     print("dry run: nothing moved, nothing stored")
@@ -447,7 +452,8 @@ def run_guide(cfg: DictConfig, store: ArtifactStore | None = None) -> str | None
         ids["runs"].append(tracked.run_id)
         datasets += [new_id, merged_id]
     table = Table(
-        f"guided rounds: {cfg.path.shape}, model {start.model_id}",
+        f"guided rounds: {describe_path(OmegaConf.to_container(cfg.path, resolve=True))}, "
+        f"T = {float(cfg.path.duration):g} s, {cfg.controller.kind}, from model {start.model_id}",
         HEADER,
         rows,
         note="error and σ_P over each run's error window (true tip − reference); round 0 "
