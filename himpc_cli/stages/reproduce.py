@@ -94,6 +94,18 @@ def _call(stage: str, cfg: DictConfig, store: ArtifactStore) -> Any:
     return load_target(targets[stage])(cfg, store)
 
 
+def _printed_run(text: str, store: ArtifactStore) -> str | None:
+    """The run id the track stage printed last (its log ``text``) if that run exists in
+    ``store``: a run reused by its content identity whose stored ``config.yaml`` predates
+    keys the config schema grew since (e.g. a solver key its controller does not use),
+    so that no stored config equals the job's; None otherwise."""
+    lines = text.strip().splitlines()
+    last = lines[-1].strip() if lines else ""
+    if last.startswith("run-") and store.exists("runs", last):
+        return last
+    return None
+
+
 def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     cfg = compose_stage(step.stage, step.overrides)
     start = time.perf_counter()
@@ -113,6 +125,8 @@ def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
     step.reused = any(marker in text for marker in REUSE_MARKERS)
     if step.stage == "track":
         run_id = find_run_for_config(store, OmegaConf.to_container(cfg, resolve=True))
+        if run_id is None:
+            run_id = _printed_run(text, store)
         if run_id is None:
             raise UserError(
                 f"{step.label}: finished but no run artifact matches its config (log: {log_path})"
