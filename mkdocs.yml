@@ -33,6 +33,7 @@ nav:
       - Hardware backend: tutorials/hardware.md
       - Real robot: tutorials/real_robot.md
       - Sweeps and SLURM: tutorials/sweeps.md
+      - Uncertainty-guided data: guided.md
   - Reference:
       - Stages: stages.md
       - Config keys: reference.md

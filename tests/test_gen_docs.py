@@ -157,6 +157,7 @@ def test_every_docs_page_is_in_the_nav_or_generated() -> None:
         "tutorials/hardware.md",
         "tutorials/real_robot.md",
         "tutorials/sweeps.md",
+        "guided.md",
         "stages.md",
         "reference.md",
         "configuration.md",
