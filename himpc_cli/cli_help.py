@@ -22,7 +22,14 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
         (
             "himpc import-data file=snake_log.csv robot_name=planar_snake "
             "'columns.motors=[m1,m2,m3]' 'columns.tip=[tip_x,tip_y,tip_z]'",
-            "your robot's logged samples as a dataset",
+            "your robot's logged samples as a dataset (tip noise estimated from repeated "
+            "postures, else learned by train-bnn)",
+        ),
+        (
+            "himpc import-data file=log.csv 'columns.motors=[servo_.*]' "
+            "'columns.tip=[x_mm,y_mm,z_mm]' units.motor=length units.length_to_m=0.001 "
+            "'noise.tip_position_std_xyz=[3.5e-3,5.2e-3,3.5e-4]'",
+            "every servo_* column a motor, mm to m, the tip noise given per axis [m]",
         ),
     ],
     "train-bnn": [

@@ -13,10 +13,13 @@ import pytest
 from typer.testing import CliRunner
 
 import himpc_cli.evaluation.heldout as heldout_module
+from himpc_cli.bnn.stage_config import NetworkGroupConfig
 from himpc_cli.cli import app
 from himpc_cli.collection.import_noise import pooled_std, repeat_groups
 from himpc_cli.config.schema import EvaluateModelStageConfig
+from himpc_cli.errors import UserError
 from himpc_cli.evaluation.paper_tests import paper_tests
+from himpc_cli.models.noise import choose_noise
 from himpc_cli.store import ArtifactStore
 
 runner = CliRunner()
@@ -296,3 +299,29 @@ def test_columns_pattern_bad(tmp_path: Path, extra: list[str], message: str) -> 
     assert message in out and "Traceback" not in out
     assert len(out.strip().splitlines()) == 1
     assert stored(tmp_path) == []
+
+
+def test_choose_noise_by_origin() -> None:
+    group = NetworkGroupConfig()
+    collected = {"id": "ds-c", "source": "simulation", "noise": {"tip_position_std": 1e-4}}
+    choice = choose_noise("kinematic", group, collected, 3)
+    assert (choice.std, choice.learn) == (1e-4, False)
+    assert "noise config of its collection" in choice.origin
+    learn = {"tip_position_std": {"source": "learn", "rows_searched": "file", "groups": 0}}
+    imported_data = {
+        "id": "ds-i",
+        "source": "file",
+        "noise": {"tip_position_std": None},
+        "noise_sources": learn,
+    }
+    choice = choose_noise("kinematic", group, imported_data, 3)
+    assert (choice.std, choice.learn, choice.var) == (None, True, None)
+    assert "no repeated postures in the file" in choice.origin
+    fixed = NetworkGroupConfig(noise_std=2e-3)
+    assert choose_noise("kinematic", fixed, imported_data, 3).origin == "bnn.kinematic.noise_std"
+    silent = {"id": "ds-o", "source": "file", "noise": {"tip_position_std": None}}
+    with pytest.raises(UserError, match="records no positive noise"):
+        choose_noise("kinematic", group, silent, 3)
+    per_axis = {**collected, "noise": {"tip_position_std": [1e-3, 2e-3]}}
+    with pytest.raises(UserError, match="has 2 values for 3 outputs"):
+        choose_noise("kinematic", group, per_axis, 3)

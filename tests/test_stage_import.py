@@ -85,14 +85,16 @@ def test_import_train_evaluate_user_csv(user_csv: Path, tmp_path: Path) -> None:
     assert kin["columns"]["baseline"] == []  # no approximate model: P is learnt directly
     assert kin["bnn"]["spec"]["n_inputs"] == 3
     assert model["groups"]["dynamic"]["bnn"]["spec"]["n_networks"] == 3
-    result = runner.invoke(app, ["evaluate-model", root])  # no curves, no robot: both tests
+    # asked for, the paper's tests need curves and a robot the imported data lack
+    result = runner.invoke(app, ["evaluate-model", root, "paper_tests=on"])
     assert result.exit_code == 2 and "heldout.trajectory=null" in result.output
-    result = runner.invoke(app, ["evaluate-model", root, "heldout.trajectory=null"])
-    assert result.exit_code == 2 and "selfmotion.enabled=true" in result.output
     result = runner.invoke(
-        app, ["evaluate-model", root, "heldout.trajectory=null", "selfmotion.enabled=false"]
+        app, ["evaluate-model", root, "paper_tests=on", "heldout.trajectory=null"]
     )
+    assert result.exit_code == 2 and "selfmotion.enabled=true" in result.output
+    result = runner.invoke(app, ["evaluate-model", root])  # paper_tests=auto: both off
     assert result.exit_code == 0, result.output
+    assert "tests are off on imported data" in result.output
     eval_id = result.output.strip().splitlines()[-1]
     table = pd.read_csv(tmp_path / "evaluations" / eval_id / "table_I_kinematic.csv")
     assert list(table.columns[1:]) == ["x", "y", "z"]

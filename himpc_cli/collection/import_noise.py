@@ -154,9 +154,11 @@ def describe_source(source: dict[str, Any]) -> str:
             return "not given at import (repeated postures not searched: noise.from_repeats=false)"
         if not source.get("groups"):
             return f"not given at import, no repeated postures in the {source['rows_searched']}"
+        groups = int(source["groups"])
         return (
-            f"not given at import, {source['groups']} repeated postures too few to estimate "
-            f"it ({source['dof']} degrees of freedom < noise.min_repeat_dof={source['min_dof']})"
+            f"not given at import, {groups} repeated posture{'s' if groups != 1 else ''} too "
+            f"few to estimate it ({source['dof']} degrees of freedom < "
+            f"noise.min_repeat_dof={source['min_dof']})"
         )
     return str(kind)
 

@@ -1,7 +1,7 @@
 """The likelihood noise β⁻¹ of a network group in ``train-bnn``: its value and its origin.
 
 In order: the config's ``bnn.<group>.noise_std``; else the dataset manifest's ``noise``
-entry ``noise_key`` (given or estimated at import, or a simulation's injected noise);
+entry ``noise_key`` (given or estimated at import, or the collection's noise config);
 else, when the dataset records it as to be learned (``noise_sources``, ``import-data``) or
 the config says ``learn_noise``, learned in training. A dataset that records no noise
 and does not say it is to be learned is refused unless the config sets one of the two.
@@ -41,7 +41,8 @@ def _dataset_origin(manifest: dict[str, Any], key: str) -> str:
     if source is not None:
         return f"dataset {manifest['id']}: {describe_source(source)}"
     if manifest.get("source") == "simulation":
-        return f"dataset {manifest['id']}: the noise the simulation injected"
+        backend = manifest.get("backend", "dart")
+        return f"dataset {manifest['id']}: the noise config of its collection ({backend} backend)"
     return f"dataset {manifest['id']}"
 
 
