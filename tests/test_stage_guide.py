@@ -20,9 +20,17 @@ import pandas as pd
 import pytest
 from cli_helpers import assert_user_error, himpc, last_line, smoke_store
 
-from himpc_cli.collection.guided import Centres, pick_centres, plan_guided
+from himpc_cli.collection.circles import Segment
+from himpc_cli.collection.guided import (
+    Centres,
+    GuidedPlan,
+    check_torques,
+    pick_centres,
+    plan_guided,
+)
 from himpc_cli.comparison.runlog import read_track_series
 from himpc_cli.config.guide import GuideConfig
+from himpc_cli.control.models import Bounds
 from himpc_cli.errors import UserError
 from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.model import RobotModel
@@ -78,6 +86,30 @@ def test_plan_stays_within_bounds_and_near_its_centres() -> None:
     assert all(np.array_equal(a, b) for a, b in zip(plan.plans, again.plans, strict=True))
     other = plan_guided(robot, centres, scale, cfg, first_trajectory=7, seed=0, round_index=2)
     assert not np.array_equal(plan.plans[1], other.plans[1])
+
+
+class _Torques:
+    """Γ̃ = g θ̇ and σ_τ = 1 N·m for every motor (the three members ``check_torques`` reads)."""
+
+    def __init__(self, gain: float) -> None:
+        self.n = 5
+        self.bounds = Bounds(np.ones(5), np.ones(5), np.full(5, 10.0))
+        self.gain = gain
+
+    def torque_numeric(self, theta: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.gain * rate, np.ones(5)
+
+
+def test_torque_check_uses_the_capped_tightening_from_the_first_centre() -> None:
+    fast = np.array([[0.0] * 5, [50.0, 0, 0, 0, 0]])  # the way from home: 500 rad/s
+    slow = np.array([[50.0, 0, 0, 0, 0], [50.1, 0, 0, 0, 0], [50.2, 0, 0, 0, 0]])
+    segments = [Segment(n, np.zeros((2, 3)), r, -1) for n, r in (("home", False), ("c 0", True))]
+    plan = GuidedPlan(segments, [fast, slow], [3])
+    # θ̇ = 1 rad/s: |Γ̃| = 4 with gain 4; 3σ_τ = 3 (uncapped) or κτ_M = 1 (κ = 0.1)
+    assert check_torques(_Torques(4.0), plan, 0.1, 3.0, None) == pytest.approx(0.7)
+    assert check_torques(_Torques(4.0), plan, 0.1, 3.0, 0.1) == pytest.approx(0.5)
+    with pytest.raises(UserError, match="guide: c 0, step 1: motor 0"):
+        check_torques(_Torques(8.0), plan, 0.1, 3.0, None)
 
 
 def test_combine_frames_keeps_rows_and_refuses_other_columns() -> None:
@@ -207,7 +239,7 @@ def test_hardware_dry_run_lists_postures_and_stores_nothing(guided: tuple[Path, 
     assert result.exit_code == 0, result.stdout + result.stderr
     out = result.stdout
     assert "dry run: nothing moved, nothing stored" in out
-    assert "σ_τ ≤ τ_M" in out
+    assert "min(3σ_τ, κτ_M) ≤ τ_M (largest share" in out
     assert out.count("| ") >= 3 and "‖σ_P‖ [mm]" in out
     assert _listing(root) == before
     assert not (root / "logs").exists()
