@@ -53,6 +53,16 @@ EXAMPLES: dict[str, list[tuple[str, str]]] = {
             "your own polygon (corners [x, y] in m at path.z)",
         ),
     ],
+    "guide": [
+        (
+            "himpc guide path=star guide.rounds=2",
+            "two data rounds for the star: excite where σ_P was high, retrain, track again",
+        ),
+        (
+            "himpc guide backend=hardware path=star guide.dry_run=true guide.run=<run id>",
+            "list the postures round 1 would excite on the robot (nothing moves)",
+        ),
+    ],
     "compare": [
         ("himpc compare", "the newest run per controller × path of the newest model"),
         ("himpc compare 'runs=[run-3240f1ad,run-34fac7b4]'", "these runs"),
