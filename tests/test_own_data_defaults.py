@@ -202,6 +202,10 @@ def test_paper_tests_off_on_imported_data_with_a_note(tmp_path: Path) -> None:
     targets = (folder / "targets.md").read_text()
     assert "issue" not in targets and "Table I" not in targets and "evaluation set" in targets
     assert "Table I(a)" not in out and "held-out curve" not in targets
+    code, again = invoke(
+        "evaluate-model", f"paths.root={tmp_path}", f"dataset={val}", "gp.enabled=false"
+    )
+    assert code == 0 and "reused (nothing computed)" in again and notes[0] in again
 
 
 def test_paper_tests_decision() -> None:

@@ -537,6 +537,8 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
     eval_id = content_id(KIND, identity)
     if store.exists(KIND, eval_id):
+        if paper_decision["note"]:
+            print(paper_decision["note"])
         return _reused(store, eval_id)
     store.require_writable(KIND, eval_id)  # before the tests
     out = _Outputs()
