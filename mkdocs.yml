@@ -47,3 +47,4 @@ nav:
       - Latest reproduction: results.md
       - Findings: findings.md
       - Real-robot defects: real_defects.md
+      - Real-robot data and numbers: real_robot.md
