@@ -28,7 +28,8 @@ nav:
       - Getting started: tutorials/getting_started.md
       - Reproduction: tutorials/reproduction.md
       - Multi-seed study: tutorials/seeds.md
-      - Your own data: tutorials/own_data.md
+      - Your own data: own_data.md
+      - Your own data, all options: tutorials/own_data.md
       - Your own path: tutorials/own_path.md
       - Hardware backend: tutorials/hardware.md
       - Real robot: tutorials/real_robot.md

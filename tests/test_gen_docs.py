@@ -158,6 +158,8 @@ def test_every_docs_page_is_in_the_nav_or_generated() -> None:
         "tutorials/real_robot.md",
         "tutorials/sweeps.md",
         "guided.md",
+        "own_data.md",
+        "real_robot.md",
         "stages.md",
         "reference.md",
         "configuration.md",
