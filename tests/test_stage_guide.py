@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -263,3 +264,29 @@ def test_hardware_dry_run_lists_postures_and_stores_nothing(guided: tuple[Path, 
         f"paths.root={root}",
     )
     assert_user_error(other, "guide.run", rows[1]["model"])
+
+
+@pytest.mark.slow
+def test_rounds_are_reproducible_in_another_store(guided: tuple[Path, str], tmp_path: Path) -> None:
+    """The same starting model in a fresh store: the same guide id and table, the same
+    new samples."""
+    root, guide_id = guided
+    copy = tmp_path / "store"
+    model = _manifest(root, "guides", guide_id)["config"]["model"]
+    shutil.copytree(root / "models" / model, copy / "models" / model)
+    dataset = _manifest(root, "models", model)["lineage"]["dataset"]
+    shutil.copytree(root / "datasets" / dataset, copy / "datasets" / dataset)
+    result = himpc("guide", *SMOKE, f"model={model}", f"paths.root={copy}")
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert last_line(result) == guide_id
+    for name in ("rounds.csv", "centres.csv"):
+        assert (copy / "guides" / guide_id / name).read_bytes() == (
+            root / "guides" / guide_id / name
+        ).read_bytes()
+    rows = list(
+        csv.DictReader(io.StringIO((root / "guides" / guide_id / "rounds.csv").read_text()))
+    )
+    new_id = _manifest(root, "datasets", rows[1]["dataset"])["lineage"]["dataset"][1]
+    assert (copy / "datasets" / new_id / "samples.npz").read_bytes() == (
+        root / "datasets" / new_id / "samples.npz"
+    ).read_bytes()
