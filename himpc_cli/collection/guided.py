@@ -4,9 +4,9 @@ excite the robot around those postures (stage ``himpc guide``, ``stages/guide.py
 Centres
     From the tracking steps of a stored run (its error window), the share ``guide.share``
     of steps with the largest ‖σ_P(θ)‖ (the kinematic BNN's predictive std at the measured
-    θ, logged per step) is taken in time order and cut into ``guide.centres`` equal parts;
-    the highest-σ_P step of each part is a centre, so the centres spread over the run
-    instead of piling up in one stretch.
+    θ, logged per step) are the candidates; ``guide.centres`` of them are picked greedily
+    by ‖σ_P‖, each at least half the even spacing (in steps) from the others, so the
+    centres spread over the run instead of piling up in one stretch.
 
 Excitation around a centre θ_c
     In scaled motor coordinates u = θ / σ (σ: per-motor standard deviation of the parent
@@ -76,9 +76,11 @@ def pick_centres(
     t: np.ndarray, theta: np.ndarray, sigma: np.ndarray, share: float, count: int
 ) -> Centres:
     """The centres of one run: t (K,) [s], θ (K, n) [rad] and σ_P (K, 3) [m] per tracking
-    step; the ``share`` of steps with the largest ‖σ_P‖, in time order, cut into ``count``
-    equal parts, each giving its highest-σ_P step. UserError if the run has fewer usable
-    steps than ``count``."""
+    step. Among the ``share`` of usable steps with the largest ‖σ_P‖, greedily by ‖σ_P‖,
+    a step becomes a centre when it is at least K_u / (2 ``count``) steps (half the even
+    spacing; K_u the usable steps) from every centre so far; if fewer than ``count`` are
+    found so, the highest remaining steps of the share fill up. Returned in time order.
+    UserError if the run has fewer usable steps than ``count``."""
     norm = np.linalg.norm(sigma, axis=1)
     usable = np.flatnonzero(np.isfinite(norm) & np.all(np.isfinite(theta), axis=1))
     if len(usable) < count:
@@ -87,9 +89,15 @@ def pick_centres(
             f"{count} centres"
         )
     n_top = max(count, int(np.ceil(share * len(usable))))
-    top = np.sort(usable[np.argsort(-norm[usable], kind="stable")[:n_top]])
-    steps = np.array([part[np.argmax(norm[part])] for part in np.array_split(top, count)])
-    return Centres(steps, t[steps], theta[steps], norm[steps], float(norm[top].min()))
+    order = usable[np.argsort(-norm[usable], kind="stable")[:n_top]]
+    gap = max(1, len(usable) // (2 * count))
+    chosen: list[int] = []
+    for step in order:
+        if len(chosen) < count and all(abs(int(step) - c) >= gap for c in chosen):
+            chosen.append(int(step))
+    chosen += [int(s) for s in order if int(s) not in chosen][: count - len(chosen)]
+    steps = np.sort(np.asarray(chosen))
+    return Centres(steps, t[steps], theta[steps], norm[steps], float(norm[order].min()))
 
 
 def _split(total: int, parts: int) -> list[int]:
