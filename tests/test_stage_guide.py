@@ -58,10 +58,10 @@ def test_centres_are_the_peaks_of_the_high_sigma_stretches() -> None:
     norm = np.linalg.norm(sigma, axis=1)
     assert centres.threshold == pytest.approx(np.sort(norm)[-21])
     assert np.all(centres.sigma >= centres.threshold)
-    # one stretch holds the whole share: its peak, then the next best steps of the share
+    # one stretch holds the whole share: its peak, then the share's step farthest from it
     single = np.column_stack([1e-4 + 1e-3 * np.exp(-(((t - 5.0) / 0.3) ** 2)), 0 * t, 0 * t])
-    one = pick_centres(t, theta, single, share=0.05, count=2)
-    assert one.steps.tolist() in ([99, 100], [100, 101])
+    one = pick_centres(t, theta, single, share=0.05, count=3)
+    assert one.steps.tolist() == [95, 100, 105]
     # the centres keep half the even spacing: not the neighbours of the peak
     wide = pick_centres(t, theta, single, share=1.0, count=4)
     assert 100 in wide.steps and np.all(np.diff(wide.steps) >= 201 // 8)

@@ -79,7 +79,8 @@ def pick_centres(
     step. Among the ``share`` of usable steps with the largest ‖σ_P‖, greedily by ‖σ_P‖,
     a step becomes a centre when it is at least K_u / (2 ``count``) steps (half the even
     spacing; K_u the usable steps) from every centre so far; if fewer than ``count`` are
-    found so, the highest remaining steps of the share fill up. Returned in time order.
+    found so, the steps of the share farthest from the centres fill up (one by one, the
+    highest ‖σ_P‖ first among equally far ones). Returned in time order.
     UserError if the run has fewer usable steps than ``count``."""
     norm = np.linalg.norm(sigma, axis=1)
     usable = np.flatnonzero(np.isfinite(norm) & np.all(np.isfinite(theta), axis=1))
@@ -95,7 +96,11 @@ def pick_centres(
     for step in order:
         if len(chosen) < count and all(abs(int(step) - c) >= gap for c in chosen):
             chosen.append(int(step))
-    chosen += [int(s) for s in order if int(s) not in chosen][: count - len(chosen)]
+    rest = [int(s) for s in order if int(s) not in chosen]
+    while len(chosen) < count:  # fill up: the step farthest from the centres (σ breaks ties)
+        far = max(rest, key=lambda s: min(abs(s - c) for c in chosen))
+        chosen.append(far)
+        rest.remove(far)
     steps = np.sort(np.asarray(chosen))
     return Centres(steps, t[steps], theta[steps], norm[steps], float(norm[order].min()))
 
