@@ -243,6 +243,7 @@ def test_help_lists_only_working_commands(runner):
         "train-bnn",
         "evaluate-model",
         "track",
+        "guide",
         "compare",
         "reproduce",
         "emulate",

@@ -298,13 +298,14 @@ def test_every_key_rejects_wrong_values(stage: str) -> None:
     """Each key of each stage (and of each extra group schema it takes) rejects each
     of its wrong values with one line naming it; the defaults pass."""
     failures: list[str] = []
-    checked = 0
+    checked = walked = 0
     for variant in stage_variants(stage):
         job = _composed(stage, variant)
         check_job_config(job)  # the defaults pass
         for key in walk(job):
+            walked += 1
             if (key.path, id(key.field)) in _TESTED:
-                continue
+                continue  # given its wrong values in an earlier stage (guide holds track's keys)
             _TESTED.add((key.path, id(key.field)))
             for what, value in wrong_values(key):
                 checked += 1
@@ -313,7 +314,7 @@ def test_every_key_rejects_wrong_values(stage: str) -> None:
                     failures.append(f"{variant} {key.path}={value!r} ({what}): accepted")
                 elif "\n" in message or not _names_key(message, key.path):
                     failures.append(f"{variant} {key.path}={value!r} ({what}): {message!r}")
-    assert checked > 0
+    assert walked > 0 and len(_TESTED) > 0
     assert not failures, "\n".join(failures)
 
 
