@@ -40,10 +40,10 @@ def test_real_cover_is_the_real_study_on_cover_data() -> None:
     assert set(EMULATED) <= set(collect)
 
 
-def test_the_real_secondary_extrapolates_and_the_paper_ones_do_not() -> None:
-    """solver.trust_extrapolation is on for himpc_real's secondary only (the simulation
-    study's controllers keep the solver they were measured with)."""
-    for controller, expected in (("himpc_real", 3), ("himpc", 0)):
+def test_the_secondaries_extrapolate_and_the_primaries_do_not() -> None:
+    """solver.trust_extrapolation is on for the Hi-MPC secondaries (the simulation's and
+    the real tool's) and off for the primaries (their line search does not use it)."""
+    for controller, expected in (("himpc_real", 3), ("himpc", 3)):
         job, _ = split_hydra(compose_config("track", [f"controller={controller}"]))
         assert job.controller.secondary.solver.trust_extrapolation == expected, controller
         assert job.controller.primary.solver.trust_extrapolation == 0, controller

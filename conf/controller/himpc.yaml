@@ -81,6 +81,8 @@ secondary:
     globalisation: trust_region   # boxed QP step, ratio test, restored onto the task
     trust_radius: 0.05            # Δ₀ [-] (scaled velocities, ∞-norm)
     trust_radius_min: 1.0e-7
+    trust_extrapolation: 3        # double a full step up to 3 times while the merit
+                                  # decreases faster than the QP model says (sqp.py)
     cse: false
     print_level: 0
 command_margin: 1.0e-3         # relative margin inside the position/velocity bounds [-]:

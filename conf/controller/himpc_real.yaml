@@ -19,6 +19,3 @@ secondary:
     torque: [1.0]
     velocity: [1.0]
   velocity_envelope: 0.0
-  solver:
-    trust_extrapolation: 3            # double a full step up to 3 times while the merit
-                                      # decreases faster than the QP model says (sqp.py)
