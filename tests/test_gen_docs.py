@@ -6,7 +6,6 @@ every relative link resolving inside the repository."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import re
@@ -14,24 +13,15 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from script_module import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 
 
-def _load() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("gen_docs", REPO / "scripts" / "gen_docs.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-GEN = _load()
+GEN = load_script("gen_docs")
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
 

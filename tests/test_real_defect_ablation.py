@@ -3,32 +3,19 @@ steps and the composed config) and the table built from hand-made metrics."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
 from omegaconf import OmegaConf
+from script_module import load_script
 
 from himpc_cli.hydra_bridge import compose_config, split_hydra
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _load() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "real_defect_ablation", REPO / "scripts" / "real_defect_ablation.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-ABL = _load()
+ABL = load_script("real_defect_ablation")
 BASE = [
     "backend=hardware",
     "backend.emulate=true",
