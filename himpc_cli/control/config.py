@@ -225,8 +225,12 @@ def secondary_defaults() -> MPCConfig:
     task equality and the region where the Gauss-Newton model holds) and 25 SQP
     iterations per step, over its starts and re-linearisations (``SecondaryMPC.solve``):
     enough for the slower solves off the data (from home, or with a rough model) while
-    bounding the time of a step whose solves do not converge."""
-    return MPCConfig(solver=SolverConfig(max_iterations=25, globalisation="trust_region"))
+    bounding the time of a step whose solves do not converge; up to 3 doublings of an
+    accepted step that beat the QP model's prediction (``trust_extrapolation``: the
+    convexified variance Hessian over-estimates the curvature along the self-motions)."""
+    return MPCConfig(
+        solver=SolverConfig(max_iterations=25, globalisation="trust_region", trust_extrapolation=3)
+    )
 
 
 @dataclass
