@@ -96,6 +96,7 @@ def private(evaluated, tmp_path) -> Evaluated:
 
 
 # --------------------------------------------------------------------------- outputs
+@pytest.mark.slow  # the module's evaluated fixture (a full evaluation) runs in CI's slow list
 def test_every_test_writes_tables_figures_and_metrics(evaluated):
     names = {p.name for p in evaluated.folder.iterdir()}
     for stem in (
@@ -136,6 +137,7 @@ def test_every_test_writes_tables_figures_and_metrics(evaluated):
     assert m["nonfinite_rows_dropped"] == {"kinematic": 0, "dynamic": 0}
 
 
+@pytest.mark.slow  # the module's evaluated fixture (a full evaluation) runs in CI's slow list
 def test_targets_printed_and_stored(evaluated):
     rows = evaluated.metrics()["targets"]
     targets = [r["target"] for r in rows]
@@ -194,6 +196,7 @@ def numpy_predictive(npz: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, var
 
 
+@pytest.mark.slow  # the module's evaluated fixture (a full evaluation) runs in CI's slow list
 def test_rmse_and_coverage_recomputed_independently(evaluated):
     model_dir = evaluated.root / "models" / evaluated.model_id
     cols = json.loads((model_dir / "manifest.json").read_text())["groups"]["kinematic"]["columns"]
@@ -295,6 +298,7 @@ def test_coverage_is_nominal_on_a_well_specified_model(tmp_path):
     assert np.all(np.abs(np.asarray(m["calibration_observed"]) - levels[:, None]) <= tol)
 
 
+@pytest.mark.slow  # the module's evaluated fixture (a full evaluation) runs in CI's slow list
 def test_heldout_trains_on_the_other_curves_only(evaluated):
     from himpc_cli.bnn.stage_config import LaplaceSettings
     from himpc_cli.evaluation.heldout import run_heldout
@@ -461,6 +465,7 @@ def test_bad_option_values_name_the_field(private):
         assert_user_error(result, field)
 
 
+@pytest.mark.slow  # the module's evaluated fixture (a full evaluation) runs in CI's slow list
 def test_evaluation_id_depends_on_the_options(evaluated, private):
     def eval_id(held: int | None = 2, runs: tuple[str, ...] = (), **selfmotion) -> str:
         opts = EvaluateModelStageConfig(selfmotion=SelfMotionConfig(**selfmotion))
