@@ -81,8 +81,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from himpc_cli import interrupts
-from himpc_cli.config.schema import CONF_DIR
 from himpc_cli.config.searchpath import job_searchpath_overrides, with_config_dirs
+from himpc_cli.config.sources import CONF_DIR
 from himpc_cli.config.yaml_errors import yaml_error_line
 from himpc_cli.errors import (
     EXIT_USER_ERROR,
@@ -205,11 +205,19 @@ def describe_config_error(exc: BaseException) -> str:
 
 
 # --------------------------------------------------------------------------- composition
+def register_schemas() -> None:
+    """Register every dataclass schema in Hydra's ConfigStore (importing
+    ``config/schema.py`` does it, once per process). Called by each composition, not at
+    import, so that ``--help``, ``info`` and the listings skip the schema's cost."""
+    importlib.import_module("himpc_cli.config.schema")
+
+
 @contextlib.contextmanager
 def _hydra_context() -> Iterator[None]:
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    register_schemas()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         yield
@@ -335,6 +343,7 @@ def compose_in_job(config_name: str, overrides: Sequence[str]) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
 
+    register_schemas()
     try:
         if GlobalHydra.instance().is_initialized():
             return compose(
@@ -477,6 +486,7 @@ def run_hydra(
     from himpc_cli.sweeps import quiet_sacct
     from himpc_cli.sweeps import report_dir as make_report_dir
 
+    register_schemas()
     report_dir = make_report_dir(shared_root)
     staging: Path | None = None
     try:
