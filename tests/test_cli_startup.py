@@ -17,12 +17,16 @@ from pathlib import Path
 import pytest
 
 HEAVY = ("torch", "casadi", "dartpy")
+SCHEMA = "himpc_cli.config.schema"
+"""The config schemas (registered in Hydra's ConfigStore on import, a third of a second):
+only a composition needs them, so plain ``himpc --help`` does not load them."""
 
 _RUN = """
 import contextlib, io, json, sys
 from himpc_cli.cli import main
 
 HEAVY = {heavy!r}
+SCHEMA = {schema!r}
 results = []
 for argv in json.loads(sys.argv[1]):
     if argv == ["*"]:  # every command and sub-command with --help
@@ -48,7 +52,8 @@ for argv in json.loads(sys.argv[1]):
             except SystemExit as exc:
                 code = exc.code or 0
         results.append({{"argv": args, "code": code, "stdout": out.getvalue(),
-                         "heavy": [m for m in HEAVY if m in sys.modules]}})
+                         "heavy": [m for m in HEAVY if m in sys.modules],
+                         "schema": SCHEMA in sys.modules}})
 print(json.dumps(results))
 """
 
@@ -57,7 +62,7 @@ def run_cli(tmp_path: Path, *commands: list[str]) -> list[dict]:
     """Run the commands one after another in one fresh interpreter (working directory
     ``tmp_path``); per command its exit code, stdout and the heavy modules loaded so far."""
     proc = subprocess.run(
-        [sys.executable, "-c", _RUN.format(heavy=HEAVY), json.dumps(list(commands))],
+        [sys.executable, "-c", _RUN.format(heavy=HEAVY, schema=SCHEMA), json.dumps(list(commands))],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -91,6 +96,8 @@ def test_command_imports_no_heavy_library(tmp_path: Path, argv: list[str]) -> No
     results = run_cli(tmp_path, argv)
     assert_light(results)
     out = results[0]["stdout"]
+    if argv == ["--help"]:
+        assert not results[0]["schema"], f"`himpc --help` imported {SCHEMA}"
     if "--help" in argv:
         assert "Usage" in out
     elif argv == ["info"]:
