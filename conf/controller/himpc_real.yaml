@@ -19,3 +19,9 @@ secondary:
     torque: [1.0]
     velocity: [1.0]
   velocity_envelope: 0.0
+# Tip feedback (controller.feedback=tip, experiment=real_tip): the observer's settings of
+# himpc.yaml (one frame of the 5 Hz tracker per 0.2 s control period) and the frame's age
+# at the step that receives it, 0 for the emulated tracker (its frame is taken at the
+# SYNC that closes the period); a real tracker's latency goes here.
+observer:
+  latency: 0.0                 # λ [s]: P̃ taken at the step's time − λ for the residual

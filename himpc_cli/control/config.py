@@ -295,6 +295,13 @@ class ObserverConfig:
     bound where the model is far off (a path started from home); a gate too small
     slows the correction on paths whose σ_P stays above it, one too large lets the loop
     diverge again; near the data (small σ_P) the gate has no effect."""
+    latency: float = checked(0.0, ge=0.0)
+    """λ [s]: age of a tip frame at the control step that receives it (the tracker's
+    latency, e.g. the time from its frame's sample to the step). The residual pairs the
+    frame with the model's tip at the step's time minus λ, linearly interpolated between
+    the model tips P̃(θ_meas) of the past control steps (``feedback.py``); 0: the tip at
+    the step's own θ (the frame taken with the encoders, as on the simulation and the
+    emulated tracker)."""
 
 
 @dataclass

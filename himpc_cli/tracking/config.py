@@ -31,7 +31,7 @@ class ControllerConfig:
     ``secondary`` and ``command_margin`` for ``himpc``; ``primary`` and
     ``command_margin`` for ``primary``; ``pinv`` and ``command_margin`` for ``pinv``;
     ``feedback`` and ``observer`` for every kind, only when ``feedback`` is not ``none``
-    (so the paper's runs keep their ids).
+    (so the paper's runs keep their ids); ``observer.latency`` only when it is not 0.
     """
 
     kind: str = checked("himpc", choices=CONTROLLER_KINDS)
@@ -76,7 +76,11 @@ class ControllerConfig:
         }[self.kind]
         if self.feedback != "none":
             keys = (*keys, "feedback", "observer")
-        return {k: as_dict[k] for k in keys}
+        chosen = {k: as_dict[k] for k in keys}
+        if "observer" in chosen and not chosen["observer"].get("latency"):
+            # no latency: the observer of before the key, so such runs keep their ids
+            chosen["observer"] = {k: v for k, v in chosen["observer"].items() if k != "latency"}
+        return chosen
 
 
 CHECK_ONLY_KEYS = ("motor_limit_share", "motor_limit_strict")
