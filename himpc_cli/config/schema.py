@@ -260,6 +260,17 @@ class ExperimentConfig:
     one seed: one study, its results in ``<results>/seed-S``; two or more: one study per
     seed, run side by side through the Hydra launcher (``hydra/launcher=...``, default
     joblib with 2 jobs), then a cross-seed report in ``<results>``."""
+    variants: dict[str, list[str]] = field(default_factory=dict)
+    """An ablation: named sets of extra ``track`` overrides (applied after the path's and
+    the pair's overrides). With any, the study runs its controllers × paths once per
+    variant on the same dataset and model, one comparison per variant in
+    ``<results>/<variant>``, then the table across the variants in ``<results>``
+    (``stages/reproduce_ablation.py``). Empty: one study, no variants."""
+    variant_controllers: dict[str, list[str]] = field(default_factory=dict)
+    """Per variant name, the controllers it runs instead of ``controllers`` (e.g. the
+    pseudo-inverse in the baseline only)."""
+    only_variants: list[str] | None = None
+    """Run these of ``variants`` only, in this order (null: all, in their order)."""
 
 
 @dataclass

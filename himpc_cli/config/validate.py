@@ -636,6 +636,38 @@ def check_seeds(seeds: Any) -> None:
         raise UserError(f"experiment.seeds: seed {repeated[0]} given more than once ({values})")
 
 
+def check_variants(experiment: Any) -> None:
+    """``experiment.variants``, ``variant_controllers`` and ``only_variants``: every name
+    given in the latter two is a variant, none twice, and each variant's overrides are
+    strings."""
+    variants = dict(getattr(experiment, "variants", None) or {})
+    known = ", ".join(variants) or "none"
+    for name, overrides in variants.items():
+        if not str(name).strip():
+            raise UserError("experiment.variants: a variant without a name")
+        if any(not str(o).strip() for o in overrides or []):
+            raise UserError(f"experiment.variants.{name}: an empty override")
+    for name, controllers in dict(getattr(experiment, "variant_controllers", None) or {}).items():
+        if name not in variants:
+            raise UserError(
+                f"experiment.variant_controllers: {name!r} is not a variant (known: {known})"
+            )
+        if not list(controllers or []):
+            raise UserError(f"experiment.variant_controllers.{name}: no controller")
+    only = getattr(experiment, "only_variants", None)
+    if only is None:
+        return
+    names = [str(n) for n in only]
+    if not names:
+        raise UserError("experiment.only_variants: empty list (null: every variant)")
+    for name in names:
+        if name not in variants:
+            raise UserError(f"experiment.only_variants: {name!r} is not a variant (known: {known})")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise UserError(f"experiment.only_variants: {repeated[0]!r} given more than once")
+
+
 def _check_entries(key: str, value: Any, constraint: Any) -> None:
     """A scalar or (nested) list value against ``constraint`` (may be None) and the
     finiteness every float needs."""
@@ -731,6 +763,7 @@ def _validate_sections(cfg: Any) -> None:
     experiment = getattr(cfg, "experiment", None)
     if experiment is not None:
         check_seeds(getattr(experiment, "seeds", None))
+        check_variants(experiment)
     if getattr(cfg, "columns", None) is not None and getattr(cfg, "units", None) is not None:
         from himpc_cli.config.validate_import import check_import
 

@@ -36,6 +36,7 @@ import contextlib
 import json
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -158,12 +159,17 @@ def seed_overrides(seed: int | None) -> list[str]:
 
 
 def track_overrides(
-    exp: Any, path: str, controller: str, model: str, seed: int | None = None
+    exp: Any,
+    path: str,
+    controller: str,
+    model: str,
+    seed: int | None = None,
+    variant: Sequence[str] = (),
 ) -> list[str]:
     """The overrides of one study track run (``exp``: the experiment config), in order:
     ``experiment.track``, ``controller=``, ``path=``, the path's ``path_overrides``, the
-    (path, controller) pair's ``controller_overrides``, ``model=``, the study ``seed=``
-    (later ones win)."""
+    (path, controller) pair's ``controller_overrides``, an ablation ``variant``'s
+    overrides, ``model=``, the study ``seed=`` (later ones win)."""
     per_path = list((exp.path_overrides or {}).get(path) or [])
     per_pair = list(((exp.controller_overrides or {}).get(path) or {}).get(controller) or [])
     return [
@@ -172,6 +178,7 @@ def track_overrides(
         f"path={path}",
         *per_path,
         *per_pair,
+        *variant,
         f"model={model}",
         *seed_overrides(seed),
     ]
@@ -182,21 +189,32 @@ PLACEHOLDER_MODEL = "md-000000000000"
 """Stand-ins for the ids the study makes on its way, in ``check_study``."""
 
 
-def check_study(exp: Any, root: list[str], seed: int | None = None) -> None:
-    """Compose and check every step's config of the study ``exp`` (at study ``seed``) up
-    front (the dataset and model it makes on the way are placeholders), so a config
-    error, e.g. a YAML error in a user's path file, stops the study before its first step
-    runs or stores anything. Raises ``UserError`` naming the stage (``compose_stage``)."""
+def check_study(
+    exp: Any,
+    root: list[str],
+    seed: int | None = None,
+    variant: Sequence[str] = (),
+    shared: bool = True,
+) -> None:
+    """Compose and check every step's config of the study ``exp`` (at study ``seed``,
+    its track runs with an ablation ``variant``'s overrides) up front (the dataset and
+    model it makes on the way are placeholders), so a config error, e.g. a YAML error in
+    a user's path file, stops the study before its first step runs or stores anything;
+    ``shared`` false: the track runs only (collect, train-bnn and evaluate-model checked
+    once for all variants). Raises ``UserError`` naming the stage (``compose_stage``)."""
     seeded = seed_overrides(seed)
-    compose_stage("collect", [*exp.collect, *seeded, *root])
-    compose_stage("train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *seeded, *root])
-    compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}", *root])
+    if shared:
+        compose_stage("collect", [*exp.collect, *seeded, *root])
+        compose_stage(
+            "train_bnn", [*exp.train_bnn, f"dataset={PLACEHOLDER_DATASET}", *seeded, *root]
+        )
+        compose_stage("evaluate_model", [*exp.evaluate_model, f"model={PLACEHOLDER_MODEL}", *root])
     for path in exp.tracks:
         for controller in exp.controllers:
-            compose_stage(
-                "track",
-                [*track_overrides(exp, str(path), str(controller), PLACEHOLDER_MODEL, seed), *root],
+            overrides = track_overrides(
+                exp, str(path), str(controller), PLACEHOLDER_MODEL, seed, variant
             )
+            compose_stage("track", [*overrides, *root])
 
 
 def results_folder(cfg: DictConfig, store: ArtifactStore) -> Path:
@@ -230,6 +248,10 @@ def run_reproduce(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         from himpc_cli.stages.reproduce_seeds import run_seed_study
 
         return run_seed_study(cfg, store)
+    if exp.get("variants"):
+        from himpc_cli.stages.reproduce_ablation import run_ablation_study
+
+        return run_ablation_study(cfg, store)
     job_started = time.perf_counter()
     store = store or ArtifactStore(cfg.paths.root)
     seed = study_seed(exp)
@@ -277,13 +299,18 @@ def _run_study(
     root: list[str],
     results: Path,
     record: dict[str, Any],
+    variant: Sequence[str] = (),
+    made: dict[str, str] | None = None,
+    command: str | None = None,
 ) -> str:
     """The steps of one study and its report in ``results``; fills ``record`` with the
-    ids made on the way; returns the comparison id."""
+    ids made on the way; returns the comparison id. An ablation variant: its track
+    overrides ``variant``, the dataset, model and evaluation ids ``made`` by an earlier
+    variant (their steps skipped), the report's ``command``."""
     logs = results / "logs"
     console = Console(file=sys.stdout)
     tracks = [(path, controller) for path in exp.tracks for controller in exp.controllers]
-    n_steps = 4 + len(tracks)
+    n_steps = (1 if made else 4) + len(tracks)
     steps: list[Step] = []
     started = time.perf_counter()
     progress = Progress(
@@ -314,20 +341,24 @@ def _run_study(
             return result
 
         seeded = seed_overrides(seed)
-        dataset = run("collect", "collect", [*exp.collect, *seeded])
-        record["dataset"] = str(dataset)
-        model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}", *seeded])
-        record["model"] = str(model)
-        record["evaluation"] = str(
-            run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
-        )
+        if made:
+            record.update({key: made[key] for key in ("dataset", "model", "evaluation")})
+            model = made["model"]
+        else:
+            dataset = run("collect", "collect", [*exp.collect, *seeded])
+            record["dataset"] = str(dataset)
+            model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}", *seeded])
+            record["model"] = str(model)
+            record["evaluation"] = str(
+                run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
+            )
         run_ids = []
         record["runs"] = {}
         for path, controller in tracks:
             run(
                 f"track {controller} {path}",
                 "track",
-                track_overrides(exp, str(path), str(controller), str(model), seed),
+                track_overrides(exp, str(path), str(controller), str(model), seed, variant),
             )
             run_ids.append(steps[-1].result)
             record["runs"][f"{controller} {path}"] = steps[-1].result
@@ -346,7 +377,7 @@ def _run_study(
         target.chmod(0o644)
     body = files["report.md"].decode("utf-8")
     title, _, rest = body.partition("\n")
-    command = f"himpc reproduce experiment={exp.name}" + (
+    command = command or f"himpc reproduce experiment={exp.name}" + (
         "" if seed is None else f" experiment.seeds=[{seed}]"
     )
     preamble = "\n".join(
