@@ -294,6 +294,7 @@ def test_docs_page_from_the_report(tmp_path: Path) -> None:
             ["experiment.variants.paper=[controller.primary.tightening_cap=7]"],
             "tightening_cap",
         ),
+        (["experiment.seeds=[0,1]"], "experiment.seeds: an ablation"),
     ],
 )
 def test_bad_variant_is_one_line_and_stores_nothing(

@@ -638,10 +638,16 @@ def check_seeds(seeds: Any) -> None:
 
 def check_variants(experiment: Any) -> None:
     """``experiment.variants``, ``variant_controllers`` and ``only_variants``: every name
-    given in the latter two is a variant, none twice, and each variant's overrides are
-    strings."""
+    given in the latter two is a variant, none twice, each variant's overrides are
+    non-empty strings, and an ablation has at most one study seed."""
     variants = dict(getattr(experiment, "variants", None) or {})
     known = ", ".join(variants) or "none"
+    seeds = getattr(experiment, "seeds", None)
+    if variants and seeds is not None and len(seeds) > 1:
+        raise UserError(
+            f"experiment.seeds: an ablation (experiment.variants) runs at one study seed, "
+            f"got {len(seeds)} (run one ablation per seed)"
+        )
     for name, overrides in variants.items():
         if not str(name).strip():
             raise UserError("experiment.variants: a variant without a name")
