@@ -315,6 +315,9 @@ def ablation_markdown(folder: Path) -> str:
             " ".join(f"`{o}`" for o in variant.get("overrides") or []) or "none (the defaults)"
         )
         lines += [f"### {name} {{#{name}}}", "", f"Track overrides: {overrides}.", ""]
+        if variant.get("status") == "not run":
+            lines += ["Not run in this study (left out by `experiment.only_variants`).", ""]
+            continue
         if variant.get("status") != "ok":
             lines += [f"**Failed**: {_cell(str(variant.get('message', '')))}", ""]
             continue

@@ -200,7 +200,8 @@ def _results() -> list[VariantResult]:
         ],
     )
     failed = VariantResult("no_cap", ["x=1"], "failed", message="track: boom")
-    return [base, paper, failed]
+    skipped = VariantResult("no_margin", ["y=0"], ablation.NOT_RUN)
+    return [base, paper, failed, skipped]
 
 
 def test_runs_table_exact() -> None:
@@ -255,7 +256,9 @@ def test_report_files_name_the_failed_variant() -> None:
     assert "**Failed variants**" in report and "no_cap: track: boom" in report
     assert "[paper](paper/report.md)" in report
     data = json.loads(files["ablation.json"])
-    assert [v["status"] for v in data["variants"]] == ["ok", "ok", "failed"]
+    assert [v["status"] for v in data["variants"]] == ["ok", "ok", "failed", "not run"]
+    assert "**Not run** (experiment.only_variants): no_margin." in report
+    assert "(no_margin/report.md)" not in report
     assert data["runs"]["rows"][0][0] == "baseline"
 
 
@@ -272,6 +275,7 @@ def test_docs_page_from_the_report(tmp_path: Path) -> None:
         "| Circle | MPC 1 | 1.00 / 1.00 / 1.00 | 7.00 | yes: τ +0.3 N·m (+60 %, motor 2) |" in page
     )
     assert "**Failed**: track: boom" in page
+    assert "### no_margin {#no_margin}" in page and "Not run in this study" in page
     docs = tmp_path / "docs"
     docs.mkdir()
     assert gen.main(["--docs", str(docs), "--ablation", str(folder)]) == 0

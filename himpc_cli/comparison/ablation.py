@@ -37,6 +37,8 @@ BOUNDS = (
 )
 """(kind, metrics key of the largest |value| per motor, key of the bound per motor,
 symbol, unit) of the true bounds a run is checked against."""
+NOT_RUN = "not run"
+"""Status of a variant left out by ``experiment.only_variants``."""
 SUMMARY_FILE = "ablation.md"
 """The Markdown of both tables (printed at the end of the study)."""
 
@@ -59,7 +61,8 @@ class VariantResult:
     name: str
     overrides: list[str]
     status: str
-    """``ok`` or ``failed``."""
+    """``ok``, ``failed`` or ``not run`` (a variant of the experiment left out by
+    ``experiment.only_variants``)."""
     comparison: str | None = None
     wall_time_s: float | None = None
     message: str = ""
@@ -391,7 +394,7 @@ def variants_table(results: Sequence[VariantResult]) -> Table:
     )
     for r in results:
         overrides = " ".join(f"`{o}`" for o in r.overrides) or "(the defaults)"
-        status = "ok" if r.ok else f"FAILED: {r.message}"
+        status = {"ok": "ok", "failed": f"FAILED: {r.message}"}.get(r.status, r.status)
         table.rows.append([r.name, overrides, status, r.comparison or "–", r.wall_time_s])
     return table
 
@@ -416,7 +419,8 @@ def report_markdown(
     """The ablation's ``report.md``: how the study ran, the variants and their wall
     times, the claims and the runs tables (files beside it), links to each variant's
     report."""
-    failed = [r for r in results if not r.ok]
+    failed = [r for r in results if r.status == "failed"]
+    skipped = [r.name for r in results if r.status == NOT_RUN]
     total = sum(r.wall_time_s or 0.0 for r in results)
     lines = [
         f"# Study `{name}`: {len(results)} variants",
@@ -425,7 +429,7 @@ def report_markdown(
         f"model, its track runs with the variant's overrides; run one after another with "
         f"`{command}` in {study_seconds:.1f} s (sum of the variants' times {total:.1f} s; "
         f"artifact store `{store_root}`). Each variant's own report: "
-        + ", ".join(f"[{r.name}]({r.name}/report.md)" for r in results)
+        + ", ".join(f"[{r.name}]({r.name}/report.md)" for r in results if r.status != NOT_RUN)
         + ".",
         "",
     ]
@@ -435,6 +439,8 @@ def report_markdown(
             + "; ".join(f"{r.name}: {r.message}" for r in failed),
             "",
         ]
+    if skipped:
+        lines += [f"**Not run** (experiment.only_variants): {', '.join(skipped)}.", ""]
     claims_md, _ = claims_table(results)
     runs_md, _ = runs_table(results)
     lines += [

@@ -11,6 +11,7 @@ and the claims tables as CSV and Markdown, printed at the end. Every variant's c
 composed and checked before the first step runs (a bad override or variant name: exit 2,
 nothing stored). A variant whose study fails is recorded as failed and left out of the
 tables; the others run, and the command then fails (exit 2) after writing the report.
+Variants left out by ``experiment.only_variants`` are listed in it as not run.
 """
 
 from __future__ import annotations
@@ -164,6 +165,10 @@ def run_ablation_study(cfg: DictConfig, store: ArtifactStore | None = None) -> s
             store, name, variant_overrides(exp, name), read_study_file(results / name / STUDY_FILE)
         )
         for name in names
+    ] + [
+        ablation.VariantResult(name, variant_overrides(exp, name), ablation.NOT_RUN)
+        for name in exp.variants
+        if name not in names
     ]
     command = f"himpc reproduce experiment={exp.name}" + (
         "" if seed is None else f" experiment.seeds=[{seed}]"
@@ -172,7 +177,7 @@ def run_ablation_study(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     for file_name, data in files.items():
         (results / file_name).write_bytes(data)
     print(files[ablation.SUMMARY_FILE].decode("utf-8"), flush=True)
-    failed = [o for o in outcomes if not o.ok]
+    failed = [o for o in outcomes if o.status == "failed"]
     print(
         f"study {exp.name}: {len(names) - len(failed)} of {len(names)} variants completed in "
         f"{study_seconds:.1f} s",
