@@ -170,6 +170,12 @@ def _results() -> list[VariantResult]:
         trends=[
             _trend("Circle: MPC 1 violates a bound", "no", "yes"),
             _trend("Circle: Hi-MPC keeps every bound", "yes", "yes"),
+            {
+                "Claim": "Circle: Hi-MPC mean ‖e‖ < pseudo-inverse",
+                "Paper source": "Table V",
+                "holds": "yes",
+                "holds_paper": "n/a (real robot)",
+            },
         ],
         runs=[
             VariantRun(
@@ -231,7 +237,8 @@ def test_claims_and_summary_exact() -> None:
     assert md.text_rows() == [
         ["Circle: MPC 1 violates a bound", "Table II(b)", "yes", "no", "yes"],
         ["Circle: Hi-MPC keeps every bound", "Table II(b)", "yes", "yes", "–"],
-        ["claims that hold", "", "", "1 of 2", "1 of 1"],
+        ["Circle: Hi-MPC mean ‖e‖ < pseudo-inverse", "Table V", "n/a (real robot)", "yes", "–"],
+        ["paper's claims that hold", "", "", "1 of 2", "1 of 1"],
     ]
     assert flat.rows == md.rows
     summary = ablation.summary_table(_results())

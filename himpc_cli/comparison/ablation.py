@@ -37,6 +37,8 @@ BOUNDS = (
 )
 """(kind, metrics key of the largest |value| per motor, key of the bound per motor,
 symbol, unit) of the true bounds a run is checked against."""
+CLAIMS_HOLD = "paper's claims that hold"
+"""The ``Claim`` cell of the claims table's last row."""
 NOT_RUN = "not run"
 """Status of a variant left out by ``experiment.only_variants``."""
 SUMMARY_FILE = "ablation.md"
@@ -286,8 +288,8 @@ def _short(holds: str) -> str:
 def claims_table(results: Sequence[VariantResult]) -> tuple[Table, Table]:
     """(Markdown table, CSV table): each trend claim (rows, in first-seen order) per
     successful variant (columns: yes / no / – not judged, e.g. a run missing), the
-    paper's verdict, and a last row with how many of each variant's judged claims
-    hold."""
+    paper's verdict, and a last row with how many of the paper's simulation claims (a
+    published yes / no; not the real robot's n/a) judged on each variant hold."""
     ok = [r for r in results if r.ok]
     sources: dict[str, str] = {}
     published: dict[str, str] = {}
@@ -306,7 +308,8 @@ def claims_table(results: Sequence[VariantResult]) -> tuple[Table, Table]:
         note="yes / no: the claim holds on the variant's runs; –: not judged (a run "
         "missing, excluded or without the metric; the pseudo-inverse claims where the "
         "variant has no pseudo-inverse run). published: the paper's own verdict (n/a: it "
-        "has no such simulation experiment). Last row: the judged claims that hold.",
+        "has no such simulation experiment). Last row: of the paper's simulation claims (those "
+        "with a published yes / no) judged on the variant, the ones that hold.",
     )
     flat = Table("Ablation claims", header)
     for claim, by_variant in cells.items():
@@ -320,10 +323,15 @@ def claims_table(results: Sequence[VariantResult]) -> tuple[Table, Table]:
         flat.rows.append(row)
     counts = []
     for result in ok:
-        judged = [v[result.name] for v in cells.values() if v.get(result.name) in ("yes", "no")]
+        judged = [
+            by_variant[result.name]
+            for claim, by_variant in cells.items()
+            if verdict(published.get(claim, "")) is not None
+            and by_variant.get(result.name) in ("yes", "no")
+        ]
         counts.append(f"{judged.count('yes')} of {len(judged)}")
-    md.rows.append(["claims that hold", "", "", *counts])
-    flat.rows.append(["claims that hold", "", "", *counts])
+    md.rows.append([CLAIMS_HOLD, "", "", *counts])
+    flat.rows.append([CLAIMS_HOLD, "", "", *counts])
     return md, flat
 
 
@@ -337,7 +345,7 @@ def summary_table(results: Sequence[VariantResult]) -> Table:
         "Ablation summary",
         [
             "Variant",
-            "claims that hold",
+            CLAIMS_HOLD,
             "MPC 1 exceeds a true bound on",
             "Hi-MPC exceeds a true bound on",
             "Hi-MPC fallbacks",
