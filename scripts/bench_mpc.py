@@ -16,10 +16,17 @@
    kinematic group, medians and the
    ratio to the first. The default is the track stage's ``posterior``; the dynamic
    group's is the track stage's ``dynamic_posterior`` unless ``--dynamic-posterior``.
-6. Everything runs with numpy's BLAS held to ``--blas-threads`` (default: the track
+6. Compiled and interpreted side by side: the default Hi-MPC with its per-iteration
+   functions as compiled C (``controller.compiled``, cached under ``<root>/.compiled/``;
+   ``--compiled off`` skips it) replayed interleaved with the interpreted one (the
+   recording and the IPOPT baseline use the interpreted models), wall and CPU time per
+   step, the ratios, the largest command difference, and the build time of the
+   compiled functions (compiler runs and cache loads). ``--horizons 5,10,20,40``: the
+   compiled Hi-MPC replayed at each horizon N (the N-scaling table).
+7. Everything runs with numpy's BLAS held to ``--blas-threads`` (default: the track
    stage's ``run.blas_threads``); the Hi-MPC replay is repeated with the library's
    default thread count for the ratio.
-7. This machine's speed drifts by up to 1.5x within minutes, so the replays of our
+8. This machine's speed drifts by up to 1.5x within minutes, so the replays of our
    controller and of its variants (BLAS threads, QP solvers, posteriors) run in
    ``--rounds`` interleaved rounds (A, B, ..., A, B, ...), and each step's time is its
    median over the rounds: every figure and ratio is then read over the same spells.
@@ -54,6 +61,7 @@ from himpc_cli.control import (
     approach_commands,
     make_path,
 )
+from himpc_cli.control.compiled import CACHE_FOLDER, make_compiler
 from himpc_cli.control.config import SolverConfig
 from himpc_cli.models.artifact import LearnedModel, load_model
 from himpc_cli.store import ArtifactStore
@@ -113,8 +121,11 @@ def replay(models: ControlModels, cfg: HiMPCConfig, recorded: list) -> dict:
         "violation": [],
         "plans": [],
     }
+    out["cpu"] = []
     for state, tau in recorded:
+        cpu = time.process_time()
         d = ctl.step(state, PathProgress(path, tau=tau))
+        out["cpu"].append(time.process_time() - cpu)
         out["step"].append(d.step_time)
         out["primary"].append(d.primary_time)
         out["secondary"].append(d.secondary_time)
@@ -135,20 +146,23 @@ def interleaved(variants: dict[str, Callable[[], dict]], rounds: int) -> dict[st
     out = {}
     for name, results in runs.items():
         combined = dict(results[0])
-        for key in ("step", "primary", "secondary"):
+        for key in ("step", "primary", "secondary", "cpu"):
             combined[key] = list(np.nanmedian(np.array([r[key] for r in results], float), 0))
         out[name] = combined
     return out
 
 
 def stats(name: str, t: list[float]) -> float:
+    """Print median, p95 and max of times ``t`` [s] in ms; returns the median [ms]."""
+    return stats_p95(name, t)[0]
+
+
+def stats_p95(name: str, t: list[float]) -> tuple[float, float]:
+    """As ``stats``; returns (median, p95) [ms]."""
     a = np.asarray(t, float) * 1e3
-    med = float(np.nanmedian(a))
-    print(
-        f"{name:<42s} median {med:8.2f} ms   p95 {np.nanpercentile(a, 95):8.2f} ms   "
-        f"max {np.nanmax(a):8.2f} ms"
-    )
-    return med
+    med, p95 = float(np.nanmedian(a)), float(np.nanpercentile(a, 95))
+    print(f"{name:<42s} median {med:8.2f} ms   p95 {p95:8.2f} ms   max {np.nanmax(a):8.2f} ms")
+    return med, p95
 
 
 def main() -> None:
@@ -175,6 +189,22 @@ def main() -> None:
         "step's time is its median over the rounds",
     )
     ap.add_argument("--skip-ipopt", action="store_true")
+    ap.add_argument(
+        "--compiled",
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="the compiled Hi-MPC beside the interpreted one (controller.compiled; off: "
+        "interpreted only)",
+    )
+    ap.add_argument(
+        "--compile-flags", default="-O2", help="C compiler flags (controller.compile_flags)"
+    )
+    ap.add_argument(
+        "--horizons",
+        default="",
+        help="comma-separated horizons N for the N-scaling table of the compiled Hi-MPC "
+        "(e.g. 5,10,20,40; empty: none)",
+    )
     ap.add_argument(
         "--qp-solvers",
         default="",
@@ -211,6 +241,26 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
         f"{dynamic or posteriors[0]} (σ_τ)"
     )
     variants: dict[str, Callable[[], dict]] = {"ours": lambda: replay(models, cfg, recorded)}
+    store = ArtifactStore(args.root)
+    compiler = make_compiler(
+        args.compiled,
+        store.root / CACHE_FOLDER / model.model_id,
+        args.compile_flags.split(),
+    )
+    compiled_models = None
+    if compiler is not None:
+        start = time.perf_counter()
+        compiled_models = control_models(model, lineage.robot, posteriors[0], dynamic, compiler)
+        HiMPC(compiled_models, cfg)  # builds (or loads) every compiled function
+        built = time.perf_counter() - start
+        runs = [r for r in compiler.records if not r.cached]
+        print(
+            f"compiled: {len(compiler.records)} functions, {len(runs)} built by the C compiler "
+            f"in {compiler.build_seconds:.1f} s ({' '.join(compiler.flags)}), "
+            f"{len(compiler.records) - len(runs)} loaded from the cache; controller "
+            f"construction {built:.1f} s"
+        )
+        variants["compiled"] = lambda: replay(compiled_models, cfg, recorded)
     if args.blas_threads and args.blas_threads != default_threads:
 
         def blas_default() -> dict:
@@ -239,9 +289,25 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
         f"secondary statuses {dict(ours['status'])}; largest task-equality / constraint "
         f"violation {viol:.2g} (scaled, mm rows)"
     )
+    stats("  CPU time of a step", ours["cpu"])
+    cm = cp = None
+    if "compiled" in results:
+        comp = results["compiled"]
+        cm, cp = stats_p95("compiled Hi-MPC step", comp["step"])
+        stats("  CPU time of a step (compiled)", comp["cpu"])
+        stats("  primary MPC (compiled)", comp["primary"])
+        _, hp = stats_p95("  (interpreted again, for the p95)", ours["step"])
+        gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(comp["plans"])))
+        print(
+            f"ratios interpreted / compiled: median {hm / cm:.2f}x, p95 {hp / cp:.2f}x; "
+            f"secondary statuses (compiled) {dict(comp['status'])}; largest command "
+            f"difference {gap:.3g} rad"
+        )
     if not args.skip_ipopt:
         ref = replay(models, ipopt_config(cfg), recorded)
         im = stats("Hi-MPC step, both MPCs by IPOPT", ref["step"])
+        if cm is not None:
+            print(f"ratio IPOPT / compiled Hi-MPC step: {im / cm:.1f}x")
         stats("  of which the secondary (IPOPT)", ref["secondary"])
         gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(ref["plans"])))
         print(f"IPOPT statuses {dict(ref['status'])}; largest command difference {gap:.3g} rad")
@@ -249,6 +315,23 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
             f"ratios: IPOPT / ours, Hi-MPC step {im / hm:.1f}x; ours Hi-MPC / primary "
             f"{hm / sm:.2f}x"
         )
+    horizons = [int(h) for h in args.horizons.split(",") if h]
+    if horizons:
+        if compiler is None:
+            print("N-scaling: interpreted (no compiler)")
+        base = None
+        print("N-scaling of the Hi-MPC step (compiled unless stated):")
+        for n in horizons:
+            cfg_n = copy.deepcopy(cfg)
+            cfg_n.primary.horizon = cfg_n.secondary.horizon = n
+            models_n = control_models(model, lineage.robot, posteriors[0], dynamic, compiler)
+            before = 0.0 if compiler is None else compiler.build_seconds
+            HiMPC(models_n, cfg_n)
+            build = 0.0 if compiler is None else compiler.build_seconds - before
+            res = interleaved({"n": lambda c=cfg_n, m=models_n: replay(m, c, recorded)}, 1)["n"]
+            med, p95 = stats_p95(f"  N = {n:3d} (build {build:5.1f} s)", res["step"])
+            base = med if n == 10 or base is None else base
+            print(f"    statuses {dict(res['status'])}; median / N=10's: {med / base:.2f}x")
     if "blas" in results:
         om = stats(
             f"  Hi-MPC step (BLAS default, {default_threads} threads)", results["blas"]["step"]

@@ -47,6 +47,7 @@ FREE: dict[str, str] = {
     "EvaluateModelStageConfig.dataset": "an artifact id, prefix, latest or null",
     "EvaluateModelStageConfig.runs": "run ids (blank ones are rejected)",
     "TrackStageConfig.model": "an artifact id, prefix or latest",
+    "ControllerConfig.compile_flags": "C compiler flags (a bad flag fails the build, one line)",
     "CompareStageConfig.runs": "run ids or prefixes (looked up in the store)",
     "CompareStageConfig.sweep_dir": "a folder path",
     "CompareStageConfig.model": "an artifact id or null",

@@ -160,8 +160,14 @@ class BatchedVariance:
     in numpy, BLAS products): much faster for a horizon of evaluations than an SX map, MX
     matrix products or the gradients from a CasADi map."""
 
-    def __init__(self, trained: TrainedBNN, posterior: str, rank: int | None) -> None:
+    def __init__(
+        self, trained: TrainedBNN, posterior: str, rank: int | None, prefix: str = ""
+    ) -> None:
         self._trained = trained
+        self._prefix = prefix
+        self._symbolic_forms = [
+            covariance_form(trained, e, posterior, rank) for e in range(trained.n_networks)
+        ]
         self._features = [feature_function(trained, e) for e in range(trained.n_networks)]
         self._forms = [
             covariance_form(trained, e, posterior, rank, numeric=True)
@@ -178,6 +184,91 @@ class BatchedVariance:
         self._y_mean = np.asarray(trained.y_mean, float)[:, None]
         self._y_std = np.asarray(trained.y_std, float)[:, None]
         self._jac_maps: dict[int, object] = {}
+        self._compile: Callable[[casadi.Function], casadi.Function] | None = None
+        self._compiled: dict[tuple[str, int], object] = {}
+
+    def use_compiler(self, compile_function: Callable[[casadi.Function], casadi.Function]) -> None:
+        """Evaluate every sweep by compiled CasADi maps from now on: ``compile_function``
+        turns a Function into compiled code (``ControlModels.compile_function``). The
+        maps are built from the same network definition (``feature_function``,
+        ``covariance_form``) as the numpy sweeps and give the same values to round-off."""
+        self._compile = compile_function
+        self._compiled.clear()
+        self._jac_maps.clear()
+
+    def _point_functions(self) -> dict[str, casadi.Function]:
+        """The per-point Functions of physical x (n_in, 1) the compiled sweeps map:
+        ``mean_jacobian`` x -> (mean (E,1), ∂mean/∂x (E,n_in)); ``mean_jacobian_var``
+        adds var (E,1); ``mean_hessian`` x -> [∇²mean_e]_e (n_in, E·n_in);
+        ``derivatives`` x -> (var (E,1), ∂var/∂x (E,n_in), [H_e]_e (n_in, E·n_in)), H_e
+        the Gauss-Newton part 2 s_e² Jᵀ Σ_e J of ∇²var_e (``CasadiBNN.var_hessian_gn``)."""
+        t = self._trained
+        n_in = t.n_inputs
+        x = casadi.SX.sym("x", n_in)
+        xn = _normalised(t, x)
+        mean = casadi.vertcat(
+            *[
+                float(t.y_mean[e]) + float(t.y_std[e]) * feat(xn)[0]
+                for e, feat in enumerate(self._features)
+            ]
+        )
+        dmean = casadi.jacobian(mean, x)
+        hess = casadi.horzcat(*[casadi.hessian(mean[e], x)[0] for e in range(mean.numel())])
+        xm = casadi.MX.sym("x", n_in)
+        xnm = _normalised(t, xm)
+        exact = casadi.Function("bnn_mean_jacobian_point", [x], [mean, dmean], {"cse": True})
+        m_m, dm_m = exact(xm)
+        var, dvar, blocks = [], [], []
+        for e, feat in enumerate(self._features):
+            g = feat(xnm)[1]  # (P, 1)
+            z = casadi.horzcat(g, casadi.jacobian(g, xm))  # (P, 1 + n_in)
+            gram = self._symbolic_forms[e](z, z)  # (1 + n_in, 1 + n_in)
+            scale = float(self._scale[e])
+            var.append(float(self._noise[e]) + scale * gram[0, 0])
+            dvar.append(2.0 * scale * gram[0, 1:])
+            blocks.append(2.0 * scale * gram[1:, 1:])
+        var_m, dvar_m, hess_m = casadi.vertcat(*var), casadi.vertcat(*dvar), casadi.horzcat(*blocks)
+        return {
+            "mean_jacobian": exact,
+            "mean_jacobian_var": casadi.Function(
+                "bnn_mean_jacobian_var_point", [xm], [m_m, dm_m, var_m]
+            ),
+            "mean_hessian": casadi.Function("bnn_mean_hessian_point", [x], [hess], {"cse": True}),
+            "derivatives": casadi.Function(
+                "bnn_variance_derivatives_point", [xm], [var_m, dvar_m, hess_m]
+            ),
+        }
+
+    def _compiled_map(self, kind: str, n_points: int):
+        """The compiled map of the point Function ``kind`` over ``n_points`` points, on
+        zero-copy buffers."""
+        key = (kind, n_points)
+        if key not in self._compiled:
+            from himpc_cli.control.buffered import BufferedFunction  # generic CasADi helper
+
+            if "points" not in self.__dict__:
+                self.points = self._point_functions()
+            fn = self.points[kind].map(n_points)
+            prefix = f"{self._prefix}_" if self._prefix else ""
+            ins = fn.mx_in()
+            named = casadi.Function(f"{prefix}{kind}_{n_points}", ins, fn.call(ins))
+            self._compiled[key] = BufferedFunction(self._compile(named))
+        return self._compiled[key]
+
+    def _mean_jacobian_compiled(self, x: np.ndarray, kind: str) -> list[np.ndarray]:
+        x = np.asarray(x, float)
+        e, n_in, n_pts = len(self._forms), x.shape[0], x.shape[1]
+        outs = self._compiled_map(kind, n_pts)(x)
+        dmean = np.asarray(outs[1]).reshape(e, n_pts, n_in)
+        return [np.array(outs[0], float).reshape(e, n_pts), dmean, *(np.array(o) for o in outs[2:])]
+
+    def mean_jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """At S points X (n_in, S) [physical]: (mean (E, S), ∂mean/∂x (E, S, n_in))."""
+        if self._compile is not None:
+            mean, dmean = self._mean_jacobian_compiled(x, "mean_jacobian")
+            return mean, dmean
+        mean, dmean, _ = self.features(x)
+        return mean, dmean
 
     def features(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At S points X (n_in, S) [physical]: (mean (E, S) [physical], ∂mean/∂x
@@ -190,6 +281,11 @@ class BatchedVariance:
 
     def mean_hessian(self, x: np.ndarray) -> np.ndarray:
         """∂²mean/∂x² (E, S, n_in, n_in) [physical] at S points X (n_in, S)."""
+        if self._compile is not None:
+            x = np.asarray(x, float)
+            e, n_in, n_pts = len(self._forms), x.shape[0], x.shape[1]
+            out = np.asarray(self._compiled_map("mean_hessian", n_pts)(x)[0])
+            return out.reshape(n_in, n_pts, e, n_in).transpose(2, 1, 0, 3).copy()
         xn = ((np.asarray(x, float) - self._x_mean) / self._x_std).T  # (S, n_in)
         batch = np.broadcast_to(xn, (len(self._forms), *xn.shape))
         scale = 1.0 / self._x_std[:, 0]
@@ -202,13 +298,19 @@ class BatchedVariance:
 
     def mean_jacobian_var(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At S points X (n_in, S): (mean (E, S), ∂mean/∂x (E, S, n_in), var (E, S))."""
+        if self._compile is not None:
+            mean, dmean, var = self._mean_jacobian_compiled(x, "mean_jacobian_var")
+            return mean, dmean, var.reshape(mean.shape)
         mean, dmean, g = self.features(x)
         return mean, dmean, self._noise[:, None] + self._scale[:, None] * self._epistemic(g)
 
     def prepare(self, n_points: int) -> None:
         """Build the CasADi map of ``derivatives`` for ``n_points`` now, not in the first
         call (a controller's first step)."""
-        self._gradient_jacobians(n_points)
+        if self._compile is not None:
+            self._compiled_map("derivatives", n_points)
+        else:
+            self._gradient_jacobians(n_points)
 
     def _gradient_jacobians(self, n_points: int):
         """X (n_in, S) -> per network (G_e (P, S), ∂G_e/∂x (P, S·n_in), point-major)."""
@@ -232,6 +334,11 @@ class BatchedVariance:
         network of Z = [g_s, J_s]_s (P, S (1 + n_in))."""
         x = np.asarray(x, float)
         n_in, n_pts = x.shape
+        if self._compile is not None:
+            var, dvar, hess = self._mean_jacobian_compiled(x, "derivatives")
+            e = len(self._forms)
+            hess = hess.reshape(n_in, n_pts, e, n_in).transpose(2, 1, 0, 3).copy()
+            return var.reshape(e, n_pts), dvar, hess
         outs = self._gradient_jacobians(n_pts)(x)
         width = 1 + n_in
         var = np.empty((len(self._forms), n_pts))
@@ -288,7 +395,7 @@ def export_casadi(
     sx = _functions(prefix, x, means, variances)
     hess = variance_hessian_gn(trained, prefix, posterior, rank)
     stats = (np.asarray(trained.x_mean, float).copy(), np.asarray(trained.x_std, float).copy())
-    batch = BatchedVariance(trained, posterior, rank)
+    batch = BatchedVariance(trained, posterior, rank, prefix)
     if posterior == "meanfield":
         return CasadiBNN(sx.mean, sx.var, sx.mean_var, hess, *stats, var_batch=batch)
     # one MX Function per network, called from the group's: the x-Jacobian of the group

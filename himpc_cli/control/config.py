@@ -271,6 +271,12 @@ class PinvConfig:
     baseline: the backend's check is then the only safety layer and rejects it)."""
 
 
+COMPILED_MODES = ("auto", "on", "off")
+"""How the MPCs evaluate their per-iteration Functions (``control/compiled.py``):
+``auto`` compiled C where a C compiler is found, else interpreted (a one-line note);
+``on`` compiled, an error without a compiler; ``off`` interpreted (CasADi's virtual
+machine and numpy)."""
+
 FEEDBACK_KINDS = ("none", "tip")
 """``none``: the paper's controllers (model only); ``tip``: the output-disturbance
 observer on the measured tip corrects the model's prediction (``feedback.py``)."""

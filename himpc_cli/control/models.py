@@ -21,6 +21,7 @@ import numpy as np
 
 from himpc_cli.bnn import CasadiBNN, TrainedBNN
 from himpc_cli.control.buffered import BufferedFunction
+from himpc_cli.control.compiled import FunctionCompiler
 from himpc_cli.robot.mathops import CASADI
 from himpc_cli.robot.model import RobotModel
 
@@ -60,8 +61,11 @@ class ControlModels:
         bounds: Bounds | None = None,
         posterior: str | None = None,
         dynamic_posterior: str | None = None,
+        compiler: FunctionCompiler | None = None,
     ) -> None:
         self.robot = robot
+        self.compiler = compiler
+        """Compiles the numeric Functions (``compiled.py``); None: interpreted."""
         self.n = robot.n_motors
         self.bounds = bounds or Bounds.from_robot(robot)
         self.kin = (
@@ -81,6 +85,10 @@ class ControlModels:
                 f"torques, got {self.dyn.mean.size1_in(0)} -> "
                 f"{self.dyn.mean.size1_out(0)}"
             )
+        if compiler is not None:  # the numeric sweeps of both groups as compiled maps
+            for batch in (self.kin.var_batch, self.dyn.var_batch):
+                if batch is not None and hasattr(batch, "use_compiler"):
+                    batch.use_compiler(self.compile_function)
         # numeric Functions: SX for SX-only models (meanfield, analytic); MX when a group's
         # variance is an MX Function (laplace: dense factor products stay matrix nodes
         # instead of expanding to ~10^5-10^6 SX nodes)
@@ -91,6 +99,15 @@ class ControlModels:
         self._opts = {"cse": True} if sx_only else {}
         # MX: reverse mode differentiates each network's call once (not once per input)
         self._jac = {} if sx_only else {"allow_forward": False}
+
+    # ------------------------------------------------------------ compiled code
+    def compile_function(self, fn: ca.Function) -> ca.Function:
+        """``fn`` compiled by ``compiler`` (the same Function without one)."""
+        return fn if self.compiler is None else self.compiler.compile(fn)
+
+    def numeric(self, fn: ca.Function) -> BufferedFunction:
+        """``fn`` (compiled with a ``compiler``) on zero-copy numpy buffers."""
+        return BufferedFunction(self.compile_function(fn))
 
     # ------------------------------------------- symbolic pieces (SX, or MX symbols)
     def tip_sx(self, theta: ca.SX) -> ca.SX:
@@ -169,7 +186,7 @@ class ControlModels:
         cache = self.__dict__.setdefault("_linearisation_maps", {})
         if n_stages not in cache:
             if self.dyn.var_batch is None:
-                cache[n_stages] = BufferedFunction(self.torque_linearisation_along.map(n_stages))
+                cache[n_stages] = self.numeric(self.torque_linearisation_along.map(n_stages))
             else:
                 zeros = np.zeros((self.n, 2 * self.n * n_stages))
                 batch = self.dyn.var_batch
@@ -225,7 +242,7 @@ class ControlModels:
             th = ca.SX.sym("theta", self.n)
             batch = self.kin.var_batch
             p = self._symbolic_tip_part(th)
-            fn = BufferedFunction(
+            fn = self.numeric(
                 ca.Function("tip_jacobian", [th], [p, ca.jacobian(p, th)], {"cse": True}).map(
                     n_stages
                 )
@@ -237,7 +254,7 @@ class ControlModels:
                 def tips(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                     theta = np.asarray(theta, float).reshape(self.n, n_stages)
                     p_app, j_app = fn(theta)
-                    p_err, j_err, _ = batch.features(theta)
+                    p_err, j_err = batch.mean_jacobian(theta)
                     tip = p_app.reshape(3, n_stages) + p_err
                     jac = j_app + j_err.reshape(3, -1)
                     return (tip[:, 0] if n_stages == 1 else tip), jac
@@ -256,7 +273,7 @@ class ControlModels:
             batch = self.kin.var_batch
             p = self._symbolic_tip_part(th)
             hess, _ = ca.hessian(ca.dot(lam, p), th)
-            fn = BufferedFunction(
+            fn = self.numeric(
                 ca.Function("task_curvature", [th, lam], [hess], {"cse": True}).map(n_stages)
             )
             n = self.n
@@ -306,10 +323,10 @@ class ControlModels:
         cache = self.__dict__.setdefault("_stage_maps", {})
         if n_stages not in cache:
             if self.kin.var_batch is None or self.dyn.var_batch is None:
-                cache[n_stages] = BufferedFunction(self.stage_eval.map(n_stages))
+                cache[n_stages] = self.numeric(self.stage_eval.map(n_stages))
             else:
                 th = ca.SX.sym("theta", self.n)
-                tips = BufferedFunction(
+                tips = self.numeric(
                     ca.Function("stage_tips", [th], [self.tip_sx(th)], {"cse": True}).map(n_stages)
                 )
                 kin_var, dyn = self.kin.var_batch, self.dyn.var_batch

@@ -131,7 +131,7 @@ class HorizonMPC:
         if self.linearised:
             _ = models.torque_linearisation, models.linearisation_map(self.N)
         self.problem = self._build()
-        self.solver = make_solver(self.problem, self.cfg.solver)
+        self.solver = make_solver(self.problem, self.cfg.solver, models.compile_function)
 
     def velocity_box(self, theta_dot0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(lbx, ubx) of the problem with every stage's scaled velocity within the dynamic

@@ -24,7 +24,6 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from himpc_cli.control.buffered import BufferedFunction
 from himpc_cli.control.config import MPCConfig, secondary_defaults
 from himpc_cli.control.models import ControlModels
 from himpc_cli.control.primary import RHO_UNIT, HorizonMPC, MPCSolution, shift_blocks
@@ -206,7 +205,7 @@ class SecondaryMPC(HorizonMPC):
         hess, _ = ca.hessian(ca.dot(weight, var), th)
         var_fn = ca.Function("variance_terms", [th, weight], [hess], {"cse": True})
         block = task_hess + var_fn(th, ca.DM(self.w_var) * var)
-        stage = BufferedFunction(
+        stage = self.models.numeric(
             ca.Function("stage_curvature", [th, lam], [block], {"cse": True}).map(self.N)
         )
         n, n_stages = self.n, self.N

@@ -169,7 +169,14 @@ def _box_excess(x: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> float:
 class GaussNewtonSQP:
     """Gauss-Newton SQP on an ``LsqProblem`` (see module docstring)."""
 
-    def __init__(self, problem: LsqProblem, cfg: SolverConfig) -> None:
+    def __init__(
+        self,
+        problem: LsqProblem,
+        cfg: SolverConfig,
+        compile_function: Callable[[ca.Function], ca.Function] | None = None,
+    ) -> None:
+        """``compile_function``: makes the per-iteration Functions compiled code
+        (``ControlModels.compile_function``); None: interpreted."""
         if cfg.max_iterations < 1:
             raise ValueError("solver.max_iterations must be >= 1")
         self.problem = problem
@@ -184,8 +191,9 @@ class GaussNewtonSQP:
         self.eval_full = ca.Function(
             "lsq_linearise", [x, p], [r, jr, g, jg], ["x", "p"], ["r", "Jr", "g", "Jg"], opts
         )
+        compiled = compile_function or (lambda fn: fn)
         self.eval_values = BufferedFunction(
-            ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"], opts)
+            compiled(ca.Function("lsq_values", [x, p], [r, g], ["x", "p"], ["r", "g"], opts))
         )
         nx, ng = problem.nx, problem.ng
         # QP data without Python-side matrix conversions: an MX wrapper around the SX
@@ -197,18 +205,20 @@ class GaussNewtonSQP:
         # numeric data as dense numpy arrays through the zero-copy buffer (the QP solvers
         # here are dense, daqp, or take dense data)
         self.qp_data = BufferedFunction(
-            ca.Function(
-                "gn_qp_data",
-                [xm, pm],
-                [
-                    ca.mtimes(jrm.T, jrm),
-                    ca.mtimes(jrm.T, rm) + lin,
-                    gm,
-                    jgm,
-                    0.5 * ca.dot(rm, rm) + ca.dot(lin, xm),
-                ],
-                ["x", "p"],
-                ["H", "grad", "g", "Jg", "f"],
+            compiled(
+                ca.Function(
+                    "gn_qp_data",
+                    [xm, pm],
+                    [
+                        ca.mtimes(jrm.T, jrm),
+                        ca.mtimes(jrm.T, rm) + lin,
+                        gm,
+                        jgm,
+                        0.5 * ca.dot(rm, rm) + ca.dot(lin, xm),
+                    ],
+                    ["x", "p"],
+                    ["H", "grad", "g", "Jg", "f"],
+                )
             )
         )
         self.qp = make_qp_solver(cfg.qp_solver, nx, ng, problem.lbg == problem.ubg)
@@ -947,10 +957,15 @@ class NlpsolSolver:
         )
 
 
-def make_solver(problem: LsqProblem, cfg: SolverConfig) -> GaussNewtonSQP | NlpsolSolver:
-    """The configured solver for ``problem``."""
+def make_solver(
+    problem: LsqProblem,
+    cfg: SolverConfig,
+    compile_function: Callable[[ca.Function], ca.Function] | None = None,
+) -> GaussNewtonSQP | NlpsolSolver:
+    """The configured solver for ``problem`` (``compile_function``: see
+    ``GaussNewtonSQP``; the nlpsol solvers stay interpreted)."""
     if cfg.method == "gn_sqp":
-        return GaussNewtonSQP(problem, cfg)
+        return GaussNewtonSQP(problem, cfg, compile_function)
     if cfg.method in ("sqpmethod", "ipopt"):
         return NlpsolSolver(problem, cfg)
     raise ValueError(

@@ -99,6 +99,7 @@ from himpc_cli.tracking.runlog import run_log_mcap
 from himpc_cli.tracking.setup import (
     check_workspace,
     control_models,
+    controller_compiler,
     home_posture,
     lineage_of,
     make_controller,
@@ -321,7 +322,8 @@ def run_track(cfg: DictConfig, store: ArtifactStore | None = None) -> float:
             model, robot, controller_cfg, posterior, dynamic_posterior
         )
     else:
-        models = control_models(model, robot, posterior, dynamic_posterior)
+        compiler = controller_compiler(controller_cfg, store.root, model.model_id)
+        models = control_models(model, robot, posterior, dynamic_posterior, compiler)
         controller = make_controller(controller_cfg, models)
     try:
         path = make_path(path_cfg)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from himpc_cli.config.constraints import checked
 from himpc_cli.control.config import (
+    COMPILED_MODES,
     FEEDBACK_KINDS,
     HiMPCConfig,
     MPCConfig,
@@ -52,6 +53,17 @@ class ControllerConfig:
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     """Tip disturbance observer of ``feedback: tip``: gain L [-] and measurement period
     [s]."""
+    compiled: str = checked("off", choices=COMPILED_MODES)
+    """How the MPCs evaluate their per-iteration functions: ``auto`` as C code generated
+    by CasADi and built by the system C compiler (``$CC`` or ``gcc``) where one is
+    found, else interpreted with a one-line note; ``on`` compiled or an error; ``off``
+    (default: the first build of a model's functions takes minutes) interpreted. The
+    libraries are cached under ``<paths.root>/.compiled/<model
+    id>/`` and reused by later runs. Both paths compute the same values (to round-off),
+    so the setting is not part of the run id."""
+    compile_flags: list[str] = field(default_factory=lambda: ["-O2"])
+    """Optimisation flags of the C compiler for ``compiled`` (they enter the cache key);
+    ``-march=native`` is faster but not portable to another CPU sharing the store."""
 
     @property
     def dt(self) -> float:

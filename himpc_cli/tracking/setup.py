@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -26,6 +27,9 @@ from himpc_cli.robot.config import RobotConfig
 from himpc_cli.robot.ik import PostureIK, UnreachableTargetError
 from himpc_cli.robot.model import RobotModel
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
+
+if TYPE_CHECKING:
+    from himpc_cli.control.compiled import FunctionCompiler
 
 Controller = HiMPC | PinvController
 
@@ -79,9 +83,11 @@ def control_models(
     robot: RobotModel,
     posterior: str | None = None,
     dynamic_posterior: str | None = None,
+    compiler: FunctionCompiler | None = None,
 ) -> ControlModels:
     """P̃, σ_P², Γ̃, σ_τ of ``model`` for ``robot`` with ``posterior`` (``meanfield``,
-    ``laplace``; None: the model's default) for both groups; ``UserError`` if a group is
+    ``laplace``; None: the model's default) for both groups, their numeric functions
+    compiled by ``compiler`` (None: interpreted); ``UserError`` if a group is
     missing, lacks that posterior (an artifact from before the Laplace fit) or its
     dimensions do not fit the robot's active motors."""
     missing = [g for g in ("kinematic", "dynamic") if g not in model.groups]
@@ -107,6 +113,7 @@ def control_models(
             model.groups["dynamic"].bnn,
             posterior=posterior,
             dynamic_posterior=dynamic_posterior,
+            compiler=compiler,
         )
     except ValueError as exc:
         raise UserError(
@@ -136,6 +143,22 @@ def check_motor_weights(cfg: ControllerConfig, n_motors: int) -> None:
                     f"controller.{which}.weights.{name}: needs 1 or {n} entries "
                     f"(one per {per}), got {len(values)}"
                 )
+
+
+def controller_compiler(
+    cfg: ControllerConfig, store_root: Path, model_id: str
+) -> FunctionCompiler | None:
+    """The compiler of ``cfg.compiled`` with its cache beside the model,
+    ``<store root>/.compiled/<model id>/`` (None: interpreted); ``UserError`` for
+    ``compiled=on`` without a C compiler."""
+    from himpc_cli.control.compiled import CACHE_FOLDER, CompileError, make_compiler
+
+    try:
+        return make_compiler(
+            str(cfg.compiled), Path(store_root) / CACHE_FOLDER / model_id, list(cfg.compile_flags)
+        )
+    except (CompileError, ValueError) as exc:
+        raise UserError(f"controller.compiled: {exc}") from None
 
 
 def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
