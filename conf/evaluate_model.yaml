@@ -22,9 +22,16 @@ runs: []          # stored track runs (ids, prefixes, latest) for the closed-loo
 targets:
   off_data_distance: 3.0  # distance above which a posture is off the data [data stds]
 gp:                       # ARD Gaussian-process baseline rows (scikit-learn)
-  enabled: true
+  enabled: null           # null: on for collected data, off for imported data | true | false
   groups: [kinematic]     # model groups with a baseline
   max_train_rows: 2000    # posterior on at most this many training rows (seeded subset)
   hyper_rows: 400         # hyper-parameters fitted on this many of them
   restarts: 0             # extra restarts of the marginal-likelihood optimiser
   seed: 0
+mlp:                      # MLP-ensemble baseline rows (scikit-learn)
+  enabled: null           # null: on for imported data, off for collected data | true | false
+  members: 5              # networks in the ensemble
+  hidden: [64, 64]        # hidden layer widths
+  holdout_fraction: 0.15  # training rows each member leaves out for its noise variance
+  max_iter: 500           # epoch cap per member (early stopping ends sooner)
+  seed: 0                 # member k: seed + k

@@ -31,7 +31,12 @@ MAP = [
     "units.length_to_m=0.001",
     "noise.tip_position_std_xyz=[3.5e-3,5.2e-3,3.5e-4]",
 ]
-FAST = ["bnn=smoke", "bnn.train.max_epochs=30", "bnn.train.lr_decay_epochs=30"]
+FAST = [
+    "bnn=smoke",
+    "bnn.train.max_epochs=30",
+    "bnn.train.lr_decay_epochs=30",
+    "own_data.mode=off",  # the paper's settings: these tests are about other options
+]
 NO_OOD = ["heldout.trajectory=null", "selfmotion.enabled=false", "gp.max_train_rows=150"]
 
 
@@ -320,6 +325,8 @@ def test_architecture_selection_and_seed_spread(tmp_path: Path) -> None:
     [
         ("train_bnn", "bnn", "himpc_cli.bnn.stage_config:BNNConfig"),
         ("evaluate_model", "gp", "himpc_cli.evaluation.config:GPBaselineConfig"),
+        ("evaluate_model", "mlp", "himpc_cli.evaluation.mlp_ensemble:MLPEnsembleConfig"),
+        ("train_bnn", "own_data", "himpc_cli.bnn.own_data_config:OwnDataSettings"),
     ],
 )
 def test_yaml_restates_the_schema_defaults(stage: str, key: str, schema: str) -> None:

@@ -35,7 +35,12 @@ MAP = [
     "units.length_to_m=0.001",
 ]
 NO_PATTERN = [m for m in MAP if not m.startswith("columns.pattern")]
-FAST = ["bnn=smoke", "bnn.train.max_epochs=30", "bnn.train.lr_decay_epochs=30"]
+FAST = [
+    "bnn=smoke",
+    "bnn.train.max_epochs=30",
+    "bnn.train.lr_decay_epochs=30",
+    "own_data.mode=off",  # the paper's settings: these tests are about other options
+]
 LEAN = [*FAST, "bnn.laplace.enabled=false"]
 """Training for the evaluation tests: no Laplace posterior to fit, evaluate and refit."""
 SIGMA_MM = np.array([2.0, 1.0, 0.3])

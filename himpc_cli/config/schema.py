@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from hydra.core.config_store import ConfigStore
 
 from himpc_cli.backends.config import DartBackendConfig, DartRealBackendConfig, NoiseConfig
+from himpc_cli.bnn.own_data_config import OwnDataSettings
 from himpc_cli.bnn.stage_config import POSTERIORS, BNNConfig
 from himpc_cli.config.collection import (
     CirclesXYCollectionConfig,
@@ -37,6 +38,7 @@ from himpc_cli.evaluation.config import (
     SelfMotionConfig,
     TargetsConfig,
 )
+from himpc_cli.evaluation.mlp_ensemble import MLPEnsembleConfig
 from himpc_cli.hardware.config import HardwareBackendConfig
 from himpc_cli.robot.config import IKSettings, RobotConfig
 from himpc_cli.tracking.config import ControllerConfig, TrackSettings
@@ -90,6 +92,10 @@ class TrainBNNStageConfig:
     """Artifact store location (group ``paths``); not part of the model id."""
     seed: int = checked(0, ge=0)
     """Seed of initialisation, minibatch order, validation split and Flipout noise [-]."""
+    own_data: OwnDataSettings = field(default_factory=OwnDataSettings)
+    """Defaults for data imported with ``import-data`` (architecture choice, epochs,
+    validation by motion pattern, seeds, σ calibration); part of the model id only where
+    they apply (``himpc_cli/bnn/own_data.py``)."""
 
 
 @dataclass
@@ -116,6 +122,8 @@ class EvaluateModelStageConfig:
     """Settings of the calibration targets."""
     gp: GPBaselineConfig = field(default_factory=GPBaselineConfig)
     """ARD Gaussian-process baseline rows beside the BNN's."""
+    mlp: MLPEnsembleConfig = field(default_factory=MLPEnsembleConfig)
+    """MLP-ensemble baseline rows beside the BNN's (model card)."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``)."""
 

@@ -60,8 +60,9 @@ class GPBaselineConfig:
     """ARD Gaussian-process baseline rows beside the BNN (``evaluation/gp_baseline.py``),
     fitted on the model's training rows."""
 
-    enabled: bool = True
-    """Fit and report the baseline."""
+    enabled: bool | None = None
+    """Fit and report the baseline; null: for data collected by ``himpc collect`` only (off
+    for data imported with ``import-data``, where it would take most of the evaluation)."""
     groups: list[str] = checked(factory=lambda: ["kinematic"], choices=("kinematic", "dynamic"))
     """Model groups that get a baseline (``kinematic``, ``dynamic``)."""
     max_train_rows: int = checked(2000, ge=1)

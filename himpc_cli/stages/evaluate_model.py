@@ -53,7 +53,9 @@ from himpc_cli.evaluation.metrics import (
     rmse,
     sigma_coverage,
 )
-from himpc_cli.evaluation.paper_tests import paper_tests
+from himpc_cli.evaluation.mlp_ensemble import fit_predict as fit_mlp
+from himpc_cli.evaluation.model_card import model_card
+from himpc_cli.evaluation.paper_tests import is_imported, paper_tests
 from himpc_cli.evaluation.posteriors import laplace_settings, posterior_names
 from himpc_cli.evaluation.selfmotion import evaluate_scans, sample_starts, self_motion_scans
 from himpc_cli.evaluation.stats import PostureDistance
@@ -333,7 +335,69 @@ def evaluation_identity(
     }
     if opts.gp.enabled:
         identity["gp"] = dataclasses.asdict(opts.gp)
+    if opts.mlp.enabled:
+        identity["mlp"] = dataclasses.asdict(opts.mlp)
     return identity
+
+
+def baselines_for(
+    opts: EvaluateModelStageConfig, manifests: list[dict[str, Any]]
+) -> EvaluateModelStageConfig:
+    """``opts`` with ``gp.enabled`` and ``mlp.enabled`` decided where null: the GP for data
+    collected by ``himpc collect``, the MLP ensemble for imported data (``manifests``: the
+    model's training dataset and the evaluated dataset)."""
+    imported = any(is_imported(m) for m in manifests)
+    gp, mlp = opts.gp, opts.mlp
+    if gp.enabled is None:
+        gp = dataclasses.replace(gp, enabled=not imported)
+    if mlp.enabled is None:
+        mlp = dataclasses.replace(mlp, enabled=imported)
+    return dataclasses.replace(opts, gp=gp, mlp=mlp)
+
+
+def _model_cards(
+    model: LearnedModel,
+    frame: pd.DataFrame,
+    train_frame: pd.DataFrame,
+    data_manifest: dict[str, Any],
+    opts: EvaluateModelStageConfig,
+    label: str,
+    out: _Outputs,
+) -> None:
+    """The model card of every group (BNN posteriors, before/after σ calibration, the
+    fitted baselines) as ``model_card_<group>.*`` and in ``metrics['model_card']``."""
+    cards = {}
+    for name, group in model.groups.items():
+        rows, _ = finite_frame(name, group, frame)
+        baselines: dict[str, dict[str, Any]] = {}
+        gp = out.metrics.get(name, {}).get("gp")
+        if gp is not None:
+            baselines["ARD GP"] = {**gp, "nll": gp["nll"], "coverage": gp["coverage"]}
+        if opts.mlp.enabled and name in opts.gp.groups:
+            start = time.perf_counter()
+            train_rows, _ = finite_frame(name, group, train_split(train_frame))
+            x_train, y_train = group_arrays(train_rows, group.columns)
+            x_eval, _ = group_arrays(rows, group.columns)
+            measured = rows[group.columns.targets].to_numpy(dtype=float)
+            base = (
+                rows[group.columns.baseline].to_numpy(dtype=float)
+                if group.columns.baseline
+                else None
+            )
+            fit = fit_mlp(x_train, y_train, x_eval, measured, base, opts.mlp)
+            scale, _ = _unit(name)
+            baselines[f"MLP ensemble ({opts.mlp.members})"] = {
+                "rmse": (rmse(fit.prediction.mean, measured) * scale).tolist(),
+                "nll": gaussian_nll(fit.prediction).tolist(),
+                "coverage": sigma_coverage(fit.prediction),
+                "seconds": fit.seconds,
+            }
+            out.timings["mlp_s"] = out.timings.get("mlp_s", 0.0) + time.perf_counter() - start
+        labels = output_labels(name, group, data_manifest)
+        table, metrics = model_card(name, group, rows, labels, model.manifest, label, baselines)
+        out.add_table(table, f"model_card_{name}")
+        cards[name] = metrics
+    out.metrics["model_card"] = cards
 
 
 def _warn(message: str) -> None:
@@ -532,6 +596,7 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
         (frame, data_manifest) if own else store.load_dataset(model.dataset_id)
     )
     opts, paper_decision = paper_tests(opts, [train_manifest, data_manifest])
+    opts = baselines_for(opts, [train_manifest, data_manifest])
     held, robot, stored_runs = _check_requests(opts, model, train_frame, store)
     run_ids = [r.run_id for r in stored_runs]
     identity = evaluation_identity(model.model_id, data_manifest["id"], held, opts, run_ids)
@@ -555,6 +620,7 @@ def run_evaluate_model(cfg: DictConfig, store: ArtifactStore | None = None) -> s
     }
     out.metrics["paper_tests"] = paper_decision
     out.add_table(_posterior_table(indist, kin_labels, label), "posteriors_kinematic")
+    _model_cards(model, frame, train_frame, data_manifest, opts, label, out)
     model_rows, _ = finite_frame("kinematic", kin, train_split(train_frame))
     train_postures = model_rows[kin.columns.inputs].to_numpy(dtype=float)
     distance = PostureDistance(train_postures)

@@ -24,9 +24,12 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from himpc_cli.bnn import BNNSpec, TrainConfig, fit_laplace, make_progress, train_bnn_group
+from himpc_cli.bnn.own_data import calibration_line, seeds_line, train_seeds
+from himpc_cli.bnn.own_data_config import OwnDataPlan, OwnDataSettings, applies, with_defaults
 from himpc_cli.bnn.selection import Candidate, select_architecture
 from himpc_cli.bnn.stage_config import BNNConfig, NetworkGroupConfig
 from himpc_cli.errors import UserError
+from himpc_cli.evaluation.paper_tests import is_imported
 from himpc_cli.models.artifact import KIND, LearnedGroup, write_model
 from himpc_cli.models.columns import finite_rows, group_arrays, resolve_columns
 from himpc_cli.models.noise import choose_noise, noise_line
@@ -98,15 +101,33 @@ def train_split(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[frame["split"] == "train"]
 
 
-def model_identity(cfg: DictConfig, dataset_id: str) -> dict[str, Any]:
+def model_identity(
+    cfg: DictConfig, dataset_id: str, own_data: OwnDataSettings | None = None
+) -> dict[str, Any]:
     """The content identity of the model ``cfg`` trains on dataset ``dataset_id`` (the
-    model id is ``content_id("models", identity)``)."""
-    return {
+    model id is ``content_id("models", identity)``); ``own_data``: the own-data settings
+    when they apply to the dataset (they are then part of the identity)."""
+    identity = {
         "bnn": OmegaConf.to_container(cfg.bnn, resolve=True),
         "dataset": dataset_id,
         "seed": int(cfg.seed),
         "drop_nonfinite": bool(cfg.drop_nonfinite),
     }
+    if own_data is not None:
+        identity["own_data"] = dataclasses.asdict(own_data)
+    return identity
+
+
+def own_data_settings(cfg: DictConfig) -> OwnDataSettings:
+    """``cfg.own_data`` as settings (the defaults when the config has none)."""
+    values = cfg.get("own_data") or {}
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(OwnDataSettings), values))  # type: ignore[return-value]
+
+
+def _n_patterns(frame: pd.DataFrame) -> int:
+    """Distinct motion patterns of the training rows (0 without a trajectory column)."""
+    rows = train_split(frame)
+    return int(rows["trajectory"].nunique()) if "trajectory" in rows.columns else 0
 
 
 def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
@@ -115,7 +136,11 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     bnn_cfg: BNNConfig = OmegaConf.to_object(cfg.bnn)
     frame, data_manifest = store.load_dataset(str(cfg.dataset))
     dataset_id = data_manifest["id"]
-    identity = model_identity(cfg, dataset_id)
+    settings_own = own_data_settings(cfg)
+    plan: OwnDataPlan | None = None
+    if applies(settings_own, is_imported(data_manifest)):
+        bnn_cfg, plan = with_defaults(bnn_cfg, settings_own, _n_patterns(frame))
+    identity = model_identity(cfg, dataset_id, settings_own if plan is not None else None)
     model_id = content_id(KIND, identity)
     if store.exists(KIND, model_id):
         store.verify(KIND, model_id)
@@ -142,6 +167,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
     timings: dict[str, float] = {}
     laplace_timings: dict[str, float] = {}
     noises: dict[str, dict[str, Any]] = {}
+    seed_records: dict[str, Any] = {}
     with make_progress() as progress:
         for name in ("kinematic", "dynamic"):
             group: NetworkGroupConfig = getattr(bnn_cfg, name)
@@ -176,14 +202,16 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     output_names=tuple(columns.targets),
                 )
 
-                def train_net(spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups) -> Any:
+                def train_net(
+                    spec: BNNSpec, x=x, y=y, name=name, val_groups=val_groups, seed=None
+                ) -> Any:
                     start = time.perf_counter()
                     bnn = train_bnn_group(
                         x,
                         y,
                         spec,
                         train_cfg,
-                        seed=int(cfg.seed),
+                        seed=int(cfg.seed) if seed is None else int(seed),
                         progress=progress,
                         name=f"{name} {spec.hidden}",
                         groups=val_groups,
@@ -203,7 +231,49 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
 
                 refit = settings.refit and val_groups is not None
                 finish = laplace if not refit or settings.select_by == "evidence" else _same
-                if group.hidden_candidates:
+                if plan is not None:
+
+                    def train_seed(spec: BNNSpec, seed: int, groups: Any, net=train_net) -> Any:
+                        return net(spec, val_groups=groups, seed=seed)
+
+                    bnn, record, tried = train_seeds(
+                        x,
+                        y,
+                        spec,
+                        [tuple(h) for h in group.hidden_candidates],
+                        train_cfg,
+                        int(cfg.seed),
+                        settings.select_by,
+                        train_seed,
+                        val_groups,
+                        refit,
+                        plan.settings,
+                        laplace,
+                    )
+                    seed_records[name] = record
+                    if tried is not None:
+                        best = next(c for c in tried if list(c.hidden) == record["hidden"])
+                        selections[name] = {
+                            "select_by": settings.select_by,
+                            "chosen": record["hidden"],
+                            "candidates": [c.summary() for c in tried],
+                        }
+                        progress.console.print(
+                            _selection_line(name, settings.select_by, tried, best)
+                        )
+                    if refit:
+                        refits[name] = {
+                            "noise_std": record["noise_std"],
+                            "hidden": record["hidden"],
+                        }
+                    unit = 1e3 if name == "kinematic" else 1.0
+                    for text in (
+                        seeds_line(name, record, list(columns.targets), unit),
+                        calibration_line(name, record, list(columns.targets)),
+                    ):
+                        if text:
+                            progress.console.print(text, highlight=False, soft_wrap=True)
+                elif group.hidden_candidates:
                     best, tried = select_architecture(
                         x,
                         y,
@@ -225,7 +295,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                     progress.console.print(_selection_line(name, settings.select_by, tried, best))
                 else:
                     bnn = finish(train_net(spec))
-                if refit:
+                if refit and plan is None:
                     # the architecture and β⁻¹ judged on unseen patterns; the weights
                     # from all patterns (early stopping on random rows)
                     noise = tuple(float(v) for v in bnn.noise_var)
@@ -247,7 +317,9 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
                 progress.console.print(f"[yellow]warning: {warning}")
             if "laplace" in bnn.info:
                 progress.console.print(_laplace_line(name, bnn.info["laplace"]))
-            line = noise_line(name, chosen, bnn.noise_var, list(columns.targets), refit)
+            line = noise_line(
+                name, chosen, bnn.noise_var, list(columns.targets), refit and plan is None
+            )
             noises[name] = {
                 "std": np.sqrt(np.asarray(bnn.noise_var, dtype=float)).tolist(),
                 "learned": chosen.learn,
@@ -268,6 +340,7 @@ def run_train_bnn(cfg: DictConfig, store: ArtifactStore | None = None) -> str:
         "noise": noises,
         "epochs_run": {name: g.bnn.info.get("epochs_run") for name, g in groups.items()},
         "warnings": warnings,
+        "own_data": None if plan is None else {"applied": plan.applied, "groups": seed_records},
         "laplace": {
             name: {k: v for k, v in g.bnn.info["laplace"].items() if k != "truncation"}
             for name, g in groups.items()
