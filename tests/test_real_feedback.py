@@ -52,3 +52,51 @@ def test_zero_latency_is_the_observer_without_the_key_and_keeps_run_ids() -> Non
         chosen = cfg.effective(dataclasses.asdict(cfg))
         assert ("latency" in chosen["observer"]) is present
         assert chosen["observer"]["gain"] == 0.3
+
+
+def _stage(*args: str) -> str:
+    """Run a CLI stage; its artifact id (the last output line)."""
+    from typer.testing import CliRunner
+
+    from himpc_cli.cli import app
+
+    result = CliRunner().invoke(app, list(args))
+    assert result.exit_code == 0, result.output
+    return result.output.strip().splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_tracker_feedback_lowers_the_error_on_a_short_real_circle(tmp_path) -> None:
+    """experiment=real_smoke's data and BNNs, then Hi-MPC on an 8 s circle through the
+    emulated CANopen robot with every defect and the 5 Hz tracker: with
+    controller.feedback=tip (one frame per control period, experiment=real_tip's track
+    settings) the mean ‖e‖ read by the tracker is lower than without and the run
+    completes. The smoke BNNs (30 epochs on 300 samples) have a σ_P of tens of mm along
+    the circle, so the observer's σ gate is widened to 5 cm for them (at the default
+    gate it would hardly take a measurement in)."""
+    import json
+    from pathlib import Path
+
+    from himpc_cli.hydra_bridge import compose_config, split_hydra
+    from himpc_cli.store import ArtifactStore
+
+    root = f"paths.root={tmp_path / 'store'}"
+    exp = split_hydra(compose_config("reproduce", ["experiment=real_smoke"]))[0].experiment
+    tip = split_hydra(compose_config("reproduce", ["experiment=real_tip"]))[0].experiment
+    assert list(tip.track) == [
+        *split_hydra(compose_config("reproduce", ["experiment=real"]))[0].experiment.track,
+        "controller.feedback=tip",
+    ]
+    dataset = _stage("collect", *exp.collect, root)
+    model = _stage("train-bnn", *exp.train_bnn, f"dataset={dataset}", root)
+    track = [*exp.track, "controller=himpc_real", "path=circle_real", f"model={model}", root]
+    store = ArtifactStore(tmp_path / "store")
+    metrics = {}
+    for feedback in ("none", "tip"):
+        gate = ["controller.observer.sigma_gate=0.05"] if feedback == "tip" else []
+        run = _stage("track", *track, f"controller.feedback={feedback}", *gate)
+        folder = Path(store.path("runs", run))
+        metrics[feedback] = json.loads((folder / "metrics.json").read_text())
+    assert all(m["completed"] and m["rejected_commands"] == 0 for m in metrics.values())
+    assert metrics["tip"]["feedback"] == "tip"
+    assert metrics["tip"]["err_norm_mean_mm"] < 0.8 * metrics["none"]["err_norm_mean_mm"]
