@@ -13,11 +13,14 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from himpc_cli.config.constraints import checked
-from himpc_cli.evaluation.metrics import GroupPrediction
+
+if TYPE_CHECKING:  # evaluation.metrics imports torch: not with the config schema
+    from himpc_cli.evaluation.metrics import GroupPrediction
 
 
 @dataclass
@@ -60,6 +63,8 @@ def fit_predict(
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.neural_network import MLPRegressor
     from threadpoolctl import threadpool_limits
+
+    from himpc_cli.evaluation.metrics import GroupPrediction
 
     start = time.perf_counter()
     xm, xs = x_train.mean(axis=0), x_train.std(axis=0)
