@@ -12,3 +12,4 @@ defaults:
   - _self_
 
 results_dir: null   # null: <paths.root>/results/<experiment.name>
+workers: 0          # processes running evaluate-model and the track runs side by side (0: one per CPU; 1: in turn) [-]

@@ -290,6 +290,12 @@ class ReproduceStageConfig:
     """The study (group ``experiment``: paper, smoke)."""
     results_dir: str | None = None
     """Where the report goes; null: ``<paths.root>/results/<experiment.name>``."""
+    workers: int = checked(0, ge=0)
+    """Worker processes that run the calls after train-bnn (evaluate-model and every
+    track run) side by side [-]: 0 one per CPU (1 inside a multirun job, e.g. a seed
+    study's); 1 one after another in this process. The ids do not depend on it (a
+    worker's BLAS thread count, CPUs / workers, can move low bits of a BLAS-heavy
+    number such as the GP baseline's, at the 1e-12 level)."""
     paths: PathsConfig = field(default_factory=PathsConfig)
     """Artifact store location (group ``paths``), passed on to every stage."""
 

@@ -48,6 +48,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from himpc_cli.comparison.gather import find_run_for_config
 from himpc_cli.errors import UserError
 from himpc_cli.report.tables import Table
+from himpc_cli.stages.study_workers import run_in_worker, worker_count, worker_pool
 from himpc_cli.store import ArtifactStore
 from himpc_cli.store.faults import write_problem
 
@@ -107,35 +108,99 @@ def _printed_run(text: str, store: ArtifactStore) -> str | None:
     return None
 
 
-def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
-    cfg = compose_stage(step.stage, step.overrides)
-    start = time.perf_counter()
+def execute_step(
+    stage: str, overrides: list[str], cfg: DictConfig, store: ArtifactStore, log_path: Path
+) -> Any:
+    """Call ``stage`` on its composed ``cfg`` (of ``overrides``) with its output (stdout,
+    stderr) in ``log_path``; returns the stage's result. A ``UserError`` is written to the
+    log and re-raised."""
     with (
         open(log_path, "w", encoding="utf-8") as log,
         contextlib.redirect_stdout(log),
         contextlib.redirect_stderr(log),
     ):
-        print(f"# himpc {step.stage.replace('_', '-')} {' '.join(step.overrides)}", flush=True)
+        print(f"# himpc {stage.replace('_', '-')} {' '.join(overrides)}", flush=True)
         try:
-            result = _call(step.stage, cfg, store)
+            return _call(stage, cfg, store)
         except UserError as exc:
             print(f"error: {exc}", flush=True)
-            raise UserError(f"{step.label}: {exc} (log: {log_path})") from None
-    step.seconds = time.perf_counter() - start
+            raise
+
+
+def _finish_step(
+    step: Step, result: Any, cfg: DictConfig, store: ArtifactStore, log_path: Path
+) -> None:
+    """Record the call of ``step`` (log in ``log_path``): its result, whether it reused
+    its artifact, and for a track run the run id (found by its config)."""
     text = log_path.read_text(encoding="utf-8", errors="replace")
     step.reused = any(marker in text for marker in REUSE_MARKERS)
-    if step.stage == "track":
-        run_id = find_run_for_config(store, OmegaConf.to_container(cfg, resolve=True))
-        if run_id is None:
-            run_id = _printed_run(text, store)
-        if run_id is None:
-            raise UserError(
-                f"{step.label}: finished but no run artifact matches its config (log: {log_path})"
-            )
-        step.result = run_id
-    else:
+    if step.stage != "track":
         step.result = str(result)
+        return
+    run_id = find_run_for_config(store, OmegaConf.to_container(cfg, resolve=True))
+    if run_id is None:
+        run_id = _printed_run(text, store)
+    if run_id is None:
+        raise UserError(
+            f"{step.label}: finished but no run artifact matches its config (log: {log_path})"
+        )
+    step.result = run_id
+
+
+def _run_step(step: Step, store: ArtifactStore, log_path: Path) -> Any:
+    """Compose, check and run ``step`` in this process."""
+    cfg = compose_stage(step.stage, step.overrides)
+    start = time.perf_counter()
+    try:
+        result = execute_step(step.stage, step.overrides, cfg, store, log_path)
+    except UserError as exc:
+        raise UserError(f"{step.label}: {exc} (log: {log_path})") from None
+    step.seconds = time.perf_counter() - start
+    _finish_step(step, result, cfg, store, log_path)
     return result
+
+
+def _in_multirun() -> bool:
+    """Whether this study is one job of a Hydra multirun (e.g. one seed of a seed study)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _run_side_by_side(
+    steps: list[Step], store: ArtifactStore, logs: list[Path], workers: int, done: Any
+) -> None:
+    """Compose and check every step here, then run them in ``workers`` spawned worker
+    processes (``study_workers``); ``done(step)`` is called as each finishes. The first
+    failing step's ``UserError`` is raised once the running ones have finished."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    cfgs = [compose_stage(step.stage, step.overrides) for step in steps]
+    with worker_pool(workers) as pool:
+        pending = {
+            pool.submit(
+                run_in_worker, step.stage, step.overrides, cfg, str(store.root), str(log)
+            ): index
+            for index, (step, cfg, log) in enumerate(zip(steps, cfgs, logs, strict=True))
+        }
+        failure: UserError | None = None
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                index = pending.pop(future)
+                step, log = steps[index], logs[index]
+                try:
+                    result, step.seconds = future.result()
+                except UserError as exc:
+                    failure = failure or UserError(f"{step.label}: {exc} (log: {log})")
+                    for other in pending:
+                        other.cancel()
+                    continue
+                _finish_step(step, result, cfgs[index], store, log)
+                done(step)
+    if failure is not None:
+        raise failure
 
 
 STUDY_FILE = "study.json"
@@ -326,18 +391,24 @@ def _run_study(
     with progress:
         task = progress.add_task(f"experiment {exp.name}", total=n_steps)
 
+        def announce(step: Step, number: int) -> None:
+            progress.advance(task)
+            console.print(
+                f"[{number}/{n_steps}] {step.label}: {step.result} "
+                f"({step.seconds:.1f} s{', reused' if step.reused else ''})",
+                highlight=False,
+            )
+
+        def log_of(number: int, label: str) -> Path:
+            return logs / f"{number:02d}-{label.replace(' ', '_')}.log"
+
         def run(label: str, stage: str, overrides: list[str]) -> Any:
             step = Step(label, stage, [*overrides, *root])
             progress.update(task, description=label)
             number = len(steps) + 1
-            result = _run_step(step, store, logs / f"{number:02d}-{label.replace(' ', '_')}.log")
+            result = _run_step(step, store, log_of(number, label))
             steps.append(step)
-            progress.advance(task)
-            console.print(
-                f"[{number}/{n_steps}] {label}: {step.result} "
-                f"({step.seconds:.1f} s{', reused' if step.reused else ''})",
-                highlight=False,
-            )
+            announce(step, number)
             return result
 
         seeded = seed_overrides(seed)
@@ -349,19 +420,44 @@ def _run_study(
             record["dataset"] = str(dataset)
             model = run("train-bnn", "train_bnn", [*exp.train_bnn, f"dataset={dataset}", *seeded])
             record["model"] = str(model)
-            record["evaluation"] = str(
-                run("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])
-            )
-        run_ids = []
-        record["runs"] = {}
-        for path, controller in tracks:
-            run(
+        # every call from here to compare needs only the model: side by side in workers
+        calls = (
+            []
+            if made
+            else [("evaluate-model", "evaluate_model", [*exp.evaluate_model, f"model={model}"])]
+        )
+        calls += [
+            (
                 f"track {controller} {path}",
                 "track",
                 track_overrides(exp, str(path), str(controller), str(model), seed, variant),
             )
-            run_ids.append(steps[-1].result)
-            record["runs"][f"{controller} {path}"] = steps[-1].result
+            for path, controller in tracks
+        ]
+        workers = worker_count(int(cfg.get("workers", 0)), len(calls), _in_multirun())
+        if workers == 1:
+            for label, stage, overrides in calls:
+                run(label, stage, overrides)
+        else:
+            first = len(steps) + 1
+            side = [Step(label, stage, [*overrides, *root]) for label, stage, overrides in calls]
+            progress.update(task, description=f"{len(side)} calls in {workers} workers")
+            _run_side_by_side(
+                side,
+                store,
+                [log_of(first + i, step.label) for i, step in enumerate(side)],
+                workers,
+                lambda step: announce(step, first + side.index(step)),
+            )
+            steps.extend(side)
+        if not made:
+            record["evaluation"] = steps[2].result
+        tracked = steps[-len(tracks) :] if tracks else []
+        run_ids = [step.result for step in tracked]
+        record["runs"] = {
+            f"{controller} {path}": step.result
+            for (path, controller), step in zip(tracks, tracked, strict=True)
+        }
         cmp_id = run("compare", "compare", [f"runs=[{','.join(run_ids)}]"])
     total = time.perf_counter() - started
     manifest = store.verify("comparisons", str(cmp_id))
