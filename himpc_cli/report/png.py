@@ -1,13 +1,28 @@
-"""Matplotlib figures as reproducible bytes: a 300 dpi PNG and a PDF of each figure."""
+"""Matplotlib figures as reproducible bytes: a 300 dpi PNG and a PDF of each figure.
+
+Matplotlib is imported on first use (``pyplot``), not with this module, so that a stage
+that imports its figure code starts (e.g. reaches a track run's first control step)
+without paying for it."""
 
 from __future__ import annotations
 
 import io
+from types import ModuleType
+from typing import TYPE_CHECKING
 
-import matplotlib
+if TYPE_CHECKING:
+    import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first call)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
 
 DPI = 300
 """Resolution of the PNGs (and of rasterised parts, such as dense scatters, in the PDFs)."""
@@ -35,4 +50,4 @@ def figure_files(stem: str, fig: plt.Figure | None, dpi: int = DPI) -> dict[str,
     try:
         return {f"{stem}.{fmt}": figure_bytes(fig, fmt, dpi) for fmt in FORMATS}
     finally:
-        plt.close(fig)
+        pyplot().close(fig)

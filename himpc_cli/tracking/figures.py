@@ -15,15 +15,15 @@ Positions in mm, times in s.
 
 from __future__ import annotations
 
-import matplotlib
+from typing import TYPE_CHECKING
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import PatchCollection  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import numpy as np
 
-from himpc_cli.tracking.loop import RunRecord  # noqa: E402
+from himpc_cli.report.png import pyplot
+from himpc_cli.tracking.loop import RunRecord
+
+if TYPE_CHECKING:
+    import matplotlib.pyplot as plt
 
 MM = 1e3
 AXES = ("x", "y", "z")
@@ -112,7 +112,7 @@ def path_figure(record: RunRecord, kind: str, title: str, first: int = 0) -> plt
     ref, tip = _xyz(record, "reference"), _xyz(record, "tip_true")[first:]
     lead_t, lead_tip = lead_in(record, first)
     color = COLOR.get(kind, "tab:red")
-    fig = plt.figure(figsize=(11, 5))
+    fig = pyplot().figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
     ax.plot(ref[:, 0], ref[:, 1], "k-", lw=1.5, label="desired")
     if len(lead_t) > 1:
@@ -134,11 +134,14 @@ def path_figure(record: RunRecord, kind: str, title: str, first: int = 0) -> plt
 
 def uncertainty_figure(record: RunRecord, kind: str, title: str) -> plt.Figure:
     """Actual tip, BNN-predicted tip and its ±1σ_P band (x-y plane and per axis)."""
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+
     t = record.column("t")
     ref, tip = _xyz(record, "reference"), _xyz(record, "tip_true")
     pred, sigma = _xyz(record, "pred_tip"), _xyz(record, "pred_sigma")
     color = COLOR.get(kind, "tab:red")
-    fig = plt.figure(figsize=(11, 5))
+    fig = pyplot().figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1)
     radius = np.linalg.norm(sigma[:, :2], axis=1)
     some = thin(len(radius), MAX_DISCS)
