@@ -282,7 +282,7 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
     ours = results["ours"]
     print(f"step times: median over {max(1, args.rounds)} interleaved rounds per step")
     sm = stats("primary MPC (SQP)", ours["primary"])
-    hm = stats("Hi-MPC step (primary + secondary + log)", ours["step"])
+    hm, hp = stats_p95("Hi-MPC step (primary + secondary + log)", ours["step"])
     stats("  of which the secondary", ours["secondary"])
     viol = np.nanmax(np.asarray(ours["violation"], float))
     print(
@@ -296,7 +296,6 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
         cm, cp = stats_p95("compiled Hi-MPC step", comp["step"])
         stats("  CPU time of a step (compiled)", comp["cpu"])
         stats("  primary MPC (compiled)", comp["primary"])
-        _, hp = stats_p95("  (interpreted again, for the p95)", ours["step"])
         gap = np.max(np.abs(np.asarray(ours["plans"]) - np.asarray(comp["plans"])))
         print(
             f"ratios interpreted / compiled: median {hm / cm:.2f}x, p95 {hp / cp:.2f}x; "
@@ -319,19 +318,26 @@ def _compare(args: argparse.Namespace, default_threads: int) -> None:
     if horizons:
         if compiler is None:
             print("N-scaling: interpreted (no compiler)")
-        base = None
         print("N-scaling of the Hi-MPC step (compiled unless stated):")
+        medians: dict[int, float] = {}
         for n in horizons:
             cfg_n = copy.deepcopy(cfg)
             cfg_n.primary.horizon = cfg_n.secondary.horizon = n
             models_n = control_models(model, lineage.robot, posteriors[0], dynamic, compiler)
             before = 0.0 if compiler is None else compiler.build_seconds
+            start = time.perf_counter()
             HiMPC(models_n, cfg_n)
+            built = time.perf_counter() - start
             build = 0.0 if compiler is None else compiler.build_seconds - before
             res = interleaved({"n": lambda c=cfg_n, m=models_n: replay(m, c, recorded)}, 1)["n"]
-            med, p95 = stats_p95(f"  N = {n:3d} (build {build:5.1f} s)", res["step"])
-            base = med if n == 10 or base is None else base
-            print(f"    statuses {dict(res['status'])}; median / N=10's: {med / base:.2f}x")
+            medians[n], _ = stats_p95(
+                f"  N = {n:3d} (construction {built:5.1f} s, C compiler {build:5.1f} s)",
+                res["step"],
+            )
+            print(f"    secondary statuses {dict(res['status'])}")
+        if 10 in medians:
+            ratios = ", ".join(f"N={n}: {m / medians[10]:.2f}x" for n, m in medians.items())
+            print(f"  median step relative to N = 10: {ratios}")
     if "blas" in results:
         om = stats(
             f"  Hi-MPC step (BLAS default, {default_threads} threads)", results["blas"]["step"]

@@ -165,9 +165,6 @@ class BatchedVariance:
     ) -> None:
         self._trained = trained
         self._prefix = prefix
-        self._symbolic_forms = [
-            covariance_form(trained, e, posterior, rank) for e in range(trained.n_networks)
-        ]
         self._features = [feature_function(trained, e) for e in range(trained.n_networks)]
         self._forms = [
             covariance_form(trained, e, posterior, rank, numeric=True)
@@ -190,53 +187,35 @@ class BatchedVariance:
     def use_compiler(self, compile_function: Callable[[casadi.Function], casadi.Function]) -> None:
         """Evaluate every sweep by compiled CasADi maps from now on: ``compile_function``
         turns a Function into compiled code (``ControlModels.compile_function``). The
-        maps are built from the same network definition (``feature_function``,
-        ``covariance_form``) as the numpy sweeps and give the same values to round-off."""
+        maps are built from the same network definition (``feature_function``) as the
+        numpy sweeps, the covariance products stay numpy's (``covariance_form``): the same
+        values to round-off."""
         self._compile = compile_function
         self._compiled.clear()
         self._jac_maps.clear()
 
     def _point_functions(self) -> dict[str, casadi.Function]:
-        """The per-point Functions of physical x (n_in, 1) the compiled sweeps map:
-        ``mean_jacobian`` x -> (mean (E,1), ∂mean/∂x (E,n_in)); ``mean_jacobian_var``
-        adds var (E,1); ``mean_hessian`` x -> [∇²mean_e]_e (n_in, E·n_in);
-        ``derivatives`` x -> (var (E,1), ∂var/∂x (E,n_in), [H_e]_e (n_in, E·n_in)), H_e
-        the Gauss-Newton part 2 s_e² Jᵀ Σ_e J of ∇²var_e (``CasadiBNN.var_hessian_gn``)."""
+        """The per-point SX Functions of physical x (n_in, 1) the compiled sweeps map, from
+        the shared network definition (``feature_function``): ``mean_jacobian`` x ->
+        (mean (E,1), ∂mean/∂x (E,n_in)); ``features`` adds the weight gradients
+        [g_e]_e (P, E) [normalised]; ``mean_hessian`` x -> [∇²mean_e]_e (n_in, E·n_in).
+        The covariance products stay in numpy (BLAS): as C code their dense factors
+        would be constants of up to E·P² entries, slow to build and no faster to run."""
         t = self._trained
-        n_in = t.n_inputs
-        x = casadi.SX.sym("x", n_in)
+        x = casadi.SX.sym("x", t.n_inputs)
         xn = _normalised(t, x)
+        outs = [feat(xn) for feat in self._features]
         mean = casadi.vertcat(
-            *[
-                float(t.y_mean[e]) + float(t.y_std[e]) * feat(xn)[0]
-                for e, feat in enumerate(self._features)
-            ]
+            *[float(t.y_mean[e]) + float(t.y_std[e]) * y for e, (y, _) in enumerate(outs)]
         )
         dmean = casadi.jacobian(mean, x)
+        grads = casadi.horzcat(*[g for _, g in outs])
         hess = casadi.horzcat(*[casadi.hessian(mean[e], x)[0] for e in range(mean.numel())])
-        xm = casadi.MX.sym("x", n_in)
-        xnm = _normalised(t, xm)
-        exact = casadi.Function("bnn_mean_jacobian_point", [x], [mean, dmean], {"cse": True})
-        m_m, dm_m = exact(xm)
-        var, dvar, blocks = [], [], []
-        for e, feat in enumerate(self._features):
-            g = feat(xnm)[1]  # (P, 1)
-            z = casadi.horzcat(g, casadi.jacobian(g, xm))  # (P, 1 + n_in)
-            gram = self._symbolic_forms[e](z, z)  # (1 + n_in, 1 + n_in)
-            scale = float(self._scale[e])
-            var.append(float(self._noise[e]) + scale * gram[0, 0])
-            dvar.append(2.0 * scale * gram[0, 1:])
-            blocks.append(2.0 * scale * gram[1:, 1:])
-        var_m, dvar_m, hess_m = casadi.vertcat(*var), casadi.vertcat(*dvar), casadi.horzcat(*blocks)
+        opts = {"cse": True}
         return {
-            "mean_jacobian": exact,
-            "mean_jacobian_var": casadi.Function(
-                "bnn_mean_jacobian_var_point", [xm], [m_m, dm_m, var_m]
-            ),
-            "mean_hessian": casadi.Function("bnn_mean_hessian_point", [x], [hess], {"cse": True}),
-            "derivatives": casadi.Function(
-                "bnn_variance_derivatives_point", [xm], [var_m, dvar_m, hess_m]
-            ),
+            "mean_jacobian": casadi.Function("bnn_mean_jacobian_point", [x], [mean, dmean], opts),
+            "features": casadi.Function("bnn_features_point", [x], [mean, dmean, grads], opts),
+            "mean_hessian": casadi.Function("bnn_mean_hessian_point", [x], [hess], opts),
         }
 
     def _compiled_map(self, kind: str, n_points: int):
@@ -299,18 +278,28 @@ class BatchedVariance:
     def mean_jacobian_var(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At S points X (n_in, S): (mean (E, S), ∂mean/∂x (E, S, n_in), var (E, S))."""
         if self._compile is not None:
-            mean, dmean, var = self._mean_jacobian_compiled(x, "mean_jacobian_var")
-            return mean, dmean, var.reshape(mean.shape)
-        mean, dmean, g = self.features(x)
+            mean, dmean, grads = self._mean_jacobian_compiled(x, "features")
+            n_pts, n_net = mean.shape[1], mean.shape[0]
+            g = grads.reshape(-1, n_pts, n_net).transpose(2, 1, 0)  # (E, S, P)
+        else:
+            mean, dmean, g = self.features(x)
         return mean, dmean, self._noise[:, None] + self._scale[:, None] * self._epistemic(g)
+
+    def prepare_compiled(self, n_points: int, kinds: tuple[str, ...]) -> None:
+        """Build (or load) the compiled maps ``kinds`` (``mean_jacobian``, ``features``,
+        ``mean_hessian``, ``derivatives``) for ``n_points`` now,
+        not in the first call; nothing without ``use_compiler``."""
+        if self._compile is not None:
+            for kind in kinds:
+                if kind == "derivatives":
+                    self._gradient_jacobians(n_points)
+                else:
+                    self._compiled_map(kind, n_points)
 
     def prepare(self, n_points: int) -> None:
         """Build the CasADi map of ``derivatives`` for ``n_points`` now, not in the first
         call (a controller's first step)."""
-        if self._compile is not None:
-            self._compiled_map("derivatives", n_points)
-        else:
-            self._gradient_jacobians(n_points)
+        self._gradient_jacobians(n_points)
 
     def _gradient_jacobians(self, n_points: int):
         """X (n_in, S) -> per network (G_e (P, S), ∂G_e/∂x (P, S·n_in), point-major)."""
@@ -324,7 +313,13 @@ class BatchedVariance:
                 g = feat(_normalised(t, x))[1]
                 outs += [g, casadi.jacobian(g, x)]
             point = casadi.Function("weight_gradient_jacobians", [x], outs, {"cse": True})
-            self._jac_maps[n_points] = BufferedFunction(point.map(n_points))
+            fn = point.map(n_points)
+            if self._compile is not None:
+                ins = fn.mx_in()
+                prefix = f"{self._prefix}_" if self._prefix else ""
+                name = f"{prefix}weight_gradient_jacobians_{n_points}"
+                fn = self._compile(casadi.Function(name, ins, fn.call(ins)))
+            self._jac_maps[n_points] = BufferedFunction(fn)
         return self._jac_maps[n_points]
 
     def derivatives(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -334,11 +329,6 @@ class BatchedVariance:
         network of Z = [g_s, J_s]_s (P, S (1 + n_in))."""
         x = np.asarray(x, float)
         n_in, n_pts = x.shape
-        if self._compile is not None:
-            var, dvar, hess = self._mean_jacobian_compiled(x, "derivatives")
-            e = len(self._forms)
-            hess = hess.reshape(n_in, n_pts, e, n_in).transpose(2, 1, 0, 3).copy()
-            return var.reshape(e, n_pts), dvar, hess
         outs = self._gradient_jacobians(n_pts)(x)
         width = 1 + n_in
         var = np.empty((len(self._forms), n_pts))

@@ -105,6 +105,16 @@ class ControlModels:
         """``fn`` compiled by ``compiler`` (the same Function without one)."""
         return fn if self.compiler is None else self.compiler.compile(fn)
 
+    def prepare_compiled(self, n_stages: int) -> None:
+        """Build (or load) the compiled BNN sweeps a horizon of ``n_stages`` evaluates, so
+        that no build falls into a control step (nothing without a ``compiler``)."""
+        for batch, kinds in (
+            (self.kin.var_batch, ("mean_jacobian", "features", "mean_hessian")),
+            (self.dyn.var_batch, ("features",)),
+        ):
+            if self.compiler is not None and hasattr(batch, "prepare_compiled"):
+                batch.prepare_compiled(n_stages, kinds)
+
     def numeric(self, fn: ca.Function) -> BufferedFunction:
         """``fn`` (compiled with a ``compiler``) on zero-copy numpy buffers."""
         return BufferedFunction(self.compile_function(fn))

@@ -130,6 +130,7 @@ class HorizonMPC:
         _ = models.stage_eval, models._stage_map(self.N), models.tip_jacobian_map(self.N)
         if self.linearised:
             _ = models.torque_linearisation, models.linearisation_map(self.N)
+        models.prepare_compiled(self.N)
         self.problem = self._build()
         self.solver = make_solver(self.problem, self.cfg.solver, models.compile_function)
 
