@@ -25,6 +25,7 @@ gp:                       # ARD Gaussian-process baseline rows (scikit-learn)
   enabled: null           # null: on for collected data, off for imported data | true | false
   groups: [kinematic]     # model groups with a baseline
   max_train_rows: 2000    # posterior on at most this many training rows (seeded subset)
+  all_rows: null          # every training row (sparse GP beyond max_train_rows); null: imported data only
   hyper_rows: 400         # hyper-parameters fitted on this many of them
   restarts: 0             # extra restarts of the marginal-likelihood optimiser
   seed: 0

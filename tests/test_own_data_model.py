@@ -207,3 +207,26 @@ def test_default_selection_picks_a_larger_network_when_the_data_need_one() -> No
     assert cal["rows"] == sum(p["val_rows"] for p in record["seeds"])
     np.testing.assert_allclose(cal["coverage_after"]["2sigma"], nominal(2.0), atol=0.01)
     np.testing.assert_allclose(calibration_scale(kept), cal["scale"])
+
+
+def test_sparse_gp_equals_the_exact_one_with_every_row_inducing() -> None:
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    from himpc_cli.evaluation.config import GPBaselineConfig
+    from himpc_cli.evaluation.gp_baseline import dtc_predict, fit_predict
+
+    x, y = heteroscedastic(120, 5)
+    xe = np.linspace(-2.0, 2.0, 7)[:, None]
+    kernel = ConstantKernel(0.8) * RBF([0.7]) + WhiteKernel(0.05)
+    gp = GaussianProcessRegressor(kernel, optimizer=None).fit(x, y[:, 0])
+    mu, sd = gp.predict(xe, return_std=True)
+    mean, var = dtc_predict(kernel, x, x, y[:, 0], xe)
+    np.testing.assert_allclose(mean, mu, atol=1e-4)  # jitter 1e-8 on K_ZZ
+    np.testing.assert_allclose(var, sd**2, rtol=1e-3, atol=1e-6)
+    # beyond max_train_rows: every row conditions the sparse GP, a subset without all_rows
+    cfg = GPBaselineConfig(enabled=True, max_train_rows=50, hyper_rows=40, all_rows=True)
+    sparse = fit_predict(x, y, xe, np.sin(2 * xe), None, cfg)
+    subset = fit_predict(x, y, xe, np.sin(2 * xe), None, dataclasses.replace(cfg, all_rows=False))
+    assert sparse.n_train == 120 and subset.n_train == 50
+    assert np.all(sparse.prediction.var > 0) and np.all(np.isfinite(sparse.prediction.mean))

@@ -68,6 +68,10 @@ class GPBaselineConfig:
     max_train_rows: int = checked(2000, ge=1)
     """Largest number of training rows the GP posterior is conditioned on (a seeded
     subset above it) [rows]."""
+    all_rows: bool | None = None
+    """Condition the GP on every training row (a sparse GP with ``max_train_rows`` inducing
+    rows beyond that many rows) instead of a seeded subset of ``max_train_rows``; null:
+    for data imported with ``import-data`` only."""
     hyper_rows: int = checked(400, ge=1)
     """Training rows (a seeded subset) the hyper-parameters (length scales, amplitude,
     noise) are fitted on by maximum marginal likelihood; each optimiser step costs their

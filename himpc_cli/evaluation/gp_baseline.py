@@ -7,7 +7,16 @@ marginal likelihood. The predictive variance includes the white-noise term, so i
 coverage compares with the BNN's (whose σ² includes β⁻¹). Exact GPs cost O(n³) per
 optimiser step: the hyper-parameters are fitted on a seeded subset of ``hyper_rows``
 training rows, the posterior (one Cholesky factorisation) on up to ``max_train_rows``
-rows (a seeded subset above it; both sizes recorded).
+rows (a seeded subset above it; both sizes recorded). With ``all_rows`` the posterior is
+conditioned on every training row: exactly up to ``max_train_rows`` rows, beyond it a
+sparse GP (deterministic training conditional, DTC) with a seeded subset of
+``max_train_rows`` rows as inducing inputs Z:
+
+    mean(x*) = k*Z A⁻¹ K_Zn y,   A = σ² K_ZZ + K_Zn K_nZ,
+    var(x*)  = k** − k*Z K_ZZ⁻¹ kZ* + σ² k*Z A⁻¹ kZ* + σ²
+
+(σ² the white-noise level, k the kernel without it), which equals the exact GP when Z
+holds every row.
 """
 
 from __future__ import annotations
@@ -52,9 +61,14 @@ def fit_predict(
 
     start = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
+    sparse = bool(cfg.all_rows) and x_train.shape[0] > cfg.max_train_rows
+    inducing = np.arange(x_train.shape[0])
     if x_train.shape[0] > cfg.max_train_rows:
         keep = np.sort(rng.choice(x_train.shape[0], cfg.max_train_rows, replace=False))
-        x_train, y_train = x_train[keep], y_train[keep]
+        if sparse:
+            inducing = keep
+        else:
+            x_train, y_train = x_train[keep], y_train[keep]
     hyper = np.sort(
         rng.choice(x_train.shape[0], min(cfg.hyper_rows, x_train.shape[0]), replace=False)
     )
@@ -77,12 +91,16 @@ def fit_predict(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             fitted.fit(xt[hyper], target[hyper])
-        gp = GaussianProcessRegressor(fitted.kernel_, optimizer=None, normalize_y=False)
-        gp.fit(xt, target)
-        mu, sd = gp.predict(xe, return_std=True)
+        if sparse:
+            mu, v = dtc_predict(fitted.kernel_, xt[inducing], xt, target, xe)
+        else:
+            gp = GaussianProcessRegressor(fitted.kernel_, optimizer=None, normalize_y=False)
+            gp.fit(xt, target)
+            mu, sd = gp.predict(xe, return_std=True)
+            v = sd**2
         mean[:, e] = y_mean + y_std * mu
-        var[:, e] = (y_std * sd) ** 2
-        params = gp.kernel_.get_params()
+        var[:, e] = y_std**2 * v
+        params = fitted.kernel_.get_params()
         scales.append(np.atleast_1d(params["k1__k2__length_scale"]).tolist())
         noise.append(float(y_std * np.sqrt(params["k2__noise_level"])))
     if baseline_eval is not None:
@@ -93,3 +111,24 @@ def fit_predict(
     return GPResult(
         pred, int(x_train.shape[0]), int(len(hyper)), scales, noise, time.perf_counter() - start
     )
+
+
+def dtc_predict(
+    kernel: object, z: np.ndarray, x: np.ndarray, y: np.ndarray, x_eval: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sparse (DTC) GP prediction, see the module docstring: ``kernel`` a fitted
+    ``k1 + WhiteKernel`` sum, inducing inputs ``z`` (m, d), rows ``x`` (n, d) with targets
+    ``y`` (n,), predictions at ``x_eval`` (M, d): mean (M,) and variance incl. noise (M,)."""
+    from scipy.linalg import cho_factor, cho_solve
+
+    k, noise = kernel.k1, float(kernel.k2.noise_level)  # type: ignore[attr-defined]
+    kzz = k(z) + 1e-8 * np.eye(z.shape[0])
+    kzn = k(z, x)
+    a = cho_factor(noise * kzz + kzn @ kzn.T, lower=True)
+    lzz = cho_factor(kzz, lower=True)
+    kze = k(z, x_eval)
+    mean = kze.T @ cho_solve(a, kzn @ y)
+    prior = k.diag(x_eval)
+    q = np.sum(kze * cho_solve(lzz, kze), axis=0)
+    s = noise * np.sum(kze * cho_solve(a, kze), axis=0)
+    return mean, np.maximum(prior - q + s, 0.0) + noise

@@ -335,6 +335,8 @@ def evaluation_identity(
     }
     if opts.gp.enabled:
         identity["gp"] = dataclasses.asdict(opts.gp)
+        if not opts.gp.all_rows:  # the identity of evaluations before the key existed
+            identity["gp"].pop("all_rows")
     if opts.mlp.enabled:
         identity["mlp"] = dataclasses.asdict(opts.mlp)
     return identity
@@ -343,13 +345,16 @@ def evaluation_identity(
 def baselines_for(
     opts: EvaluateModelStageConfig, manifests: list[dict[str, Any]]
 ) -> EvaluateModelStageConfig:
-    """``opts`` with ``gp.enabled`` and ``mlp.enabled`` decided where null: the GP for data
-    collected by ``himpc collect``, the MLP ensemble for imported data (``manifests``: the
-    model's training dataset and the evaluated dataset)."""
+    """``opts`` with ``gp.enabled``, ``gp.all_rows`` and ``mlp.enabled`` decided where null:
+    the GP for data collected by ``himpc collect``, the GP on all rows and the MLP ensemble
+    for imported data (``manifests``: the model's training dataset and the evaluated
+    dataset)."""
     imported = any(is_imported(m) for m in manifests)
     gp, mlp = opts.gp, opts.mlp
     if gp.enabled is None:
         gp = dataclasses.replace(gp, enabled=not imported)
+    if gp.all_rows is None:
+        gp = dataclasses.replace(gp, all_rows=imported)
     if mlp.enabled is None:
         mlp = dataclasses.replace(mlp, enabled=imported)
     return dataclasses.replace(opts, gp=gp, mlp=mlp)
