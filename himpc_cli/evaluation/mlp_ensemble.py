@@ -5,7 +5,9 @@ its own ``validation_fraction``), each from its own seed and its own random
 ``holdout_fraction`` of the model's training rows, on standardised inputs and outputs.
 Predictive mean: the members' mean; variance: the variance of the members' means plus the
 noise variance, the mean over members of the squared residual on their held-out rows per
-output (so its ±kσ coverage compares with the BNN's, whose σ² includes β⁻¹).
+output (so its ±kσ coverage compares with the BNN's, whose σ² includes β⁻¹). It runs for
+the model groups of ``gp.groups`` (the kinematic group by default), its row is in the
+model card.
 """
 
 from __future__ import annotations
