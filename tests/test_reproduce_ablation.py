@@ -324,6 +324,7 @@ def test_bad_variant_is_one_line_and_stores_nothing(
 
 # --------------------------------------------------------------------------- end to end
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_smoke_ablation_end_to_end(tmp_path: Path) -> None:
     root = tmp_path / "store"
     result = CliRunner().invoke(
