@@ -110,6 +110,12 @@ def test_failed_build_is_one_line_and_leaves_no_library(tmp_path: Path) -> None:
     with pytest.raises(CompileError, match="failed on tiny.c .exit 1.: error: broken"):
         compiler.compile(tiny_function())
     assert not cache.exists() or not list(cache.iterdir())
+    # compiled=auto: the same failure leaves the Function interpreted, with a note
+    notes: list[str] = []
+    auto = FunctionCompiler(cache, compiler=str(cc), fallback=True, note=notes.append)
+    fn = tiny_function()
+    assert auto.compile(fn) is fn
+    assert len(notes) == 1 and "runs interpreted" in notes[0]
 
 
 def test_controller_setting_is_not_part_of_the_run_id() -> None:

@@ -100,6 +100,9 @@ class FunctionCompiler:
     """Every Function compiled or loaded, in order."""
     note: Callable[[str], None] = _note
     """Where the one-line notes go (a rebuilt corrupt library)."""
+    fallback: bool = False
+    """A failed build returns the Function interpreted, with a note (``compiled=auto``),
+    instead of raising CompileError (``on``)."""
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
@@ -129,7 +132,13 @@ class FunctionCompiler:
             if loaded is not None:
                 self.records.append(BuildRecord(name, 0.0, True))
                 return loaded
-            seconds = self._build(source_path, library)
+            try:
+                seconds = self._build(source_path, library)
+            except CompileError as exc:
+                if not self.fallback:
+                    raise
+                self.note(f"{exc}: {name} runs interpreted (controller.compiled=auto)")
+                return fn
         self.records.append(BuildRecord(name, seconds, False))
         return ca.external(name, str(library))
 
@@ -212,7 +221,7 @@ def make_compiler(
             raise CompileError("compiled=on needs a cache directory (a store)")
         return None
     try:
-        return FunctionCompiler(Path(directory), cc, tuple(flags))
+        return FunctionCompiler(Path(directory), cc, tuple(flags), fallback=mode == "auto")
     except CompileError as exc:
         if mode == "on":
             raise

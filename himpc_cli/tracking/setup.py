@@ -172,6 +172,12 @@ def make_controller(cfg: ControllerConfig, models: ControlModels) -> Controller:
         return HiMPC(models, cfg.himpc_config(), observer)
     except ValueError as exc:
         raise UserError(f"controller: {exc}") from None
+    except RuntimeError as exc:  # a failed C build of controller.compiled=on
+        from himpc_cli.control.compiled import CompileError
+
+        if not isinstance(exc, CompileError):
+            raise
+        raise UserError(f"controller.compiled: {exc}") from None
 
 
 def check_workspace(path: ReferencePath, robot: RobotModel, step: float) -> np.ndarray:
