@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import shutil
 from pathlib import Path
@@ -43,9 +45,9 @@ def _study(root: Path, workers: int) -> dict:
 def test_side_by_side_equals_one_after_another(tmp_path: Path) -> None:
     """The smoke study with 1 worker, then again with 2 in a store holding only the
     first's dataset and model (so evaluate-model and the track runs are computed again,
-    side by side): the same ids and comparison report, the same run metrics byte for
-    byte and the same evaluation to 1e-9 (a worker's single BLAS thread can move the GP
-    baseline's low bits)."""
+    side by side): the same ids and comparison report, the same Table II rows byte for
+    byte and the same evaluation tables to 1e-9 (a worker's single BLAS thread can move
+    the GP baseline's low bits)."""
     in_turn = _study(tmp_path / "a", 1)
     for kind in ("datasets", "models"):
         shutil.copytree(tmp_path / "a" / kind, tmp_path / "b" / kind)
@@ -59,21 +61,22 @@ def test_side_by_side_equals_one_after_another(tmp_path: Path) -> None:
         a = (tmp_path / "a" / kind / artifact / name).read_bytes()
         b = (tmp_path / "b" / kind / artifact / name).read_bytes()
         assert a == b, (kind, artifact, name)
-    evaluation = [
-        json.loads(
-            (tmp_path / root / "evaluations" / in_turn["evaluation"] / "metrics.json").read_text()
-        )
-        for root in ("a", "b")
-    ]
-    assert _close(evaluation[0], evaluation[1]), "evaluation metrics differ beyond 1e-9"
+    folders = [tmp_path / root / "evaluations" / in_turn["evaluation"] for root in ("a", "b")]
+    tables = sorted(p.name for p in folders[0].glob("*.csv"))
+    assert tables == sorted(p.name for p in folders[1].glob("*.csv")) and tables
+    for name in tables:
+        a, b = (list(csv.reader(io.StringIO((f / name).read_text()))) for f in folders)
+        assert _close(a, b), f"evaluation table {name} differs beyond 1e-9"
 
 
 def _close(a: object, b: object, rel: float = 1e-9) -> bool:
-    """``a`` and ``b`` (JSON values) equal, numbers to ``rel`` relative."""
+    """``a`` and ``b`` (nested lists / dicts of CSV cells or JSON values) equal, numbers
+    (also numeric strings) to ``rel`` relative."""
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(_close(a[k], b[k], rel) for k in a)
     if isinstance(a, list) and isinstance(b, list):
         return len(a) == len(b) and all(_close(x, y, rel) for x, y in zip(a, b, strict=True))
-    if isinstance(a, float) or isinstance(b, float):
-        return a == pytest.approx(b, rel=rel, abs=1e-15)
-    return a == b
+    try:
+        return float(a) == pytest.approx(float(b), rel=rel, abs=1e-15, nan_ok=True)
+    except (TypeError, ValueError):
+        return a == b
