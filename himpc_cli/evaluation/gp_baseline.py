@@ -119,16 +119,24 @@ def dtc_predict(
     """Sparse (DTC) GP prediction, see the module docstring: ``kernel`` a fitted
     ``k1 + WhiteKernel`` sum, inducing inputs ``z`` (m, d), rows ``x`` (n, d) with targets
     ``y`` (n,), predictions at ``x_eval`` (M, d): mean (M,) and variance incl. noise (M,)."""
-    from scipy.linalg import cho_factor, cho_solve
+    from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
     k, noise = kernel.k1, float(kernel.k2.noise_level)  # type: ignore[attr-defined]
-    kzz = k(z) + 1e-8 * np.eye(z.shape[0])
-    kzn = k(z, x)
-    a = cho_factor(noise * kzz + kzn @ kzn.T, lower=True)
-    lzz = cho_factor(kzz, lower=True)
-    kze = k(z, x_eval)
-    mean = kze.T @ cho_solve(a, kzn @ y)
-    prior = k.diag(x_eval)
-    q = np.sum(kze * cho_solve(lzz, kze), axis=0)
-    s = noise * np.sum(kze * cho_solve(a, kze), axis=0)
-    return mean, np.maximum(prior - q + s, 0.0) + noise
+    kzz = k(z)
+    jitter = 1e-8 * float(np.mean(np.diag(kzz)))
+    for _ in range(8):  # K_ZZ of many close inducing rows is near singular
+        try:
+            lzz = np.linalg.cholesky(kzz + jitter * np.eye(z.shape[0]))
+            break
+        except np.linalg.LinAlgError:
+            jitter *= 10.0
+    else:
+        raise np.linalg.LinAlgError("sparse GP: K_ZZ is not positive definite")
+    # stable form: V = L⁻¹ K_Zn, B = σ² I + V Vᵀ (so A = L B Lᵀ), w = L⁻¹ k_Z*
+    v = solve_triangular(lzz, k(z, x), lower=True)
+    b = cho_factor(noise * np.eye(z.shape[0]) + v @ v.T, lower=True)
+    w = solve_triangular(lzz, k(z, x_eval), lower=True)
+    mean = w.T @ cho_solve(b, v @ y)
+    q = np.sum(w * w, axis=0)
+    s = noise * np.sum(w * cho_solve(b, w), axis=0)
+    return mean, np.maximum(k.diag(x_eval) - q + s, 0.0) + noise
