@@ -111,15 +111,25 @@ def covariance_form(
     r = int(lap.rank[e]) if rank is None else int(rank)
     if r < 0:
         raise ValueError(f"rank must be >= 0, got {r}")
+
+    def factor_form(fac: np.ndarray | casadi.DM) -> Callable:
+        """(A, B) -> (facᵀA)ᵀ(facᵀB), the product facᵀA formed once when B is A."""
+        fac_t = fac.T
+
+        def q(a, b):
+            fa = mm(fac_t, a)
+            return mm(fa.T, fa if b is a else mm(fac_t, b))
+
+        return q
+
     if r >= lap.n_params:
-        f = const(lap.cov_factor(e))
-        return lambda a, b: mm(mm(f.T, a).T, mm(f.T, b))
+        return factor_form(const(lap.cov_factor(e)))
     m = lap.data_factor(e, r)
     inv_alpha = 1.0 / float(lap.alpha[e])
     if m.shape[1] == 0:
         return lambda a, b: inv_alpha * mm(a.T, b)
-    md = const(m)
-    return lambda a, b: inv_alpha * mm(a.T, b) - mm(mm(md.T, a).T, mm(md.T, b))
+    data = factor_form(const(m))
+    return lambda a, b: inv_alpha * mm(a.T, b) - data(a, b)
 
 
 def feature_function(trained: TrainedBNN, e: int) -> casadi.Function:
@@ -273,7 +283,9 @@ class BatchedVariance:
 
     def _epistemic(self, g: np.ndarray) -> np.ndarray:
         """Diagonal of q_e(G_e, G_e) per network, g (E, S, P) -> (E, S) [normalised]."""
-        return np.stack([np.diag(q(ge.T, ge.T)) for q, ge in zip(self._forms, g, strict=True)])
+        return np.stack(
+            [np.diag(q(gt, gt)) for q, gt in zip(self._forms, g.transpose(0, 2, 1), strict=True)]
+        )
 
     def mean_jacobian_var(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """At S points X (n_in, S): (mean (E, S), ∂mean/∂x (E, S, n_in), var (E, S))."""
