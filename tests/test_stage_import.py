@@ -76,7 +76,11 @@ def test_import_train_evaluate_user_csv(user_csv: Path, tmp_path: Path) -> None:
     manifest = json.loads((tmp_path / "datasets" / dataset_id / "manifest.json").read_text())
     assert manifest["robot"]["name"] == "planar_snake"
     assert manifest["n_samples"] == 400
-    result = runner.invoke(app, ["train-bnn", root, "bnn=smoke", "bnn.train.max_epochs=40"])
+    # the paper's training settings (own_data.mode=off): the own-data defaults (seeds,
+    # architecture candidates) are tested in test_own_data_model.py
+    result = runner.invoke(
+        app, ["train-bnn", root, "bnn=smoke", "bnn.train.max_epochs=40", "own_data.mode=off"]
+    )
     assert result.exit_code == 0, result.output
     model_id = result.output.strip().splitlines()[-1]
     model = json.loads((tmp_path / "models" / model_id / "manifest.json").read_text())
