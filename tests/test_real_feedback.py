@@ -36,6 +36,19 @@ def test_latency_compensation_removes_the_lag_bias(lag: float) -> None:
     np.testing.assert_allclose(compensated, 0.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("base", ["real", "real_cover"])
+def test_tip_experiments_are_their_study_with_tracker_feedback(base: str) -> None:
+    from himpc_cli.hydra_bridge import compose_config, split_hydra
+
+    def experiment(name: str):
+        return split_hydra(compose_config("reproduce", [f"experiment={name}"]))[0].experiment
+
+    plain, tip = experiment(base), experiment(f"{base}_tip")
+    assert list(tip.track) == [*plain.track, "controller.feedback=tip"]
+    for key in ("collect", "train_bnn", "evaluate_model", "controllers", "tracks"):
+        assert list(tip[key]) == list(plain[key]), key
+
+
 def test_zero_latency_is_the_observer_without_the_key_and_keeps_run_ids() -> None:
     rng = np.random.default_rng(0)
     plain = TipDisturbanceObserver(ObserverConfig(gain=0.3), dt=DT)
