@@ -95,7 +95,9 @@ def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     noise = np.sqrt(kin["bnn"]["spec"]["noise_var"])  # per axis from the dataset, in m
     np.testing.assert_allclose(noise, [3.5e-3, 5.2e-3, 3.5e-4])
     assert model["warnings"] and model["epochs_run"]["kinematic"] == 30
-    code, out = invoke("evaluate-model", f"paths.root={tmp_path}", f"dataset={val_id}", *NO_OOD)
+    code, out = invoke(
+        "evaluate-model", f"paths.root={tmp_path}", f"dataset={val_id}", *NO_OOD, "gp.enabled=true"
+    )
     assert code == 0, out
     folder = tmp_path / "evaluations" / last_id(out)
     table = pd.read_csv(folder / "table_I_kinematic.csv")
@@ -103,7 +105,8 @@ def test_train_on_one_file_evaluate_on_another(tmp_path: Path) -> None:
     assert "(paper)" not in out and "injected noise" not in out
     metrics = json.loads((folder / "metrics.json").read_text())["kinematic"]
     assert metrics["evaluated_rows"] == "Evaluation set"
-    assert len(metrics["gp"]["rmse"]) == 3 and metrics["gp"]["n_train"] == 150
+    # imported data: the GP on every training row (450, sparse with 150 inducing rows)
+    assert len(metrics["gp"]["rmse"]) == 3 and metrics["gp"]["n_train"] == 450
     # the rose pattern's tip spans ±55 mm: both models must be far better than that
     assert max(metrics["rmse_evaluation"]) < 15.0 and max(metrics["gp"]["rmse"]) < 15.0
     # on the model's own dataset without a split: every row, labelled so
