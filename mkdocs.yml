@@ -47,5 +47,6 @@ nav:
   - Results:
       - Latest reproduction: results.md
       - Findings: findings.md
+      - Ablation of the defaults: ablation.md
       - Real-robot defects: real_defects.md
       - Real-robot data and numbers: real_robot.md
