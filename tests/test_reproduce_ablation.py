@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from himpc_cli.cli import app
 from himpc_cli.comparison import ablation
-from himpc_cli.comparison.ablation import VariantResult, VariantRun
+from himpc_cli.comparison.ablation import StudyRun, VariantResult
 from himpc_cli.hydra_bridge import compose_config
 from himpc_cli.stages.reproduce import track_overrides
 from himpc_cli.stages.reproduce_ablation import (
@@ -178,10 +178,10 @@ def _results() -> list[VariantResult]:
             },
         ],
         runs=[
-            VariantRun(
+            StudyRun(
                 "run-a", "circle", "primary", _metrics((1, 2, 3), (4, 5, 6), [0.4, 0.3], 0, 2.0)
             ),
-            VariantRun(
+            StudyRun(
                 "run-b", "circle", "himpc", _metrics((0.5, 1, 1.5), (2, 3, 1), [0.2, 0.45], 3, 0.5)
             ),
         ],
@@ -197,10 +197,10 @@ def _results() -> list[VariantResult]:
             _trend("Circle: Hi-MPC keeps every bound", "unknown (no any_violation)", "yes"),
         ],
         runs=[
-            VariantRun(
+            StudyRun(
                 "run-c", "circle", "primary", _metrics((1, 1, 1), (7, 2, 2), [0.6, 0.8], 0, 1.0)
             ),
-            VariantRun(
+            StudyRun(
                 "run-d", "circle", "himpc", _metrics((1, 1, 1), (1, 1, 1), [0.1, 0.1], 1, 1.0)
             ),
         ],

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from himpc_cli.cli import app
 from himpc_cli.comparison import seeds as across
-from himpc_cli.comparison.seeds import SeedResult, SeedRun
+from himpc_cli.comparison.seeds import SeedResult, StudyRun
 from himpc_cli.errors import UserError
 from himpc_cli.store import ArtifactStore, content_id
 
@@ -195,8 +195,8 @@ def _hand_made() -> list[SeedResult]:
             tables={"fig4_uncertainty": fig4, "trends": trends},
             headers={"trends": ["Claim", "Paper source", "holds", "holds_paper"]},
             runs=[
-                SeedRun(f"run-{n}", "circle", "primary", metrics),
-                SeedRun(f"run-p{n}", "square", "pinv", _metrics((1, 1, 1), (2, 2, 2), 6.0, 0)),
+                StudyRun(f"run-{n}", "circle", "primary", metrics),
+                StudyRun(f"run-p{n}", "square", "pinv", _metrics((1, 1, 1), (2, 2, 2), 6.0, 0)),
             ],
         )
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from himpc_cli.comparison.gather import CONTROL_LABELS, ROLE_LABELS
-from himpc_cli.comparison.seeds import parse_csv, verdict
+from himpc_cli.comparison.seeds import StudyRun, comparison_runs, parse_csv, verdict
 from himpc_cli.report.tables import Table
 from himpc_cli.store import ArtifactStore
 
@@ -46,16 +46,6 @@ SUMMARY_FILE = "ablation.md"
 
 
 @dataclass
-class VariantRun:
-    """One run of a variant's study: its path role, controller key and metrics.json."""
-
-    run_id: str
-    role: str
-    controller: str
-    metrics: dict[str, Any]
-
-
-@dataclass
 class VariantResult:
     """One variant's study: its name, track overrides and record (``study.json``) and,
     if it succeeded, its comparison's trend rows and runs."""
@@ -70,7 +60,7 @@ class VariantResult:
     message: str = ""
     trends: list[dict[str, str]] = field(default_factory=list)
     """Rows of the comparison's ``trends.csv`` (Claim, Paper source, holds, holds_paper, ...)."""
-    runs: list[VariantRun] = field(default_factory=list)
+    runs: list[StudyRun] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -100,11 +90,7 @@ def load_variant(
     if "trends.csv" in manifest["files"]:
         text = store.read_file("comparisons", cmp_id, "trends.csv", manifest).decode("utf-8")
         result.trends = parse_csv(text)[1]
-    content = json.loads(store.read_file("comparisons", cmp_id, "comparison.json", manifest))
-    for run in content["runs"]:
-        run_manifest = store.verify("runs", run["id"])
-        metrics = json.loads(store.read_file("runs", run["id"], "metrics.json", run_manifest))
-        result.runs.append(VariantRun(run["id"], run["role"], run["controller_key"], metrics))
+    result.runs = comparison_runs(store, cmp_id, manifest)
     return result
 
 
@@ -169,7 +155,7 @@ def max_error(metrics: dict[str, Any]) -> float | None:
     return max(values) if values else None
 
 
-def sigma_ratio(primary: VariantRun | None, himpc: VariantRun | None) -> float | None:
+def sigma_ratio(primary: StudyRun | None, himpc: StudyRun | None) -> float | None:
     """Mean ‖σ_P‖ of MPC 1 / Hi-MPC on one path (None: a run or the value missing)."""
     if primary is None or himpc is None:
         return None
@@ -185,8 +171,8 @@ def _mm(value: float | None) -> str:
     return "–" if value is None else f"{value:.2f}"
 
 
-def _by_path(result: VariantResult) -> dict[str, dict[str, VariantRun]]:
-    paths: dict[str, dict[str, VariantRun]] = {}
+def _by_path(result: VariantResult) -> dict[str, dict[str, StudyRun]]:
+    paths: dict[str, dict[str, StudyRun]] = {}
     for run in result.runs:
         paths.setdefault(run.role, {})[run.controller] = run
     return paths
@@ -357,7 +343,7 @@ def summary_table(results: Sequence[VariantResult]) -> Table:
             continue
         paths = _by_path(result)
 
-        def exceeding(controller: str, paths: dict[str, dict[str, VariantRun]] = paths) -> str:
+        def exceeding(controller: str, paths: dict[str, dict[str, StudyRun]] = paths) -> str:
             names = [
                 ROLE_LABELS.get(role, role)
                 for role, runs in paths.items()
@@ -369,7 +355,7 @@ def summary_table(results: Sequence[VariantResult]) -> Table:
             ]
             return ", ".join(names) or "none"
 
-        def worst(controller: str, paths: dict[str, dict[str, VariantRun]] = paths) -> float | None:
+        def worst(controller: str, paths: dict[str, dict[str, StudyRun]] = paths) -> float | None:
             values = [
                 v
                 for runs in paths.values()

@@ -42,8 +42,8 @@ SIGMA_COLUMNS = {
 
 
 @dataclass
-class SeedRun:
-    """One run of a seed's study: its path role, controller key and metrics.json."""
+class StudyRun:
+    """One run of a study's comparison: its path role, controller key and metrics.json."""
 
     run_id: str
     role: str
@@ -66,7 +66,7 @@ class SeedResult:
     """Why it failed (``failed``)."""
     tables: dict[str, list[dict[str, str]]] = field(default_factory=dict)
     headers: dict[str, list[str]] = field(default_factory=dict)
-    runs: list[SeedRun] = field(default_factory=list)
+    runs: list[StudyRun] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -107,12 +107,20 @@ def load_seed(store: ArtifactStore, seed: int, study: dict[str, Any] | None) -> 
             )
             result.tables[name.removesuffix(".csv")] = rows
             result.headers[name.removesuffix(".csv")] = header
+    result.runs = comparison_runs(store, cmp_id, manifest)
+    return result
+
+
+def comparison_runs(store: ArtifactStore, cmp_id: str, manifest: dict[str, Any]) -> list[StudyRun]:
+    """The runs of comparison ``cmp_id`` (its verified ``manifest``), each with its
+    verified metrics.json, in the comparison's order."""
     content = json.loads(store.read_file("comparisons", cmp_id, "comparison.json", manifest))
+    runs = []
     for run in content["runs"]:
         run_manifest = store.verify("runs", run["id"])
         metrics = json.loads(store.read_file("runs", run["id"], "metrics.json", run_manifest))
-        result.runs.append(SeedRun(run["id"], run["role"], run["controller_key"], metrics))
-    return result
+        runs.append(StudyRun(run["id"], run["role"], run["controller_key"], metrics))
+    return runs
 
 
 # --------------------------------------------------------------------------- statistics
@@ -178,8 +186,8 @@ RUN_QUANTITIES: tuple[tuple[str, str, Callable[[dict[str, Any]], float | None]],
 T_act of a run stopped at the cap is +inf (the worst; shown ``stopped``)."""
 
 
-def _run_groups(results: Sequence[SeedResult]) -> dict[tuple[str, str], list[tuple[int, SeedRun]]]:
-    groups: dict[tuple[str, str], list[tuple[int, SeedRun]]] = {}
+def _run_groups(results: Sequence[SeedResult]) -> dict[tuple[str, str], list[tuple[int, StudyRun]]]:
+    groups: dict[tuple[str, str], list[tuple[int, StudyRun]]] = {}
     for result in results:
         if not result.ok:
             continue
