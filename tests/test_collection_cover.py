@@ -137,6 +137,7 @@ def test_recorded_bridges_add_samples_off_the_reference(robot: RobotModel) -> No
     assert recorded == plain.on_reference.size + sum(len(q) for _, q in bridges)
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) -> None:
     _, frame, manifest = smoke
     assert len(frame) == 360
@@ -154,6 +155,7 @@ def test_smoke_dataset_covers_the_paths(smoke: tuple[Path, pd.DataFrame, dict]) 
     assert set(manifest["path_coverage"]) == {"circle", "square", "circle10"}
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_same_config_same_plan(robot: RobotModel) -> None:
     runs = []
     for _ in range(2):

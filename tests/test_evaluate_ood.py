@@ -398,6 +398,7 @@ def test_targets_hold_or_not_as_measured():
 
 
 # --------------------------------------------------------------------------- bad requests
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_missing_heldout_curve_is_a_one_line_error(private):
     before = snapshot(private.root)
     result = himpc("evaluate-model", "heldout.trajectory=7", f"paths.root={private.root}")
@@ -405,6 +406,7 @@ def test_missing_heldout_curve_is_a_one_line_error(private):
     assert snapshot(private.root) == before
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_dataset_without_trajectory_is_a_one_line_error(private):
     """The held-out curve is cut from the model's training dataset, never from the
     evaluated one: a model evaluated on a dataset without trajectories still gets it, and
@@ -431,6 +433,7 @@ def test_dataset_without_trajectory_is_a_one_line_error(private):
     assert "ds-x" in message and "heldout.trajectory=null" in message
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_missing_run_and_run_of_another_robot(private):
     before = snapshot(private.root)
     result = himpc("evaluate-model", *FAST, "runs=[run-000000000000]", f"paths.root={private.root}")
@@ -453,6 +456,7 @@ def test_missing_run_and_run_of_another_robot(private):
     assert snapshot(private.root) == before
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_bad_option_values_name_the_field(private):
     for override, field in (
         ("selfmotion.n_postures=0", "selfmotion.n_postures"),
@@ -495,6 +499,7 @@ def test_evaluation_id_depends_on_the_options(evaluated, private):
     assert m["heldout"] is None and m["selfmotion"] is None and m["closed_loop"] is None
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_nonfinite_rows_are_counted_and_warned(private):
     store = ArtifactStore(private.root)
     frame, manifest = store.load_dataset(private.dataset_id)

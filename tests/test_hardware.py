@@ -485,6 +485,7 @@ def session_logs(root: Path, stage: str = "*") -> list[Path]:
     return sorted((root / "logs").glob(f"{stage}-*/hw-*.mcap"), key=lambda p: p.stat().st_mtime_ns)
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_collect_on_hardware(hw_store):
     """A short collect through the CLI, drives and tracker emulated in-process."""
     root, dataset = hw_store
@@ -531,6 +532,7 @@ def test_failed_collect_keeps_its_session_log_in_the_store(tmp_path):
     assert verified.exit_code == 0 and "no problem found" in verified.stdout, verified.stdout
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_bring_up_error_names_the_session_log(tmp_path):
     root = tmp_path / "store"
     result = himpc(
@@ -558,6 +560,7 @@ def test_bring_up_error_names_the_session_log(tmp_path):
     assert meta["outcome"] == "ok"  # no fault: nothing was running
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_interrupted_collect_names_its_session_log(tmp_path):
     root = tmp_path / "store"
     stop = threading.Event()

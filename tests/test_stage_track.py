@@ -110,6 +110,7 @@ def test_default_groups_equal_schema_defaults() -> None:
 
 
 # ----------------------------------------------------------------------- the artifact
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     folder, result = himpc_run
     assert {p.name for p in folder.iterdir()} == FILES | {"manifest.json"}
@@ -179,6 +180,7 @@ def test_himpc_run_artifact(himpc_run: tuple[Path, Result]) -> None:
     assert all(all(v is None for v in msg["disturbance"].values()) for msg in log["/prediction"])
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_figures_read_the_approach_apart_from_the_log(himpc_run: tuple[Path, Result]) -> None:
     """The comparison figures' reader gives the approach and the tracking steps of a real
     run log apart (t ≤ 0: before the tracking); the approach ends at the path's start."""
@@ -196,6 +198,7 @@ def test_figures_read_the_approach_apart_from_the_log(himpc_run: tuple[Path, Res
     assert len(t) == m["n_approach_steps"] + 1
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> None:
     folder, _ = himpc_run
     before = (folder / "log.mcap").stat().st_mtime_ns
@@ -209,6 +212,7 @@ def test_same_config_reuses_run(root: Path, himpc_run: tuple[Path, Result]) -> N
     assert last_line(track(root, "controller.observer.gain=0.9")) == folder.name
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_stage_returns_mean_error_to_hydra(root: Path, himpc_run: tuple[Path, Result]) -> None:
     folder, _ = himpc_run
     spec = StageSpec("track", "track", "himpc_cli.stages.track:run_track")
@@ -222,6 +226,7 @@ def test_stage_returns_mean_error_to_hydra(root: Path, himpc_run: tuple[Path, Re
         assert float(reports[0]["result"]) == pytest.approx(m["err_norm_mean_mm"])
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_mpc_runs_keep_bounds(himpc_run: tuple[Path, Result], root: Path) -> None:
     primary = run_dir(root, track(root, "controller=primary"))
     for folder in (himpc_run[0], primary):
@@ -235,6 +240,7 @@ def test_mpc_runs_keep_bounds(himpc_run: tuple[Path, Result], root: Path) -> Non
     assert metrics_of(primary)["solve_time"]["secondary"]["n"] == 0
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_pinv_runs(root: Path) -> None:
     folder = run_dir(root, track(root, "controller=pinv"))
     m = metrics_of(folder)
@@ -362,6 +368,7 @@ def _fake_model(root: Path, tmp_path: Path, edit: Any, drop: str | None = None) 
     return copy
 
 
+@pytest.mark.slow  # a module fixture of a full stage run: in CI's slow list
 def test_posterior_defaults_are_recorded(himpc_run: tuple[Path, Result]) -> None:
     """The default run controls with the Laplace posterior of both groups, both
     recorded."""
